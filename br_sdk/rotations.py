@@ -1,0 +1,61 @@
+"""Rotation conversions (torch, batched): quaternions are wxyz, 6D is the first two columns of R."""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+    """[..., 4] wxyz (normalised here) → [..., 3, 3]."""
+    q = F.normalize(q, dim=-1)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], dim=-1).reshape(*q.shape[:-1], 3, 3)
+
+
+def matrix_to_quat(m: torch.Tensor) -> torch.Tensor:
+    """[..., 3, 3] → [..., 4] wxyz with w ≥ 0 (numerically stable branch per element)."""
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    cands = torch.stack([
+        torch.stack([1 + m00 + m11 + m22, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                     m[..., 1, 0] - m[..., 0, 1]], -1),
+        torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0],
+                     m[..., 0, 2] + m[..., 2, 0]], -1),
+        torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22,
+                     m[..., 1, 2] + m[..., 2, 1]], -1),
+        torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                     1 - m00 - m11 + m22], -1),
+    ], -2)  # [..., 4, 4]: row k is 4 * q_k * q
+    diag = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
+    best = diag.argmax(-1, keepdim=True)
+    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
+    q = F.normalize(q, dim=-1)
+    return torch.where(q[..., :1] < 0, -q, q)
+
+
+def matrix_to_6d(m: torch.Tensor) -> torch.Tensor:
+    """[..., 3, 3] → [..., 6]: the first two columns, column-major (c0, c1)."""
+    return torch.cat([m[..., :, 0], m[..., :, 1]], dim=-1)
+
+
+def rot6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
+    """[..., 6] (two columns, any scale) → [..., 3, 3] by Gram–Schmidt."""
+    a1, a2 = d6[..., :3], d6[..., 3:]
+    b1 = F.normalize(a1, dim=-1)
+    b2 = F.normalize(a2 - (b1 * a2).sum(-1, keepdim=True) * b1, dim=-1)
+    b3 = torch.cross(b1, b2, dim=-1)
+    return torch.stack([b1, b2, b3], dim=-1)
+
+
+def as_matrix(rot: torch.Tensor) -> torch.Tensor:
+    """Accept a root orientation as [..., 4] wxyz, [..., 6] 6D or [..., 3, 3] and return [..., 3, 3]."""
+    if rot.shape[-2:] == (3, 3):
+        return rot
+    if rot.shape[-1] == 4:
+        return quat_to_matrix(rot)
+    if rot.shape[-1] == 6:
+        return rot6d_to_matrix(rot)
+    raise ValueError(f"root orientation must be [...,4] wxyz, [...,6] 6D or [...,3,3], got {list(rot.shape)}")
