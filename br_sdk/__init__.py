@@ -1,1 +1,47 @@
-"""br_sdk."""
+"""br_sdk: turn human motion into motion for any humanoid robot.
+
+Public API (DESIGN §5)::
+
+    import br_sdk
+    br_sdk.KEYPOINTS                       # the 18 shared keypoint names
+    br_sdk.list_robots() -> list[str]
+    br_sdk.get_robot(name) -> Embodiment
+    br_sdk.register_robot(spec_or_path, overwrite=False) -> Embodiment
+    br_sdk.load_motion(path) -> HumanMotion
+    br_sdk.evaluate(robot_motion, motion, robot) -> dict[str, float]
+
+Heavy modules (torch, MuJoCo) load on first use, so ``import br_sdk`` stays fast.
+"""
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from br_sdk.keypoints import KEYPOINTS
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "list_robots": "br_sdk.registry",
+    "get_robot": "br_sdk.registry",
+    "register_robot": "br_sdk.registry",
+    "Embodiment": "br_sdk.embodiment",
+    "EmbodimentSpec": "br_sdk.spec",
+    "HumanMotion": "br_sdk.motion_types",
+    "RobotMotion": "br_sdk.motion_types",
+    "load_motion": "br_sdk.human",
+    "evaluate": "br_sdk.evaluation",
+    "retarget": "br_sdk.retarget",
+}
+
+__all__ = ["KEYPOINTS", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'br_sdk' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

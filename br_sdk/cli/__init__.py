@@ -1,0 +1,73 @@
+"""``br-sdk``: the command line (DESIGN §6).
+
+Each command module defines ``add_*_parser(subparsers)`` functions that register a sub-command with
+``set_defaults(func=handler)``; ``handler(args) -> int``. Commands that report take ``--json`` and then
+print exactly one JSON document on stdout. A :class:`~br_sdk.errors.BrSdkError` becomes one line on
+stderr and exit status 2 (a traceback only with ``--debug``).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import warnings
+
+from br_sdk.errors import BrSdkError
+
+COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="br-sdk", description="Human motion to motion for any humanoid robot.")
+    ap.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for mod_name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ModuleNotFoundError as e:
+            if e.name == mod_name:
+                continue
+            raise
+        for attr in sorted(dir(mod)):
+            if attr.startswith("add_") and attr.endswith("_parser"):
+                getattr(mod, attr)(sub)
+    return ap
+
+
+def emit_json(doc: object) -> None:
+    """Print one JSON document on stdout."""
+    json.dump(doc, sys.stdout, indent=2, default=_jsonable)
+    sys.stdout.write("\n")
+
+
+def _jsonable(o: object) -> object:
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    warnings.simplefilter("default")
+    warnings.formatwarning = lambda msg, cat, *a, **k: f"warning: {msg}\n"
+    try:
+        return int(args.func(args) or 0)
+    except BrSdkError as e:
+        if args.debug:
+            raise
+        print(f"error: {e.line()}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

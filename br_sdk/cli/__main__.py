@@ -1,0 +1,5 @@
+import sys
+
+from br_sdk.cli import main
+
+sys.exit(main())
