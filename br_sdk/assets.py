@@ -142,7 +142,7 @@ def _convert_mesh(src: Path) -> Path:
         return out
     try:
         mesh = trimesh.load(src, force="mesh", process=False)
-    except Exception as e:  # noqa: BLE001 - trimesh raises many types
+    except Exception as e:
         raise AssetError(f"cannot convert mesh {src} ({e})", field="mesh",
                          fix="re-export the mesh as binary STL or OBJ") from None
     if isinstance(mesh, trimesh.Scene):
@@ -218,7 +218,7 @@ def expand_xacro(path: Path, args: dict[str, str]) -> str:
 
     try:
         doc = xacro.process_file(str(path), mappings=dict(args))
-    except Exception as e:  # noqa: BLE001 - xacro raises its own and XML errors
+    except Exception as e:
         raise AssetError(f"xacro expansion failed ({str(e).splitlines()[0] if str(e) else type(e).__name__})",
                          file=path, field="source", fix="check the xacro file and source.xacro_args") from None
     return doc.toxml()
@@ -251,7 +251,7 @@ def prepare_description(spec: EmbodimentSpec, *, spec_file: str | None = None) -
 def _load_mjspec(desc: PreparedDescription) -> mujoco.MjSpec:
     try:
         ms = mujoco.MjSpec.from_file(str(desc.path))
-    except Exception as e:  # noqa: BLE001 - MuJoCo raises ValueError with the parser's message
+    except Exception as e:
         raise AssetError(f"MuJoCo cannot parse the description ({str(e).strip().splitlines()[0]})",
                          file=desc.original, field="description",
                          fix="fix the element the message names") from None
@@ -315,7 +315,8 @@ def build_mjspec(spec: EmbodimentSpec, desc: PreparedDescription, *, where: str 
                              fix="use a DoF joint name (br-sdk show NAME lists them)")
         lo, hi = joints[name].range
         if lim.lower is not None or lim.upper is not None:
-            joints[name].range = [lim.lower if lim.lower is not None else lo, lim.upper if lim.upper is not None else hi]
+            joints[name].range = [lim.lower if lim.lower is not None else lo,
+                                  lim.upper if lim.upper is not None else hi]
             joints[name].limited = mujoco.mjtLimited.mjLIMITED_TRUE
 
     if not any(g.type == mujoco.mjtGeom.mjGEOM_PLANE for g in ms.worldbody.geoms):
@@ -326,19 +327,19 @@ def build_mjspec(spec: EmbodimentSpec, desc: PreparedDescription, *, where: str 
     return ms
 
 
-def add_position_actuators(ms: mujoco.MjSpec, model: mujoco.MjModel, efforts: dict[str, float], kp: float = 200.0,
-                           kv: float = 5.0) -> None:
-    """One position actuator per DoF joint, ``ctrlrange`` = the joint's range, ``forcerange`` = its effort."""
+def add_position_actuators(ms: mujoco.MjSpec, efforts: dict[str, float], kp: float = 200.0, kv: float = 5.0) -> None:
+    """One position actuator per DoF joint: ``ctrlrange`` inherits the joint's range, ``forcerange`` its effort."""
     for j in ms.joints:
         if j.type == mujoco.mjtJoint.mjJNT_FREE:
             continue
-        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j.name)
         act = ms.add_actuator(name=j.name, target=j.name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=kp, kv=kv)
-        if model.jnt_limited[jid]:
-            act.ctrlrange = model.jnt_range[jid].tolist()
-            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        eff = efforts.get(j.name)
+        limited = j.limited == mujoco.mjtLimited.mjLIMITED_TRUE or (
+            j.limited == mujoco.mjtLimited.mjLIMITED_AUTO and j.range[0] < j.range[1])
+        if limited:
+            act.inheritrange = 1.0
+        eff = efforts.get(j.name) or (j.actfrcrange[1] if j.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE
+                                      else None)
         if eff:
             act.forcerange = [-eff, eff]
             act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -347,7 +348,7 @@ def add_position_actuators(ms: mujoco.MjSpec, model: mujoco.MjModel, efforts: di
 def compile_spec(ms: mujoco.MjSpec, *, where: str = "spec") -> mujoco.MjModel:
     try:
         return ms.compile()
-    except Exception as e:  # noqa: BLE001
+    except Exception as e:
         raise AssetError(f"MuJoCo cannot compile the model ({str(e).strip().splitlines()[0]})", file=where,
                          field="description", fix="fix the element the message names") from None
 

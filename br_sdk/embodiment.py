@@ -52,8 +52,7 @@ class Embodiment:
         where = self.spec_file or spec.name
         self.description = assets.prepare_description(spec, spec_file=where)
         self.mjspec = assets.build_mjspec(spec, self.description, where=where)
-        bare = assets.compile_spec(self.mjspec, where=where)
-        assets.add_position_actuators(self.mjspec, bare, self._efforts(bare))
+        assets.add_position_actuators(self.mjspec, self._efforts())
         self.model = assets.compile_spec(self.mjspec, where=where)
         m = self.model
         if m.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
@@ -92,12 +91,13 @@ class Embodiment:
     def sole_counts(self) -> tuple[int, int]:
         return len(self.spec.feet["left"].contact_points), len(self.spec.feet["right"].contact_points)
 
-    def _efforts(self, m: mujoco.MjModel) -> dict[str, float]:
+    def _efforts(self) -> dict[str, float]:
+        """Effort limits by joint name: the description's (URDF ``<limit effort>``, MJCF ``actuatorfrcrange``),
+        then the spec's overrides."""
         eff = assets.description_efforts(self.description)
-        for j in range(1, m.njnt):
-            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
-            if name not in eff and m.jnt_actfrclimited[j]:
-                eff[name] = float(m.jnt_actfrcrange[j][1])
+        for j in self.mjspec.joints:
+            if j.name not in eff and j.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE:
+                eff[j.name] = float(j.actfrcrange[1])
         for name, lim in self.spec.limits.items():
             if lim.effort:
                 eff[name] = lim.effort
@@ -112,7 +112,7 @@ class Embodiment:
             if m.jnt_limited[i + 1]:
                 lo[i], hi[i] = m.jnt_range[i + 1]
         vel_src = assets.description_velocities(self.description)
-        eff_src = self._efforts(m)
+        eff_src = self._efforts()
         vel = np.array([self.spec.limits[n].velocity if n in self.spec.limits and self.spec.limits[n].velocity
                         else vel_src.get(n, np.nan) for n in self.joint_names], dtype=float)
         eff = np.array([eff_src.get(n, np.nan) for n in self.joint_names], dtype=float)
@@ -130,7 +130,8 @@ class Embodiment:
             n.root_quat), self.nominal_dof()])
 
     def keypoints(self, root_pos: np.ndarray, root_quat: np.ndarray, dof_pos: np.ndarray) -> np.ndarray:
-        """Numpy convenience: [..., 18, 3] keypoints (m) for root_pos [..., 3], root_quat [..., 4] wxyz, dof [..., d]."""
+        """Numpy convenience: [..., 18, 3] keypoints (m) for root_pos [..., 3], root_quat [..., 4] wxyz and
+        dof_pos [..., d]."""
         with torch.no_grad():
             out = self.fk(torch.as_tensor(np.asarray(root_pos, np.float32)),
                           torch.as_tensor(np.asarray(root_quat, np.float32)),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import re
 import shutil
 import tempfile
 import warnings
@@ -54,19 +55,30 @@ def _plugin_files() -> list[tuple[str, Path]]:
             obj = ep.load()
             found = obj() if callable(obj) else obj
             found = [found] if isinstance(found, str | Path) else list(found)
-        except Exception as e:  # noqa: BLE001 - a broken plugin must not break the registry
+        except Exception as e:
             warnings.warn(f"plugin {dist} ({ep.value}): cannot load its embodiments ({e})", stacklevel=2)
             continue
         out += [(f"plugin:{dist}", f) for p in found for f in _spec_files(Path(p))]
     return out
 
 
+_NAME_LINE = re.compile(r"^name:\s*['\"]?([A-Za-z0-9_]+)['\"]?\s*(#.*)?$", re.MULTILINE)
+
+
 def _name_of(path: Path) -> str | None:
+    """The spec's ``name`` (a top-level ``name:`` line; full YAML parse only when the line is unusual)."""
     try:
-        data = yaml.safe_load(path.read_text())
-        return data.get("name") if isinstance(data, dict) else None
-    except (OSError, yaml.YAMLError):
+        text = path.read_text()
+    except OSError:
         return None
+    m = _NAME_LINE.search(text)
+    if m:
+        return m.group(1)
+    try:
+        data = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError:
+        return None
+    return data.get("name") if isinstance(data, dict) else None
 
 
 def discover() -> dict[str, RegistryEntry]:

@@ -216,7 +216,7 @@ class EmbodimentSpec(_Model):
     def from_yaml(cls, path: str | Path) -> EmbodimentSpec:
         path = Path(path)
         try:
-            data = yaml.safe_load(path.read_text())
+            data = yaml.load(path.read_text(), Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
         except FileNotFoundError:
             raise SpecError("no such file", file=path, fix="give the path of an embodiment.yaml") from None
         except yaml.YAMLError as e:
@@ -249,3 +249,24 @@ def _as_spec_error(e: ValidationError, file: str | Path | None) -> SpecError:
 def schema() -> dict:
     """The JSON schema of :class:`EmbodimentSpec`."""
     return EmbodimentSpec.model_json_schema()
+
+
+def with_scale_table_text(text: str, table: dict[str, float]) -> str:
+    """YAML text of a spec with its top-level ``scale_table`` block replaced (or appended), comments kept.
+
+    ``table`` maps each of the 17 link names to a length in metres (rounded to 0.1 mm).
+    """
+    lines = text.splitlines()
+    start = next((i for i, ln in enumerate(lines) if ln.startswith("scale_table:")), None)
+    if start is not None:
+        end = start + 1
+        while end < len(lines) and (lines[end].startswith((" ", "\t")) or not lines[end].strip()):
+            end += 1
+        while start > 0 and lines[start - 1].startswith("#"):
+            start -= 1
+        lines = lines[:start] + lines[end:]
+    while lines and not lines[-1].strip():
+        lines.pop()
+    block = ["# link lengths ℓ^(r) (m) at the nominal pose, by FK (`br-sdk check NAME --write-scale-table`)",
+             "scale_table:"] + [f"  {k}: {round(float(table[k]), 4)}" for k in LINK_NAMES]
+    return "\n".join([*lines, *block]) + "\n"

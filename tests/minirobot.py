@@ -44,10 +44,12 @@ def urdf_text(foot_mesh: str | None = None, visual_mesh: str | None = None) -> s
             _joint(f"{side}_elbow", sh, el, (0, 0, -0.28), lo=-2.0, hi=0.2),
             _joint(f"{side}_wrist", el, wr, (0, 0, -0.25), "0 0 1"),
             _joint(f"{side}_hand_fixed", wr, ha, (0, 0, 0), kind="fixed"),
-            _link(hip), _link(th, _box((0.08, 0.08, 0.4), (0, 0, -0.2))), _link(sk, _box((0.07, 0.07, 0.4), (0, 0, -0.2))),
+            _link(hip), _link(th, _box((0.08, 0.08, 0.4), (0, 0, -0.2))),
+            _link(sk, _box((0.07, 0.07, 0.4), (0, 0, -0.2))),
             _link(ft, _box((0.2, 0.08, 0.06), (0.05, 0, -0.03), mesh=foot_mesh if side == "left" else None)
                   if not visual_mesh else _box((0.2, 0.08, 0.06), (0.05, 0, -0.03)).replace(
-                      "<visual>", f'<visual><geometry><mesh filename="{visual_mesh}"/></geometry></visual><visual>', 1)),
+                      "<visual>", f'<visual><geometry><mesh filename="{visual_mesh}"/></geometry></visual><visual>',
+                      1)),
             _joint(f"{side}_hip_roll", "pelvis", hip, (0, s * 0.1, -0.05), "1 0 0", -0.5, 0.5),
             _joint(f"{side}_hip_pitch", hip, th, (0, 0, 0), "0 1 0", -2.0, 1.0),
             _joint(f"{side}_knee", th, sk, (0, 0, -0.4), "0 1 0", 0.0, 2.2),
@@ -58,7 +60,7 @@ def urdf_text(foot_mesh: str | None = None, visual_mesh: str | None = None) -> s
 
 def spec_dict(urdf_file: str = "mini.urdf", name: str = "mini_humanoid") -> dict:
     kp = {"pelvis": ("pelvis", (0, 0, -0.05)), "torso": ("torso", (0, 0, 0.25))}
-    for side, s in (("left", 1), ("right", -1)):
+    for side in ("left", "right"):
         kp |= {f"{side}_shoulder": (f"{side}_upper_arm", (0, 0, 0)), f"{side}_elbow": (f"{side}_forearm", (0, 0, 0)),
                f"{side}_wrist": (f"{side}_wrist_link", (0, 0, 0)), f"{side}_hand": (f"{side}_hand", (0, 0, -0.08)),
                f"{side}_hip": (f"{side}_thigh", (0, 0, 0)), f"{side}_knee": (f"{side}_shank", (0, 0, 0)),
@@ -76,7 +78,8 @@ def spec_dict(urdf_file: str = "mini.urdf", name: str = "mini_humanoid") -> dict
     }
 
 
-def write_robot(folder: Path, *, urdf: str | None = None, spec: dict | None = None, name: str = "mini_humanoid") -> Path:
+def write_robot(folder: Path, *, urdf: str | None = None, spec: dict | None = None,
+                name: str = "mini_humanoid") -> Path:
     """Write ``mini.urdf`` and ``embodiment.yaml`` into ``folder``; returns the spec path."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "mini.urdf").write_text(urdf if urdf is not None else urdf_text())

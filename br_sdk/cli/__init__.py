@@ -15,7 +15,7 @@ import warnings
 
 from br_sdk.errors import BrSdkError
 
-COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands")
+COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:

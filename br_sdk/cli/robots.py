@@ -101,6 +101,8 @@ def add_check_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("names", nargs="*")
     p.add_argument("--all", action="store_true", help="every registered robot")
     p.add_argument("--json", action="store_true")
+    p.add_argument("--write-scale-table", action="store_true",
+                   help="store the FK-derived scale table in each robot's embodiment.yaml (comments kept)")
     p.set_defaults(func=cmd_check)
 
 
@@ -112,6 +114,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     for name in names:
         try:
             emb = registry.get_robot(name)
+            if args.write_scale_table:
+                _write_scale_table(emb)
+                emb = registry.get_robot(name)
             results = [r.to_dict() for r in run_checks(emb)]
         except BrSdkError as e:
             results = [{"name": "compiles", "ok": False, "detail": e.line(), "value": None, "threshold": None}]
@@ -125,6 +130,17 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.json:
         emit_json({"ok": ok_all, "robots": report})
     return 0 if ok_all else 1
+
+
+def _write_scale_table(emb: Embodiment) -> None:
+    from br_sdk.io import atomic_write_text
+    from br_sdk.spec import with_scale_table_text
+
+    if not emb.spec_file:
+        raise RegistryError(f"{emb.name} has no spec file to update", field="scale_table")
+    path = Path(emb.spec_file)
+    atomic_write_text(path, with_scale_table_text(path.read_text(), emb.derived_scale_table()))
+    print(f"wrote the scale table of {emb.name} to {path}", file=sys.stderr)
 
 
 def add_schema_parser(sub: argparse._SubParsersAction) -> None:

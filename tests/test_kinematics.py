@@ -1,0 +1,85 @@
+"""Differentiable FK: parity with MuJoCo's mj_kinematics (every robot) and gradients vs finite differences."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+from minirobot import write_robot
+
+from br_sdk.checks import random_configurations
+from br_sdk.embodiment import load_embodiment, mj_points
+from br_sdk.errors import AssetError
+from br_sdk.paths import BUILTIN_EMBODIMENTS
+
+BUILTINS = sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml"))
+
+
+def _parity(emb, n=32, seed=1) -> float:
+    qpos = random_configurations(emb, n, seed)
+    pts = emb.keypoint_points() + emb.sole_points()
+    data = mujoco.MjData(emb.model)
+    ref = np.stack([mj_points(emb.model, qp, pts, data) for qp in qpos])
+    t = torch.as_tensor(qpos, dtype=torch.float32)
+    ours = torch.cat([emb.fk(t[:, :3], t[:, 3:7], t[:, 7:]), emb.fk.points(t[:, :3], t[:, 3:7], t[:, 7:], "soles")], 1)
+    return float(np.abs(ours.detach().numpy() - ref).max())
+
+
+def test_parity_on_the_mini_robot(tmp_path):
+    emb = load_embodiment(write_robot(tmp_path / "mini"))
+    assert _parity(emb) <= 1e-5
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_parity_on_builtin_robot(name):
+    try:
+        emb = load_embodiment(BUILTIN_EMBODIMENTS / name)
+    except AssetError as e:
+        pytest.skip(f"{name}: description not available here ({e.problem})")
+    assert _parity(emb) <= 1e-5
+
+
+def test_mj_points_matches_body_frames_by_hand(tmp_path):
+    """Independent hand computation: at q = 0 the left knee keypoint sits 0.4 m below the hip, 0.1 m left."""
+    emb = load_embodiment(write_robot(tmp_path / "mini"))
+    qpos = np.concatenate([[0, 0, 1.0, 1, 0, 0, 0], np.zeros(emb.dof)])
+    kp = emb.keypoints(qpos[:3], qpos[3:7], qpos[7:])
+    np.testing.assert_allclose(kp[11], [0.0, 0.1, 1.0 - 0.05 - 0.4], atol=1e-6)
+    np.testing.assert_allclose(kp[13], [0.15, 0.1, 1.0 - 0.85 - 0.06], atol=1e-6)
+
+
+def test_gradients_match_finite_differences(tmp_path):
+    emb = load_embodiment(write_robot(tmp_path / "mini"))
+    fk = type(emb.fk)(emb.model, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float64)
+    rng = np.random.default_rng(0)
+    q = torch.tensor(rng.uniform(-0.5, 0.5, (2, emb.dof)), requires_grad=True)
+    pos = torch.tensor(rng.normal(size=(2, 3)), requires_grad=True)
+    rot6 = torch.tensor(rng.normal(size=(2, 6)), requires_grad=True)
+    w = torch.tensor(rng.normal(size=(2, 18, 3)))
+
+    def loss(q_, p_, r_):
+        return (fk(p_, r_, q_) * w).sum()
+
+    loss(q, pos, rot6).backward()
+    eps = 1e-6
+    for tensor, grad in ((q, q.grad), (pos, pos.grad), (rot6, rot6.grad)):
+        flat = tensor.detach().clone().reshape(-1)
+        for i in range(0, flat.numel(), 3):
+            up, dn = flat.clone(), flat.clone()
+            up[i] += eps
+            dn[i] -= eps
+            args = [q.detach(), pos.detach(), rot6.detach()]
+            k = [t is tensor for t in (q, pos, rot6)].index(True)
+            args[k] = up.reshape(tensor.shape)
+            f_up = loss(*args)
+            args[k] = dn.reshape(tensor.shape)
+            f_dn = loss(*args)
+            fd = float((f_up - f_dn) / (2 * eps))
+            assert abs(fd - float(grad.reshape(-1)[i])) < 1e-5 * max(1.0, abs(fd))
+
+
+def test_batched_leading_dimensions(tmp_path):
+    emb = load_embodiment(write_robot(tmp_path / "mini"))
+    q = torch.zeros(4, 5, emb.dof)
+    out = emb.fk(torch.zeros(4, 5, 3), torch.tensor([1.0, 0, 0, 0]).expand(4, 5, 4), q)
+    assert out.shape == (4, 5, 18, 3)
