@@ -1,0 +1,185 @@
+"""Morphology alignment (paper eq. 4) and rigid Procrustes alignment.
+
+Numpy functions (float32 in/out at the API boundary):
+
+- :func:`human_link_lengths`: ℓ^(h) [17] of a subject from their own motion (median link length over frames).
+- :func:`align_morphology`: robot-proportioned targets ``y0 = a0``, ``y_j = y_π(j) + ℓr_j / ℓh_j (a_j − a_π(j))``.
+- :func:`procrustes_align`: per-frame Kabsch (rotation + translation, no scale, det = +1) of x onto y.
+
+Torch versions (differentiable, for the training losses) have a ``_torch`` suffix; torch is imported inside
+them only, so ``import br_sdk.alignment`` does not import torch.
+
+Links are indexed like :data:`br_sdk.keypoints.LINK_NAMES`: link ``j − 1`` is (π(j), j) for keypoint j = 1…17.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from br_sdk.errors import MotionError
+from br_sdk.keypoints import LINK_NAMES, PARENTS
+
+if TYPE_CHECKING:
+    import torch
+
+NUM_LINKS = len(LINK_NAMES)
+MIN_LINK_LENGTH = 1e-6
+"""Metres; a human link shorter than this cannot be scaled (MotionError)."""
+
+
+def link_vectors(keypoints: np.ndarray) -> np.ndarray:
+    """[..., 18, 3] → [..., 17, 3]: a_j − a_π(j) for j = 1…17."""
+    kp = np.asarray(keypoints)
+    parents = list(PARENTS[1:])
+    return kp[..., 1:, :] - kp[..., parents, :]
+
+
+def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
+    """ℓ^(h): median over frames of each link length.
+
+    Args:
+        keypoints: [T, 18, 3] metres (NaN frames are ignored per link).
+
+    Returns:
+        float32 [17] metres, in :data:`~br_sdk.keypoints.LINK_NAMES` order.
+    """
+    lengths = np.linalg.norm(link_vectors(np.asarray(keypoints, dtype=np.float64)), axis=-1)
+    return np.nanmedian(lengths, axis=0).astype(np.float32)
+
+
+def robot_lengths_array(robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float]) -> np.ndarray:
+    """A [17] array or a dict keyed by LINK_NAMES (all 17 required) → float64 [17]."""
+    if isinstance(robot_lengths, Mapping):
+        missing = [n for n in LINK_NAMES if n not in robot_lengths]
+        unknown = [n for n in robot_lengths if n not in LINK_NAMES]
+        if missing or unknown:
+            raise MotionError(f"robot lengths: missing {missing}, unknown {unknown}", field="robot_lengths",
+                              fix=f"key the lengths by {', '.join(LINK_NAMES)}")
+        return np.array([float(robot_lengths[n]) for n in LINK_NAMES])
+    arr = np.asarray(robot_lengths, dtype=np.float64)
+    if arr.shape != (NUM_LINKS,):
+        raise MotionError(f"robot lengths must have shape [{NUM_LINKS}], got {list(arr.shape)}",
+                          field="robot_lengths")
+    return arr
+
+
+def align_morphology(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],
+                     human_lengths: np.ndarray | None = None) -> np.ndarray:
+    """Robot-proportioned targets y (paper eq. 4).
+
+    ``y_{t,0} = a_{t,0}``; ``y_{t,j} = y_{t,π(j)} + (ℓr_j / ℓh_j) (a_{t,j} − a_{t,π(j)})``, from the pelvis outward.
+
+    Args:
+        keypoints: a, [T, 18, 3] (or [18, 3]) metres.
+        robot_lengths: ℓ^(r), [17] or dict keyed by LINK_NAMES, metres.
+        human_lengths: ℓ^(h) [17] metres; default :func:`human_link_lengths` of ``keypoints``.
+
+    Returns:
+        y, float32, same shape as ``keypoints``.
+    """
+    a = np.asarray(keypoints, dtype=np.float64)
+    lr = robot_lengths_array(robot_lengths)
+    lh = human_link_lengths(a.reshape(-1, 18, 3)).astype(np.float64) if human_lengths is None \
+        else np.asarray(human_lengths, dtype=np.float64)
+    if lh.shape != (NUM_LINKS,):
+        raise MotionError(f"human lengths must have shape [{NUM_LINKS}], got {list(lh.shape)}",
+                          field="human_lengths")
+    short = [LINK_NAMES[i] for i in np.flatnonzero(~(lh > MIN_LINK_LENGTH))]
+    if short:
+        raise MotionError(f"human link(s) {', '.join(short)} have zero length; they cannot be scaled",
+                          field="human_lengths", fix="check the keypoint mapping of the source skeleton")
+    ratio = lr / lh
+    vec = link_vectors(a) * ratio[:, None]
+    y = np.empty_like(a)
+    y[..., 0, :] = a[..., 0, :]
+    for j in range(1, 18):
+        y[..., j, :] = y[..., PARENTS[j], :] + vec[..., j - 1, :]
+    return y.astype(np.float32)
+
+
+def kabsch(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best rigid transform of point sets: ``R x + t ≈ y`` in least squares, det R = +1, no scale.
+
+    Args:
+        x, y: [..., N, 3].
+
+    Returns:
+        (R [..., 3, 3], t [..., 3]) float64.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    cx = x.mean(axis=-2, keepdims=True)
+    cy = y.mean(axis=-2, keepdims=True)
+    h = np.swapaxes(x - cx, -1, -2) @ (y - cy)  # [..., 3, 3] = Σ x_c y_cᵀ
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
+    d = np.where(d == 0, 1.0, d)
+    corr = np.zeros(h.shape)
+    corr[..., 0, 0] = 1.0
+    corr[..., 1, 1] = 1.0
+    corr[..., 2, 2] = d
+    r = np.swapaxes(vt, -1, -2) @ corr @ np.swapaxes(u, -1, -2)
+    t = cy[..., 0, :] - np.einsum("...ij,...j->...i", r, cx[..., 0, :])
+    return r, t
+
+
+def procrustes_align(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per-frame rigid alignment of x onto y (Kabsch: rotation + translation, no scale, proper rotation).
+
+    Args:
+        x: [T, N, 3] (or [N, 3]) points to move (robot keypoints).
+        y: same shape, targets.
+
+    Returns:
+        float32, same shape: ``R_t x_t + t_t`` with (R_t, t_t) minimising Σ_j ‖R_t x_{t,j} + t_t − y_{t,j}‖².
+    """
+    r, t = kabsch(x, y)
+    out = np.einsum("...ij,...nj->...ni", r, np.asarray(x, dtype=np.float64)) + t[..., None, :]
+    return out.astype(np.float32)
+
+
+# --- torch ------------------------------------------------------------------------------------------------
+
+def align_morphology_torch(keypoints: torch.Tensor, robot_lengths: torch.Tensor,
+                           human_lengths: torch.Tensor | None = None) -> torch.Tensor:
+    """Torch version of :func:`align_morphology` (differentiable in keypoints and lengths).
+
+    Args:
+        keypoints: [..., 18, 3]; robot_lengths: [17] (or broadcastable [..., 17]);
+        human_lengths: [17] / [..., 17]; default: median over all leading dims of the link lengths (as numpy).
+
+    Returns:
+        y [..., 18, 3].
+    """
+    import torch
+
+    parents = list(PARENTS[1:])
+    vec = keypoints[..., 1:, :] - keypoints[..., parents, :]
+    if human_lengths is None:
+        human_lengths = vec.norm(dim=-1).reshape(-1, NUM_LINKS).quantile(0.5, dim=0)
+    ratio = (robot_lengths / human_lengths.clamp_min(MIN_LINK_LENGTH))[..., None]
+    vec = vec * ratio
+    out = [keypoints[..., 0, :]]
+    for j in range(1, 18):
+        out.append(out[PARENTS[j]] + vec[..., j - 1, :])
+    return torch.stack(out, dim=-2)
+
+
+def procrustes_align_torch(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Torch version of :func:`procrustes_align`: [..., N, 3] x aligned onto y (differentiable through the SVD;
+    gradients are ill-defined only for degenerate, e.g. collinear, point sets)."""
+    import torch
+
+    cx = x.mean(dim=-2, keepdim=True)
+    cy = y.mean(dim=-2, keepdim=True)
+    h = (x - cx).transpose(-1, -2) @ (y - cy)
+    u, _, vh = torch.linalg.svd(h)
+    v = vh.transpose(-1, -2)
+    d = torch.sign(torch.linalg.det(v @ u.transpose(-1, -2)))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    ones = torch.ones_like(d)
+    corr = torch.diag_embed(torch.stack([ones, ones, d], dim=-1))
+    r = v @ corr @ u.transpose(-1, -2)
+    return (x - cx) @ r.transpose(-1, -2) + cy

@@ -1,0 +1,93 @@
+"""``br-sdk generate``: write a synthetic human-motion library (one keypoints ``.npz`` per clip)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from br_sdk.errors import BrSdkError
+from br_sdk.io import atomic_write_text
+from br_sdk.motion_types import HumanMotion
+
+
+def motion_summary(motion: HumanMotion) -> dict:
+    """A JSON-ready summary: name, frames, fps, seconds, contact fractions, pelvis travel (m), keypoint z range."""
+    kp = np.asarray(motion.keypoints, dtype=np.float64)
+    out = {"name": motion.name, "frames": motion.num_frames, "fps": motion.fps,
+           "seconds": round(motion.duration, 3),
+           "pelvis_travel_m": round(float(np.linalg.norm(kp[-1, 0, :2] - kp[0, 0, :2])), 3) if len(kp) else 0.0,
+           "z_range_m": [round(float(kp[..., 2].min()), 3), round(float(kp[..., 2].max()), 3)] if len(kp) else []}
+    if motion.contacts is not None and len(kp):
+        out["contact_fraction"] = [round(float(x), 3) for x in motion.contacts.mean(axis=0)]
+    return out
+
+
+def _progress_bar(total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="frame", file=sys.stderr, desc="generate")
+
+
+def run_generate(args: argparse.Namespace) -> int:
+    """Handler of ``br-sdk generate``."""
+    from br_sdk.human.generator import generate_motions
+    from br_sdk.human.npz import save_motion_npz
+
+    if not (math.isfinite(args.minutes) and args.minutes > 0):
+        raise BrSdkError(f"--minutes must be positive, got {args.minutes}", field="--minutes")
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise BrSdkError(f"--fps must be positive, got {args.fps}", field="--fps")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise BrSdkError("exists and is not a directory", file=out, field="--out", fix="choose a directory path")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BrSdkError(f"cannot create the directory ({e.strerror})", file=out, field="--out") from None
+    total = round(args.minutes * 60 * args.fps)
+    bar = _progress_bar(total, not args.json and sys.stderr.isatty())
+    start = time.perf_counter()
+    clips = generate_motions(args.minutes, seed=args.seed, fps=args.fps, progress=bar.update if bar else None)
+    files = []
+    for m in clips:
+        path = out / f"{m.name}.npz"
+        save_motion_npz(m, path)
+        files.append({**motion_summary(m), "file": path.name, "height_m": round(m.meta["body"]["height"], 3)})
+    if bar is not None:
+        bar.close()
+    elapsed = time.perf_counter() - start
+    manifest = {"generator": "br_sdk.human.generator", "seed": args.seed, "fps": args.fps,
+                "minutes": args.minutes, "clips": files}
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
+    frames = sum(f["frames"] for f in files)
+    if args.json:
+        print(json.dumps({"out": str(out), "clips": len(files), "frames": frames, "seconds": frames / args.fps,
+                          "seed": args.seed, "fps": args.fps, "elapsed_s": round(elapsed, 3),
+                          "files": [f["file"] for f in files]}))
+    else:
+        kinds = sorted({f["name"].split("_", 1)[1] for f in files})
+        print(f"wrote {len(files)} clips ({frames / args.fps / 60:.2f} min at {args.fps:g} fps) to {out} "
+              f"in {elapsed:.1f} s")
+        print(f"kinds: {', '.join(kinds)}")
+    return 0
+
+
+def add_generate_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``generate --out DIR --minutes M --seed S [--fps F] [--json]``."""
+    p = subparsers.add_parser("generate", help="write synthetic human motion clips (keypoints .npz) to a folder",
+                              description="Generate a deterministic library of synthetic human motions "
+                                          "(walking, turning, reaching, squats, jumps, ...) on random subjects.")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--minutes", type=float, default=10.0, help="total minutes of motion (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=run_generate)
+    return p

@@ -1,0 +1,107 @@
+"""Foot contacts from kinematics, for sources that do not label them.
+
+A foot (left, right) is in contact with the ground (z = 0) when one of its two points — the foot keypoint
+(toe base / ball of the foot) or the ankle keypoint — is both low and slow:
+
+- foot point: height ``z_foot < height_threshold`` (default 0.05 m above the ground);
+- ankle point: ``z_ankle - ankle_floor < height_threshold``, where ``ankle_floor`` is the 5th percentile of that
+  ankle's height over the clip (the ankle's height when the foot is flat) — this catches heel strikes;
+- and that point's speed (3D, central difference over about 1/30 s) is below ``speed_threshold``
+  (default 0.30 m/s).
+
+Hysteresis: once on, a contact stays on while a point stays within ``height_threshold + release_height``
+(default +0.02 m) and ``release_speed_factor × speed_threshold`` (default ×1.5). Then gaps shorter than
+``min_duration / 2`` are closed and contact runs shorter than ``min_duration`` (default 0.08 s) are dropped.
+
+The ground is assumed flat at z = 0: feet resting on a raised surface are not reported as in contact.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from br_sdk.keypoints import ANKLE_KEYPOINTS, FOOT_KEYPOINTS
+
+
+def point_speed(points: np.ndarray, fps: float) -> np.ndarray:
+    """Speed of a trajectory.
+
+    Args:
+        points: [T, ..., 3] metres.
+        fps: frames per second.
+
+    Returns:
+        [T, ...] m/s: central difference over ``k = max(1, round(fps / 60))`` frames on each side (about 1/30 s),
+        one-sided at the ends; zeros for T < 2.
+    """
+    t = len(points)
+    if t < 2:
+        return np.zeros(points.shape[:-1], dtype=np.float64)
+    k = max(1, round(fps / 60.0))
+    idx = np.arange(t)
+    hi = np.minimum(idx + k, t - 1)
+    lo = np.maximum(idx - k, 0)
+    disp = points[hi] - points[lo]
+    dt = (hi - lo)[(...,) + (None,) * (points.ndim - 2)] / fps
+    return np.linalg.norm(disp, axis=-1) / dt
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) runs of True."""
+    padded = np.concatenate([[False], mask, [False]])
+    d = np.diff(padded.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def clean_runs(mask: np.ndarray, min_frames: int) -> np.ndarray:
+    """Close False gaps shorter than ``min_frames // 2`` (inside the clip), then drop True runs shorter than
+    ``min_frames``. [T] bool → [T] bool."""
+    out = mask.copy()
+    gap = min_frames // 2
+    if gap > 0:
+        for s, e in _runs(~out):
+            if s > 0 and e < len(out) and e - s < gap:
+                out[s:e] = True
+    for s, e in _runs(out):
+        if e - s < min_frames:
+            out[s:e] = False
+    return out
+
+
+def detect_contacts(keypoints: np.ndarray, fps: float, *, height_threshold: float = 0.05,
+                    speed_threshold: float = 0.30, release_height: float = 0.02,
+                    release_speed_factor: float = 1.5, min_duration: float = 0.08) -> np.ndarray:
+    """Foot contacts from the 18 keypoints (rules in the module docstring).
+
+    Args:
+        keypoints: [T, 18, 3] metres, Z-up, ground at z = 0.
+        fps: frames per second.
+        height_threshold: metres above the ground (foot point) or above the ankle's floor height (ankle point).
+        speed_threshold: m/s.
+        release_height: metres added to ``height_threshold`` while a contact is on.
+        release_speed_factor: multiplies ``speed_threshold`` while a contact is on.
+        min_duration: seconds; shorter contacts are dropped.
+
+    Returns:
+        bool [T, 2]: (left, right).
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)
+    t = len(kp)
+    out = np.zeros((t, 2), dtype=bool)
+    if t == 0:
+        return out
+    min_frames = max(1, round(min_duration * fps))
+    for s, side in enumerate(("left", "right")):
+        pts = kp[:, [FOOT_KEYPOINTS[side], ANKLE_KEYPOINTS[side]], :]  # [T, 2, 3]
+        heights = pts[..., 2].copy()
+        heights[:, 1] -= np.percentile(heights[:, 1], 5)
+        speed = point_speed(pts, fps)
+        on = ((heights < height_threshold) & (speed < speed_threshold)).any(axis=1)
+        keep = ((heights < height_threshold + release_height)
+                & (speed < release_speed_factor * speed_threshold)).any(axis=1)
+        state = False
+        raw = np.zeros(t, dtype=bool)
+        for i in range(t):
+            state = bool(on[i] or (state and keep[i]))
+            raw[i] = state
+        out[:, s] = clean_runs(raw, min_frames)
+    return out

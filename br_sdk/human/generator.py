@@ -1,0 +1,559 @@
+"""Synthetic human motion: a library of parametric motions played on random subjects (no data files needed).
+
+Each clip samples a subject (:class:`~br_sdk.human.body.Body`, 1.45–1.95 m), builds joint-angle trajectories for
+one motion kind (:data:`MOTION_KINDS`), runs the body's FK and then grounds it:
+
+- vertical: every frame, the pelvis height is set so that the lowest sole point (foot keypoint or heel point of
+  either foot) is exactly on z = 0, plus the ballistic height during the flight phase of jumps — feet never go
+  below the ground;
+- horizontal: the lowest sole point of the support foot (the lower foot) is held still from frame to frame, so
+  walking moves the body forward and support feet do not slide (the root moves ballistically during flights).
+
+Contacts: a foot is in contact when its lowest sole point is below 2 cm and moves slower than 0.2 m/s
+horizontally (runs shorter than 0.1 s dropped).
+
+All angles stay inside :data:`~br_sdk.human.body.JOINT_RANGES_DEG` (a smooth saturation keeps trajectories C¹ at
+the limits). Everything is deterministic in the seed.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from br_sdk.human.body import (
+    DOF_INDEX,
+    DOF_NAMES,
+    RANGE_HI,
+    RANGE_LO,
+    ROOT_RANGES_DEG,
+    Body,
+    arm_ik,
+    forward_kinematics,
+    root_rotation,
+)
+from br_sdk.human.contacts import clean_runs
+from br_sdk.keypoints import FOOT_KEYPOINTS
+from br_sdk.motion_types import HumanMotion
+
+G = 9.81
+_LEG_DOFS = [i for i, n in enumerate(DOF_NAMES) if any(k in n for k in ("hip", "knee", "ankle"))]
+CONTACT_HEIGHT = 0.02
+CONTACT_SPEED = 0.2
+
+
+# --- trajectory helpers --------------------------------------------------------------------------------------
+
+def soft_clip(x: np.ndarray, lo: np.ndarray | float, hi: np.ndarray | float, margin: float = 0.1) -> np.ndarray:
+    """Identity in the middle of [lo, hi], smooth (C¹, tanh) saturation within ``margin × (hi − lo)`` of each end;
+    the result is always strictly inside [lo, hi]."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    m = margin * (hi - lo)
+    top, bot = hi - m, lo + m
+    y = np.where(x > top, top + m * np.tanh((x - top) / m), x)
+    return np.where(y < bot, bot - m * np.tanh((bot - y) / m), y)
+
+
+def smoothstep(u: np.ndarray) -> np.ndarray:
+    """Quintic 6u⁵ − 15u⁴ + 10u³ on [0, 1] (zero velocity and acceleration at both ends)."""
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * u * (u * (6 * u - 15) + 10)
+
+
+def keyframes(t: np.ndarray, times: list[float], values: list[np.ndarray]) -> np.ndarray:
+    """Piecewise smoothstep interpolation between key poses (held before the first / after the last key).
+
+    Args:
+        t: [T] seconds; times: K increasing key times; values: K arrays of the same shape S.
+
+    Returns:
+        [T, *S].
+    """
+    vals = np.stack([np.asarray(v, dtype=np.float64) for v in values])
+    out = np.empty((len(t), *vals.shape[1:]))
+    idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
+    for i in range(len(t)):
+        k = idx[i]
+        if k >= len(times) - 1:
+            out[i] = vals[-1]
+        else:
+            w = smoothstep(np.array((t[i] - times[k]) / (times[k + 1] - times[k])))
+            out[i] = vals[k] + w * (vals[k + 1] - vals[k])
+    return out
+
+
+def smooth_noise(rng: np.random.Generator, t: np.ndarray, n: int, amplitude: float,
+                 freq: tuple[float, float] = (0.1, 0.6)) -> np.ndarray:
+    """[T, n] smooth random signal: a sum of 3 sinusoids per channel, random phases and frequencies in ``freq``
+    Hz, RMS about ``amplitude``."""
+    f = rng.uniform(*freq, size=(3, n))
+    ph = rng.uniform(0, 2 * np.pi, size=(3, n))
+    return amplitude * np.sqrt(2 / 3) * np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None]).sum(axis=1)
+
+
+def _pose(**kw: float) -> np.ndarray:
+    v = np.zeros(len(DOF_NAMES))
+    for name, val in kw.items():
+        if name.startswith("both_"):
+            v[DOF_INDEX["l_" + name[5:]]] = val
+            v[DOF_INDEX["r_" + name[5:]]] = val
+        else:
+            v[DOF_INDEX[name]] = val
+    return v
+
+
+def _neutral(rng: np.random.Generator) -> np.ndarray:
+    """Relaxed standing: arm details vary from call to call, the legs do not (so feet stay put)."""
+    return _pose(both_shoulder_abd=rng.uniform(4, 12), both_elbow=rng.uniform(5, 20), both_knee=3.0,
+                 both_shoulder_rot=rng.uniform(0, 15), both_hip_abd=2.0)
+
+
+def _flat_ankles(angles: np.ndarray, pitch_deg: np.ndarray, weight: float = 1.0) -> np.ndarray:
+    """Add the dorsiflexion that keeps each foot flat: dorsi += weight · (pitch − hip_flex + knee)."""
+    out = angles.copy()
+    for p in ("l", "r"):
+        flat = pitch_deg - angles[:, DOF_INDEX[f"{p}_hip_flex"]] + angles[:, DOF_INDEX[f"{p}_knee"]]
+        out[:, DOF_INDEX[f"{p}_ankle_dorsi"]] += weight * flat
+    return out
+
+
+class _Clip:
+    """Trajectories of one clip before grounding (degrees)."""
+
+    def __init__(self, t: np.ndarray) -> None:
+        n = len(t)
+        self.t = t
+        self.angles = np.zeros((n, len(DOF_NAMES)))
+        self.yaw = np.zeros(n)
+        self.pitch = np.zeros(n)
+        self.roll = np.zeros(n)
+        self.flight = np.zeros(n, dtype=bool)
+        self.flight_z = np.zeros(n)
+        self.flight_v = np.zeros((n, 2))  # horizontal velocity in flight, m/s, world
+
+
+def _reach_pose(body: Body, rng: np.random.Generator, side: str, target_chest: np.ndarray) -> dict[str, float]:
+    return arm_ik(body, target_chest, side, pole=np.array([-0.4, 0.6 * (1 if side == "left" else -1), -1.0]))
+
+
+# --- the motion library -------------------------------------------------------------------------------------
+
+def _walk(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None:
+    t = c.t
+    dur = t[-1] if len(t) > 1 else 1.0
+    cadence = rng.uniform(0.8, 1.05)  # strides per second
+    amp_hip = rng.uniform(16, 26)
+    env = smoothstep(t / 1.0) * smoothstep((dur - t) / 1.0)  # start and end standing
+    phase = 2 * np.pi * cadence * t
+    base = _neutral(rng)
+    c.angles[:] = base
+    for p, off in (("l", 0.0), ("r", np.pi)):
+        ph = phase + off
+        swing = np.maximum(0.0, np.cos(ph)) ** 2
+        hip = amp_hip * np.sin(ph) + 5.0
+        knee = 5.0 + rng.uniform(45, 60) * swing + 8.0 * np.maximum(0.0, np.sin(ph)) ** 4
+        push = -12.0 * np.exp(-((np.angle(np.exp(1j * (ph + np.pi / 2)))) ** 2) / 0.3)
+        c.angles[:, DOF_INDEX[f"{p}_hip_flex"]] = base[DOF_INDEX[f"{p}_hip_flex"]] + env * hip
+        c.angles[:, DOF_INDEX[f"{p}_knee"]] = base[DOF_INDEX[f"{p}_knee"]] + env * knee
+        c.angles[:, DOF_INDEX[f"{p}_ankle_dorsi"]] = env * (push + 6.0 * swing)
+        arm = rng.uniform(12, 25)
+        c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = -env * arm * np.sin(ph) + 3.0
+        c.angles[:, DOF_INDEX[f"{p}_elbow"]] += env * (10.0 + 10.0 * np.maximum(0.0, -np.sin(ph)))
+    c.angles[:, DOF_INDEX["spine_twist"]] = env * 4.0 * np.sin(phase)
+    c.angles[:, DOF_INDEX["spine_flex"]] = env * rng.uniform(2, 6)
+    c.yaw[:] = env * 3.0 * np.sin(phase) * np.pi / 180
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=1.0 - 0.6 * env[:, None][:, 0])
+    if turning:
+        rate = smooth_noise(rng, t, 1, rng.uniform(25, 45), freq=(0.05, 0.2))[:, 0]
+        c.yaw += np.cumsum(env * rate) / _fps(t) * np.pi / 180
+
+
+def _fps(t: np.ndarray) -> float:
+    return 1.0 / (t[1] - t[0]) if len(t) > 1 else 30.0
+
+
+def _turn_in_place(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    dur = t[-1]
+    env = smoothstep(t / 0.8) * smoothstep((dur - t) / 0.8)
+    phase = 2 * np.pi * rng.uniform(0.9, 1.3) * t
+    c.angles[:] = _neutral(rng)
+    for p, off in (("l", 0.0), ("r", np.pi)):
+        lift = np.maximum(0.0, np.sin(phase + off)) ** 2
+        c.angles[:, DOF_INDEX[f"{p}_hip_flex"]] += env * 25 * lift
+        c.angles[:, DOF_INDEX[f"{p}_knee"]] += env * 45 * lift
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+    direction = rng.choice([-1.0, 1.0])
+    c.yaw[:] = direction * np.cumsum(env * rng.uniform(40, 80)) / _fps(t) * np.pi / 180
+
+
+def _arm_swings(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    env = smoothstep(t / 0.8) * smoothstep((t[-1] - t) / 0.8)
+    f = rng.uniform(0.5, 1.0)
+    amp = rng.uniform(30, 80)
+    opposite = rng.random() < 0.5
+    c.angles[:] = _neutral(rng)
+    ph = 2 * np.pi * f * t
+    c.angles[:, DOF_INDEX["l_shoulder_flex"]] += env * (amp * np.sin(ph) + amp * 0.3)
+    c.angles[:, DOF_INDEX["r_shoulder_flex"]] += env * (amp * np.sin(ph + (np.pi if opposite else 0)) + amp * 0.3)
+    c.angles[:, DOF_INDEX["spine_twist"]] += env * 5 * np.sin(ph)
+    for p in ("l", "r"):
+        c.angles[:, DOF_INDEX[f"{p}_knee"]] += env * 5 * (1 + np.sin(2 * ph))
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _arm_circles(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    env = smoothstep(t / 1.0) * smoothstep((t[-1] - t) / 1.0)
+    f = rng.uniform(0.4, 1.0) * rng.choice([-1.0, 1.0])
+    amp = rng.uniform(20, 50)
+    ph = 2 * np.pi * f * t
+    c.angles[:] = _neutral(rng)
+    if rng.random() < 0.5:  # arms out to the side, circling
+        for p in ("l", "r"):
+            c.angles[:, DOF_INDEX[f"{p}_shoulder_abd"]] = env * (85 + amp * np.cos(ph)) + (1 - env) * 8
+            c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = env * amp * np.sin(ph)
+            c.angles[:, DOF_INDEX[f"{p}_elbow"]] *= 1 - 0.8 * env
+    else:  # windmill in the sagittal plane
+        for p, off in (("l", 0.0), ("r", np.pi * (rng.random() < 0.5))):
+            c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = env * (80 + 85 * np.sin(ph + off))
+            c.angles[:, DOF_INDEX[f"{p}_shoulder_abd"]] = 8 + env * 12
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _reach(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    n_reach = max(1, int(t[-1] // 2.5))
+    times, poses = [0.0], [_neutral(rng)]
+    span = body.upper_arm + body.forearm
+    for _ in range(n_reach):
+        side = "left" if rng.random() < 0.5 else "right"
+        sgn = 1 if side == "left" else -1
+        az = rng.uniform(-30, 80)  # degrees from forward toward the reaching side
+        el = rng.uniform(-50, 60)
+        dist = rng.uniform(0.6, 0.98) * span
+        d = dist * np.array([math.cos(math.radians(el)) * math.cos(math.radians(az)),
+                             sgn * math.cos(math.radians(el)) * math.sin(math.radians(az)), math.sin(math.radians(el))])
+        pose = _neutral(rng)
+        for k, v in _reach_pose(body, rng, side, d).items():
+            pose[DOF_INDEX[k]] = v
+        pose[DOF_INDEX["spine_twist"]] = -sgn * rng.uniform(0, 20) * (az > 30)
+        pose[DOF_INDEX["spine_flex"]] = rng.uniform(0, 25) if el < 0 else rng.uniform(-5, 5)
+        pose[DOF_INDEX[f"{side[0]}_wrist_flex"]] = rng.uniform(-30, 30)
+        t0 = times[-1] + rng.uniform(0.3, 0.8)
+        times += [t0 + rng.uniform(0.6, 1.0), t0 + rng.uniform(1.2, 1.6)]
+        poses += [pose, pose + rng.normal(0, 3, len(DOF_NAMES))]
+        times.append(times[-1] + rng.uniform(0.6, 1.0))
+        poses.append(_neutral(rng))
+    c.angles = keyframes(t, times, poses)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _squat(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    times, poses, pitches = [0.0], [_neutral(rng)], [0.0]
+    while times[-1] < t[-1] - 2.5:
+        depth = rng.uniform(0.4, 1.0)
+        knee = 40 + 85 * depth
+        pitch = rng.uniform(10, 25) * depth
+        hip = knee * rng.uniform(0.7, 0.85)
+        pose = _pose(both_hip_flex=hip, both_knee=knee, spine_flex=rng.uniform(5, 25) * depth,
+                     both_hip_abd=rng.uniform(5, 15), both_shoulder_flex=rng.uniform(40, 90), both_elbow=10,
+                     both_shoulder_abd=8)
+        t_bottom = times[-1] + rng.uniform(0.3, 0.8) + rng.uniform(0.8, 1.3)
+        times += [t_bottom, t_bottom + rng.uniform(0.2, 0.6)]
+        poses += [pose, pose]
+        pitches += [pitch, pitch]
+        times.append(times[-1] + rng.uniform(0.8, 1.3))
+        poses.append(_neutral(rng))
+        pitches.append(0.0)
+    c.angles = keyframes(t, times, poses)
+    c.pitch = np.radians(keyframes(t, times, [np.array([p]) for p in pitches])[:, 0])
+    c.angles = _flat_ankles(c.angles, np.degrees(c.pitch))
+
+
+def _wave(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    side = rng.choice(["l", "r"])
+    env = smoothstep((t - 0.3) / 0.8) * smoothstep((t[-1] - 0.3 - t) / 0.8)
+    f = rng.uniform(1.5, 2.5)
+    c.angles[:] = _neutral(rng)
+    ph = 2 * np.pi * f * t
+    c.angles[:, DOF_INDEX[f"{side}_shoulder_abd"]] = 8 + env * rng.uniform(90, 130)
+    c.angles[:, DOF_INDEX[f"{side}_shoulder_flex"]] += env * rng.uniform(0, 30)
+    c.angles[:, DOF_INDEX[f"{side}_shoulder_rot"]] = env * (-60 + 15 * np.sin(ph))
+    c.angles[:, DOF_INDEX[f"{side}_elbow"]] = 10 + env * (rng.uniform(60, 90) + 20 * np.sin(ph + 0.5))
+    c.angles[:, DOF_INDEX[f"{side}_wrist_dev"]] = env * 10 * np.sin(ph)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _stretch(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    up = _pose(both_shoulder_flex=rng.uniform(155, 172), both_shoulder_abd=rng.uniform(5, 20), both_elbow=5,
+               spine_flex=-rng.uniform(5, 20), both_wrist_flex=-20)
+    lat = rng.uniform(15, 30)
+    left = up + _pose(spine_lat=lat, r_shoulder_abd=20)
+    right = up + _pose(spine_lat=-lat, l_shoulder_abd=20)
+    seq = [_neutral(rng), up, up, left, left, up, right, right, up, _neutral(rng)]
+    steps = np.cumsum([0.0, *rng.uniform(0.6, 1.4, len(seq) - 1)])
+    scale = t[-1] / steps[-1] if steps[-1] > t[-1] else 1.0
+    c.angles = keyframes(t, list(steps * scale), seq)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _hands_to(c: _Clip, rng: np.random.Generator, body: Body, where: str) -> None:
+    t = c.t
+    pose = _neutral(rng)
+    for side, sgn in (("left", 1.0), ("right", -1.0)):
+        if where == "head":
+            target = np.array([rng.uniform(-0.02, 0.06), -sgn * body.shoulder_width + sgn * rng.uniform(0.04, 0.08),
+                               0.16 * body.height - body.shoulder_up]) - np.array([0.0, 0.0, 0.0])
+            pole = np.array([0.0, sgn * 1.0, 0.3])
+        else:  # behind the back, at the lower back
+            target = np.array([-rng.uniform(0.10, 0.16), -sgn * body.shoulder_width + sgn * rng.uniform(0.0, 0.06),
+                               -(body.spine + body.shoulder_up) + rng.uniform(0.0, 0.12)])
+            pole = np.array([-0.5, sgn * 1.0, 0.0])
+        for k, v in arm_ik(body, target, side, pole=pole).items():
+            pose[DOF_INDEX[k]] = v
+    t_in = rng.uniform(0.4, 1.0)
+    t_hold = max(t_in + 1.0, t[-1] - rng.uniform(1.2, 1.8))
+    c.angles = keyframes(t, [0.0, t_in, t_in + 0.9, t_hold, t_hold + 0.9],
+                         [_neutral(rng), _neutral(rng), pose, pose, _neutral(rng)])
+    c.angles[:, DOF_INDEX["spine_twist"]] += smooth_noise(rng, t, 1, 4.0)[:, 0]
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
+
+
+def _kick(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    times, poses = [0.0], [_neutral(rng)]
+    while times[-1] < t[-1] - 2.0:
+        p = rng.choice(["l", "r"])
+        q = "r" if p == "l" else "l"
+        chamber = _neutral(rng) + _pose(**{f"{p}_hip_flex": rng.uniform(50, 80), f"{p}_knee": rng.uniform(80, 110),
+                                           f"{q}_knee": 10, "spine_flex": -5, "both_shoulder_abd": 25})
+        ext = chamber.copy()
+        ext[DOF_INDEX[f"{p}_hip_flex"]] = rng.uniform(60, 95)
+        ext[DOF_INDEX[f"{p}_knee"]] = rng.uniform(5, 20)
+        ext[DOF_INDEX[f"{p}_ankle_dorsi"]] = -rng.uniform(10, 35)
+        t0 = times[-1] + rng.uniform(0.4, 0.9)
+        times += [t0 + 0.35, t0 + 0.6, t0 + 0.9, t0 + 1.4]
+        poses += [chamber, ext, chamber, _neutral(rng)]
+    c.angles = keyframes(t, times, poses)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=0.5)
+
+
+def _jump(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    times, poses = [0.0], [_neutral(rng)]
+    flights: list[tuple[float, float, np.ndarray]] = []
+    while times[-1] < t[-1] - 2.5:
+        depth = rng.uniform(0.3, 0.7)
+        crouch = _pose(both_hip_flex=60 * depth + 10, both_knee=90 * depth + 10, spine_flex=20 * depth,
+                       both_shoulder_flex=-40, both_elbow=20)
+        air = _pose(both_hip_flex=rng.uniform(5, 30), both_knee=rng.uniform(5, 40), both_ankle_dorsi=-30,
+                    both_shoulder_flex=rng.uniform(90, 160), both_elbow=10)
+        flight_time = rng.uniform(0.3, 0.5)
+        t0 = times[-1] + rng.uniform(0.3, 0.8)
+        t_crouch, t_take = t0 + 0.5, t0 + 0.8
+        t_land = t_take + flight_time
+        times += [t_crouch, t_take, t_take + flight_time * 0.5, t_land, t_land + 0.25, t_land + 0.9]
+        poses += [crouch, _pose(both_shoulder_flex=100, both_ankle_dorsi=-25), air,
+                  _pose(both_ankle_dorsi=-15, both_shoulder_flex=60), crouch, _neutral(rng)]
+        heading = rng.uniform(-np.pi, np.pi)
+        speed = rng.uniform(0.0, 1.2) * (rng.random() < 0.6)
+        flights.append((t_take, t_land, speed * np.array([np.cos(heading), np.sin(heading)])))
+    c.angles = keyframes(t, times, poses)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=0.7)
+    for t_take, t_land, v in flights:
+        m = (t > t_take) & (t < t_land)
+        tau = t[m] - t_take
+        dur = t_land - t_take
+        c.flight[m] = True
+        c.flight_z[m] = 0.5 * G * tau * (dur - tau)
+        c.flight_v[m] = v
+
+
+def _bend(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    t = c.t
+    times, poses, pitches = [0.0], [_neutral(rng)], [0.0]
+    while times[-1] < t[-1] - 3.0:
+        pitch = rng.uniform(20, 45)
+        spine = rng.uniform(20, 55)
+        pose = _pose(both_hip_flex=pitch + rng.uniform(0, 10), both_knee=rng.uniform(0, 20), spine_flex=spine,
+                     both_shoulder_flex=min(pitch + spine, 100) * rng.uniform(0.6, 1.0), both_elbow=10,
+                     both_shoulder_abd=6)
+        t_low = times[-1] + rng.uniform(0.3, 0.8) + rng.uniform(1.0, 1.6)
+        times += [t_low, t_low + rng.uniform(0.4, 1.0)]
+        poses += [pose, pose]
+        pitches += [pitch, pitch]
+        times.append(times[-1] + rng.uniform(1.0, 1.5))
+        poses.append(_neutral(rng))
+        pitches.append(0.0)
+    c.angles = keyframes(t, times, poses)
+    c.pitch = np.radians(keyframes(t, times, [np.array([p]) for p in pitches])[:, 0])
+    c.angles = _flat_ankles(c.angles, np.degrees(c.pitch))
+
+
+def _random_poses(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    """Key poses every 0.8–2 s, uniform within a sub-range of each joint's range (arms and spine: the middle
+    80 %; legs: hip flex −10…60, abd −10…25, rot ±20, knee 0…70), joined by smoothstep transitions."""
+    t = c.t
+    times, poses = [0.0], [_neutral(rng)]
+    lo, hi = RANGE_LO.copy(), RANGE_HI.copy()
+    mid, half = (lo + hi) / 2, (hi - lo) / 2
+    lo, hi = mid - 0.8 * half, mid + 0.8 * half
+    for p in ("l", "r"):
+        for name, (a, b) in {"hip_flex": (-10, 60), "hip_abd": (-10, 25), "hip_rot": (-20, 20),
+                             "knee": (0, 70), "ankle_dorsi": (-10, 10), "ankle_inv": (-10, 10)}.items():
+            lo[DOF_INDEX[f"{p}_{name}"]], hi[DOF_INDEX[f"{p}_{name}"]] = a, b
+    while times[-1] < t[-1]:
+        times.append(times[-1] + rng.uniform(0.8, 2.0))
+        poses.append(rng.uniform(lo, hi))
+    c.angles = keyframes(t, times, poses)
+    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=0.8)
+
+
+MOTION_KINDS: dict[str, Callable[[_Clip, np.random.Generator, Body], None]] = {
+    "walk": lambda c, r, b: _walk(c, r, b, turning=False),
+    "walk_turn": lambda c, r, b: _walk(c, r, b, turning=True),
+    "turn_in_place": _turn_in_place,
+    "arm_swings": _arm_swings,
+    "arm_circles": _arm_circles,
+    "reach": _reach,
+    "squat": _squat,
+    "wave": _wave,
+    "stretch": _stretch,
+    "hands_on_head": lambda c, r, b: _hands_to(c, r, b, "head"),
+    "hands_behind_back": lambda c, r, b: _hands_to(c, r, b, "back"),
+    "kick": _kick,
+    "jump": _jump,
+    "bend": _bend,
+    "random_poses": _random_poses,
+}
+"""Motion kinds of the library."""
+
+DURATION_RANGE_S = {"walk": (6, 12), "walk_turn": (8, 14), "jump": (5, 9), "random_poses": (6, 12)}
+DEFAULT_DURATION_S = (5.0, 9.0)
+
+
+# --- grounding and assembly ---------------------------------------------------------------------------------
+
+def _ground(body: Body, angles_rad: np.ndarray, clip: _Clip, fps: float) -> tuple[np.ndarray, np.ndarray,
+                                                                                  np.ndarray, np.ndarray]:
+    """Place the root so the lowest sole point is on z = 0 and the support foot does not slide."""
+    n = len(angles_rad)
+    rot = root_rotation(clip.yaw, clip.pitch, clip.roll)
+    rel, heels = forward_kinematics(body, angles_rad, np.zeros((n, 3)), rot)
+    soles = np.stack([rel[:, FOOT_KEYPOINTS["left"]], heels[:, 0], rel[:, FOOT_KEYPOINTS["right"]], heels[:, 1]],
+                     axis=1)  # [T, 4, 3]: left toe, left heel, right toe, right heel
+    lowest = soles[..., 2].argmin(axis=1)
+    root = np.zeros((n, 3))
+    root[:, 2] = -soles[np.arange(n), lowest, 2] + clip.flight_z
+    for i in range(1, n):
+        if clip.flight[i]:
+            root[i, :2] = root[i - 1, :2] + clip.flight_v[i] / fps
+        else:
+            k = lowest[i]
+            root[i, :2] = root[i - 1, :2] + soles[i - 1, k, :2] - soles[i, k, :2]
+    kp = rel + root[:, None, :]
+    heels = heels + root[:, None, :]
+    soles = soles + root[:, None, :]
+    return kp, heels, soles, root
+
+
+def _contacts(soles: np.ndarray, fps: float) -> np.ndarray:
+    n = len(soles)
+    out = np.zeros((n, 2), dtype=bool)
+    for s in range(2):
+        pts = soles[:, 2 * s:2 * s + 2]  # toe, heel
+        low = pts[..., 2].min(axis=1)
+        which = pts[..., 2].argmin(axis=1)
+        p = pts[np.arange(n), which]
+        v = np.zeros(n)
+        if n > 1:
+            d = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=-1) * fps
+            v[1:] = d
+            v[0] = d[0]
+        out[:, s] = clean_runs((low < CONTACT_HEIGHT) & (v < CONTACT_SPEED), max(1, round(0.1 * fps)))
+    return out
+
+
+def generate_clip(kind: str, *, seed: int = 0, fps: float = 30.0, duration: float | None = None,
+                  body: Body | None = None, name: str | None = None) -> HumanMotion:
+    """One synthetic clip.
+
+    Args:
+        kind: a :data:`MOTION_KINDS` name.
+        seed: random seed (same seed, same clip).
+        fps: frames per second.
+        duration: seconds (default: random per kind, 5–14 s).
+        body: the subject (default: :meth:`Body.sample`).
+        name: clip name (default ``kind``).
+
+    Returns:
+        HumanMotion (keypoints float32 [T, 18, 3] m, contacts [T, 2]) with ``meta``: ``generator`` (kind),
+        ``seed``, ``body`` (dimensions), ``joint_angles_deg`` [T, 27] (:data:`~br_sdk.human.body.DOF_NAMES`),
+        ``root_pos`` [T, 3], ``root_ypr_deg`` [T, 3].
+    """
+    if kind not in MOTION_KINDS:
+        raise ValueError(f"unknown motion kind {kind!r}; known: {', '.join(MOTION_KINDS)}")
+    rng = np.random.default_rng(seed)
+    body = Body.sample(rng) if body is None else body
+    if duration is None:
+        duration = float(rng.uniform(*DURATION_RANGE_S.get(kind, DEFAULT_DURATION_S)))
+    n = max(2, round(duration * fps))
+    clip = _Clip(np.arange(n) / fps)
+    MOTION_KINDS[kind](clip, rng, body)
+    noise = smooth_noise(rng, clip.t, len(DOF_NAMES), 1.5)
+    noise[:, _LEG_DOFS] *= 0.2
+    clip.angles += noise
+    angles = soft_clip(clip.angles, RANGE_LO, RANGE_HI)
+    clip.pitch = np.radians(soft_clip(np.degrees(clip.pitch), *ROOT_RANGES_DEG["pitch"]))
+    clip.roll = np.radians(soft_clip(np.degrees(clip.roll), *ROOT_RANGES_DEG["roll"]))
+    kp, _, soles, root = _ground(body, np.radians(angles), clip, fps)
+    contacts = _contacts(soles, fps)
+    contacts[clip.flight] = False
+    meta = {"generator": kind, "seed": int(seed), "body": body.as_dict(), "joint_angles_deg": angles.astype(np.float32),
+            "root_pos": root.astype(np.float32),
+            "root_ypr_deg": np.degrees(np.stack([clip.yaw, clip.pitch, clip.roll], axis=1)).astype(np.float32)}
+    return HumanMotion(keypoints=kp.astype(np.float32), fps=fps, contacts=contacts, name=name or kind, meta=meta)
+
+
+def generate_motions(minutes: float, seed: int = 0, fps: float = 30.0,
+                     kinds: list[str] | None = None,
+                     progress: Callable[[int], None] | None = None) -> list[HumanMotion]:
+    """A library of clips totalling ``minutes`` of motion: ``round(minutes · 60 · fps)`` frames (the last clip is
+    shortened to hit the total exactly; no clip is shorter than 2 s, so a total under 2 s gives one 2 s clip).
+
+    Kinds cycle through :data:`MOTION_KINDS` (or ``kinds``) in a freshly shuffled order every round, each clip on a
+    new random subject; clip i uses a seed derived from (seed, i), so the library is deterministic in ``seed``.
+    ``progress`` is called with the number of frames added after each clip.
+    """
+    if not minutes > 0:
+        raise ValueError(f"minutes must be positive, got {minutes}")
+    names = list(MOTION_KINDS) if kinds is None else list(kinds)
+    rng = np.random.default_rng(seed)
+    total = round(minutes * 60 * fps)
+    clips: list[HumanMotion] = []
+    done = 0
+    order: list[str] = []
+    ss = np.random.SeedSequence(seed)
+    while done < total:
+        if not order:
+            order = list(rng.permutation(names))
+        kind = order.pop()
+        clip_seed = int(ss.spawn(1)[0].generate_state(1)[0])
+        remaining = (total - done) / fps
+        duration = float(np.random.default_rng(clip_seed).uniform(*DURATION_RANGE_S.get(kind, DEFAULT_DURATION_S)))
+        if remaining - duration < 2.0:
+            duration = remaining
+        duration = max(duration, 2.0)
+        m = generate_clip(kind, seed=clip_seed, fps=fps, duration=duration, name=f"{len(clips):04d}_{kind}")
+        clips.append(m)
+        done += m.num_frames
+        if progress is not None:
+            progress(m.num_frames)
+    return clips

@@ -1,0 +1,164 @@
+"""Human motion ``.npz`` files (DESIGN §7).
+
+Two layouts are read:
+
+- ``keypoints`` float [T, 18, 3] (metres, Z-up, the shared keypoint order) and ``fps``;
+- ``joints`` float [T, J, 3] with ``skeleton`` in :data:`~br_sdk.human.skeletons.JOINT_SKELETONS`
+  (``smpl24``, ``smplh52``, ``smplx55``) and ``fps`` (``mocap_framerate`` is accepted too, as in AMASS).
+  Joint positions are metres; the up axis comes from the ``up`` argument, else an ``up`` entry in the file
+  (``"z"`` or ``"y"``), else ``"z"`` (AMASS joint positions are Z-up; SMPL's canonical frame and most
+  SMPL-estimation outputs are Y-up — pass ``up="y"`` for those).
+
+Both may carry ``contacts`` bool [T, 2] (left, right). Files are read with ``allow_pickle=False``.
+Writing (:func:`save_motion_npz`) produces the ``keypoints`` layout atomically.
+"""
+from __future__ import annotations
+
+import io
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from br_sdk.errors import MotionError
+from br_sdk.human.skeletons import JOINT_SKELETONS
+from br_sdk.io import atomic_write_bytes
+from br_sdk.motion_types import HumanMotion
+
+UP_AXES = ("z", "y")
+
+
+@dataclass
+class RawNpzMotion:
+    """What a motion ``.npz`` holds, mapped to the 18 keypoints but not yet post-processed.
+
+    Attributes:
+        keypoints: float64 [T, 18, 3] in file units, Z-up (converted from Y-up when ``up == "y"``).
+        fps: the file's frame rate, or None when it has none.
+        contacts: bool [T, 2] or None.
+        layout: ``"keypoints"`` or ``"joints"``.
+        meta: skeleton, up axis, ...
+    """
+
+    keypoints: np.ndarray
+    fps: float | None
+    contacts: np.ndarray | None
+    layout: str
+    meta: dict = field(default_factory=dict)
+
+
+def y_up_to_z_up(points: np.ndarray) -> np.ndarray:
+    """Rotate Y-up coordinates to Z-up: (x, y, z) → (x, −z, y).
+
+    A proper rotation (+90° about x, det = +1), so handedness and left/right are preserved; a Y-up forward
+    axis +z becomes −y.
+    """
+    p = np.asarray(points)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+def joints_to_keypoints(joints: np.ndarray, skeleton: str, *, file: str | Path | None = None) -> np.ndarray:
+    """[T, J, 3] joint positions in a known layout → [T, 18, 3] keypoints (same units and axes).
+
+    Raises:
+        MotionError: unknown skeleton (lists the known ones) or J not matching it.
+    """
+    if skeleton not in JOINT_SKELETONS:
+        raise MotionError(f"unknown skeleton {skeleton!r}", file=file, field="skeleton",
+                          fix=f"use one of {', '.join(JOINT_SKELETONS)}, or save 18 'keypoints' instead")
+    sk = JOINT_SKELETONS[skeleton]
+    joints = np.asarray(joints)
+    if joints.ndim != 3 or joints.shape[1:] != (sk.num_joints, 3):
+        raise MotionError(f"joints must have shape [T, {sk.num_joints}, 3] for skeleton {skeleton}, got "
+                          f"{list(joints.shape)}", file=file, field="joints",
+                          fix="check the skeleton name matches the joint array")
+    return joints[:, list(sk.indices), :]
+
+
+def _scalar_str(d: np.lib.npyio.NpzFile, key: str) -> str:
+    return str(np.asarray(d[key]).reshape(-1)[0]) if np.asarray(d[key]).size else ""
+
+
+def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
+    """Read and map a motion ``.npz`` (layouts in the module docstring).
+
+    Args:
+        path: the file.
+        up: ``"z"`` or ``"y"``; overrides the file's ``up`` entry. For the ``keypoints`` layout the default is
+            no conversion (``keypoints`` are Z-up by contract).
+
+    Raises:
+        MotionError: unreadable file, missing/ill-shaped arrays, unknown skeleton, bad fps or contacts.
+    """
+    path = Path(path)
+    try:
+        d = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise MotionError(f"cannot read motion npz ({e})", file=path,
+                          fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps'") from None
+    if not hasattr(d, "files"):
+        raise MotionError("not an npz archive", file=path, fix="save with numpy.savez")
+    with d:
+        files = set(d.files)
+        meta: dict = {}
+        if up is None and "up" in files:
+            up = _scalar_str(d, "up").lower()
+        if up is not None and up not in UP_AXES:
+            raise MotionError(f"unknown up axis {up!r}", file=path, field="up", fix="use 'z' or 'y'")
+        try:
+            if "keypoints" in files:
+                layout = "keypoints"
+                kp = np.asarray(d["keypoints"], dtype=np.float64)
+                if kp.ndim != 3 or kp.shape[1:] != (18, 3):
+                    raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(kp.shape)}", file=path,
+                                      field="keypoints", fix="store the 18 shared keypoints in DESIGN order")
+            elif "joints" in files:
+                layout = "joints"
+                if "skeleton" not in files:
+                    raise MotionError("a 'joints' array needs a 'skeleton' entry", file=path, field="skeleton",
+                                      fix=f"add skeleton= one of {', '.join(JOINT_SKELETONS)}")
+                skeleton = _scalar_str(d, "skeleton").lower()
+                kp = joints_to_keypoints(np.asarray(d["joints"], dtype=np.float64), skeleton, file=path)
+                meta["skeleton"] = skeleton
+                if up is None:
+                    up = "z"
+            else:
+                raise MotionError("no 'keypoints' or 'joints' array", file=path, field="keypoints",
+                                  fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps'")
+            fps = None
+            for key in ("fps", "mocap_framerate", "mocap_frame_rate"):
+                if key in files:
+                    try:
+                        fps = float(np.asarray(d[key]).reshape(-1)[0])
+                    except (ValueError, IndexError, TypeError):
+                        fps = float("nan")
+                    if not np.isfinite(fps) or fps <= 0:
+                        raise MotionError(f"{key} must be a positive number, got {d[key]!r}", file=path, field=key)
+                    break
+            contacts = None
+            if "contacts" in files:
+                contacts = np.asarray(d["contacts"])
+                if contacts.shape != (len(kp), 2):
+                    raise MotionError(f"contacts must have shape [T, 2] = [{len(kp)}, 2], got "
+                                      f"{list(contacts.shape)}", file=path, field="contacts",
+                                      fix="one (left, right) pair per frame")
+                contacts = contacts.astype(bool)
+        except ValueError as e:  # e.g. a string where numbers are expected
+            raise MotionError(f"bad array ({e})", file=path) from None
+    if up == "y":
+        kp = y_up_to_z_up(kp)
+    meta["up"] = up or "z"
+    return RawNpzMotion(keypoints=kp, fps=fps, contacts=contacts, layout=layout, meta=meta)
+
+
+def save_motion_npz(motion: HumanMotion, path: str | Path) -> Path:
+    """Write ``motion`` as a keypoints ``.npz`` atomically: ``keypoints`` float32 [T, 18, 3], ``fps`` float64,
+    ``contacts`` bool [T, 2] when present, ``name`` string."""
+    buf = io.BytesIO()
+    arrays: dict[str, np.ndarray] = {"keypoints": np.asarray(motion.keypoints, dtype=np.float32),
+                                     "fps": np.float64(motion.fps), "name": np.array(motion.name)}
+    if motion.contacts is not None:
+        arrays["contacts"] = np.asarray(motion.contacts, dtype=bool)
+    np.savez(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,130 @@
+"""Morphology alignment (eq. 4) and Procrustes."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from br_sdk.alignment import (
+    align_morphology,
+    align_morphology_torch,
+    human_link_lengths,
+    procrustes_align,
+    procrustes_align_torch,
+)
+from br_sdk.errors import MotionError
+from br_sdk.keypoints import LINK_NAMES, PARENTS
+
+finite = st.floats(-2, 2, allow_nan=False, width=64)
+poses = arrays(np.float64, st.tuples(st.integers(1, 6), st.just(18), st.just(3)), elements=finite)
+lengths = arrays(np.float64, (17,), elements=st.floats(0.05, 1.0))
+
+
+def spread(kp: np.ndarray) -> np.ndarray:
+    """Make random points a non-degenerate skeleton (no zero-length links)."""
+    return kp + np.linspace(0, 1, 18)[None, :, None] * np.array([1.0, 0.7, 0.3])
+
+
+def test_link_lengths_hand_computed() -> None:
+    kp = np.zeros((3, 18, 3))
+    for j in range(1, 18):
+        kp[:, j] = kp[:, PARENTS[j]] + [0, 0, 0.1 * j]
+    kp[1, 1] *= 2  # one outlier frame for the torso: median ignores it
+    np.testing.assert_allclose(human_link_lengths(kp)[0], 0.1, rtol=1e-6)
+    np.testing.assert_allclose(human_link_lengths(kp)[5], 0.6, rtol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(kp=poses)
+def test_equal_lengths_is_identity(kp: np.ndarray) -> None:
+    kp = spread(kp)
+    lh = human_link_lengths(kp)
+    np.testing.assert_allclose(align_morphology(kp, lh, lh), kp, atol=1e-5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(kp=poses, lr=lengths)
+def test_target_links_have_robot_lengths_and_human_directions(kp: np.ndarray, lr: np.ndarray) -> None:
+    kp = spread(kp)
+    lh = np.linalg.norm(kp[:, 1:] - kp[:, list(PARENTS[1:])], axis=-1)[0]
+    y = align_morphology(kp[:1], lr, lh).astype(np.float64)
+    vy = y[0, 1:] - y[0, list(PARENTS[1:])]
+    va = kp[0, 1:] - kp[0, list(PARENTS[1:])]
+    np.testing.assert_allclose(np.linalg.norm(vy, axis=-1), lr, rtol=1e-4, atol=1e-6)
+    cos = (vy * va).sum(-1) / np.linalg.norm(vy, axis=-1) / np.linalg.norm(va, axis=-1)
+    np.testing.assert_allclose(cos, 1.0, atol=1e-4)
+    np.testing.assert_allclose(y[0, 0], kp[0, 0], atol=1e-6)
+
+
+def test_dict_lengths_and_errors() -> None:
+    kp = spread(np.zeros((2, 18, 3)))
+    lr = {n: 0.2 for n in LINK_NAMES}
+    y = align_morphology(kp, lr)
+    np.testing.assert_allclose(np.linalg.norm(y[:, 1:] - y[:, list(PARENTS[1:])], axis=-1), 0.2, rtol=1e-5)
+    with pytest.raises(MotionError, match="missing"):
+        align_morphology(kp, {"torso": 0.2})
+    with pytest.raises(MotionError, match="zero length"):
+        align_morphology(np.zeros((2, 18, 3)), lr)
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=poses, y_noise=arrays(np.float64, (18, 3), elements=finite),
+       quat=arrays(np.float64, (4,), elements=st.floats(-1, 1)), shift=arrays(np.float64, (3,), elements=finite))
+def test_procrustes_error_invariant_to_rigid_motion_of_x(x: np.ndarray, y_noise: np.ndarray, quat: np.ndarray,
+                                                         shift: np.ndarray) -> None:
+    if np.linalg.norm(quat) < 1e-3:
+        quat = np.array([0.0, 0.0, 0.0, 1.0])
+    x = spread(x)
+    y = x + 0.1 * y_noise
+    r = Rotation.from_quat(quat).as_matrix()
+    moved = x @ r.T + shift
+    e1 = np.linalg.norm(procrustes_align(x, y) - y, axis=-1).mean(-1)
+    e2 = np.linalg.norm(procrustes_align(moved, y) - y, axis=-1).mean(-1)
+    np.testing.assert_allclose(e1, e2, atol=1e-4)
+
+
+def test_procrustes_recovers_a_known_transform_and_never_reflects() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(5, 18, 3))
+    r = Rotation.random(5, random_state=2).as_matrix()
+    y = np.einsum("tij,tnj->tni", r, x) + rng.normal(size=(5, 1, 3))
+    np.testing.assert_allclose(procrustes_align(x, y), y, atol=1e-5)
+    mirrored = x * np.array([-1.0, 1.0, 1.0])  # a reflection cannot be undone by a rotation
+    out = procrustes_align(mirrored, x).astype(np.float64)
+    assert np.linalg.norm(out - x, axis=-1).mean() > 0.1
+    # the alignment is a proper rigid motion: pairwise distances kept
+    d0 = np.linalg.norm(mirrored[:, :, None] - mirrored[:, None], axis=-1)
+    d1 = np.linalg.norm(out[:, :, None] - out[:, None], axis=-1)
+    np.testing.assert_allclose(d0, d1, atol=1e-4)
+
+
+def test_torch_versions_match_numpy_and_are_differentiable() -> None:
+    rng = np.random.default_rng(3)
+    kp = spread(rng.normal(size=(4, 18, 3)) * 0.1)
+    lr = rng.uniform(0.1, 0.5, 17)
+    y_np = align_morphology(kp, lr)
+    a = torch.tensor(kp, requires_grad=True)
+    y_t = align_morphology_torch(a, torch.tensor(lr))
+    np.testing.assert_allclose(y_t.detach().numpy(), y_np, atol=1e-5)
+    x = torch.tensor(rng.normal(size=(4, 18, 3)), requires_grad=True)
+    out = procrustes_align_torch(x, y_t)
+    np.testing.assert_allclose(out.detach().numpy(), procrustes_align(x.detach().numpy(), y_np), atol=1e-4)
+    loss = (out - y_t).abs().mean()
+    loss.backward()
+    assert x.grad is not None and torch.isfinite(x.grad).all() and a.grad is not None
+    # gradient check on a small double-precision case
+    xs = torch.tensor(rng.normal(size=(1, 5, 3)), requires_grad=True)
+    ys = torch.tensor(rng.normal(size=(1, 5, 3)))
+    assert torch.autograd.gradcheck(lambda t: procrustes_align_torch(t, ys), (xs,))
+
+
+def test_numpy_api_does_not_import_torch() -> None:
+    code = "import sys, br_sdk.alignment, br_sdk.metrics; sys.exit(int('torch' in sys.modules))"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0

@@ -1,0 +1,164 @@
+"""The parametric human and the motion generator."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from argparse import ArgumentParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from br_sdk.cli.human_commands import add_generate_parser
+from br_sdk.human.body import DOF_INDEX, JOINT_RANGES_DEG, Body, arm_ik, forward_kinematics, root_rotation
+from br_sdk.human.generator import MOTION_KINDS, generate_clip, generate_motions, soft_clip
+from br_sdk.human.loader import load_motion
+from br_sdk.keypoints import KEYPOINT_INDEX as K
+from br_sdk.keypoints import PARENTS
+
+CLIPS = {kind: generate_clip(kind, seed=7, duration=4.0) for kind in MOTION_KINDS}
+
+
+def _interior_angle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    u, v = a - b, c - b
+    cos = (u * v).sum(-1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def test_rest_pose_proportions() -> None:
+    body = Body.from_height(1.75)
+    kp, heels = forward_kinematics(body, np.zeros((1, 27)), np.array([[0, 0, 1.0]]), np.eye(3)[None])
+    kp = kp[0]
+    # hand-computed: hip joint 0.03 H below the pelvis, knee a thigh lower, foot = ankle + (0.075 H, 0, -0.039 H)
+    np.testing.assert_allclose(kp[K["left_hip"]], [0, 0.048 * 1.75, 1 - 0.03 * 1.75])
+    np.testing.assert_allclose(kp[K["left_foot"]] - kp[K["left_ankle"]], [0.075 * 1.75, 0, -0.039 * 1.75])
+    assert kp[K["left_shoulder"], 1] > 0 > kp[K["right_shoulder"], 1]  # +y is left
+    np.testing.assert_allclose(heels[0, :, 2], kp[K["left_foot"], 2])  # flat feet
+
+
+def test_joint_sign_conventions() -> None:
+    body = Body.from_height(1.7)
+    def fk(**deg: float) -> np.ndarray:
+        a = np.zeros((1, 27))
+        for k, v in deg.items():
+            a[0, DOF_INDEX[k]] = np.radians(v)
+        return forward_kinematics(body, a, np.zeros((1, 3)), np.eye(3)[None])[0][0]
+    k = fk(l_hip_flex=90.0)
+    assert k[K["left_knee"], 0] > 0.2  # thigh forward
+    k = fk(l_shoulder_abd=90.0, r_shoulder_abd=90.0)
+    assert k[K["left_elbow"], 1] > k[K["left_shoulder"], 1] + 0.2 and k[K["right_elbow"], 1] < -0.2  # outward
+    k = fk(l_knee=90.0)
+    assert k[K["left_ankle"], 0] < -0.3  # shank backward
+    k = fk(l_elbow=90.0)
+    assert k[K["left_wrist"], 0] > 0.2  # forearm forward
+    k = fk(l_elbow=90.0, l_shoulder_rot=60.0)
+    assert k[K["left_wrist"], 1] < k[K["left_elbow"], 1]  # internal rotation brings the hand to the midline
+
+
+def test_arm_ik_reaches_targets() -> None:
+    body = Body.from_height(1.8)
+    rng = np.random.default_rng(0)
+    for side in ("left", "right"):
+        for _ in range(10):
+            d = rng.normal(size=3)
+            d = d / np.linalg.norm(d) * rng.uniform(0.3, 0.95) * (body.upper_arm + body.forearm)
+            ang = arm_ik(body, d, side)
+            a = np.zeros((1, 27))
+            for k, v in ang.items():
+                a[0, DOF_INDEX[k]] = np.radians(v)
+            kp = forward_kinematics(body, a, np.zeros((1, 3)), np.eye(3)[None])[0][0]
+            np.testing.assert_allclose(kp[K[f"{side}_wrist"]] - kp[K[f"{side}_shoulder"]], d, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", list(MOTION_KINDS))
+def test_clip_invariants(kind: str) -> None:
+    m = CLIPS[kind]
+    kp = m.keypoints.astype(np.float64)
+    assert m.num_frames == 120 and m.fps == 30
+    lengths = np.linalg.norm(kp[:, 1:] - kp[:, list(PARENTS[1:])], axis=-1)
+    assert np.ptp(lengths, axis=0).max() < 1e-3  # segment lengths constant to 1 mm
+    assert kp[..., 2].min() >= -0.01  # nothing goes more than 1 cm below the ground
+    ang = m.meta["joint_angles_deg"]
+    for name, (lo, hi) in JOINT_RANGES_DEG.items():
+        assert lo <= ang[:, DOF_INDEX[name]].min() and ang[:, DOF_INDEX[name]].max() <= hi, name
+    # knee / elbow flexion measured on the keypoints agrees with the stated ranges
+    for side in ("left", "right"):
+        knee = 180 - _interior_angle(kp[:, K[f"{side}_hip"]], kp[:, K[f"{side}_knee"]], kp[:, K[f"{side}_ankle"]])
+        np.testing.assert_allclose(knee, ang[:, DOF_INDEX[f"{side[0]}_knee"]], atol=0.05)
+        elbow = 180 - _interior_angle(kp[:, K[f"{side}_shoulder"]], kp[:, K[f"{side}_elbow"]],
+                                      kp[:, K[f"{side}_wrist"]])
+        np.testing.assert_allclose(elbow, ang[:, DOF_INDEX[f"{side[0]}_elbow"]], atol=0.05)
+    # FK of the recorded angles and root reproduces the keypoints
+    ypr = np.radians(m.meta["root_ypr_deg"].astype(np.float64))
+    body = Body(**m.meta["body"])
+    again, _ = forward_kinematics(body, np.radians(ang.astype(np.float64)), m.meta["root_pos"].astype(np.float64),
+                                  root_rotation(ypr[:, 0], ypr[:, 1], ypr[:, 2]))
+    np.testing.assert_allclose(again, kp, atol=1e-4)
+    # contacts: a foot in contact is on the ground
+    feet = kp[:, [K["left_foot"], K["right_foot"]], 2]
+    assert m.contacts.any()
+    assert (feet[m.contacts] < 0.05).all()
+
+
+def test_walk_moves_forward_without_sliding() -> None:
+    m = generate_clip("walk", seed=3, duration=8.0)
+    kp = m.keypoints.astype(np.float64)
+    assert np.linalg.norm(kp[-1, 0, :2] - kp[0, 0, :2]) > 2.0
+    c = m.contacts
+    step = np.linalg.norm(np.diff(kp[:, [K["left_foot"], K["right_foot"]], :2], axis=0), axis=-1)
+    assert step[c[1:] & c[:-1]].mean() < 0.003  # < 3 mm/frame on contact frames
+    assert (c[:, 0] & ~c[:, 1]).any() and (c[:, 1] & ~c[:, 0]).any()
+
+
+def test_jump_has_a_flight_phase() -> None:
+    m = generate_clip("jump", seed=2, duration=6.0)
+    airborne = ~m.contacts.any(axis=1)
+    assert airborne.any()
+    assert m.keypoints[airborne][:, [K["left_foot"], K["right_foot"]], 2].min() > -1e-6
+
+
+def test_determinism_and_seed_dependence() -> None:
+    a = generate_motions(0.5, seed=11)
+    b = generate_motions(0.5, seed=11)
+    c = generate_motions(0.5, seed=12)
+    assert [m.name for m in a] == [m.name for m in b]
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.keypoints, y.keypoints)
+        np.testing.assert_array_equal(x.contacts, y.contacts)
+    assert sum(m.num_frames for m in a) == 900
+    assert not all(np.array_equal(x.keypoints, y.keypoints) for x, y in zip(a, c, strict=False))
+    heights = [m.meta["body"]["height"] for m in generate_motions(3, seed=0)]
+    assert min(heights) >= 1.45 and max(heights) <= 1.95 and np.ptp(heights) > 0.2
+
+
+def test_soft_clip_is_inside_and_identity_in_the_middle() -> None:
+    x = np.linspace(-300, 300, 2001)
+    y = soft_clip(x, -50.0, 100.0)
+    assert (y > -50).all() and (y < 100).all()
+    mid = (x > -35) & (x < 85)
+    np.testing.assert_allclose(y[mid], x[mid])
+    assert (np.diff(y) >= 0).all()
+
+
+def test_generate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    ap = ArgumentParser()
+    add_generate_parser(ap.add_subparsers())
+    args = ap.parse_args(["generate", "--out", str(tmp_path / "lib"), "--minutes", "0.4", "--seed", "5", "--json"])
+    assert args.func(args) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frames"] == 720 and doc["clips"] == len(doc["files"])
+    m = load_motion(tmp_path / "lib" / doc["files"][0])
+    assert m.fps == 30 and m.contacts is not None and m.meta["contacts"] == "file"
+    assert json.loads((tmp_path / "lib" / "manifest.json").read_text())["seed"] == 5
+
+
+@pytest.mark.slow
+def test_ten_minutes_under_a_minute(tmp_path: Path) -> None:
+    code = ("import sys; from argparse import ArgumentParser; from br_sdk.cli.human_commands import "
+            "add_generate_parser as a; p = ArgumentParser(); a(p.add_subparsers()); "
+            f"x = p.parse_args(['generate', '--out', r'{tmp_path}', '--minutes', '10', '--json']); sys.exit(x.func(x))")
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    assert time.perf_counter() - start < 60
