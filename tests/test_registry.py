@@ -76,3 +76,24 @@ def test_spec_hash_identifies_the_spec():
     emb = br_sdk.get_robot("unitree_g1")
     stored = yaml.safe_load(registry.INDEX_FILE.read_text())
     assert stored["robots"]["unitree_g1"]["spec_sha256"] == emb.spec_sha256
+
+
+def test_plugin_entry_point_is_discovered_by_a_new_process(tmp_path, isolated_home):
+    """A distribution on sys.path declaring `br_sdk.embodiments` contributes its robots (what pip install makes)."""
+    site = tmp_path / "site"
+    pkg = site / "mini_robots"
+    write_robot(pkg / "mini_plugin_bot", name="mini_plugin_bot")
+    (pkg / "__init__.py").write_text(
+        "from pathlib import Path\n\ndef embodiments():\n    return [Path(__file__).parent]\n")
+    info = site / "mini_robots-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: mini-robots\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[br_sdk.embodiments]\nmini = mini_robots:embodiments\n")
+    env = {**os.environ, "BR_SDK_HOME": str(isolated_home), "PYTHONPATH": str(site)}
+    r = subprocess.run([sys.executable, "-m", "br_sdk.cli", "list", "--json"], capture_output=True, text=True,
+                       env=env, check=True)
+    rows = {row["name"]: row for row in json.loads(r.stdout)["robots"]}
+    assert rows["mini_plugin_bot"]["origin"] == "plugin:mini-robots"
+    r = subprocess.run([sys.executable, "-m", "br_sdk.cli", "show", "mini_plugin_bot", "--json"],
+                       capture_output=True, text=True, env=env, check=True)
+    assert json.loads(r.stdout)["dof"] == 15
