@@ -15,7 +15,8 @@ import warnings
 
 from br_sdk.errors import BrSdkError
 
-COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands")
+COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands",
+                   "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:
