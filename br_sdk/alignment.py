@@ -183,3 +183,35 @@ def procrustes_align_torch(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     corr = torch.diag_embed(torch.stack([ones, ones, d], dim=-1))
     r = v @ corr @ u.transpose(-1, -2)
     return (x - cx) @ r.transpose(-1, -2) + cy
+
+
+LEG_LINKS = tuple(LINK_NAMES.index(n) for n in ("left_knee", "left_ankle", "right_knee", "right_ankle"))
+"""Thigh and shank links (indices into LINK_NAMES): the leg length that scales the root trajectory."""
+
+
+def leg_scale(robot_lengths: np.ndarray, human_lengths: np.ndarray) -> float:
+    """s = Σ ℓ^(r)_leg / Σ ℓ^(h)_leg over both thighs and shanks (dimensionless)."""
+    lr = robot_lengths_array(robot_lengths)
+    lh = np.asarray(human_lengths, dtype=np.float64)
+    return float(lr[list(LEG_LINKS)].sum() / lh[list(LEG_LINKS)].sum())
+
+
+def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],
+                  human_lengths: np.ndarray | None = None, *, scale_root: bool = True) -> np.ndarray:
+    """Robot-proportioned targets in the world frame, float32 [T, 18, 3] metres.
+
+    ``y = align_morphology(a, ℓ^(r))`` (paper eq. 4), then with ``scale_root`` the pelvis trajectory is scaled to
+    the robot's size so that its feet reach the ground and its steps match its legs:
+    ``y_t ← y_t − y_{t,0} + p_t`` with ``p_t^z = s a_{t,0}^z`` and
+    ``p_t^{xy} = a_{0,0}^{xy} + s (a_{t,0}^{xy} − a_{0,0}^{xy})``, ``s`` = :func:`leg_scale`.
+    """
+    a = np.asarray(keypoints, dtype=np.float64)
+    lh = human_link_lengths(a) if human_lengths is None else np.asarray(human_lengths)
+    y = align_morphology(a, robot_lengths, lh).astype(np.float64)
+    if not scale_root:
+        return y.astype(np.float32)
+    s = leg_scale(robot_lengths, lh)
+    root = a[:, 0].copy()
+    root[:, :2] = root[0, :2] + s * (root[:, :2] - root[0, :2])
+    root[:, 2] *= s
+    return (y - y[:, :1] + root[:, None]).astype(np.float32)

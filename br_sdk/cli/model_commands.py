@@ -1,0 +1,187 @@
+"""Decoder commands: ``pretrain``, ``adapt``, ``bench``, ``demo``."""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+from br_sdk import paths
+from br_sdk.cli import emit_json
+from br_sdk.io import atomic_write_text
+
+PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
+
+
+def _progress(args: argparse.Namespace) -> bool:
+    return not getattr(args, "json", False) and sys.stderr.isatty()
+
+
+def _log(args: argparse.Namespace):
+    return (lambda *a: None) if getattr(args, "json", False) else (lambda *a: print(*a, file=sys.stderr))
+
+
+def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
+    """Copy a finished run's decoder, metrics, curves and job into ``registry/decoders/<robot>/``.
+
+    With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
+    bundle summarises it for ``registry/index.yaml``.
+    """
+    from br_sdk.decoder import DECODERS_DIR
+
+    dest = DECODERS_DIR / robot
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in PUBLISHED:
+        if (run_dir / f).is_file():
+            shutil.copyfile(run_dir / f, dest / f)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    card = {"file": f"decoders/{robot}/decoder.safetensors", "kind": metrics["kind"],
+            "size_bytes": (dest / "decoder.safetensors").stat().st_size, "steps": metrics["steps"],
+            "train_seconds": metrics["train_seconds"],
+            "heldout_mampjpe_mm": round(metrics["heldout"].get("mampjpe_mm", float("nan")), 2)}
+    atomic_write_text(dest / "card.json", json.dumps(card, indent=2) + "\n")
+    if shared:
+        sdest = DECODERS_DIR / "shared"
+        sdest.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(run_dir / "shared.safetensors", sdest / "shared.safetensors")
+        for f in ("metrics.json", "curves.png", "job.yaml"):
+            shutil.copyfile(run_dir / f, sdest / f)
+    return dest
+
+
+# ------------------------------------------------------------------------------------------- pretrain
+def add_pretrain_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("pretrain", help="pretrain the shared model and the robot's head (default on unitree_g1)")
+    p.add_argument("--job", required=True, type=Path, help="job YAML (templates/jobs/pretrain.yaml)")
+    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("adapt", help="train a robot's branches on the frozen shared model")
+    p.add_argument("name")
+    p.add_argument("--job", type=Path, help="job YAML (default templates/jobs/adapt.yaml)")
+    p.add_argument("--out", type=Path, help="run directory (default ./runs/adapt_NAME)")
+    p.add_argument("--steps", type=int, help="override train.steps")
+    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/NAME")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from br_sdk.training.jobs import JobError, load_job
+    from br_sdk.training.trainer import Trainer
+
+    if args.command == "pretrain":
+        job = load_job(args.job)
+        if job.kind != "pretrain":
+            raise JobError("this is an adapt job", file=args.job, field="kind", fix="use br-sdk adapt NAME --job FILE")
+    else:
+        from br_sdk.registry import get_robot
+
+        get_robot(args.name)  # unknown robots fail here, with the list of known ones
+        job = load_job(args.job or paths.TEMPLATES_DIR / "jobs" / "adapt.yaml")
+        if job.kind != "adapt":
+            raise JobError("this is a pretrain job", file=args.job, field="kind", fix="use br-sdk pretrain --job FILE")
+        if args.job is None or job.robot != args.name:
+            job.robot = args.name
+            job.out = str((args.out or Path.cwd() / "runs" / f"adapt_{args.name}").resolve())
+        if args.out:
+            job.out = str(args.out.resolve())
+        if args.steps:
+            job.train.steps = args.steps
+    doc = Trainer(job, progress=_progress(args), log=_log(args)).run(resume=args.resume)
+    if not doc:  # not rank 0 under torchrun
+        return 0
+    if args.publish:
+        doc["published"] = str(publish(job.out_dir, job.robot, shared=job.kind == "pretrain"))
+    if args.json:
+        emit_json(doc)
+    else:
+        h = doc["heldout"]
+        print(f"{doc['kind']} {doc['robot']}: {doc['steps']} steps in {doc['train_seconds']:.0f} s; held-out "
+              f"MAMPJPE {h.get('mampjpe_mm', float('nan')):.1f} mm, Jitter {h.get('jitter_10m_s3', float('nan')):.2f}")
+        print(f"run directory: {job.out_dir}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- bench
+def add_bench_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="decoder vs IK frames/s on the same motion, in one run")
+    p.add_argument("--robot", default="unitree_g1")
+    p.add_argument("--seconds", type=float, default=20.0, help="length of the generated motion (30 fps)")
+    p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+
+
+def bench(robot: str, seconds: float, seed: int) -> dict:
+    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s."""
+    import torch
+
+    from br_sdk.decoder import load_decoder
+    from br_sdk.human.generator import generate_motions
+    from br_sdk.retarget import retarget
+
+    motion = generate_motions(seconds / 60, seed=seed)[0]
+    if motion.num_frames < round(seconds * 30) - 1:
+        import numpy as np
+
+        from br_sdk.motion_types import HumanMotion
+
+        clips = generate_motions(seconds / 60, seed=seed)
+        motion = HumanMotion(np.concatenate([c.keypoints for c in clips]), clips[0].fps, name="bench")
+    dec = load_decoder(robot)
+    dec.decode(motion)
+    reps = []
+    for _ in range(5):
+        t = time.perf_counter()
+        dec.decode(motion)
+        reps.append(time.perf_counter() - t)
+    t = time.perf_counter()
+    retarget(motion, robot, method="ik")
+    ik_s = time.perf_counter() - t
+    dec_fps = motion.num_frames / min(reps)
+    ik_fps = motion.num_frames / ik_s
+    return {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
+            "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps, "torch_threads": torch.get_num_threads()}
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    doc = bench(args.robot, args.seconds, args.seed)
+    if args.json:
+        emit_json(doc)
+    else:
+        print(f"{doc['robot']}: {doc['frames']} frames; decoder {doc['decoder_frames_per_s']:.0f} frames/s, "
+              f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}×")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------- demo
+def add_demo_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="decode a generated motion for every robot with a decoder; write a report")
+    p.add_argument("--out", type=Path, default=Path("br_sdk_demo"))
+    p.add_argument("--robots", nargs="*")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_demo)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from br_sdk.demo import run_demo
+
+    t = time.perf_counter()
+    log = _log(args)
+    doc = run_demo(args.out, args.robots, args.seed, progress=lambda n: log(f"decoded {n}"))
+    doc["seconds"] = round(time.perf_counter() - t, 1)
+    if args.json:
+        emit_json(doc)
+        return 0
+    print((args.out / "report.md").read_text())
+    print(f"wrote {args.out}/ in {doc['seconds']:.0f} s")
+    return 0

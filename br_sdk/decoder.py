@@ -1,0 +1,210 @@
+"""Decoder bundles: one safetensors file holding the spec, the weights and metadata (DESIGN §7), and inference.
+
+A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
+(the robot's orientation and DoF branches and μ_r); its metadata holds ``format``, ``config`` (model sizes,
+JSON), ``robot``, ``spec_sha256``, ``spec_yaml``, ``joint_names`` and ``meta`` (training data, metrics, versions,
+JSON). A *shared* bundle (``shared.safetensors``) has only ``shared.*``: it is what adaptation starts from.
+
+:meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
+decodes all frames in one batched pass, and resamples the result back to the motion's frame rate.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import save as st_save
+
+from br_sdk import paths
+from br_sdk.alignment import robot_targets
+from br_sdk.embodiment import Embodiment
+from br_sdk.errors import BrSdkError
+from br_sdk.features import canonicalise
+from br_sdk.io import atomic_write_bytes
+from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
+from br_sdk.motion_types import HumanMotion, RobotMotion
+from br_sdk.rotations import matrix_to_6d, matrix_to_quat
+
+FORMAT = "br_sdk.decoder/1"
+SHARED_FORMAT = "br_sdk.shared/1"
+DECODERS_DIR = paths.REGISTRY_DIR / "decoders"
+SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
+
+
+class DecoderError(BrSdkError):
+    """A decoder bundle is missing, malformed or for another robot."""
+
+
+def nominal_state(emb: Embodiment) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """μ_r initialisation from the spec's nominal pose: (μ_p [3], μ_o [6], μ_q [d]).
+
+    μ_p is the root position relative to the nominal pelvis keypoint in the robot's heading frame (the nominal
+    pose faces +x), μ_o the 6D nominal root orientation, μ_q the nominal joint angles.
+    """
+    qpos = emb.nominal_qpos()
+    kp = emb.nominal_keypoints()
+    mu_p = torch.tensor(qpos[:3] - kp[0], dtype=torch.float32)
+    from br_sdk.rotations import quat_to_matrix
+
+    mu_o = matrix_to_6d(quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
+    return mu_p, mu_o, torch.tensor(qpos[7:], dtype=torch.float32)
+
+
+def new_head(cfg: ModelConfig, emb: Embodiment) -> RobotHead:
+    return RobotHead(cfg, emb.dof, *nominal_state(emb))
+
+
+# ------------------------------------------------------------------------------------------------ files
+def _prefixed(module: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
+    return {f"{prefix}.{k}": v.detach().contiguous().clone() for k, v in module.state_dict().items()}
+
+
+def save_bundle(path: str | Path, cfg: ModelConfig, shared: SharedModel, head: RobotHead | None,
+                emb: Embodiment | None, meta: dict) -> Path:
+    """Write a decoder bundle (or, with ``head=None``, a shared bundle) atomically."""
+    tensors = _prefixed(shared, "shared")
+    md = {"format": SHARED_FORMAT if head is None else FORMAT, "config": json.dumps(cfg.to_dict()),
+          "meta": json.dumps(meta, default=str)}
+    if head is not None:
+        tensors |= _prefixed(head, "head")
+        md |= {"robot": emb.name, "spec_sha256": emb.spec_sha256, "spec_yaml": emb.spec.to_yaml(),
+               "joint_names": json.dumps(list(emb.joint_names))}
+    return atomic_write_bytes(path, st_save(tensors, metadata=md))
+
+
+def read_bundle(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    path = Path(path)
+    if not path.is_file():
+        raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            md = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open has no iterator
+    except Exception as e:
+        raise DecoderError(f"not a safetensors decoder bundle ({e})", file=path,
+                           fix="re-export the decoder (br-sdk adapt) or download it again") from None
+    if md.get("format") not in (FORMAT, SHARED_FORMAT):
+        raise DecoderError(f"unknown bundle format {md.get('format')!r}", file=path, field="format",
+                           fix=f"expected {FORMAT}")
+    return tensors, md
+
+
+def _sub(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+
+
+def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
+    """The shared model of any bundle: (config, model in eval mode, meta)."""
+    tensors, md = read_bundle(path)
+    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    shared = SharedModel(cfg)
+    shared.load_state_dict(_sub(tensors, "shared"))
+    return cfg, shared.eval(), json.loads(md.get("meta", "{}"))
+
+
+# ---------------------------------------------------------------------------------------------- decoder
+@dataclass
+class Decoder:
+    """A robot's decoder: shared model + its head. ``decode(motion) -> RobotMotion``."""
+
+    cfg: ModelConfig
+    shared: SharedModel
+    head: RobotHead
+    robot: Embodiment
+    meta: dict
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        self.shared.eval()
+        self.head.eval()
+        lim = self.robot.limits
+        self._lo = torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32)
+        self._hi = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
+
+    @torch.no_grad()
+    def predict(self, keypoints: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d])."""
+        a = torch.as_tensor(np.asarray(keypoints, np.float32))
+        y0 = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector())[:, 0])
+        feats, H = canonicalise(a, fps)
+        h, dp = self.shared(feats[None])
+        out = self.head(h, dp)
+        pos, rot = compose_root(out, y0[None], H[None])
+        q = torch.maximum(torch.minimum(out["q"][0], self._hi), self._lo)
+        return pos[0].numpy(), matrix_to_quat(rot[0]).numpy(), q.numpy()
+
+    def decode(self, motion: HumanMotion) -> RobotMotion:
+        """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""
+        from br_sdk.human.loader import resample
+
+        if motion.num_frames < 2:
+            raise DecoderError(f"a motion needs at least 2 frames, got {motion.num_frames}", field="keypoints")
+        kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
+        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps)
+        pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
+        return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)
+
+
+def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: float, fps_out: float, n_out: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear resampling of root position and joints, normalised-lerp of quaternions (sign-continuous)."""
+    n_in = len(pos)
+    if abs(fps_in - fps_out) < 1e-9 and n_in == n_out:
+        return pos, quat, q
+    for i in range(1, n_in):
+        if np.dot(quat[i], quat[i - 1]) < 0:
+            quat[i] = -quat[i]
+    u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
+    i0 = np.floor(u).astype(int)
+    i1 = np.minimum(i0 + 1, n_in - 1)
+    w = (u - i0)[:, None]
+
+    def lerp(a: np.ndarray) -> np.ndarray:
+        return ((1 - w) * a[i0] + w * a[i1]).astype(np.float32)
+
+    qt = lerp(quat)
+    qt /= np.linalg.norm(qt, axis=1, keepdims=True)
+    return lerp(pos), qt, lerp(q)
+
+
+def bundle_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".safetensors" or p.exists():
+        return p
+    return DECODERS_DIR / str(name_or_path) / "decoder.safetensors"
+
+
+def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None) -> Decoder:
+    """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
+
+    The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
+    robot (or another robot) is refused with the fix.
+    """
+    from br_sdk.registry import get_robot
+
+    path = bundle_path(name_or_path)
+    if not path.is_file():
+        raise DecoderError(f"no decoder for {name_or_path!r}", file=path,
+                           fix=f"adapt one: br-sdk adapt {name_or_path} (or give a bundle path)")
+    tensors, md = read_bundle(path)
+    if md.get("format") != FORMAT:
+        raise DecoderError("this is a shared-model bundle, not a robot decoder", file=path, field="format",
+                           fix="use a robot's decoder.safetensors")
+    emb = robot or get_robot(md["robot"])
+    if emb.name != md["robot"]:
+        raise DecoderError(f"decoder is for robot {md['robot']!r}, not {emb.name!r}", file=path, field="robot",
+                           fix=f"use the decoder of {emb.name} (br-sdk adapt {emb.name})")
+    if emb.spec_sha256 != md["spec_sha256"]:
+        raise DecoderError(f"decoder was trained for spec {md['spec_sha256'][:12]} of {emb.name}, the registered "
+                           f"spec is {emb.spec_sha256[:12]}", file=path, field="spec_sha256",
+                           fix=f"re-run br-sdk adapt {emb.name} for the current spec")
+    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    shared = SharedModel(cfg)
+    shared.load_state_dict(_sub(tensors, "shared"))
+    head = new_head(cfg, emb)
+    head.load_state_dict(_sub(tensors, "head"))
+    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path)

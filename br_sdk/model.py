@@ -1,0 +1,135 @@
+"""The decoder model (paper §3.1, DESIGN §8): a shared motion representation and per-robot heads.
+
+    features [B, T, F (+ visual)] ─► encoder (per-frame MLP) ─► temporal module (dilated 1-D convolutions over
+    a window; causal or centred) ─► u_t ─► trunk (MLP, shared) ─► h_t
+        ├─► root-translation branch (shared): Δp_t [3]
+        └─► per robot r: root-orientation branch Δo_t [6], DoF branch Δq_t [d_r]
+    output = μ_r + residual, μ_r = (p, o, q) learnable, initialised from the robot's nominal pose.
+
+Root translation and orientation are predicted in the human's heading frame H_t and composed by the caller
+(:func:`compose_root`), which keeps the model invariant to where the motion happens and which way it faces.
+The model knows nothing of files, robots' descriptions or the CLI.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+from br_sdk.features import NUM_FEATURES
+from br_sdk.rotations import rot6d_to_matrix
+
+
+@dataclass
+class ModelConfig:
+    """Sizes of the shared model. ``dilations`` set the temporal window: receptive field = 1 + 2 Σ d (centred)."""
+
+    features: int = NUM_FEATURES
+    visual_features: int = 0
+    hidden: int = 256
+    head_hidden: int = 256
+    dilations: tuple[int, ...] = (1, 2, 4)
+    kernel: int = 3
+    causal: bool = False
+    fps: float = 30.0
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["dilations"] = list(self.dilations)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        d["dilations"] = tuple(d.get("dilations", (1, 2, 4)))
+        return cls(**d)
+
+    @property
+    def receptive_field(self) -> int:
+        """Frames of context the temporal module sees (past only when causal)."""
+        return 1 + (self.kernel - 1) * sum(self.dilations)
+
+
+class TemporalBlock(nn.Module):
+    """Residual dilated 1-D convolution over time; [B, C, T] → [B, C, T] (replicate padding)."""
+
+    def __init__(self, channels: int, kernel: int, dilation: int, causal: bool) -> None:
+        super().__init__()
+        self.conv = nn.Conv1d(channels, channels, kernel, dilation=dilation)
+        self.norm = nn.LayerNorm(channels)
+        span = (kernel - 1) * dilation
+        self.pad = (span, 0) if causal else (span // 2, span - span // 2)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.conv(nn.functional.pad(x, self.pad, mode="replicate"))
+        y = self.norm(y.transpose(1, 2)).transpose(1, 2)
+        return x + nn.functional.gelu(y)
+
+
+class SharedModel(nn.Module):
+    """Encoder + temporal module + trunk + root-translation branch (frozen after pretraining)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.hidden
+        self.encoder = nn.Sequential(nn.Linear(cfg.features + cfg.visual_features, c), nn.GELU(), nn.Linear(c, c))
+        self.temporal = nn.ModuleList(TemporalBlock(c, cfg.kernel, d, cfg.causal) for d in cfg.dilations)
+        self.trunk = nn.Sequential(nn.LayerNorm(c), nn.Linear(c, c), nn.GELU(), nn.Linear(c, c), nn.GELU())
+        self.root_translation = nn.Linear(c, 3)
+        nn.init.zeros_(self.root_translation.weight)
+        nn.init.zeros_(self.root_translation.bias)
+
+    def representation(self, feats: torch.Tensor) -> torch.Tensor:
+        """[B, T, F] → trunk output h [B, T, hidden]."""
+        u = self.encoder(feats).transpose(1, 2)
+        for block in self.temporal:
+            u = block(u)
+        return self.trunk(u.transpose(1, 2))
+
+    def forward(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, T, F] → (h [B, T, hidden], Δp [B, T, 3])."""
+        h = self.representation(feats)
+        return h, self.root_translation(h)
+
+
+class RobotHead(nn.Module):
+    """Per-robot branches and the learnable nominal state μ_r = (μ_p [3], μ_o [6], μ_q [d])."""
+
+    def __init__(self, cfg: ModelConfig, dof: int, mu_p: torch.Tensor, mu_o: torch.Tensor, mu_q: torch.Tensor) -> None:
+        super().__init__()
+        c, hh = cfg.hidden, cfg.head_hidden
+        self.dof = dof
+        self.orientation = nn.Sequential(nn.Linear(c, hh), nn.GELU(), nn.Linear(hh, 6))
+        self.joints = nn.Sequential(nn.Linear(c, hh), nn.GELU(), nn.Linear(hh, hh), nn.GELU(), nn.Linear(hh, dof))
+        for last in (self.orientation[-1], self.joints[-1]):
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        self.mu_p = nn.Parameter(mu_p.clone().float())
+        self.mu_o = nn.Parameter(mu_o.clone().float())
+        self.mu_q = nn.Parameter(mu_q.clone().float())
+
+    def forward(self, h: torch.Tensor, dp: torch.Tensor) -> dict[str, torch.Tensor]:
+        """h [B, T, hidden], Δp [B, T, 3] → {"root_local" [B,T,3], "rot6d" [B,T,6], "q" [B,T,d]}."""
+        return {"root_local": self.mu_p + dp, "rot6d": self.mu_o + self.orientation(h), "q": self.mu_q + self.joints(h)}
+
+
+def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """World root pose from heading-frame outputs.
+
+    ``p_t = ŷ_{t,0} + H_t (μ_p + Δp_t)``, ``R_t = H_t · R6(μ_o + Δo_t)``.
+
+    Args:
+        out: a :class:`RobotHead` output.
+        pelvis_target: [B, T, 3] the robot-proportioned pelvis target ŷ_0 (m, world).
+        H: [B, T, 3, 3] heading rotations.
+
+    Returns:
+        (root_pos [B, T, 3] m, root_rot [B, T, 3, 3]).
+    """
+    pos = pelvis_target + torch.einsum("btij,btj->bti", H, out["root_local"])
+    rot = H @ rot6d_to_matrix(out["rot6d"])
+    return pos, rot

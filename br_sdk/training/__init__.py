@@ -1,0 +1,1 @@
+"""Pretraining and adaptation jobs: job files, training data, the training loop."""

@@ -1,0 +1,134 @@
+"""Training data for a robot: human clips (generated, user files), robot-space clips, and window sampling.
+
+Everything is turned into one concatenated table of frames at the model's rate: features [N, F], heading
+rotations [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``alignment.robot_targets`` with each clip's own
+ℓ^(h)), plus the start of every window that fits inside one clip.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from br_sdk.alignment import robot_targets
+from br_sdk.embodiment import Embodiment
+from br_sdk.features import canonicalise
+from br_sdk.human.generator import generate_motions
+from br_sdk.motion_types import HumanMotion
+
+MOTION_SUFFIXES = (".bvh", ".npz")
+
+
+@dataclass
+class FrameTable:
+    """Frames of many clips, concatenated. ``clip_bounds`` [C, 2] (start, end) rows of each clip."""
+
+    feats: torch.Tensor
+    H: torch.Tensor
+    y: torch.Tensor
+    clip_bounds: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.feats)
+
+    def window_starts(self, length: int) -> torch.Tensor:
+        """All start rows of windows of ``length`` frames that stay inside one clip."""
+        starts = [torch.arange(s, e - length + 1) for s, e in self.clip_bounds.tolist() if e - s >= length]
+        if not starts:
+            raise ValueError(f"no clip has {length} frames")
+        return torch.cat(starts)
+
+    def clips(self) -> list[slice]:
+        return [slice(s, e) for s, e in self.clip_bounds.tolist()]
+
+
+def user_motions(paths: list[Path], fps: float) -> list[HumanMotion]:
+    """Load every .bvh/.npz file named (folders are searched recursively), resampled to ``fps``."""
+    from br_sdk.human import load_motion
+
+    files: list[Path] = []
+    for p in paths:
+        files += sorted(f for f in p.rglob("*") if f.suffix in MOTION_SUFFIXES) if p.is_dir() else [p]
+    return [load_motion(f, fps=fps) for f in files]
+
+
+def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, clip_s: float = 8.0,
+                        spread: float = 0.6) -> list[HumanMotion]:
+    """Smooth random in-limit trajectories of the robot itself; its FK keypoints play the human.
+
+    Joint keyframes every 0.4–1.2 s are drawn uniformly in ``nominal ± spread · (limit − nominal)`` and joined
+    by smoothstep interpolation; the root turns slowly and tilts a little; each frame is lifted so the lowest
+    keypoint is on the ground. No labels are needed: the FK loss supervises itself.
+    """
+    if minutes <= 0:
+        return []
+    rng = np.random.default_rng(seed)
+    lim = emb.limits
+    q0 = emb.nominal_dof()
+    lo = np.where(np.isfinite(lim.lower), lim.lower, q0 - np.pi)
+    hi = np.where(np.isfinite(lim.upper), lim.upper, q0 + np.pi)
+    lo_s, hi_s = q0 + spread * (lo - q0), q0 + spread * (hi - q0)
+    n_clips = max(1, round(minutes * 60 / clip_s))
+    n = round(clip_s * fps)
+    out = []
+    t = np.arange(n) / fps
+    for c in range(n_clips):
+        keys_t = [0.0]
+        while keys_t[-1] < clip_s:
+            keys_t.append(keys_t[-1] + rng.uniform(0.4, 1.2))
+        keys_q = rng.uniform(lo_s, hi_s, size=(len(keys_t), emb.dof))
+        keys_q[0] = q0 + 0.3 * (keys_q[0] - q0)
+        k = np.clip(np.searchsorted(keys_t, t, side="right") - 1, 0, len(keys_t) - 2)
+        u = (t - np.asarray(keys_t)[k]) / (np.asarray(keys_t)[k + 1] - np.asarray(keys_t)[k])
+        s = u * u * (3 - 2 * u)
+        q = keys_q[k] + s[:, None] * (keys_q[k + 1] - keys_q[k])
+        yaw = np.cumsum(rng.normal(0, 0.6, n) / fps) + rng.uniform(-np.pi, np.pi)
+        tilt = 0.1 * np.sin(2 * np.pi * t / rng.uniform(2, 6) + rng.uniform(0, 6))[:, None] * rng.normal(size=2)
+        quat = _yaw_tilt_quat(yaw, tilt[:, 0], tilt[:, 1])
+        pos = np.zeros((n, 3))
+        pos[:, 2] = emb.spec.nominal.root_height
+        kp = emb.keypoints(pos, quat, q)
+        kp[..., 2] -= kp[..., 2].min(axis=1, keepdims=True)
+        out.append(HumanMotion(kp, fps, name=f"{emb.name}_space_{c:03d}", meta={"source": "robot_space"}))
+    return out
+
+
+def _yaw_tilt_quat(yaw: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1))
+    xyzw = r.as_quat()
+    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
+
+
+def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> FrameTable:
+    """Features, heading rotations and robot targets of ``motions`` (all at ``fps``) for robot ``emb``."""
+    feats, Hs, ys, bounds = [], [], [], []
+    start = 0
+    lr = emb.scale_vector()
+    for m in motions:
+        if m.num_frames < 2:
+            continue
+        a = torch.as_tensor(m.keypoints)
+        f, H = canonicalise(a, fps)
+        feats.append(f)
+        Hs.append(H)
+        ys.append(torch.as_tensor(robot_targets(m.keypoints, lr)))
+        bounds.append((start, start + m.num_frames))
+        start += m.num_frames
+    return FrameTable(torch.cat(feats), torch.cat(Hs), torch.cat(ys), torch.tensor(bounds, dtype=torch.long))
+
+
+def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMotion]:
+    """The job's training motions: generated + robot-space + user files (all at ``fps``)."""
+    motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
+        if data.generated_minutes > 0 else []
+    motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps)
+    motions += user_motions([resolve(p) for p in data.paths], fps)
+    return motions
+
+
+def heldout_motions(data, fps: float) -> list[HumanMotion]:
+    return generate_motions(data.heldout_minutes, seed=data.heldout_seed, fps=fps) if data.heldout_minutes > 0 else []

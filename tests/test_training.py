@@ -1,0 +1,83 @@
+"""Training jobs on the mini robot: kill + resume equals an uninterrupted run; 2-process DDP agrees across ranks."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from safetensors.torch import load_file
+
+import br_sdk
+
+TINY = {
+    "kind": "pretrain", "robot": "mini_humanoid", "seed": 3,
+    "model": {"hidden": 32, "head_hidden": 32, "dilations": [1, 2]},
+    "data": {"generated_minutes": 0.3, "robot_space_minutes": 0.15, "heldout_minutes": 0.1},
+    "train": {"steps": 24, "batch": 4, "window": 8, "checkpoint_every": 4, "threads": 1, "warmup": 2},
+}
+
+
+def _job(tmp: Path, name: str, **over) -> Path:
+    job = json.loads(json.dumps(TINY)) | {"out": str(tmp / name)}
+    for k, v in over.items():
+        job[k] = v
+    p = tmp / f"{name}.yaml"
+    p.write_text(yaml.safe_dump(job))
+    return p
+
+
+def _cli(*args, env) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "br_sdk.cli", *map(str, args)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture
+def env(mini_spec, isolated_home):
+    br_sdk.register_robot(mini_spec)
+    return {**os.environ, "BR_SDK_HOME": str(isolated_home), "OMP_NUM_THREADS": "1"}
+
+
+def test_killed_and_resumed_job_matches_an_uninterrupted_run(tmp_path, env):
+    ref = _cli("pretrain", "--job", _job(tmp_path, "ref"), "--json", env=env)
+    assert ref.wait(timeout=300) == 0, ref.stderr.read()
+    job = _job(tmp_path, "killed")
+    p = _cli("pretrain", "--job", job, "--json", env=env)
+    ckpt = tmp_path / "killed" / "checkpoint.safetensors"
+    deadline = time.time() + 240
+    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    killed_mid_run = p.poll() is None
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    assert killed_mid_run, "the job finished before it could be killed; make it longer"
+    r = _cli("pretrain", "--job", job, "--resume", "--json", env=env)
+    out, err = r.communicate(timeout=300)
+    assert r.returncode == 0, err
+    assert json.loads(out)["steps"] == 24
+    a = load_file(tmp_path / "ref" / "decoder.safetensors")
+    b = load_file(tmp_path / "killed" / "decoder.safetensors")
+    assert a.keys() == b.keys()
+    for k in a:
+        assert (a[k] - b[k]).abs().max() <= 1e-6, k
+    run = tmp_path / "killed"
+    assert {"metrics.json", "curves.png", "job.yaml", "history.json", "shared.safetensors"} <= {
+        f.name for f in run.iterdir()}
+
+
+def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
+    job = _job(tmp_path, "ddp", train=TINY["train"] | {"steps": 4})
+    result = tmp_path / "ddp.json"
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+                        str(Path(__file__).parent / "ddp_worker.py"), str(job), str(result)],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    doc = json.loads(result.read_text())
+    assert doc["world"] == 2 and doc["steps"] == 4
+    assert doc["max_rank_diff"] == 0.0
+    assert doc["moved"] > 0  # the weights did train
