@@ -1,0 +1,131 @@
+"""Decoder model and bundles: invariances, causal mode, bundle round trip and refusals, any rate and length."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+import br_sdk
+from br_sdk.decoder import Decoder, DecoderError, load_decoder, new_head, save_bundle
+from br_sdk.features import NUM_FEATURES, canonicalise
+from br_sdk.human.generator import generate_clip
+from br_sdk.model import ModelConfig, SharedModel
+from br_sdk.motion_types import HumanMotion
+
+
+def _rotz(a: float) -> np.ndarray:
+    return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+
+@pytest.fixture(scope="module")
+def clip() -> HumanMotion:
+    return generate_clip("walk_turn", seed=1, duration=3.0)
+
+
+def test_features_are_invariant_to_where_and_which_way(clip):
+    kp = clip.keypoints.astype(np.float64)
+    moved = kp @ _rotz(1.1).T + np.array([3.0, -2.0, 0.0])
+    f0, _ = canonicalise(torch.tensor(kp), clip.fps)
+    f1, _ = canonicalise(torch.tensor(moved), clip.fps)
+    assert f0.shape == (clip.num_frames, NUM_FEATURES)
+    torch.testing.assert_close(f0, f1, atol=1e-6, rtol=1e-6)
+
+
+def test_causal_model_ignores_the_future():
+    torch.manual_seed(0)
+    m = SharedModel(ModelConfig(hidden=16, dilations=(1, 2), causal=True)).eval()
+    for p in m.parameters():  # non-zero root branch so every output is exercised
+        p.data.normal_(0, 0.3)
+    x = torch.randn(1, 30, NUM_FEATURES)
+    y = x.clone()
+    y[:, 20:] += 5.0
+    h0, dp0 = m(x)
+    h1, dp1 = m(y)
+    torch.testing.assert_close(h0[:, :20], h1[:, :20])
+    torch.testing.assert_close(dp0[:, :20], dp1[:, :20])
+    assert not torch.allclose(h0[:, 20:], h1[:, 20:])
+    centred = SharedModel(ModelConfig(hidden=16, dilations=(1, 2), causal=False)).eval()
+    for p in centred.parameters():
+        p.data.normal_(0, 0.3)
+    c0, _ = centred(x)
+    c1, _ = centred(y)
+    rf = centred.cfg.receptive_field  # 7: frames 17.. see the change, 0..16 do not
+    torch.testing.assert_close(c0[:, : 20 - rf // 2], c1[:, : 20 - rf // 2])
+    assert not torch.allclose(c0[:, 20 - rf // 2], c1[:, 20 - rf // 2])
+
+
+@pytest.fixture
+def mini_decoder(mini_spec, tmp_path):
+    emb = br_sdk.register_robot(mini_spec)
+    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2))
+    torch.manual_seed(0)
+    shared, head = SharedModel(cfg), new_head(cfg, emb)
+    for p in list(shared.parameters()) + list(head.orientation.parameters()) + list(head.joints.parameters()):
+        p.data.normal_(0, 0.05)
+    path = save_bundle(tmp_path / "mini.safetensors", cfg, shared, head, emb, {"note": "test"})
+    return Decoder(cfg, shared, head, emb, {}), path
+
+
+def test_bundle_round_trip_decodes_identically(mini_decoder, clip):
+    dec, path = mini_decoder
+    again = load_decoder(path)
+    a, b = dec.decode(clip), again.decode(clip)
+    np.testing.assert_array_equal(a.dof_pos, b.dof_pos)
+    np.testing.assert_array_equal(a.root_quat, b.root_quat)
+    assert again.meta == {"note": "test"}
+
+
+def test_nominal_state_reproduces_the_nominal_pose(mini_decoder):
+    """With zero residuals the decoder outputs μ_r: the spec's standing pose under the pelvis target."""
+    dec, _ = mini_decoder
+    emb = dec.robot
+    for mod in (dec.head.orientation, dec.head.joints, dec.shared.root_translation):
+        for p in mod.parameters():
+            p.data.zero_()
+    kp = emb.nominal_keypoints()
+    T = 10
+    motion = HumanMotion(np.repeat(kp[None], T, 0).astype(np.float32), 30.0)
+    rm = dec.decode(motion)
+    np.testing.assert_allclose(rm.dof_pos, np.repeat(emb.nominal_dof()[None], T, 0), atol=1e-6)
+    np.testing.assert_allclose(rm.root_pos, np.repeat(emb.nominal_qpos()[None, :3], T, 0), atol=1e-5)
+    np.testing.assert_allclose(np.abs(rm.root_quat[:, 0]), 1.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("fps", [24.0, 30.0, 120.0])
+def test_any_rate_and_length(mini_decoder, clip, fps):
+    from br_sdk.human.loader import resample
+
+    dec, _ = mini_decoder
+    kp, _ = resample(clip.keypoints, clip.fps, fps)
+    m = HumanMotion(kp.astype(np.float32), fps)
+    rm = dec.decode(m)
+    assert rm.num_frames == m.num_frames and rm.fps == fps
+    assert np.allclose(np.linalg.norm(rm.root_quat, axis=1), 1, atol=1e-5)
+    short = dec.decode(HumanMotion(kp[:2].astype(np.float32), fps))
+    assert short.num_frames == 2
+
+
+def test_decoder_for_another_spec_is_refused(mini_decoder, mini_spec):
+    _, path = mini_decoder
+    spec = yaml.safe_load(mini_spec.read_text())
+    spec["nominal"]["joints"]["left_elbow"] = -0.3
+    mini_spec.write_text(yaml.safe_dump(spec))
+    br_sdk.register_robot(mini_spec, overwrite=True)
+    with pytest.raises(DecoderError, match="re-run br-sdk adapt mini_humanoid"):
+        load_decoder(path)
+
+
+def test_decoder_for_another_robot_is_refused(mini_decoder):
+    _, path = mini_decoder
+    with pytest.raises(DecoderError, match="not 'unitree_g1'"):
+        load_decoder(path, robot=br_sdk.get_robot("unitree_g1"))
+
+
+def test_not_a_bundle(tmp_path):
+    bad = tmp_path / "x.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    with pytest.raises(DecoderError, match="not a safetensors"):
+        load_decoder(bad)
