@@ -196,10 +196,9 @@ def _dof_of(spec: EmbodimentSpec, f: Path) -> int | None:
 
 
 def _decoders_of(name: str) -> list[dict]:
-    out = []
-    for meta in sorted((paths.REGISTRY_DIR / "decoders" / name).glob("*.json")):
-        out.append(json.loads(meta.read_text()))
-    return out
+    """The shipped decoder of a robot, summarised by its ``registry/decoders/<name>/card.json``."""
+    card = paths.REGISTRY_DIR / "decoders" / name / "card.json"
+    return [json.loads(card.read_text())] if card.is_file() else []
 
 
 def index_text() -> str:
