@@ -31,8 +31,11 @@ def test_rest_pose_proportions() -> None:
     body = Body.from_height(1.75)
     kp, heels = forward_kinematics(body, np.zeros((1, 27)), np.array([[0, 0, 1.0]]), np.eye(3)[None])
     kp = kp[0]
-    # hand-computed: hip joint 0.03 H below the pelvis, knee a thigh lower, foot = ankle + (0.075 H, 0, -0.039 H)
-    np.testing.assert_allclose(kp[K["left_hip"]], [0, 0.048 * 1.75, 1 - 0.03 * 1.75])
+    # hand-computed: hip joints level with the pelvis (it is their midpoint), 0.048 H to the side;
+    # foot = ankle + (0.075 H, 0, -0.039 H); chest 0.20 H above the pelvis
+    np.testing.assert_allclose(kp[K["left_hip"]], [0, 0.048 * 1.75, 1.0])
+    np.testing.assert_allclose(kp[K["pelvis"]], (kp[K["left_hip"]] + kp[K["right_hip"]]) / 2)
+    np.testing.assert_allclose(kp[K["torso"]], [0, 0, 1 + 0.20 * 1.75])
     np.testing.assert_allclose(kp[K["left_foot"]] - kp[K["left_ankle"]], [0.075 * 1.75, 0, -0.039 * 1.75])
     assert kp[K["left_shoulder"], 1] > 0 > kp[K["right_shoulder"], 1]  # +y is left
     np.testing.assert_allclose(heels[0, :, 2], kp[K["left_foot"], 2])  # flat feet

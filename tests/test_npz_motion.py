@@ -64,6 +64,7 @@ def test_joint_layouts_map_to_keypoints(skeleton: str) -> None:
     kp = joints_to_keypoints(j, skeleton)
     assert kp.shape == (4, 18, 3)
     np.testing.assert_array_equal(kp[:, K["torso"]], j[:, 9])
+    np.testing.assert_array_equal(kp[:, K["pelvis"]], (j[:, 1] + j[:, 2]) / 2)
     np.testing.assert_array_equal(kp[:, K["left_foot"]], j[:, 10])
     hand = {"smpl24": 22, "smplh52": 22, "smplx55": 25}[skeleton]
     np.testing.assert_array_equal(kp[:, K["left_hand"]], j[:, hand])
@@ -77,8 +78,9 @@ def test_joints_npz_z_up_and_y_up(tmp_path: Path) -> None:
     m = load_motion(p)
     assert m.fps == 60.0 and m.meta["up"] == "z"
     np.testing.assert_allclose(m.keypoints[:, K["left_foot"], 2], 0.0, atol=1e-6)  # grounded
+    # the pelvis keypoint is the midpoint of the hips, not SMPL's root joint
     np.testing.assert_allclose(m.keypoints[:, K["left_hip"]] - m.keypoints[:, K["pelvis"]],
-                               np.broadcast_to([-0.08, 0, -0.08], (20, 3)), atol=1e-6)
+                               (j[:, 1] - j[:, 2]) / 2, atol=1e-6)
     # the same motion stored Y-up: (x, y, z)_zup = (x, -z, y)_yup  ⇔  yup = (x, z, -y)
     yup = np.stack([j[..., 0], j[..., 2], -j[..., 1]], axis=-1)
     p2 = tmp_path / "yup.npz"

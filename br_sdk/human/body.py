@@ -58,8 +58,8 @@ RANGE_HI = np.array([JOINT_RANGES_DEG[n][1] for n in DOF_NAMES])
 HEIGHT_RANGE_M = (1.45, 1.95)
 
 _RATIOS = {
-    "spine": 0.17, "shoulder_width": 0.098, "shoulder_up": 0.075, "upper_arm": 0.186, "forearm": 0.146,
-    "hand": 0.05, "hip_width": 0.048, "hip_down": 0.03, "thigh": 0.245, "shank": 0.246,
+    "spine": 0.20, "shoulder_width": 0.098, "shoulder_up": 0.075, "upper_arm": 0.186, "forearm": 0.146,
+    "hand": 0.05, "hip_width": 0.048, "hip_down": 0.0, "thigh": 0.245, "shank": 0.246,
     "ankle_height": 0.039, "foot_forward": 0.075, "heel_back": 0.03,
 }
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from br_sdk.errors import MotionError
-from br_sdk.human.skeletons import JOINT_SKELETONS
+from br_sdk.human.skeletons import JOINT_SKELETONS, pelvis_at_hip_centre
 from br_sdk.io import atomic_write_bytes
 from br_sdk.motion_types import HumanMotion
 
@@ -73,7 +73,7 @@ def joints_to_keypoints(joints: np.ndarray, skeleton: str, *, file: str | Path |
         raise MotionError(f"joints must have shape [T, {sk.num_joints}, 3] for skeleton {skeleton}, got "
                           f"{list(joints.shape)}", file=file, field="joints",
                           fix="check the skeleton name matches the joint array")
-    return joints[:, list(sk.indices), :]
+    return pelvis_at_hip_centre(joints[:, list(sk.indices), :].copy())
 
 
 def _scalar_str(d: np.lib.npyio.NpzFile, key: str) -> str:

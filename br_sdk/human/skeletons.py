@@ -2,7 +2,8 @@
 
 Keypoint semantics (the same for every source):
 
-- pelvis: the root / hip-centre joint; torso: the upper-spine (chest) point (SMPL spine3, CMU/SFU Spine1,
+- pelvis: the midpoint of the two hip joint centres (:func:`pelvis_at_hip_centre`; a skeleton's root joint
+  usually sits several cm above it, while a robot's pelvis keypoint is placed between its hips); torso: the upper-spine (chest) point (SMPL spine3, CMU/SFU Spine1,
   Mixamo/LAFAN1 Spine2);
 - shoulders: the shoulder (upper-arm) joint centres (SMPL 16/17, BVH ``LeftArm``); elbows; wrists;
 - hand: a point beyond the wrist — SMPL 22/23, else the index-finger base (CMU ``LeftHandIndex1``, Mixamo
@@ -156,6 +157,13 @@ def resolve_bvh_map(joint_names: list[str], skeleton: SkeletonMap, *, file: str 
     return out
 
 
+def pelvis_at_hip_centre(kp: np.ndarray) -> np.ndarray:
+    """[..., 18, 3] keypoints with the pelvis moved to the midpoint of the hip keypoints (in place; returned)."""
+    kp[..., KEYPOINT_INDEX["pelvis"], :] = 0.5 * (kp[..., KEYPOINT_INDEX["left_hip"], :]
+                                                  + kp[..., KEYPOINT_INDEX["right_hip"], :])
+    return kp
+
+
 def apply_bvh_map(positions: np.ndarray, mapping: list[int | str]) -> np.ndarray:
     """[F, J, 3] joint positions → [F, 18, 3] keypoints using a resolved map."""
     kp = np.zeros((positions.shape[0], len(KEYPOINTS), 3), dtype=positions.dtype)
@@ -168,7 +176,7 @@ def apply_bvh_map(positions: np.ndarray, mapping: list[int | str]) -> np.ndarray
             wrist = kp[:, KEYPOINT_INDEX[f"{side}_wrist"]]
             elbow = kp[:, KEYPOINT_INDEX[f"{side}_elbow"]]
             kp[:, k] = wrist + HAND_EXTRAPOLATION * (wrist - elbow)
-    return kp
+    return pelvis_at_hip_centre(kp)
 
 
 # --- joint arrays (npz) --------------------------------------------------------------------------------------
