@@ -1,0 +1,187 @@
+"""``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
+
+- ``retarget INPUT --robot NAME [--method decoder|ik] [--refine] --out OUT.npz [--json]``: human motion file →
+  robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for IK, the residual and the frames that hit
+  the iteration cap.
+- ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
+  retargeted (or the given) robot motion against the human motion INPUT.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+from br_sdk.errors import BrSdkError
+from br_sdk.retargeting import METHODS
+
+# Imports of numpy / MuJoCo / torch stay inside the handlers so `br-sdk --help` stays fast.
+
+
+def _ik_options(args: argparse.Namespace):
+    from dataclasses import replace
+
+    from br_sdk.ik import IKOptions
+
+    opt = IKOptions()
+    if getattr(args, "max_iters", None) is not None:
+        if args.max_iters < 1:
+            raise BrSdkError(f"--max-iters must be at least 1, got {args.max_iters}", field="--max-iters")
+        opt = replace(opt, max_iters=args.max_iters)
+    if getattr(args, "collision", False):
+        opt = replace(opt, collision_avoidance=True)
+    if getattr(args, "no_velocity_limits", False):
+        opt = replace(opt, velocity_limits=False)
+    return opt
+
+
+def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--method", choices=METHODS, default="decoder",
+                   help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
+    p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
+    p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
+    p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
+    p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+
+def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
+    """Load the input and robot and retarget with the chosen method (progress bar on a terminal, never with --json).
+
+    Returns (embodiment, human motion, robot motion, summary dict).
+    """
+    from br_sdk.retargeting import _refine, load_human_motion, resolve_robot
+
+    emb = resolve_robot(args.robot)
+    human = load_human_motion(Path(args.input))
+    if args.method == "decoder":
+        from br_sdk.decoder import load_decoder
+
+        dec = load_decoder(emb.name, emb)
+        t0 = time.perf_counter()
+        motion = dec.decode(human)
+        dt = time.perf_counter() - t0
+        summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
+                   "decoder": str(dec.path), "cap_hit_frames": 0}
+    else:
+        from br_sdk.ik import retarget_ik
+
+        bar = None
+        if not args.json and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            bar = tqdm(total=human.num_frames, unit="frame", file=sys.stderr, desc=f"{what} {emb.name}")
+        try:
+            result = retarget_ik(human, emb, options=_ik_options(args), progress=bar.update if bar else None)
+        finally:
+            if bar is not None:
+                bar.close()
+        motion, summary = result.motion, result.summary()
+    if args.refine:
+        motion = _refine(motion, human, emb)
+    return emb, human, motion, summary
+
+
+def _capped_line(summary: dict) -> str:
+    n = summary["cap_hit_frames"]
+    if not n:
+        return "frames that hit the iteration cap: 0"
+    idx = summary["cap_hit_frame_indices"]
+    more = ", ..." if n > len(idx) else ""
+    return f"frames that hit the iteration cap: {n} ({', '.join(map(str, idx[:20]))}{more if n > 20 else ''})"
+
+
+# ------------------------------------------------------------------------------------------------ retarget
+def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("retarget", help="human motion file → robot motion npz (IK oracle)")
+    p.add_argument("input", help="human motion (.bvh or .npz)")
+    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+    p.add_argument("--out", required=True, help="robot motion .npz to write (DESIGN §7)")
+    _add_ik_arguments(p)
+    p.set_defaults(func=cmd_retarget)
+
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    """Handler of ``br-sdk retarget``."""
+    from br_sdk.cli import emit_json
+
+    out = Path(args.out)
+    if out.suffix.lower() != ".npz":
+        raise BrSdkError("the output must be a .npz file", file=out, field="--out", fix="name it OUT.npz")
+    if out.parent and not out.parent.exists():
+        raise BrSdkError("the output directory does not exist", file=out.parent, field="--out",
+                         fix="create the directory first")
+    emb, _human, motion, summ = _run_retarget(args, "retarget")
+    try:
+        motion.save(out)
+    except OSError as e:
+        raise BrSdkError(f"cannot write the robot motion ({e.strerror})", file=out, field="--out") from None
+    summary = {"robot": emb.name, "input": str(args.input), "out": str(out), "method": args.method, **summ}
+    if args.json:
+        emit_json(summary)
+    elif args.method == "decoder":
+        print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
+        print(f"decoder: {summary['frames_per_s']:.0f} frames/s ({summary['decoder']})")
+    else:
+        print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
+        print(f"IK: {summary['frames_per_s']:.0f} frames/s, residual mean {summary['ik_residual_mm_mean']:.1f} mm, "
+              f"max {summary['ik_residual_mm_max']:.1f} mm, {summary['iterations_mean']:.1f} iterations/frame "
+              f"({summary['solver']})")
+        print(_capped_line(summary))
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------ evaluate
+def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="metrics (MAMPJPE, RTE, Jitter, Fail65, ...) of retargeting a human motion")
+    p.add_argument("input", help="human motion (.bvh or .npz)")
+    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+    p.add_argument("--motion", default=None, help="evaluate this robot motion .npz instead of retargeting INPUT")
+    p.add_argument("--out", default=None, help="also save the retargeted robot motion here (.npz)")
+    _add_ik_arguments(p)
+    p.set_defaults(func=cmd_evaluate)
+
+
+def _fmt(x: float) -> str:
+    return "   n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:8.2f}"
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Handler of ``br-sdk evaluate``."""
+    from br_sdk.cli import emit_json
+    from br_sdk.evaluation import METRIC_UNITS, evaluate
+    from br_sdk.motion_types import RobotMotion
+    from br_sdk.retargeting import load_human_motion, resolve_robot
+
+    doc: dict = {"robot": args.robot, "input": str(args.input)}
+    if args.motion:
+        path = Path(args.motion)
+        if not path.exists():
+            raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
+        emb = resolve_robot(args.robot)
+        human = load_human_motion(Path(args.input))
+        robot_motion = RobotMotion.load(path)
+        doc |= {"motion": str(path), "method": "file"}
+    else:
+        t0 = time.perf_counter()
+        emb, human, robot_motion, summ = _run_retarget(args, "evaluate")
+        doc |= {"method": args.method, args.method: summ, "retarget_seconds": round(time.perf_counter() - t0, 3)}
+        if args.out:
+            robot_motion.save(Path(args.out))
+            doc["out"] = str(args.out)
+    metrics = evaluate(robot_motion, human, emb)
+    doc |= {"frames": human.num_frames, "fps": human.fps, "metrics": metrics}
+    if args.json:
+        emit_json({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in doc.items()}
+                  | {"metrics": {k: (None if math.isnan(v) else v) for k, v in metrics.items()}})
+        return 0
+    print(f"{emb.name} ← {args.input} ({human.num_frames} frames at {human.fps:g} fps, {doc['method']})")
+    for k, v in metrics.items():
+        print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
+    if "ik" in doc:
+        s = doc["ik"]
+        print(f"  IK: {s['frames_per_s']:.0f} frames/s, residual mean {s['ik_residual_mm_mean']:.1f} mm; "
+              + _capped_line(s))
+    return 0

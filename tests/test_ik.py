@@ -1,0 +1,231 @@
+"""IK retargeting (br_sdk.ik / br_sdk.retarget / br_sdk.evaluation): round trips, MuJoCo replay, limits, caps."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from br_sdk import checks, ik
+from br_sdk.embodiment import random_configurations
+from br_sdk.errors import AssetError, BrSdkError
+from br_sdk.motion_types import HumanMotion, RobotMotion
+
+BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
+           "atlas")
+
+
+@pytest.fixture
+def mini(mini_spec):
+    from br_sdk.embodiment import load_embodiment
+
+    return load_embodiment(mini_spec)
+
+
+def smooth_motion(emb, n: int, fps: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A smooth in-limit robot motion starting at the nominal pose: root_pos [n,3], root_quat [n,4], dof [n,d].
+
+    Each joint moves on the segment from the nominal angle towards a random in-limit angle (so it stays within
+    the limits), at 0.2–0.8 Hz; the root walks forward while turning."""
+    rng = np.random.default_rng(seed)
+    u = random_configurations(emb, 1, seed)[0, 7:]
+    nom = emb.nominal_dof()
+    t = np.arange(n) / fps
+    alpha = 0.25 * (1 - np.cos(2 * np.pi * rng.uniform(0.2, 0.8, emb.dof) * t[:, None]))
+    dof = nom + alpha * (u - nom)
+    yaw = 0.3 * t
+    quat = np.stack([np.cos(yaw / 2), 0 * t, 0 * t, np.sin(yaw / 2)], axis=1)
+    pos = np.stack([0.3 * t, 0.1 * t, emb.nominal_qpos()[2] + 0.02 * np.sin(t)], axis=1)
+    return pos, quat, dof
+
+
+def mj_keypoints(model: mujoco.MjModel, qpos: np.ndarray, points) -> np.ndarray:
+    """[T, 18, 3] keypoints by MuJoCo's mj_kinematics (independent of the IK's own FK bookkeeping)."""
+    data = mujoco.MjData(model)
+    out = np.empty((len(qpos), len(points), 3))
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in points]
+    for t, q in enumerate(qpos):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for i, (b, (_, off)) in enumerate(zip(ids, points, strict=True)):
+            out[t, i] = data.xpos[b] + data.xmat[b].reshape(3, 3) @ np.asarray(off)
+    return out
+
+
+# ------------------------------------------------------------------------------------------- round trips
+def test_round_trip_mini(mini):
+    pos, quat, dof = smooth_motion(mini, 90, 30.0)
+    kp = mini.keypoints(pos, quat, dof)
+    res = ik.solve_keypoints(mini, kp, 30.0)
+    err = np.linalg.norm(mj_keypoints(mini.model, res.motion.qpos(), mini.keypoint_points()) - kp, axis=-1)
+    assert err.mean() < 0.002
+    assert res.residual_m.mean() < 0.002
+    assert not res.hit_cap.any()
+    # the solution is a valid configuration: joints within limits, unit quaternions
+    lo, hi = mini.limits.lower, mini.limits.upper
+    assert (res.motion.dof_pos >= lo - 1e-5).all() and (res.motion.dof_pos <= hi + 1e-5).all()
+    np.testing.assert_allclose(np.linalg.norm(res.motion.root_quat, axis=1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_round_trip_and_reachability_builtin(name, monkeypatch):
+    """Each built-in robot: IK recovers the FK keypoints of a 1 s motion within 2 mm mean, and the reachability
+    check passes. Robots whose assets are unavailable here are skipped."""
+    from br_sdk import registry
+
+    if name not in registry.list_robots():
+        pytest.skip(f"{name} is not registered here")
+    try:
+        emb = registry.get_robot(name)
+    except AssetError as e:
+        pytest.skip(f"{name}: assets unavailable ({e.line()})")
+    pos, quat, dof = smooth_motion(emb, 30, 30.0, seed=1)
+    kp = emb.keypoints(pos, quat, dof)
+    res = ik.solve_keypoints(emb, kp, 30.0)
+    err = np.linalg.norm(mj_keypoints(emb.model, res.motion.qpos(), emb.keypoint_points()) - kp, axis=-1)
+    assert err.mean() < 0.002, f"{name}: mean keypoint error {err.mean() * 1000:.2f} mm"
+    check = checks.check_reachability(emb)
+    assert check.ok, check.detail
+    assert check.value <= ik.REACHABILITY_TOL_M
+
+
+def test_reachability_detects_unreachable_targets(mini):
+    """The statistic is real: the robot's own FK keypoints are recovered, while a hand target 1 m beyond the
+    arm's reach (the rest of the body held by its targets) stays far off."""
+    errs = ik.reachability_errors(mini, n=4)
+    assert errs.mean(axis=0).max() <= ik.REACHABILITY_TOL_M
+    q = mini.nominal_qpos()
+    y = mini.nominal_keypoints()
+    y[ik.K["left_hand"]] += [0.0, 1.0, 0.0]
+    res = ik.solve_keypoints(mini, y[None], 30.0, q_init=q)
+    assert np.linalg.norm(res.keypoints[0, ik.K["left_hand"]] - y[ik.K["left_hand"]]) > 0.3
+
+
+# -------------------------------------------------------------------------------------------- replay
+def test_npz_replays_in_mujoco(mini, tmp_path):
+    """Save → load the DESIGN §7 npz, set qpos = concat in the robot's exported MJCF, mj_kinematics: the keypoints
+    are the IK's."""
+    pos, quat, dof = smooth_motion(mini, 40, 30.0, seed=3)
+    res = ik.solve_keypoints(mini, mini.keypoints(pos, quat, dof), 30.0)
+    path = res.motion.save(tmp_path / "m.npz")
+    with np.load(path, allow_pickle=False) as d:
+        assert {"root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot", "spec_sha256"} <= set(d.files)
+        assert d["root_quat"].shape == (40, 4) and d["dof_pos"].shape == (40, mini.dof)
+        assert str(d["robot"]) == mini.name and str(d["spec_sha256"]) == mini.spec_sha256
+        assert tuple(d["joint_names"].tolist()) == mini.joint_names
+        qpos = np.concatenate([d["root_pos"], d["root_quat"], d["dof_pos"]], axis=1).astype(np.float64)
+    model = mujoco.MjModel.from_xml_path(str(mini.to_mjcf(tmp_path / "mini.xml")))
+    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(1, model.njnt))
+    assert names == mini.joint_names and model.nq == qpos.shape[1]
+    replay = mj_keypoints(model, qpos, mini.keypoint_points())
+    np.testing.assert_allclose(replay, res.keypoints, atol=2e-5)
+    loaded = RobotMotion.load(path)
+    assert loaded.extras["ik_hit_cap"].shape == (40,)
+
+
+# --------------------------------------------------------------------------------------- limits and caps
+def test_velocity_limits_respected_frame_to_frame(mini):
+    """Targets that flip the arms between straight down and forward every 5 frames ask for more than the
+    spec's 10 rad/s; the IK moves each joint at most v_max/fps per frame and the limit actually binds."""
+    assert np.isfinite(mini.limits.velocity).all()
+    nom = mini.nominal_qpos()
+    up = nom.copy()
+    for side in ("left", "right"):
+        up[7 + mini.joint_names.index(f"{side}_shoulder_pitch")] = -1.4
+        up[7 + mini.joint_names.index(f"{side}_elbow")] = -1.5
+    poses = [nom if (t // 5) % 2 == 0 else up for t in range(30)]
+    kp = np.stack([mini.keypoints(q[:3], q[3:7], q[7:]) for q in poses])
+    fps = 30.0
+    res = ik.solve_keypoints(mini, kp, fps)
+    step = np.abs(np.diff(res.motion.dof_pos.astype(np.float64), axis=0))
+    vmax = mini.limits.velocity / fps
+    assert (step <= vmax + 1e-5).all()
+    assert step.max() > 0.9 * vmax.max()  # the limit was active
+    free = ik.solve_keypoints(mini, kp, fps, options=replace(ik.IKOptions(), velocity_limits=False))
+    assert np.abs(np.diff(free.motion.dof_pos, axis=0)).max() > 1.5 * vmax.max()
+
+
+def test_cap_hit_frames_are_reported(mini, tmp_path):
+    pos, quat, dof = smooth_motion(mini, 30, 30.0, seed=2)
+    kp = mini.keypoints(pos, quat, dof)
+    kp[10:] += np.linspace(0, 0.3, 18)[:, None]  # distorted body: unreachable, still improving after 1 iteration
+    res = ik.solve_keypoints(mini, kp, 30.0, options=replace(ik.IKOptions(), max_iters=1, first_frame_iters=1))
+    assert res.hit_cap.sum() > 0
+    assert (res.iterations[res.hit_cap] == 1).all()
+    s = res.summary()
+    assert s["cap_hit_frames"] == int(res.hit_cap.sum())
+    assert s["cap_hit_frame_indices"] == np.flatnonzero(res.hit_cap).tolist()
+    assert RobotMotion.load(res.motion.save(tmp_path / "c.npz")).extras["ik_hit_cap"].sum() == res.hit_cap.sum()
+    relaxed = ik.solve_keypoints(mini, mini.keypoints(pos, quat, dof), 30.0)
+    assert relaxed.hit_cap.sum() == 0
+
+
+def test_targets_validated(mini):
+    with pytest.raises(BrSdkError, match="shape"):
+        ik.solve_keypoints(mini, np.zeros((5, 17, 3)), 30.0)
+    bad = np.zeros((2, 18, 3))
+    bad[1, 3, 0] = np.nan
+    with pytest.raises(BrSdkError, match="NaN"):
+        ik.solve_keypoints(mini, bad, 30.0)
+
+
+def test_collision_avoidance_option_runs(mini):
+    pairs = ik.limb_collision_pairs(mini)
+    assert pairs and all(a and b for a, b in pairs)
+    pos, quat, dof = smooth_motion(mini, 10, 30.0)
+    res = ik.solve_keypoints(mini, mini.keypoints(pos, quat, dof), 30.0,
+                             options=replace(ik.IKOptions(), collision_avoidance=True))
+    assert res.residual_m.mean() < 0.01
+
+
+# ------------------------------------------------------------------------------------ retarget / evaluate
+def human_from_robot(emb, n: int = 60, fps: float = 30.0, seed: int = 0) -> tuple[HumanMotion, np.ndarray]:
+    pos, quat, dof = smooth_motion(emb, n, fps, seed)
+    kp = emb.keypoints(pos, quat, dof)
+    return HumanMotion(keypoints=kp, fps=fps), np.concatenate([pos, quat, dof], axis=1)
+
+
+def test_ik_targets_follow_eq4_and_scale_the_root(mini):
+    """Targets keep eq. 4's link vectors (lengths ℓ^(r), directions of the human) and put the pelvis on the
+    human's trajectory scaled by the leg-length ratio; the feet keep the human's ground height."""
+    from br_sdk.alignment import link_vectors
+    from br_sdk.keypoints import PARENTS
+
+    human, _ = human_from_robot(mini)
+    big = HumanMotion(keypoints=human.keypoints * 1.5, fps=human.fps)  # a human 1.5× the robot's size
+    y = ik.ik_targets(big, mini)
+    lv_y, lv_a = link_vectors(y), link_vectors(big.keypoints.astype(np.float64))
+    np.testing.assert_allclose(np.linalg.norm(lv_y, axis=-1), np.broadcast_to(mini.scale_vector(), lv_y.shape[:2]),
+                               atol=1e-4)
+    cos = (lv_y * lv_a).sum(-1) / np.linalg.norm(lv_y, axis=-1) / np.linalg.norm(lv_a, axis=-1)
+    assert cos.min() > 1 - 1e-6
+    assert PARENTS[0] == -1
+    pel = big.keypoints[:, 0].astype(np.float64)
+    travel_y = y[:, 0, :2] - y[0, 0, :2]
+    np.testing.assert_allclose(travel_y, (pel[:, :2] - pel[0, :2]) / 1.5, atol=1e-4)
+    feet = [ik.K["left_foot"], ik.K["right_foot"]]
+    np.testing.assert_allclose(np.median(y[:, feet, 2].min(-1)), np.median(big.keypoints[:, feet, 2].min(-1)),
+                               atol=1e-5)
+
+
+def test_retarget_and_evaluate_api(mini):
+    import br_sdk
+
+    human, qpos = human_from_robot(mini, n=45)
+    rm = br_sdk.retarget(human, mini, method="ik")
+    assert isinstance(rm, RobotMotion) and rm.num_frames == 45 and rm.fps == 30.0
+    assert rm.joint_names == mini.joint_names and rm.robot == mini.name
+    m = br_sdk.evaluate(rm, human, mini)
+    assert m["mampjpe_mm"] < 2.0 and m["fail65_pct"] == 0.0 and m["fail100_pct"] == 0.0
+    # the ground truth motion itself scores ~0 (the human *is* this robot: eq. 4 and root scaling are identity)
+    truth = RobotMotion(qpos[:, :3], qpos[:, 3:7], qpos[:, 7:], 30.0, mini.joint_names, mini.name)
+    mt = br_sdk.evaluate(truth, human, mini)
+    assert mt["mampjpe_mm"] < 0.01 and mt["rte_mm"] < 0.01 and mt["accel_mm_frame2"] < 0.01
+    with pytest.raises(BrSdkError, match=r"no decoder for 'mini_humanoid'.*br-sdk adapt mini_humanoid"):
+        br_sdk.retarget(human, mini, method="decoder")
+    with pytest.raises(BrSdkError, match="unknown method"):
+        br_sdk.retarget(human, mini, method="magic")
+    short = HumanMotion(keypoints=human.keypoints[:10], fps=30.0)
+    with pytest.raises(BrSdkError, match="frames"):
+        br_sdk.evaluate(rm, short, mini)

@@ -1,0 +1,131 @@
+"""``br-sdk retarget`` and ``br-sdk evaluate``: one JSON document with --json, files that replay, one-line errors."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import shared_or_skip
+from test_ik import mj_keypoints, smooth_motion
+
+from br_sdk.cli import main
+
+
+@pytest.fixture
+def mini_registered(mini_spec):
+    import br_sdk
+
+    return br_sdk.register_robot(mini_spec)
+
+
+@pytest.fixture
+def human_file(mini_registered, tmp_path):
+    """A keypoints .npz (DESIGN §7) of the mini robot's own FK keypoints, 45 frames at 30 fps."""
+    emb = mini_registered
+    pos, quat, dof = smooth_motion(emb, 45, 30.0, seed=4)
+    kp = emb.keypoints(pos, quat, dof).astype(np.float32)
+    path = tmp_path / "human.npz"
+    np.savez(path, keypoints=kp, fps=np.float64(30.0))
+    return path, kp
+
+
+def run_json(capsys, argv: list[str]) -> dict:
+    rc = main(argv)
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    return json.loads(out.out)  # exactly one JSON document (json.loads rejects trailing data)
+
+
+def test_retarget_json_and_replay(capsys, human_file, mini_registered, tmp_path):
+    path, kp = human_file
+    out = tmp_path / "robot.npz"
+    doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(out),
+                            "--json"])
+    assert doc["frames"] == 45 and doc["fps"] == 30.0 and doc["robot"] == "mini_humanoid"
+    assert doc["frames_per_s"] > 0 and doc["cap_hit_frames"] == 0 and doc["cap_hit_frame_indices"] == []
+    assert doc["ik_residual_mm_mean"] < 2.0 and doc["ik_residual_mm_max"] >= doc["ik_residual_mm_mean"]
+    with np.load(out, allow_pickle=False) as d:
+        qpos = np.concatenate([d["root_pos"], d["root_quat"], d["dof_pos"]], axis=1).astype(np.float64)
+        assert float(d["fps"]) == 30.0 and str(d["robot"]) == "mini_humanoid"
+    got = mj_keypoints(mini_registered.model, qpos, mini_registered.keypoint_points())
+    assert np.linalg.norm(got - kp, axis=-1).mean() < 0.002
+
+
+def test_retarget_text_output(capsys, human_file, tmp_path):
+    path, _ = human_file
+    rc = main(["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(tmp_path / "r.npz")])
+    out = capsys.readouterr()
+    assert rc == 0
+    assert "45 frames at 30 fps" in out.out and "frames that hit the iteration cap: 0" in out.out
+
+
+def test_retarget_reports_cap_hits(capsys, human_file, tmp_path):
+    path, kp = human_file
+    bad = kp.copy()
+    bad[20:] += np.linspace(0, 0.3, 18)[:, None].astype(np.float32)
+    np.savez(path, keypoints=bad, fps=np.float64(30.0))
+    doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out",
+                            str(tmp_path / "r.npz"), "--max-iters", "1", "--json"])
+    assert doc["cap_hit_frames"] > 0 and len(doc["cap_hit_frame_indices"]) == doc["cap_hit_frames"]
+    assert doc["cap_hit_frame_indices"] == sorted(set(doc["cap_hit_frame_indices"]))
+    rc = main(["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(tmp_path / "r.npz"),
+               "--max-iters", "1"])
+    text = capsys.readouterr().out
+    assert rc == 0 and f"frames that hit the iteration cap: {doc['cap_hit_frames']} (" in text
+
+
+def test_evaluate_json_retarget_and_existing_motion(capsys, human_file, tmp_path):
+    path, _ = human_file
+    doc = run_json(capsys, ["evaluate", str(path), "--robot", "mini_humanoid", "--method", "ik", "--json",
+                            "--out", str(tmp_path / "e.npz")])
+    m = doc["metrics"]
+    assert {"mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fail65_pct", "fail100_pct"} <= set(m)
+    assert m["mampjpe_mm"] < 2.0 and m["fail65_pct"] == 0.0
+    assert doc["ik"]["cap_hit_frames"] == 0 and doc["frames"] == 45
+    doc2 = run_json(capsys, ["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "e.npz"),
+                             "--json"])
+    assert doc2["method"] == "file"
+    assert math.isclose(doc2["metrics"]["mampjpe_mm"], m["mampjpe_mm"], rel_tol=1e-3, abs_tol=1e-3)
+    rc = main(["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "e.npz")])
+    text = capsys.readouterr().out
+    assert rc == 0 and "mampjpe_mm" in text and "fail100_pct" in text
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--method", "decoder"], "no decoder for 'mini_humanoid'"),
+    (["--robot", "no_such_robot"], "unknown robot"),
+])
+def test_retarget_errors_are_one_line(capsys, human_file, tmp_path, argv, needle):
+    path, _ = human_file
+    base = ["retarget", str(path), "--robot", "mini_humanoid", "--out", str(tmp_path / "x.npz")]
+    rc = main(base + argv)
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_paths_are_one_line(capsys, human_file, tmp_path):
+    path, _ = human_file
+    for argv in (["retarget", str(path), "--robot", "mini_humanoid", "--out", str(tmp_path / "x.csv")],
+                 ["retarget", str(tmp_path / "missing.bvh"), "--robot", "mini_humanoid", "--out",
+                  str(tmp_path / "x.npz")],
+                 ["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "none.npz")]):
+        rc = main(argv)
+        err = capsys.readouterr().err
+        assert rc == 2 and len(err.strip().splitlines()) == 1, argv
+
+
+def test_evaluate_cmu_walk_on_g1(capsys):
+    """Real mocap (../shared): CMU 02_01 walk on the G1 — MAMPJPE in the range of the paper's oracle rows."""
+    bvh = shared_or_skip("motions", "bvh", "cmu_02_01.bvh")
+    from br_sdk import registry
+    from br_sdk.errors import AssetError
+
+    try:
+        registry.get_robot("unitree_g1")
+    except AssetError as e:
+        pytest.skip(f"G1 assets unavailable: {e.line()}")
+    doc = run_json(capsys, ["evaluate", str(bvh), "--robot", "unitree_g1", "--method", "ik", "--json"])
+    assert doc["frames"] > 300
+    assert doc["metrics"]["mampjpe_mm"] < 60.0 and doc["metrics"]["fail100_pct"] == 0.0
+    assert doc["ik"]["cap_hit_frames"] == 0
