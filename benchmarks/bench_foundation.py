@@ -40,8 +40,7 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
     import torch
 
     import br_sdk
-    from br_sdk.checks import random_configurations
-    from br_sdk.embodiment import mj_points
+    from br_sdk.embodiment import mj_points, random_configurations
 
     emb = br_sdk.get_robot(name)
     qpos = random_configurations(emb, batch, seed=0)

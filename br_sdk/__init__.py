@@ -8,6 +8,8 @@ Public API (DESIGN §5)::
     br_sdk.get_robot(name) -> Embodiment
     br_sdk.register_robot(spec_or_path, overwrite=False) -> Embodiment
     br_sdk.load_motion(path) -> HumanMotion
+    br_sdk.retarget(motion, robot, method="decoder" | "ik") -> RobotMotion
+    br_sdk.load_decoder(name_or_bundle_path) -> Decoder
     br_sdk.evaluate(robot_motion, motion, robot) -> dict[str, float]
 
 Heavy modules (torch, MuJoCo) load on first use, so ``import br_sdk`` stays fast.
@@ -31,7 +33,8 @@ _LAZY = {
     "RobotMotion": "br_sdk.motion_types",
     "load_motion": "br_sdk.human",
     "evaluate": "br_sdk.evaluation",
-    "retarget": "br_sdk.retarget",
+    "retarget": "br_sdk.retargeting",
+    "load_decoder": "br_sdk.decoder",
 }
 
 __all__ = ["KEYPOINTS", *_LAZY]

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from br_sdk.errors import MotionError
-from br_sdk.keypoints import LINK_NAMES, PARENTS
+from br_sdk.keypoints import KEYPOINTS, LINK_NAMES, PARENTS
 
 if TYPE_CHECKING:
     import torch
@@ -203,7 +203,9 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     ``y = align_morphology(a, ℓ^(r))`` (paper eq. 4), then with ``scale_root`` the pelvis trajectory is scaled to
     the robot's size so that its feet reach the ground and its steps match its legs:
     ``y_t ← y_t − y_{t,0} + p_t`` with ``p_t^z = s a_{t,0}^z`` and
-    ``p_t^{xy} = a_{0,0}^{xy} + s (a_{t,0}^{xy} − a_{0,0}^{xy})``, ``s`` = :func:`leg_scale`.
+    ``p_t^{xy} = a_{0,0}^{xy} + s (a_{t,0}^{xy} − a_{0,0}^{xy})``, ``s`` = :func:`leg_scale`; finally one vertical
+    shift for the whole clip keeps the feet at the human's ground height (the median over frames of the lower
+    foot keypoint's z is the human's), since the robot's leg links do not all scale by exactly ``s``.
     """
     a = np.asarray(keypoints, dtype=np.float64)
     lh = human_link_lengths(a) if human_lengths is None else np.asarray(human_lengths)
@@ -214,4 +216,7 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     root = a[:, 0].copy()
     root[:, :2] = root[0, :2] + s * (root[:, :2] - root[0, :2])
     root[:, 2] *= s
-    return (y - y[:, :1] + root[:, None]).astype(np.float32)
+    y = y - y[:, :1] + root[:, None]
+    feet = [KEYPOINTS.index("left_foot"), KEYPOINTS.index("right_foot")]
+    y[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(y[:, feet, 2].min(-1))
+    return y.astype(np.float32)

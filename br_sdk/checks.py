@@ -11,7 +11,8 @@ import mujoco
 import numpy as np
 import torch
 
-from br_sdk.embodiment import Embodiment, mj_points
+from br_sdk import ik
+from br_sdk.embodiment import Embodiment, mj_points, random_configurations
 from br_sdk.keypoints import KEYPOINTS
 
 FK_PARITY_TOL_M = 1e-5
@@ -22,8 +23,6 @@ SOLE_GROUND_TOL_M = 0.005
 """Lowest sole point within this of z = 0 at the nominal pose; every sole point within 2× of it."""
 SCALE_DRIFT_TOL_M = 0.001
 """Stored scale table vs FK-derived link lengths."""
-UNLIMITED_RANGE = np.pi
-"""Random configurations draw unlimited joints from [−π, π]."""
 
 
 @dataclass
@@ -36,18 +35,6 @@ class CheckResult:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def random_configurations(emb: Embodiment, n: int, seed: int = 0) -> np.ndarray:
-    """[n, 7 + d] qpos: random root pose and joint angles uniform within limits."""
-    rng = np.random.default_rng(seed)
-    lo = np.where(np.isfinite(emb.limits.lower), emb.limits.lower, -UNLIMITED_RANGE)
-    hi = np.where(np.isfinite(emb.limits.upper), emb.limits.upper, UNLIMITED_RANGE)
-    q = rng.uniform(lo, hi, size=(n, emb.dof))
-    quat = rng.normal(size=(n, 4))
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    pos = rng.uniform(-1, 1, size=(n, 3))
-    return np.concatenate([pos, quat, q], axis=1)
 
 
 def check_fk_parity(emb: Embodiment, n: int = 64, seed: int = 0) -> CheckResult:
@@ -117,7 +104,23 @@ def check_scale_table(emb: Embodiment) -> CheckResult:
                        SCALE_DRIFT_TOL_M)
 
 
-CHECKS = (check_fk_parity, check_distinct, check_sides, check_nominal_limits, check_soles, check_scale_table)
+def check_reachability(emb: Embodiment) -> CheckResult:
+    """``br-sdk check`` reachability: for 8 random in-limit poses (seed 0; joints at half their random excursion
+    from the nominal pose, see :func:`reachability_errors`), IK started at the nominal pose (root placed on the
+    targets, up to 300 iterations, seeded restarts) recovers their FK keypoints.
+    Statistic: max over the 18 keypoints of the mean error over the poses; passes when ≤ 5 mm."""
+    errs = ik.reachability_errors(emb)
+    per_kp = errs.mean(axis=0)
+    worst = int(np.argmax(per_kp))
+    value = float(per_kp[worst])
+    return CheckResult("reachability", value <= ik.REACHABILITY_TOL_M,
+                       f"IK from the nominal pose recovers FK keypoints of {len(errs)} random in-limit poses: "
+                       f"worst keypoint {KEYPOINTS[worst]} {value * 1000:.2f} mm mean (median over all "
+                       f"{np.median(errs) * 1000:.2f} mm)", value, ik.REACHABILITY_TOL_M)
+
+
+CHECKS = (check_fk_parity, check_distinct, check_sides, check_nominal_limits, check_soles, check_scale_table,
+          check_reachability)
 
 
 def run_checks(emb: Embodiment, extra: tuple = ()) -> list[CheckResult]:

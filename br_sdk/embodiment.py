@@ -246,6 +246,19 @@ def mj_points(model: mujoco.MjModel, qpos: np.ndarray, points: list[tuple[str, t
     return out
 
 
+def random_configurations(emb: Embodiment, n: int, seed: int = 0) -> np.ndarray:
+    """[n, 7 + d] qpos: random root pose (position in [−1, 1]³ m) and joint angles uniform within limits
+    (unlimited joints in [−π, π])."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(emb.limits.lower), emb.limits.lower, -np.pi)
+    hi = np.where(np.isfinite(emb.limits.upper), emb.limits.upper, np.pi)
+    q = rng.uniform(lo, hi, size=(n, emb.dof))
+    quat = rng.normal(size=(n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    pos = rng.uniform(-1, 1, size=(n, 3))
+    return np.concatenate([pos, quat, q], axis=1)
+
+
 def load_embodiment(spec_or_path: EmbodimentSpec | str | Path) -> Embodiment:
     """Load and validate an embodiment from a spec object or an ``embodiment.yaml`` path (or its folder)."""
     if isinstance(spec_or_path, EmbodimentSpec):

@@ -7,8 +7,7 @@ import pytest
 import torch
 from minirobot import write_robot
 
-from br_sdk.checks import random_configurations
-from br_sdk.embodiment import load_embodiment, mj_points
+from br_sdk.embodiment import load_embodiment, mj_points, random_configurations
 from br_sdk.errors import AssetError
 from br_sdk.paths import BUILTIN_EMBODIMENTS
 

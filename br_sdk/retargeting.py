@@ -1,0 +1,91 @@
+"""``br_sdk.retarget``: human motion → robot motion (DESIGN §5; this module is ``br_sdk.retargeting``).
+
+Methods:
+
+- ``"ik"``: per-frame mink IK towards the robot-proportioned targets (:mod:`br_sdk.ik`) — the oracle.
+- ``"decoder"`` (default): the robot's decoder (:func:`br_sdk.load_decoder`; shipped under ``registry/decoders``).
+
+``refine=True`` applies contact-aware refinement (paper §3.3) when :mod:`br_sdk.refinement` is installed.
+"""
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+
+from br_sdk.embodiment import Embodiment
+from br_sdk.errors import BrSdkError
+from br_sdk.motion_types import HumanMotion, RobotMotion
+
+METHODS = ("decoder", "ik")
+
+
+def load_human_motion(motion: HumanMotion | str | Path) -> HumanMotion:
+    """A HumanMotion as is, or loaded from a ``.bvh`` / ``.npz`` path (:func:`br_sdk.load_motion`)."""
+    if isinstance(motion, HumanMotion):
+        return motion
+    try:
+        load_motion = importlib.import_module("br_sdk.human").load_motion
+    except AttributeError:  # the human package without its public re-export
+        from br_sdk.human.loader import load_motion
+    return load_motion(Path(motion))
+
+
+def resolve_robot(robot: Embodiment | str) -> Embodiment:
+    """An Embodiment as is, or the registered robot of that name."""
+    if isinstance(robot, Embodiment):
+        return robot
+    from br_sdk.registry import get_robot
+
+    return get_robot(str(robot))
+
+
+def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
+             *, ik_options: object | None = None, progress: Callable[[int], None] | None = None) -> RobotMotion:
+    """Retarget a human motion onto a robot.
+
+    Args:
+        motion: HumanMotion (keypoints [T, 18, 3] m, Z-up) or a path to a ``.bvh`` / ``.npz``.
+        robot: robot name or Embodiment.
+        method: ``"decoder"`` (the robot's decoder) or ``"ik"`` (per-frame IK, :func:`br_sdk.ik.retarget_ik`).
+        refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
+        ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"``.
+        progress: called with the number of frames done (1 per frame).
+
+    Returns:
+        RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
+        for ``"ik"`` its ``extras`` hold the per-frame IK residual (m), iterations and iteration-cap flags.
+    """
+    if method not in METHODS:
+        raise BrSdkError(f"unknown method {method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
+    emb = resolve_robot(robot)
+    human = load_human_motion(motion)
+    if method == "decoder":
+        from br_sdk.decoder import load_decoder
+
+        out = load_decoder(emb.name, emb).decode(human)
+        if progress:
+            progress(human.num_frames)
+    else:
+        from br_sdk.ik import IKOptions, retarget_ik
+
+        if ik_options is not None and not isinstance(ik_options, IKOptions):
+            raise BrSdkError("ik_options must be a br_sdk.ik.IKOptions", field="ik_options")
+        out = retarget_ik(human, emb, options=ik_options, progress=progress).motion
+    if refine:
+        out = _refine(out, human, emb)
+    return out
+
+
+def _refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> RobotMotion:
+    try:
+        mod = importlib.import_module("br_sdk.refinement")
+    except ModuleNotFoundError as e:
+        if e.name != "br_sdk.refinement":
+            raise
+        mod = None
+    fn = getattr(mod, "refine", None)
+    if fn is None:
+        raise BrSdkError("contact-aware refinement is not available yet", field="refine",
+                         fix="retarget without --refine")
+    return fn(robot_motion, motion, emb)
