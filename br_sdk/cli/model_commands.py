@@ -126,7 +126,7 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
 
     from br_sdk.decoder import load_decoder
     from br_sdk.human.generator import generate_motions
-    from br_sdk.retarget import retarget
+    from br_sdk.retargeting import retarget
 
     motion = generate_motions(seconds / 60, seed=seed)[0]
     if motion.num_frames < round(seconds * 30) - 1:

@@ -3,8 +3,8 @@
 Keypoint semantics (the same for every source):
 
 - pelvis: the midpoint of the two hip joint centres (:func:`pelvis_at_hip_centre`; a skeleton's root joint
-  usually sits several cm above it, while a robot's pelvis keypoint is placed between its hips); torso: the upper-spine (chest) point (SMPL spine3, CMU/SFU Spine1,
-  Mixamo/LAFAN1 Spine2);
+  usually sits several cm above it, while a robot's pelvis keypoint is placed between its hips);
+- torso: the upper-spine (chest) point (SMPL spine3, CMU/SFU Spine1, Mixamo/LAFAN1 Spine2);
 - shoulders: the shoulder (upper-arm) joint centres (SMPL 16/17, BVH ``LeftArm``); elbows; wrists;
 - hand: a point beyond the wrist — SMPL 22/23, else the index-finger base (CMU ``LeftHandIndex1``, Mixamo
   ``LeftHandIndex1``), else the hand's end site, else the wrist extended along the forearm by 35 % of its length;
