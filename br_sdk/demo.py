@@ -26,13 +26,19 @@ def demo_motion(seed: int = 0, seconds_each: float = 6.0) -> HumanMotion:
     rng = np.random.default_rng(seed)
     body = Body.sample(rng)
     clips = [generate_clip(k, seed=seed + i, duration=seconds_each, body=body) for i, k in enumerate(DEMO_KINDS)]
+    return concatenate(clips, name="demo")
+
+
+def concatenate(clips: list[HumanMotion], name: str = "motion") -> HumanMotion:
+    """One motion from clips at the same rate, each continuing (horizontally) where the previous one ended."""
     kp = [clips[0].keypoints]
-    for c in clips[1:]:  # continue each clip where the previous one ended (horizontally)
+    for c in clips[1:]:
         k = c.keypoints.copy()
         k[..., :2] += kp[-1][-1, 0, :2] - k[0, 0, :2]
         kp.append(k)
     contacts = np.concatenate([c.contacts for c in clips]) if all(c.contacts is not None for c in clips) else None
-    return HumanMotion(np.concatenate(kp), clips[0].fps, contacts=contacts, name="demo", meta={"kinds": DEMO_KINDS})
+    return HumanMotion(np.concatenate(kp), clips[0].fps, contacts=contacts, name=name,
+                       meta={"clips": [c.name for c in clips]})
 
 
 def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress=None) -> dict:

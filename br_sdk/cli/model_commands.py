@@ -125,17 +125,11 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     import torch
 
     from br_sdk.decoder import load_decoder
+    from br_sdk.demo import concatenate
     from br_sdk.human.generator import generate_motions
     from br_sdk.retargeting import retarget
 
-    motion = generate_motions(seconds / 60, seed=seed)[0]
-    if motion.num_frames < round(seconds * 30) - 1:
-        import numpy as np
-
-        from br_sdk.motion_types import HumanMotion
-
-        clips = generate_motions(seconds / 60, seed=seed)
-        motion = HumanMotion(np.concatenate([c.keypoints for c in clips]), clips[0].fps, name="bench")
+    motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     dec = load_decoder(robot)
     dec.decode(motion)
     reps = []
