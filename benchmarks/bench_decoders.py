@@ -1,0 +1,95 @@
+"""Decoder vs IK oracle, per robot, on the same motions (the issue's Table-2-style comparison).
+
+    python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--out FILE.json]
+
+Motions: held-out generated motion (seed 1000, never used in training) and every BVH file in ``--bvh``
+(default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
+Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
+decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
+Prints one JSON document (and writes it to ``--out``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_frame2", "rte_mm", "fs_mm_frame",
+        "viol_pct")
+
+
+def _mean(rows: list[dict], weights: list[int]) -> dict:
+    w = np.asarray(weights, float)
+    return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in rows[0]}
+
+
+def run(robot: str, sets: dict, polish: int = 0) -> dict:
+    import br_sdk
+    from br_sdk.decoder import load_decoder
+
+    emb = br_sdk.get_robot(robot)
+    dec = load_decoder(robot, emb)
+    out = {}
+    for name, motions in sets.items():
+        res = {"decoder": [], "ik": []}
+        secs = {"decoder": 0.0, "ik": 0.0}
+        for m in motions:
+            t = time.perf_counter()
+            rm = dec.decode(m)
+            secs["decoder"] += time.perf_counter() - t
+            res["decoder"].append(br_sdk.evaluate(rm, m, emb))
+            t = time.perf_counter()
+            rm = br_sdk.retarget(m, emb, method="ik")
+            secs["ik"] += time.perf_counter() - t
+            res["ik"].append(br_sdk.evaluate(rm, m, emb))
+        frames = [m.num_frames for m in motions]
+        d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
+        bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
+        out[name] = {"frames": int(sum(frames)),
+                     "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},
+                     "ik": {k: i[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["ik"]},
+                     "mampjpe_ratio": d["mampjpe_mm"] / i["mampjpe_mm"], "bound_mm": bound,
+                     "within_bound": d["mampjpe_mm"] <= bound,
+                     "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
+                     "fail65_zero_where_ik_zero": not (i["fail65_pct"] == 0 and d["fail65_pct"] > 0)}
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robots", nargs="*")
+    ap.add_argument("--minutes", type=float, default=2.0)
+    ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
+    ap.add_argument("--out", type=Path)
+    a = ap.parse_args()
+    import br_sdk
+    from br_sdk.decoder import bundle_path
+    from br_sdk.human.generator import generate_motions
+
+    sets = {"generated_heldout": generate_motions(a.minutes, seed=1000)}
+    if a.bvh.is_dir():
+        sets["bvh"] = [br_sdk.load_motion(p) for p in sorted(a.bvh.glob("*.bvh"))]
+    robots = a.robots or [n for n in br_sdk.list_robots() if bundle_path(n).is_file()]
+    doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version()},
+           "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
+    for r in robots:
+        doc["robots"][r] = run(r, sets)
+        for s, v in doc["robots"][r].items():
+            print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
+                  f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"
+                  f"{v['ik']['jitter_10m_s3']:.2f}  fail65 {v['decoder']['fail65_pct']:.1f}/{v['ik']['fail65_pct']:.1f}"
+                  f"  fps {v['decoder']['frames_per_s']:.0f}/{v['ik']['frames_per_s']:.0f}", file=sys.stderr)
+    text = json.dumps(doc, indent=2)
+    if a.out:
+        a.out.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
