@@ -18,20 +18,23 @@ import tempfile
 import time
 
 COLD = """
-import time, br_sdk
+import time
+t = time.perf_counter(); import torch, mujoco, pytorch_kinematics, br_sdk.embodiment; imp = time.perf_counter() - t
 t = time.perf_counter(); e = br_sdk.get_robot({name!r}); dt = time.perf_counter() - t
-print(dt)
+print(imp, dt)
 """
 
 
-def cold_get_robot(name: str, fresh_cache: bool) -> float:
+def cold_get_robot(name: str, fresh_cache: bool) -> tuple[float, float]:
+    """(seconds to import torch/MuJoCo/pytorch-kinematics, seconds of the first get_robot) in a new process."""
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as home:
         if fresh_cache:
             env["BR_SDK_HOME"] = home
         out = subprocess.run([sys.executable, "-W", "ignore", "-c", COLD.format(name=name)], env=env,
                              capture_output=True, text=True, check=True).stdout
-    return float(out.strip().splitlines()[-1])
+    imp, dt = out.strip().splitlines()[-1].split()
+    return float(imp), float(dt)
 
 
 def fk_throughput(name: str, batch: int, repeats: int) -> dict:
@@ -84,8 +87,9 @@ def main() -> int:
     doc = {"machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                        "python": platform.python_version()}, "batch": a.batch, "robots": {}}
     for name in robots:
-        row = {"cold_get_robot_s_fresh_cache": cold_get_robot(name, True),
-               "cold_get_robot_s_warm_cache": cold_get_robot(name, False)}
+        imp, fresh = cold_get_robot(name, True)
+        _, warm = cold_get_robot(name, False)
+        row = {"import_s": imp, "cold_get_robot_s_fresh_cache": fresh, "cold_get_robot_s_warm_cache": warm}
         row |= fk_throughput(name, a.batch, a.repeats)
         row.pop("_np")
         doc["robots"][name] = row
