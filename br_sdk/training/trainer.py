@@ -123,6 +123,8 @@ class Trainer:
         self.ctx = (rf - 1, 0) if self.cfg.causal else ((rf - 1) // 2, (rf - 1) // 2)
         self.sampler = torch.Generator().manual_seed(job.seed * 1000 + self.rank)
         self.step = 0
+        self.elapsed_before = 0.0  # training seconds of earlier (interrupted) runs of this job
+        self._t0 = time.perf_counter()
         self.history: list[dict] = []
 
     # -------------------------------------------------------------------------------------------- data
@@ -176,7 +178,8 @@ class Trainer:
         opt_t, groups = _flat_optim(self.opt)
         tensors |= opt_t
         tensors["rng.sampler"] = self.sampler.get_state()
-        md = {"step": str(self.step), "param_groups": groups, "job": self.job.to_yaml()}
+        md = {"step": str(self.step), "param_groups": groups, "job": self.job.to_yaml(),
+              "elapsed_s": f"{self.elapsed_before + time.perf_counter() - self._t0:.1f}"}
         atomic_write_bytes(self.out / CHECKPOINT, st_save(tensors, metadata=md))
         atomic_write_text(self.out / "history.json", json.dumps(self.history))
 
@@ -194,6 +197,7 @@ class Trainer:
         _unflat_optim(self.opt, tensors, md["param_groups"])
         self.sampler.set_state(tensors["rng.sampler"])
         self.step = int(md["step"])
+        self.elapsed_before = float(md.get("elapsed_s", 0.0))
         hist = self.out / "history.json"
         self.history = json.loads(hist.read_text())[: self.step] if hist.is_file() else []
         return True
@@ -208,7 +212,7 @@ class Trainer:
         # the sampler's state is restored above; rank offsets keep ranks apart
         self.prepare()
         t = self.job.train
-        start = time.perf_counter()
+        start = self._t0 = time.perf_counter()
         bar = None
         if self.progress and self.rank == 0:
             from tqdm import tqdm
@@ -231,14 +235,14 @@ class Trainer:
                 bar.set_postfix(loss=f"{parts['total']:.4f}", geo=f"{parts['geo']:.4f}")
             if self.step % t.checkpoint_every == 0 or self.step == t.steps:
                 self.save_checkpoint()
-            if t.time_limit_min and (time.perf_counter() - start) > 60 * t.time_limit_min:
+            if t.time_limit_min and (self.elapsed_before + time.perf_counter() - start) > 60 * t.time_limit_min:
                 self.save_checkpoint()
                 stopped_early = True
                 self.log(f"time limit reached at step {self.step}")
                 break
         if bar:
             bar.close()
-        elapsed = time.perf_counter() - start
+        elapsed = self.elapsed_before + time.perf_counter() - start
         return self.finish(elapsed, stopped_early) if self.rank == 0 else {}
 
     def decoder(self) -> Decoder:
