@@ -81,3 +81,21 @@ def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
     assert doc["world"] == 2 and doc["steps"] == 4
     assert doc["max_rank_diff"] == 0.0
     assert doc["moved"] > 0  # the weights did train
+
+
+def test_proportion_augmentation_keeps_the_robot_targets():
+    """A body of other proportions doing the same motion has the same robot targets (eq. 4 keeps directions)."""
+    import numpy as np
+
+    from br_sdk.alignment import link_vectors, robot_targets
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.training.data import augment_proportions
+
+    m = generate_clip("walk_turn", seed=1, duration=3.0)
+    aug = augment_proportions(m, np.random.default_rng(0), 0.12)
+    f = np.asarray(aug.meta["proportion_factors"])
+    assert np.abs(np.log(f)).max() > 0.02  # proportions did change
+    lv0, lv1 = link_vectors(m.keypoints), link_vectors(aug.keypoints)
+    np.testing.assert_allclose(np.linalg.norm(lv1, axis=-1), np.linalg.norm(lv0, axis=-1) * f, rtol=1e-4)
+    lr = np.linspace(0.1, 0.4, 17)
+    np.testing.assert_allclose(robot_targets(aug.keypoints, lr), robot_targets(m.keypoints, lr), atol=1e-3)

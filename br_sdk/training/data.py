@@ -1,4 +1,5 @@
-"""Training data for a robot: human clips (generated, user files), robot-space clips, and window sampling.
+"""Training data for a robot: human clips (generated, user files), robot-space clips, proportion-augmented
+copies of all of them, and window sampling.
 
 Everything is turned into one concatenated table of frames at the model's rate: features [N, F], heading
 rotations [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``alignment.robot_targets`` with each clip's own
@@ -12,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from br_sdk.alignment import robot_targets
+from br_sdk.alignment import link_vectors, robot_targets
 from br_sdk.embodiment import Embodiment
 from br_sdk.features import canonicalise
 from br_sdk.human.generator import generate_motions
+from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 from br_sdk.motion_types import HumanMotion
 
 MOTION_SUFFIXES = (".bvh", ".npz")
@@ -103,6 +105,39 @@ def _yaw_tilt_quat(yaw: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.n
     return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
 
 
+def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float) -> HumanMotion:
+    """The same motion performed by a body of other proportions (training-time augmentation).
+
+    Every link (π(j), j) is scaled by its own factor ``exp(σ·N(0,1))`` (clipped to ±35 %; left and right share a
+    factor up to a small asymmetry), keypoints are rebuilt from the pelvis outward along the original link
+    directions, and the pelvis trajectory is scaled by the legs' mean factor (longer legs, longer steps) and
+    re-grounded. The robot targets of the result (eq. 4) have the same link directions as the original's, so the
+    decoder learns to ignore human proportions.
+    """
+    a = m.keypoints.astype(np.float64)
+    vec = link_vectors(a)
+    base = {}
+    f = np.empty(len(LINK_NAMES))
+    for i, name in enumerate(LINK_NAMES):
+        key = name.replace("left_", "").replace("right_", "")
+        if key not in base:
+            base[key] = rng.normal() * sigma
+        f[i] = np.exp(np.clip(base[key] + rng.normal() * sigma / 4, -0.3, 0.3))
+    legs = [LINK_NAMES.index(n) for n in ("left_knee", "left_ankle", "right_knee", "right_ankle")]
+    f_leg = float(f[legs].mean())
+    out = np.empty_like(a)
+    root = a[:, 0].copy()
+    root[:, :2] = root[0, :2] + f_leg * (root[:, :2] - root[0, :2])
+    root[:, 2] *= f_leg
+    out[:, 0] = root
+    for j in range(1, 18):
+        out[:, j] = out[:, PARENTS[j]] + f[j - 1] * vec[:, j - 1]
+    feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
+    out[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(out[:, feet, 2].min(-1))
+    return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop",
+                       meta={**m.meta, "proportion_factors": f.round(4).tolist()})
+
+
 def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> FrameTable:
     """Features, heading rotations and robot targets of ``motions`` (all at ``fps``) for robot ``emb``."""
     feats, Hs, ys, bounds = [], [], [], []
@@ -127,7 +162,9 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
         if data.generated_minutes > 0 else []
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps)
     motions += user_motions([resolve(p) for p in data.paths], fps)
-    return motions
+    rng = np.random.default_rng(data.generated_seed + 11)
+    return motions + [augment_proportions(m, rng, data.proportion_sigma)
+                      for _ in range(data.proportion_copies) for m in motions]
 
 
 def heldout_motions(data, fps: float) -> list[HumanMotion]:

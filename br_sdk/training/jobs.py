@@ -26,6 +26,9 @@ class DataSpec(_M):
     robot_space_minutes: float = Field(5.0, ge=0, description="minutes of smooth random in-limit trajectories of "
                                                               "the robot itself, its FK keypoints as the input")
     paths: list[str] = Field(default_factory=list, description="user motion files or folders (.bvh, .npz)")
+    proportion_copies: int = Field(1, ge=0, description="copies of every clip performed by a body of random "
+                                                        "proportions (see training.data.augment_proportions)")
+    proportion_sigma: float = Field(0.12, ge=0, description="log-std of the per-link length factors")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 

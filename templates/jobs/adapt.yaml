@@ -11,7 +11,9 @@ data:
   generated_seed: 0
   robot_space_minutes: 5
   paths: []
+  proportion_copies: 1
+  proportion_sigma: 0.12
   heldout_minutes: 3
   heldout_seed: 1000
 train: {steps: 2500, batch: 48, window: 40, lr: 0.002, warmup: 50, checkpoint_every: 250, threads: 1, time_limit_min: 12}
-losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.2, lim: 10.0, world: 0.5}
+losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5}
