@@ -38,6 +38,7 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
     for name, motions in sets.items():
         res = {"decoder": [], "ik": []}
         secs = {"decoder": 0.0, "ik": 0.0}
+        capped = 0
         for m in motions:
             t = time.perf_counter()
             rm = dec.decode(m)
@@ -46,13 +47,15 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
             t = time.perf_counter()
             rm = br_sdk.retarget(m, emb, method="ik")
             secs["ik"] += time.perf_counter() - t
+            capped += int(np.asarray(rm.extras.get("ik_hit_cap", [])).sum())
             res["ik"].append(br_sdk.evaluate(rm, m, emb))
         frames = [m.num_frames for m in motions]
         d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
         bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
         out[name] = {"frames": int(sum(frames)),
                      "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},
-                     "ik": {k: i[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["ik"]},
+                     "ik": {k: i[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["ik"],
+                                                      "cap_hit_frames": capped},
                      "mampjpe_ratio": d["mampjpe_mm"] / i["mampjpe_mm"], "bound_mm": bound,
                      "within_bound": d["mampjpe_mm"] <= bound,
                      "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
