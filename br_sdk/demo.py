@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from br_sdk.alignment import robot_targets
+from br_sdk.errors import AssetError
 from br_sdk.human.generator import generate_clip
 from br_sdk.io import atomic_write_text
 from br_sdk.metrics import mampjpe_per_frame
@@ -51,9 +52,15 @@ def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress
     motion = demo_motion(seed)
     save_motion_npz(motion, out / "human.npz")
     names = robots or [n for n in list_robots() if bundle_path(n).is_file()]
-    rows, curves = {}, {}
+    rows, curves, skipped = {}, {}, {}
     for n in names:
-        emb = get_robot(n)
+        try:
+            emb = get_robot(n)
+        except AssetError as e:  # e.g. a git-sourced description offline: say so, decode the others
+            skipped[n] = e.line()
+            if progress:
+                progress(f"skipped {n}: {e.line()}")
+            continue
         dec = load_decoder(n, emb)
         rm = dec.decode(motion)
         rm.save(out / f"{n}.npz")
@@ -62,10 +69,10 @@ def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress
         curves[n] = {"mampjpe": mampjpe_per_frame(x, robot_targets(motion.keypoints, emb.scale_vector())),
                      "feet": foot_heights(rm, emb)}
         if progress:
-            progress(n)
+            progress(f"decoded {n}")
     _plots(out, curves, motion.fps)
     doc = {"motion": {"frames": motion.num_frames, "fps": motion.fps, "kinds": list(DEMO_KINDS)},
-           "robots": rows, "files": sorted(p.name for p in out.iterdir())}
+           "robots": rows, "skipped": skipped, "files": sorted(p.name for p in out.iterdir())}
     atomic_write_text(out / "report.json", json.dumps(doc, indent=2))
     atomic_write_text(out / "report.md", _table(rows, motion))
     return doc

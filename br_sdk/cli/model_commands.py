@@ -171,7 +171,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     t = time.perf_counter()
     log = _log(args)
-    doc = run_demo(args.out, args.robots, args.seed, progress=lambda n: log(f"decoded {n}"))
+    doc = run_demo(args.out, args.robots, args.seed, progress=log)
     doc["seconds"] = round(time.perf_counter() - t, 1)
     if args.json:
         emit_json(doc)
