@@ -353,25 +353,14 @@ def compile_spec(ms: mujoco.MjSpec, *, where: str = "spec") -> mujoco.MjModel:
                          field="description", fix="fix the element the message names") from None
 
 
-def description_efforts(desc: PreparedDescription) -> dict[str, float]:
-    """Joint effort limits read from a URDF (``<limit effort>``); empty for MJCF (actuator ranges are rebuilt)."""
+def description_limits(desc: PreparedDescription, attr: str) -> dict[str, float]:
+    """Positive ``<limit attr="...">`` values by joint name from a URDF (``effort`` N·m or N, ``velocity`` rad/s
+    or m/s); empty for MJCF, whose actuators are rebuilt."""
     if desc.format != "urdf":
         return {}
     out = {}
     for j in ET.parse(desc.path).getroot().findall("joint"):
         lim = j.find("limit")
-        if lim is not None and lim.get("effort"):
-            out[j.get("name")] = float(lim.get("effort"))
-    return out
-
-
-def description_velocities(desc: PreparedDescription) -> dict[str, float]:
-    """Joint velocity limits (rad/s) read from a URDF ``<limit velocity>``; empty for MJCF."""
-    if desc.format != "urdf":
-        return {}
-    out = {}
-    for j in ET.parse(desc.path).getroot().findall("joint"):
-        lim = j.find("limit")
-        if lim is not None and lim.get("velocity") and float(lim.get("velocity")) > 0:
-            out[j.get("name")] = float(lim.get("velocity"))
+        if lim is not None and lim.get(attr) and float(lim.get(attr)) > 0:
+            out[j.get("name")] = float(lim.get(attr))
     return out

@@ -94,7 +94,7 @@ class Embodiment:
     def _efforts(self) -> dict[str, float]:
         """Effort limits by joint name: the description's (URDF ``<limit effort>``, MJCF ``actuatorfrcrange``),
         then the spec's overrides."""
-        eff = assets.description_efforts(self.description)
+        eff = assets.description_limits(self.description, "effort")
         for j in self.mjspec.joints:
             if j.name not in eff and j.actfrclimited == mujoco.mjtLimited.mjLIMITED_TRUE:
                 eff[j.name] = float(j.actfrcrange[1])
@@ -111,7 +111,7 @@ class Embodiment:
         for i in range(self.dof):
             if m.jnt_limited[i + 1]:
                 lo[i], hi[i] = m.jnt_range[i + 1]
-        vel_src = assets.description_velocities(self.description)
+        vel_src = assets.description_limits(self.description, "velocity")
         eff_src = self._efforts()
         vel = np.array([self.spec.limits[n].velocity if n in self.spec.limits and self.spec.limits[n].velocity
                         else vel_src.get(n, np.nan) for n in self.joint_names], dtype=float)
