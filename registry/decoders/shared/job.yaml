@@ -1,0 +1,51 @@
+kind: pretrain
+robot: unitree_g1
+seed: 0
+out: ../../runs/pretrain_unitree_g1
+init: null
+model:
+  hidden: 256
+  head_hidden: 256
+  dilations:
+  - 1
+  - 2
+  - 4
+  kernel: 3
+  causal: false
+  visual_features: 0
+data:
+  generated_minutes: 40.0
+  generated_seed: 0
+  robot_space_minutes: 10.0
+  paths: []
+  proportion_copies: 1
+  proportion_sigma: 0.12
+  heldout_minutes: 3.0
+  heldout_seed: 1000
+train:
+  steps: 2500
+  batch: 40
+  window: 40
+  lr: 0.001
+  warmup: 100
+  weight_decay: 0.0
+  checkpoint_every: 100
+  threads: 1
+  time_limit_min: 50.0
+losses:
+  geo: 1.0
+  dir: 0.1
+  trans: 0.5
+  ori: 0.05
+  temp: 0.5
+  lim: 10.0
+  world: 0.5
+keypoint_weights:
+  left_hand: 2.0
+  right_hand: 2.0
+  left_foot: 2.0
+  right_foot: 2.0
+  left_wrist: 1.5
+  right_wrist: 1.5
+  left_ankle: 1.5
+  right_ankle: 1.5

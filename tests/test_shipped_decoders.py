@@ -1,0 +1,60 @@
+"""The shipped decoders: load, decode, retarget by default, demo report, bench ratio (one JSON document each)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import br_sdk
+from br_sdk.cli import main
+from br_sdk.decoder import DECODERS_DIR, SHARED_BUNDLE, bundle_path, read_bundle
+
+SHIPPED = sorted(p.parent.name for p in DECODERS_DIR.glob("*/decoder.safetensors"))
+
+
+def test_a_shared_model_and_decoders_are_shipped():
+    assert SHARED_BUNDLE.is_file()
+    assert "unitree_g1" in SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_bundle_is_small_and_documented(name):
+    path = bundle_path(name)
+    assert path.stat().st_size < 8_000_000
+    _, md = read_bundle(path)
+    assert md["robot"] == name
+    folder = path.parent
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["robot"] == name and metrics["heldout"]["mampjpe_mm"] > 0
+    assert (folder / "job.yaml").is_file() and (folder / "curves.png").is_file()
+
+
+def test_retarget_uses_the_shipped_decoder_by_default():
+    from br_sdk.human.generator import generate_clip
+
+    motion = generate_clip("wave", seed=5, duration=3.0)
+    rm = br_sdk.retarget(motion, "unitree_g1")
+    assert rm.num_frames == motion.num_frames and rm.dof_pos.shape[1] == 29
+    m = br_sdk.evaluate(rm, motion, "unitree_g1")
+    assert m["mampjpe_mm"] < 40.0  # a working decoder, not μ_r alone (the standing pose is ~100 mm off a wave)
+    lim = br_sdk.get_robot("unitree_g1").limits
+    assert np.all(rm.dof_pos >= lim.lower - 1e-5) and np.all(rm.dof_pos <= lim.upper + 1e-5)
+
+
+def test_demo_writes_motions_and_a_report(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path), "--robots", "unitree_g1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc["robots"]) == {"unitree_g1"}
+    assert doc["robots"]["unitree_g1"]["mampjpe_mm"] < 60.0
+    for f in ("unitree_g1.npz", "human.npz", "report.md", "report.json", "keypoint_error.png", "foot_height.png"):
+        assert (tmp_path / f).is_file(), f
+    rm = br_sdk.RobotMotion.load(tmp_path / "unitree_g1.npz")
+    assert rm.robot == "unitree_g1" and rm.spec_sha256 == br_sdk.get_robot("unitree_g1").spec_sha256
+
+
+def test_bench_reports_the_decoder_ik_ratio(capsys):
+    assert main(["bench", "--robot", "unitree_g1", "--seconds", "4", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frames"] >= 100
+    assert doc["decoder_ik_ratio"] == pytest.approx(doc["decoder_frames_per_s"] / doc["ik_frames_per_s"])
