@@ -30,14 +30,24 @@ def demo_motion(seed: int = 0, seconds_each: float = 6.0) -> HumanMotion:
     return concatenate(clips, name="demo")
 
 
-def concatenate(clips: list[HumanMotion], name: str = "motion") -> HumanMotion:
-    """One motion from clips at the same rate, each continuing (horizontally) where the previous one ended."""
+def concatenate(clips: list[HumanMotion], name: str = "motion", blend_s: float = 0.5) -> HumanMotion:
+    """One motion from clips at the same rate, each continuing (horizontally) where the previous one ended.
+
+    Consecutive clips are joined by ``blend_s`` seconds of smoothstep interpolation between the last pose of one and
+    the first pose of the next (keypoint positions; link lengths are only approximately kept during a blend).
+    """
+    n = max(1, round(blend_s * clips[0].fps))
+    w = (lambda u: u * u * (3 - 2 * u))(np.arange(1, n + 1) / (n + 1))[:, None, None]
     kp = [clips[0].keypoints]
+    cts = [clips[0].contacts]
     for c in clips[1:]:
         k = c.keypoints.copy()
         k[..., :2] += kp[-1][-1, 0, :2] - k[0, 0, :2]
+        kp.append(((1 - w) * kp[-1][-1] + w * k[0]).astype(np.float32))
+        cts.append(None if c.contacts is None else np.repeat(c.contacts[:1], n, 0))
         kp.append(k)
-    contacts = np.concatenate([c.contacts for c in clips]) if all(c.contacts is not None for c in clips) else None
+        cts.append(c.contacts)
+    contacts = np.concatenate(cts) if all(c is not None for c in cts) else None
     return HumanMotion(np.concatenate(kp), clips[0].fps, contacts=contacts, name=name,
                        meta={"clips": [c.name for c in clips]})
 
