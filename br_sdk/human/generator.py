@@ -252,27 +252,39 @@ def _reach(c: _Clip, rng: np.random.Generator, body: Body) -> None:
     c.angles = _flat_ankles(c.angles, np.zeros(len(t)))
 
 
-def _squat(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+def _lower_and_rise(c: _Clip, rng: np.random.Generator, margin: float, make_pose, descend: tuple[float, float],
+                    hold: tuple[float, float], rise: tuple[float, float]) -> None:
+    """Repeated cycles neutral → a low pose (held) → neutral, with the body pitched forward at the bottom.
+
+    ``make_pose()`` returns (joint angles, pitch in degrees); ``descend``/``hold``/``rise`` are second ranges.
+    """
     t = c.t
     times, poses, pitches = [0.0], [_neutral(rng)], [0.0]
-    while times[-1] < t[-1] - 2.5:
-        depth = rng.uniform(0.4, 1.0)
-        knee = 40 + 85 * depth
-        pitch = rng.uniform(10, 25) * depth
-        hip = knee * rng.uniform(0.7, 0.85)
-        pose = _pose(both_hip_flex=hip, both_knee=knee, spine_flex=rng.uniform(5, 25) * depth,
-                     both_hip_abd=rng.uniform(5, 15), both_shoulder_flex=rng.uniform(40, 90), both_elbow=10,
-                     both_shoulder_abd=8)
-        t_bottom = times[-1] + rng.uniform(0.3, 0.8) + rng.uniform(0.8, 1.3)
-        times += [t_bottom, t_bottom + rng.uniform(0.2, 0.6)]
+    while times[-1] < t[-1] - margin:
+        pose, pitch = make_pose()
+        t_low = times[-1] + rng.uniform(0.3, 0.8) + rng.uniform(*descend)
+        times += [t_low, t_low + rng.uniform(*hold)]
         poses += [pose, pose]
         pitches += [pitch, pitch]
-        times.append(times[-1] + rng.uniform(0.8, 1.3))
+        times.append(times[-1] + rng.uniform(*rise))
         poses.append(_neutral(rng))
         pitches.append(0.0)
     c.angles = keyframes(t, times, poses)
     c.pitch = np.radians(keyframes(t, times, [np.array([p]) for p in pitches])[:, 0])
     c.angles = _flat_ankles(c.angles, np.degrees(c.pitch))
+
+
+def _squat(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    def make_pose() -> tuple[np.ndarray, float]:
+        depth = rng.uniform(0.4, 1.0)
+        knee = 40 + 85 * depth
+        pitch = rng.uniform(10, 25) * depth
+        hip = knee * rng.uniform(0.7, 0.85)
+        return _pose(both_hip_flex=hip, both_knee=knee, spine_flex=rng.uniform(5, 25) * depth,
+                     both_hip_abd=rng.uniform(5, 15), both_shoulder_flex=rng.uniform(40, 90), both_elbow=10,
+                     both_shoulder_abd=8), pitch
+
+    _lower_and_rise(c, rng, 2.5, make_pose, (0.8, 1.3), (0.2, 0.6), (0.8, 1.3))
 
 
 def _wave(c: _Clip, rng: np.random.Generator, body: Body) -> None:
@@ -377,24 +389,14 @@ def _jump(c: _Clip, rng: np.random.Generator, body: Body) -> None:
 
 
 def _bend(c: _Clip, rng: np.random.Generator, body: Body) -> None:
-    t = c.t
-    times, poses, pitches = [0.0], [_neutral(rng)], [0.0]
-    while times[-1] < t[-1] - 3.0:
+    def make_pose() -> tuple[np.ndarray, float]:
         pitch = rng.uniform(20, 45)
         spine = rng.uniform(20, 55)
-        pose = _pose(both_hip_flex=pitch + rng.uniform(0, 10), both_knee=rng.uniform(0, 20), spine_flex=spine,
+        return _pose(both_hip_flex=pitch + rng.uniform(0, 10), both_knee=rng.uniform(0, 20), spine_flex=spine,
                      both_shoulder_flex=min(pitch + spine, 100) * rng.uniform(0.6, 1.0), both_elbow=10,
-                     both_shoulder_abd=6)
-        t_low = times[-1] + rng.uniform(0.3, 0.8) + rng.uniform(1.0, 1.6)
-        times += [t_low, t_low + rng.uniform(0.4, 1.0)]
-        poses += [pose, pose]
-        pitches += [pitch, pitch]
-        times.append(times[-1] + rng.uniform(1.0, 1.5))
-        poses.append(_neutral(rng))
-        pitches.append(0.0)
-    c.angles = keyframes(t, times, poses)
-    c.pitch = np.radians(keyframes(t, times, [np.array([p]) for p in pitches])[:, 0])
-    c.angles = _flat_ankles(c.angles, np.degrees(c.pitch))
+                     both_shoulder_abd=6), pitch
+
+    _lower_and_rise(c, rng, 3.0, make_pose, (1.0, 1.6), (0.4, 1.0), (1.0, 1.5))
 
 
 def _random_poses(c: _Clip, rng: np.random.Generator, body: Body) -> None:
