@@ -27,7 +27,7 @@ from br_sdk.features import canonicalise
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
 from br_sdk.motion_types import HumanMotion, RobotMotion
-from br_sdk.rotations import matrix_to_6d, matrix_to_quat
+from br_sdk.rotations import matrix_to_6d, matrix_to_quat, quat_to_matrix
 
 FORMAT = "br_sdk.decoder/1"
 SHARED_FORMAT = "br_sdk.shared/1"
@@ -48,8 +48,6 @@ def nominal_state(emb: Embodiment) -> tuple[torch.Tensor, torch.Tensor, torch.Te
     qpos = emb.nominal_qpos()
     kp = emb.nominal_keypoints()
     mu_p = torch.tensor(qpos[:3] - kp[0], dtype=torch.float32)
-    from br_sdk.rotations import quat_to_matrix
-
     mu_o = matrix_to_6d(quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
     return mu_p, mu_o, torch.tensor(qpos[7:], dtype=torch.float32)
 

@@ -73,3 +73,11 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     x = robot_keypoints(rm, emb)
     y = ik_targets(human, emb)
     return metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))
+
+
+def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
+    """Frame-weighted mean of :func:`evaluate` over ``motions``, each decoded by ``decoder`` at its own rate."""
+    rows = [evaluate(decoder.decode(m), m, decoder.robot) for m in motions]
+    w = np.asarray([m.num_frames for m in motions], float)
+    keys = rows[0].keys() if rows else []
+    return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in keys}

@@ -180,14 +180,14 @@ def build_index() -> dict:
             "display_name": spec.display_name,
             "spec": str(f.relative_to(paths.REPO_ROOT)),
             "spec_sha256": spec.sha256(),
-            "dof": _dof_of(spec, f),
+            "dof": _dof_of(f),
             "source": spec.source.describe(),
             "decoders": _decoders_of(spec.name),
         }
     return {"generated_by": "br-sdk index --write", "robots": dict(sorted(robots.items()))}
 
 
-def _dof_of(spec: EmbodimentSpec, f: Path) -> int | None:
+def _dof_of(f: Path) -> int | None:
     """DoF of a built-in robot, or None when its description cannot be resolved on this machine."""
     try:
         return load_embodiment(f).dof

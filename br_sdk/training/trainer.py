@@ -249,7 +249,7 @@ class Trainer:
         return Decoder(self.cfg, self.shared, self.head, self.emb, {})
 
     def finish(self, elapsed: float, stopped_early: bool) -> dict:
-        from br_sdk.evaluation_decoder import evaluate_decoder
+        from br_sdk.evaluation import evaluate_decoder
 
         held = heldout_motions(self.job.data, self.cfg.fps)
         metrics = evaluate_decoder(self.decoder(), held) if held else {}
