@@ -99,3 +99,31 @@ def test_proportion_augmentation_keeps_the_robot_targets():
     np.testing.assert_allclose(np.linalg.norm(lv1, axis=-1), np.linalg.norm(lv0, axis=-1) * f, rtol=1e-4)
     lr = np.linspace(0.1, 0.4, 17)
     np.testing.assert_allclose(robot_targets(aug.keypoints, lr), robot_targets(m.keypoints, lr), atol=1e-3)
+
+
+def test_direction_augmentation_turns_links_rigidly():
+    """Turned links keep their (scaled) lengths; σ = 0 leaves the proportion augmentation unchanged."""
+    import numpy as np
+
+    from br_sdk.alignment import link_vectors
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.training.data import augment_proportions
+
+    m = generate_clip("reach", seed=2, duration=3.0)
+    plain = augment_proportions(m, np.random.default_rng(4), 0.12)
+    same = augment_proportions(m, np.random.default_rng(4), 0.12, 0.0)
+    np.testing.assert_array_equal(plain.keypoints, same.keypoints)
+    turned = augment_proportions(m, np.random.default_rng(4), 0.12, 10.0)
+    f = np.asarray(turned.meta["proportion_factors"])
+    l0 = np.linalg.norm(link_vectors(m.keypoints), axis=-1)
+    np.testing.assert_allclose(np.linalg.norm(link_vectors(turned.keypoints), axis=-1), l0 * f, rtol=1e-4)
+    v0, v1 = link_vectors(m.keypoints), link_vectors(turned.keypoints)
+    cos = (v0 * v1).sum(-1) / np.linalg.norm(v0, axis=-1) / np.linalg.norm(v1, axis=-1)
+    assert cos.min() < np.cos(np.radians(1.0))  # directions did turn
+    from br_sdk.alignment import kabsch
+
+    for i in range(v0.shape[1]):  # ... by one constant rotation per link: v1 = f R v0 for every frame
+        x = np.concatenate([v0[:, i], -v0[:, i]]).astype(np.float64)  # ± copies: centroid 0, a pure rotation
+        y = np.concatenate([v1[:, i], -v1[:, i]]).astype(np.float64) / f[i]
+        r, _ = kabsch(x, y)
+        np.testing.assert_allclose(x @ r.T, y, atol=2e-4)

@@ -105,7 +105,8 @@ def _yaw_tilt_quat(yaw: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.n
     return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
 
 
-def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float) -> HumanMotion:
+def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
+                        direction_sigma_deg: float = 0.0) -> HumanMotion:
     """The same motion performed by a body of other proportions (training-time augmentation).
 
     Every link (π(j), j) is scaled by its own factor ``exp(σ·N(0,1))`` (clipped to ±35 %; left and right share a
@@ -113,9 +114,21 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float) 
     directions, and the pelvis trajectory is scaled by the legs' mean factor (longer legs, longer steps) and
     re-grounded. The robot targets of the result (eq. 4) have the same link directions as the original's, so the
     decoder learns to ignore human proportions.
+
+    With ``direction_sigma_deg`` > 0 every link is also turned by one constant rotation per clip (random axis,
+    angle ~ N(0, σ) degrees, in the pelvis heading frame of frame 0): keypoint semantics that differ between
+    sources (marker placement, where a skeleton puts its chest or toe) then vary in training, and the targets
+    follow the turned links.
     """
     a = m.keypoints.astype(np.float64)
     vec = link_vectors(a)
+    if direction_sigma_deg > 0:
+        from scipy.spatial.transform import Rotation
+
+        axes = rng.normal(size=(len(LINK_NAMES), 3))
+        angles = np.radians(rng.normal(0, direction_sigma_deg, len(LINK_NAMES)))
+        rots = Rotation.from_rotvec(axes / np.linalg.norm(axes, axis=1, keepdims=True) * angles[:, None])
+        vec = np.stack([rots[i].apply(vec[:, i]) for i in range(len(LINK_NAMES))], axis=1)
     base = {}
     f = np.empty(len(LINK_NAMES))
     for i, name in enumerate(LINK_NAMES):
@@ -163,7 +176,7 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps)
     motions += user_motions([resolve(p) for p in data.paths], fps)
     rng = np.random.default_rng(data.generated_seed + 11)
-    return motions + [augment_proportions(m, rng, data.proportion_sigma)
+    return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg)
                       for _ in range(data.proportion_copies) for m in motions]
 
 

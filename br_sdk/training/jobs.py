@@ -29,6 +29,8 @@ class DataSpec(_M):
     proportion_copies: int = Field(1, ge=0, description="copies of every clip performed by a body of random "
                                                         "proportions (see training.data.augment_proportions)")
     proportion_sigma: float = Field(0.12, ge=0, description="log-std of the per-link length factors")
+    direction_sigma_deg: float = Field(0.0, ge=0, description="std (deg) of a constant per-link rotation in the "
+                                                              "augmented copies (keypoint-semantics variation)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 
