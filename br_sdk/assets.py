@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.metadata
+import os
 import re
 import shutil
 import subprocess
@@ -92,7 +93,7 @@ def _resolve_git(source: SourceSpec, where: str) -> Path:
     try:
         for cmd in cmds:
             subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=600,
-                           env={"GIT_TERMINAL_PROMPT": "0", "PATH": _path_env()})
+                           env={**os.environ, "GIT_TERMINAL_PROMPT": "0"})
     except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as e:
         shutil.rmtree(tmp, ignore_errors=True)
         said = (getattr(e, "stderr", "") or "").strip().splitlines()
@@ -104,12 +105,6 @@ def _resolve_git(source: SourceSpec, where: str) -> Path:
         raise AssetError(f"{source.path} is not in {source.git} at {source.commit}", file=where,
                          field="source.path", fix="correct the path inside the repository")
     return target.resolve()
-
-
-def _path_env() -> str:
-    import os
-
-    return os.environ.get("PATH", "/usr/bin:/bin")
 
 
 # ------------------------------------------------------------------------------------------ normalising
@@ -169,7 +164,7 @@ def _resolve_mesh_uri(uri: str, urdf_dir: Path) -> Path:
     return p if p.is_absolute() else urdf_dir / p
 
 
-def normalise_urdf(text: str, urdf_path: Path, *, where: str = "spec") -> str:
+def normalise_urdf(text: str, urdf_path: Path) -> str:
     """URDF text that MuJoCo compiles: absolute mesh paths, converted meshes, and a ``<mujoco>`` compiler block.
 
     Missing visual meshes are dropped (warning); a missing collision mesh raises :class:`AssetError`.
@@ -240,7 +235,7 @@ def prepare_description(spec: EmbodimentSpec, *, spec_file: str | None = None) -
     if fmt == "mjcf":
         return PreparedDescription(src, "mjcf", src)
     text = expand_xacro(src, spec.source.xacro_args) if fmt == "xacro" else src.read_text(errors="replace")
-    out_text = normalise_urdf(text, src, where=spec_file or spec.name)
+    out_text = normalise_urdf(text, src)
     out = paths.cache_dir("descriptions") / f"{spec.name}-{_digest(src, out_text)}.urdf"
     if not out.is_file():
         atomic_write_text(out, out_text)

@@ -106,7 +106,6 @@ class KeypointFK(torch.nn.Module):
         self.register_buffer("_ref", torch.tensor([refs[n] for n in pk_names], dtype=dtype), persistent=False)
         # row of forward_kinematics_tensor's output for each frame name
         self._frame_order = {name: int(i) for i, name in self.chain.idx_to_frame.items()}
-        self.sets: dict[str, int] = {}
         for name, pts in {"keypoints": keypoints, **(point_sets or {})}.items():
             links = []
             for link, _ in pts:
@@ -116,7 +115,6 @@ class KeypointFK(torch.nn.Module):
             self.register_buffer(f"_{name}_frames", torch.tensor(links, dtype=torch.long), persistent=False)
             self.register_buffer(f"_{name}_offsets", torch.tensor([list(o) for _, o in pts], dtype=dtype),
                                  persistent=False)
-            self.sets[name] = len(pts)
         self._dtype = dtype
 
     @property

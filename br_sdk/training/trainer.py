@@ -14,6 +14,7 @@ CPU, nccl on CUDA); each rank samples its own windows; rank 0 writes the files.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -105,7 +106,8 @@ class Trainer:
             if not Path(init).is_file():
                 raise JobError(f"no shared model at {init}", field="init",
                                fix="run br-sdk pretrain first or point `init` at a shared.safetensors")
-            self.cfg, self.shared, self.shared_meta = load_shared(init)
+            self.cfg, self.shared, _ = load_shared(init)
+            self.shared_meta = {"file": str(init), "sha256": hashlib.sha256(Path(init).read_bytes()).hexdigest()}
             self.shared.requires_grad_(False)
         self.head = new_head(self.cfg, self.emb)
         self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head)
@@ -257,7 +259,7 @@ class Trainer:
             "job": self.job.model_dump(mode="json"),
             "steps": self.step, "train_seconds": round(elapsed, 1), "stopped_early": stopped_early,
             "frames": len(self.table), "heldout": metrics, "robot": self.emb.name,
-            "spec_sha256": self.emb.spec_sha256, "shared": self.shared_meta.get("sha256_hint", None),
+            "spec_sha256": self.emb.spec_sha256, "shared": self.shared_meta or None,
             "versions": {"br_sdk": _version(), "torch": torch.__version__, "python": platform.python_version()},
             "machine": {"cpu": platform.machine(), "threads": torch.get_num_threads()},
         }
