@@ -122,6 +122,22 @@ def test_jump_has_a_flight_phase() -> None:
     assert m.keypoints[airborne][:, [K["left_foot"], K["right_foot"]], 2].min() > -1e-6
 
 
+def test_crouch_and_climb_reach_deep_flexion() -> None:
+    """Real mocap crouches, kneels and climbs: the library covers knees past 120° and hands overhead."""
+    from br_sdk.human.body import DOF_INDEX
+
+    crouch = np.concatenate([generate_clip("crouch", seed=s, duration=6.0).meta["joint_angles_deg"]
+                             for s in range(4)])
+    assert max(crouch[:, DOF_INDEX["l_knee"]].max(), crouch[:, DOF_INDEX["r_knee"]].max()) > 120
+    assert crouch[:, DOF_INDEX["l_hip_flex"]].max() > 100
+    climb = generate_clip("climb", seed=1, duration=8.0)
+    kp = climb.keypoints
+    overhead = kp[:, [K["left_hand"], K["right_hand"]], 2].max(1) > kp[:, [K["left_shoulder"]], 2][:, 0] + 0.3
+    assert overhead.mean() > 0.2
+    high_knee = kp[:, [K["left_knee"], K["right_knee"]], 2].max(1) > kp[:, 0, 2]
+    assert high_knee.any()
+
+
 def test_determinism_and_seed_dependence() -> None:
     a = generate_motions(0.5, seed=11)
     b = generate_motions(0.5, seed=11)

@@ -401,21 +401,77 @@ def _bend(c: _Clip, rng: np.random.Generator, body: Body) -> None:
 
 def _random_poses(c: _Clip, rng: np.random.Generator, body: Body) -> None:
     """Key poses every 0.8–2 s, uniform within a sub-range of each joint's range (arms and spine: the middle
-    80 %; legs: hip flex −10…60, abd −10…25, rot ±20, knee 0…70), joined by smoothstep transitions."""
+    80 %; legs: hip flex −15…110, abd −15…40, rot ±35, knee 0…140), the body pitched −10…45° and rolled ±10°,
+    joined by smoothstep transitions."""
     t = c.t
-    times, poses = [0.0], [_neutral(rng)]
+    times, poses, tilts = [0.0], [_neutral(rng)], [np.zeros(2)]
     lo, hi = RANGE_LO.copy(), RANGE_HI.copy()
     mid, half = (lo + hi) / 2, (hi - lo) / 2
     lo, hi = mid - 0.8 * half, mid + 0.8 * half
     for p in ("l", "r"):
-        for name, (a, b) in {"hip_flex": (-10, 60), "hip_abd": (-10, 25), "hip_rot": (-20, 20),
-                             "knee": (0, 70), "ankle_dorsi": (-10, 10), "ankle_inv": (-10, 10)}.items():
+        for name, (a, b) in {"hip_flex": (-15, 110), "hip_abd": (-15, 40), "hip_rot": (-35, 35),
+                             "knee": (0, 140), "ankle_dorsi": (-25, 20), "ankle_inv": (-15, 15)}.items():
             lo[DOF_INDEX[f"{p}_{name}"]], hi[DOF_INDEX[f"{p}_{name}"]] = a, b
     while times[-1] < t[-1]:
         times.append(times[-1] + rng.uniform(0.8, 2.0))
         poses.append(rng.uniform(lo, hi))
+        tilts.append(np.array([rng.uniform(-10, 45), rng.uniform(-10, 10)]))
     c.angles = keyframes(t, times, poses)
-    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=0.8)
+    tilt = np.radians(keyframes(t, times, tilts))
+    c.pitch, c.roll = tilt[:, 0], tilt[:, 1]
+    c.angles = _flat_ankles(c.angles, np.degrees(c.pitch), weight=0.8)
+
+
+def _arms_free(rng: np.random.Generator, up: bool = False) -> dict[str, float]:
+    """Independent arm poses; ``up`` raises them overhead (reaching for a hold)."""
+    kw: dict[str, float] = {}
+    for p in ("l", "r"):
+        kw[f"{p}_shoulder_flex"] = rng.uniform(110, 175) if up else rng.uniform(-30, 120)
+        kw[f"{p}_shoulder_abd"] = rng.uniform(0, 60)
+        kw[f"{p}_shoulder_rot"] = rng.uniform(-30, 40)
+        kw[f"{p}_elbow"] = rng.uniform(0, 110)
+    return kw
+
+
+def _crouch(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    """Down into a deep crouch or onto one knee, held, and back up (knees to 150°, hips to 125°)."""
+    def make_pose() -> tuple[np.ndarray, float]:
+        depth = rng.uniform(0.6, 1.0)
+        if rng.random() < 0.6:  # deep crouch, legs a little asymmetric
+            kw = {f"{p}_knee": 95 + 55 * depth + rng.uniform(-10, 0) for p in ("l", "r")}
+            kw |= {f"{p}_hip_flex": 75 + 50 * depth + rng.uniform(-10, 5) for p in ("l", "r")}
+            kw |= {f"{p}_hip_abd": rng.uniform(5, 35) for p in ("l", "r")}
+            pitch = rng.uniform(15, 45) * depth
+        else:  # one knee down, the other leg forward
+            fwd, back = ("l", "r") if rng.random() < 0.5 else ("r", "l")
+            kw = {f"{fwd}_hip_flex": rng.uniform(80, 110), f"{fwd}_knee": rng.uniform(80, 115),
+                  f"{back}_hip_flex": rng.uniform(-10, 25), f"{back}_knee": rng.uniform(90, 140),
+                  f"{back}_ankle_dorsi": rng.uniform(-40, 0)}
+            pitch = rng.uniform(0, 20)
+        kw |= _arms_free(rng) | {"spine_flex": rng.uniform(0, 35)}
+        return _pose(**kw), pitch
+
+    _lower_and_rise(c, rng, 2.5, make_pose, (0.8, 1.4), (0.3, 1.0), (0.8, 1.4))
+
+
+def _climb(c: _Clip, rng: np.random.Generator, body: Body) -> None:
+    """Alternating high steps (hips to 120°, knees to 140°) with the arms reaching up for holds."""
+    t = c.t
+    times, poses, pitches = [0.0], [_neutral(rng)], [np.zeros(1)]
+    side = "l" if rng.random() < 0.5 else "r"
+    while times[-1] < t[-1]:
+        other = "r" if side == "l" else "l"
+        kw = {f"{side}_hip_flex": rng.uniform(60, 120), f"{side}_knee": rng.uniform(70, 140),
+              f"{side}_hip_abd": rng.uniform(0, 30), f"{other}_hip_flex": rng.uniform(-10, 30),
+              f"{other}_knee": rng.uniform(0, 45), "spine_flex": rng.uniform(0, 25)}
+        kw |= _arms_free(rng, up=rng.random() < 0.7)
+        times.append(times[-1] + rng.uniform(0.6, 1.4))
+        poses.append(_pose(**kw))
+        pitches.append(np.array([rng.uniform(0, 35)]))
+        side = other
+    c.angles = keyframes(t, times, poses)
+    c.pitch = np.radians(keyframes(t, times, pitches)[:, 0])
+    c.angles = _flat_ankles(c.angles, np.degrees(c.pitch), weight=0.5)
 
 
 MOTION_KINDS: dict[str, Callable[[_Clip, np.random.Generator, Body], None]] = {
@@ -434,6 +490,8 @@ MOTION_KINDS: dict[str, Callable[[_Clip, np.random.Generator, Body], None]] = {
     "jump": _jump,
     "bend": _bend,
     "random_poses": _random_poses,
+    "crouch": _crouch,
+    "climb": _climb,
 }
 """Motion kinds of the library."""
 
