@@ -23,7 +23,7 @@ from br_sdk import paths
 from br_sdk.alignment import robot_targets
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
-from br_sdk.features import canonicalise
+from br_sdk.features import canonicalise, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
 from br_sdk.motion_types import HumanMotion, RobotMotion
@@ -43,12 +43,14 @@ def nominal_state(emb: Embodiment) -> tuple[torch.Tensor, torch.Tensor, torch.Te
     """μ_r initialisation from the spec's nominal pose: (μ_p [3], μ_o [6], μ_q [d]).
 
     μ_p is the root position relative to the nominal pelvis keypoint in the robot's heading frame (the nominal
-    pose faces +x), μ_o the 6D nominal root orientation, μ_q the nominal joint angles.
+    pose faces +x), μ_o the 6D nominal root orientation relative to the nominal body frame
+    (:func:`~br_sdk.features.trunk_frame` of the nominal keypoints), μ_q the nominal joint angles.
     """
     qpos = emb.nominal_qpos()
     kp = emb.nominal_keypoints()
     mu_p = torch.tensor(qpos[:3] - kp[0], dtype=torch.float32)
-    mu_o = matrix_to_6d(quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
+    body = trunk_frame(torch.as_tensor(kp, dtype=torch.float32))
+    mu_o = matrix_to_6d(body.T @ quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
     return mu_p, mu_o, torch.tensor(qpos[7:], dtype=torch.float32)
 
 
@@ -128,10 +130,10 @@ class Decoder:
         """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d])."""
         a = torch.as_tensor(np.asarray(keypoints, np.float32))
         y0 = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector())[:, 0])
-        feats, H = canonicalise(a, fps)
+        feats, H, B = canonicalise(a, fps)
         h, dp = self.shared(feats[None])
         out = self.head(h, dp)
-        pos, rot = compose_root(out, y0[None], H[None])
+        pos, rot = compose_root(out, y0[None], H[None], B[None])
         q = torch.maximum(torch.minimum(out["q"][0], self._hi), self._lo)
         return pos[0].numpy(), matrix_to_quat(rot[0]).numpy(), q.numpy()
 

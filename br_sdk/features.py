@@ -1,24 +1,32 @@
 """Human observations for the decoder: the 18 keypoints canonicalised per frame (torch).
 
 Per frame t (DESIGN §8 default encoder input), with the heading frame H_t = yaw rotation of the body
-(forward = left × up, left from hips and shoulders, up = +z):
+(forward = left × up, left from hips and shoulders, up = +z), the body frame B_t (:func:`trunk_frame`: left
+from the hips, up from pelvis → torso) and the chest frame C_t (left from the shoulders, up from the torso
+point → shoulder midpoint), and L = the subject's leg length (thigh + shank, metres):
 
-- local keypoints ``H_tᵀ (a_{t,j} − a_{t,0}) / L`` for the 17 non-root keypoints (51), L = the subject's leg
-  length (thigh + shank, metres), so features are nearly size-free;
+- local keypoints ``H_tᵀ (a_{t,j} − a_{t,0}) / L`` for the 17 non-root keypoints (51), so features are nearly
+  size-free;
+- the same 17 in the body frame ``B_tᵀ (a_{t,j} − a_{t,0}) / L`` (51): joint angles of the legs and the waist
+  are nearly local functions of these;
+- the 8 arm keypoints in the chest frame ``C_tᵀ (a_{t,j} − s_t) / L``, s_t = shoulder midpoint (24): the same
+  for the arms;
 - root height ``a_{t,0}^z / L`` (1);
 - root linear velocity in the heading frame ``H_tᵀ (a_{t+1,0} − a_{t,0}) · fps / L`` (3, leg lengths per second);
 - yaw rate (1, rad/s);
 - the leg length L itself (1, metres).
 
-Total :data:`NUM_FEATURES` = 57. Velocities use central differences (one-sided at the ends).
+Total :data:`NUM_FEATURES` = 132. Velocities use central differences (one-sided at the ends). The decoder's
+root orientation is predicted relative to B_t (:func:`br_sdk.model.compose_root`).
 """
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 
-NUM_FEATURES = 57
+NUM_FEATURES = 132
 _LEGS = ((K["left_hip"], K["left_knee"]), (K["left_knee"], K["left_ankle"]),
          (K["right_hip"], K["right_knee"]), (K["right_knee"], K["right_ankle"]))
 
@@ -27,6 +35,29 @@ def leg_length(kp: torch.Tensor) -> torch.Tensor:
     """[..., T, 18, 3] → [...] median over frames of (thigh + shank), averaged over both legs (m)."""
     seg = torch.stack([(kp[..., b, :] - kp[..., a, :]).norm(dim=-1) for a, b in _LEGS], -1)  # [..., T, 4]
     return seg.median(dim=-2).values.sum(-1) / 2
+
+
+ARM_KEYPOINTS = tuple(K[f"{s}_{p}"] for s in ("left", "right") for p in ("shoulder", "elbow", "wrist", "hand"))
+
+
+def _frame(left: torch.Tensor, up: torch.Tensor) -> torch.Tensor:
+    """Orthonormal frame, columns (forward, left, up), from a left vector and an approximate up vector."""
+    left = F.normalize(left, dim=-1)
+    up = F.normalize(up - (up * left).sum(-1, keepdim=True) * left, dim=-1)
+    return torch.stack([torch.cross(left, up, dim=-1), left, up], -1)
+
+
+def trunk_frame(kp: torch.Tensor) -> torch.Tensor:
+    """[..., 18, 3] → [..., 3, 3] body frame B: columns (forward, left, up), left = right hip → left hip, up =
+    pelvis → torso (orthogonalised)."""
+    return _frame(kp[..., K["left_hip"], :] - kp[..., K["right_hip"], :],
+                  kp[..., K["torso"], :] - kp[..., K["pelvis"], :])
+
+
+def chest_frame(kp: torch.Tensor) -> torch.Tensor:
+    """[..., 18, 3] → [..., 3, 3] chest frame C: left = right → left shoulder, up = torso → shoulder midpoint."""
+    ls, rs = kp[..., K["left_shoulder"], :], kp[..., K["right_shoulder"], :]
+    return _frame(ls - rs, (ls + rs) / 2 - kp[..., K["torso"], :])
 
 
 def heading(kp: torch.Tensor) -> torch.Tensor:
@@ -59,8 +90,8 @@ def _rate(x: torch.Tensor, fps: float) -> torch.Tensor:
 
 
 def canonicalise(kp: torch.Tensor, fps: float, leg: torch.Tensor | None = None
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Features and heading rotations of a motion.
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Features, heading rotations and body frames of a motion.
 
     Args:
         kp: [..., T, 18, 3] human keypoints (m, Z-up).
@@ -68,17 +99,23 @@ def canonicalise(kp: torch.Tensor, fps: float, leg: torch.Tensor | None = None
         leg: [...] leg length (m); default :func:`leg_length` of ``kp``.
 
     Returns:
-        (features [..., T, 57], H [..., T, 3, 3] heading rotations).
+        (features [..., T, 132], H [..., T, 3, 3] heading rotations, B [..., T, 3, 3] body frames).
     """
     leg = leg_length(kp) if leg is None else leg
     yaw = _unwrap(heading(kp))
     H = yaw_matrix(yaw)
+    B = trunk_frame(kp)
+    C = chest_frame(kp)
     L = leg[..., None, None, None]
     root = kp[..., :1, :]
-    local = torch.einsum("...ji,...kj->...ki", H, kp[..., 1:, :] - root) / L  # Hᵀ v
+    rel = kp[..., 1:, :] - root
+    local = torch.einsum("...ji,...kj->...ki", H, rel) / L  # Hᵀ v
+    body = torch.einsum("...ji,...kj->...ki", B, rel) / L
+    mid = (kp[..., K["left_shoulder"], :] + kp[..., K["right_shoulder"], :])[..., None, :] / 2
+    arms = torch.einsum("...ji,...kj->...ki", C, kp[..., list(ARM_KEYPOINTS), :] - mid) / L
     vel = _rate(kp[..., 0, :], fps)
     vel_local = torch.einsum("...ji,...j->...i", H, vel) / leg[..., None, None]
     yaw_rate = _rate(yaw[..., None], fps)
-    feats = torch.cat([local.flatten(-2), kp[..., 0, 2:3] / leg[..., None, None], vel_local, yaw_rate,
-                       leg[..., None, None].expand(*yaw.shape, 1)], -1)
-    return feats, H
+    feats = torch.cat([local.flatten(-2), body.flatten(-2), arms.flatten(-2), kp[..., 0, 2:3] / leg[..., None, None],
+                       vel_local, yaw_rate, leg[..., None, None].expand(*yaw.shape, 1)], -1)
+    return feats, H, B

@@ -9,14 +9,17 @@
 - ``temp``: Smooth-L1 between robot and target keypoint velocities (per frame), plus a small joint acceleration term.
 - ``lim``: squared violation of the joint position limits (rad²).
 - ``world``: Smooth-L1 between unaligned robot and target keypoints (world placement of hands and feet).
+- ``label``: on robot-space frames only, whose joint angles and root orientation are known: Smooth-L1 between
+  predicted and true joint angles (rad) plus ½‖R − R*‖²_F of the root orientation. A well-conditioned signal
+  beside the FK terms, which alone leave the mapping slow to learn over the whole joint range.
 """
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 
+from br_sdk.features import trunk_frame
 from br_sdk.keypoints import DIRECTED_LINKS
-from br_sdk.keypoints import KEYPOINT_INDEX as K
 
 SMOOTH_L1_BETA = 0.02
 """Metres: the Smooth-L1 penalty is quadratic below 2 cm and linear above."""
@@ -34,14 +37,6 @@ def procrustes_fixed(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         corr = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
         r = v @ corr @ u.transpose(-1, -2)
     return (x - x.mean(-2, keepdim=True)) @ r.transpose(-1, -2) + cy
-
-
-def trunk_frame(kp: torch.Tensor) -> torch.Tensor:
-    """[..., 18, 3] → [..., 3, 3] columns (forward, left, up) from the hips and the pelvis → torso direction."""
-    left = F.normalize(kp[..., K["left_hip"], :] - kp[..., K["right_hip"], :], dim=-1)
-    up = kp[..., K["torso"], :] - kp[..., K["pelvis"], :]
-    up = F.normalize(up - (up * left).sum(-1, keepdim=True) * left, dim=-1)
-    return torch.stack([torch.cross(left, up, dim=-1), left, up], -1)
 
 
 def motion_losses(x: torch.Tensor, y: torch.Tensor, q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,
@@ -79,3 +74,18 @@ def motion_losses(x: torch.Tensor, y: torch.Tensor, q: torch.Tensor, lower: torc
         temp = x.new_zeros(())
     lim = mean_t((F.relu(lower - q).square() + F.relu(q - upper).square()).sum(-1))
     return {"geo": geo, "dir": dir_, "trans": trans, "ori": ori, "temp": temp, "lim": lim, "world": world}
+
+
+def label_loss(q: torch.Tensor, rot: torch.Tensor, q_label: torch.Tensor, rot_label: torch.Tensor) -> torch.Tensor:
+    """``label`` term over the frames that have labels.
+
+    Args:
+        q: [B, T, d] predicted joint angles (rad); rot: [B, T, 3, 3] predicted root orientation (world).
+        q_label, rot_label: the same shapes, NaN on frames without labels.
+    """
+    have = ~torch.isnan(q_label[..., 0])
+    if not bool(have.any()):
+        return q.new_zeros(())
+    dq = F.smooth_l1_loss(q[have], q_label[have], beta=0.05, reduction="none").mean(-1)
+    dr = 0.5 * (rot[have] - rot_label[have]).square().sum((-1, -2))
+    return (dq + dr).mean() * have.float().mean()

@@ -6,8 +6,9 @@
         └─► per robot r: root-orientation branch Δo_t [6], DoF branch Δq_t [d_r]
     output = μ_r + residual, μ_r = (p, o, q) learnable, initialised from the robot's nominal pose.
 
-Root translation and orientation are predicted in the human's heading frame H_t and composed by the caller
-(:func:`compose_root`), which keeps the model invariant to where the motion happens and which way it faces.
+Root translation is predicted in the human's heading frame H_t and root orientation relative to the human's
+body frame B_t; the caller composes them (:func:`compose_root`), which keeps the model invariant to where the
+motion happens and which way it faces.
 The model knows nothing of files, robots' descriptions or the CLI.
 """
 from __future__ import annotations
@@ -116,20 +117,23 @@ class RobotHead(nn.Module):
         return {"root_local": self.mu_p + dp, "rot6d": self.mu_o + self.orientation(h), "q": self.mu_q + self.joints(h)}
 
 
-def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: torch.Tensor
+def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: torch.Tensor, B: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
-    """World root pose from heading-frame outputs.
+    """World root pose from the head's frame-relative outputs.
 
-    ``p_t = ŷ_{t,0} + H_t (μ_p + Δp_t)``, ``R_t = H_t · R6(μ_o + Δo_t)``.
+    ``p_t = ŷ_{t,0} + H_t (μ_p + Δp_t)``, ``R_t = B_t · R6(μ_o + Δo_t)``: the translation is an offset in the
+    heading frame, the orientation a correction of the human's body frame (hips and pelvis → torso), which the
+    robot's root follows up to its waist.
 
     Args:
         out: a :class:`RobotHead` output.
         pelvis_target: [B, T, 3] the robot-proportioned pelvis target ŷ_0 (m, world).
         H: [B, T, 3, 3] heading rotations.
+        B: [B, T, 3, 3] body frames (:func:`br_sdk.features.trunk_frame`).
 
     Returns:
         (root_pos [B, T, 3] m, root_rot [B, T, 3, 3]).
     """
     pos = pelvis_target + torch.einsum("btij,btj->bti", H, out["root_local"])
-    rot = H @ rot6d_to_matrix(out["rot6d"])
+    rot = B @ rot6d_to_matrix(out["rot6d"])
     return pos, rot

@@ -28,10 +28,30 @@ def clip() -> HumanMotion:
 def test_features_are_invariant_to_where_and_which_way(clip):
     kp = clip.keypoints.astype(np.float64)
     moved = kp @ _rotz(1.1).T + np.array([3.0, -2.0, 0.0])
-    f0, _ = canonicalise(torch.tensor(kp), clip.fps)
-    f1, _ = canonicalise(torch.tensor(moved), clip.fps)
+    f0, h0, b0 = canonicalise(torch.tensor(kp), clip.fps)
+    f1, h1, b1 = canonicalise(torch.tensor(moved), clip.fps)
     assert f0.shape == (clip.num_frames, NUM_FEATURES)
     torch.testing.assert_close(f0, f1, atol=1e-6, rtol=1e-6)
+    rz = torch.tensor(_rotz(1.1))
+    torch.testing.assert_close(h1, rz @ h0, atol=1e-9, rtol=0)
+    torch.testing.assert_close(b1, rz @ b0, atol=1e-9, rtol=0)
+
+
+def test_body_and_chest_features_ignore_any_rotation_of_the_body(clip):
+    """Body-frame (51) and chest-frame (24) blocks depend on the pose only, not on tilt or heading."""
+    from scipy.spatial.transform import Rotation
+
+    kp = clip.keypoints.astype(np.float64)
+    r = Rotation.from_rotvec([0.4, -0.7, 1.3]).as_matrix()
+    f0, _, b0 = canonicalise(torch.tensor(kp), clip.fps)
+    f1, _, b1 = canonicalise(torch.tensor(kp @ r.T), clip.fps)
+    torch.testing.assert_close(f0[:, 51:126], f1[:, 51:126], atol=1e-9, rtol=0)
+    assert not torch.allclose(f0[:, :51], f1[:, :51], atol=1e-3)  # the heading-frame block does see the tilt
+    torch.testing.assert_close(b1, torch.tensor(r) @ b0, atol=1e-9, rtol=0)
+    # the body frame is orthonormal and right-handed, forward = left × up
+    torch.testing.assert_close(b0.transpose(-1, -2) @ b0, torch.eye(3, dtype=b0.dtype).expand_as(b0), atol=1e-9,
+                               rtol=0)
+    assert torch.allclose(torch.linalg.det(b0), torch.ones(len(b0), dtype=b0.dtype))
 
 
 def test_causal_model_ignores_the_future():

@@ -127,3 +127,28 @@ def test_direction_augmentation_turns_links_rigidly():
         y = np.concatenate([v1[:, i], -v1[:, i]]).astype(np.float64) / f[i]
         r, _ = kabsch(x, y)
         np.testing.assert_allclose(x @ r.T, y, atol=2e-4)
+
+
+def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augmentation(mini_spec, isolated_home):
+    """MuJoCo FK of a robot-space clip's joint/root labels gives its keypoints up to the per-frame grounding shift,
+    and the robot targets of a proportion-augmented copy are the same keypoints again (so its labels hold)."""
+    import numpy as np
+
+    from br_sdk.alignment import kabsch, robot_targets
+    from br_sdk.embodiment import mj_points
+    from br_sdk.training.data import augment_proportions, robot_space_motions
+
+    emb = br_sdk.register_robot(mini_spec)
+    (m,) = robot_space_motions(emb, 8 / 60, seed=5, fps=30.0, spread=0.9, tilt_deg=20)
+    qpos = np.concatenate([np.zeros((m.num_frames, 3)), m.meta["root_quat"], m.meta["dof"]], 1)
+    pts = emb.keypoint_points()
+    fk = np.stack([mj_points(emb.model, q, pts) for q in qpos])
+    shift = (m.keypoints - fk).mean(1, keepdims=True)
+    np.testing.assert_allclose(shift[..., :2], 0, atol=1e-5)  # only lifted, never moved sideways or turned
+    np.testing.assert_allclose(m.keypoints, fk + shift, atol=1e-5)
+    aug = augment_proportions(m, np.random.default_rng(0), sigma=0.15)
+    assert "dof" in aug.meta
+    y = robot_targets(aug.keypoints, emb.scale_vector())
+    r, _ = kabsch(y, fk)
+    np.testing.assert_allclose(r, np.broadcast_to(np.eye(3), r.shape), atol=1e-4)  # no rotation: labels still hold
+    assert "dof" not in augment_proportions(m, np.random.default_rng(0), 0.15, direction_sigma_deg=5).meta

@@ -2,8 +2,9 @@
 copies of all of them, and window sampling.
 
 Everything is turned into one concatenated table of frames at the model's rate: features [N, F], heading
-rotations [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``alignment.robot_targets`` with each clip's own
-ℓ^(h)), plus the start of every window that fits inside one clip.
+rotations and body frames [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``alignment.robot_targets`` with
+each clip's own ℓ^(h)), joint labels [N, d] and root-orientation labels [N, 3, 3] (robot-space frames of the
+job's robot; NaN elsewhere), plus the start of every window that fits inside one clip.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from br_sdk.features import canonicalise
 from br_sdk.human.generator import generate_motions
 from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 from br_sdk.motion_types import HumanMotion
+from br_sdk.rotations import quat_to_matrix
 
 MOTION_SUFFIXES = (".bvh", ".npz")
 
@@ -29,7 +31,10 @@ class FrameTable:
 
     feats: torch.Tensor
     H: torch.Tensor
+    B: torch.Tensor
     y: torch.Tensor
+    q_label: torch.Tensor
+    rot_label: torch.Tensor
     clip_bounds: torch.Tensor
 
     def __len__(self) -> int:
@@ -57,11 +62,13 @@ def user_motions(paths: list[Path], fps: float) -> list[HumanMotion]:
 
 
 def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, clip_s: float = 8.0,
-                        spread: float = 0.6) -> list[HumanMotion]:
+                        spread: float = 0.6, key_s: tuple[float, float] = (0.4, 1.2), tilt_deg: float = 6.0
+                        ) -> list[HumanMotion]:
     """Smooth random in-limit trajectories of the robot itself; its FK keypoints play the human.
 
-    Joint keyframes every 0.4–1.2 s are drawn uniformly in ``nominal ± spread · (limit − nominal)`` and joined
-    by smoothstep interpolation; the root turns slowly and tilts a little; each frame is lifted so the lowest
+    Joint keyframes every ``key_s`` seconds (uniform in the range) are drawn uniformly in
+    ``nominal ± spread · (limit − nominal)`` and joined by smoothstep interpolation; the root turns slowly and
+    tilts (roll and pitch oscillate with an amplitude of up to ``tilt_deg``); each frame is lifted so the lowest
     keypoint is on the ground. No labels are needed: the FK loss supervises itself.
     """
     if minutes <= 0:
@@ -79,7 +86,7 @@ def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, 
     for c in range(n_clips):
         keys_t = [0.0]
         while keys_t[-1] < clip_s:
-            keys_t.append(keys_t[-1] + rng.uniform(0.4, 1.2))
+            keys_t.append(keys_t[-1] + rng.uniform(*key_s))
         keys_q = rng.uniform(lo_s, hi_s, size=(len(keys_t), emb.dof))
         keys_q[0] = q0 + 0.3 * (keys_q[0] - q0)
         k = np.clip(np.searchsorted(keys_t, t, side="right") - 1, 0, len(keys_t) - 2)
@@ -87,13 +94,16 @@ def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, 
         s = u * u * (3 - 2 * u)
         q = keys_q[k] + s[:, None] * (keys_q[k + 1] - keys_q[k])
         yaw = np.cumsum(rng.normal(0, 0.6, n) / fps) + rng.uniform(-np.pi, np.pi)
-        tilt = 0.1 * np.sin(2 * np.pi * t / rng.uniform(2, 6) + rng.uniform(0, 6))[:, None] * rng.normal(size=2)
+        tilt = np.radians(tilt_deg) * np.sin(2 * np.pi * t / rng.uniform(2, 6) + rng.uniform(0, 6))[:, None] \
+            * rng.uniform(-1, 1, size=2)
         quat = _yaw_tilt_quat(yaw, tilt[:, 0], tilt[:, 1])
         pos = np.zeros((n, 3))
         pos[:, 2] = emb.spec.nominal.root_height
         kp = emb.keypoints(pos, quat, q)
         kp[..., 2] -= kp[..., 2].min(axis=1, keepdims=True)
-        out.append(HumanMotion(kp, fps, name=f"{emb.name}_space_{c:03d}", meta={"source": "robot_space"}))
+        out.append(HumanMotion(kp, fps, name=f"{emb.name}_space_{c:03d}",
+                               meta={"source": "robot_space", "robot": emb.name, "dof": q.astype(np.float32),
+                                     "root_quat": quat.astype(np.float32)}))
     return out
 
 
@@ -113,12 +123,12 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     factor up to a small asymmetry), keypoints are rebuilt from the pelvis outward along the original link
     directions, and the pelvis trajectory is scaled by the legs' mean factor (longer legs, longer steps) and
     re-grounded. The robot targets of the result (eq. 4) have the same link directions as the original's, so the
-    decoder learns to ignore human proportions.
+    decoder learns to ignore human proportions, and a robot-space clip's joint labels stay exact.
 
     With ``direction_sigma_deg`` > 0 every link is also turned by one constant rotation per clip (random axis,
     angle ~ N(0, σ) degrees, in the pelvis heading frame of frame 0): keypoint semantics that differ between
     sources (marker placement, where a skeleton puts its chest or toe) then vary in training, and the targets
-    follow the turned links.
+    follow the turned links (joint labels, which no longer hold, are dropped).
     """
     a = m.keypoints.astype(np.float64)
     vec = link_vectors(a)
@@ -147,33 +157,47 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
         out[:, j] = out[:, PARENTS[j]] + f[j - 1] * vec[:, j - 1]
     feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
     out[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(out[:, feet, 2].min(-1))
-    return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop",
-                       meta={**m.meta, "proportion_factors": f.round(4).tolist()})
+    meta = {**m.meta, "proportion_factors": f.round(4).tolist()}
+    if direction_sigma_deg > 0:
+        meta.pop("dof", None)
+        meta.pop("root_quat", None)
+    return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop", meta=meta)
 
 
 def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> FrameTable:
-    """Features, heading rotations and robot targets of ``motions`` (all at ``fps``) for robot ``emb``."""
-    feats, Hs, ys, bounds = [], [], [], []
+    """Features, frames, robot targets and (robot-space clips of ``emb`` only) joint and root-orientation labels
+    of ``motions`` (all at ``fps``)."""
+    feats, Hs, Bs, ys, qs, Rs, bounds = [], [], [], [], [], [], []
     start = 0
     lr = emb.scale_vector()
     for m in motions:
         if m.num_frames < 2:
             continue
         a = torch.as_tensor(m.keypoints)
-        f, H = canonicalise(a, fps)
+        f, H, Bf = canonicalise(a, fps)
         feats.append(f)
         Hs.append(H)
+        Bs.append(Bf)
         ys.append(torch.as_tensor(robot_targets(m.keypoints, lr)))
+        if m.meta.get("robot") == emb.name and "dof" in m.meta:
+            qs.append(torch.as_tensor(m.meta["dof"], dtype=torch.float32))
+            Rs.append(quat_to_matrix(torch.as_tensor(m.meta["root_quat"], dtype=torch.float32)))
+        else:
+            qs.append(torch.full((m.num_frames, emb.dof), float("nan")))
+            Rs.append(torch.full((m.num_frames, 3, 3), float("nan")))
         bounds.append((start, start + m.num_frames))
         start += m.num_frames
-    return FrameTable(torch.cat(feats), torch.cat(Hs), torch.cat(ys), torch.tensor(bounds, dtype=torch.long))
+    return FrameTable(torch.cat(feats), torch.cat(Hs), torch.cat(Bs), torch.cat(ys), torch.cat(qs), torch.cat(Rs),
+                      torch.tensor(bounds, dtype=torch.long))
 
 
 def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMotion]:
     """The job's training motions: generated + robot-space + user files (all at ``fps``)."""
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
-    motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps)
+    motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
+                                   spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
+                                   tilt_deg=data.robot_space_tilt_deg)
     motions += user_motions([resolve(p) for p in data.paths], fps)
     rng = np.random.default_rng(data.generated_seed + 11)
     return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg)

@@ -25,6 +25,12 @@ class DataSpec(_M):
     generated_seed: int = 0
     robot_space_minutes: float = Field(5.0, ge=0, description="minutes of smooth random in-limit trajectories of "
                                                               "the robot itself, its FK keypoints as the input")
+    robot_space_spread: float = Field(0.6, gt=0, le=1, description="robot-space joints are drawn in nominal ± "
+                                                                   "spread · (limit − nominal)")
+    robot_space_key_s: tuple[float, float] = Field((0.4, 1.2), description="seconds between robot-space "
+                                                                           "keyframes (min, max)")
+    robot_space_tilt_deg: float = Field(6.0, ge=0, le=60, description="amplitude of the robot-space root's "
+                                                                     "roll and pitch (deg)")
     paths: list[str] = Field(default_factory=list, description="user motion files or folders (.bvh, .npz)")
     proportion_copies: int = Field(1, ge=0, description="copies of every clip performed by a body of random "
                                                         "proportions (see training.data.augment_proportions)")
@@ -55,6 +61,7 @@ class LossWeights(_M):
     temp: float = 0.2
     lim: float = 10.0
     world: float = 0.5
+    label: float = 1.0
 
 
 class ModelSpec(_M):

@@ -34,7 +34,7 @@ from br_sdk.decoder import SHARED_BUNDLE, Decoder, load_shared, new_head, save_b
 from br_sdk.embodiment import Embodiment
 from br_sdk.io import atomic_write_bytes, atomic_write_text
 from br_sdk.keypoints import KEYPOINTS
-from br_sdk.losses import motion_losses
+from br_sdk.losses import label_loss, motion_losses
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
 from br_sdk.registry import get_robot
 from br_sdk.training.data import FrameTable, build_table, heldout_motions, training_motions
@@ -155,12 +155,14 @@ class Trainer:
             out = self.ddp(self.table.feats[idx])
         else:
             out = self.ddp(self.h[idx], self.dp[idx])
+        keep = slice(self.ctx[0], self.win - self.ctx[1])  # context frames carry no loss: no FK for them
+        out = {k: v[:, keep] for k, v in out.items()}
+        idx = idx[:, keep]
         y = self.table.y[idx]
-        pos, rot = compose_root(out, y[:, :, 0], self.table.H[idx])
+        pos, rot = compose_root(out, y[:, :, 0], self.table.H[idx], self.table.B[idx])
         x = self.emb.fk(pos, rot, out["q"])
-        mask = torch.zeros(B, self.win)
-        mask[:, self.ctx[0]:self.win - self.ctx[1]] = 1
-        terms = motion_losses(x, y, out["q"], self.lower, self.upper, self.kp_w, mask)
+        terms = motion_losses(x, y, out["q"], self.lower, self.upper, self.kp_w)
+        terms["label"] = label_loss(out["q"], rot, self.table.q_label[idx], self.table.rot_label[idx])
         wts = self.job.losses.model_dump()
         total = sum(wts[k] * v for k, v in terms.items())
         return total, {k: float(v.detach()) for k, v in terms.items()} | {"total": float(total.detach())}
