@@ -6,7 +6,8 @@ Motions: held-out generated motion (seed 1000, never used in training) and every
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
 Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
 decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
-Prints one JSON document (and writes it to ``--out``).
+With ``--polish N`` also the decoder followed by N IK iterations per frame. Prints one JSON document (and writes it
+to ``--out``).
 """
 from __future__ import annotations
 
@@ -31,19 +32,26 @@ def _mean(rows: list[dict], weights: list[int]) -> dict:
 def run(robot: str, sets: dict, polish: int = 0) -> dict:
     import br_sdk
     from br_sdk.decoder import load_decoder
+    from br_sdk.ik import ik_targets
+    from br_sdk.ik import polish as polish_ik
 
     emb = br_sdk.get_robot(robot)
     dec = load_decoder(robot, emb)
     out = {}
     for name, motions in sets.items():
-        res = {"decoder": [], "ik": []}
-        secs = {"decoder": 0.0, "ik": 0.0}
+        res = {"decoder": [], "ik": [], "polish": []}
+        secs = {"decoder": 0.0, "ik": 0.0, "polish": 0.0}
         capped = 0
         for m in motions:
             t = time.perf_counter()
             rm = dec.decode(m)
             secs["decoder"] += time.perf_counter() - t
             res["decoder"].append(br_sdk.evaluate(rm, m, emb))
+            if polish:
+                t = time.perf_counter()
+                pm = polish_ik(dec.decode(m), ik_targets(m, emb), emb, polish)
+                secs["polish"] += time.perf_counter() - t
+                res["polish"].append(br_sdk.evaluate(pm, m, emb))
             t = time.perf_counter()
             rm = br_sdk.retarget(m, emb, method="ik")
             secs["ik"] += time.perf_counter() - t
@@ -51,6 +59,7 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
             res["ik"].append(br_sdk.evaluate(rm, m, emb))
         frames = [m.num_frames for m in motions]
         d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
+        p = _mean(res["polish"], frames) if polish else {}
         bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
         out[name] = {"frames": int(sum(frames)),
                      "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},
@@ -58,6 +67,8 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
                                                       "cap_hit_frames": capped},
                      "mampjpe_ratio": d["mampjpe_mm"] / i["mampjpe_mm"], "bound_mm": bound,
                      "within_bound": d["mampjpe_mm"] <= bound,
+                     **({f"decoder_polish{polish}": {k: p[k] for k in KEYS}
+                         | {"frames_per_s": sum(frames) / secs["polish"]}} if polish else {}),
                      "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
                      "fail65_zero_where_ik_zero": not (i["fail65_pct"] == 0 and d["fail65_pct"] > 0)}
     return out
@@ -69,6 +80,8 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=2.0)
     ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--polish", type=int, default=0, metavar="N",
+                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.ik.polish)")
     a = ap.parse_args()
     import br_sdk
     from br_sdk.decoder import bundle_path
@@ -81,12 +94,16 @@ def main() -> int:
     doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version()},
            "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
     for r in robots:
-        doc["robots"][r] = run(r, sets)
+        doc["robots"][r] = run(r, sets, a.polish)
         for s, v in doc["robots"][r].items():
             print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
                   f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"
                   f"{v['ik']['jitter_10m_s3']:.2f}  fail65 {v['decoder']['fail65_pct']:.1f}/{v['ik']['fail65_pct']:.1f}"
                   f"  fps {v['decoder']['frames_per_s']:.0f}/{v['ik']['frames_per_s']:.0f}", file=sys.stderr)
+            if a.polish:
+                pv = v[f"decoder_polish{a.polish}"]
+                print(f"{'':<15} {'':<18} +polish {a.polish}: {pv['mampjpe_mm']:6.1f} mm, {pv['frames_per_s']:.0f} "
+                      f"frames/s, jitter {pv['jitter_10m_s3']:.2f}", file=sys.stderr)
     text = json.dumps(doc, indent=2)
     if a.out:
         a.out.write_text(text + "\n")

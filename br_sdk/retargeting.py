@@ -41,7 +41,8 @@ def resolve_robot(robot: Embodiment | str) -> Embodiment:
 
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
-             *, ik_options: object | None = None, progress: Callable[[int], None] | None = None) -> RobotMotion:
+             *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None
+             ) -> RobotMotion:
     """Retarget a human motion onto a robot.
 
     Args:
@@ -49,6 +50,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         robot: robot name or Embodiment.
         method: ``"decoder"`` (the robot's decoder) or ``"ik"`` (per-frame IK, :func:`br_sdk.ik.retarget_ik`).
         refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
+        polish: ``method="decoder"`` only: then at most this many IK iterations per frame from the decoder's
+            output (:func:`br_sdk.ik.polish`); 0 = the decoder alone.
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"``.
         progress: called with the number of frames done (1 per frame).
 
@@ -56,6 +59,9 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
         for ``"ik"`` its ``extras`` hold the per-frame IK residual (m), iterations and iteration-cap flags.
     """
+    if polish and method != "decoder":
+        raise BrSdkError("polish starts from the decoder's output", field="polish",
+                         fix="use method='decoder' with polish, or polish=0 with method='ik'")
     if method not in METHODS:
         raise BrSdkError(f"unknown method {method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
     emb = resolve_robot(robot)
@@ -64,6 +70,11 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         from br_sdk.decoder import load_decoder
 
         out = load_decoder(emb.name, emb).decode(human)
+        if polish:
+            from br_sdk.ik import ik_targets
+            from br_sdk.ik import polish as polish_ik
+
+            out = polish_ik(out, ik_targets(human, emb), emb, polish)
         if progress:
             progress(human.num_frames)
     else:

@@ -229,3 +229,27 @@ def test_retarget_and_evaluate_api(mini):
     short = HumanMotion(keypoints=human.keypoints[:10], fps=30.0)
     with pytest.raises(BrSdkError, match="frames"):
         br_sdk.evaluate(rm, short, mini)
+
+
+def test_polish_closes_the_gap_from_a_poor_warm_start(mini):
+    """From a perturbed start, a few iterations per frame bring the keypoints (MuJoCo FK) close to the targets; more
+    iterations never do worse, and no frame uses more than it was given."""
+    pos, quat, dof = smooth_motion(mini, 60, 30.0, seed=2)
+    kp = mini.keypoints(pos, quat, dof)
+    rng = np.random.default_rng(0)
+    start = RobotMotion(pos + rng.normal(0, 0.02, pos.shape), quat, dof + rng.normal(0, 0.15, dof.shape), 30.0,
+                        mini.joint_names, mini.name, mini.spec_sha256)
+    pts = mini.keypoint_points()
+
+    def err(m: RobotMotion) -> float:
+        qpos = np.concatenate([m.root_pos, m.root_quat, m.dof_pos], 1)
+        return float(np.linalg.norm(mj_keypoints(mini.model, qpos, pts) - kp, axis=-1).mean())
+
+    e0 = err(start)
+    one, many = ik.polish(start, kp, mini, 1), ik.polish(start, kp, mini, 10)
+    assert (one.extras["ik_iterations"] <= 1).all() and (many.extras["ik_iterations"] <= 10).all()
+    assert err(one) < 0.7 * e0
+    assert err(many) <= err(one) + 1e-9
+    assert err(many) < 0.005
+    with pytest.raises(BrSdkError, match="shape"):
+        ik.polish(start, kp[:10], mini, 2)

@@ -1,8 +1,8 @@
 """``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
 
-- ``retarget INPUT --robot NAME [--method decoder|ik] [--refine] --out OUT.npz [--json]``: human motion file →
-  robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for IK, the residual and the frames that hit
-  the iteration cap.
+- ``retarget INPUT --robot NAME [--method decoder|ik] [--polish N] [--refine] --out OUT.npz [--json]``: human
+  motion file → robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for IK, the residual and the
+  frames that hit the iteration cap. ``--polish N`` follows the decoder with at most N IK iterations per frame.
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -41,6 +41,8 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=METHODS, default="decoder",
                    help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
     p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
+    p.add_argument("--polish", type=int, default=0, metavar="N",
+                   help="decoder only: then at most N IK iterations per frame from the decoder's output")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
@@ -62,10 +64,17 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         dec = load_decoder(emb.name, emb)
         t0 = time.perf_counter()
         motion = dec.decode(human)
+        if args.polish:
+            from br_sdk.ik import ik_targets, polish
+
+            motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args))
         dt = time.perf_counter() - t0
         summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
-                   "decoder": str(dec.path), "cap_hit_frames": 0}
+                   "decoder": str(dec.path), "polish_iters": args.polish, "cap_hit_frames": 0}
     else:
+        if args.polish:
+            raise BrSdkError("--polish starts from the decoder's output", field="--polish",
+                             fix="use --method decoder with --polish, or drop --polish")
         from br_sdk.ik import retarget_ik
 
         bar = None
@@ -123,7 +132,8 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         emit_json(summary)
     elif args.method == "decoder":
         print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
-        print(f"decoder: {summary['frames_per_s']:.0f} frames/s ({summary['decoder']})")
+        polished = f" + {args.polish} IK iterations/frame" if args.polish else ""
+        print(f"decoder{polished}: {summary['frames_per_s']:.0f} frames/s ({summary['decoder']})")
     else:
         print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
         print(f"IK: {summary['frames_per_s']:.0f} frames/s, residual mean {summary['ik_residual_mm_mean']:.1f} mm, "
