@@ -33,7 +33,7 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
     import br_sdk
     from br_sdk.decoder import load_decoder
     from br_sdk.ik import ik_targets
-    from br_sdk.ik import polish as polish_ik
+    from br_sdk.polish import polish as polish_ik
 
     emb = br_sdk.get_robot(robot)
     dec = load_decoder(robot, emb)
@@ -81,7 +81,7 @@ def main() -> int:
     ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--polish", type=int, default=0, metavar="N",
-                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.ik.polish)")
+                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.polish.polish)")
     a = ap.parse_args()
     import br_sdk
     from br_sdk.decoder import bundle_path

@@ -23,7 +23,7 @@ from br_sdk import paths
 from br_sdk.alignment import robot_targets
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
-from br_sdk.features import canonicalise, trunk_frame
+from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
 from br_sdk.motion_types import HumanMotion, RobotMotion
@@ -97,10 +97,20 @@ def _sub(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tenso
     return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
 
 
+def _config(md: dict[str, str], path: Path) -> ModelConfig:
+    """The bundle's model config, refused when its input features are not this version's."""
+    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    if cfg.features != NUM_FEATURES:
+        raise DecoderError(f"bundle was trained on {cfg.features} input features, this br_sdk computes "
+                           f"{NUM_FEATURES}", file=path, field="config.features",
+                           fix="re-train it with this version (br-sdk pretrain / br-sdk adapt)")
+    return cfg
+
+
 def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
     """The shared model of any bundle: (config, model in eval mode, meta)."""
     tensors, md = read_bundle(path)
-    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    cfg = _config(md, Path(path))
     shared = SharedModel(cfg)
     shared.load_state_dict(_sub(tensors, "shared"))
     return cfg, shared.eval(), json.loads(md.get("meta", "{}"))
@@ -202,7 +212,7 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None) -> D
         raise DecoderError(f"decoder was trained for spec {md['spec_sha256'][:12]} of {emb.name}, the registered "
                            f"spec is {emb.spec_sha256[:12]}", file=path, field="spec_sha256",
                            fix=f"re-run br-sdk adapt {emb.name} for the current spec")
-    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    cfg = _config(md, path)
     shared = SharedModel(cfg)
     shared.load_state_dict(_sub(tensors, "shared"))
     head = new_head(cfg, emb)

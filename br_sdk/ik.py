@@ -529,42 +529,6 @@ def solve_keypoints(emb: Embodiment, targets: np.ndarray, fps: float, *, options
     return IKResult(motion, kp, y, residual, iters, capped, seconds, ik.solver)
 
 
-def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
-           options: IKOptions | None = None) -> RobotMotion:
-    """At most ``iters`` IK iterations per frame towards ``targets``, starting from ``robot_motion`` (the decoder's
-    output) instead of the previous frame: a few iterations close most of the gap to full IK.
-
-    Args:
-        robot_motion: the warm start, T frames.
-        targets: [T, 18, 3] keypoint targets (m), e.g. :func:`ik_targets` of the human motion.
-        emb: the robot.
-        iters: iterations per frame (≥ 1).
-
-    Returns:
-        RobotMotion with ``extras["ik_iterations"]`` (per frame) and ``extras["polish_iters"]``.
-    """
-    y = np.asarray(targets, dtype=np.float64)
-    n = robot_motion.num_frames
-    if y.shape != (n, 18, 3):
-        raise MotionError(f"polish targets must have shape [{n}, 18, 3], got {list(y.shape)}", field="keypoints")
-    if iters < 1:
-        raise MotionError(f"polish needs at least 1 iteration, got {iters}", field="polish",
-                          fix="use --polish N with N ≥ 1")
-    ik = IKSolver(emb, options)
-    start = np.concatenate([robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos], 1).astype(float)
-    qpos = np.empty_like(start)
-    used = np.zeros(n, dtype=np.int32)
-    prev: np.ndarray | None = None
-    for t in range(n):
-        ik.set_box(prev, robot_motion.fps if prev is not None else None)
-        q, used[t], _ = ik.solve_frame(y[t], start[t], iters)
-        q[3:7] /= np.linalg.norm(q[3:7])
-        qpos[t] = prev = q
-    return RobotMotion(root_pos=qpos[:, 0:3], root_quat=qpos[:, 3:7], dof_pos=qpos[:, 7:], fps=robot_motion.fps,
-                       joint_names=emb.joint_names, robot=emb.name, spec_sha256=emb.spec_sha256,
-                       extras={"ik_iterations": used, "polish_iters": np.int32(iters)})
-
-
 def retarget_ik(motion: HumanMotion, emb: Embodiment, *, options: IKOptions | None = None,
                 progress: Callable[[int], None] | None = None) -> IKResult:
     """Human motion → robot motion by per-frame IK towards :func:`ik_targets`."""

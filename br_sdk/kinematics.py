@@ -116,6 +116,22 @@ class KeypointFK(torch.nn.Module):
             self.register_buffer(f"_{name}_offsets", torch.tensor([list(o) for _, o in pts], dtype=dtype),
                                  persistent=False)
         self._dtype = dtype
+        # for jacobian(): each DoF's joint frame, axis, kind, and which keypoints it moves (MuJoCo's body tree)
+        kp_bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link) for link, _ in keypoints]
+        frames, axes, slide, moves = [], [], [], []
+        for name in self.dof_names:
+            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            b = int(model.jnt_bodyid[j])
+            frames.append(self._frame_order[f"{mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)}::{name}"])
+            axes.append(model.jnt_axis[j].tolist())
+            slide.append(int(model.jnt_type[j]) == mujoco.mjtJoint.mjJNT_SLIDE)
+            moves.append([_is_ancestor(model, b, kb) for kb in kp_bodies])
+        self.register_buffer("_dof_frames", torch.tensor(frames, dtype=torch.long), persistent=False)
+        self.register_buffer("_dof_axes", torch.tensor(axes, dtype=dtype), persistent=False)
+        self.register_buffer("_dof_slide", torch.tensor(slide, dtype=torch.bool), persistent=False)
+        pairs = [(k, j) for j, row in enumerate(moves) for k, m in enumerate(row) if m]  # (keypoint, DoF) it moves
+        self.register_buffer("_pair_kp", torch.tensor([k for k, _ in pairs], dtype=torch.long), persistent=False)
+        self.register_buffer("_pair_dof", torch.tensor([j for _, j in pairs], dtype=torch.long), persistent=False)
 
     @property
     def dof(self) -> int:
@@ -144,3 +160,51 @@ class KeypointFK(torch.nn.Module):
     def forward(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """The 18 keypoints [..., 18, 3] (m, world)."""
         return self.points(root_pos, root_rot, q, "keypoints")
+
+    def jacobian(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keypoints and their analytic Jacobian from one FK pass, for B frames.
+
+        Columns: root translation (3, world), root rotation (3, a small world-frame rotation ω about the root
+        origin, ``R ← exp([ω]×) R``), then the d DoF. A hinge's column is ``a × (x − p)`` (world axis a, pivot p)
+        for the keypoints it moves, a slide's is ``a``.
+
+        Args:
+            root_pos: [B, 3] m; root_rot: [B, 3, 3] (or wxyz / 6D); q: [B, d].
+
+        Returns:
+            (x [B, 18, 3] m, J [B, 18, 3, 6 + d]).
+        """
+        q = q.to(self._dtype)
+        rot = as_matrix(root_rot.to(self._dtype)).reshape(-1, 3, 3)
+        pos = root_pos.to(self._dtype).reshape(-1, 3)
+        poses = self.link_poses(q)  # [F, B, 4, 4]
+        sel = poses[self._keypoints_frames]
+        local = torch.einsum("nbij,nj->bni", sel[..., :3, :3], self._keypoints_offsets) \
+            + sel[..., :3, 3].transpose(0, 1)
+        x = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]  # [B, 18, 3]
+        jf = poses[self._dof_frames]  # [d, B, 4, 4]
+        axis = torch.einsum("bij,dbjk,dk->bdi", rot, jf[..., :3, :3], self._dof_axes)  # [B, d, 3] world axes
+        pivot = torch.einsum("bij,dbj->bdi", rot, jf[..., :3, 3]) + pos[:, None, :]  # [B, d, 3]
+        k, j = self._pair_kp, self._pair_dof  # only the (keypoint, DoF) pairs where the DoF moves the keypoint
+        a = axis[:, j]  # [B, P, 3]
+        hinge = torch.cross(a, x[:, k] - pivot[:, j], dim=-1)
+        B = x.shape[0]
+        cols = x.new_zeros(B, 18, self.dof, 3)
+        cols[:, k, j] = torch.where(self._dof_slide[j][None, :, None], a, hinge)
+        eye = torch.eye(3, dtype=x.dtype).expand(B, 18, 3, 3)
+        r = x - pos[:, None, :]
+        skew = torch.zeros(B, 18, 3, 3, dtype=x.dtype)  # d(ω × r)/dω = −[r]×
+        skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = r[..., 2], -r[..., 1], r[..., 0]
+        skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = -r[..., 2], r[..., 1], -r[..., 0]
+        J = torch.cat([eye, skew, cols.transpose(-1, -2)], dim=-1)
+        return x, J
+
+
+def _is_ancestor(model: mujoco.MjModel, a: int, b: int) -> bool:
+    """Whether body ``a`` is ``b`` or one of its ancestors."""
+    while b > 0:
+        if b == a:
+            return True
+        b = int(model.body_parentid[b])
+    return a == b

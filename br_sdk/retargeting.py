@@ -50,8 +50,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         robot: robot name or Embodiment.
         method: ``"decoder"`` (the robot's decoder) or ``"ik"`` (per-frame IK, :func:`br_sdk.ik.retarget_ik`).
         refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
-        polish: ``method="decoder"`` only: then at most this many IK iterations per frame from the decoder's
-            output (:func:`br_sdk.ik.polish`); 0 = the decoder alone.
+        polish: ``method="decoder"`` only: then this many batched Gauss-Newton steps from the decoder's
+            output (:func:`br_sdk.polish.polish`); 0 = the decoder alone.
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"``.
         progress: called with the number of frames done (1 per frame).
 
@@ -72,7 +72,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         out = load_decoder(emb.name, emb).decode(human)
         if polish:
             from br_sdk.ik import ik_targets
-            from br_sdk.ik import polish as polish_ik
+            from br_sdk.polish import polish as polish_ik
 
             out = polish_ik(out, ik_targets(human, emb), emb, polish)
         if progress:

@@ -11,6 +11,7 @@ from br_sdk import checks, ik
 from br_sdk.embodiment import random_configurations
 from br_sdk.errors import AssetError, BrSdkError
 from br_sdk.motion_types import HumanMotion, RobotMotion
+from br_sdk.polish import polish
 
 BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
            "atlas")
@@ -232,8 +233,8 @@ def test_retarget_and_evaluate_api(mini):
 
 
 def test_polish_closes_the_gap_from_a_poor_warm_start(mini):
-    """From a perturbed start, a few iterations per frame bring the keypoints (MuJoCo FK) close to the targets; more
-    iterations never do worse, and no frame uses more than it was given."""
+    """From a perturbed start, batched Gauss-Newton steps bring the keypoints (MuJoCo FK) close to the targets;
+    more steps do better, joints stay within their limits, and no frame ends worse than it started."""
     pos, quat, dof = smooth_motion(mini, 60, 30.0, seed=2)
     kp = mini.keypoints(pos, quat, dof)
     rng = np.random.default_rng(0)
@@ -246,10 +247,15 @@ def test_polish_closes_the_gap_from_a_poor_warm_start(mini):
         return float(np.linalg.norm(mj_keypoints(mini.model, qpos, pts) - kp, axis=-1).mean())
 
     e0 = err(start)
-    one, many = ik.polish(start, kp, mini, 1), ik.polish(start, kp, mini, 10)
-    assert (one.extras["ik_iterations"] <= 1).all() and (many.extras["ik_iterations"] <= 10).all()
+    one, many = polish(start, kp, mini, 1), polish(start, kp, mini, 10)
     assert err(one) < 0.7 * e0
     assert err(many) <= err(one) + 1e-9
     assert err(many) < 0.005
+    lim = mini.limits
+    assert (many.dof_pos >= lim.lower - 1e-6).all() and (many.dof_pos <= lim.upper + 1e-6).all()
+    # a start that is already exact is kept as it is
+    exact = RobotMotion(pos, quat, dof, 30.0, mini.joint_names, mini.name, mini.spec_sha256)
+    again = polish(exact, kp, mini, 3)
+    assert err(again) < 1e-4
     with pytest.raises(BrSdkError, match="shape"):
-        ik.polish(start, kp[:10], mini, 2)
+        polish(start, kp[:10], mini, 2)

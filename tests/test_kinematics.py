@@ -77,6 +77,64 @@ def test_gradients_match_finite_differences(tmp_path):
             assert abs(fd - float(grad.reshape(-1)[i])) < 1e-5 * max(1.0, abs(fd))
 
 
+def _rotvec(w: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+@pytest.mark.parametrize("name", ["mini", "unitree_g1"])
+def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
+    """KeypointFK.jacobian (root translation, world rotation, DoF columns) against central differences of MuJoCo's
+    own mj_kinematics, at random in-limit configurations."""
+    if name == "mini":
+        emb = load_embodiment(write_robot(tmp_path / "mini"))
+    else:
+        try:
+            emb = load_embodiment(BUILTIN_EMBODIMENTS / name)
+        except AssetError as e:
+            pytest.skip(f"{name}: description not available here ({e.problem})")
+    fk = type(emb.fk)(emb.model, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float64)
+    qpos = random_configurations(emb, 3, seed=4)
+    t = torch.as_tensor(qpos)
+    x, J = fk.jacobian(t[:, :3], t[:, 3:7], t[:, 7:])
+    pts = emb.keypoint_points()
+    data = mujoco.MjData(emb.model)
+
+    def f(qp: np.ndarray) -> np.ndarray:
+        return mj_points(emb.model, qp, pts, data)
+
+    eps = 1e-6
+    for b, qp in enumerate(qpos):
+        np.testing.assert_allclose(x[b].numpy(), f(qp), atol=1e-9)
+        num = np.empty((18, 3, 6 + emb.dof))
+        for i in range(3):
+            up, dn = qp.copy(), qp.copy()
+            up[i] += eps
+            dn[i] -= eps
+            num[..., i] = (f(up) - f(dn)) / (2 * eps)
+        quat = np.array([*qp[4:7], qp[3]])  # scipy is xyzw
+        from scipy.spatial.transform import Rotation
+
+        base = Rotation.from_quat(quat).as_matrix()
+        for i in range(3):
+            w = np.zeros(3)
+            w[i] = eps
+            rows = []
+            for sgn in (1, -1):
+                r = Rotation.from_matrix(_rotvec(sgn * w) @ base).as_quat()
+                q2 = qp.copy()
+                q2[3:7] = [r[3], r[0], r[1], r[2]]
+                rows.append(f(q2))
+            num[..., 3 + i] = (rows[0] - rows[1]) / (2 * eps)
+        for j in range(emb.dof):
+            up, dn = qp.copy(), qp.copy()
+            up[7 + j] += eps
+            dn[7 + j] -= eps
+            num[..., 6 + j] = (f(up) - f(dn)) / (2 * eps)
+        np.testing.assert_allclose(J[b].numpy(), num, atol=1e-6)
+
+
 def test_batched_leading_dimensions(tmp_path):
     emb = load_embodiment(write_robot(tmp_path / "mini"))
     q = torch.zeros(4, 5, emb.dof)

@@ -2,7 +2,8 @@
 
 - ``retarget INPUT --robot NAME [--method decoder|ik] [--polish N] [--refine] --out OUT.npz [--json]``: human
   motion file → robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for IK, the residual and the
-  frames that hit the iteration cap. ``--polish N`` follows the decoder with at most N IK iterations per frame.
+  frames that hit the iteration cap. ``--polish N`` follows the decoder with N batched Gauss-Newton steps
+  (:mod:`br_sdk.polish`).
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -42,7 +43,7 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
     p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
-                   help="decoder only: then at most N IK iterations per frame from the decoder's output")
+                   help="decoder only: then N batched Gauss-Newton steps on the keypoints from the decoder's output")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
@@ -65,7 +66,8 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         t0 = time.perf_counter()
         motion = dec.decode(human)
         if args.polish:
-            from br_sdk.ik import ik_targets, polish
+            from br_sdk.ik import ik_targets
+            from br_sdk.polish import polish
 
             motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args))
         dt = time.perf_counter() - t0

@@ -7,13 +7,17 @@ seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 data:
-  generated_minutes: 20
+  generated_minutes: 30
   generated_seed: 0
-  robot_space_minutes: 5
+  robot_space_minutes: 40    # the robot's own random in-limit trajectories (joint labels included)
+  robot_space_spread: 0.9
+  robot_space_key_s: [0.25, 0.8]
+  robot_space_tilt_deg: 20
   paths: []
   proportion_copies: 1
   proportion_sigma: 0.12
   heldout_minutes: 3
   heldout_seed: 1000
-train: {steps: 2500, batch: 48, window: 40, lr: 0.002, warmup: 50, checkpoint_every: 250, threads: 1, time_limit_min: 12}
-losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5}
+train: {steps: 2400, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 200, threads: 1,
+        time_limit_min: 13}
+losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}

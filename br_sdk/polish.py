@@ -1,0 +1,124 @@
+"""Polish: a few batched Gauss-Newton steps on the keypoints, starting from a decoder's output.
+
+Every frame is solved at once: one FK pass per iteration gives the keypoints x and their analytic Jacobian J
+(:meth:`br_sdk.kinematics.KeypointFK.jacobian`, columns root translation, root rotation, DoF); the step solves
+
+    (Jᵀ W J + w_post² I_q + λ diag(Jᵀ W J) + ε I) Δ = Jᵀ W (y − x) + w_post² (q_nom − q)
+
+with the IK oracle's weights (:class:`br_sdk.ik.IKOptions`: W = w² for keypoints and end effectors, w_post for the
+posture); a joint the step would push through a limit is held there and the step solved again without it.
+A frame whose final weighted error is not below its starting error keeps the start, so polishing never makes a
+frame worse.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from br_sdk.embodiment import Embodiment
+from br_sdk.errors import MotionError
+from br_sdk.keypoints import KEYPOINT_INDEX as K
+from br_sdk.motion_types import RobotMotion
+from br_sdk.rotations import matrix_to_quat, quat_to_matrix
+
+CHUNK = 4096
+"""Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
+MARQUARDT = 1e-2
+EPS = 1e-6
+END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"])
+
+
+def _axis_angle(w: torch.Tensor) -> torch.Tensor:
+    """[B, 3] rotation vectors → [B, 3, 3] (Rodrigues)."""
+    th = w.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    k = w / th
+    kx = torch.zeros(*w.shape[:-1], 3, 3, dtype=w.dtype)
+    kx[..., 0, 1], kx[..., 0, 2], kx[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    kx = kx - kx.transpose(-1, -2)
+    s, c = torch.sin(th)[..., None], torch.cos(th)[..., None]
+    return torch.eye(3, dtype=w.dtype) + s * kx + (1 - c) * (kx @ kx)
+
+
+def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    return ((y - x).square().sum(-1) * w).sum(-1)
+
+
+@torch.no_grad()
+def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
+           options: object | None = None) -> RobotMotion:
+    """``iters`` batched Gauss-Newton steps per frame towards ``targets``, from ``robot_motion``.
+
+    Args:
+        robot_motion: the warm start (e.g. the decoder's output), T frames.
+        targets: [T, 18, 3] keypoint targets (m), e.g. :func:`br_sdk.ik.ik_targets` of the human motion.
+        emb: the robot.
+        iters: steps (≥ 1).
+        options: :class:`br_sdk.ik.IKOptions` for the weights (default ones).
+
+    Returns:
+        RobotMotion with ``extras["polish_iters"]`` and ``extras["polish_kept_start"]`` [T] (frames left as they were).
+    """
+    from br_sdk.ik import IKOptions
+
+    opt = options or IKOptions()
+    y_all = torch.as_tensor(np.asarray(targets, np.float32))
+    n = robot_motion.num_frames
+    if tuple(y_all.shape) != (n, 18, 3):
+        raise MotionError(f"polish targets must have shape [{n}, 18, 3], got {list(y_all.shape)}", field="keypoints")
+    if not torch.isfinite(y_all).all():
+        raise MotionError("polish targets contain NaN/inf", field="keypoints", fix="fill or drop the bad frames first")
+    if iters < 1:
+        raise MotionError(f"polish needs at least 1 iteration, got {iters}", field="polish",
+                          fix="use --polish N with N ≥ 1")
+    w = torch.full((18,), opt.keypoint_weight)  # task weights act on residuals, as in the IK: squared in the cost
+    w[list(END_EFFECTORS)] = opt.end_effector_weight
+    w = w.square()
+    lim = emb.limits
+    lo = torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32)
+    hi = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
+    q_nom = torch.tensor(emb.nominal_dof(), dtype=torch.float32)
+    d = emb.dof
+    w_post = opt.posture_weight**2
+    post = torch.cat([torch.zeros(6), torch.full((d,), w_post)])
+    pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
+    rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
+    q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
+    out_p, out_r, out_q, kept = [], [], [], []
+    for s in range(0, n, CHUNK):
+        y = y_all[s:s + CHUNK]
+        p0, r0, q0 = pos_all[s:s + CHUNK], rot_all[s:s + CHUNK], q_all[s:s + CHUNK]
+        p, r, q = p0.clone(), r0.clone(), q0.clone()
+        start_cost = None
+        for _ in range(iters):
+            x, J = emb.fk.jacobian(p, r, q)
+            if start_cost is None:
+                start_cost = _cost(x, y, w)
+            Jf = J.reshape(len(y), 54, 6 + d)
+            wf = w.repeat_interleave(3)
+            JtW = Jf.transpose(1, 2) * wf
+            A = JtW @ Jf
+            g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]
+            g[:, 6:] += w_post * (q_nom - q)
+            diag = torch.diagonal(A, dim1=-2, dim2=-1)
+            A = A + torch.diag_embed(post + MARQUARDT * diag + EPS)
+            step = torch.linalg.solve(A, g)
+            # joints the step would push through a limit are held at it and the step re-solved without them
+            out = torch.zeros_like(step, dtype=torch.bool)
+            out[:, 6:] = ((q + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((q + step[:, 6:] > hi) & (step[:, 6:] > 0))
+            if bool(out.any()):
+                free = (~out).to(A.dtype)
+                A2 = A * free[:, :, None] * free[:, None, :] + torch.diag_embed(out.to(A.dtype))
+                step = torch.linalg.solve(A2, g * free)  # zero for the held joints
+            p = p + step[:, :3]
+            r = _axis_angle(step[:, 3:6]) @ r
+            q = torch.maximum(torch.minimum(q + step[:, 6:], hi), lo)
+        worse = _cost(emb.fk(p, r, q), y, w) >= start_cost
+        p[worse], r[worse], q[worse] = p0[worse], r0[worse], q0[worse]
+        out_p.append(p)
+        out_r.append(r)
+        out_q.append(q)
+        kept.append(worse)
+    return RobotMotion(root_pos=torch.cat(out_p).numpy(), root_quat=matrix_to_quat(torch.cat(out_r)).numpy(),
+                       dof_pos=torch.cat(out_q).numpy(), fps=robot_motion.fps, joint_names=emb.joint_names,
+                       robot=emb.name, spec_sha256=emb.spec_sha256,
+                       extras={"polish_iters": np.int32(iters), "polish_kept_start": torch.cat(kept).numpy()})
