@@ -152,3 +152,24 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
     r, _ = kabsch(y, fk)
     np.testing.assert_allclose(r, np.broadcast_to(np.eye(3), r.shape), atol=1e-4)  # no rotation: labels still hold
     assert "dof" not in augment_proportions(m, np.random.default_rng(0), 0.15, direction_sigma_deg=5).meta
+
+
+def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_path, env, monkeypatch):
+    """publish() copies a run into the registry with a job whose ``out`` still points at the run directory and a
+    metrics.json that names files, not absolute paths of the machine that trained it."""
+    import br_sdk.decoder as decoder_mod
+    from br_sdk.cli.model_commands import publish
+    from br_sdk.training.jobs import load_job
+
+    job = _job(tmp_path, "pub", train=TINY["train"] | {"steps": 4})
+    r = _cli("pretrain", "--job", job, "--json", env=env)
+    assert r.wait(timeout=300) == 0, r.stderr.read()
+    monkeypatch.setattr(decoder_mod, "DECODERS_DIR", tmp_path / "registry")
+    dest = publish(tmp_path / "pub", "mini_humanoid", shared=True)
+    metrics = json.loads((dest / "metrics.json").read_text())
+    assert metrics["files"] == {"decoder": "decoder.safetensors", "shared": "shared.safetensors"}
+    for folder in (dest, tmp_path / "registry" / "shared"):
+        again = load_job(folder / "job.yaml")
+        assert again.out_dir.resolve() == (tmp_path / "pub").resolve()
+    card = json.loads((dest / "card.json").read_text())
+    assert card["steps"] == 4 and card["size_bytes"] > 0

@@ -36,6 +36,7 @@ def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
     for f in PUBLISHED:
         if (run_dir / f).is_file():
             shutil.copyfile(run_dir / f, dest / f)
+    _relocate_job(dest / "job.yaml", run_dir)
     metrics = json.loads((run_dir / "metrics.json").read_text())
     card = {"file": f"decoders/{robot}/decoder.safetensors", "kind": metrics["kind"],
             "size_bytes": (dest / "decoder.safetensors").stat().st_size, "steps": metrics["steps"],
@@ -48,7 +49,22 @@ def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
         shutil.copyfile(run_dir / "shared.safetensors", sdest / "shared.safetensors")
         for f in ("metrics.json", "curves.png", "job.yaml"):
             shutil.copyfile(run_dir / f, sdest / f)
+        _relocate_job(sdest / "job.yaml", run_dir)
     return dest
+
+
+def _relocate_job(job_file: Path, run_dir: Path) -> None:
+    """A published job's ``out`` (and an absolute ``init``) point, relative to where the job now lies, at the same
+    places, so ``br-sdk adapt NAME --job registry/decoders/NAME/job.yaml`` re-runs it."""
+    import os
+
+    import yaml
+
+    doc = yaml.safe_load(job_file.read_text())
+    doc["out"] = os.path.relpath(run_dir.resolve(), job_file.parent.resolve())
+    if doc.get("init") and Path(doc["init"]).is_absolute():
+        doc["init"] = os.path.relpath(doc["init"], job_file.parent.resolve())
+    atomic_write_text(job_file, yaml.safe_dump(doc, sort_keys=False))
 
 
 # ------------------------------------------------------------------------------------------- pretrain

@@ -273,7 +273,9 @@ class Trainer:
         doc = {"robot": self.emb.name, "kind": self.job.kind, "steps": self.step, "train_seconds": round(elapsed, 1),
                "stopped_early": stopped_early, "heldout": metrics, "files": files,
                "final_loss": self.history[-1] if self.history else None}
-        atomic_write_text(self.out / "metrics.json", json.dumps(doc, indent=2))
+        # the run directory's record names its files relative to itself (it is published as is)
+        atomic_write_text(self.out / "metrics.json",
+                          json.dumps(doc | {"files": {k: Path(v).name for k, v in files.items()}}, indent=2))
         plot_curves(self.history, self.out / "curves.png", f"{self.job.kind} {self.emb.name}")
         return doc
 
