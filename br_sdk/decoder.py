@@ -117,6 +117,9 @@ def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
 
 
 # ---------------------------------------------------------------------------------------------- decoder
+OUTPUT_SMOOTHING_FRAMES = 0.5
+"""σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: jitter −19 % (G1, generated held-out) for
++0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
 @dataclass
 class Decoder:
     """A robot's decoder: shared model + its head. ``decode(motion) -> RobotMotion``."""
@@ -136,8 +139,13 @@ class Decoder:
         self._hi = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
 
     @torch.no_grad()
-    def predict(self, keypoints: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d])."""
+    def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
+
+        ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`, and 0
+        for a causal (streaming) model, which must not see the future.
+        """
         a = torch.as_tensor(np.asarray(keypoints, np.float32))
         y0 = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector())[:, 0])
         feats, H, B = canonicalise(a, fps)
@@ -145,7 +153,8 @@ class Decoder:
         out = self.head(h, dp)
         pos, rot = compose_root(out, y0[None], H[None], B[None])
         q = torch.maximum(torch.minimum(out["q"][0], self._hi), self._lo)
-        return pos[0].numpy(), matrix_to_quat(rot[0]).numpy(), q.numpy()
+        sigma = (0.0 if self.cfg.causal else OUTPUT_SMOOTHING_FRAMES) if smooth is None else smooth
+        return _smooth(pos[0].numpy(), matrix_to_quat(rot[0]).numpy(), q.numpy(), sigma)
 
     def decode(self, motion: HumanMotion) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""
@@ -157,6 +166,26 @@ class Decoder:
         pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps)
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
         return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)
+
+
+def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gaussian smoothing over time (σ frames) of root position, joints (stays within limits: a convex combination)
+    and sign-continuous quaternions (renormalised)."""
+    if sigma <= 0 or len(pos) < 2:
+        return pos, quat, q
+    from scipy.ndimage import gaussian_filter1d
+
+    quat = quat.copy()
+    for i in range(1, len(quat)):
+        if np.dot(quat[i], quat[i - 1]) < 0:
+            quat[i] = -quat[i]
+    quat = gaussian_filter1d(quat, sigma, axis=0, mode="nearest")
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    def f(a: np.ndarray) -> np.ndarray:
+        return gaussian_filter1d(a, sigma, axis=0, mode="nearest").astype(np.float32)
+
+    return f(pos), quat.astype(np.float32), f(q)
 
 
 def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: float, fps_out: float, n_out: int

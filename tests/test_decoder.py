@@ -149,3 +149,26 @@ def test_not_a_bundle(tmp_path):
     bad.write_bytes(b"\x00" * 64)
     with pytest.raises(DecoderError, match="not a safetensors"):
         load_decoder(bad)
+
+
+def test_output_smoothing_is_a_gaussian_over_time_and_off_when_causal(mini_decoder, clip):
+    """The default output is the raw prediction convolved in time with a σ = OUTPUT_SMOOTHING_FRAMES Gaussian
+    (checked against scipy on the raw output); a causal model's output is left raw."""
+    from scipy.ndimage import gaussian_filter1d
+
+    from br_sdk.decoder import OUTPUT_SMOOTHING_FRAMES
+
+    dec, _ = mini_decoder
+    kp = clip.keypoints
+    _, _, raw = dec.predict(kp, clip.fps, smooth=0)
+    _, _, smooth = dec.predict(kp, clip.fps)
+    np.testing.assert_allclose(smooth, gaussian_filter1d(raw, OUTPUT_SMOOTHING_FRAMES, axis=0, mode="nearest"),
+                               atol=1e-6)
+    jerk = lambda a: np.abs(np.diff(a, 3, axis=0)).mean()  # noqa: E731
+    assert jerk(smooth) < jerk(raw)
+    dec.cfg.causal = True
+    try:
+        _, _, streamed = dec.predict(kp, clip.fps)
+    finally:
+        dec.cfg.causal = False
+    np.testing.assert_array_equal(streamed, raw)
