@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4054416
-      steps: 2500
-      train_seconds: 588.0
-      heldout_mampjpe_mm: 34.93
+      size_bytes: 4131512
+      steps: 2400
+      train_seconds: 363.7
+      heldout_mampjpe_mm: 35.18
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4048368
-      steps: 2500
-      train_seconds: 515.3
-      heldout_mampjpe_mm: 10.03
+      size_bytes: 4125464
+      steps: 2400
+      train_seconds: 328.2
+      heldout_mampjpe_mm: 9.46
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4057168
-      steps: 2332
-      train_seconds: 720.3
-      heldout_mampjpe_mm: 19.95
+      size_bytes: 4134264
+      steps: 2400
+      train_seconds: 345.8
+      heldout_mampjpe_mm: 21.24
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -51,10 +51,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4055280
-      steps: 2500
-      train_seconds: 588.9
-      heldout_mampjpe_mm: 13.93
+      size_bytes: 4132376
+      steps: 2400
+      train_seconds: 327.6
+      heldout_mampjpe_mm: 11.56
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -65,10 +65,10 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 4047600
-      steps: 2500
-      train_seconds: 600.0
-      heldout_mampjpe_mm: 12.8
+      size_bytes: 4124696
+      steps: 2400
+      train_seconds: 323.4
+      heldout_mampjpe_mm: 11.75
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: pretrain
-      size_bytes: 4057128
-      steps: 2500
-      train_seconds: 1071.1
-      heldout_mampjpe_mm: 12.36
+      size_bytes: 4134072
+      steps: 6500
+      train_seconds: 1435.7
+      heldout_mampjpe_mm: 10.43
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4046320
-      steps: 2500
-      train_seconds: 521.7
-      heldout_mampjpe_mm: 19.51
+      size_bytes: 4123416
+      steps: 2400
+      train_seconds: 336.3
+      heldout_mampjpe_mm: 19.78
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4052240
-      steps: 2500
-      train_seconds: 700.5
-      heldout_mampjpe_mm: 11.59
+      size_bytes: 4129344
+      steps: 2400
+      train_seconds: 400.9
+      heldout_mampjpe_mm: 11.61

@@ -1,7 +1,7 @@
 kind: adapt
 robot: booster_t1
 seed: 0
-out: /work/main/runs/adapt_booster_t1
+out: ../../../runs/adapt_booster_t1
 init: null
 model:
   hidden: 256
@@ -14,24 +14,30 @@ model:
   causal: false
   visual_features: 0
 data:
-  generated_minutes: 20.0
+  generated_minutes: 30.0
   generated_seed: 0
-  robot_space_minutes: 5.0
+  robot_space_minutes: 40.0
+  robot_space_spread: 0.9
+  robot_space_key_s:
+  - 0.25
+  - 0.8
+  robot_space_tilt_deg: 20.0
   paths: []
   proportion_copies: 1
   proportion_sigma: 0.12
+  direction_sigma_deg: 0.0
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
-  steps: 2500
-  batch: 48
-  window: 40
+  steps: 2400
+  batch: 80
+  window: 16
   lr: 0.002
-  warmup: 50
+  warmup: 100
   weight_decay: 0.0
-  checkpoint_every: 250
+  checkpoint_every: 200
   threads: 1
-  time_limit_min: 12.0
+  time_limit_min: 13.0
 losses:
   geo: 1.0
   dir: 0.1
@@ -40,6 +46,7 @@ losses:
   temp: 0.5
   lim: 10.0
   world: 0.5
+  label: 1.0
 keypoint_weights:
   left_hand: 2.0
   right_hand: 2.0

@@ -1,7 +1,7 @@
 kind: pretrain
 robot: unitree_g1
 seed: 0
-out: ../../runs/pretrain_unitree_g1
+out: ../../../runs/pretrain_unitree_g1
 init: null
 model:
   hidden: 256
@@ -16,22 +16,28 @@ model:
 data:
   generated_minutes: 40.0
   generated_seed: 0
-  robot_space_minutes: 10.0
+  robot_space_minutes: 80.0
+  robot_space_spread: 0.9
+  robot_space_key_s:
+  - 0.25
+  - 0.8
+  robot_space_tilt_deg: 20.0
   paths: []
   proportion_copies: 1
   proportion_sigma: 0.12
+  direction_sigma_deg: 0.0
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
-  steps: 2500
-  batch: 40
-  window: 40
+  steps: 6500
+  batch: 80
+  window: 16
   lr: 0.001
-  warmup: 100
+  warmup: 200
   weight_decay: 0.0
-  checkpoint_every: 100
-  threads: 1
-  time_limit_min: 50.0
+  checkpoint_every: 250
+  threads: 2
+  time_limit_min: 60.0
 losses:
   geo: 1.0
   dir: 0.1
@@ -40,6 +46,7 @@ losses:
   temp: 0.5
   lim: 10.0
   world: 0.5
+  label: 1.0
 keypoint_weights:
   left_hand: 2.0
   right_hand: 2.0
