@@ -7,8 +7,8 @@ Every frame is solved at once: one FK pass per iteration gives the keypoints x a
 
 with the IK oracle's weights (:class:`br_sdk.ik.IKOptions`: W = w² for keypoints and end effectors, w_post for the
 posture); a joint the step would push through a limit is held there and the step solved again without it.
-A frame whose final weighted error is not below its starting error keeps the start, so polishing never makes a
-frame worse.
+A frame whose final weighted error is not below its starting error keeps the start; then the corrections are
+smoothed over time (σ = :data:`SMOOTHING_S`), since independently polished frames jitter.
 """
 from __future__ import annotations
 
@@ -25,6 +25,9 @@ CHUNK = 4096
 """Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
 MARQUARDT = 1e-2
 EPS = 1e-6
+SMOOTHING_S = 1 / 60
+"""σ (s) of the Gaussian over the per-frame corrections: on cmu_02_01 (G1, 2 steps) jitter 327 → 119 (the decoder's
+own level), MAMPJPE 38.3 → 38.2 mm."""
 END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"])
 
 
@@ -118,7 +121,33 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         out_r.append(r)
         out_q.append(q)
         kept.append(worse)
-    return RobotMotion(root_pos=torch.cat(out_p).numpy(), root_quat=matrix_to_quat(torch.cat(out_r)).numpy(),
-                       dof_pos=torch.cat(out_q).numpy(), fps=robot_motion.fps, joint_names=emb.joint_names,
+    pos, quat, q = _smooth_correction(robot_motion, torch.cat(out_p).numpy(),
+                                      matrix_to_quat(torch.cat(out_r)).numpy(), torch.cat(out_q).numpy())
+    q = np.clip(q, lo.numpy(), hi.numpy())
+    return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
                        extras={"polish_iters": np.int32(iters), "polish_kept_start": torch.cat(kept).numpy()})
+
+
+def _smooth_correction(start: RobotMotion, pos: np.ndarray, quat: np.ndarray, q: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frames are polished independently, so their corrections jitter: smooth the corrections (and the root
+    quaternions) over time with a Gaussian of σ = :data:`SMOOTHING_S` seconds (the caller clamps to the limits)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    sigma = SMOOTHING_S * start.fps
+    if len(q) < 2 or sigma <= 0:
+        return pos, quat, q
+
+    def f(a: np.ndarray) -> np.ndarray:
+        return gaussian_filter1d(a, sigma, axis=0, mode="nearest")
+
+    q = np.asarray(start.dof_pos) + f(q - start.dof_pos)
+    pos = np.asarray(start.root_pos) + f(pos - start.root_pos)
+    quat = quat.copy()
+    for i in range(1, len(quat)):
+        if np.dot(quat[i], quat[i - 1]) < 0:
+            quat[i] = -quat[i]
+    quat = f(quat)
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    return pos.astype(np.float32), quat.astype(np.float32), q.astype(np.float32)

@@ -238,7 +238,9 @@ def test_polish_closes_the_gap_from_a_poor_warm_start(mini):
     pos, quat, dof = smooth_motion(mini, 60, 30.0, seed=2)
     kp = mini.keypoints(pos, quat, dof)
     rng = np.random.default_rng(0)
-    start = RobotMotion(pos + rng.normal(0, 0.02, pos.shape), quat, dof + rng.normal(0, 0.15, dof.shape), 30.0,
+    slow = np.sin(np.arange(len(dof)) / 30.0 * 2.0)[:, None]  # a smooth error, like a decoder's
+    start = RobotMotion(pos + 0.02 * slow * rng.normal(size=3), quat,
+                        dof + 0.15 * rng.normal(size=dof.shape[1]) * (0.5 + 0.5 * slow), 30.0,
                         mini.joint_names, mini.name, mini.spec_sha256)
     pts = mini.keypoint_points()
 
