@@ -27,7 +27,7 @@ from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
 from br_sdk.motion_types import HumanMotion, RobotMotion
-from br_sdk.rotations import matrix_to_6d, matrix_to_quat, quat_to_matrix
+from br_sdk.rotations import matrix_to_6d, matrix_to_quat, quat_to_matrix, smooth_quaternions
 
 FORMAT = "br_sdk.decoder/1"
 SHARED_FORMAT = "br_sdk.shared/1"
@@ -176,16 +176,10 @@ def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float
         return pos, quat, q
     from scipy.ndimage import gaussian_filter1d
 
-    quat = quat.copy()
-    for i in range(1, len(quat)):
-        if np.dot(quat[i], quat[i - 1]) < 0:
-            quat[i] = -quat[i]
-    quat = gaussian_filter1d(quat, sigma, axis=0, mode="nearest")
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
     def f(a: np.ndarray) -> np.ndarray:
         return gaussian_filter1d(a, sigma, axis=0, mode="nearest").astype(np.float32)
 
-    return f(pos), quat.astype(np.float32), f(q)
+    return f(pos), smooth_quaternions(quat, sigma), f(q)
 
 
 def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: float, fps_out: float, n_out: int

@@ -19,7 +19,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import MotionError
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 from br_sdk.motion_types import RobotMotion
-from br_sdk.rotations import matrix_to_quat, quat_to_matrix
+from br_sdk.rotations import matrix_to_quat, quat_to_matrix, smooth_quaternions
 
 CHUNK = 4096
 """Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
@@ -144,10 +144,4 @@ def _smooth_correction(start: RobotMotion, pos: np.ndarray, quat: np.ndarray, q:
 
     q = np.asarray(start.dof_pos) + f(q - start.dof_pos)
     pos = np.asarray(start.root_pos) + f(pos - start.root_pos)
-    quat = quat.copy()
-    for i in range(1, len(quat)):
-        if np.dot(quat[i], quat[i - 1]) < 0:
-            quat[i] = -quat[i]
-    quat = f(quat)
-    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-    return pos.astype(np.float32), quat.astype(np.float32), q.astype(np.float32)
+    return pos.astype(np.float32), smooth_quaternions(quat, sigma), q.astype(np.float32)

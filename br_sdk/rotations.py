@@ -1,6 +1,7 @@
 """Rotation conversions (torch, batched): quaternions are wxyz, 6D is the first two columns of R."""
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -59,3 +60,16 @@ def as_matrix(rot: torch.Tensor) -> torch.Tensor:
     if rot.shape[-1] == 6:
         return rot6d_to_matrix(rot)
     raise ValueError(f"root orientation must be [...,4] wxyz, [...,6] 6D or [...,3,3], got {list(rot.shape)}")
+
+
+def smooth_quaternions(quat: np.ndarray, sigma: float) -> np.ndarray:
+    """[T, 4] wxyz → the same, Gaussian-smoothed over time (σ frames) after making the signs continuous, renormalised
+    (a good approximation of rotation averaging for neighbouring frames)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    q = np.array(quat, dtype=np.float64)
+    for i in range(1, len(q)):
+        if np.dot(q[i], q[i - 1]) < 0:
+            q[i] = -q[i]
+    q = gaussian_filter1d(q, sigma, axis=0, mode="nearest")
+    return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)

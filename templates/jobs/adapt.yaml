@@ -18,6 +18,6 @@ data:
   proportion_sigma: 0.12
   heldout_minutes: 3
   heldout_seed: 1000
-train: {steps: 2400, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 200, threads: 1,
-        time_limit_min: 13}
+train: {steps: 5500, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 250, threads: 1,
+        time_limit_min: 14}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
