@@ -92,9 +92,9 @@ robots:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
       size_bytes: 4123416
-      steps: 2400
-      train_seconds: 336.3
-      heldout_mampjpe_mm: 19.78
+      steps: 5500
+      train_seconds: 796.4
+      heldout_mampjpe_mm: 19.04
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
