@@ -120,6 +120,8 @@ def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
 OUTPUT_SMOOTHING_FRAMES = 0.5
 """σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: jitter −19 % (G1, generated held-out) for
 +0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
+
+
 @dataclass
 class Decoder:
     """A robot's decoder: shared model + its head. ``decode(motion) -> RobotMotion``."""

@@ -83,6 +83,7 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     d = emb.dof
     w_post = opt.posture_weight**2
     post = torch.cat([torch.zeros(6), torch.full((d,), w_post)])
+    wf = w.repeat_interleave(3)  # per residual row (x, y, z of each keypoint)
     pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
     rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
     q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
@@ -97,7 +98,6 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
             if start_cost is None:
                 start_cost = _cost(x, y, w)
             Jf = J.reshape(len(y), 54, 6 + d)
-            wf = w.repeat_interleave(3)
             JtW = Jf.transpose(1, 2) * wf
             A = JtW @ Jf
             g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]

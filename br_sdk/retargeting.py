@@ -52,7 +52,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
         polish: ``method="decoder"`` only: then this many batched Gauss-Newton steps from the decoder's
             output (:func:`br_sdk.polish.polish`); 0 = the decoder alone.
-        ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"``.
+        ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
         progress: called with the number of frames done (1 per frame).
 
     Returns:
@@ -64,6 +64,10 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
                          fix="use method='decoder' with polish, or polish=0 with method='ik'")
     if method not in METHODS:
         raise BrSdkError(f"unknown method {method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
+    from br_sdk.ik import IKOptions
+
+    if ik_options is not None and not isinstance(ik_options, IKOptions):
+        raise BrSdkError("ik_options must be a br_sdk.ik.IKOptions", field="ik_options")
     emb = resolve_robot(robot)
     human = load_human_motion(motion)
     if method == "decoder":
@@ -74,14 +78,12 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
             from br_sdk.ik import ik_targets
             from br_sdk.polish import polish as polish_ik
 
-            out = polish_ik(out, ik_targets(human, emb), emb, polish)
+            out = polish_ik(out, ik_targets(human, emb), emb, polish, options=ik_options)
         if progress:
             progress(human.num_frames)
     else:
-        from br_sdk.ik import IKOptions, retarget_ik
+        from br_sdk.ik import retarget_ik
 
-        if ik_options is not None and not isinstance(ik_options, IKOptions):
-            raise BrSdkError("ik_options must be a br_sdk.ik.IKOptions", field="ik_options")
         out = retarget_ik(human, emb, options=ik_options, progress=progress).motion
     if refine:
         out = _refine(out, human, emb)

@@ -134,7 +134,7 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         emit_json(summary)
     elif args.method == "decoder":
         print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
-        polished = f" + {args.polish} IK iterations/frame" if args.polish else ""
+        polished = f" + {args.polish} polish steps" if args.polish else ""
         print(f"decoder{polished}: {summary['frames_per_s']:.0f} frames/s ({summary['decoder']})")
     else:
         print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")

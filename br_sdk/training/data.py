@@ -69,7 +69,8 @@ def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, 
     Joint keyframes every ``key_s`` seconds (uniform in the range) are drawn uniformly in
     ``nominal ± spread · (limit − nominal)`` and joined by smoothstep interpolation; the root turns slowly and
     tilts (roll and pitch oscillate with an amplitude of up to ``tilt_deg``); each frame is lifted so the lowest
-    keypoint is on the ground. No labels are needed: the FK loss supervises itself.
+    keypoint is on the ground. The FK loss needs no labels; the clip still carries its joint angles
+    (``meta["dof"]``) and root orientation (``meta["root_quat"]``, wxyz) for the ``label`` loss.
     """
     if minutes <= 0:
         return []
