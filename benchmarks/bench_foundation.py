@@ -19,14 +19,14 @@ import time
 
 COLD = """
 import time
-t = time.perf_counter(); import torch, mujoco, pytorch_kinematics, br_sdk.embodiment; imp = time.perf_counter() - t
+t = time.perf_counter(); import torch, mujoco, br_sdk.embodiment; imp = time.perf_counter() - t
 t = time.perf_counter(); e = br_sdk.get_robot({name!r}); dt = time.perf_counter() - t
 print(imp, dt)
 """
 
 
 def cold_get_robot(name: str, fresh_cache: bool) -> tuple[float, float]:
-    """(seconds to import torch/MuJoCo/pytorch-kinematics, seconds of the first get_robot) in a new process."""
+    """(seconds to import torch/MuJoCo, seconds of the first get_robot) in a new process."""
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as home:
         if fresh_cache:
@@ -61,6 +61,7 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
 
     with torch.no_grad():
         fwd = best(lambda: emb.fk(pos, quat, q))
+        jac = best(lambda: emb.fk.jacobian(pos, quat, q))
     qg = q.clone().requires_grad_(True)
     pg = pos.clone().requires_grad_(True)
     rg = quat.clone().requires_grad_(True)
@@ -70,6 +71,7 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
     n_mj = min(batch, 1024)
     mj = best(lambda: [mj_points(emb.model, qp, pts, data) for qp in qpos[:n_mj]]) * batch / n_mj
     return {"forward_frames_per_s": batch / fwd, "forward_backward_frames_per_s": batch / fb,
+            "jacobian_frames_per_s": batch / jac,
             "mujoco_loop_frames_per_s": batch / mj, "forward_vs_mujoco": mj / fwd,
             "forward_backward_vs_mujoco": mj / fb, "torch_threads": torch.get_num_threads(),
             "_np": np.__version__}

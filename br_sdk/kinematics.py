@@ -1,10 +1,12 @@
-"""Batched, differentiable forward kinematics of an embodiment (pytorch-kinematics).
+"""Batched, differentiable forward kinematics of an embodiment, built from the compiled MuJoCo model.
 
-The kinematic chain is built from the *compiled* MuJoCo model — the same numbers MuJoCo uses — so URDF,
-MJCF and xacro descriptions share one path (pytorch-kinematics' own MJCF parser does not support
-MuJoCo 4). A MuJoCo body with a joint at ``jnt_pos`` p becomes two pytorch-kinematics frames:
-``T(body_pos, body_quat) · T(p) · R(axis, q − ref)`` and then ``T(−p)``; several joints in one body chain
-the same way, in MuJoCo's order.
+The kinematic tree is read from the *compiled* MuJoCo model — the same numbers MuJoCo uses — so URDF, MJCF and
+xacro descriptions share one path. Only the joints are nodes: a hinge or slide joint j of body b is the frame
+``parent · C_j · M_j(q_j − ref_j)``, where C_j is constant (the body's pose in its parent and the joint's position
+``jnt_pos``, composed once in float64) and M_j a rotation about (hinge) or a translation along (slide) the joint
+axis; every body's frame is its nearest joint node times a constant. The joints are evaluated one tree level at a
+time (a handful of batched tensor operations per level, Rodrigues' formula with precomputed constants), and
+autograd differentiates the result: no per-frame loop and no transform of bodies without joints.
 
 Shapes: ``q`` [..., d] (rad / m, the embodiment's DoF order), ``root_pos`` [..., 3] m, ``root_rot``
 [..., 4] wxyz, [..., 6] 6D or [..., 3, 3]; results in metres, world frame.
@@ -15,68 +17,60 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-import pytorch_kinematics as pk
 import torch
 
 from br_sdk.rotations import as_matrix
 
 
-def _transform(pos: np.ndarray, quat: np.ndarray | None = None) -> pk.Transform3d:
-    kw = {"pos": torch.tensor(np.asarray(pos, dtype=np.float64))}
-    if quat is not None:
-        kw["rot"] = torch.tensor(np.asarray(quat, dtype=np.float64))
-    return pk.Transform3d(dtype=torch.float64, **kw)
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=np.float64))
+    return out.reshape(3, 3)
 
 
-def chain_from_mjmodel(model: mujoco.MjModel, root_body: int) -> tuple[pk.Chain, dict[str, float]]:
-    """A pytorch-kinematics chain of the subtree at ``root_body`` (its frame = the root frame).
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
-    Returns the chain (float64) and ``{joint name: reference angle}`` (MuJoCo's ``qpos0``).
+
+class _Tree:
+    """The joint tree of the subtree at ``root_body``, as constants (float64 numpy).
+
+    Node 0 is the root frame; node n ≥ 1 is a joint. For each node: ``parent``, ``level`` (root 0), the constant
+    ``C`` = (R, t) from the parent node's frame to the joint frame before its motion, ``axis``, ``slide`` and
+    ``ref``. ``body_frame[b]`` = (node, R, t): body b's frame in the frame of its nearest joint node.
     """
-    children: dict[int, list[int]] = {}
-    for b in range(1, model.nbody):
-        children.setdefault(int(model.body_parentid[b]), []).append(b)
-    refs: dict[str, float] = {}
 
-    def frames_of(b: int) -> pk.Frame:
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
-        offset = _transform(model.body_pos[b], model.body_quat[b])
-        head: pk.Frame | None = None
-        tail: pk.Frame | None = None
-        prev_back = None
-        for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
-            jname = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
-            jtype = {mujoco.mjtJoint.mjJNT_HINGE: "revolute", mujoco.mjtJoint.mjJNT_SLIDE: "prismatic"}.get(
-                int(model.jnt_type[j]))
-            if jtype is None:
-                raise ValueError(f"joint {jname} of body {name} is not a hinge or slide joint")
-            p = model.jnt_pos[j]
-            jo = _transform(p)
-            jo = (prev_back.compose(jo) if prev_back is not None else offset.compose(jo))
-            f = pk.Frame(f"{name}::{jname}", link=pk.Link(f"{name}::{jname}"),
-                         joint=pk.Joint(jname, offset=jo, joint_type=jtype, axis=model.jnt_axis[j].tolist(),
-                                        dtype=torch.float64))
-            refs[jname] = float(model.qpos0[model.jnt_qposadr[j]])
-            if tail is None:
-                head = f
-            else:
-                tail.children = [f]
-            tail = f
-            prev_back = _transform(-p)
-        body_offset = prev_back if prev_back is not None else offset
-        body = pk.Frame(name, link=pk.Link(name), joint=pk.Joint(f"{name}::fixed", offset=body_offset,
-                                                                      dtype=torch.float64))
-        body.children = [frames_of(c) for c in children.get(b, [])]
-        if tail is None:
-            return body
-        tail.children = [body]
-        return head
-
-    root_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, root_body)
-    root = pk.Frame(root_name, link=pk.Link(root_name), joint=pk.Joint(f"{root_name}::root", dtype=torch.float64))
-    root.children = [frames_of(c) for c in children.get(root_body, [])]
-    chain = pk.Chain(root, dtype=torch.float64)
-    return chain, refs
+    def __init__(self, model: mujoco.MjModel, root_body: int) -> None:
+        children: dict[int, list[int]] = {}
+        for b in range(1, model.nbody):
+            children.setdefault(int(model.body_parentid[b]), []).append(b)
+        self.parent, self.level, self.C_R, self.C_t = [0], [0], [np.eye(3)], [np.zeros(3)]
+        self.axis, self.slide, self.ref, self.joint = [np.zeros(3)], [False], [0.0], [-1]
+        self.body_frame: dict[int, tuple[int, np.ndarray, np.ndarray]] = {root_body: (0, np.eye(3), np.zeros(3))}
+        stack = list(reversed(children.get(root_body, [])))
+        while stack:
+            b = stack.pop()
+            node, R, t = self.body_frame[int(model.body_parentid[b])]
+            Rb = _quat_matrix(model.body_quat[b])
+            R, t = R @ Rb, R @ model.body_pos[b] + t  # body b in the frame of `node`
+            for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
+                kind = int(model.jnt_type[j])
+                if kind not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+                    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
+                    raise ValueError(f"joint {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)} of body "
+                                     f"{name} is not a hinge or slide joint")
+                p = np.asarray(model.jnt_pos[j], dtype=np.float64)
+                self.parent.append(node)
+                self.level.append(self.level[node] + 1)
+                self.C_R.append(R)
+                self.C_t.append(R @ p + t)
+                self.axis.append(np.asarray(model.jnt_axis[j], dtype=np.float64))
+                self.slide.append(kind == mujoco.mjtJoint.mjJNT_SLIDE)
+                self.ref.append(float(model.qpos0[model.jnt_qposadr[j]]))
+                self.joint.append(j)
+                node, R, t = len(self.parent) - 1, np.eye(3), -p  # the body frame, seen from this joint
+            self.body_frame[b] = (node, R, t)
+            stack.extend(reversed(children.get(b, [])))
 
 
 class KeypointFK(torch.nn.Module):
@@ -95,41 +89,58 @@ class KeypointFK(torch.nn.Module):
                  point_sets: dict[str, Sequence[tuple[str, Sequence[float]]]] | None = None,
                  dtype: torch.dtype = torch.float32) -> None:
         super().__init__()
-        chain, refs = chain_from_mjmodel(model, root_body)
-        self.chain = chain.to(dtype=dtype)
-        pk_names = self.chain.get_joint_parameter_names()
-        missing = [n for n in dof_names if n not in pk_names]
-        if missing or len(pk_names) != len(dof_names):
-            raise ValueError(f"DoF names do not match the chain's joints (missing {missing})")
+        tree = _Tree(model, root_body)
+        jname = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j): n for n, j in enumerate(tree.joint) if j >= 0}
+        missing = [n for n in dof_names if n not in jname]
+        if missing or len(jname) != len(dof_names):
+            raise ValueError(f"DoF names do not match the model's joints (missing {missing})")
         self.dof_names = tuple(dof_names)
-        self.register_buffer("_perm", torch.tensor([list(dof_names).index(n) for n in pk_names]), persistent=False)
-        self.register_buffer("_ref", torch.tensor([refs[n] for n in pk_names], dtype=dtype), persistent=False)
-        # row of forward_kinematics_tensor's output for each frame name
-        self._frame_order = {name: int(i) for i, name in self.chain.idx_to_frame.items()}
-        for name, pts in {"keypoints": keypoints, **(point_sets or {})}.items():
-            links = []
-            for link, _ in pts:
-                if link not in self._frame_order:
-                    raise KeyError(link)
-                links.append(self._frame_order[link])
-            self.register_buffer(f"_{name}_frames", torch.tensor(links, dtype=torch.long), persistent=False)
-            self.register_buffer(f"_{name}_offsets", torch.tensor([list(o) for _, o in pts], dtype=dtype),
-                                 persistent=False)
         self._dtype = dtype
-        # for jacobian(): each DoF's joint frame, axis, kind, and which keypoints it moves (MuJoCo's body tree)
-        kp_bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link) for link, _ in keypoints]
-        frames, axes, slide, moves = [], [], [], []
-        for name in self.dof_names:
-            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-            b = int(model.jnt_bodyid[j])
-            frames.append(self._frame_order[f"{mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)}::{name}"])
-            axes.append(model.jnt_axis[j].tolist())
-            slide.append(int(model.jnt_type[j]) == mujoco.mjtJoint.mjJNT_SLIDE)
-            moves.append([_is_ancestor(model, b, kb) for kb in kp_bodies])
-        self.register_buffer("_dof_frames", torch.tensor(frames, dtype=torch.long), persistent=False)
-        self.register_buffer("_dof_axes", torch.tensor(axes, dtype=dtype), persistent=False)
-        self.register_buffer("_dof_slide", torch.tensor(slide, dtype=torch.bool), persistent=False)
-        pairs = [(k, j) for j, row in enumerate(moves) for k, m in enumerate(row) if m]  # (keypoint, DoF) it moves
+
+        def buf(name: str, value, kind=dtype) -> None:
+            self.register_buffer(name, torch.tensor(np.asarray(value), dtype=kind), persistent=False)
+
+        # nodes sorted by level (a node's parent is always on the level before); node n ≥ 1 reads q[:, _node_dof[n-1]]
+        order = sorted(range(1, len(tree.parent)), key=lambda n: tree.level[n])  # stable: keeps tree order
+        new = {0: 0, **{n: i + 1 for i, n in enumerate(order)}}
+        self._levels: list[tuple[int, int]] = []  # (first, end) node of each level, in the sorted numbering
+        for i, n in enumerate(order, start=1):
+            if self._levels and tree.level[order[self._levels[-1][0] - 1]] == tree.level[n]:
+                self._levels[-1] = (self._levels[-1][0], i + 1)
+            else:
+                self._levels.append((i, i + 1))
+        first = [0] + [a for a, _ in self._levels]  # first node of level 0 (the root), 1, 2, ...
+        dof_of = {jname[name]: k for k, name in enumerate(dof_names)}
+        buf("_node_dof", [dof_of[n] for n in order], torch.long)
+        buf("_parent", [new[tree.parent[n]] - first[tree.level[n] - 1] for n in order], torch.long)  # in its level
+        buf("_ref", [tree.ref[n] for n in order])
+        K = [_skew(tree.axis[n]) for n in order]
+        buf("_A0", [tree.C_R[n] for n in order])  # R_local = A0 + sin θ A1 + (1 − cos θ) A2 for a hinge
+        buf("_A1", [tree.C_R[n] @ k for n, k in zip(order, K, strict=True)])
+        buf("_A2", [tree.C_R[n] @ k @ k for n, k in zip(order, K, strict=True)])
+        buf("_Ct", [tree.C_t[n] for n in order])
+        buf("_Ca", [tree.C_R[n] @ tree.axis[n] for n in order])  # a slide's direction in the parent node's frame
+        buf("_axis", [tree.axis[n] for n in order])
+        buf("_hinge", [0.0 if tree.slide[n] else 1.0 for n in order])
+        # each DoF's node (for jacobian) and which keypoints it moves
+        self.register_buffer("_dof_node", torch.tensor([new[jname[n]] for n in dof_names]), persistent=False)
+        self.register_buffer("_dof_slide", torch.tensor([tree.slide[jname[n]] for n in dof_names]), persistent=False)
+        body_id = {}
+        for name, pts in {"keypoints": keypoints, **(point_sets or {})}.items():
+            nodes, offs = [], []
+            for link, off in pts:
+                b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
+                if b < 0 or b not in tree.body_frame:
+                    raise KeyError(link)
+                body_id[link] = b
+                node, R, t = tree.body_frame[b]
+                nodes.append(new[node])
+                offs.append(R @ np.asarray(off, dtype=np.float64) + t)
+            self.register_buffer(f"_{name}_nodes", torch.tensor(nodes, dtype=torch.long), persistent=False)
+            buf(f"_{name}_offsets", offs)
+        kp_bodies = [body_id[link] for link, _ in keypoints]
+        pairs = [(k, i) for i, n in enumerate(dof_names) for k, kb in enumerate(kp_bodies)
+                 if _is_ancestor(model, int(model.jnt_bodyid[tree.joint[jname[n]]]), kb)]
         self.register_buffer("_pair_kp", torch.tensor([k for k, _ in pairs], dtype=torch.long), persistent=False)
         self.register_buffer("_pair_dof", torch.tensor([j for _, j in pairs], dtype=torch.long), persistent=False)
 
@@ -137,10 +148,30 @@ class KeypointFK(torch.nn.Module):
     def dof(self) -> int:
         return len(self.dof_names)
 
-    def link_poses(self, q: torch.Tensor) -> torch.Tensor:
-        """[F, B, 4, 4]: every frame's pose in the root frame, for ``q`` [B, d]."""
-        th = q[:, self._perm] - self._ref
-        return self.chain.forward_kinematics_tensor(th)
+    def node_poses(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every joint node's pose in the root frame for ``q`` [B, d]: (R [B, N, 3, 3], t [B, N, 3]); node 0 is
+        the root frame itself."""
+        th = q[:, self._node_dof] - self._ref  # [B, N-1]
+        h = self._hinge
+        s, c1 = (torch.sin(th) * h)[..., None, None], ((1 - torch.cos(th)) * h)[..., None, None]
+        R_loc = self._A0 + s * self._A1 + c1 * self._A2  # [B, N-1, 3, 3]
+        t_loc = self._Ct + self._Ca * (th * (1 - h))[..., None]  # [B, N-1, 3]
+        B = q.shape[0]
+        Rs, ts = [torch.eye(3, dtype=q.dtype).expand(B, 1, 3, 3)], [q.new_zeros(B, 1, 3)]
+        for a, b in self._levels:  # nodes a..b-1 form one level; their parents are on the level before
+            par = self._parent[a - 1:b - 1]
+            Rp, tp = Rs[-1][:, par], ts[-1][:, par]
+            Rs.append(Rp @ R_loc[:, a - 1:b - 1])
+            ts.append((Rp @ t_loc[:, a - 1:b - 1, :, None])[..., 0] + tp)
+        R, t = torch.cat(Rs, dim=1), torch.cat(ts, dim=1)
+        return R, t
+
+    def _local_points(self, q: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        R, t = self.node_poses(q)
+        nodes = getattr(self, f"_{which}_nodes")
+        offsets = getattr(self, f"_{which}_offsets")
+        local = torch.einsum("bnij,nj->bni", R[:, nodes], offsets) + t[:, nodes]
+        return local, R, t
 
     def points(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor,
                which: str = "keypoints") -> torch.Tensor:
@@ -149,11 +180,7 @@ class KeypointFK(torch.nn.Module):
         q2 = q.reshape(-1, q.shape[-1]).to(self._dtype)
         rot = as_matrix(root_rot.to(self._dtype)).reshape(-1, 3, 3)
         pos = root_pos.to(self._dtype).reshape(-1, 3)
-        poses = self.link_poses(q2)  # [F, B, 4, 4]
-        frames = getattr(self, f"_{which}_frames")
-        offsets = getattr(self, f"_{which}_offsets")
-        sel = poses[frames]  # [N, B, 4, 4]
-        local = torch.einsum("nbij,nj->bni", sel[..., :3, :3], offsets) + sel[..., :3, 3].transpose(0, 1)
+        local, _, _ = self._local_points(q2, which)
         world = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]
         return world.reshape(*lead, -1, 3)
 
@@ -178,14 +205,11 @@ class KeypointFK(torch.nn.Module):
         q = q.to(self._dtype)
         rot = as_matrix(root_rot.to(self._dtype)).reshape(-1, 3, 3)
         pos = root_pos.to(self._dtype).reshape(-1, 3)
-        poses = self.link_poses(q)  # [F, B, 4, 4]
-        sel = poses[self._keypoints_frames]
-        local = torch.einsum("nbij,nj->bni", sel[..., :3, :3], self._keypoints_offsets) \
-            + sel[..., :3, 3].transpose(0, 1)
+        local, R, t = self._local_points(q, "keypoints")
         x = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]  # [B, 18, 3]
-        jf = poses[self._dof_frames]  # [d, B, 4, 4]
-        axis = torch.einsum("bij,dbjk,dk->bdi", rot, jf[..., :3, :3], self._dof_axes)  # [B, d, 3] world axes
-        pivot = torch.einsum("bij,dbj->bdi", rot, jf[..., :3, 3]) + pos[:, None, :]  # [B, d, 3]
+        n = self._dof_node
+        axis = torch.einsum("bij,bdjk,dk->bdi", rot, R[:, n], self._axis[n - 1])  # [B, d, 3] world axes
+        pivot = torch.einsum("bij,bdj->bdi", rot, t[:, n]) + pos[:, None, :]  # [B, d, 3]
         k, j = self._pair_kp, self._pair_dof  # only the (keypoint, DoF) pairs where the DoF moves the keypoint
         a = axis[:, j]  # [B, P, 3]
         hinge = torch.cross(a, x[:, k] - pivot[:, j], dim=-1)

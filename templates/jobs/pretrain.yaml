@@ -19,6 +19,6 @@ data:
   proportion_sigma: 0.12
   heldout_minutes: 3
   heldout_seed: 1000
-train: {steps: 6500, batch: 80, window: 16, lr: 0.001, warmup: 200, checkpoint_every: 250, threads: 2,
+train: {steps: 13000, batch: 80, window: 16, lr: 0.001, warmup: 200, checkpoint_every: 250, threads: 2,
         time_limit_min: 60}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
