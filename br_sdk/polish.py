@@ -42,6 +42,16 @@ def _axis_angle(w: torch.Tensor) -> torch.Tensor:
     return torch.eye(3, dtype=w.dtype) + s * kx + (1 - c) * (kx @ kx)
 
 
+def _spd_solve(A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Solve the symmetric positive-definite systems A [B, n, n] x = b [B, n] (Cholesky; LU where it fails)."""
+    L, info = torch.linalg.cholesky_ex(A)
+    x = torch.cholesky_solve(b[..., None], L)[..., 0]
+    bad = info != 0
+    if bool(bad.any()):
+        x[bad] = torch.linalg.solve(A[bad], b[bad])
+    return x
+
+
 def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return ((y - x).square().sum(-1) * w).sum(-1)
 
@@ -104,14 +114,15 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
             g[:, 6:] += w_post * (q_nom - q)
             diag = torch.diagonal(A, dim1=-2, dim2=-1)
             A = A + torch.diag_embed(post + MARQUARDT * diag + EPS)
-            step = torch.linalg.solve(A, g)
+            step = _spd_solve(A, g)
             # joints the step would push through a limit are held at it and the step re-solved without them
             out = torch.zeros_like(step, dtype=torch.bool)
             out[:, 6:] = ((q + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((q + step[:, 6:] > hi) & (step[:, 6:] > 0))
-            if bool(out.any()):
-                free = (~out).to(A.dtype)
-                A2 = A * free[:, :, None] * free[:, None, :] + torch.diag_embed(out.to(A.dtype))
-                step = torch.linalg.solve(A2, g * free)  # zero for the held joints
+            hit = out.any(-1).nonzero()[:, 0]  # only these frames are solved again
+            if len(hit):
+                free = (~out[hit]).to(A.dtype)
+                A2 = A[hit] * free[:, :, None] * free[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
+                step[hit] = _spd_solve(A2, g[hit] * free)  # zero for the held joints
             p = p + step[:, :3]
             r = _axis_angle(step[:, 3:6]) @ r
             q = torch.maximum(torch.minimum(q + step[:, 6:], hi), lo)
