@@ -173,3 +173,23 @@ def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_p
         assert again.out_dir.resolve() == (tmp_path / "pub").resolve()
     card = json.loads((dest / "card.json").read_text())
     assert card["steps"] == 4 and card["size_bytes"] > 0
+
+
+def test_learning_rate_reaches_its_floor_by_the_time_limit():
+    """With a time limit, the cosine follows the larger of step and time progress (hand-computed values)."""
+    import math
+    from types import SimpleNamespace
+
+    from br_sdk.training.jobs import job_from_dict
+    from br_sdk.training.trainer import Trainer
+
+    def lr(time_limit, step, elapsed):
+        job = job_from_dict({"kind": "adapt", "robot": "x", "out": "o", "train": {
+            "steps": 1000, "lr": 1.0, "warmup": 0, "time_limit_min": time_limit}})
+        return Trainer.lr_at(SimpleNamespace(job=job), step, elapsed)
+
+    assert lr(None, 500, 10_000) == pytest.approx(0.05 + 0.95 * 0.5)  # no limit: steps only
+    assert lr(10, 500, 60) == pytest.approx(0.05 + 0.95 * 0.5)  # steps ahead of time
+    assert lr(10, 100, 300) == pytest.approx(0.05 + 0.95 * 0.5)  # half the time spent, a tenth of the steps
+    assert lr(10, 100, 450) == pytest.approx(0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * 0.75)))
+    assert lr(10, 100, 600) == pytest.approx(0.05)  # at the deadline: the floor

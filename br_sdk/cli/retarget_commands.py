@@ -106,7 +106,7 @@ def _capped_line(summary: dict) -> str:
 
 # ------------------------------------------------------------------------------------------------ retarget
 def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("retarget", help="human motion file → robot motion npz (IK oracle)")
+    p = sub.add_parser("retarget", help="human motion file → robot motion npz (decoder, or --method ik)")
     p.add_argument("input", help="human motion (.bvh or .npz)")
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
     p.add_argument("--out", required=True, help="robot motion .npz to write (DESIGN §7)")

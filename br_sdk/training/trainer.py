@@ -167,11 +167,17 @@ class Trainer:
         total = sum(wts[k] * v for k, v in terms.items())
         return total, {k: float(v.detach()) for k, v in terms.items()} | {"total": float(total.detach())}
 
-    def lr_at(self, step: int) -> float:
+    def lr_at(self, step: int, elapsed_s: float = 0.0) -> float:
+        """Linear warm-up, then a cosine down to 5 % of ``lr``. With ``time_limit_min`` the cosine's progress is the
+        larger of the step fraction and the fraction of the time limit spent (``elapsed_s``, training seconds of
+        this job so far), so the rate reaches its floor by the deadline on a machine slower than the step count
+        assumed, instead of being cut off half-way down."""
         t = self.job.train
         if step < t.warmup:
             return t.lr * (step + 1) / t.warmup
         frac = (step - t.warmup) / max(1, t.steps - t.warmup)
+        if t.time_limit_min:
+            frac = max(frac, elapsed_s / (60 * t.time_limit_min))
         return t.lr * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, frac))))
 
     # ------------------------------------------------------------------------------------- checkpoints
@@ -225,8 +231,9 @@ class Trainer:
                        file=sys.stderr, dynamic_ncols=True)
         stopped_early = False
         while self.step < t.steps:
+            lr = self.lr_at(self.step, self.elapsed_before + time.perf_counter() - start)
             for g in self.opt.param_groups:
-                g["lr"] = self.lr_at(self.step)
+                g["lr"] = lr
             loss, parts = self.batch_loss()
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
