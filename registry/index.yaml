@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4131512
-      steps: 2400
-      train_seconds: 363.7
-      heldout_mampjpe_mm: 35.18
+      size_bytes: 4131496
+      steps: 7339
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 31.42
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4125464
-      steps: 2400
-      train_seconds: 328.2
-      heldout_mampjpe_mm: 9.46
+      size_bytes: 4125456
+      steps: 7058
+      train_seconds: 840.3
+      heldout_mampjpe_mm: 8.12
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4134264
-      steps: 2400
-      train_seconds: 345.8
-      heldout_mampjpe_mm: 21.24
+      size_bytes: 4134256
+      steps: 6188
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 19.04
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -52,9 +52,9 @@ robots:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
       size_bytes: 4132376
-      steps: 2400
-      train_seconds: 327.6
-      heldout_mampjpe_mm: 11.56
+      steps: 6466
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 10.3
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -66,9 +66,9 @@ robots:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
       size_bytes: 4124696
-      steps: 2400
-      train_seconds: 323.4
-      heldout_mampjpe_mm: 11.75
+      steps: 7185
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 10.27
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -79,9 +79,9 @@ robots:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: pretrain
       size_bytes: 4134072
-      steps: 6500
-      train_seconds: 1435.7
-      heldout_mampjpe_mm: 10.43
+      steps: 13000
+      train_seconds: 2994.3
+      heldout_mampjpe_mm: 9.5
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -92,9 +92,9 @@ robots:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
       size_bytes: 4123416
-      steps: 5500
-      train_seconds: 796.4
-      heldout_mampjpe_mm: 19.04
+      steps: 7881
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 18.16
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4129344
-      steps: 2400
-      train_seconds: 400.9
-      heldout_mampjpe_mm: 11.61
+      size_bytes: 4129336
+      steps: 7344
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 10.01

@@ -29,15 +29,15 @@ data:
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
-  steps: 2400
+  steps: 8000
   batch: 80
   window: 16
   lr: 0.002
   warmup: 100
   weight_decay: 0.0
-  checkpoint_every: 200
+  checkpoint_every: 250
   threads: 1
-  time_limit_min: 13.0
+  time_limit_min: 14.0
 losses:
   geo: 1.0
   dir: 0.1

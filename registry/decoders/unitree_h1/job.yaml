@@ -29,7 +29,7 @@ data:
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
-  steps: 5500
+  steps: 8000
   batch: 80
   window: 16
   lr: 0.002
