@@ -20,5 +20,5 @@ data:
   heldout_minutes: 3
   heldout_seed: 1000
 train: {steps: 13000, batch: 80, window: 16, lr: 0.001, warmup: 200, checkpoint_every: 250, threads: 2,
-        time_limit_min: 60}
+        time_limit_min: 120}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
