@@ -14,6 +14,7 @@ Shapes: ``q`` [..., d] (rad / m, the embodiment's DoF order), ``root_pos`` [...,
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import groupby
 
 import mujoco
 import numpy as np
@@ -104,11 +105,9 @@ class KeypointFK(torch.nn.Module):
         order = sorted(range(1, len(tree.parent)), key=lambda n: tree.level[n])  # stable: keeps tree order
         new = {0: 0, **{n: i + 1 for i, n in enumerate(order)}}
         self._levels: list[tuple[int, int]] = []  # (first, end) node of each level, in the sorted numbering
-        for i, n in enumerate(order, start=1):
-            if self._levels and tree.level[order[self._levels[-1][0] - 1]] == tree.level[n]:
-                self._levels[-1] = (self._levels[-1][0], i + 1)
-            else:
-                self._levels.append((i, i + 1))
+        for _, group in groupby(order, key=lambda n: tree.level[n]):
+            a = self._levels[-1][1] if self._levels else 1
+            self._levels.append((a, a + len(list(group))))
         first = [0] + [a for a, _ in self._levels]  # first node of level 0 (the root), 1, 2, ...
         dof_of = {jname[name]: k for k, name in enumerate(dof_names)}
         buf("_node_dof", [dof_of[n] for n in order], torch.long)
