@@ -121,9 +121,7 @@ class KeypointFK(torch.nn.Module):
         buf("_Ca", [tree.C_R[n] @ tree.axis[n] for n in order])  # a slide's direction in the parent node's frame
         buf("_axis", [tree.axis[n] for n in order])
         buf("_hinge", [0.0 if tree.slide[n] else 1.0 for n in order])
-        # each DoF's node (for jacobian) and which keypoints it moves
-        self.register_buffer("_dof_node", torch.tensor([new[jname[n]] for n in dof_names]), persistent=False)
-        self.register_buffer("_dof_slide", torch.tensor([tree.slide[jname[n]] for n in dof_names]), persistent=False)
+        buf("_dof_node", [new[jname[n]] for n in dof_names], torch.long)  # each DoF's node (for jacobian)
         body_id = {}
         for name, pts in {"keypoints": keypoints, **(point_sets or {})}.items():
             nodes, offs = [], []
@@ -135,13 +133,13 @@ class KeypointFK(torch.nn.Module):
                 node, R, t = tree.body_frame[b]
                 nodes.append(new[node])
                 offs.append(R @ np.asarray(off, dtype=np.float64) + t)
-            self.register_buffer(f"_{name}_nodes", torch.tensor(nodes, dtype=torch.long), persistent=False)
+            buf(f"_{name}_nodes", nodes, torch.long)
             buf(f"_{name}_offsets", offs)
         kp_bodies = [body_id[link] for link, _ in keypoints]
         pairs = [(k, i) for i, n in enumerate(dof_names) for k, kb in enumerate(kp_bodies)
                  if _is_ancestor(model, int(model.jnt_bodyid[tree.joint[jname[n]]]), kb)]
-        self.register_buffer("_pair_kp", torch.tensor([k for k, _ in pairs], dtype=torch.long), persistent=False)
-        self.register_buffer("_pair_dof", torch.tensor([j for _, j in pairs], dtype=torch.long), persistent=False)
+        buf("_pair_kp", [k for k, _ in pairs], torch.long)
+        buf("_pair_dof", [j for _, j in pairs], torch.long)
 
     @property
     def dof(self) -> int:
@@ -214,7 +212,8 @@ class KeypointFK(torch.nn.Module):
         hinge = torch.cross(a, x[:, k] - pivot[:, j], dim=-1)
         B = x.shape[0]
         cols = x.new_zeros(B, 18, self.dof, 3)
-        cols[:, k, j] = torch.where(self._dof_slide[j][None, :, None], a, hinge)
+        slide = self._hinge[n[j] - 1] == 0
+        cols[:, k, j] = torch.where(slide[None, :, None], a, hinge)
         eye = torch.eye(3, dtype=x.dtype).expand(B, 18, 3, 3)
         r = x - pos[:, None, :]
         skew = torch.zeros(B, 18, 3, 3, dtype=x.dtype)  # d(ω × r)/dω = −[r]×
