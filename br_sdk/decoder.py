@@ -25,7 +25,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
 from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
 from br_sdk.io import atomic_write_bytes
-from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
+from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
 from br_sdk.rotations import matrix_to_6d, matrix_to_quat, quat_to_matrix, smooth_quaternions
 
@@ -149,14 +149,14 @@ class Decoder:
         for a causal (streaming) model, which must not see the future.
         """
         a = torch.as_tensor(np.asarray(keypoints, np.float32))
-        y0 = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector())[:, 0])
+        y = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector()))
         feats, H, B = canonicalise(a, fps)
         h, dp = self.shared(feats[None])
-        out = self.head(h, dp)
-        pos, rot = compose_root(out, y0[None], H[None], B[None])
-        q = torch.maximum(torch.minimum(out["q"][0], self._hi), self._lo)
+        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)
+        pos, rot = pos[0], rot[0]
+        q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
         sigma = (0.0 if self.cfg.causal else OUTPUT_SMOOTHING_FRAMES) if smooth is None else smooth
-        return _smooth(pos[0].numpy(), matrix_to_quat(rot[0]).numpy(), q.numpy(), sigma)
+        return _smooth(pos.numpy(), matrix_to_quat(rot).numpy(), q.numpy(), sigma)
 
     def decode(self, motion: HumanMotion) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""

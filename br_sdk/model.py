@@ -4,7 +4,10 @@
     a window; causal or centred) ─► u_t ─► trunk (MLP, shared) ─► h_t
         ├─► root-translation branch (shared): Δp_t [3]
         └─► per robot r: root-orientation branch Δo_t [6], DoF branch Δq_t [d_r]
-    output = μ_r + residual, μ_r = (p, o, q) learnable, initialised from the robot's nominal pose.
+    output = μ_r + residual, μ_r = (p, o, q) learnable, initialised from the robot's nominal pose;
+    then ``corrections`` learned correction passes (per robot, :class:`Corrector`): the FK keypoints of the
+    current output are compared with the targets, and a small MLP maps (h_t, that residual in the root frame,
+    q − μ_q) to a correction of the joints and the root (:func:`decode_robot`).
 
 Root translation is predicted in the human's heading frame H_t and root orientation relative to the human's
 body frame B_t; the caller composes them (:func:`compose_root`), which keeps the model invariant to where the
@@ -13,13 +16,18 @@ The model knows nothing of files, robots' descriptions or the CLI.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
 
 from br_sdk.features import NUM_FEATURES
-from br_sdk.rotations import rot6d_to_matrix
+from br_sdk.keypoints import KEYPOINTS
+from br_sdk.rotations import axis_angle_to_matrix, rot6d_to_matrix
+
+FK = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+"""(root_pos [..., 3] m, root_rot [..., 3, 3], q [..., d] rad) → keypoints [..., 18, 3] m."""
 
 
 @dataclass
@@ -34,6 +42,8 @@ class ModelConfig:
     kernel: int = 3
     causal: bool = False
     fps: float = 30.0
+    corrections: int = 0
+    """Learned correction passes of the robot heads (a head-level setting: an adaptation job may change it)."""
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -96,8 +106,34 @@ class SharedModel(nn.Module):
         return h, self.root_translation(h)
 
 
+class Corrector(nn.Module):
+    """One learned correction pass: (h [.., hidden], residual [.., 18, 3] m in the root frame, q − μ_q [.., d])
+    → (Δq [.., d] rad, Δw [.., 3] root rotation vector in the root frame, Δp [.., 3] m in the root frame).
+
+    The last layer starts at zero, so a new pass starts as the identity."""
+
+    RESIDUAL_SCALE = 10.0
+    """Input scale of the residual (1/m): 10 cm → 1."""
+
+    def __init__(self, cfg: ModelConfig, dof: int) -> None:
+        super().__init__()
+        hh = cfg.head_hidden
+        self.dof = dof
+        self.net = nn.Sequential(nn.Linear(cfg.hidden + 3 * len(KEYPOINTS) + dof, hh), nn.GELU(),
+                                 nn.Linear(hh, hh), nn.GELU(), nn.Linear(hh, dof + 6))
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, h: torch.Tensor, residual: torch.Tensor, dq: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        z = torch.cat([h, residual.flatten(-2) * self.RESIDUAL_SCALE, dq], -1)
+        o = self.net(z)
+        return o[..., :self.dof], o[..., self.dof:self.dof + 3], o[..., self.dof + 3:]
+
+
 class RobotHead(nn.Module):
-    """Per-robot branches and the learnable nominal state μ_r = (μ_p [3], μ_o [6], μ_q [d])."""
+    """Per-robot branches, the learnable nominal state μ_r = (μ_p [3], μ_o [6], μ_q [d]) and ``cfg.corrections``
+    :class:`Corrector` passes."""
 
     def __init__(self, cfg: ModelConfig, dof: int, mu_p: torch.Tensor, mu_o: torch.Tensor, mu_q: torch.Tensor) -> None:
         super().__init__()
@@ -111,6 +147,7 @@ class RobotHead(nn.Module):
         self.mu_p = nn.Parameter(mu_p.clone().float())
         self.mu_o = nn.Parameter(mu_o.clone().float())
         self.mu_q = nn.Parameter(mu_q.clone().float())
+        self.correctors = nn.ModuleList(Corrector(cfg, dof) for _ in range(cfg.corrections))
 
     def forward(self, h: torch.Tensor, dp: torch.Tensor) -> dict[str, torch.Tensor]:
         """h [B, T, hidden], Δp [B, T, 3] → {"root_local" [B,T,3], "rot6d" [B,T,6], "q" [B,T,d]}."""
@@ -137,3 +174,37 @@ def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: t
     pos = pelvis_target + torch.einsum("btij,btj->bti", H, out["root_local"])
     rot = B @ rot6d_to_matrix(out["rot6d"])
     return pos, rot
+
+
+def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Tensor, H: torch.Tensor,
+                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The head's output as a world root pose and joints, after its correction passes.
+
+    Each pass evaluates ``fk`` on the current output (joints clamped to [lower, upper]) without gradient, takes the
+    residual r = y − x with its mean over keypoints removed (a root offset is not a pose error), rotates it into
+    the current root frame, and adds its :class:`Corrector`'s output: q ← q + Δq, R ← R exp(Δw), p ← p + R Δp.
+    Gradients reach the first pass through the additive path only.
+
+    Args:
+        head: the robot's head; h [B, T, hidden], dp [B, T, 3] the shared model's outputs.
+        y: [B, T, 18, 3] robot-proportioned targets (m, world); H, B: [B, T, 3, 3] heading and body frames.
+        fk: the robot's keypoint FK; lower, upper: [d] joint limits (finite).
+
+    Returns:
+        (root_pos [B, T, 3] m, root_rot [B, T, 3, 3], q [B, T, d] rad, not clamped).
+    """
+    out = head(h, dp)
+    pos, rot = compose_root(out, y[..., 0, :], H, B)
+    q = out["q"]
+    for corrector in head.correctors:
+        with torch.no_grad():
+            x = fk(pos, rot, torch.maximum(torch.minimum(q, upper), lower))
+            r = y - x
+            r = torch.einsum("btji,btkj->btki", rot, r - r.mean(-2, keepdim=True))
+            dq_in = q - head.mu_q
+        dq, dw, dpos = corrector(h, r, dq_in)
+        q = q + dq
+        pos = pos + torch.einsum("btij,btj->bti", rot, dpos)
+        rot = rot @ axis_angle_to_matrix(dw)
+    return pos, rot, q

@@ -19,7 +19,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import MotionError
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 from br_sdk.motion_types import RobotMotion
-from br_sdk.rotations import matrix_to_quat, quat_to_matrix, smooth_quaternions
+from br_sdk.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix, smooth_quaternions
 
 CHUNK = 4096
 """Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
@@ -29,17 +29,6 @@ SMOOTHING_S = 1 / 60
 """σ (s) of the Gaussian over the per-frame corrections: on cmu_02_01 (G1, 2 steps) jitter 327 → 119 (the decoder's
 own level), MAMPJPE 38.3 → 38.2 mm."""
 END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"])
-
-
-def _axis_angle(w: torch.Tensor) -> torch.Tensor:
-    """[B, 3] rotation vectors → [B, 3, 3] (Rodrigues)."""
-    th = w.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    k = w / th
-    kx = torch.zeros(*w.shape[:-1], 3, 3, dtype=w.dtype)
-    kx[..., 0, 1], kx[..., 0, 2], kx[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
-    kx = kx - kx.transpose(-1, -2)
-    s, c = torch.sin(th)[..., None], torch.cos(th)[..., None]
-    return torch.eye(3, dtype=w.dtype) + s * kx + (1 - c) * (kx @ kx)
 
 
 def _spd_solve(A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -124,7 +113,7 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
                 A2 = A[hit] * free[:, :, None] * free[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
                 step[hit] = _spd_solve(A2, g[hit] * free)  # zero for the held joints
             p = p + step[:, :3]
-            r = _axis_angle(step[:, 3:6]) @ r
+            r = axis_angle_to_matrix(step[:, 3:6]) @ r
             q = torch.maximum(torch.minimum(q + step[:, 6:], hi), lo)
         worse = _cost(emb.fk(p, r, q), y, w) >= start_cost
         p[worse], r[worse], q[worse] = p0[worse], r0[worse], q0[worse]

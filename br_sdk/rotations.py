@@ -51,6 +51,17 @@ def rot6d_to_matrix(d6: torch.Tensor) -> torch.Tensor:
     return torch.stack([b1, b2, b3], dim=-1)
 
 
+def axis_angle_to_matrix(w: torch.Tensor) -> torch.Tensor:
+    """[..., 3] rotation vectors (rad) → [..., 3, 3] (Rodrigues' formula; the identity at w = 0)."""
+    th = w.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    k = w / th
+    z = torch.zeros_like(k[..., 0])
+    kx = torch.stack([z, -k[..., 2], k[..., 1], k[..., 2], z, -k[..., 0], -k[..., 1], k[..., 0], z], -1)
+    kx = kx.reshape(*w.shape[:-1], 3, 3)
+    s, c = torch.sin(th)[..., None], torch.cos(th)[..., None]
+    return torch.eye(3, dtype=w.dtype, device=w.device) + s * kx + (1 - c) * (kx @ kx)
+
+
 def as_matrix(rot: torch.Tensor) -> torch.Tensor:
     """Accept a root orientation as [..., 4] wxyz, [..., 6] 6D or [..., 3, 3] and return [..., 3, 3]."""
     if rot.shape[-2:] == (3, 3):

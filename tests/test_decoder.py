@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -80,10 +81,11 @@ def test_causal_model_ignores_the_future():
 @pytest.fixture
 def mini_decoder(mini_spec, tmp_path):
     emb = br_sdk.register_robot(mini_spec)
-    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2))
+    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), corrections=1)
     torch.manual_seed(0)
     shared, head = SharedModel(cfg), new_head(cfg, emb)
-    for p in list(shared.parameters()) + list(head.orientation.parameters()) + list(head.joints.parameters()):
+    for p in [*shared.parameters(), *head.orientation.parameters(), *head.joints.parameters(),
+              *head.correctors.parameters()]:
         p.data.normal_(0, 0.05)
     path = save_bundle(tmp_path / "mini.safetensors", cfg, shared, head, emb, {"note": "test"})
     return Decoder(cfg, shared, head, emb, {}), path
@@ -102,7 +104,7 @@ def test_nominal_state_reproduces_the_nominal_pose(mini_decoder):
     """With zero residuals the decoder outputs μ_r: the spec's standing pose under the pelvis target."""
     dec, _ = mini_decoder
     emb = dec.robot
-    for mod in (dec.head.orientation, dec.head.joints, dec.shared.root_translation):
+    for mod in (dec.head.orientation, dec.head.joints, dec.shared.root_translation, dec.head.correctors[0].net[-1]):
         for p in mod.parameters():
             p.data.zero_()
     kp = emb.nominal_keypoints()
@@ -112,6 +114,52 @@ def test_nominal_state_reproduces_the_nominal_pose(mini_decoder):
     np.testing.assert_allclose(rm.dof_pos, np.repeat(emb.nominal_dof()[None], T, 0), atol=1e-6)
     np.testing.assert_allclose(rm.root_pos, np.repeat(emb.nominal_qpos()[None, :3], T, 0), atol=1e-5)
     np.testing.assert_allclose(np.abs(rm.root_quat[:, 0]), 1.0, atol=1e-6)
+
+
+def _first_pass(dec: Decoder) -> Decoder:
+    """The same decoder without its correction passes."""
+    cfg = replace(dec.cfg, corrections=0)
+    head = new_head(cfg, dec.robot)
+    head.load_state_dict({k: v for k, v in dec.head.state_dict().items() if not k.startswith("correctors.")})
+    return Decoder(cfg, dec.shared, head, dec.robot, {})
+
+
+def test_correction_pass_adds_its_output_to_the_first_pass(mini_decoder, clip):
+    """A corrector whose last layer outputs a constant b = (Δq, Δw, Δp) gives q + Δq, R exp(Δw), p + R Δp of the
+    same model without the pass (hand-composed here with scipy's rotation vectors)."""
+    from scipy.spatial.transform import Rotation
+
+    from br_sdk.rotations import quat_to_matrix
+
+    dec, _ = mini_decoder
+    d = dec.robot.dof
+    b = torch.linspace(-0.2, 0.3, d + 6)
+    last = dec.head.correctors[0].net[-1]
+    last.weight.data.zero_()
+    last.bias.data.copy_(b)
+    corrected = dec.predict(clip.keypoints, clip.fps, smooth=0)
+    pos, quat, q = _first_pass(dec).predict(clip.keypoints, clip.fps, smooth=0)
+    lo, hi = dec.robot.limits.lower, dec.robot.limits.upper
+    inside = (q > lo + 1e-6) & (q < hi - 1e-6)  # where the first pass's clamp did nothing
+    assert inside.mean() > 0.5
+    np.testing.assert_allclose(corrected[2][inside], np.clip(q + b[:d].numpy(), lo, hi)[inside], atol=1e-5)
+    R0 = quat_to_matrix(torch.as_tensor(quat)).numpy().astype(np.float64)
+    want_R = R0 @ Rotation.from_rotvec(b[d:d + 3].numpy()).as_matrix()
+    got_R = quat_to_matrix(torch.as_tensor(corrected[1])).numpy()
+    np.testing.assert_allclose(got_R, want_R, atol=1e-5)
+    np.testing.assert_allclose(corrected[0], pos + R0 @ b[d + 3:].numpy(), atol=1e-5)
+
+
+def test_correction_pass_sees_the_pose_not_where_or_which_way(mini_decoder, clip):
+    """The corrector's residual is taken in the root frame: the same motion moved and turned about +z decodes to
+    the same joint angles."""
+    dec, _ = mini_decoder
+    moved = clip.keypoints.astype(np.float64) @ _rotz(2.0).T + np.array([1.5, -4.0, 0.0])
+    _, _, q0 = dec.predict(clip.keypoints, clip.fps, smooth=0)
+    _, _, q1 = dec.predict(moved.astype(np.float32), clip.fps, smooth=0)
+    _, _, q_first = _first_pass(dec).predict(clip.keypoints, clip.fps, smooth=0)
+    assert np.abs(q0 - q_first).max() > 1e-2  # the pass does change the output
+    np.testing.assert_allclose(q1, q0, atol=2e-4)
 
 
 @pytest.mark.parametrize("fps", [24.0, 30.0, 120.0])

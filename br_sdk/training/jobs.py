@@ -81,6 +81,8 @@ class Job(_M):
     seed: int = 0
     out: str = Field(description="run directory (relative to the job file)")
     init: str | None = Field(None, description="adapt: the shared model (.safetensors); default the shipped one")
+    corrections: int | None = Field(None, ge=0, le=4, description="learned correction passes of the robot head "
+                                                                  "(model.Corrector); null = the shared model's")
     model: ModelSpec = Field(default_factory=ModelSpec)
     data: DataSpec = Field(default_factory=DataSpec)
     train: TrainSpec = Field(default_factory=TrainSpec)

@@ -21,6 +21,7 @@ import os
 import platform
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.io import atomic_write_bytes, atomic_write_text
 from br_sdk.keypoints import KEYPOINTS
 from br_sdk.losses import label_loss, motion_losses
-from br_sdk.model import ModelConfig, RobotHead, SharedModel, compose_root
+from br_sdk.model import FK, ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.registry import get_robot
 from br_sdk.training.data import FrameTable, build_table, heldout_motions, training_motions
 from br_sdk.training.jobs import Job, JobError
@@ -44,17 +45,21 @@ CHECKPOINT = "checkpoint.safetensors"
 
 
 class TrainNet(nn.Module):
-    """What trains: the shared model (pretraining only) and the robot head."""
+    """What trains: the shared model (pretraining only) and the robot head, with its correction passes."""
 
     def __init__(self, shared: SharedModel | None, head: RobotHead) -> None:
         super().__init__()
         self.shared = shared
         self.head = head
 
-    def forward(self, inp: torch.Tensor, dp: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    def forward(self, inp: torch.Tensor, dp: torch.Tensor | None, keep: slice, y: torch.Tensor, H: torch.Tensor,
+                B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Windows [B, W, ·] → (root_pos, root_rot, q) on the frames ``keep`` (context frames carry no loss and
+        need no head or FK: the head is per frame); y, H, B are those frames'."""
         if self.shared is not None:
             inp, dp = self.shared(inp)
-        return self.head(inp, dp)
+        return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper)
 
 
 def _dist() -> tuple[int, int]:
@@ -109,6 +114,8 @@ class Trainer:
             self.cfg, self.shared, _ = load_shared(init)
             self.shared_meta = {"file": str(init), "sha256": hashlib.sha256(Path(init).read_bytes()).hexdigest()}
             self.shared.requires_grad_(False)
+        if job.corrections is not None:  # a head-level setting: the shared model does not depend on it
+            self.cfg = replace(self.cfg, corrections=job.corrections)
         self.head = new_head(self.cfg, self.emb)
         self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head)
         self.params = [p for p in self.net.parameters() if p.requires_grad]
@@ -151,18 +158,15 @@ class Trainer:
         B = self.job.train.batch
         pick = self.starts[torch.randint(len(self.starts), (B,), generator=self.sampler)]
         idx = pick[:, None] + torch.arange(self.win)[None]
-        if self.job.kind == "pretrain":
-            out = self.ddp(self.table.feats[idx])
-        else:
-            out = self.ddp(self.h[idx], self.dp[idx])
-        keep = slice(self.ctx[0], self.win - self.ctx[1])  # context frames carry no loss: no FK for them
-        out = {k: v[:, keep] for k, v in out.items()}
+        keep = slice(self.ctx[0], self.win - self.ctx[1])
+        inp, dp = (self.table.feats[idx], None) if self.job.kind == "pretrain" else (self.h[idx], self.dp[idx])
         idx = idx[:, keep]
         y = self.table.y[idx]
-        pos, rot = compose_root(out, y[:, :, 0], self.table.H[idx], self.table.B[idx])
-        x = self.emb.fk(pos, rot, out["q"])
-        terms = motion_losses(x, y, out["q"], self.lower, self.upper, self.kp_w)
-        terms["label"] = label_loss(out["q"], rot, self.table.q_label[idx], self.table.rot_label[idx])
+        pos, rot, q = self.ddp(inp, dp, keep, y, self.table.H[idx], self.table.B[idx], self.emb.fk, self.lower,
+                               self.upper)
+        x = self.emb.fk(pos, rot, q)
+        terms = motion_losses(x, y, q, self.lower, self.upper, self.kp_w)
+        terms["label"] = label_loss(q, rot, self.table.q_label[idx], self.table.rot_label[idx])
         wts = self.job.losses.model_dump()
         total = sum(wts[k] * v for k, v in terms.items())
         return total, {k: float(v.detach()) for k, v in terms.items()} | {"total": float(total.detach())}
