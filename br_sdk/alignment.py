@@ -46,7 +46,8 @@ def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
         float32 [17] metres, in :data:`~br_sdk.keypoints.LINK_NAMES` order.
     """
     lengths = np.linalg.norm(link_vectors(np.asarray(keypoints, dtype=np.float64)), axis=-1)
-    return np.nanmedian(lengths, axis=0).astype(np.float32)
+    median = np.median if np.isfinite(lengths).all() else np.nanmedian  # nanmedian is several times slower
+    return median(lengths, axis=0).astype(np.float32)
 
 
 def robot_lengths_array(robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float]) -> np.ndarray:

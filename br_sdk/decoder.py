@@ -27,7 +27,13 @@ from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
-from br_sdk.rotations import matrix_to_6d, matrix_to_quat, quat_to_matrix, smooth_quaternions
+from br_sdk.rotations import (
+    continuous_quaternions,
+    matrix_to_6d,
+    matrix_to_quat,
+    quat_to_matrix,
+    smooth_quaternions,
+)
 
 FORMAT = "br_sdk.decoder/1"
 SHARED_FORMAT = "br_sdk.shared/1"
@@ -190,9 +196,7 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
     n_in = len(pos)
     if abs(fps_in - fps_out) < 1e-9 and n_in == n_out:
         return pos, quat, q
-    for i in range(1, n_in):
-        if np.dot(quat[i], quat[i - 1]) < 0:
-            quat[i] = -quat[i]
+    quat = continuous_quaternions(quat)
     u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
     i0 = np.floor(u).astype(int)
     i1 = np.minimum(i0 + 1, n_in - 1)

@@ -146,29 +146,31 @@ class KeypointFK(torch.nn.Module):
         return len(self.dof_names)
 
     def node_poses(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Every joint node's pose in the root frame for ``q`` [B, d]: (R [B, N, 3, 3], t [B, N, 3]); node 0 is
-        the root frame itself."""
-        th = q[:, self._node_dof] - self._ref  # [B, N-1]
-        h = self._hinge
-        s, c1 = (torch.sin(th) * h)[..., None, None], ((1 - torch.cos(th)) * h)[..., None, None]
-        R_loc = self._A0 + s * self._A1 + c1 * self._A2  # [B, N-1, 3, 3]
-        t_loc = self._Ct + self._Ca * (th * (1 - h))[..., None]  # [B, N-1, 3]
+        """Every joint node's pose in the root frame for ``q`` [B, d], batch last: (R [N, 3, 3, B], t [N, 3, B]);
+        node 0 is the root frame itself. With the batch as the contiguous last dimension, each level's 3×3
+        products are a few elementwise multiply-adds, several times faster than batched matmuls of tiny matrices."""
+        th = q.transpose(0, 1)[self._node_dof] - self._ref[:, None]  # [N-1, B]
+        h = self._hinge[:, None]
+        s, c1 = (torch.sin(th) * h)[:, None, None], ((1 - torch.cos(th)) * h)[:, None, None]
+        R_loc = self._A0[..., None] + s * self._A1[..., None] + c1 * self._A2[..., None]  # [N-1, 3, 3, B]
+        t_loc = self._Ct[..., None] + self._Ca[..., None] * (th * (1 - h))[:, None]  # [N-1, 3, B]
         B = q.shape[0]
-        Rs, ts = [torch.eye(3, dtype=q.dtype).expand(B, 1, 3, 3)], [q.new_zeros(B, 1, 3)]
+        Rs = [torch.eye(3, dtype=q.dtype)[None, :, :, None].expand(1, 3, 3, B)]
+        ts = [q.new_zeros(1, 3, B)]
         for a, b in self._levels:  # nodes a..b-1 form one level; their parents are on the level before
             par = self._parent[a - 1:b - 1]
-            Rp, tp = Rs[-1][:, par], ts[-1][:, par]
-            Rs.append(Rp @ R_loc[:, a - 1:b - 1])
-            ts.append((Rp @ t_loc[:, a - 1:b - 1, :, None])[..., 0] + tp)
-        R, t = torch.cat(Rs, dim=1), torch.cat(ts, dim=1)
-        return R, t
+            Rp, tp = Rs[-1][par], ts[-1][par]
+            Rs.append(_matmul(Rp, R_loc[a - 1:b - 1]))
+            ts.append(_matvec(Rp, t_loc[a - 1:b - 1]) + tp)
+        return torch.cat(Rs), torch.cat(ts)
 
     def _local_points(self, q: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(points [B, K, 3] in the root frame, and :meth:`node_poses`' R, t)."""
         R, t = self.node_poses(q)
         nodes = getattr(self, f"_{which}_nodes")
-        offsets = getattr(self, f"_{which}_offsets")
-        local = torch.einsum("bnij,nj->bni", R[:, nodes], offsets) + t[:, nodes]
-        return local, R, t
+        offsets = getattr(self, f"_{which}_offsets")  # [K, 3]
+        local = _matvec(R[nodes], offsets[..., None].expand(-1, -1, q.shape[0])) + t[nodes]  # [K, 3, B]
+        return local.permute(2, 0, 1), R, t
 
     def points(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor,
                which: str = "keypoints") -> torch.Tensor:
@@ -205,8 +207,9 @@ class KeypointFK(torch.nn.Module):
         local, R, t = self._local_points(q, "keypoints")
         x = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]  # [B, 18, 3]
         n = self._dof_node
-        axis = torch.einsum("bij,bdjk,dk->bdi", rot, R[:, n], self._axis[n - 1])  # [B, d, 3] world axes
-        pivot = torch.einsum("bij,bdj->bdi", rot, t[:, n]) + pos[:, None, :]  # [B, d, 3]
+        axis_root = _matvec(R[n], self._axis[n - 1][..., None].expand(-1, -1, len(q))).permute(2, 0, 1)
+        axis = torch.einsum("bij,bdj->bdi", rot, axis_root)  # [B, d, 3] world axes
+        pivot = torch.einsum("bij,bdj->bdi", rot, t[n].permute(2, 0, 1)) + pos[:, None, :]  # [B, d, 3]
         k, j = self._pair_kp, self._pair_dof  # only the (keypoint, DoF) pairs where the DoF moves the keypoint
         a = axis[:, j]  # [B, P, 3]
         hinge = torch.cross(a, x[:, k] - pivot[:, j], dim=-1)
@@ -221,6 +224,16 @@ class KeypointFK(torch.nn.Module):
         skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = -r[..., 2], r[..., 1], -r[..., 0]
         J = torch.cat([eye, skew, cols.transpose(-1, -2)], dim=-1)
         return x, J
+
+
+def _matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Batch-last 3×3 products: a, b [n, 3, 3, B] → a @ b per (n, B)."""
+    return a[:, :, 0:1] * b[:, None, 0] + a[:, :, 1:2] * b[:, None, 1] + a[:, :, 2:3] * b[:, None, 2]
+
+
+def _matvec(a: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Batch-last matrix-vector products: a [n, 3, 3, B], v [n, 3, B] → a v [n, 3, B]."""
+    return a[:, :, 0] * v[:, None, 0] + a[:, :, 1] * v[:, None, 1] + a[:, :, 2] * v[:, None, 2]
 
 
 def _is_ancestor(model: mujoco.MjModel, a: int, b: int) -> bool:

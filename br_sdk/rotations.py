@@ -73,14 +73,20 @@ def as_matrix(rot: torch.Tensor) -> torch.Tensor:
     raise ValueError(f"root orientation must be [...,4] wxyz, [...,6] 6D or [...,3,3], got {list(rot.shape)}")
 
 
+def continuous_quaternions(quat: np.ndarray) -> np.ndarray:
+    """[T, 4] → a copy with signs flipped so that consecutive quaternions have a non-negative dot product (the same
+    rotations). Frame t's sign is the product of the signs of the dot products up to t."""
+    q = np.array(quat)
+    flips = np.cumprod(np.where(np.einsum("ti,ti->t", q[1:], q[:-1]) < 0, -1.0, 1.0))
+    q[1:] *= flips[:, None]
+    return q
+
+
 def smooth_quaternions(quat: np.ndarray, sigma: float) -> np.ndarray:
     """[T, 4] wxyz → the same, Gaussian-smoothed over time (σ frames) after making the signs continuous, renormalised
     (a good approximation of rotation averaging for neighbouring frames)."""
     from scipy.ndimage import gaussian_filter1d
 
-    q = np.array(quat, dtype=np.float64)
-    for i in range(1, len(q)):
-        if np.dot(q[i], q[i - 1]) < 0:
-            q[i] = -q[i]
+    q = continuous_quaternions(np.asarray(quat, dtype=np.float64))
     q = gaussian_filter1d(q, sigma, axis=0, mode="nearest")
     return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)

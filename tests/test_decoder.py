@@ -220,3 +220,13 @@ def test_output_smoothing_is_a_gaussian_over_time_and_off_when_causal(mini_decod
     finally:
         dec.cfg.causal = False
     np.testing.assert_array_equal(streamed, raw)
+
+
+def test_quaternion_signs_are_made_continuous():
+    """Each sign follows the product of the signs of consecutive dot products (hand-made case), same rotations."""
+    from br_sdk.rotations import continuous_quaternions
+
+    a = np.array([1.0, 0.0, 0.0, 0.0])
+    b = np.array([0.6, 0.8, 0.0, 0.0])
+    got = continuous_quaternions(np.stack([a, -a, b, -b, b]))
+    np.testing.assert_array_equal(got, np.stack([a, a, b, b, b]))
