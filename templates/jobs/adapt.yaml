@@ -6,6 +6,7 @@ robot: unitree_h1
 seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
+corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
 data:
   generated_minutes: 30
   generated_seed: 0
