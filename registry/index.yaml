@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4131496
-      steps: 7339
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 31.42
+      size_bytes: 4775332
+      steps: 6195
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 27.99
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4125456
-      steps: 7058
-      train_seconds: 840.3
-      heldout_mampjpe_mm: 8.12
+      size_bytes: 4756988
+      steps: 8000
+      train_seconds: 815.8
+      heldout_mampjpe_mm: 6.2
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4134256
-      steps: 6188
+      size_bytes: 4782204
+      steps: 7390
       train_seconds: 840.2
-      heldout_mampjpe_mm: 19.04
+      heldout_mampjpe_mm: 13.55
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -51,10 +51,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4132376
-      steps: 6466
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 10.3
+      size_bytes: 4776212
+      steps: 7003
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 7.2
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -65,10 +65,10 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 4124696
-      steps: 7185
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 10.27
+      size_bytes: 4754168
+      steps: 7549
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 7.78
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -77,11 +77,11 @@ robots:
     source: 'package example-robot-data: cmeel.prefix/share/example-robot-data/robots/g1_description/urdf/g1_29dof_rev_1_0.urdf'
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
-      kind: pretrain
-      size_bytes: 4134072
-      steps: 13000
-      train_seconds: 2994.3
-      heldout_mampjpe_mm: 9.5
+      kind: adapt
+      size_bytes: 4782148
+      steps: 5486
+      train_seconds: 840.3
+      heldout_mampjpe_mm: 8.63
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4123416
-      steps: 7881
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 18.16
+      size_bytes: 4750844
+      steps: 8000
+      train_seconds: 797.8
+      heldout_mampjpe_mm: 16.08
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4129336
-      steps: 7344
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 10.01
+      size_bytes: 4767024
+      steps: 8000
+      train_seconds: 836.6
+      heldout_mampjpe_mm: 8.29

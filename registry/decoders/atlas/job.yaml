@@ -3,6 +3,7 @@ robot: atlas
 seed: 0
 out: ../../../runs/adapt_atlas
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256

@@ -3,6 +3,7 @@ robot: booster_t1
 seed: 0
 out: ../../../runs/adapt_booster_t1
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256

@@ -3,6 +3,7 @@ robot: fourier_gr2v3
 seed: 0
 out: ../../../runs/adapt_fourier_gr2v3
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256

@@ -3,6 +3,7 @@ robot: tienkung
 seed: 0
 out: ../../../runs/adapt_tienkung
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256

@@ -1,8 +1,9 @@
-kind: pretrain
+kind: adapt
 robot: unitree_g1
 seed: 0
-out: ../../../runs/pretrain_unitree_g1
+out: ../../../runs/adapt_unitree_g1
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256
@@ -14,9 +15,9 @@ model:
   causal: false
   visual_features: 0
 data:
-  generated_minutes: 40.0
+  generated_minutes: 30.0
   generated_seed: 0
-  robot_space_minutes: 80.0
+  robot_space_minutes: 40.0
   robot_space_spread: 0.9
   robot_space_key_s:
   - 0.25
@@ -29,15 +30,15 @@ data:
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
-  steps: 13000
+  steps: 8000
   batch: 80
   window: 16
-  lr: 0.001
-  warmup: 200
+  lr: 0.002
+  warmup: 100
   weight_decay: 0.0
   checkpoint_every: 250
-  threads: 2
-  time_limit_min: 60.0
+  threads: 1
+  time_limit_min: 14.0
 losses:
   geo: 1.0
   dir: 0.1

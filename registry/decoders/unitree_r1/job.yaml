@@ -3,6 +3,7 @@ robot: unitree_r1
 seed: 0
 out: ../../../runs/adapt_unitree_r1
 init: null
+corrections: 1
 model:
   hidden: 256
   head_hidden: 256
