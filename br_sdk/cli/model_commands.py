@@ -136,8 +136,14 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench)
 
 
+BENCH_REPEATS = 20
+"""Timed decoder passes over the motion (each ~50 ms for a minute of motion); the fastest one is reported, and the
+median beside it."""
+
+
 def bench(robot: str, seconds: float, seed: int) -> dict:
     """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s."""
+    import numpy as np
     import torch
 
     from br_sdk.decoder import load_decoder
@@ -148,8 +154,8 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     dec = load_decoder(robot)
     dec.decode(motion)
-    reps = []
-    for _ in range(5):
+    reps = []  # the best of many short repetitions: throughput without the scheduler's noise on a small machine
+    for _ in range(BENCH_REPEATS):
         t = time.perf_counter()
         dec.decode(motion)
         reps.append(time.perf_counter() - t)
@@ -159,7 +165,8 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     dec_fps = motion.num_frames / min(reps)
     ik_fps = motion.num_frames / ik_s
     return {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
-            "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps, "torch_threads": torch.get_num_threads()}
+            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps)), "ik_frames_per_s": ik_fps,
+            "decoder_ik_ratio": dec_fps / ik_fps, "torch_threads": torch.get_num_threads()}
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
