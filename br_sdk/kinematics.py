@@ -5,8 +5,9 @@ xacro descriptions share one path. Only the joints are nodes: a hinge or slide j
 ``parent · C_j · M_j(q_j − ref_j)``, where C_j is constant (the body's pose in its parent and the joint's position
 ``jnt_pos``, composed once in float64) and M_j a rotation about (hinge) or a translation along (slide) the joint
 axis; every body's frame is its nearest joint node times a constant. The joints are evaluated one tree level at a
-time (a handful of batched tensor operations per level, Rodrigues' formula with precomputed constants), and
-autograd differentiates the result: no per-frame loop and no transform of bodies without joints.
+time (a handful of tensor operations per level, Rodrigues' formula with precomputed constants; the batch is the
+last, contiguous dimension, so each 3×3 product is nine elementwise multiply-adds instead of a batched matmul of
+tiny matrices), and autograd differentiates the result: no per-frame loop and no transform of bodies without joints.
 
 Shapes: ``q`` [..., d] (rad / m, the embodiment's DoF order), ``root_pos`` [..., 3] m, ``root_rot``
 [..., 4] wxyz, [..., 6] 6D or [..., 3, 3]; results in metres, world frame.
