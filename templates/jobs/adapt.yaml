@@ -19,8 +19,9 @@ data:
   proportion_sigma: 0.12
   heldout_minutes: 3
   heldout_seed: 1000
-# 8000 steps take ~14 min on one core of a 2-core laptop-class CPU; on a slower machine the 14-min limit stops
-# the run first, and the learning-rate schedule follows the clock so that it is annealed by then.
+# 8000 steps (with one correction pass) take 13–14 min on one core of a 2-core laptop-class CPU for most robots
+# (Atlas: 6200 steps by the limit); on a slower machine the 14-min limit stops the run first, and the
+# learning-rate schedule follows the clock so that it is annealed by then.
 train: {steps: 8000, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 250, threads: 1,
         time_limit_min: 14}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
