@@ -1,12 +1,14 @@
 """Decoder bundles: one safetensors file holding the spec, the weights and metadata (DESIGN §7), and inference.
 
 A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
-(the robot's orientation and DoF branches and μ_r); its metadata holds ``format``, ``config`` (model sizes,
-JSON), ``robot``, ``spec_sha256``, ``spec_yaml``, ``joint_names`` and ``meta`` (training data, metrics, versions,
-JSON). A *shared* bundle (``shared.safetensors``) has only ``shared.*``: it is what adaptation starts from.
+(the robot's orientation and DoF branches, μ_r and its correction passes ``head.correctors.*``); its metadata
+holds ``format``, ``config`` (model sizes and ``corrections``, JSON), ``robot``, ``spec_sha256``, ``spec_yaml``,
+``joint_names`` and ``meta`` (training data, metrics, versions, JSON). A *shared* bundle (``shared.safetensors``)
+has only ``shared.*``: it is what adaptation starts from.
 
 :meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
-decodes all frames in one batched pass, and resamples the result back to the motion's frame rate.
+decodes all frames in one batched pass (each correction pass evaluates the robot's FK once), and resamples the
+result back to the motion's frame rate.
 """
 from __future__ import annotations
 
