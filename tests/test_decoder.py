@@ -230,3 +230,30 @@ def test_quaternion_signs_are_made_continuous():
     b = np.array([0.6, 0.8, 0.0, 0.0])
     got = continuous_quaternions(np.stack([a, -a, b, -b, b]))
     np.testing.assert_array_equal(got, np.stack([a, a, b, b, b]))
+
+
+@pytest.mark.parametrize("residual_grad", [False, True])
+def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip, residual_grad):
+    """Without ``residual_grad`` the pass's input is a constant: d Σ q / dθ of the first pass's joint branch equals
+    that of the first pass alone (Δq does not depend on θ); with it, the residual's path adds to it."""
+    from br_sdk.alignment import robot_targets
+    from br_sdk.model import decode_robot
+
+    dec, _ = mini_decoder
+    feats, H, B = canonicalise(torch.as_tensor(clip.keypoints), clip.fps)
+    y = torch.as_tensor(robot_targets(clip.keypoints, dec.robot.scale_vector()))[None]
+    h, dp = dec.shared(feats[None])
+    h, dp = h.detach(), dp.detach()
+    theta = dec.head.joints[-1].weight
+
+    def grad(head) -> torch.Tensor:
+        _, _, q = decode_robot(head, h, dp, y, H[None], B[None], dec.robot.fk, dec._lo, dec._hi, residual_grad)
+        return torch.autograd.grad(q.sum(), theta)[0]
+
+    plain = _first_pass(dec)
+    plain.head.joints[-1].weight = theta  # share θ so both gradients are with respect to the same tensor
+    g_first, g_corrected = grad(plain.head), grad(dec.head)
+    if residual_grad:
+        assert (g_corrected - g_first).abs().max() > 1e-4
+    else:
+        torch.testing.assert_close(g_corrected, g_first, atol=1e-6, rtol=1e-6)

@@ -83,6 +83,9 @@ class Job(_M):
     init: str | None = Field(None, description="adapt: the shared model (.safetensors); default the shipped one")
     corrections: int | None = Field(None, ge=0, le=4, description="learned correction passes of the robot head "
                                                                   "(model.Corrector); null = the shared model's")
+    correction_gradient: bool = Field(False, description="train through the correction passes' residual input as "
+                                                         "well (model.decode_robot): the first pass learns to be "
+                                                         "correctable; one more FK backward per step")
     model: ModelSpec = Field(default_factory=ModelSpec)
     data: DataSpec = Field(default_factory=DataSpec)
     train: TrainSpec = Field(default_factory=TrainSpec)

@@ -47,10 +47,11 @@ CHECKPOINT = "checkpoint.safetensors"
 class TrainNet(nn.Module):
     """What trains: the shared model (pretraining only) and the robot head, with its correction passes."""
 
-    def __init__(self, shared: SharedModel | None, head: RobotHead) -> None:
+    def __init__(self, shared: SharedModel | None, head: RobotHead, residual_grad: bool = False) -> None:
         super().__init__()
         self.shared = shared
         self.head = head
+        self.residual_grad = residual_grad
 
     def forward(self, inp: torch.Tensor, dp: torch.Tensor | None, keep: slice, y: torch.Tensor, H: torch.Tensor,
                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor
@@ -59,7 +60,7 @@ class TrainNet(nn.Module):
         need no head or FK: the head is per frame); y, H, B are those frames'."""
         if self.shared is not None:
             inp, dp = self.shared(inp)
-        return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper)
+        return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper, self.residual_grad)
 
 
 def _dist() -> tuple[int, int]:
@@ -117,7 +118,7 @@ class Trainer:
         if job.corrections is not None:  # a head-level setting: the shared model does not depend on it
             self.cfg = replace(self.cfg, corrections=job.corrections)
         self.head = new_head(self.cfg, self.emb)
-        self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head)
+        self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head, job.correction_gradient)
         self.params = [p for p in self.net.parameters() if p.requires_grad]
         self.opt = torch.optim.AdamW(self.params, lr=job.train.lr, weight_decay=job.train.weight_decay)
         self.ddp = nn.parallel.DistributedDataParallel(self.net) if self.world > 1 else self.net

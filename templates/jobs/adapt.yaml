@@ -7,6 +7,7 @@ seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
+correction_gradient: true    # gradients through the pass's residual too (G1, 14 min: BVH 34.8 → 32.6 mm)
 data:
   generated_minutes: 30
   generated_seed: 0
