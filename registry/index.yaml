@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4756988
-      steps: 8000
-      train_seconds: 815.8
-      heldout_mampjpe_mm: 6.2
+      size_bytes: 4757020
+      steps: 6404
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 5.74
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782148
-      steps: 5486
-      train_seconds: 840.3
-      heldout_mampjpe_mm: 8.63
+      size_bytes: 4782188
+      steps: 5665
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 8.01
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
