@@ -51,10 +51,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4776212
-      steps: 7003
+      size_bytes: 4776244
+      steps: 6561
       train_seconds: 840.1
-      heldout_mampjpe_mm: 7.2
+      heldout_mampjpe_mm: 6.79
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
