@@ -7,7 +7,8 @@ seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
-correction_gradient: true    # gradients through the pass's residual too (G1, 14 min: BVH 34.8 → 32.6 mm)
+correction_gradient: true    # gradients through the pass's residual too: BVH −1.5 to −3.6 mm on G1, T1, GR2;
+                             # +4.8 mm on GR1-T1 (its shipped decoder is trained without it)
 data:
   generated_minutes: 30
   generated_seed: 0
