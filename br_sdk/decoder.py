@@ -144,9 +144,7 @@ class Decoder:
     def __post_init__(self) -> None:
         self.shared.eval()
         self.head.eval()
-        lim = self.robot.limits
-        self._lo = torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32)
-        self._hi = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
+        self._lo, self._hi = self.robot.clamp_bounds()
 
     @torch.no_grad()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None

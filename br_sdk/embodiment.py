@@ -118,6 +118,12 @@ class Embodiment:
         eff = np.array([eff_src.get(n, np.nan) for n in self.joint_names], dtype=float)
         return JointLimits(lo, hi, vel, eff)
 
+    def clamp_bounds(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """float32 [d] (lower, upper) position limits for clamping in torch, ±1e6 where a joint is unlimited."""
+        lim = self.limits
+        return (torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32),
+                torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32))
+
     # ---------------------------------------------------------------------------------------- nominal
     def nominal_dof(self) -> np.ndarray:
         """[d] float64: the nominal joint angles (joints the spec does not list are at 0)."""

@@ -75,9 +75,7 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     w = torch.full((18,), opt.keypoint_weight)  # task weights act on residuals, as in the IK: squared in the cost
     w[list(END_EFFECTORS)] = opt.end_effector_weight
     w = w.square()
-    lim = emb.limits
-    lo = torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32)
-    hi = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
+    lo, hi = emb.clamp_bounds()
     q_nom = torch.tensor(emb.nominal_dof(), dtype=torch.float32)
     d = emb.dof
     w_post = opt.posture_weight**2

@@ -122,9 +122,7 @@ class Trainer:
         self.params = [p for p in self.net.parameters() if p.requires_grad]
         self.opt = torch.optim.AdamW(self.params, lr=job.train.lr, weight_decay=job.train.weight_decay)
         self.ddp = nn.parallel.DistributedDataParallel(self.net) if self.world > 1 else self.net
-        lim = self.emb.limits
-        self.lower = torch.tensor(np.where(np.isfinite(lim.lower), lim.lower, -1e6), dtype=torch.float32)
-        self.upper = torch.tensor(np.where(np.isfinite(lim.upper), lim.upper, 1e6), dtype=torch.float32)
+        self.lower, self.upper = self.emb.clamp_bounds()
         w = torch.ones(len(KEYPOINTS))
         for k, v in job.keypoint_weights.items():
             w[KEYPOINTS.index(k)] = v
