@@ -4,6 +4,10 @@ Numpy functions (float32 in/out at the API boundary):
 
 - :func:`human_link_lengths`: ℓ^(h) [17] of a subject from their own motion (median link length over frames).
 - :func:`align_morphology`: robot-proportioned targets ``y0 = a0``, ``y_j = y_π(j) + ℓr_j / ℓh_j (a_j − a_π(j))``.
+- :func:`trunk_fraction` / :func:`place_torso`: where the torso keypoint sits on the pelvis → shoulder-midpoint
+  axis, and moving a source's torso keypoint to a robot's fraction of it (skeletons put their chest joint
+  anywhere from 55 % to 90 % of the way up, robots at 2/3; eq. 4 copies the torso → shoulder direction, so
+  a mismatch there moves every arm target).
 - :func:`procrustes_align`: per-frame Kabsch (rotation + translation, no scale, det = +1) of x onto y.
 
 Torch versions (differentiable, for the training losses) have a ``_torch`` suffix; torch is imported inside
@@ -197,11 +201,43 @@ def leg_scale(robot_lengths: np.ndarray, human_lengths: np.ndarray) -> float:
     return float(lr[list(LEG_LINKS)].sum() / lh[list(LEG_LINKS)].sum())
 
 
+TORSO = KEYPOINTS.index("torso")
+SHOULDERS = (KEYPOINTS.index("left_shoulder"), KEYPOINTS.index("right_shoulder"))
+
+
+def trunk_fraction(keypoints: np.ndarray) -> float:
+    """Where the torso keypoint of one pose [18, 3] sits along the trunk axis: the projection of torso − pelvis
+    on the pelvis → shoulder-midpoint axis, as a fraction of that axis (dimensionless; 2/3 for auto specs)."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    axis = kp[list(SHOULDERS)].mean(axis=0) - kp[0]
+    return float((kp[TORSO] - kp[0]) @ axis / (axis @ axis))
+
+
+def place_torso(keypoints: np.ndarray, fraction: float) -> np.ndarray:
+    """Keypoints with the torso moved onto the trunk axis: ``a_torso = a_pelvis + f (a_shoulder_mid − a_pelvis)``.
+
+    Args:
+        keypoints: [..., 18, 3] metres.
+        fraction: f, e.g. :func:`trunk_fraction` of the robot's nominal keypoints.
+
+    Returns:
+        float64 copy, same shape.
+    """
+    a = np.array(keypoints, dtype=np.float64)
+    mid = 0.5 * (a[..., SHOULDERS[0], :] + a[..., SHOULDERS[1], :])
+    a[..., TORSO, :] = a[..., 0, :] + fraction * (mid - a[..., 0, :])
+    return a
+
+
 def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],
-                  human_lengths: np.ndarray | None = None, *, scale_root: bool = True) -> np.ndarray:
+                  human_lengths: np.ndarray | None = None, *, scale_root: bool = True,
+                  torso_fraction: float | None = None) -> np.ndarray:
     """Robot-proportioned targets in the world frame, float32 [T, 18, 3] metres.
 
-    ``y = align_morphology(a, ℓ^(r))`` (paper eq. 4), then with ``scale_root`` the pelvis trajectory is scaled to
+    With ``torso_fraction`` (the robot's :func:`trunk_fraction`) the source's torso keypoint is first moved to that
+    fraction of its own trunk axis (:func:`place_torso`), so that the torso → shoulder links, whose direction eq. 4
+    keeps, point the way the robot's do; ``human_lengths`` (when given) must then come from the moved keypoints.
+    Then ``y = align_morphology(a, ℓ^(r))`` (paper eq. 4), then with ``scale_root`` the pelvis trajectory is scaled to
     the robot's size so that its feet reach the ground and its steps match its legs:
     ``y_t ← y_t − y_{t,0} + p_t`` with ``p_t^z = s a_{t,0}^z`` and
     ``p_t^{xy} = a_{0,0}^{xy} + s (a_{t,0}^{xy} − a_{0,0}^{xy})``, ``s`` = :func:`leg_scale`; finally one vertical
@@ -209,6 +245,8 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     foot keypoint's z is the human's), since the robot's leg links do not all scale by exactly ``s``.
     """
     a = np.asarray(keypoints, dtype=np.float64)
+    if torso_fraction is not None:
+        a = place_torso(a, torso_fraction)
     lh = human_link_lengths(a) if human_lengths is None else np.asarray(human_lengths)
     y = align_morphology(a, robot_lengths, lh).astype(np.float64)
     if not scale_root:

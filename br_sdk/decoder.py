@@ -22,7 +22,6 @@ from safetensors import safe_open
 from safetensors.torch import save as st_save
 
 from br_sdk import paths
-from br_sdk.alignment import robot_targets
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
 from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
@@ -155,7 +154,7 @@ class Decoder:
         for a causal (streaming) model, which must not see the future.
         """
         a = torch.as_tensor(np.asarray(keypoints, np.float32))
-        y = torch.as_tensor(robot_targets(keypoints, self.robot.scale_vector()))
+        y = torch.as_tensor(self.robot.targets(keypoints))
         feats, H, B = canonicalise(a, fps)
         h, dp = self.shared(feats[None])
         pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.alignment import robot_targets
 from br_sdk.errors import AssetError
 from br_sdk.human.generator import generate_clip
 from br_sdk.io import atomic_write_text
@@ -76,7 +75,7 @@ def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress
         rm.save(out / f"{n}.npz")
         rows[n] = evaluate(rm, motion, emb)
         x = robot_keypoints(rm, emb)
-        curves[n] = {"mampjpe": mampjpe_per_frame(x, robot_targets(motion.keypoints, emb.scale_vector())),
+        curves[n] = {"mampjpe": mampjpe_per_frame(x, emb.targets(motion.keypoints)),
                      "feet": foot_heights(rm, emb)}
         if progress:
             progress(f"decoded {n}")

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 import qpsolvers
 
-from br_sdk.alignment import kabsch, robot_targets
+from br_sdk.alignment import kabsch
 from br_sdk.embodiment import Embodiment, mj_points, random_configurations
 from br_sdk.errors import BrSdkError, MotionError
 from br_sdk.keypoints import DIRECTED_LINKS, KEYPOINT_INDEX
@@ -189,9 +189,9 @@ def _mat_to_quat(r: np.ndarray) -> np.ndarray:
 
 
 def ik_targets(motion: HumanMotion, emb: Embodiment, *, scale_root: bool = True) -> np.ndarray:
-    """Robot-proportioned targets of a human motion for ``emb``, float64 [T, 18, 3] m:
-    :func:`br_sdk.alignment.robot_targets` (paper eq. 4, pelvis trajectory scaled to the robot's legs)."""
-    return robot_targets(motion.keypoints, emb.scale_vector(), scale_root=scale_root).astype(np.float64)
+    """Robot-proportioned targets of a human motion for ``emb``, float64 [T, 18, 3] m: :meth:`Embodiment.targets`
+    (torso keypoint on the robot's fraction of the trunk axis, paper eq. 4, pelvis trajectory scaled to the legs)."""
+    return emb.targets(motion.keypoints, scale_root=scale_root).astype(np.float64)
 
 
 # --------------------------------------------------------------------------------------------- mink pieces

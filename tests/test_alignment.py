@@ -16,11 +16,14 @@ from br_sdk.alignment import (
     align_morphology,
     align_morphology_torch,
     human_link_lengths,
+    place_torso,
     procrustes_align,
     procrustes_align_torch,
+    robot_targets,
+    trunk_fraction,
 )
 from br_sdk.errors import MotionError
-from br_sdk.keypoints import LINK_NAMES, PARENTS
+from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 
 finite = st.floats(-2, 2, allow_nan=False, width=64)
 poses = arrays(np.float64, st.tuples(st.integers(1, 6), st.just(18), st.just(3)), elements=finite)
@@ -72,6 +75,64 @@ def test_dict_lengths_and_errors() -> None:
         align_morphology(kp, {"torso": 0.2})
     with pytest.raises(MotionError, match="zero length"):
         align_morphology(np.zeros((2, 18, 3)), lr)
+
+
+def _standing(torso_up: float) -> np.ndarray:
+    """A hand-built [18, 3] pose: pelvis at 1 m, shoulders 0.5 m above it (±0.2 m), torso ``torso_up`` m above the
+    pelvis and 3 cm behind the trunk axis, arms and legs hanging."""
+    k = KEYPOINT_INDEX
+    kp = np.zeros((18, 3))
+    kp[k["pelvis"]] = [0, 0, 1.0]
+    kp[k["torso"]] = [-0.03, 0, 1.0 + torso_up]
+    for side, s in (("left", 1), ("right", -1)):
+        kp[k[f"{side}_shoulder"]] = [0, s * 0.2, 1.5]
+        kp[k[f"{side}_elbow"]] = [0.02, s * 0.22, 1.22]
+        kp[k[f"{side}_wrist"]] = [0.05, s * 0.22, 0.98]
+        kp[k[f"{side}_hand"]] = [0.06, s * 0.22, 0.9]
+        kp[k[f"{side}_hip"]] = [0, s * 0.1, 1.0]
+        kp[k[f"{side}_knee"]] = [0.01, s * 0.1, 0.55]
+        kp[k[f"{side}_ankle"]] = [0, s * 0.1, 0.1]
+        kp[k[f"{side}_foot"]] = [0.15, s * 0.1, 0.02]
+    return kp
+
+
+def test_trunk_fraction_and_place_torso_hand_computed() -> None:
+    kp = _standing(0.42)
+    assert trunk_fraction(kp) == pytest.approx(0.42 / 0.5)  # the 3 cm offset is off the axis: not counted
+    moved = place_torso(kp[None].repeat(2, 0), 2 / 3)
+    np.testing.assert_allclose(moved[:, KEYPOINT_INDEX["torso"]], [[0, 0, 1.0 + 0.5 * 2 / 3]] * 2, atol=1e-12)
+    others = [j for j in range(18) if j != KEYPOINT_INDEX["torso"]]
+    np.testing.assert_array_equal(moved[:, others], kp[None, others].repeat(2, 0))
+    assert trunk_fraction(moved[0]) == pytest.approx(2 / 3)
+
+
+def test_targets_do_not_depend_on_where_a_skeleton_puts_its_chest() -> None:
+    """Two skeletons that differ only in their torso joint (CMU's Spine1 sits ~85 % up the trunk, SFU's ~57 %) get
+    the same robot targets once the torso is placed on the robot's fraction; without it the arms move."""
+    kinds = sorted({n.replace("left_", "").replace("right_", "") for n in LINK_NAMES})
+    lr = {n: 0.1 + 0.04 * kinds.index(n.replace("left_", "").replace("right_", "")) for n in LINK_NAMES}
+    high, low = _standing(0.43)[None], _standing(0.28)[None]
+    a = robot_targets(high, lr, torso_fraction=0.6, scale_root=False)
+    b = robot_targets(low, lr, torso_fraction=0.6, scale_root=False)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    hand = KEYPOINT_INDEX["left_hand"]
+    old_a, old_b = robot_targets(high, lr, scale_root=False), robot_targets(low, lr, scale_root=False)
+    assert np.linalg.norm(old_a[0, hand] - old_b[0, hand]) > 0.05
+    # the torso target lies on the targets' own trunk axis (left and right links have equal lengths)
+    t = KEYPOINT_INDEX["torso"]
+    axis = 0.5 * (a[0, 2] + a[0, 6]) - a[0, 0]
+    off = a[0, t] - a[0, 0]
+    np.testing.assert_allclose(np.cross(off, axis), 0.0, atol=1e-6)
+
+
+def test_a_robot_pose_is_its_own_target(mini_spec) -> None:
+    """Keypoints of the robot itself (nominal pose, many frames) are reachable exactly: targets = keypoints."""
+    from br_sdk.embodiment import load_embodiment
+
+    emb = load_embodiment(mini_spec)
+    assert emb.torso_fraction == pytest.approx(0.8)  # mini robot: pelvis −0.05, torso 0.35, shoulders 0.45 m
+    kp = np.repeat(emb.nominal_keypoints()[None], 5, axis=0)
+    np.testing.assert_allclose(emb.targets(kp), kp, atol=2e-4)
 
 
 @settings(max_examples=40, deadline=None)

@@ -2,7 +2,7 @@
 copies of all of them, and window sampling.
 
 Everything is turned into one concatenated table of frames at the model's rate: features [N, F], heading
-rotations and body frames [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``alignment.robot_targets`` with
+rotations and body frames [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``Embodiment.targets`` with
 each clip's own ℓ^(h)), joint labels [N, d] and root-orientation labels [N, 3, 3] (robot-space frames of the
 job's robot; NaN elsewhere), plus the start of every window that fits inside one clip.
 """
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from br_sdk.alignment import link_vectors, robot_targets
+from br_sdk.alignment import link_vectors
 from br_sdk.embodiment import Embodiment
 from br_sdk.features import canonicalise
 from br_sdk.human.generator import generate_motions
@@ -170,7 +170,6 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> Fram
     of ``motions`` (all at ``fps``)."""
     feats, Hs, Bs, ys, qs, Rs, bounds = [], [], [], [], [], [], []
     start = 0
-    lr = emb.scale_vector()
     for m in motions:
         if m.num_frames < 2:
             continue
@@ -179,7 +178,7 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> Fram
         feats.append(f)
         Hs.append(H)
         Bs.append(Bf)
-        ys.append(torch.as_tensor(robot_targets(m.keypoints, lr)))
+        ys.append(torch.as_tensor(emb.targets(m.keypoints)))
         if m.meta.get("robot") == emb.name and "dof" in m.meta:
             qs.append(torch.as_tensor(m.meta["dof"], dtype=torch.float32))
             Rs.append(quat_to_matrix(torch.as_tensor(m.meta["root_quat"], dtype=torch.float32)))
