@@ -4,10 +4,8 @@ Numpy functions (float32 in/out at the API boundary):
 
 - :func:`human_link_lengths`: ℓ^(h) [17] of a subject from their own motion (median link length over frames).
 - :func:`align_morphology`: robot-proportioned targets ``y0 = a0``, ``y_j = y_π(j) + ℓr_j / ℓh_j (a_j − a_π(j))``.
-- :func:`trunk_fraction` / :func:`place_torso`: where the torso keypoint sits on the pelvis → shoulder-midpoint
-  axis, and moving a source's torso keypoint to a robot's fraction of it (skeletons put their chest joint
-  anywhere from 55 % to 90 % of the way up, robots at 2/3; eq. 4 copies the torso → shoulder direction, so
-  a mismatch there moves every arm target).
+- :class:`Trunk` / :func:`conform_trunk`: a robot's rigid trunk (torso keypoint's fraction of the pelvis →
+  shoulder-midpoint axis, shoulder directions) and source keypoints given that trunk before eq. 4.
 - :func:`procrustes_align`: per-frame Kabsch (rotation + translation, no scale, det = +1) of x onto y.
 
 Torch versions (differentiable, for the training losses) have a ``_torch`` suffix; torch is imported inside
@@ -18,6 +16,7 @@ Links are indexed like :data:`br_sdk.keypoints.LINK_NAMES`: link ``j − 1`` is 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -203,6 +202,8 @@ def leg_scale(robot_lengths: np.ndarray, human_lengths: np.ndarray) -> float:
 
 TORSO = KEYPOINTS.index("torso")
 SHOULDERS = (KEYPOINTS.index("left_shoulder"), KEYPOINTS.index("right_shoulder"))
+ARMS = tuple(tuple(KEYPOINTS.index(f"{side}_{k}") for k in ("shoulder", "elbow", "wrist", "hand"))
+             for side in ("left", "right"))
 
 
 def trunk_fraction(keypoints: np.ndarray) -> float:
@@ -213,30 +214,77 @@ def trunk_fraction(keypoints: np.ndarray) -> float:
     return float((kp[TORSO] - kp[0]) @ axis / (axis @ axis))
 
 
-def place_torso(keypoints: np.ndarray, fraction: float) -> np.ndarray:
-    """Keypoints with the torso moved onto the trunk axis: ``a_torso = a_pelvis + f (a_shoulder_mid − a_pelvis)``.
+def trunk_axes(keypoints: np.ndarray) -> np.ndarray:
+    """[..., 18, 3] → [..., 3, 3] trunk frame, columns (forward, left, up): up = pelvis → shoulder midpoint,
+    left = right → left shoulder orthogonalised to up, forward = left × up."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    left, right = kp[..., SHOULDERS[0], :], kp[..., SHOULDERS[1], :]
+    up = 0.5 * (left + right) - kp[..., 0, :]
+    up = up / np.linalg.norm(up, axis=-1, keepdims=True)
+    lat = left - right
+    lat = lat - (lat * up).sum(-1, keepdims=True) * up
+    lat = lat / np.linalg.norm(lat, axis=-1, keepdims=True)
+    return np.stack([np.cross(lat, up), lat, up], axis=-1)
+
+
+@dataclass(frozen=True)
+class Trunk:
+    """A robot's rigid trunk as seen by its keypoints at the nominal pose (:meth:`from_keypoints`).
+
+    ``fraction``: :func:`trunk_fraction`; ``shoulder_dirs`` [2, 3]: unit torso → left / right shoulder directions in
+    the :func:`trunk_axes` frame.
+    """
+
+    fraction: float
+    shoulder_dirs: np.ndarray
+
+    @classmethod
+    def from_keypoints(cls, keypoints: np.ndarray) -> Trunk:
+        """The trunk of one pose [18, 3] (m), e.g. a robot's nominal keypoints."""
+        kp = np.asarray(keypoints, dtype=np.float64)
+        frame = trunk_axes(kp)
+        vec = kp[list(SHOULDERS)] - kp[TORSO]
+        return cls(trunk_fraction(kp), (vec / np.linalg.norm(vec, axis=-1, keepdims=True)) @ frame)
+
+
+def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
+    """Source keypoints with the robot's trunk geometry, for eq. 4.
+
+    Where a skeleton puts its chest joint varies (55 %–90 % of the way from the pelvis to the shoulders; robots'
+    is at 2/3) and human shoulders are wider or narrower for their trunk height than a robot's. Eq. 4 copies the
+    torso → shoulder directions, so either mismatch moves every arm target off what the robot's rigid trunk can
+    reach. Here the torso keypoint is moved to ``a_pelvis + f (a_shoulder_mid − a_pelvis)`` and each shoulder to
+    ``a_torso + ‖a_shoulder − a_torso‖ R u``, with R the source's :func:`trunk_axes` and u the robot's shoulder
+    direction; elbow, wrist and hand move with their shoulder (arm link vectors unchanged). The pelvis, the legs,
+    the trunk's orientation and every arm's direction are the source's (a robot torso keypoint off the trunk
+    axis, which auto specs do not make, is not kept).
 
     Args:
         keypoints: [..., 18, 3] metres.
-        fraction: f, e.g. :func:`trunk_fraction` of the robot's nominal keypoints.
+        trunk: the robot's :class:`Trunk`.
 
     Returns:
-        float64 copy, same shape.
+        float64 [..., 18, 3].
     """
     a = np.array(keypoints, dtype=np.float64)
+    frame = trunk_axes(a)
     mid = 0.5 * (a[..., SHOULDERS[0], :] + a[..., SHOULDERS[1], :])
-    a[..., TORSO, :] = a[..., 0, :] + fraction * (mid - a[..., 0, :])
+    a[..., TORSO, :] = a[..., 0, :] + trunk.fraction * (mid - a[..., 0, :])
+    for arm, u in zip(ARMS, trunk.shoulder_dirs, strict=True):
+        shoulder = a[..., arm[0], :]
+        length = np.linalg.norm(shoulder - a[..., TORSO, :], axis=-1, keepdims=True)
+        moved = a[..., TORSO, :] + length * (frame @ u)
+        a[..., list(arm), :] += (moved - shoulder)[..., None, :]
     return a
 
 
 def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],
                   human_lengths: np.ndarray | None = None, *, scale_root: bool = True,
-                  torso_fraction: float | None = None) -> np.ndarray:
+                  trunk: Trunk | None = None) -> np.ndarray:
     """Robot-proportioned targets in the world frame, float32 [T, 18, 3] metres.
 
-    With ``torso_fraction`` (the robot's :func:`trunk_fraction`) the source's torso keypoint is first moved to that
-    fraction of its own trunk axis (:func:`place_torso`), so that the torso → shoulder links, whose direction eq. 4
-    keeps, point the way the robot's do; ``human_lengths`` (when given) must then come from the moved keypoints.
+    With ``trunk`` (the robot's) the source keypoints first get the robot's trunk geometry (:func:`conform_trunk`);
+    ``human_lengths`` (when given) must then come from the conformed keypoints.
     Then ``y = align_morphology(a, ℓ^(r))`` (paper eq. 4), then with ``scale_root`` the pelvis trajectory is scaled to
     the robot's size so that its feet reach the ground and its steps match its legs:
     ``y_t ← y_t − y_{t,0} + p_t`` with ``p_t^z = s a_{t,0}^z`` and
@@ -245,8 +293,8 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     foot keypoint's z is the human's), since the robot's leg links do not all scale by exactly ``s``.
     """
     a = np.asarray(keypoints, dtype=np.float64)
-    if torso_fraction is not None:
-        a = place_torso(a, torso_fraction)
+    if trunk is not None:
+        a = conform_trunk(a, trunk)
     lh = human_link_lengths(a) if human_lengths is None else np.asarray(human_lengths)
     y = align_morphology(a, robot_lengths, lh).astype(np.float64)
     if not scale_root:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from br_sdk import assets
-from br_sdk.alignment import robot_targets, trunk_fraction
+from br_sdk.alignment import Trunk, robot_targets
 from br_sdk.errors import SpecError
 from br_sdk.io import atomic_write_text
 from br_sdk.keypoints import KEYPOINT_INDEX, KEYPOINTS, LINK_NAMES, PARENTS
@@ -172,15 +172,15 @@ class Embodiment:
         return np.array([self.scale_table[k] for k in LINK_NAMES], dtype=np.float32)
 
     @cached_property
-    def torso_fraction(self) -> float:
-        """Where the torso keypoint sits on the pelvis → shoulder-midpoint axis at the nominal pose
-        (:func:`br_sdk.alignment.trunk_fraction`; 2/3 for auto-generated specs)."""
-        return trunk_fraction(self.nominal_keypoints())
+    def trunk(self) -> Trunk:
+        """The rigid trunk of the nominal pose (:class:`br_sdk.alignment.Trunk`: torso keypoint's fraction of the
+        pelvis → shoulder-midpoint axis, 2/3 for auto-generated specs, and the shoulder directions)."""
+        return Trunk.from_keypoints(self.nominal_keypoints())
 
     def targets(self, keypoints: np.ndarray, *, scale_root: bool = True) -> np.ndarray:
         """Robot-proportioned targets of human keypoints [T, 18, 3] m for this robot, float32 [T, 18, 3] m:
-        :func:`br_sdk.alignment.robot_targets` with this robot's link lengths and torso fraction."""
-        return robot_targets(keypoints, self.scale_vector(), scale_root=scale_root, torso_fraction=self.torso_fraction)
+        :func:`br_sdk.alignment.robot_targets` with this robot's link lengths and trunk."""
+        return robot_targets(keypoints, self.scale_vector(), scale_root=scale_root, trunk=self.trunk)
 
     # -------------------------------------------------------------------------------------------- export
     def to_mjcf(self, path: str | Path) -> Path:

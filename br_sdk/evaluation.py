@@ -1,10 +1,10 @@
 """``br_sdk.evaluate``: the metrics of DESIGN §8 for a robot motion against the human motion it came from.
 
 The robot's FK keypoints x [T, 18, 3] are compared with the robot-proportioned targets y of the human motion
-(:func:`br_sdk.ik.ik_targets`: the torso keypoint moved to the robot's fraction of the trunk axis, paper eq. 4,
-the pelvis trajectory scaled to the robot's leg length — the same targets the IK oracle solves for) by :func:`br_sdk.metrics.compute_all`. Contacts are the human's
-(``motion.contacts``; detected on y when absent); foot heights for Viol are the robot's lowest sole contact point
-per foot.
+(:func:`br_sdk.ik.ik_targets`: the source given the robot's trunk geometry, paper eq. 4, the pelvis trajectory
+scaled to the robot's leg length — the same targets the IK oracle solves for) by
+:func:`br_sdk.metrics.compute_all`. Contacts are the human's (``motion.contacts``; detected on y when absent); foot
+heights for Viol are the robot's lowest sole contact point per foot.
 """
 from __future__ import annotations
 

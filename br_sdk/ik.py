@@ -190,7 +190,7 @@ def _mat_to_quat(r: np.ndarray) -> np.ndarray:
 
 def ik_targets(motion: HumanMotion, emb: Embodiment, *, scale_root: bool = True) -> np.ndarray:
     """Robot-proportioned targets of a human motion for ``emb``, float64 [T, 18, 3] m: :meth:`Embodiment.targets`
-    (torso keypoint on the robot's fraction of the trunk axis, paper eq. 4, pelvis trajectory scaled to the legs)."""
+    (the source given the robot's trunk geometry, paper eq. 4, pelvis trajectory scaled to the legs)."""
     return emb.targets(motion.keypoints, scale_root=scale_root).astype(np.float64)
 
 

@@ -13,13 +13,16 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from br_sdk.alignment import (
+    ARMS,
+    Trunk,
     align_morphology,
     align_morphology_torch,
+    conform_trunk,
     human_link_lengths,
-    place_torso,
     procrustes_align,
     procrustes_align_torch,
     robot_targets,
+    trunk_axes,
     trunk_fraction,
 )
 from br_sdk.errors import MotionError
@@ -96,33 +99,51 @@ def _standing(torso_up: float) -> np.ndarray:
     return kp
 
 
-def test_trunk_fraction_and_place_torso_hand_computed() -> None:
-    kp = _standing(0.42)
-    assert trunk_fraction(kp) == pytest.approx(0.42 / 0.5)  # the 3 cm offset is off the axis: not counted
-    moved = place_torso(kp[None].repeat(2, 0), 2 / 3)
-    np.testing.assert_allclose(moved[:, KEYPOINT_INDEX["torso"]], [[0, 0, 1.0 + 0.5 * 2 / 3]] * 2, atol=1e-12)
-    others = [j for j in range(18) if j != KEYPOINT_INDEX["torso"]]
-    np.testing.assert_array_equal(moved[:, others], kp[None, others].repeat(2, 0))
-    assert trunk_fraction(moved[0]) == pytest.approx(2 / 3)
+def test_trunk_fraction_hand_computed() -> None:
+    assert trunk_fraction(_standing(0.42)) == pytest.approx(0.42 / 0.5)  # the 3 cm offset is off the axis
+
+
+def test_conform_trunk_gives_the_robot_trunk_and_keeps_the_rest() -> None:
+    rng = np.random.default_rng(4)
+    robot = _standing(0.3)
+    robot[[2, 6], 2] += 0.05  # shoulders higher on the trunk than the human's
+    robot[1, 0] = 0.0  # torso on the trunk axis, as in every auto spec
+    trunk = Trunk.from_keypoints(robot)
+    r = Rotation.random(3, random_state=5).as_matrix()
+    human = np.einsum("tij,nj->tni", r, _standing(0.43) + rng.normal(0, 0.01, (18, 3))) + rng.normal(size=(3, 1, 3))
+    out = conform_trunk(human, trunk)
+    # with the robot's link lengths, eq. 4 then gives exactly the robot's trunk: fraction and shoulder directions
+    y = robot_targets(human, human_link_lengths(robot[None]), trunk=trunk, scale_root=False)
+    assert [trunk_fraction(f) for f in y] == pytest.approx([trunk.fraction] * 3, abs=1e-5)
+    np.testing.assert_allclose([Trunk.from_keypoints(f).shoulder_dirs for f in y], [trunk.shoulder_dirs] * 3,
+                               atol=1e-5)
+    frame = trunk_axes(human)  # shoulders are placed in the source's trunk frame
+    for arm, u in zip(ARMS, trunk.shoulder_dirs, strict=True):
+        d = out[:, arm[0]] - out[:, 1]
+        np.testing.assert_allclose(np.einsum("tij,ti->tj", frame, d / np.linalg.norm(d, axis=-1, keepdims=True)),
+                                   np.broadcast_to(u, (3, 3)), atol=1e-9)
+        np.testing.assert_allclose(np.diff(out[:, list(arm)], axis=1), np.diff(human[:, list(arm)], axis=1),
+                                   atol=1e-12)  # arm links unchanged
+    legs = [0, *range(10, 18)]
+    np.testing.assert_array_equal(out[:, legs], human[:, legs])
+    # a pose that already has the trunk, anywhere in the world, is left as it is
+    placed = np.einsum("tij,nj->tni", r, robot) + 1.0
+    np.testing.assert_allclose(conform_trunk(placed, trunk), placed, atol=1e-9)
 
 
 def test_targets_do_not_depend_on_where_a_skeleton_puts_its_chest() -> None:
     """Two skeletons that differ only in their torso joint (CMU's Spine1 sits ~85 % up the trunk, SFU's ~57 %) get
-    the same robot targets once the torso is placed on the robot's fraction; without it the arms move."""
+    the same robot targets once they are given the robot's trunk; with eq. 4 alone the arms move."""
     kinds = sorted({n.replace("left_", "").replace("right_", "") for n in LINK_NAMES})
     lr = {n: 0.1 + 0.04 * kinds.index(n.replace("left_", "").replace("right_", "")) for n in LINK_NAMES}
     high, low = _standing(0.43)[None], _standing(0.28)[None]
-    a = robot_targets(high, lr, torso_fraction=0.6, scale_root=False)
-    b = robot_targets(low, lr, torso_fraction=0.6, scale_root=False)
+    trunk = Trunk.from_keypoints(_standing(0.3))
+    a = robot_targets(high, lr, trunk=trunk, scale_root=False)
+    b = robot_targets(low, lr, trunk=trunk, scale_root=False)
     np.testing.assert_allclose(a, b, atol=1e-6)
     hand = KEYPOINT_INDEX["left_hand"]
     old_a, old_b = robot_targets(high, lr, scale_root=False), robot_targets(low, lr, scale_root=False)
     assert np.linalg.norm(old_a[0, hand] - old_b[0, hand]) > 0.05
-    # the torso target lies on the targets' own trunk axis (left and right links have equal lengths)
-    t = KEYPOINT_INDEX["torso"]
-    axis = 0.5 * (a[0, 2] + a[0, 6]) - a[0, 0]
-    off = a[0, t] - a[0, 0]
-    np.testing.assert_allclose(np.cross(off, axis), 0.0, atol=1e-6)
 
 
 def test_a_robot_pose_is_its_own_target(mini_spec) -> None:
@@ -130,7 +151,7 @@ def test_a_robot_pose_is_its_own_target(mini_spec) -> None:
     from br_sdk.embodiment import load_embodiment
 
     emb = load_embodiment(mini_spec)
-    assert emb.torso_fraction == pytest.approx(0.8)  # mini robot: pelvis −0.05, torso 0.35, shoulders 0.45 m
+    assert emb.trunk.fraction == pytest.approx(0.8)  # mini robot: pelvis −0.05, torso 0.35, shoulders 0.45 m
     kp = np.repeat(emb.nominal_keypoints()[None], 5, axis=0)
     np.testing.assert_allclose(emb.targets(kp), kp, atol=2e-4)
 
