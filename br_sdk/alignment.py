@@ -231,11 +231,13 @@ def trunk_axes(keypoints: np.ndarray) -> np.ndarray:
 class Trunk:
     """A robot's rigid trunk as seen by its keypoints at the nominal pose (:meth:`from_keypoints`).
 
-    ``fraction``: :func:`trunk_fraction`; ``shoulder_dirs`` [2, 3]: unit torso → left / right shoulder directions in
-    the :func:`trunk_axes` frame.
+    ``fraction``: :func:`trunk_fraction`; ``torso_offset`` [3]: the torso keypoint's offset from its point on the
+    trunk axis, in the :func:`trunk_axes` frame and in units of the axis length (zero for auto specs);
+    ``shoulder_dirs`` [2, 3]: unit torso → left / right shoulder directions in the :func:`trunk_axes` frame.
     """
 
     fraction: float
+    torso_offset: np.ndarray
     shoulder_dirs: np.ndarray
 
     @classmethod
@@ -243,8 +245,11 @@ class Trunk:
         """The trunk of one pose [18, 3] (m), e.g. a robot's nominal keypoints."""
         kp = np.asarray(keypoints, dtype=np.float64)
         frame = trunk_axes(kp)
+        f = trunk_fraction(kp)
+        axis = kp[list(SHOULDERS)].mean(axis=0) - kp[0]
+        offset = (kp[TORSO] - kp[0] - f * axis) @ frame / np.linalg.norm(axis)
         vec = kp[list(SHOULDERS)] - kp[TORSO]
-        return cls(trunk_fraction(kp), (vec / np.linalg.norm(vec, axis=-1, keepdims=True)) @ frame)
+        return cls(f, offset, (vec / np.linalg.norm(vec, axis=-1, keepdims=True)) @ frame)
 
 
 def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
@@ -253,11 +258,11 @@ def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
     Where a skeleton puts its chest joint varies (55 %–90 % of the way from the pelvis to the shoulders; robots'
     is at 2/3) and human shoulders are wider or narrower for their trunk height than a robot's. Eq. 4 copies the
     torso → shoulder directions, so either mismatch moves every arm target off what the robot's rigid trunk can
-    reach. Here the torso keypoint is moved to ``a_pelvis + f (a_shoulder_mid − a_pelvis)`` and each shoulder to
-    ``a_torso + ‖a_shoulder − a_torso‖ R u``, with R the source's :func:`trunk_axes` and u the robot's shoulder
-    direction; elbow, wrist and hand move with their shoulder (arm link vectors unchanged). The pelvis, the legs,
-    the trunk's orientation and every arm's direction are the source's (a robot torso keypoint off the trunk
-    axis, which auto specs do not make, is not kept).
+    reach. Here the torso keypoint is moved to ``a_pelvis + f (a_shoulder_mid − a_pelvis) + ‖a_shoulder_mid −
+    a_pelvis‖ R o`` and each shoulder to ``a_torso + ‖a_shoulder − a_torso‖ R u``, with R the source's
+    :func:`trunk_axes`, f, o and u the robot's fraction, torso offset and shoulder direction; elbow, wrist and hand
+    move with their shoulder (arm link vectors unchanged). The pelvis, the legs, the trunk's orientation and every
+    arm's direction are the source's.
 
     Args:
         keypoints: [..., 18, 3] metres.
@@ -269,7 +274,9 @@ def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
     a = np.array(keypoints, dtype=np.float64)
     frame = trunk_axes(a)
     mid = 0.5 * (a[..., SHOULDERS[0], :] + a[..., SHOULDERS[1], :])
-    a[..., TORSO, :] = a[..., 0, :] + trunk.fraction * (mid - a[..., 0, :])
+    axis = mid - a[..., 0, :]
+    a[..., TORSO, :] = (a[..., 0, :] + trunk.fraction * axis
+                        + np.linalg.norm(axis, axis=-1, keepdims=True) * (frame @ trunk.torso_offset))
     for arm, u in zip(ARMS, trunk.shoulder_dirs, strict=True):
         shoulder = a[..., arm[0], :]
         length = np.linalg.norm(shoulder - a[..., TORSO, :], axis=-1, keepdims=True)

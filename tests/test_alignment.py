@@ -107,7 +107,7 @@ def test_conform_trunk_gives_the_robot_trunk_and_keeps_the_rest() -> None:
     rng = np.random.default_rng(4)
     robot = _standing(0.3)
     robot[[2, 6], 2] += 0.05  # shoulders higher on the trunk than the human's
-    robot[1, 0] = 0.0  # torso on the trunk axis, as in every auto spec
+    # the torso 3 cm behind the trunk axis, as a hand-written spec may have it
     trunk = Trunk.from_keypoints(robot)
     r = Rotation.random(3, random_state=5).as_matrix()
     human = np.einsum("tij,nj->tni", r, _standing(0.43) + rng.normal(0, 0.01, (18, 3))) + rng.normal(size=(3, 1, 3))
@@ -126,6 +126,9 @@ def test_conform_trunk_gives_the_robot_trunk_and_keeps_the_rest() -> None:
                                    atol=1e-12)  # arm links unchanged
     legs = [0, *range(10, 18)]
     np.testing.assert_array_equal(out[:, legs], human[:, legs])
+    np.testing.assert_allclose([Trunk.from_keypoints(f).torso_offset for f in y], [trunk.torso_offset] * 3,
+                               atol=1e-5)
+    assert trunk.torso_offset == pytest.approx([-0.03 / 0.55, 0, 0])
     # a pose that already has the trunk, anywhere in the world, is left as it is
     placed = np.einsum("tij,nj->tni", r, robot) + 1.0
     np.testing.assert_allclose(conform_trunk(placed, trunk), placed, atol=1e-9)
