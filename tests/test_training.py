@@ -101,6 +101,30 @@ def test_proportion_augmentation_keeps_the_robot_targets():
     np.testing.assert_allclose(robot_targets(aug.keypoints, lr), robot_targets(m.keypoints, lr), atol=1e-3)
 
 
+def test_trunk_augmentation_moves_the_chest_and_shoulders_but_not_the_robot_targets():
+    """Another skeleton's trunk (torso keypoint elsewhere on the axis, shoulders higher or lower) on the same motion:
+    the input changes by centimetres, a robot's targets (which conform the trunk to the robot's) do not."""
+    import numpy as np
+
+    from br_sdk.alignment import Trunk, robot_targets, trunk_fraction
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.training.data import augment_proportions
+
+    m = generate_clip("wave", seed=3, duration=3.0)
+    robot = Trunk(0.6, np.zeros(3), np.array([[0.0, 0.8, 0.6], [0.0, -0.8, 0.6]]))
+    lr = np.linspace(0.1, 0.4, 17)
+    rng = np.random.default_rng(0)
+    fractions, elevations = [], []
+    for _ in range(4):
+        aug = augment_proportions(m, rng, 0.0, trunk_fraction_range=(0.5, 0.9), shoulder_elevation_deg=12)
+        assert np.abs(aug.keypoints - m.keypoints).max() > 0.02
+        np.testing.assert_allclose(robot_targets(aug.keypoints, lr, trunk=robot),
+                                   robot_targets(m.keypoints, lr, trunk=robot), atol=1e-5)
+        fractions.append(trunk_fraction(aug.keypoints[0]))
+        elevations.append(Trunk.from_keypoints(aug.keypoints[0]).shoulder_dirs[0, 2])
+    assert np.ptp(fractions) > 0.05 and np.ptp(elevations) > 0.05
+
+
 def test_direction_augmentation_turns_links_rigidly():
     """Turned links keep their (scaled) lengths; σ = 0 leaves the proportion augmentation unchanged."""
     import numpy as np

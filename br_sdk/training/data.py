@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from br_sdk.alignment import link_vectors
+from br_sdk.alignment import Trunk, conform_trunk, link_vectors
 from br_sdk.embodiment import Embodiment
 from br_sdk.features import canonicalise
 from br_sdk.human.generator import generate_motions
@@ -116,8 +116,23 @@ def _yaw_tilt_quat(yaw: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.n
     return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
 
 
+def random_trunk(keypoints: np.ndarray, rng: np.random.Generator, fraction_range: tuple[float, float],
+                 elevation_deg: float) -> Trunk:
+    """A skeleton convention other than the clip's: the torso keypoint at a fraction ~ U(fraction_range) of the
+    trunk axis, and the shoulder directions of the first frame [18, 3] (m) turned up or down together by an angle
+    ~ U(−elevation_deg, elevation_deg) about the trunk's forward axis."""
+    own = Trunk.from_keypoints(keypoints)
+    e = np.radians(rng.uniform(-elevation_deg, elevation_deg))
+    dirs = []
+    for u, side in zip(own.shoulder_dirs, (1.0, -1.0), strict=True):  # +e raises the left one about +x, −e the right
+        c, s = np.cos(side * e), np.sin(side * e)
+        dirs.append([u[0], c * u[1] - s * u[2], s * u[1] + c * u[2]])
+    return Trunk(float(rng.uniform(*fraction_range)), np.zeros(3), np.array(dirs))
+
+
 def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
-                        direction_sigma_deg: float = 0.0) -> HumanMotion:
+                        direction_sigma_deg: float = 0.0, trunk_fraction_range: tuple[float, float] | None = None,
+                        shoulder_elevation_deg: float = 0.0) -> HumanMotion:
     """The same motion performed by a body of other proportions (training-time augmentation).
 
     Every link (π(j), j) is scaled by its own factor ``exp(σ·N(0,1))`` (clipped to ±35 %; left and right share a
@@ -130,6 +145,11 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     angle ~ N(0, σ) degrees, in the pelvis heading frame of frame 0): keypoint semantics that differ between
     sources (marker placement, where a skeleton puts its chest or toe) then vary in training, and the targets
     follow the turned links (joint labels, which no longer hold, are dropped).
+
+    With ``trunk_fraction_range`` the result is finally given a :func:`random_trunk` (:func:`conform_trunk`): the
+    torso keypoint elsewhere on the trunk axis and the shoulders higher or lower on the trunk, as other skeletons
+    have them. Robot targets conform the trunk to the robot's again, so they do not change and the decoder learns to
+    ignore the convention; joint labels stay exact.
     """
     a = m.keypoints.astype(np.float64)
     vec = link_vectors(a)
@@ -156,6 +176,8 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     out[:, 0] = root
     for j in range(1, 18):
         out[:, j] = out[:, PARENTS[j]] + f[j - 1] * vec[:, j - 1]
+    if trunk_fraction_range is not None:
+        out = conform_trunk(out, random_trunk(out[0], rng, trunk_fraction_range, shoulder_elevation_deg))
     feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
     out[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(out[:, feet, 2].min(-1))
     meta = {**m.meta, "proportion_factors": f.round(4).tolist()}
@@ -200,7 +222,8 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
                                    tilt_deg=data.robot_space_tilt_deg)
     motions += user_motions([resolve(p) for p in data.paths], fps)
     rng = np.random.default_rng(data.generated_seed + 11)
-    return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg)
+    return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg,
+                                          data.trunk_fraction_range, data.shoulder_elevation_deg)
                       for _ in range(data.proportion_copies) for m in motions]
 
 

@@ -37,6 +37,12 @@ class DataSpec(_M):
     proportion_sigma: float = Field(0.12, ge=0, description="log-std of the per-link length factors")
     direction_sigma_deg: float = Field(0.0, ge=0, description="std (deg) of a constant per-link rotation in the "
                                                               "augmented copies (keypoint-semantics variation)")
+    trunk_fraction_range: tuple[float, float] | None = Field(
+        None, description="augmented copies: the torso keypoint moved to a random fraction in [lo, hi] of the "
+                          "pelvis → shoulder-midpoint axis (skeletons put their chest joint at 0.55–0.9)")
+    shoulder_elevation_deg: float = Field(0.0, ge=0, le=45, description="augmented copies: both shoulders turned "
+                                                                        "up or down by up to this angle about the "
+                                                                        "trunk's forward axis")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 

@@ -7,8 +7,9 @@ seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
-correction_gradient: true    # gradients through the pass's residual too: BVH −1.5 to −3.6 mm on G1, T1, GR2;
-                             # +4.8 mm on GR1-T1 (its shipped decoder is trained without it)
+correction_gradient: false   # true: gradients through the pass's residual too (the first pass learns an output the
+                             # pass can correct): a few mm better on generated motion, but on poses far from the
+                             # training data (CMU climbing, arms overhead) H1's BVH error went 20 → 72 mm with it
 data:
   generated_minutes: 30
   generated_seed: 0
@@ -19,6 +20,8 @@ data:
   paths: []
   proportion_copies: 1
   proportion_sigma: 0.12
+  trunk_fraction_range: [0.5, 0.9]   # augmented copies also get another skeleton's trunk: torso keypoint anywhere
+  shoulder_elevation_deg: 12         # on this stretch of the trunk axis, shoulders up to 12° higher or lower
   heldout_minutes: 3
   heldout_seed: 1000
 # 8000 steps (with one correction pass) take 13–14 min on one core of a 2-core laptop-class CPU for most robots
