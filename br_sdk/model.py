@@ -177,8 +177,8 @@ def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: t
 
 
 def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Tensor, H: torch.Tensor,
-                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor, residual_grad: bool = False,
-                 noise: list[torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor, residual_grad: bool = False
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The head's output as a world root pose and joints, after its correction passes.
 
     Each pass evaluates ``fk`` on the current output (joints clamped to [lower, upper]), takes the residual
@@ -186,8 +186,7 @@ def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Te
     root frame, and adds its :class:`Corrector`'s output: q ← q + Δq, R ← R exp(Δw), p ← p + R Δp.
     With ``residual_grad`` (training) gradients also flow through the residual and q − μ_q into the first pass,
     which then learns an output the pass can correct; without it they reach the first pass through the additive
-    path only, and the pass's FK needs no backward. ``noise`` (training), one [B, T, d] tensor per pass, is added
-    to the joints before that pass.
+    path only, and the pass's FK needs no backward.
 
     Args:
         head: the robot's head; h [B, T, hidden], dp [B, T, 3] the shared model's outputs.
@@ -200,9 +199,7 @@ def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Te
     out = head(h, dp)
     pos, rot = compose_root(out, y[..., 0, :], H, B)
     q = out["q"]
-    for k, corrector in enumerate(head.correctors):
-        if noise is not None:
-            q = q + noise[k]
+    for corrector in head.correctors:
         with torch.set_grad_enabled(residual_grad and torch.is_grad_enabled()):
             x = fk(pos, rot, torch.maximum(torch.minimum(q, upper), lower))
             r = y - x

@@ -232,29 +232,6 @@ def test_quaternion_signs_are_made_continuous():
     np.testing.assert_array_equal(got, np.stack([a, a, b, b, b]))
 
 
-def test_training_noise_enters_before_the_pass(mini_decoder, clip):
-    """``noise`` is added to the first pass's joints before the pass: a pass that outputs nothing leaves it in q, a
-    trained pass sees the noisy joints (its output changes)."""
-    from br_sdk.model import decode_robot
-
-    dec, _ = mini_decoder
-    feats, H, B = canonicalise(torch.as_tensor(clip.keypoints), clip.fps)
-    y = torch.as_tensor(dec.robot.targets(clip.keypoints))[None]
-    with torch.no_grad():
-        h, dp = dec.shared(feats[None])
-        n = 0.05 * torch.randn(1, clip.num_frames, dec.robot.dof, generator=torch.Generator().manual_seed(0))
-
-        def q(head, noise):
-            return decode_robot(head, h, dp, y, H[None], B[None], dec.robot.fk, dec._lo, dec._hi, noise=noise)[2]
-
-        q_clean, q_noisy = q(dec.head, None), q(dec.head, [n])
-        assert ((q_noisy - q_clean) - n).abs().max() > 1e-3  # the trained pass reacts to the noisy joints
-        last = dec.head.correctors[0].net[-1]
-        last.weight.zero_()
-        last.bias.zero_()
-        torch.testing.assert_close(q(dec.head, [n]) - q(dec.head, None), n, atol=1e-6, rtol=0)
-
-
 @pytest.mark.parametrize("residual_grad", [False, True])
 def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip, residual_grad):
     """Without ``residual_grad`` the pass's input is a constant: d Σ q / dθ of the first pass's joint branch equals

@@ -16,7 +16,7 @@ from safetensors.torch import load_file
 import br_sdk
 
 TINY = {
-    "kind": "pretrain", "robot": "mini_humanoid", "seed": 3, "corrections": 1, "correction_noise": 0.05,
+    "kind": "pretrain", "robot": "mini_humanoid", "seed": 3, "corrections": 1,
     "model": {"hidden": 32, "head_hidden": 32, "dilations": [1, 2]},
     "data": {"generated_minutes": 0.3, "robot_space_minutes": 0.15, "heldout_minutes": 0.1},
     "train": {"steps": 24, "batch": 4, "window": 8, "checkpoint_every": 4, "threads": 1, "warmup": 2},

@@ -92,9 +92,6 @@ class Job(_M):
     correction_gradient: bool = Field(False, description="train through the correction passes' residual input as "
                                                          "well (model.decode_robot): the first pass learns to be "
                                                          "correctable; one more FK backward per step")
-    correction_noise: float = Field(0.0, ge=0, description="std (rad) of Gaussian noise added to the joints "
-                                                           "before each correction pass in training, so the pass "
-                                                           "learns to correct errors larger than the first pass's")
     model: ModelSpec = Field(default_factory=ModelSpec)
     data: DataSpec = Field(default_factory=DataSpec)
     train: TrainSpec = Field(default_factory=TrainSpec)

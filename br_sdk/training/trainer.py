@@ -54,14 +54,13 @@ class TrainNet(nn.Module):
         self.residual_grad = residual_grad
 
     def forward(self, inp: torch.Tensor, dp: torch.Tensor | None, keep: slice, y: torch.Tensor, H: torch.Tensor,
-                B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor,
-                noise: list[torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Windows [B, W, ·] → (root_pos, root_rot, q) on the frames ``keep`` (context frames carry no loss and
-        need no head or FK: the head is per frame); y, H, B are those frames'; ``noise`` as in decode_robot."""
+        need no head or FK: the head is per frame); y, H, B are those frames'."""
         if self.shared is not None:
             inp, dp = self.shared(inp)
-        return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper, self.residual_grad,
-                            noise)
+        return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper, self.residual_grad)
 
 
 def _dist() -> tuple[int, int]:
@@ -162,11 +161,8 @@ class Trainer:
         inp, dp = (self.table.feats[idx], None) if self.job.kind == "pretrain" else (self.h[idx], self.dp[idx])
         idx = idx[:, keep]
         y = self.table.y[idx]
-        sigma = self.job.correction_noise
-        noise = [sigma * torch.randn(*idx.shape, self.emb.dof, generator=self.sampler)
-                 for _ in self.head.correctors] if sigma > 0 else None
         pos, rot, q = self.ddp(inp, dp, keep, y, self.table.H[idx], self.table.B[idx], self.emb.fk, self.lower,
-                               self.upper, noise)
+                               self.upper)
         x = self.emb.fk(pos, rot, q)
         terms = motion_losses(x, y, q, self.lower, self.upper, self.kp_w)
         terms["label"] = label_loss(q, rot, self.table.q_label[idx], self.table.rot_label[idx])
