@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4775332
-      steps: 6195
+      size_bytes: 4775372
+      steps: 6560
       train_seconds: 840.2
-      heldout_mampjpe_mm: 27.99
+      heldout_mampjpe_mm: 13.83
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4757020
-      steps: 6404
+      size_bytes: 4757092
+      steps: 7675
       train_seconds: 840.2
-      heldout_mampjpe_mm: 5.74
+      heldout_mampjpe_mm: 5.25
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782204
-      steps: 7390
+      size_bytes: 4782308
+      steps: 6990
       train_seconds: 840.2
-      heldout_mampjpe_mm: 13.55
+      heldout_mampjpe_mm: 7.43
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -51,10 +51,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4776244
-      steps: 6561
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 6.79
+      size_bytes: 4776316
+      steps: 5868
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 6.55
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -65,10 +65,10 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 4754168
-      steps: 7549
+      size_bytes: 4754200
+      steps: 7384
       train_seconds: 840.1
-      heldout_mampjpe_mm: 7.78
+      heldout_mampjpe_mm: 6.23
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -79,9 +79,9 @@ robots:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
       size_bytes: 4782188
-      steps: 5665
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 8.01
+      steps: 6378
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 3.93
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4750844
-      steps: 8000
-      train_seconds: 797.8
-      heldout_mampjpe_mm: 16.08
+      size_bytes: 4750972
+      steps: 7458
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 8.77
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4767024
-      steps: 8000
-      train_seconds: 836.6
-      heldout_mampjpe_mm: 8.29
+      size_bytes: 4767128
+      steps: 6071
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 7.21

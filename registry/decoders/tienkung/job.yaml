@@ -4,6 +4,7 @@ seed: 0
 out: ../../../runs/adapt_tienkung
 init: null
 corrections: 1
+correction_gradient: true
 model:
   hidden: 256
   head_hidden: 256
