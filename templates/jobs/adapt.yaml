@@ -8,8 +8,9 @@ out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
 correction_gradient: false   # true: gradients through the pass's residual too (the first pass learns an output the
-                             # pass can correct): a few mm better on generated motion, but on poses far from the
-                             # training data (CMU climbing, arms overhead) H1's BVH error went 20 → 72 mm with it
+                             # pass can correct). Better BVH for G1 (14.7 vs 19.1 mm) and TienKung (28.2 vs 31.5),
+                             # but H1 failed with it on arms-overhead frames (71.6 vs 35.4): off by default; the
+                             # shipped decoders' job.yaml files say which way each was trained
 data:
   generated_minutes: 30
   generated_seed: 0
