@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4750972
-      steps: 7458
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 8.77
+      size_bytes: 4750932
+      steps: 7463
+      train_seconds: 840.3
+      heldout_mampjpe_mm: 7.74
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml

@@ -7,10 +7,9 @@ seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
-correction_gradient: false   # true: gradients through the pass's residual too (the first pass learns an output the
-                             # pass can correct). Better BVH for G1 (14.7 vs 19.1 mm) and TienKung (28.2 vs 31.5),
-                             # but H1 failed with it on arms-overhead frames (71.6 vs 35.4): off by default; the
-                             # shipped decoders' job.yaml files say which way each was trained
+correction_gradient: true    # gradients through the pass's residual too (the first pass learns an output the pass
+                             # can correct). Without the trunk augmentation below H1 failed with it on arms-overhead
+                             # frames (BVH 71.6 mm); with it, H1 32.1 (35.4 without the gradient), G1 14.9 (19.1)
 data:
   generated_minutes: 30
   generated_seed: 0

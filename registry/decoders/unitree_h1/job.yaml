@@ -4,7 +4,7 @@ seed: 0
 out: ../../../runs/adapt_unitree_h1
 init: null
 corrections: 1
-correction_gradient: false
+correction_gradient: true
 model:
   hidden: 256
   head_hidden: 256
