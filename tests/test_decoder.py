@@ -236,12 +236,11 @@ def test_quaternion_signs_are_made_continuous():
 def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip, residual_grad):
     """Without ``residual_grad`` the pass's input is a constant: d Σ q / dθ of the first pass's joint branch equals
     that of the first pass alone (Δq does not depend on θ); with it, the residual's path adds to it."""
-    from br_sdk.alignment import robot_targets
     from br_sdk.model import decode_robot
 
     dec, _ = mini_decoder
     feats, H, B = canonicalise(torch.as_tensor(clip.keypoints), clip.fps)
-    y = torch.as_tensor(robot_targets(clip.keypoints, dec.robot.scale_vector()))[None]
+    y = torch.as_tensor(dec.robot.targets(clip.keypoints))[None]
     h, dp = dec.shared(feats[None])
     h, dp = h.detach(), dp.detach()
     theta = dec.head.joints[-1].weight
