@@ -24,9 +24,9 @@ data:
   shoulder_elevation_deg: 12         # on this stretch of the trunk axis, shoulders up to 12° higher or lower
   heldout_minutes: 3
   heldout_seed: 1000
-# 8000 steps (with one correction pass) take 13–14 min on one core of a 2-core laptop-class CPU for most robots
-# (Atlas: 6200 steps by the limit); on a slower machine the 14-min limit stops the run first, and the
-# learning-rate schedule follows the clock so that it is annealed by then.
+# With the residual gradient 6200–7500 of the 8000 steps fit in the 14-min limit on one core of a 2-core
+# laptop-class CPU (two jobs at once); the learning-rate schedule follows the clock, so a run stopped by the limit
+# is annealed by then.
 train: {steps: 8000, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 250, threads: 1,
         time_limit_min: 14}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
