@@ -24,7 +24,7 @@ from safetensors.torch import save as st_save
 from br_sdk import paths
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
-from br_sdk.features import NUM_FEATURES, canonicalise, trunk_frame
+from br_sdk.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
@@ -46,23 +46,24 @@ class DecoderError(BrSdkError):
     """A decoder bundle is missing, malformed or for another robot."""
 
 
-def nominal_state(emb: Embodiment) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def nominal_state(emb: Embodiment, canonical_body: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """μ_r initialisation from the spec's nominal pose: (μ_p [3], μ_o [6], μ_q [d]).
 
     μ_p is the root position relative to the nominal pelvis keypoint in the robot's heading frame (the nominal
     pose faces +x), μ_o the 6D nominal root orientation relative to the nominal body frame
-    (:func:`~br_sdk.features.trunk_frame` of the nominal keypoints), μ_q the nominal joint angles.
+    (:func:`~br_sdk.features.trunk_frame` of the nominal keypoints as the encoder observes them,
+    :func:`~br_sdk.features.model_input`), μ_q the nominal joint angles.
     """
     qpos = emb.nominal_qpos()
     kp = emb.nominal_keypoints()
     mu_p = torch.tensor(qpos[:3] - kp[0], dtype=torch.float32)
-    body = trunk_frame(torch.as_tensor(kp, dtype=torch.float32))
+    body = trunk_frame(torch.as_tensor(model_input(kp[None], canonical_body)[0]))
     mu_o = matrix_to_6d(body.T @ quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
     return mu_p, mu_o, torch.tensor(qpos[7:], dtype=torch.float32)
 
 
 def new_head(cfg: ModelConfig, emb: Embodiment) -> RobotHead:
-    return RobotHead(cfg, emb.dof, *nominal_state(emb))
+    return RobotHead(cfg, emb.dof, *nominal_state(emb, cfg.canonical_body))
 
 
 # ------------------------------------------------------------------------------------------------ files
@@ -153,7 +154,7 @@ class Decoder:
         ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`, and 0
         for a causal (streaming) model, which must not see the future.
         """
-        a = torch.as_tensor(np.asarray(keypoints, np.float32))
+        a = torch.as_tensor(model_input(keypoints, self.cfg.canonical_body))
         y = torch.as_tensor(self.robot.targets(keypoints))
         feats, H, B = canonicalise(a, fps)
         h, dp = self.shared(feats[None])

@@ -16,19 +16,48 @@ point → shoulder midpoint), and L = the subject's leg length (thigh + shank, m
 - yaw rate (1, rad/s);
 - the leg length L itself (1, metres).
 
+With a model's ``canonical_body`` the keypoints are first retargeted to one canonical body (:func:`model_input`),
+so the encoder sees the same input whatever the subject's proportions and the skeleton's conventions.
+
 Total :data:`NUM_FEATURES` = 132. Velocities use central differences (one-sided at the ends). The decoder's
 root orientation is predicted relative to B_t (:func:`br_sdk.model.compose_root`).
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
+from br_sdk.alignment import Trunk, robot_targets
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 
 NUM_FEATURES = 132
 _LEGS = ((K["left_hip"], K["left_knee"]), (K["left_knee"], K["left_ankle"]),
          (K["right_hip"], K["right_knee"]), (K["right_knee"], K["right_ankle"]))
+
+
+CANONICAL_TRUNK = Trunk(0.72, np.zeros(3), np.array([[0.0, 0.787, 0.617], [0.0, -0.787, 0.617]]))
+"""The trunk of the body the encoder sees with ``canonical_body``: the built-in generator's (torso keypoint at 72 %
+of the pelvis → shoulder-midpoint axis, shoulders 38° above the horizontal from it; medians over its clips), which
+the shared model was pretrained on. Real skeletons differ (CMU 81–87 %, SFU 57 %)."""
+
+
+CANONICAL_LENGTHS = np.array([0.345, 0.212, 0.315, 0.249, 0.084, 0.212, 0.315, 0.249, 0.084,
+                              0.081, 0.420, 0.421, 0.143, 0.081, 0.420, 0.421, 0.143])
+"""Link lengths (m, :data:`~br_sdk.keypoints.LINK_NAMES` order) of the body the encoder sees with
+``canonical_body``: the built-in generator's medians."""
+
+
+def model_input(keypoints: np.ndarray, canonical_body: bool) -> np.ndarray:
+    """The keypoints [T, 18, 3] (m) the encoder observes, float32 [T, 18, 3].
+
+    With ``canonical_body`` the motion retargeted to one canonical body: :func:`br_sdk.alignment.robot_targets`
+    with :data:`CANONICAL_LENGTHS` and :data:`CANONICAL_TRUNK`, the same input whatever the subject's proportions
+    and wherever its skeleton puts the chest joint and the shoulders (link directions, the pelvis trajectory scaled
+    by the leg ratio, as for a robot). Without it, the keypoints as they are.
+    """
+    kp = np.asarray(keypoints, dtype=np.float32)
+    return robot_targets(kp, CANONICAL_LENGTHS, trunk=CANONICAL_TRUNK) if canonical_body else kp
 
 
 def leg_length(kp: torch.Tensor) -> torch.Tensor:

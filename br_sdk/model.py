@@ -44,6 +44,9 @@ class ModelConfig:
     fps: float = 30.0
     corrections: int = 0
     """Learned correction passes of the robot heads (a head-level setting: an adaptation job may change it)."""
+    canonical_body: bool = False
+    """The encoder observes the motion retargeted to one canonical body (:func:`br_sdk.features.model_input`; an
+    input setting: an adaptation job may turn it on for a shared model pretrained without it)."""
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:

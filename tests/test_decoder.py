@@ -256,3 +256,54 @@ def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip
         assert (g_corrected - g_first).abs().max() > 1e-4
     else:
         torch.testing.assert_close(g_corrected, g_first, atol=1e-6, rtol=1e-6)
+
+
+def test_canonical_body_is_the_generators_and_hides_skeleton_and_proportions(clip):
+    """The canonical trunk and lengths are what the built-in generator's clips have (the shared model's pretraining
+    data), and with ``canonical_body`` a clip performed by a body of other proportions whose skeleton puts its
+    chest joint elsewhere and its shoulders higher gives the encoder the same features."""
+    from br_sdk.alignment import Trunk, conform_trunk, human_link_lengths
+    from br_sdk.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, model_input
+    from br_sdk.human.generator import generate_motions
+    from br_sdk.training.data import augment_proportions
+
+    gen = generate_motions(1.0, seed=5)
+    trunks = [Trunk.from_keypoints(m.keypoints[0]) for m in gen]
+    assert abs(np.median([t.fraction for t in trunks]) - CANONICAL_TRUNK.fraction) < 0.02
+    np.testing.assert_allclose(np.median([t.shoulder_dirs for t in trunks], 0), CANONICAL_TRUNK.shoulder_dirs,
+                               atol=0.03)
+    np.testing.assert_allclose(np.median([human_link_lengths(m.keypoints) for m in gen], 0), CANONICAL_LENGTHS,
+                               atol=0.01)
+    other = augment_proportions(clip, np.random.default_rng(3), 0.12).keypoints
+    other = conform_trunk(other, Trunk(0.86, np.zeros(3), np.array([[0, 0.7, 0.714], [0, -0.7, 0.714]])))
+    assert np.abs(other - clip.keypoints).max() > 0.03  # another body and skeleton: centimetres apart
+    f0, _, b0 = canonicalise(torch.as_tensor(model_input(clip.keypoints, True)), clip.fps)
+    f1, _, b1 = canonicalise(torch.as_tensor(model_input(other, True)), clip.fps)
+    g0, _, _ = canonicalise(torch.as_tensor(model_input(clip.keypoints, False)), clip.fps)
+    g1, _, _ = canonicalise(torch.as_tensor(model_input(other, False)), clip.fps)
+    # what is left is the slight left/right asymmetry of the other body (its trunk axis leans by a fraction of a
+    # degree): < 5e-3 leg lengths, where the raw keypoints differ by > 5e-2
+    assert float((f0 - f1).abs().max()) < min(5e-3, 0.1 * float((g0 - g1).abs().max()))
+    torch.testing.assert_close(b0, b1, atol=5e-3, rtol=0)
+    np.testing.assert_array_equal(model_input(clip.keypoints, False), clip.keypoints.astype(np.float32))
+
+
+def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip):
+    """A bundle trained with canonical_body decodes with it after loading (and differs from one without)."""
+    emb = br_sdk.register_robot(mini_spec)
+    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), canonical_body=True)
+    torch.manual_seed(1)
+    shared, head = SharedModel(cfg), new_head(cfg, emb)
+    for p in [*shared.parameters(), *head.orientation.parameters(), *head.joints.parameters()]:
+        p.data.normal_(0, 0.3)
+    path = save_bundle(tmp_path / "ct.safetensors", cfg, shared, head, emb, {})
+    again = load_decoder(path)
+    assert again.cfg.canonical_body
+    from br_sdk.alignment import Trunk, conform_trunk
+
+    kp = conform_trunk(clip.keypoints, Trunk(0.86, np.zeros(3), np.array([[0, 0.6, 0.8], [0, -0.6, 0.8]])))
+    other = HumanMotion(kp.astype(np.float32), clip.fps)  # a skeleton unlike the generator's
+    on = again.decode(other).dof_pos
+    np.testing.assert_array_equal(on, Decoder(cfg, shared, head, emb, {}).decode(other).dof_pos)
+    off = Decoder(replace(cfg, canonical_body=False), shared, head, emb, {}).decode(other).dof_pos
+    assert np.abs(off - on).max() > 1e-4

@@ -157,6 +157,34 @@ def test_direction_augmentation_turns_links_rigidly():
         np.testing.assert_allclose(x @ r.T, y, atol=2e-4)
 
 
+def test_distal_augmentation_bends_hands_and_feet_only(mini_spec, isolated_home):
+    """Hand and foot links of a human clip turn (by a time-varying rotation, lengths kept) and nothing else moves;
+    a robot-space clip is left alone, so its joint labels hold."""
+    import numpy as np
+
+    from br_sdk.alignment import link_vectors
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.keypoints import LINK_NAMES
+    from br_sdk.training.data import DISTAL_LINKS, augment_proportions, robot_space_motions
+
+    m = generate_clip("walk", seed=1, duration=4.0)
+    bent = augment_proportions(m, np.random.default_rng(2), 0.0, distal_sigma_deg=20)
+    v0, v1 = link_vectors(m.keypoints), link_vectors(bent.keypoints)
+    np.testing.assert_allclose(np.linalg.norm(v1, axis=-1), np.linalg.norm(v0, axis=-1), rtol=1e-4)
+    cos = (v0 * v1).sum(-1) / np.linalg.norm(v0, axis=-1) / np.linalg.norm(v1, axis=-1)
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))  # [T, 17]
+    distal = [LINK_NAMES.index(n) for n in DISTAL_LINKS]
+    others = [i for i in range(len(LINK_NAMES)) if i not in distal]
+    assert angle[:, others].max() < 0.05
+    assert np.median(angle[:, distal]) > 5  # σ = 20° per axis: typically tens of degrees
+    assert np.ptp(angle[:, distal], axis=0).min() > 1  # ... and it varies over the clip
+    emb = br_sdk.register_robot(mini_spec)
+    (r,) = robot_space_motions(emb, 8 / 60, seed=5, fps=30.0)
+    same = augment_proportions(r, np.random.default_rng(2), 0.0, distal_sigma_deg=20)
+    np.testing.assert_allclose(same.keypoints, r.keypoints, atol=1e-5)
+    assert "dof" in same.meta
+
+
 def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augmentation(mini_spec, isolated_home):
     """MuJoCo FK of a robot-space clip's joint/root labels gives its keypoints up to the per-frame grounding shift,
     and the robot targets of a proportion-augmented copy are the same keypoints again (so its labels hold)."""

@@ -16,7 +16,7 @@ import torch
 
 from br_sdk.alignment import Trunk, conform_trunk, link_vectors
 from br_sdk.embodiment import Embodiment
-from br_sdk.features import canonicalise
+from br_sdk.features import canonicalise, model_input
 from br_sdk.human.generator import generate_motions
 from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 from br_sdk.motion_types import HumanMotion
@@ -130,9 +130,32 @@ def random_trunk(keypoints: np.ndarray, rng: np.random.Generator, fraction_range
     return Trunk(float(rng.uniform(*fraction_range)), np.zeros(3), np.array(dirs))
 
 
+DISTAL_LINKS: tuple[str, ...] = ("left_hand", "right_hand", "left_foot", "right_foot")
+"""Links whose direction :func:`distal_rotations` varies: wrist → hand and ankle → foot."""
+
+
+def distal_rotations(n: int, fps: float, rng: np.random.Generator, sigma_deg: float):
+    """One time-varying rotation per :data:`DISTAL_LINKS` link, [4] × n frames (``scipy`` ``Rotation``).
+
+    Rotation vector (world frame) r(t) = r₀ + r₁ sin(2π t / P + φ), r₀, r₁ ~ N(0, σ²) per axis, P ~ U(1, 4) s: a
+    per-clip offset (where a skeleton puts its hand or toe joint) and a slow bend (a wrist flexing, a foot rolling),
+    as real mocap has them. Generated hands follow the forearm (bend median 2°) and feet stay near 66° from the shin,
+    where CMU/SFU clips have 11–35° wrist bends (up to 74°) and 85–95° at the ankle.
+    """
+    from scipy.spatial.transform import Rotation
+
+    t = np.arange(n) / fps
+    rots = []
+    for _ in DISTAL_LINKS:
+        r0, r1 = np.radians(rng.normal(0, sigma_deg, (2, 3)))
+        phase = 2 * np.pi * t / rng.uniform(1, 4) + rng.uniform(0, 2 * np.pi)
+        rots.append(Rotation.from_rotvec(r0 + np.sin(phase)[:, None] * r1))
+    return rots
+
+
 def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
                         direction_sigma_deg: float = 0.0, trunk_fraction_range: tuple[float, float] | None = None,
-                        shoulder_elevation_deg: float = 0.0) -> HumanMotion:
+                        shoulder_elevation_deg: float = 0.0, distal_sigma_deg: float = 0.0) -> HumanMotion:
     """The same motion performed by a body of other proportions (training-time augmentation).
 
     Every link (π(j), j) is scaled by its own factor ``exp(σ·N(0,1))`` (clipped to ±35 %; left and right share a
@@ -150,9 +173,17 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     torso keypoint elsewhere on the trunk axis and the shoulders higher or lower on the trunk, as other skeletons
     have them. Robot targets conform the trunk to the robot's again, so they do not change and the decoder learns to
     ignore the convention; joint labels stay exact.
+
+    With ``distal_sigma_deg`` > 0 the hand and foot links of a human clip (not of a robot-space clip, whose wrists
+    and ankles already span their limits and whose labels must hold) are turned by :func:`distal_rotations`; the
+    targets follow them.
     """
     a = m.keypoints.astype(np.float64)
     vec = link_vectors(a)
+    if distal_sigma_deg > 0 and m.meta.get("source") != "robot_space":
+        for name, rot in zip(DISTAL_LINKS, distal_rotations(len(a), m.fps, rng, distal_sigma_deg), strict=True):
+            i = LINK_NAMES.index(name)
+            vec[:, i] = rot.apply(vec[:, i])
     if direction_sigma_deg > 0:
         from scipy.spatial.transform import Rotation
 
@@ -187,16 +218,16 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop", meta=meta)
 
 
-def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float) -> FrameTable:
-    """Features, frames, robot targets and (robot-space clips of ``emb`` only) joint and root-orientation labels
-    of ``motions`` (all at ``fps``)."""
+def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonical_body: bool = False
+                ) -> FrameTable:
+    """Features (of :func:`~br_sdk.features.model_input`), frames, robot targets and (robot-space clips of ``emb``
+    only) joint and root-orientation labels of ``motions`` (all at ``fps``)."""
     feats, Hs, Bs, ys, qs, Rs, bounds = [], [], [], [], [], [], []
     start = 0
     for m in motions:
         if m.num_frames < 2:
             continue
-        a = torch.as_tensor(m.keypoints)
-        f, H, Bf = canonicalise(a, fps)
+        f, H, Bf = canonicalise(torch.as_tensor(model_input(m.keypoints, canonical_body)), fps)
         feats.append(f)
         Hs.append(H)
         Bs.append(Bf)
@@ -223,7 +254,8 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     motions += user_motions([resolve(p) for p in data.paths], fps)
     rng = np.random.default_rng(data.generated_seed + 11)
     return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg,
-                                          data.trunk_fraction_range, data.shoulder_elevation_deg)
+                                          data.trunk_fraction_range, data.shoulder_elevation_deg,
+                                          data.distal_sigma_deg)
                       for _ in range(data.proportion_copies) for m in motions]
 
 

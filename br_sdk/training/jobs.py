@@ -43,6 +43,10 @@ class DataSpec(_M):
     shoulder_elevation_deg: float = Field(0.0, ge=0, le=45, description="augmented copies: both shoulders turned "
                                                                         "up or down by up to this angle about the "
                                                                         "trunk's forward axis")
+    distal_sigma_deg: float = Field(0.0, ge=0, le=60, description="augmented human copies: hand and foot links "
+                                                                  "turned by a per-clip offset and a slow bend, "
+                                                                  "each ~ N(0, σ²) deg per axis "
+                                                                  "(training.data.distal_rotations)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 
@@ -92,6 +96,9 @@ class Job(_M):
     correction_gradient: bool = Field(False, description="train through the correction passes' residual input as "
                                                          "well (model.decode_robot): the first pass learns to be "
                                                          "correctable; one more FK backward per step")
+    canonical_body: bool | None = Field(None, description="the encoder observes the motion retargeted to one "
+                                                          "canonical body (features.model_input); null = the "
+                                                          "shared model's")
     model: ModelSpec = Field(default_factory=ModelSpec)
     data: DataSpec = Field(default_factory=DataSpec)
     train: TrainSpec = Field(default_factory=TrainSpec)

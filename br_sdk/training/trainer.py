@@ -117,6 +117,8 @@ class Trainer:
             self.shared.requires_grad_(False)
         if job.corrections is not None:  # a head-level setting: the shared model does not depend on it
             self.cfg = replace(self.cfg, corrections=job.corrections)
+        if job.canonical_body is not None:  # an input setting: the frozen shared model sees the retargeted input
+            self.cfg = replace(self.cfg, canonical_body=job.canonical_body)
         self.head = new_head(self.cfg, self.emb)
         self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head, job.correction_gradient)
         self.params = [p for p in self.net.parameters() if p.requires_grad]
@@ -139,7 +141,7 @@ class Trainer:
     def prepare(self) -> None:
         t0 = time.perf_counter()
         motions = training_motions(self.emb, self.job.data, self.cfg.fps, self.job.resolve)
-        self.table: FrameTable = build_table(self.emb, motions, self.cfg.fps)
+        self.table: FrameTable = build_table(self.emb, motions, self.cfg.fps, self.cfg.canonical_body)
         self.win = self.job.train.window + sum(self.ctx)
         self.starts = self.table.window_starts(self.win)
         if self.job.kind == "adapt":  # frozen shared model: evaluate it once, clip by clip

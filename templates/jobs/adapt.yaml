@@ -6,10 +6,11 @@ robot: unitree_h1
 seed: 0
 out: ../../runs/adapt_unitree_h1
 init: null                   # the shared model; null = the shipped registry/decoders/shared/shared.safetensors
+canonical_body: true         # the encoder sees the motion retargeted to one canonical body (features.model_input):
+                             # no skeleton convention or proportion reaches it (BVH: G1 13.2 → 12.3, H1 33.2 → 29.3)
 corrections: 1               # learned correction passes of the head (FK of its output → residual → Δq)
 correction_gradient: true    # gradients through the pass's residual too (the first pass learns an output the pass
-                             # can correct). Without the trunk augmentation below H1 failed with it on arms-overhead
-                             # frames (BVH 71.6 mm); with it, H1 32.1 (35.4 without the gradient), G1 14.9 (19.1)
+                             # can correct)
 data:
   generated_minutes: 30
   generated_seed: 0
@@ -20,8 +21,7 @@ data:
   paths: []
   proportion_copies: 1
   proportion_sigma: 0.12
-  trunk_fraction_range: [0.5, 0.9]   # augmented copies also get another skeleton's trunk: torso keypoint anywhere
-  shoulder_elevation_deg: 12         # on this stretch of the trunk axis, shoulders up to 12° higher or lower
+  distal_sigma_deg: 20       # augmented human copies: hands and feet bent as real mocap has them (G1 BVH 14.9 → 13.2)
   heldout_minutes: 3
   heldout_seed: 1000
 # With the residual gradient 6200–7500 of the 8000 steps fit in the 14-min limit on one core of a 2-core
