@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782188
-      steps: 6378
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 3.93
+      size_bytes: 4782372
+      steps: 6459
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 3.83
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4750932
-      steps: 7463
-      train_seconds: 840.3
-      heldout_mampjpe_mm: 7.74
+      size_bytes: 4751052
+      steps: 7670
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 7.59
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
