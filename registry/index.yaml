@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4775372
-      steps: 6560
+      size_bytes: 4775500
+      steps: 6502
       train_seconds: 840.2
-      heldout_mampjpe_mm: 13.83
+      heldout_mampjpe_mm: 13.66
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -24,10 +24,10 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4757092
-      steps: 7675
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 5.25
+      size_bytes: 4757148
+      steps: 6430
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 4.75
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782308
-      steps: 6990
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 7.43
+      size_bytes: 4782364
+      steps: 5044
+      train_seconds: 840.3
+      heldout_mampjpe_mm: 7.47
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -51,10 +51,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4776316
-      steps: 5868
+      size_bytes: 4776372
+      steps: 5320
       train_seconds: 840.2
-      heldout_mampjpe_mm: 6.55
+      heldout_mampjpe_mm: 6.06
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -65,10 +65,10 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 4754200
-      steps: 7384
+      size_bytes: 4754328
+      steps: 6613
       train_seconds: 840.1
-      heldout_mampjpe_mm: 6.23
+      heldout_mampjpe_mm: 6.47
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4767128
-      steps: 6071
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 7.21
+      size_bytes: 4767184
+      steps: 6823
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 6.93

@@ -5,6 +5,7 @@ out: ../../../runs/adapt_tienkung
 init: null
 corrections: 1
 correction_gradient: true
+canonical_body: true
 model:
   hidden: 256
   head_hidden: 256
@@ -28,6 +29,9 @@ data:
   proportion_copies: 1
   proportion_sigma: 0.12
   direction_sigma_deg: 0.0
+  trunk_fraction_range: null
+  shoulder_elevation_deg: 0.0
+  distal_sigma_deg: 20.0
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:

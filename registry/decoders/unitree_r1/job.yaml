@@ -4,7 +4,8 @@ seed: 0
 out: ../../../runs/adapt_unitree_r1
 init: null
 corrections: 1
-correction_gradient: false
+correction_gradient: true
+canonical_body: true
 model:
   hidden: 256
   head_hidden: 256
@@ -28,10 +29,9 @@ data:
   proportion_copies: 1
   proportion_sigma: 0.12
   direction_sigma_deg: 0.0
-  trunk_fraction_range:
-  - 0.5
-  - 0.9
-  shoulder_elevation_deg: 12.0
+  trunk_fraction_range: null
+  shoulder_elevation_deg: 0.0
+  distal_sigma_deg: 20.0
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
