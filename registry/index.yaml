@@ -11,10 +11,10 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 4775500
-      steps: 6502
+      size_bytes: 5419280
+      steps: 5091
       train_seconds: 840.2
-      heldout_mampjpe_mm: 13.66
+      heldout_mampjpe_mm: 13.42
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782372
-      steps: 6459
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 3.83
+      size_bytes: 5430208
+      steps: 4895
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 3.64
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml

@@ -3,7 +3,7 @@ robot: atlas
 seed: 0
 out: ../../../runs/adapt_atlas
 init: null
-corrections: 1
+corrections: 2
 correction_gradient: true
 canonical_body: true
 model:
