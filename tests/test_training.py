@@ -74,13 +74,18 @@ def test_killed_and_resumed_job_matches_an_uninterrupted_run(tmp_path, env):
 def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
     job = _job(tmp_path, "ddp", train=TINY["train"] | {"steps": 4})
     result = tmp_path / "ddp.json"
-    with socket.socket() as sock:  # a free port: a fixed one can still be held by an earlier run
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", f"--master_port={port}",
-                        str(Path(__file__).parent / "ddp_worker.py"), str(job), str(result)],
-                       env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-2000:]
+    errors = []
+    for _ in range(2):  # one relaunch: gloo's rendezvous on a loaded 2-core machine has aborted a rank (SIGABRT)
+        with socket.socket() as sock:  # a free port: a fixed one can still be held by an earlier run
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2",
+                            f"--master_port={port}", str(Path(__file__).parent / "ddp_worker.py"), str(job),
+                            str(result)], env=env, capture_output=True, text=True, timeout=600)
+        if r.returncode == 0:
+            break
+        errors.append(r.stderr[-1500:])
+    assert r.returncode == 0, "\n----\n".join(errors)
     doc = json.loads(result.read_text())
     assert doc["world"] == 2 and doc["steps"] == 4
     assert doc["max_rank_diff"] == 0.0
