@@ -290,6 +290,8 @@ def test_canonical_body_is_the_generators_and_hides_skeleton_and_proportions(cli
 
 def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip):
     """A bundle trained with canonical_body decodes with it after loading (and differs from one without)."""
+    from br_sdk.alignment import Trunk, conform_trunk
+
     emb = br_sdk.register_robot(mini_spec)
     cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), canonical_body=True)
     torch.manual_seed(1)
@@ -299,8 +301,6 @@ def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip)
     path = save_bundle(tmp_path / "ct.safetensors", cfg, shared, head, emb, {})
     again = load_decoder(path)
     assert again.cfg.canonical_body
-    from br_sdk.alignment import Trunk, conform_trunk
-
     kp = conform_trunk(clip.keypoints, Trunk(0.86, np.zeros(3), np.array([[0, 0.6, 0.8], [0, -0.6, 0.8]])))
     other = HumanMotion(kp.astype(np.float32), clip.fps)  # a skeleton unlike the generator's
     on = again.decode(other).dof_pos

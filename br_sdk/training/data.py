@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -21,6 +22,9 @@ from br_sdk.human.generator import generate_motions
 from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 from br_sdk.motion_types import HumanMotion
 from br_sdk.rotations import quat_to_matrix
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 MOTION_SUFFIXES = (".bvh", ".npz")
 
@@ -134,7 +138,7 @@ DISTAL_LINKS: tuple[str, ...] = ("left_hand", "right_hand", "left_foot", "right_
 """Links whose direction :func:`distal_rotations` varies: wrist → hand and ankle → foot."""
 
 
-def distal_rotations(n: int, fps: float, rng: np.random.Generator, sigma_deg: float):
+def distal_rotations(n: int, fps: float, rng: np.random.Generator, sigma_deg: float) -> list[Rotation]:
     """One time-varying rotation per :data:`DISTAL_LINKS` link, [4] × n frames (``scipy`` ``Rotation``).
 
     Rotation vector (world frame) r(t) = r₀ + r₁ sin(2π t / P + φ), r₀, r₁ ~ N(0, σ²) per axis, P ~ U(1, 4) s: a
