@@ -32,11 +32,44 @@ MIN_LINK_LENGTH = 1e-6
 """Metres; a human link shorter than this cannot be scaled (MotionError)."""
 
 
+_PARENT_INDEX = np.array(PARENTS[1:])
+
+
+def _ancestry() -> np.ndarray:
+    """[18, 17]: entry (j, k − 1) is 1 when link k (π(k) → k) lies on the chain pelvis → keypoint j."""
+    m = np.zeros((18, NUM_LINKS))
+    for j in range(1, 18):
+        k = j
+        while k > 0:
+            m[j, k - 1] = 1.0
+            k = PARENTS[k]
+    return m
+
+
+_ANCESTRY = _ancestry()
+
+
 def link_vectors(keypoints: np.ndarray) -> np.ndarray:
     """[..., 18, 3] → [..., 17, 3]: a_j − a_π(j) for j = 1…17."""
     kp = np.asarray(keypoints)
-    parents = list(PARENTS[1:])
-    return kp[..., 1:, :] - kp[..., parents, :]
+    return kp[..., 1:, :] - np.take(kp, _PARENT_INDEX, axis=-2)
+
+
+def chain_sum(root: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Keypoints from a root and link vectors, the inverse of :func:`link_vectors`: ``y_0 = root``,
+    ``y_j = y_π(j) + v_j``. root [..., 3], vectors [..., 17, 3] → float64 [..., 18, 3].
+
+    One product with the ancestry matrix of the keypoint tree (a non-finite vector reaches only its own
+    descendants, as in the recursion)."""
+    v = np.asarray(vectors, dtype=np.float64)
+    if not np.isfinite(v).all():
+        y = np.empty((*v.shape[:-2], 18, 3))
+        y[..., 0, :] = root
+        for j in range(1, 18):
+            y[..., j, :] = y[..., PARENTS[j], :] + v[..., j - 1, :]
+        return y
+    chains = np.moveaxis(np.tensordot(_ANCESTRY, v, ([1], [-2])), 0, -2)  # [..., 18, 3]
+    return np.asarray(root, dtype=np.float64)[..., None, :] + chains
 
 
 def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
@@ -48,7 +81,8 @@ def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
     Returns:
         float32 [17] metres, in :data:`~br_sdk.keypoints.LINK_NAMES` order.
     """
-    lengths = np.linalg.norm(link_vectors(np.asarray(keypoints, dtype=np.float64)), axis=-1)
+    vec = link_vectors(np.asarray(keypoints, dtype=np.float64))
+    lengths = np.sqrt(np.einsum("...c,...c->...", vec, vec))
     median = np.median if np.isfinite(lengths).all() else np.nanmedian  # nanmedian is several times slower
     return median(lengths, axis=0).astype(np.float32)
 
@@ -94,13 +128,7 @@ def align_morphology(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.
     if short:
         raise MotionError(f"human link(s) {', '.join(short)} have zero length; they cannot be scaled",
                           field="human_lengths", fix="check the keypoint mapping of the source skeleton")
-    ratio = lr / lh
-    vec = link_vectors(a) * ratio[:, None]
-    y = np.empty_like(a)
-    y[..., 0, :] = a[..., 0, :]
-    for j in range(1, 18):
-        y[..., j, :] = y[..., PARENTS[j], :] + vec[..., j - 1, :]
-    return y.astype(np.float32)
+    return chain_sum(a[..., 0, :], link_vectors(a) * (lr / lh)[:, None]).astype(np.float32)
 
 
 def kabsch(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -202,8 +230,9 @@ def leg_scale(robot_lengths: np.ndarray, human_lengths: np.ndarray) -> float:
 
 TORSO = KEYPOINTS.index("torso")
 SHOULDERS = (KEYPOINTS.index("left_shoulder"), KEYPOINTS.index("right_shoulder"))
-ARMS = tuple(tuple(KEYPOINTS.index(f"{side}_{k}") for k in ("shoulder", "elbow", "wrist", "hand"))
-             for side in ("left", "right"))
+ARM_SLICES = tuple(slice(KEYPOINTS.index(f"{side}_shoulder"), KEYPOINTS.index(f"{side}_hand") + 1)
+                   for side in ("left", "right"))
+"""Shoulder, elbow, wrist and hand of each arm: consecutive in the keypoint contract."""
 
 
 def trunk_fraction(keypoints: np.ndarray) -> float:
@@ -275,14 +304,17 @@ def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
     frame = trunk_axes(a)
     mid = 0.5 * (a[..., SHOULDERS[0], :] + a[..., SHOULDERS[1], :])
     axis = mid - a[..., 0, :]
-    a[..., TORSO, :] = (a[..., 0, :] + trunk.fraction * axis
-                        + np.linalg.norm(axis, axis=-1, keepdims=True) * (frame @ trunk.torso_offset))
-    for arm, u in zip(ARMS, trunk.shoulder_dirs, strict=True):
-        shoulder = a[..., arm[0], :]
-        length = np.linalg.norm(shoulder - a[..., TORSO, :], axis=-1, keepdims=True)
-        moved = a[..., TORSO, :] + length * (frame @ u)
-        a[..., list(arm), :] += (moved - shoulder)[..., None, :]
+    a[..., TORSO, :] = (a[..., 0, :] + trunk.fraction * axis + _norm(axis) * (frame @ trunk.torso_offset))
+    for arm, u in zip(ARM_SLICES, trunk.shoulder_dirs, strict=True):
+        shoulder = a[..., arm.start, :]
+        moved = a[..., TORSO, :] + _norm(shoulder - a[..., TORSO, :]) * (frame @ u)
+        a[..., arm, :] += (moved - shoulder)[..., None, :]
     return a
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """[..., 3] → [..., 1] Euclidean norms (faster than np.linalg.norm for small last axes)."""
+    return np.sqrt(np.einsum("...c,...c->...", v, v))[..., None]
 
 
 def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],

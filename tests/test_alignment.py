@@ -13,7 +13,6 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from br_sdk.alignment import (
-    ARMS,
     Trunk,
     align_morphology,
     align_morphology_torch,
@@ -118,11 +117,13 @@ def test_conform_trunk_gives_the_robot_trunk_and_keeps_the_rest() -> None:
     np.testing.assert_allclose([Trunk.from_keypoints(f).shoulder_dirs for f in y], [trunk.shoulder_dirs] * 3,
                                atol=1e-5)
     frame = trunk_axes(human)  # shoulders are placed in the source's trunk frame
-    for arm, u in zip(ARMS, trunk.shoulder_dirs, strict=True):
+    arms = [[KEYPOINT_INDEX[f"{side}_{k}"] for k in ("shoulder", "elbow", "wrist", "hand")]
+            for side in ("left", "right")]
+    for arm, u in zip(arms, trunk.shoulder_dirs, strict=True):
         d = out[:, arm[0]] - out[:, 1]
         np.testing.assert_allclose(np.einsum("tij,ti->tj", frame, d / np.linalg.norm(d, axis=-1, keepdims=True)),
                                    np.broadcast_to(u, (3, 3)), atol=1e-9)
-        np.testing.assert_allclose(np.diff(out[:, list(arm)], axis=1), np.diff(human[:, list(arm)], axis=1),
+        np.testing.assert_allclose(np.diff(out[:, arm], axis=1), np.diff(human[:, arm], axis=1),
                                    atol=1e-12)  # arm links unchanged
     legs = [0, *range(10, 18)]
     np.testing.assert_array_equal(out[:, legs], human[:, legs])
@@ -213,3 +214,17 @@ def test_torch_versions_match_numpy_and_are_differentiable() -> None:
 def test_numpy_api_does_not_import_torch() -> None:
     code = "import sys, br_sdk.alignment, br_sdk.metrics; sys.exit(int('torch' in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_chain_sum_inverts_link_vectors_and_keeps_a_gap_to_its_descendants():
+    """chain_sum(root, link_vectors(a)) = a (any leading dims); a NaN keypoint spoils only the links it ends and
+    starts, so only it and the keypoints below it in the tree (right elbow → wrist, hand) come out NaN."""
+    from br_sdk.alignment import chain_sum, link_vectors
+
+    a = np.random.default_rng(3).normal(size=(2, 4, 18, 3))
+    np.testing.assert_allclose(chain_sum(a[..., 0, :], link_vectors(a)), a, atol=1e-12)
+    b = a[0].copy()
+    b[1, KEYPOINT_INDEX["right_elbow"]] = np.nan
+    bad = np.isnan(chain_sum(b[:, 0], link_vectors(b))).any(-1)
+    want = {KEYPOINT_INDEX[k] for k in ("right_elbow", "right_wrist", "right_hand")}
+    assert set(np.flatnonzero(bad[1])) == want and not bad[[0, 2, 3]].any()
