@@ -26,7 +26,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
 from br_sdk.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.io import atomic_write_bytes
-from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
+from br_sdk.model import ModelConfig, RobotHead, SharedModel, bf16_layers, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
 from br_sdk.rotations import (
     continuous_quaternions,
@@ -44,6 +44,26 @@ SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
 
 class DecoderError(BrSdkError):
     """A decoder bundle is missing, malformed or for another robot."""
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+"""Inference precision of the network layers: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively
+(AMX or AVX-512 BF16; several times the float32 throughput there, +0.01–0.04 mm MAMPJPE on the shipped decoders),
+float32 elsewhere. Kinematics, targets and features are float32 or float64 in every mode."""
+
+
+def native_bf16() -> bool:
+    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16)."""
+    cpu = torch.cpu
+    checks = [getattr(cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    return any(bool(f()) for f in checks if f is not None)
+
+
+def use_bf16(precision: str) -> bool:
+    """Resolve a :data:`PRECISIONS` entry to whether the layers run in bfloat16."""
+    if precision not in PRECISIONS:
+        raise DecoderError(f"unknown precision {precision!r}", field="precision", fix=f"use one of {PRECISIONS}")
+    return precision == "bfloat16" or (precision == "auto" and native_bf16())
 
 
 def nominal_state(emb: Embodiment, canonical_body: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -140,11 +160,14 @@ class Decoder:
     robot: Embodiment
     meta: dict
     path: Path | None = None
+    precision: str = "auto"
+    """Of the network layers (:data:`PRECISIONS`)."""
 
     def __post_init__(self) -> None:
         self.shared.eval()
         self.head.eval()
         self._lo, self._hi = self.robot.clamp_bounds()
+        self.bf16 = use_bf16(self.precision)
 
     @torch.no_grad()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
@@ -157,8 +180,10 @@ class Decoder:
         a = torch.as_tensor(model_input(keypoints, self.cfg.canonical_body))
         y = torch.as_tensor(self.robot.targets(keypoints))
         feats, H, B = canonicalise(a, fps)
-        h, dp = self.shared(feats[None])
-        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)
+        with bf16_layers(self.bf16):
+            h, dp = (v.float() for v in self.shared(feats[None]))
+        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi,
+                                   bf16=self.bf16)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
         sigma = (0.0 if self.cfg.causal else OUTPUT_SMOOTHING_FRAMES) if smooth is None else smooth
@@ -217,8 +242,10 @@ def bundle_path(name_or_path: str | Path) -> Path:
     return DECODERS_DIR / str(name_or_path) / "decoder.safetensors"
 
 
-def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None) -> Decoder:
+def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto") -> Decoder:
     """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
+
+    ``precision`` of the network layers at inference: :data:`PRECISIONS`.
 
     The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
     robot (or another robot) is refused with the fix.
@@ -246,4 +273,4 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None) -> D
     shared.load_state_dict(_sub(tensors, "shared"))
     head = new_head(cfg, emb)
     head.load_state_dict(_sub(tensors, "head"))
-    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path)
+    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision)

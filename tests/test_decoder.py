@@ -10,7 +10,7 @@ import torch
 import yaml
 
 import br_sdk
-from br_sdk.decoder import Decoder, DecoderError, load_decoder, new_head, save_bundle
+from br_sdk.decoder import Decoder, DecoderError, load_decoder, native_bf16, new_head, save_bundle
 from br_sdk.features import NUM_FEATURES, canonicalise
 from br_sdk.human.generator import generate_clip
 from br_sdk.model import ModelConfig, SharedModel
@@ -88,12 +88,27 @@ def mini_decoder(mini_spec, tmp_path):
               *head.correctors.parameters()]:
         p.data.normal_(0, 0.05)
     path = save_bundle(tmp_path / "mini.safetensors", cfg, shared, head, emb, {"note": "test"})
-    return Decoder(cfg, shared, head, emb, {}), path
+    return Decoder(cfg, shared, head, emb, {}, precision="float32"), path
+
+
+def test_bfloat16_layers_stay_close_to_float32(mini_decoder, clip):
+    """bfloat16 layers (``precision``) change the output, by less than their 8-bit mantissa allows; ``auto``
+    follows the CPU; an unknown precision names the field."""
+    dec, path = mini_decoder
+    bf = load_decoder(path, precision="bfloat16")
+    assert bf.bf16 and not dec.bf16
+    assert load_decoder(path).bf16 == native_bf16()
+    a, b = dec.decode(clip), bf.decode(clip)
+    dq = np.abs(a.dof_pos - b.dof_pos)
+    assert 0 < dq.max() < 0.02  # rad; outputs are O(0.1–1) rad, bfloat16 keeps ~2-3 significant digits
+    np.testing.assert_allclose(a.root_pos, b.root_pos, atol=2e-3)
+    with pytest.raises(DecoderError, match="precision"):
+        load_decoder(path, precision="float16")
 
 
 def test_bundle_round_trip_decodes_identically(mini_decoder, clip):
     dec, path = mini_decoder
-    again = load_decoder(path)
+    again = load_decoder(path, precision="float32")
     a, b = dec.decode(clip), again.decode(clip)
     np.testing.assert_array_equal(a.dof_pos, b.dof_pos)
     np.testing.assert_array_equal(a.root_quat, b.root_quat)
@@ -121,7 +136,7 @@ def _first_pass(dec: Decoder) -> Decoder:
     cfg = replace(dec.cfg, corrections=0)
     head = new_head(cfg, dec.robot)
     head.load_state_dict({k: v for k, v in dec.head.state_dict().items() if not k.startswith("correctors.")})
-    return Decoder(cfg, dec.shared, head, dec.robot, {})
+    return Decoder(cfg, dec.shared, head, dec.robot, {}, precision=dec.precision)
 
 
 def test_correction_pass_adds_its_output_to_the_first_pass(mini_decoder, clip):

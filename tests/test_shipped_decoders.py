@@ -58,3 +58,9 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] >= 100
     assert doc["decoder_ik_ratio"] == pytest.approx(doc["decoder_frames_per_s"] / doc["ik_frames_per_s"])
+    from br_sdk.decoder import native_bf16
+
+    assert doc["precision"] == ("bfloat16" if native_bf16() else "float32")
+    if native_bf16():  # the float32 figures beside the default's
+        assert doc["decoder_ik_ratio_float32"] == pytest.approx(doc["decoder_frames_per_s_float32"]
+                                                                / doc["ik_frames_per_s"])

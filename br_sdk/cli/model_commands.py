@@ -142,7 +142,10 @@ median beside it."""
 
 
 def bench(robot: str, seconds: float, seed: int) -> dict:
-    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s."""
+    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s.
+
+    The decoder runs at its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
+    instructions); where that is bfloat16, the float32 figures are reported beside it."""
     import numpy as np
     import torch
 
@@ -153,20 +156,27 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
 
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     dec = load_decoder(robot)
-    dec.decode(motion)
-    reps = []  # the best of many short repetitions: throughput without the scheduler's noise on a small machine
-    for _ in range(BENCH_REPEATS):
-        t = time.perf_counter()
-        dec.decode(motion)
-        reps.append(time.perf_counter() - t)
+    decoders = {"default": dec} | ({"float32": load_decoder(robot, precision="float32")} if dec.bf16 else {})
+    reps: dict[str, list[float]] = {k: [] for k in decoders}
+    for d in decoders.values():
+        d.decode(motion)
+    for _ in range(BENCH_REPEATS):  # the best of many short repetitions: throughput without the scheduler's noise
+        for k, d in decoders.items():
+            t = time.perf_counter()
+            d.decode(motion)
+            reps[k].append(time.perf_counter() - t)
     t = time.perf_counter()
     retarget(motion, robot, method="ik")
-    ik_s = time.perf_counter() - t
-    dec_fps = motion.num_frames / min(reps)
-    ik_fps = motion.num_frames / ik_s
-    return {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
-            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps)), "ik_frames_per_s": ik_fps,
-            "decoder_ik_ratio": dec_fps / ik_fps, "torch_threads": torch.get_num_threads()}
+    ik_fps = motion.num_frames / (time.perf_counter() - t)
+    dec_fps = motion.num_frames / min(reps["default"])
+    doc = {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
+           "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
+           "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps,
+           "precision": "bfloat16" if dec.bf16 else "float32", "torch_threads": torch.get_num_threads()}
+    if "float32" in reps:
+        fps32 = motion.num_frames / min(reps["float32"])
+        doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
+    return doc
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -175,7 +185,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         emit_json(doc)
     else:
         print(f"{doc['robot']}: {doc['frames']} frames; decoder {doc['decoder_frames_per_s']:.0f} frames/s, "
-              f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}×")
+              f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}× ({doc['precision']}"
+              + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×)" if "decoder_ik_ratio_float32" in doc else ")"))
     return 0
 
 
