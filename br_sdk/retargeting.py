@@ -41,8 +41,8 @@ def resolve_robot(robot: Embodiment | str) -> Embodiment:
 
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
-             *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None
-             ) -> RobotMotion:
+             *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None,
+             precision: str = "auto") -> RobotMotion:
     """Retarget a human motion onto a robot.
 
     Args:
@@ -54,6 +54,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
             output (:func:`br_sdk.polish.polish`); 0 = the decoder alone.
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
         progress: called with the number of frames done (1 per frame).
+        precision: ``method="decoder"``: of the decoder's network layers (:data:`br_sdk.decoder.PRECISIONS`).
 
     Returns:
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
@@ -73,7 +74,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     if method == "decoder":
         from br_sdk.decoder import load_decoder
 
-        out = load_decoder(emb.name, emb).decode(human)
+        out = load_decoder(emb.name, emb, precision=precision).decode(human)
         if polish:
             from br_sdk.ik import ik_targets
             from br_sdk.polish import polish as polish_ik

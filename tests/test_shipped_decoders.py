@@ -42,6 +42,24 @@ def test_retarget_uses_the_shipped_decoder_by_default():
     assert np.all(rm.dof_pos >= lim.lower - 1e-5) and np.all(rm.dof_pos <= lim.upper + 1e-5)
 
 
+def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
+    """``--precision float32`` gives exactly the float32 decoder's motion; bfloat16 differs from it slightly."""
+    from br_sdk.decoder import load_decoder
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.human.npz import save_motion_npz
+
+    src = save_motion_npz(generate_clip("wave", seed=2, duration=2.0), tmp_path / "wave.npz")
+    runs = {}
+    for p in ("float32", "bfloat16"):
+        out = tmp_path / f"{p}.npz"
+        assert main(["retarget", str(src), "--robot", "unitree_g1", "--precision", p, "--out", str(out), "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["precision"] == p
+        runs[p] = br_sdk.RobotMotion.load(out).dof_pos
+    want = load_decoder("unitree_g1", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
+    np.testing.assert_array_equal(runs["float32"], want)
+    assert 0 < np.abs(runs["bfloat16"] - want).max() < 0.05
+
+
 def test_demo_writes_motions_and_a_report(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--robots", "unitree_g1", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from br_sdk.decoder import PRECISIONS
 from br_sdk.errors import BrSdkError
 from br_sdk.retargeting import METHODS
 
@@ -44,6 +45,8 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
                    help="decoder only: then N batched Gauss-Newton steps on the keypoints from the decoder's output")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="decoder only: of its network layers; auto = bfloat16 where the CPU multiplies it natively")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
@@ -62,7 +65,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
     if args.method == "decoder":
         from br_sdk.decoder import load_decoder
 
-        dec = load_decoder(emb.name, emb)
+        dec = load_decoder(emb.name, emb, precision=args.precision)
         t0 = time.perf_counter()
         motion = dec.decode(human)
         if args.polish:
@@ -72,7 +75,8 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
             motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args))
         dt = time.perf_counter() - t0
         summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
-                   "decoder": str(dec.path), "polish_iters": args.polish, "cap_hit_frames": 0}
+                   "decoder": str(dec.path), "precision": "bfloat16" if dec.bf16 else "float32",
+                   "polish_iters": args.polish, "cap_hit_frames": 0}
     else:
         if args.polish:
             raise BrSdkError("--polish starts from the decoder's output", field="--polish",
