@@ -6,7 +6,8 @@ Motions: held-out generated motion (seed 1000, never used in training) and every
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
 Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
 decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
-With ``--polish N`` also the decoder followed by N IK iterations per frame. Prints one JSON document (and writes it
+With ``--polish N`` also the decoder followed by N IK iterations per frame (with ``--polish-above MM`` only on the
+frames the decoder misses by more than MM, :func:`br_sdk.polish.frames_above`). Prints one JSON document (and writes it
 to ``--out``).
 """
 from __future__ import annotations
@@ -29,10 +30,11 @@ def _mean(rows: list[dict], weights: list[int]) -> dict:
     return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in rows[0]}
 
 
-def run(robot: str, sets: dict, polish: int = 0) -> dict:
+def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> dict:
     import br_sdk
     from br_sdk.decoder import load_decoder
     from br_sdk.ik import ik_targets
+    from br_sdk.polish import frames_above
     from br_sdk.polish import polish as polish_ik
 
     emb = br_sdk.get_robot(robot)
@@ -41,7 +43,7 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
     for name, motions in sets.items():
         res = {"decoder": [], "ik": [], "polish": []}
         secs = {"decoder": 0.0, "ik": 0.0, "polish": 0.0}
-        capped = 0
+        capped = polished = 0
         for m in motions:
             t = time.perf_counter()
             rm = dec.decode(m)
@@ -49,8 +51,11 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
             res["decoder"].append(br_sdk.evaluate(rm, m, emb))
             if polish:
                 t = time.perf_counter()
-                pm = polish_ik(dec.decode(m), ik_targets(m, emb), emb, polish)
+                start, y = dec.decode(m), ik_targets(m, emb)
+                sel = frames_above(start, y, emb, polish_above) if polish_above else np.ones(m.num_frames, bool)
+                pm = polish_ik(start, y, emb, polish, frames=sel)
                 secs["polish"] += time.perf_counter() - t
+                polished += int(sel.sum())
                 res["polish"].append(br_sdk.evaluate(pm, m, emb))
             t = time.perf_counter()
             rm = br_sdk.retarget(m, emb, method="ik")
@@ -68,7 +73,8 @@ def run(robot: str, sets: dict, polish: int = 0) -> dict:
                      "mampjpe_ratio": d["mampjpe_mm"] / i["mampjpe_mm"], "bound_mm": bound,
                      "within_bound": d["mampjpe_mm"] <= bound,
                      **({f"decoder_polish{polish}": {k: p[k] for k in KEYS}
-                         | {"frames_per_s": sum(frames) / secs["polish"]}} if polish else {}),
+                         | {"frames_per_s": sum(frames) / secs["polish"], "above_mm": polish_above,
+                            "polished_pct": 100 * polished / sum(frames)}} if polish else {}),
                      "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
                      "fail65_zero_where_ik_zero": not (i["fail65_pct"] == 0 and d["fail65_pct"] > 0)}
     return out
@@ -82,6 +88,8 @@ def main() -> int:
     ap.add_argument("--out", type=Path)
     ap.add_argument("--polish", type=int, default=0, metavar="N",
                     help="also measure the decoder followed by N IK iterations per frame (br_sdk.polish.polish)")
+    ap.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
+                    help="with --polish: only on the frames the decoder misses by more than MM")
     a = ap.parse_args()
     import br_sdk
     from br_sdk.decoder import bundle_path
@@ -94,7 +102,7 @@ def main() -> int:
     doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version()},
            "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
     for r in robots:
-        doc["robots"][r] = run(r, sets, a.polish)
+        doc["robots"][r] = run(r, sets, a.polish, a.polish_above)
         for s, v in doc["robots"][r].items():
             print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
                   f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"
@@ -103,7 +111,8 @@ def main() -> int:
             if a.polish:
                 pv = v[f"decoder_polish{a.polish}"]
                 print(f"{'':<15} {'':<18} +polish {a.polish}: {pv['mampjpe_mm']:6.1f} mm, {pv['frames_per_s']:.0f} "
-                      f"frames/s, jitter {pv['jitter_10m_s3']:.2f}", file=sys.stderr)
+                      f"frames/s, jitter {pv['jitter_10m_s3']:.2f}, fail65 {pv['fail65_pct']:.1f}, "
+                      f"{pv['polished_pct']:.0f} % of frames", file=sys.stderr)
     text = json.dumps(doc, indent=2)
     if a.out:
         a.out.write_text(text + "\n")

@@ -28,6 +28,8 @@ EPS = 1e-6
 SMOOTHING_S = 1 / 60
 """σ (s) of the Gaussian over the per-frame corrections: on cmu_02_01 (G1, 2 steps) jitter 327 → 119 (the decoder's
 own level), MAMPJPE 38.3 → 38.2 mm."""
+DILATE_S = 1 / 15
+"""Seconds added on each side of the frames :func:`frames_above` selects."""
 END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"])
 
 
@@ -47,7 +49,7 @@ def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
-           options: object | None = None) -> RobotMotion:
+           options: object | None = None, frames: np.ndarray | None = None) -> RobotMotion:
     """``iters`` batched Gauss-Newton steps per frame towards ``targets``, from ``robot_motion``.
 
     Args:
@@ -56,6 +58,8 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         emb: the robot.
         iters: steps (≥ 1).
         options: :class:`br_sdk.ik.IKOptions` for the weights (default ones).
+        frames: bool [T]: solve only these frames (the others keep the start; the time smoothing of the
+            corrections then blends them in); default all.
 
     Returns:
         RobotMotion with ``extras["polish_iters"]`` and ``extras["polish_kept_start"]`` [T] (frames left as they were).
@@ -84,10 +88,16 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
     rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
     q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
-    out_p, out_r, out_q, kept = [], [], [], []
-    for s in range(0, n, CHUNK):
-        y = y_all[s:s + CHUNK]
-        p0, r0, q0 = pos_all[s:s + CHUNK], rot_all[s:s + CHUNK], q_all[s:s + CHUNK]
+    if frames is not None and np.shape(frames) != (n,):
+        raise MotionError(f"polish frames must be a bool mask of shape [{n}], got {list(np.shape(frames))}",
+                          field="frames")
+    solve = torch.arange(n) if frames is None else torch.as_tensor(np.flatnonzero(frames))
+    pos_out, rot_out, q_out = pos_all.clone(), rot_all.clone(), q_all.clone()
+    kept = torch.ones(n, dtype=torch.bool)
+    for s in range(0, len(solve), CHUNK):
+        idx = solve[s:s + CHUNK]
+        y = y_all[idx]
+        p0, r0, q0 = pos_all[idx], rot_all[idx], q_all[idx]
         p, r, q = p0.clone(), r0.clone(), q0.clone()
         start_cost = None
         for _ in range(iters):
@@ -115,16 +125,31 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
             q = torch.maximum(torch.minimum(q + step[:, 6:], hi), lo)
         worse = _cost(emb.fk(p, r, q), y, w) >= start_cost
         p[worse], r[worse], q[worse] = p0[worse], r0[worse], q0[worse]
-        out_p.append(p)
-        out_r.append(r)
-        out_q.append(q)
-        kept.append(worse)
-    pos, quat, q = _smooth_correction(robot_motion, torch.cat(out_p).numpy(),
-                                      matrix_to_quat(torch.cat(out_r)).numpy(), torch.cat(out_q).numpy())
+        pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = p, r, q, worse
+    pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), matrix_to_quat(rot_out).numpy(), q_out.numpy())
     q = np.clip(q, lo.numpy(), hi.numpy())
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
-                       extras={"polish_iters": np.int32(iters), "polish_kept_start": torch.cat(kept).numpy()})
+                       extras={"polish_iters": np.int32(iters), "polish_kept_start": kept.numpy()})
+
+
+def frames_above(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, threshold_mm: float,
+                 dilate_s: float = DILATE_S) -> np.ndarray:
+    """The frames worth polishing: bool [T], true where the keypoints (FK of ``robot_motion``) miss ``targets``
+    [T, 18, 3] by more than ``threshold_mm`` on average after removing their mean offset (an upper bound of the
+    frame's MAMPJPE, which also removes the rotation), grown by ``dilate_s`` seconds on each side so that the
+    smoothed correction reaches its full size on them."""
+    from scipy.ndimage import binary_dilation
+
+    with torch.no_grad():
+        x = emb.fk(torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32)),
+                   quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32))),
+                   torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))).numpy()
+    r = x - np.asarray(targets, np.float32)
+    err = np.linalg.norm(r - r.mean(-2, keepdims=True), axis=-1).mean(-1)
+    bad = err > threshold_mm / 1000
+    k = round(dilate_s * robot_motion.fps)
+    return binary_dilation(bad, iterations=k) if bad.any() and k > 0 else bad
 
 
 def _smooth_correction(start: RobotMotion, pos: np.ndarray, quat: np.ndarray, q: np.ndarray

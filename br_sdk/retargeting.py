@@ -42,7 +42,7 @@ def resolve_robot(robot: Embodiment | str) -> Embodiment:
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
              *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None,
-             precision: str = "auto") -> RobotMotion:
+             polish_above_mm: float = 0.0, precision: str = "auto") -> RobotMotion:
     """Retarget a human motion onto a robot.
 
     Args:
@@ -52,6 +52,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
         polish: ``method="decoder"`` only: then this many batched Gauss-Newton steps from the decoder's
             output (:func:`br_sdk.polish.polish`); 0 = the decoder alone.
+        polish_above_mm: with ``polish``: polish only the frames the decoder misses by more than this
+            (:func:`br_sdk.polish.frames_above`); 0 = every frame.
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
         progress: called with the number of frames done (1 per frame).
         precision: ``method="decoder"``: of the decoder's network layers (:data:`br_sdk.decoder.PRECISIONS`).
@@ -63,6 +65,9 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     if polish and method != "decoder":
         raise BrSdkError("polish starts from the decoder's output", field="polish",
                          fix="use method='decoder' with polish, or polish=0 with method='ik'")
+    if polish_above_mm and not polish:
+        raise BrSdkError("polish_above_mm selects the frames polish works on", field="polish_above_mm",
+                         fix="give polish=N (e.g. 2) as well, or polish_above_mm=0")
     if method not in METHODS:
         raise BrSdkError(f"unknown method {method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
     from br_sdk.ik import IKOptions
@@ -77,9 +82,12 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         out = load_decoder(emb.name, emb, precision=precision).decode(human)
         if polish:
             from br_sdk.ik import ik_targets
+            from br_sdk.polish import frames_above
             from br_sdk.polish import polish as polish_ik
 
-            out = polish_ik(out, ik_targets(human, emb), emb, polish, options=ik_options)
+            y = ik_targets(human, emb)
+            frames = frames_above(out, y, emb, polish_above_mm) if polish_above_mm > 0 else None
+            out = polish_ik(out, y, emb, polish, options=ik_options, frames=frames)
         if progress:
             progress(human.num_frames)
     else:

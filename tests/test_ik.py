@@ -261,3 +261,40 @@ def test_polish_closes_the_gap_from_a_poor_warm_start(mini):
     assert err(again) < 1e-4
     with pytest.raises(BrSdkError, match="shape"):
         polish(start, kp[:10], mini, 2)
+
+
+def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
+    """frames_above selects the frames whose keypoints (MuJoCo FK) miss the targets beyond the threshold after
+    removing their mean offset (a pure shift selects nothing), grown by DILATE_S; polish with that mask
+    improves them and leaves frames beyond the smoothing's reach exactly as they were."""
+    from br_sdk.polish import DILATE_S, frames_above
+    from br_sdk.retargeting import retarget
+
+    pos, quat, dof = smooth_motion(mini, 90, 30.0, seed=4)
+    kp = mini.keypoints(pos, quat, dof)
+    bent = dof.copy()
+    bent[40:50] += 0.3  # ten frames with every joint 0.3 rad off
+    start = RobotMotion(pos, quat, bent, 30.0, mini.joint_names, mini.name, mini.spec_sha256)
+    pts = mini.keypoint_points()
+    qpos = np.concatenate([pos, quat, bent], 1)
+    x = mj_keypoints(mini.model, qpos, pts)
+    r = x - kp
+    miss = 1000 * np.linalg.norm(r - r.mean(1, keepdims=True), axis=-1).mean(-1)  # mm, independent of the FK used
+    tau = 0.5 * miss[40:50].min()
+    assert miss[:40].max() < 1e-3 and miss[50:].max() < 1e-3 and tau > 5
+    sel = frames_above(start, kp, mini, tau)
+    k = round(DILATE_S * 30)
+    np.testing.assert_array_equal(np.flatnonzero(sel), np.arange(40 - k, 50 + k))
+    shifted = kp + np.array([0.3, -0.2, 0.1])
+    assert not frames_above(RobotMotion(pos, quat, dof, 30.0, mini.joint_names, mini.name, mini.spec_sha256),
+                            shifted, mini, 1.0).any()
+    out = polish(start, kp, mini, 5, frames=sel)
+    far = np.r_[0:30, 60:90]
+    np.testing.assert_allclose(out.dof_pos[far], bent[far], atol=1e-6)
+    np.testing.assert_allclose(out.root_pos[far], pos[far], atol=1e-6)
+    got = mj_keypoints(mini.model, np.concatenate([out.root_pos, out.root_quat, out.dof_pos], 1), pts)
+    assert np.linalg.norm(got - kp, axis=-1).mean(-1)[42:48].max() < 0.2 * miss[42:48].min() / 1000
+    with pytest.raises(BrSdkError, match="frames"):
+        polish(start, kp, mini, 2, frames=sel[:10])
+    with pytest.raises(BrSdkError, match="polish_above_mm"):
+        retarget(HumanMotion(kp.astype(np.float32), 30.0), mini, method="ik", polish_above_mm=30)

@@ -95,6 +95,7 @@ def test_evaluate_json_retarget_and_existing_motion(capsys, human_file, tmp_path
 @pytest.mark.parametrize("argv, needle", [
     (["--method", "decoder"], "no decoder for 'mini_humanoid'"),
     (["--robot", "no_such_robot"], "unknown robot"),
+    (["--method", "ik", "--polish-above", "30"], "--polish-above selects the frames --polish works on"),
 ])
 def test_retarget_errors_are_one_line(capsys, human_file, tmp_path, argv, needle):
     path, _ = human_file

@@ -45,6 +45,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
                    help="decoder only: then N batched Gauss-Newton steps on the keypoints from the decoder's output")
+    p.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
+                   help="with --polish: polish only the frames the decoder misses by more than MM (mean keypoint "
+                        "error, mm); 0 = every frame")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="decoder only: of its network layers; auto = bfloat16 where the CPU multiplies it natively")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
@@ -62,6 +65,9 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     emb = resolve_robot(args.robot)
     human = load_human_motion(Path(args.input))
+    if args.polish_above and not args.polish:
+        raise BrSdkError("--polish-above selects the frames --polish works on", field="--polish-above",
+                         fix="add --polish N (e.g. --polish 2), or drop --polish-above")
     if args.method == "decoder":
         from br_sdk.decoder import load_decoder
 
@@ -70,13 +76,17 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         motion = dec.decode(human)
         if args.polish:
             from br_sdk.ik import ik_targets
-            from br_sdk.polish import polish
+            from br_sdk.polish import frames_above, polish
 
-            motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args))
+            y = ik_targets(human, emb)
+            frames = frames_above(motion, y, emb, args.polish_above) if args.polish_above > 0 else None
+            motion = polish(motion, y, emb, args.polish, options=_ik_options(args), frames=frames)
         dt = time.perf_counter() - t0
         summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
                    "decoder": str(dec.path), "precision": "bfloat16" if dec.bf16 else "float32",
                    "polish_iters": args.polish, "cap_hit_frames": 0}
+        if args.polish:
+            summary["polished_frames"] = int(len(motion.dof_pos) if frames is None else frames.sum())
     else:
         if args.polish:
             raise BrSdkError("--polish starts from the decoder's output", field="--polish",
