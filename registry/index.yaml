@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 5430208
-      steps: 4895
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 3.64
+      size_bytes: 4782316
+      steps: 6459
+      train_seconds: 840.2
+      heldout_mampjpe_mm: 3.83
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml

@@ -3,7 +3,7 @@ robot: unitree_g1
 seed: 0
 out: ../../../runs/adapt_unitree_g1
 init: null
-corrections: 2
+corrections: 1
 correction_gradient: true
 canonical_body: true
 model:
