@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782364
-      steps: 5044
-      train_seconds: 840.3
-      heldout_mampjpe_mm: 7.47
+      size_bytes: 5430256
+      steps: 5018
+      train_seconds: 840.1
+      heldout_mampjpe_mm: 6.88
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 4751052
-      steps: 7670
+      size_bytes: 5378376
+      steps: 6091
       train_seconds: 840.2
-      heldout_mampjpe_mm: 7.59
+      heldout_mampjpe_mm: 7.29
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml

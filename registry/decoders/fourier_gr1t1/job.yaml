@@ -3,7 +3,7 @@ robot: fourier_gr1t1
 seed: 0
 out: ../../../runs/adapt_fourier_gr1t1
 init: null
-corrections: 1
+corrections: 2
 correction_gradient: true
 canonical_body: true
 model:

@@ -3,7 +3,7 @@ robot: unitree_h1
 seed: 0
 out: ../../../runs/adapt_unitree_h1
 init: null
-corrections: 1
+corrections: 2
 correction_gradient: true
 canonical_body: true
 model:
