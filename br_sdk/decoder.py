@@ -26,7 +26,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
 from br_sdk.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.io import atomic_write_bytes
-from br_sdk.model import ModelConfig, RobotHead, SharedModel, bf16_layers, decode_robot
+from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
 from br_sdk.rotations import (
     continuous_quaternions,
@@ -47,9 +47,11 @@ class DecoderError(BrSdkError):
 
 
 PRECISIONS = ("auto", "float32", "bfloat16")
-"""Inference precision of the network layers: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively
-(AMX or AVX-512 BF16; several times the float32 throughput there, +0.01–0.04 mm MAMPJPE on the shipped decoders),
-float32 elsewhere. Kinematics, targets and features are float32 or float64 in every mode."""
+"""Inference precision of the shared network's layers (encoder, temporal module, trunk): ``auto`` = bfloat16 where
+the CPU multiplies bfloat16 natively (AMX or AVX-512 BF16; the network ~1.6× faster there), float32 elsewhere. The
+robot's head, kinematics, targets and features are float32 or float64 in every mode. bfloat16's rounding is
+independent from frame to frame and shows as jitter (G1, generated held-out: 5.95 → 7.25 m/s³), so its outputs are
+smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`: 6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders)."""
 
 
 def native_bf16() -> bool:
@@ -57,6 +59,12 @@ def native_bf16() -> bool:
     cpu = torch.cpu
     checks = [getattr(cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
     return any(bool(f()) for f in checks if f is not None)
+
+
+def bf16_layers(enabled: bool) -> torch.autocast:
+    """A context in which linear and convolution layers compute in bfloat16 on the CPU (``torch.autocast``),
+    normalisations and everything else in float32; a no-op when not ``enabled``."""
+    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
 def use_bf16(precision: str) -> bool:
@@ -148,6 +156,8 @@ def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
 OUTPUT_SMOOTHING_FRAMES = 0.5
 """σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: jitter −19 % (G1, generated held-out) for
 +0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
+BF16_SMOOTHING_FRAMES = 0.6
+"""The same with bfloat16 layers (:data:`PRECISIONS`)."""
 
 
 @dataclass
@@ -169,24 +179,25 @@ class Decoder:
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
 
-        ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`, and 0
-        for a causal (streaming) model, which must not see the future.
+        ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
+        (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers), and 0 for a causal (streaming) model, which must not see
+        the future.
         """
         a = torch.as_tensor(model_input(keypoints, self.cfg.canonical_body))
         y = torch.as_tensor(self.robot.targets(keypoints))
         feats, H, B = canonicalise(a, fps)
         with bf16_layers(self.bf16):
             h, dp = (v.float() for v in self.shared(feats[None]))
-        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi,
-                                   bf16=self.bf16)
+        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
-        sigma = (0.0 if self.cfg.causal else OUTPUT_SMOOTHING_FRAMES) if smooth is None else smooth
+        default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
+        sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_quat(rot).numpy(), q.numpy(), sigma)
 
     def decode(self, motion: HumanMotion) -> RobotMotion:

@@ -157,12 +157,6 @@ class RobotHead(nn.Module):
         return {"root_local": self.mu_p + dp, "rot6d": self.mu_o + self.orientation(h), "q": self.mu_q + self.joints(h)}
 
 
-def bf16_layers(enabled: bool) -> torch.autocast:
-    """A context in which linear and convolution layers compute in bfloat16 on the CPU (``torch.autocast``),
-    normalisations and everything else in float32; a no-op when not ``enabled``."""
-    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
-
-
 def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: torch.Tensor, B: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """World root pose from the head's frame-relative outputs.
@@ -186,8 +180,8 @@ def compose_root(out: dict[str, torch.Tensor], pelvis_target: torch.Tensor, H: t
 
 
 def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Tensor, H: torch.Tensor,
-                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor, residual_grad: bool = False,
-                 bf16: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                 B: torch.Tensor, fk: FK, lower: torch.Tensor, upper: torch.Tensor, residual_grad: bool = False
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The head's output as a world root pose and joints, after its correction passes.
 
     Each pass evaluates ``fk`` on the current output (joints clamped to [lower, upper]), takes the residual
@@ -195,8 +189,7 @@ def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Te
     root frame, and adds its :class:`Corrector`'s output: q ← q + Δq, R ← R exp(Δw), p ← p + R Δp.
     With ``residual_grad`` (training) gradients also flow through the residual and q − μ_q into the first pass,
     which then learns an output the pass can correct; without it they reach the first pass through the additive
-    path only, and the pass's FK needs no backward. With ``bf16`` (inference) the branches' and passes' layers
-    run in bfloat16 (:func:`bf16_layers`); FK, the residual and the composition stay float32.
+    path only, and the pass's FK needs no backward.
 
     Args:
         head: the robot's head; h [B, T, hidden], dp [B, T, 3] the shared model's outputs.
@@ -206,8 +199,7 @@ def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Te
     Returns:
         (root_pos [B, T, 3] m, root_rot [B, T, 3, 3], q [B, T, d] rad, not clamped).
     """
-    with bf16_layers(bf16):
-        out = {k: v.float() for k, v in head(h, dp).items()}
+    out = head(h, dp)
     pos, rot = compose_root(out, y[..., 0, :], H, B)
     q = out["q"]
     for corrector in head.correctors:
@@ -216,8 +208,7 @@ def decode_robot(head: RobotHead, h: torch.Tensor, dp: torch.Tensor, y: torch.Te
             r = y - x
             r = torch.einsum("btji,btkj->btki", rot, r - r.mean(-2, keepdim=True))
             dq_in = q - head.mu_q
-        with bf16_layers(bf16):
-            dq, dw, dpos = (v.float() for v in corrector(h, r, dq_in))
+        dq, dw, dpos = corrector(h, r, dq_in)
         q = q + dq
         pos = pos + torch.einsum("btij,btj->bti", rot, dpos)
         rot = rot @ axis_angle_to_matrix(dw)
