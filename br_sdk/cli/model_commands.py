@@ -136,7 +136,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench)
 
 
-BENCH_REPEATS = 20
+BENCH_REPEATS = 50
 """Timed decoder passes over the motion (each ~50 ms for a minute of motion); the fastest one is reported, and the
 median beside it."""
 
