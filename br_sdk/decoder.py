@@ -171,7 +171,7 @@ class Decoder:
     meta: dict
     path: Path | None = None
     precision: str = "auto"
-    """Of the network layers (:data:`PRECISIONS`)."""
+    """Of the shared network's layers (:data:`PRECISIONS`)."""
 
     def __post_init__(self) -> None:
         self.shared.eval()
@@ -256,7 +256,7 @@ def bundle_path(name_or_path: str | Path) -> Path:
 def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto") -> Decoder:
     """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
 
-    ``precision`` of the network layers at inference: :data:`PRECISIONS`.
+    ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`.
 
     The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
     robot (or another robot) is refused with the fix.

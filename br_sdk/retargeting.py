@@ -56,7 +56,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
             (:func:`br_sdk.polish.frames_above`); 0 = every frame.
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
         progress: called with the number of frames done (1 per frame).
-        precision: ``method="decoder"``: of the decoder's network layers (:data:`br_sdk.decoder.PRECISIONS`).
+        precision: ``method="decoder"``: of the decoder's shared network (:data:`br_sdk.decoder.PRECISIONS`).
 
     Returns:
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;

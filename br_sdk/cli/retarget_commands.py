@@ -49,7 +49,7 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --polish: polish only the frames the decoder misses by more than MM (mean keypoint "
                         "error, mm); 0 = every frame")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
-                   help="decoder only: of its network layers; auto = bfloat16 where the CPU multiplies it natively")
+                   help="decoder only: of its shared network; auto = bfloat16 where the CPU multiplies it natively")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
