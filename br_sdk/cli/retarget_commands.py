@@ -1,9 +1,10 @@
 """``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
 
-- ``retarget INPUT --robot NAME [--method decoder|ik] [--polish N] [--refine] --out OUT.npz [--json]``: human
-  motion file → robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for IK, the residual and the
-  frames that hit the iteration cap. ``--polish N`` follows the decoder with N batched Gauss-Newton steps
-  (:mod:`br_sdk.polish`).
+- ``retarget INPUT --robot NAME [--method decoder|ik] [--polish N [--polish-above MM]] [--precision P] [--refine]
+  --out OUT.npz [--json]``: human motion file → robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for
+  IK, the residual and the frames that hit the iteration cap. ``--polish N`` follows the decoder with N batched
+  Gauss-Newton steps (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than
+  MM; ``--precision`` sets the decoder's shared network's (auto, float32, bfloat16).
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
