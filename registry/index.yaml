@@ -65,10 +65,10 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 4754328
-      steps: 6613
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 6.47
+      size_bytes: 5383752
+      steps: 4865
+      train_seconds: 840.3
+      heldout_mampjpe_mm: 5.99
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml

@@ -3,7 +3,7 @@ robot: tienkung
 seed: 0
 out: ../../../runs/adapt_tienkung
 init: null
-corrections: 1
+corrections: 2
 correction_gradient: true
 canonical_body: true
 model:
