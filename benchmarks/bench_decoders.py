@@ -34,7 +34,6 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> d
     import br_sdk
     from br_sdk.decoder import load_decoder
     from br_sdk.ik import ik_targets
-    from br_sdk.polish import frames_above
     from br_sdk.polish import polish as polish_ik
 
     emb = br_sdk.get_robot(robot)
@@ -51,11 +50,9 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> d
             res["decoder"].append(br_sdk.evaluate(rm, m, emb))
             if polish:
                 t = time.perf_counter()
-                start, y = dec.decode(m), ik_targets(m, emb)
-                sel = frames_above(start, y, emb, polish_above) if polish_above else np.ones(m.num_frames, bool)
-                pm = polish_ik(start, y, emb, polish, frames=sel)
+                pm = polish_ik(dec.decode(m), ik_targets(m, emb), emb, polish, above_mm=polish_above)
                 secs["polish"] += time.perf_counter() - t
-                polished += int(sel.sum())
+                polished += int(pm.extras["polish_solved"].sum())
                 res["polish"].append(br_sdk.evaluate(pm, m, emb))
             t = time.perf_counter()
             rm = br_sdk.retarget(m, emb, method="ik")

@@ -179,6 +179,11 @@ class Decoder:
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
 
+    @property
+    def active_precision(self) -> str:
+        """What ``precision`` resolved to on this CPU: ``"bfloat16"`` or ``"float32"``."""
+        return "bfloat16" if self.bf16 else "float32"
+
     @torch.inference_mode()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

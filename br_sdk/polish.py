@@ -49,7 +49,7 @@ def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 
 @torch.no_grad()
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
-           options: object | None = None, frames: np.ndarray | None = None) -> RobotMotion:
+           options: object | None = None, frames: np.ndarray | None = None, above_mm: float = 0.0) -> RobotMotion:
     """``iters`` batched Gauss-Newton steps per frame towards ``targets``, from ``robot_motion``.
 
     Args:
@@ -59,10 +59,12 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         iters: steps (≥ 1).
         options: :class:`br_sdk.ik.IKOptions` for the weights (default ones).
         frames: bool [T]: solve only these frames (the others keep the start; the time smoothing of the
-            corrections then blends them in); default all.
+            corrections then blends them in); default all, or with ``above_mm`` > 0 :func:`frames_above`.
+        above_mm: without ``frames``: solve only the frames the start misses by more than this (mm).
 
     Returns:
-        RobotMotion with ``extras["polish_iters"]`` and ``extras["polish_kept_start"]`` [T] (frames left as they were).
+        RobotMotion with ``extras["polish_iters"]``, ``extras["polish_solved"]`` [T] (the frames solved) and
+        ``extras["polish_kept_start"]`` [T] (frames left as they were).
     """
     from br_sdk.ik import IKOptions
 
@@ -88,10 +90,13 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
     rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
     q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
+    if frames is None and above_mm > 0:
+        frames = frames_above(robot_motion, y_all.numpy(), emb, above_mm)
     if frames is not None and np.shape(frames) != (n,):
         raise MotionError(f"polish frames must be a bool mask of shape [{n}], got {list(np.shape(frames))}",
                           field="frames")
-    solve = torch.arange(n) if frames is None else torch.as_tensor(np.flatnonzero(frames))
+    solved = np.ones(n, bool) if frames is None else np.asarray(frames, bool)
+    solve = torch.as_tensor(np.flatnonzero(solved))
     pos_out, rot_out, q_out = pos_all.clone(), rot_all.clone(), q_all.clone()
     kept = torch.ones(n, dtype=torch.bool)
     for s in range(0, len(solve), CHUNK):
@@ -130,7 +135,8 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     q = np.clip(q, lo.numpy(), hi.numpy())
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
-                       extras={"polish_iters": np.int32(iters), "polish_kept_start": kept.numpy()})
+                       extras={"polish_iters": np.int32(iters), "polish_solved": solved,
+                               "polish_kept_start": kept.numpy()})
 
 
 def frames_above(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, threshold_mm: float,
@@ -141,10 +147,7 @@ def frames_above(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment
     smoothed correction reaches its full size on them."""
     from scipy.ndimage import binary_dilation
 
-    with torch.no_grad():
-        x = emb.fk(torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32)),
-                   quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32))),
-                   torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))).numpy()
+    x = emb.keypoints(robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos)
     r = x - np.asarray(targets, np.float32)
     err = np.linalg.norm(r - r.mean(-2, keepdims=True), axis=-1).mean(-1)
     bad = err > threshold_mm / 1000

@@ -82,12 +82,9 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         out = load_decoder(emb.name, emb, precision=precision).decode(human)
         if polish:
             from br_sdk.ik import ik_targets
-            from br_sdk.polish import frames_above
             from br_sdk.polish import polish as polish_ik
 
-            y = ik_targets(human, emb)
-            frames = frames_above(out, y, emb, polish_above_mm) if polish_above_mm > 0 else None
-            out = polish_ik(out, y, emb, polish, options=ik_options, frames=frames)
+            out = polish_ik(out, ik_targets(human, emb), emb, polish, options=ik_options, above_mm=polish_above_mm)
         if progress:
             progress(human.num_frames)
     else:

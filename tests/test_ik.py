@@ -289,6 +289,8 @@ def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
     assert not frames_above(RobotMotion(pos, quat, dof, 30.0, mini.joint_names, mini.name, mini.spec_sha256),
                             shifted, mini, 1.0).any()
     out = polish(start, kp, mini, 5, frames=sel)
+    np.testing.assert_array_equal(out.extras["polish_solved"], sel)
+    np.testing.assert_array_equal(polish(start, kp, mini, 5, above_mm=tau).dof_pos, out.dof_pos)
     far = np.r_[0:30, 60:90]
     np.testing.assert_allclose(out.dof_pos[far], bent[far], atol=1e-6)
     np.testing.assert_allclose(out.root_pos[far], pos[far], atol=1e-6)

@@ -172,7 +172,7 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     doc = {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
            "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps,
-           "precision": "bfloat16" if dec.bf16 else "float32", "torch_threads": torch.get_num_threads()}
+           "precision": dec.active_precision, "torch_threads": torch.get_num_threads()}
     if "float32" in reps:
         fps32 = motion.num_frames / min(reps["float32"])
         doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}

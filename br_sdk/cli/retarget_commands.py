@@ -77,17 +77,16 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         motion = dec.decode(human)
         if args.polish:
             from br_sdk.ik import ik_targets
-            from br_sdk.polish import frames_above, polish
+            from br_sdk.polish import polish
 
-            y = ik_targets(human, emb)
-            frames = frames_above(motion, y, emb, args.polish_above) if args.polish_above > 0 else None
-            motion = polish(motion, y, emb, args.polish, options=_ik_options(args), frames=frames)
+            motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args),
+                            above_mm=args.polish_above)
         dt = time.perf_counter() - t0
         summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
-                   "decoder": str(dec.path), "precision": "bfloat16" if dec.bf16 else "float32",
+                   "decoder": str(dec.path), "precision": dec.active_precision,
                    "polish_iters": args.polish, "cap_hit_frames": 0}
         if args.polish:
-            summary["polished_frames"] = int(len(motion.dof_pos) if frames is None else frames.sum())
+            summary["polished_frames"] = int(motion.extras["polish_solved"].sum())
     else:
         if args.polish:
             raise BrSdkError("--polish starts from the decoder's output", field="--polish",
