@@ -28,6 +28,7 @@ from br_sdk.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.io import atomic_write_bytes
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
+from br_sdk.polish import Weights, keyframe_polish
 from br_sdk.rotations import (
     continuous_quaternions,
     matrix_to_6d,
@@ -158,6 +159,13 @@ OUTPUT_SMOOTHING_FRAMES = 0.5
 +0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
 BF16_SMOOTHING_FRAMES = 0.6
 """The same with bfloat16 layers (:data:`PRECISIONS`)."""
+KEYFRAME_STEPS = 2
+"""Gauss-Newton steps of the decoder's last stage (:func:`br_sdk.polish.keyframe_polish`). On the BVH set they take the
+shipped decoders from 12.4 → 7.5 mm MAMPJPE (G1; IK 6.5), 29.1 → 23.2 (H1; IK 20.5) and 25.0 → 15.7 (GR1-T1; IK
+12.5); one step: 7.9, 24.5, 18.3. A limit-aware step matters: clamping instead gave 7.3, 26.1, 19.5."""
+KEYFRAME_EVERY = 4
+"""Their keyframe spacing in model frames (30 fps: 7.5 solves per second). Every 2nd frame: 7.4, 23.6, 17.6 with
+one step; every 6th with two: 7.9, 24.2, 16.9."""
 
 
 @dataclass
@@ -172,12 +180,22 @@ class Decoder:
     path: Path | None = None
     precision: str = "auto"
     """Of the shared network's layers (:data:`PRECISIONS`)."""
+    keyframe_steps: int = KEYFRAME_STEPS
+    """Gauss-Newton steps on the keypoints after the network (:func:`br_sdk.polish.keyframe_polish`); 0 = the
+    network's output alone."""
+    keyframe_every: int = KEYFRAME_EVERY
+    """Their keyframe spacing (model frames); a causal model solves every frame (it must not see the future)."""
 
     def __post_init__(self) -> None:
         self.shared.eval()
         self.head.eval()
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
+        self._weights = Weights.of(self.robot)
+        if self.keyframe_steps < 0 or self.keyframe_every < 1:
+            raise DecoderError(f"keyframe_steps must be ≥ 0 and keyframe_every ≥ 1, got {self.keyframe_steps} and "
+                               f"{self.keyframe_every}", field="keyframe_steps",
+                               fix=f"e.g. {KEYFRAME_STEPS} steps every {KEYFRAME_EVERY} frames, or 0 steps")
 
     @property
     def active_precision(self) -> str:
@@ -201,6 +219,10 @@ class Decoder:
         pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
+        if self.keyframe_steps > 0:
+            every = 1 if self.cfg.causal else self.keyframe_every
+            pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
+                                         self._weights)
         default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_quat(rot).numpy(), q.numpy(), sigma)
@@ -258,10 +280,12 @@ def bundle_path(name_or_path: str | Path) -> Path:
     return DECODERS_DIR / str(name_or_path) / "decoder.safetensors"
 
 
-def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto") -> Decoder:
+def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
+                 keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY) -> Decoder:
     """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
 
-    ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`.
+    ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`; ``keyframe_steps`` /
+    ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off).
 
     The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
     robot (or another robot) is refused with the fix.
@@ -289,4 +313,5 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
     shared.load_state_dict(_sub(tensors, "shared"))
     head = new_head(cfg, emb)
     head.load_state_dict(_sub(tensors, "head"))
-    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision)
+    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision, keyframe_steps,
+                   keyframe_every)

@@ -7,10 +7,16 @@ Every frame is solved at once: one FK pass per iteration gives the keypoints x a
 
 with the IK oracle's weights (:class:`br_sdk.ik.IKOptions`: W = w² for keypoints and end effectors, w_post for the
 posture); a joint the step would push through a limit is held there and the step solved again without it.
-A frame whose final weighted error is not below its starting error keeps the start; then the corrections are
-smoothed over time (σ = :data:`SMOOTHING_S`), since independently polished frames jitter.
+A frame whose final weighted error is not below its starting error keeps the start.
+
+Two uses: :func:`polish` (``--polish N``) solves every frame (or those over a threshold) of a robot motion at its
+own rate and smooths the corrections over time (σ = :data:`SMOOTHING_S`), since independently polished frames
+jitter; :func:`keyframe_polish` is a decoder's last stage: it solves every few model frames and interpolates the
+corrections in between.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -19,7 +25,13 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import MotionError
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 from br_sdk.motion_types import RobotMotion
-from br_sdk.rotations import axis_angle_to_matrix, matrix_to_quat, quat_to_matrix, smooth_quaternions
+from br_sdk.rotations import (
+    axis_angle_to_matrix,
+    matrix_to_axis_angle,
+    matrix_to_quat,
+    quat_to_matrix,
+    smooth_quaternions,
+)
 
 CHUNK = 4096
 """Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
@@ -47,6 +59,111 @@ def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return ((y - x).square().sum(-1) * w).sum(-1)
 
 
+@dataclass(frozen=True)
+class Weights:
+    """The Gauss-Newton step's weights for one robot (the IK oracle's, :class:`br_sdk.ik.IKOptions`)."""
+
+    w: torch.Tensor  # [18] squared keypoint weights
+    rows: torch.Tensor  # [54] the same per residual row (x, y, z of each keypoint)
+    damping: torch.Tensor  # [6 + d] posture term on the DoF (w_post²), none on the root
+    posture: float  # w_post²
+    q_nom: torch.Tensor  # [d] rad
+    lo: torch.Tensor  # [d] clamp bounds (rad / m)
+    hi: torch.Tensor
+
+    @classmethod
+    def of(cls, emb: Embodiment, options: object | None = None) -> Weights:
+        from br_sdk.ik import IKOptions
+
+        opt = options or IKOptions()
+        w = torch.full((18,), opt.keypoint_weight)  # task weights act on residuals, as in the IK: squared in the cost
+        w[list(END_EFFECTORS)] = opt.end_effector_weight
+        w = w.square()
+        lo, hi = emb.clamp_bounds()
+        post = opt.posture_weight**2
+        return cls(w, w.repeat_interleave(3), torch.cat([torch.zeros(6), torch.full((emb.dof,), post)]), post,
+                   torch.tensor(emb.nominal_dof(), dtype=torch.float32), lo, hi)
+
+
+@torch.no_grad()
+def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
+                 iters: int, weights: Weights) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step).
+
+    Args:
+        pos: [B, 3] m, rot: [B, 3, 3], q: [B, d] rad: the start; y: [B, 18, 3] keypoint targets (m).
+
+    Returns:
+        (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
+    """
+    lo, hi, d = weights.lo, weights.hi, emb.dof
+    p, r, qq = pos, rot, q
+    start_cost = None
+    for _ in range(iters):
+        x, J = emb.fk.jacobian(p, r, qq)
+        if start_cost is None:
+            start_cost = _cost(x, y, weights.w)
+        Jf = J.reshape(len(y), 54, 6 + d)
+        JtW = Jf.transpose(1, 2) * weights.rows
+        A = JtW @ Jf
+        g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]
+        g[:, 6:] += weights.posture * (weights.q_nom - qq)
+        diag = torch.diagonal(A, dim1=-2, dim2=-1)
+        A = A + torch.diag_embed(weights.damping + MARQUARDT * diag + EPS)
+        step = _spd_solve(A, g)
+        # joints the step would push through a limit are held at it and the step re-solved without them
+        out = torch.zeros_like(step, dtype=torch.bool)
+        out[:, 6:] = ((qq + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((qq + step[:, 6:] > hi) & (step[:, 6:] > 0))
+        hit = out.any(-1).nonzero()[:, 0]  # only these frames are solved again
+        if len(hit):
+            free = (~out[hit]).to(A.dtype)
+            A2 = A[hit] * free[:, :, None] * free[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
+            step[hit] = _spd_solve(A2, g[hit] * free)  # zero for the held joints
+        p = p + step[:, :3]
+        r = axis_angle_to_matrix(step[:, 3:6]) @ r
+        qq = torch.maximum(torch.minimum(qq + step[:, 6:], hi), lo)
+    kept = _cost(emb.fk(p, r, qq), y, weights.w) >= start_cost
+    p, r, qq = torch.where(kept[:, None], pos, p), torch.where(kept[:, None, None], rot, r), \
+        torch.where(kept[:, None], q, qq)
+    return p, r, qq, kept
+
+
+@torch.no_grad()
+def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
+                    iters: int, every: int, weights: Weights | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`gauss_newton` on every ``every``-th frame (and the last), its corrections interpolated linearly in
+    between: a learned decoder's error changes slowly over time, so on the shipped decoders ``every`` = 4 at 30 fps
+    (7.5 solves per second) keeps nearly all of the per-frame gain (:data:`KEYFRAME_EVERY`) at a quarter of its cost.
+
+    Args:
+        pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: one motion in time order; y: [T, 18, 3] targets (m).
+        every: keyframe spacing in frames (1 = every frame).
+
+    Returns:
+        (pos, rot, q), joints within the clamp bounds.
+    """
+    wts = weights or Weights.of(emb)
+    n = len(q)
+    keys = torch.unique(torch.cat([torch.arange(0, n, max(int(every), 1)), torch.tensor([n - 1])]))
+    p1, r1, q1, _ = gauss_newton(pos[keys], rot[keys], q[keys], y[keys], emb, iters, wts)
+    dq, dp = q1 - q[keys], p1 - pos[keys]
+    dw = matrix_to_axis_angle(r1 @ rot[keys].transpose(-1, -2))  # world-frame correction of the root rotation
+    if len(keys) < n:  # linear interpolation between the keyframes
+        t = torch.arange(n, dtype=torch.float32)
+        i1 = torch.searchsorted(keys, torch.arange(n), right=False).clamp(1, len(keys) - 1)
+        i0 = i1 - 1
+        k0, k1 = keys[i0].float(), keys[i1].float()
+        a = ((t - k0) / (k1 - k0))[:, None]
+
+        def lerp(v: torch.Tensor) -> torch.Tensor:
+            return (1 - a) * v[i0] + a * v[i1]
+
+        dq, dp, dw = lerp(dq), lerp(dp), lerp(dw)
+    q = torch.maximum(torch.minimum(q + dq, wts.hi), wts.lo)
+    return pos + dp, axis_angle_to_matrix(dw) @ rot, q
+
+
 @torch.no_grad()
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
            options: object | None = None, frames: np.ndarray | None = None, above_mm: float = 0.0) -> RobotMotion:
@@ -66,9 +183,6 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         RobotMotion with ``extras["polish_iters"]``, ``extras["polish_solved"]`` [T] (the frames solved) and
         ``extras["polish_kept_start"]`` [T] (frames left as they were).
     """
-    from br_sdk.ik import IKOptions
-
-    opt = options or IKOptions()
     y_all = torch.as_tensor(np.asarray(targets, np.float32))
     n = robot_motion.num_frames
     if tuple(y_all.shape) != (n, 18, 3):
@@ -78,15 +192,7 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     if iters < 1:
         raise MotionError(f"polish needs at least 1 iteration, got {iters}", field="polish",
                           fix="use --polish N with N ≥ 1")
-    w = torch.full((18,), opt.keypoint_weight)  # task weights act on residuals, as in the IK: squared in the cost
-    w[list(END_EFFECTORS)] = opt.end_effector_weight
-    w = w.square()
-    lo, hi = emb.clamp_bounds()
-    q_nom = torch.tensor(emb.nominal_dof(), dtype=torch.float32)
-    d = emb.dof
-    w_post = opt.posture_weight**2
-    post = torch.cat([torch.zeros(6), torch.full((d,), w_post)])
-    wf = w.repeat_interleave(3)  # per residual row (x, y, z of each keypoint)
+    wts = Weights.of(emb, options)
     pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
     rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
     q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
@@ -101,38 +207,10 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     kept = torch.ones(n, dtype=torch.bool)
     for s in range(0, len(solve), CHUNK):
         idx = solve[s:s + CHUNK]
-        y = y_all[idx]
-        p0, r0, q0 = pos_all[idx], rot_all[idx], q_all[idx]
-        p, r, q = p0.clone(), r0.clone(), q0.clone()
-        start_cost = None
-        for _ in range(iters):
-            x, J = emb.fk.jacobian(p, r, q)
-            if start_cost is None:
-                start_cost = _cost(x, y, w)
-            Jf = J.reshape(len(y), 54, 6 + d)
-            JtW = Jf.transpose(1, 2) * wf
-            A = JtW @ Jf
-            g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]
-            g[:, 6:] += w_post * (q_nom - q)
-            diag = torch.diagonal(A, dim1=-2, dim2=-1)
-            A = A + torch.diag_embed(post + MARQUARDT * diag + EPS)
-            step = _spd_solve(A, g)
-            # joints the step would push through a limit are held at it and the step re-solved without them
-            out = torch.zeros_like(step, dtype=torch.bool)
-            out[:, 6:] = ((q + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((q + step[:, 6:] > hi) & (step[:, 6:] > 0))
-            hit = out.any(-1).nonzero()[:, 0]  # only these frames are solved again
-            if len(hit):
-                free = (~out[hit]).to(A.dtype)
-                A2 = A[hit] * free[:, :, None] * free[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
-                step[hit] = _spd_solve(A2, g[hit] * free)  # zero for the held joints
-            p = p + step[:, :3]
-            r = axis_angle_to_matrix(step[:, 3:6]) @ r
-            q = torch.maximum(torch.minimum(q + step[:, 6:], hi), lo)
-        worse = _cost(emb.fk(p, r, q), y, w) >= start_cost
-        p[worse], r[worse], q[worse] = p0[worse], r0[worse], q0[worse]
-        pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = p, r, q, worse
+        pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = gauss_newton(pos_all[idx], rot_all[idx], q_all[idx],
+                                                                         y_all[idx], emb, iters, wts)
     pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), matrix_to_quat(rot_out).numpy(), q_out.numpy())
-    q = np.clip(q, lo.numpy(), hi.numpy())
+    q = np.clip(q, wts.lo.numpy(), wts.hi.numpy())
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
                        extras={"polish_iters": np.int32(iters), "polish_solved": solved,

@@ -42,7 +42,7 @@ def resolve_robot(robot: Embodiment | str) -> Embodiment:
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
              *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None,
-             polish_above_mm: float = 0.0, precision: str = "auto") -> RobotMotion:
+             polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None) -> RobotMotion:
     """Retarget a human motion onto a robot.
 
     Args:
@@ -57,6 +57,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         ik_options: :class:`br_sdk.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
         progress: called with the number of frames done (1 per frame).
         precision: ``method="decoder"``: of the decoder's shared network (:data:`br_sdk.decoder.PRECISIONS`).
+        keyframe_steps: ``method="decoder"``: Gauss-Newton steps of the decoder's last stage (default
+            :data:`br_sdk.decoder.KEYFRAME_STEPS`; 0 = the network's output alone).
 
     Returns:
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
@@ -77,9 +79,10 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     emb = resolve_robot(robot)
     human = load_human_motion(motion)
     if method == "decoder":
-        from br_sdk.decoder import load_decoder
+        from br_sdk.decoder import KEYFRAME_STEPS, load_decoder
 
-        out = load_decoder(emb.name, emb, precision=precision).decode(human)
+        steps = KEYFRAME_STEPS if keyframe_steps is None else keyframe_steps
+        out = load_decoder(emb.name, emb, precision=precision, keyframe_steps=steps).decode(human)
         if polish:
             from br_sdk.ik import ik_targets
             from br_sdk.polish import polish as polish_ik

@@ -17,6 +17,11 @@ from br_sdk.model import ModelConfig, SharedModel
 from br_sdk.motion_types import HumanMotion
 
 
+def _rotx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
 def _rotz(a: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
 
@@ -88,14 +93,14 @@ def mini_decoder(mini_spec, tmp_path):
               *head.correctors.parameters()]:
         p.data.normal_(0, 0.05)
     path = save_bundle(tmp_path / "mini.safetensors", cfg, shared, head, emb, {"note": "test"})
-    return Decoder(cfg, shared, head, emb, {}, precision="float32"), path
+    return Decoder(cfg, shared, head, emb, {}, precision="float32", keyframe_steps=0), path
 
 
 def test_bfloat16_layers_stay_close_to_float32(mini_decoder, clip):
     """bfloat16 layers (``precision``) change the output, by less than their 8-bit mantissa allows; ``auto``
     follows the CPU; an unknown precision names the field."""
     dec, path = mini_decoder
-    bf = load_decoder(path, precision="bfloat16")
+    bf = load_decoder(path, precision="bfloat16", keyframe_steps=0)
     assert bf.bf16 and not dec.bf16
     assert load_decoder(path).bf16 == native_bf16()
     a, b = dec.decode(clip), bf.decode(clip)
@@ -108,7 +113,7 @@ def test_bfloat16_layers_stay_close_to_float32(mini_decoder, clip):
 
 def test_bundle_round_trip_decodes_identically(mini_decoder, clip):
     dec, path = mini_decoder
-    again = load_decoder(path, precision="float32")
+    again = load_decoder(path, precision="float32", keyframe_steps=0)
     a, b = dec.decode(clip), again.decode(clip)
     np.testing.assert_array_equal(a.dof_pos, b.dof_pos)
     np.testing.assert_array_equal(a.root_quat, b.root_quat)
@@ -136,7 +141,7 @@ def _first_pass(dec: Decoder) -> Decoder:
     cfg = replace(dec.cfg, corrections=0)
     head = new_head(cfg, dec.robot)
     head.load_state_dict({k: v for k, v in dec.head.state_dict().items() if not k.startswith("correctors.")})
-    return Decoder(cfg, dec.shared, head, dec.robot, {}, precision=dec.precision)
+    return Decoder(cfg, dec.shared, head, dec.robot, {}, precision=dec.precision, keyframe_steps=dec.keyframe_steps)
 
 
 def test_correction_pass_adds_its_output_to_the_first_pass(mini_decoder, clip):
@@ -322,3 +327,32 @@ def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip)
     np.testing.assert_array_equal(on, Decoder(cfg, shared, head, emb, {}).decode(other).dof_pos)
     off = Decoder(replace(cfg, canonical_body=False), shared, head, emb, {}).decode(other).dof_pos
     assert np.abs(off - on).max() > 1e-4
+
+
+def test_keyframe_stage_brings_the_output_to_the_targets_and_streams_causally(mini_decoder, clip):
+    """With ``keyframe_steps`` the decoder's keypoints (MuJoCo FK, br_sdk.evaluation) end several times closer to
+    the robot targets than the network's output alone; a causal decoder solves every frame, so its output for the
+    first frames does not change when later frames of the motion do. Bad settings name the field."""
+    from br_sdk.evaluation import robot_keypoints
+    from br_sdk.metrics import mampjpe
+
+    net, path = mini_decoder
+    dec = load_decoder(path, precision="float32", keyframe_steps=2, keyframe_every=4)
+    y = net.robot.targets(clip.keypoints)
+    e_net = mampjpe(robot_keypoints(net.decode(clip), net.robot), y)
+    e_dec = mampjpe(robot_keypoints(dec.decode(clip), dec.robot), y)
+    assert e_dec < 0.3 * e_net
+    dec.cfg.causal = True
+    try:
+        later = clip.keypoints.copy()
+        sh = later[20:, 2:3]  # the left arm turned rigidly about its shoulder from frame 20 on (lengths kept)
+        later[20:, 3:6] = sh + (later[20:, 3:6] - sh) @ _rotx(0.6).T.astype(np.float32)
+        a = dec.predict(clip.keypoints, clip.fps)
+        b = dec.predict(later, clip.fps)
+    finally:
+        dec.cfg.causal = False
+    rf = dec.cfg.receptive_field
+    np.testing.assert_allclose(a[2][:20], b[2][:20], atol=5e-4)  # float rounding of the longer batch only
+    assert np.abs(a[2][20 + rf:] - b[2][20 + rf:]).max() > 2e-2
+    with pytest.raises(DecoderError, match="keyframe_steps"):
+        load_decoder(path, keyframe_every=0)

@@ -300,3 +300,52 @@ def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
         polish(start, kp, mini, 2, frames=sel[:10])
     with pytest.raises(BrSdkError, match="polish_above_mm"):
         retarget(HumanMotion(kp.astype(np.float32), 30.0), mini, method="ik", polish_above_mm=30)
+
+
+def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
+    """keyframe_polish: every ``every``-th frame (and the last) is exactly gauss_newton's result for that frame;
+    between keyframes the joint and root-position corrections are the linear interpolation of their neighbours'
+    (hand-computed here); every=1 equals gauss_newton on all frames; the keypoints (MuJoCo FK) end closer to the
+    targets than the start."""
+    import torch
+    from scipy.spatial.transform import Rotation
+
+    from br_sdk.polish import Weights, gauss_newton, keyframe_polish
+    from br_sdk.rotations import quat_to_matrix
+
+    pos, quat, dof = smooth_motion(mini, 23, 30.0, seed=5)
+    kp = mini.keypoints(pos, quat, dof)
+    slow = np.sin(np.arange(23) / 30.0 * 3.0)[:, None]
+    bent = dof + 0.2 * slow  # a slowly changing error, like a decoder's
+    p0 = torch.tensor(pos + 0.01 * slow, dtype=torch.float32)
+    r0 = quat_to_matrix(torch.tensor(quat, dtype=torch.float32))
+    q0 = torch.tensor(bent, dtype=torch.float32)
+    y = torch.tensor(kp, dtype=torch.float32)
+    w = Weights.of(mini)
+    p, r, q = keyframe_polish(p0, r0, q0, y, mini, 2, 4, w)
+    keys = [0, 4, 8, 12, 16, 20, 22]
+    pk, rk, qk, _ = gauss_newton(p0[keys], r0[keys], q0[keys], y[keys], mini, 2, w)
+    torch.testing.assert_close(q[keys], qk, atol=1e-6, rtol=0)
+    torch.testing.assert_close(p[keys], pk, atol=1e-6, rtol=0)
+    torch.testing.assert_close(r[keys], rk, atol=1e-5, rtol=0)
+    lo, hi = w.lo.numpy(), w.hi.numpy()
+    dq = (qk - q0[keys]).numpy()
+    for t, (a, b, ka, kb) in {6: (1, 2, 4, 8), 21: (5, 6, 20, 22)}.items():
+        f = (t - ka) / (kb - ka)
+        np.testing.assert_allclose(q[t].numpy(), np.clip(bent[t] + (1 - f) * dq[a] + f * dq[b], lo, hi), atol=1e-5)
+        want_p = pos[t] + 0.01 * slow[t] + (1 - f) * (pk - p0[keys])[a].numpy() + f * (pk - p0[keys])[b].numpy()
+        np.testing.assert_allclose(p[t].numpy(), want_p, atol=1e-5)
+        w_a = Rotation.from_matrix((rk[a] @ r0[ka].T).double().numpy()).as_rotvec()
+        w_b = Rotation.from_matrix((rk[b] @ r0[kb].T).double().numpy()).as_rotvec()
+        want_r = Rotation.from_rotvec((1 - f) * w_a + f * w_b).as_matrix() @ r0[t].double().numpy()
+        np.testing.assert_allclose(r[t].double().numpy(), want_r, atol=1e-5)
+    every = keyframe_polish(p0, r0, q0, y, mini, 2, 1, w)
+    torch.testing.assert_close(every[2], gauss_newton(p0, r0, q0, y, mini, 2, w)[2], atol=1e-6, rtol=0)
+    pts = mini.keypoint_points()
+
+    def err(pp: torch.Tensor, rr: torch.Tensor, qq: torch.Tensor) -> float:
+        wxyz = Rotation.from_matrix(rr.double().numpy()).as_quat()[:, [3, 0, 1, 2]]
+        qpos = np.concatenate([pp.numpy(), wxyz, qq.numpy()], 1)
+        return float(np.linalg.norm(mj_keypoints(mini.model, qpos, pts) - kp, axis=-1).mean())
+
+    assert err(p, r, q) < 0.3 * err(p0, r0, q0)

@@ -60,6 +60,34 @@ def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
     assert 0 < np.abs(runs["bfloat16"] - want).max() < 0.05
 
 
+def test_retarget_cli_keyframe_steps(tmp_path, capsys):
+    """``--keyframe-steps 0`` gives exactly the network's output; the default's keypoints (MuJoCo FK) are closer
+    to the robot targets; a negative count names the flag."""
+    from br_sdk.decoder import KEYFRAME_STEPS, load_decoder
+    from br_sdk.evaluation import robot_keypoints
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.human.npz import save_motion_npz
+    from br_sdk.metrics import mampjpe
+
+    src = save_motion_npz(generate_clip("reach", seed=3, duration=3.0), tmp_path / "reach.npz")
+    emb, human = br_sdk.get_robot("unitree_g1"), br_sdk.load_motion(src)
+    err = {}
+    for steps in (0, KEYFRAME_STEPS):
+        out = tmp_path / f"k{steps}.npz"
+        assert main(["retarget", str(src), "--robot", "unitree_g1", "--keyframe-steps", str(steps), "--precision",
+                     "float32", "--out", str(out), "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["keyframe_steps"] == steps
+        rm = br_sdk.RobotMotion.load(out)
+        err[steps] = mampjpe(robot_keypoints(rm, emb), emb.targets(human.keypoints))
+        if steps == 0:
+            want = load_decoder("unitree_g1", precision="float32", keyframe_steps=0).decode(human).dof_pos
+            np.testing.assert_array_equal(rm.dof_pos, want)
+    assert err[KEYFRAME_STEPS] < 0.9 * err[0]
+    assert main(["retarget", str(src), "--robot", "unitree_g1", "--keyframe-steps", "-1", "--out",
+                 str(tmp_path / "x.npz")]) != 0
+    assert "--keyframe-steps" in capsys.readouterr().err
+
+
 def test_demo_writes_motions_and_a_report(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--robots", "unitree_g1", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -79,6 +107,11 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     from br_sdk.decoder import native_bf16
 
     assert doc["precision"] == ("bfloat16" if native_bf16() else "float32")
+    from br_sdk.decoder import KEYFRAME_STEPS
+
+    assert doc["keyframe_steps"] == KEYFRAME_STEPS
+    assert doc["decoder_ik_ratio_network"] == pytest.approx(doc["decoder_frames_per_s_network"]
+                                                            / doc["ik_frames_per_s"])
     if native_bf16():  # the float32 figures beside the default's
         assert doc["decoder_ik_ratio_float32"] == pytest.approx(doc["decoder_frames_per_s_float32"]
                                                                 / doc["ik_frames_per_s"])

@@ -144,8 +144,9 @@ median beside it."""
 def bench(robot: str, seconds: float, seed: int) -> dict:
     """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s.
 
-    The decoder runs at its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
-    instructions); where that is bfloat16, the float32 figures are reported beside it."""
+    The decoder runs as shipped: its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
+    instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
+    stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``)."""
     import numpy as np
     import torch
 
@@ -156,7 +157,9 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
 
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     dec = load_decoder(robot)
-    decoders = {"default": dec} | ({"float32": load_decoder(robot, precision="float32")} if dec.bf16 else {})
+    decoders = {"default": dec, "network": load_decoder(robot, keyframe_steps=0)}
+    if dec.bf16:
+        decoders["float32"] = load_decoder(robot, precision="float32")
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     for d in decoders.values():
         d.decode(motion)
@@ -172,7 +175,10 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     doc = {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
            "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps,
-           "precision": dec.active_precision, "torch_threads": torch.get_num_threads()}
+           "precision": dec.active_precision, "keyframe_steps": dec.keyframe_steps,
+           "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
+    net_fps = motion.num_frames / min(reps["network"])
+    doc |= {"decoder_frames_per_s_network": net_fps, "decoder_ik_ratio_network": net_fps / ik_fps}
     if "float32" in reps:
         fps32 = motion.num_frames / min(reps["float32"])
         doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
@@ -186,7 +192,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     else:
         print(f"{doc['robot']}: {doc['frames']} frames; decoder {doc['decoder_frames_per_s']:.0f} frames/s, "
               f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}× ({doc['precision']}"
-              + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×)" if "decoder_ik_ratio_float32" in doc else ")"))
+              + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×" if "decoder_ik_ratio_float32" in doc else "")
+              + f"; network alone {doc['decoder_ik_ratio_network']:.0f}×)")
     return 0
 
 

@@ -1,10 +1,12 @@
 """``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
 
-- ``retarget INPUT --robot NAME [--method decoder|ik] [--polish N [--polish-above MM]] [--precision P] [--refine]
-  --out OUT.npz [--json]``: human motion file → robot motion npz (DESIGN §7); prints frames, fps, frames/s and, for
-  IK, the residual and the frames that hit the iteration cap. ``--polish N`` follows the decoder with N batched
-  Gauss-Newton steps (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than
-  MM; ``--precision`` sets the decoder's shared network's (auto, float32, bfloat16).
+- ``retarget INPUT --robot NAME [--method decoder|ik] [--keyframe-steps N] [--polish N [--polish-above MM]]
+  [--precision P] [--refine] --out OUT.npz [--json]``: human motion file → robot motion npz (DESIGN §7); prints
+  frames, fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps``
+  sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.polish.keyframe_polish`; 0 = the
+  network alone); ``--polish N`` follows the decoder with N batched Gauss-Newton steps on every frame
+  (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
+  sets the decoder's shared network's (auto, float32, bfloat16).
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -16,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from br_sdk.decoder import PRECISIONS
+from br_sdk.decoder import KEYFRAME_EVERY, KEYFRAME_STEPS, PRECISIONS
 from br_sdk.errors import BrSdkError
 from br_sdk.retargeting import METHODS
 
@@ -49,6 +51,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
                    help="with --polish: polish only the frames the decoder misses by more than MM (mean keypoint "
                         "error, mm); 0 = every frame")
+    p.add_argument("--keyframe-steps", type=int, default=KEYFRAME_STEPS, metavar="N",
+                   help=f"decoder only: Gauss-Newton steps of its last stage, on every {KEYFRAME_EVERY}th model frame "
+                        f"(default {KEYFRAME_STEPS}); 0 = the network's output alone")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="decoder only: of its shared network; auto = bfloat16 where the CPU multiplies it natively")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
@@ -72,7 +77,10 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
     if args.method == "decoder":
         from br_sdk.decoder import load_decoder
 
-        dec = load_decoder(emb.name, emb, precision=args.precision)
+        if args.keyframe_steps < 0:
+            raise BrSdkError(f"--keyframe-steps must be ≥ 0, got {args.keyframe_steps}", field="--keyframe-steps",
+                             fix=f"e.g. --keyframe-steps {KEYFRAME_STEPS}, or 0 for the network alone")
+        dec = load_decoder(emb.name, emb, precision=args.precision, keyframe_steps=args.keyframe_steps)
         t0 = time.perf_counter()
         motion = dec.decode(human)
         if args.polish:
@@ -84,6 +92,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         dt = time.perf_counter() - t0
         summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
                    "decoder": str(dec.path), "precision": dec.active_precision,
+                   "keyframe_steps": dec.keyframe_steps, "keyframe_every": dec.keyframe_every,
                    "polish_iters": args.polish, "cap_hit_frames": 0}
         if args.polish:
             summary["polished_frames"] = int(motion.extras["polish_solved"].sum())
