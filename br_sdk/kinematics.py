@@ -139,8 +139,14 @@ class KeypointFK(torch.nn.Module):
         kp_bodies = [body_id[link] for link, _ in keypoints]
         pairs = [(k, i) for i, n in enumerate(dof_names) for k, kb in enumerate(kp_bodies)
                  if _is_ancestor(model, int(model.jnt_bodyid[tree.joint[jname[n]]]), kb)]
-        buf("_pair_kp", [k for k, _ in pairs], torch.long)
-        buf("_pair_dof", [j for _, j in pairs], torch.long)
+        moves = np.zeros((len(keypoints), len(dof_names), 1))
+        for k, j in pairs:
+            moves[k, j] = 1.0
+        buf("_moves", moves)  # [18, d, 1]: 1 where DoF j moves keypoint k
+        slide = [tree.slide[order[int(new[jname[n]]) - 1]] for n in dof_names]
+        buf("_slide", [[bool(v)] for v in slide], torch.bool)  # [d, 1]
+        self._any_slide = any(slide)
+        buf("_basis", np.eye(3))
 
     @property
     def dof(self) -> int:
@@ -211,20 +217,26 @@ class KeypointFK(torch.nn.Module):
         axis_root = _matvec(R[n], self._axis[n - 1][..., None].expand(-1, -1, len(q))).permute(2, 0, 1)
         axis = torch.einsum("bij,bdj->bdi", rot, axis_root)  # [B, d, 3] world axes
         pivot = torch.einsum("bij,bdj->bdi", rot, t[n].permute(2, 0, 1)) + pos[:, None, :]  # [B, d, 3]
-        k, j = self._pair_kp, self._pair_dof  # only the (keypoint, DoF) pairs where the DoF moves the keypoint
-        a = axis[:, j]  # [B, P, 3]
-        hinge = torch.cross(a, x[:, k] - pivot[:, j], dim=-1)
-        B = x.shape[0]
-        cols = x.new_zeros(B, 18, self.dof, 3)
-        slide = self._hinge[n[j] - 1] == 0
-        cols[:, k, j] = torch.where(slide[None, :, None], a, hinge)
-        eye = torch.eye(3, dtype=x.dtype).expand(B, 18, 3, 3)
-        r = x - pos[:, None, :]
-        skew = torch.zeros(B, 18, 3, 3, dtype=x.dtype)  # d(ω × r)/dω = −[r]×
-        skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = r[..., 2], -r[..., 1], r[..., 0]
-        skew[..., 1, 0], skew[..., 2, 0], skew[..., 2, 1] = -r[..., 2], r[..., 1], -r[..., 0]
+        # every (keypoint, DoF) pair at once: a × (x − p) = [a]× x − a × p, zero where the DoF does not move the
+        # keypoint (_moves [18, d, 1]); a few small products instead of a gather and scatter per pair
+        ax = _skew_batch(axis)  # [B, d, 3, 3]
+        cols = torch.einsum("bdij,bkj->bkdi", ax, x) - (ax @ pivot[..., None])[..., 0][:, None]  # [B, 18, d, 3]
+        if self._any_slide:
+            cols = torch.where(self._slide[:, None], axis[:, None], cols)
+        cols = cols * self._moves
+        skew = -_skew_batch(x - pos[:, None, :])  # d(ω × r)/dω = −[r]×, [B, 18, 3, 3]
+        eye = self._basis.expand(x.shape[0], x.shape[1], 3, 3)
         J = torch.cat([eye, skew, cols.transpose(-1, -2)], dim=-1)
         return x, J
+
+
+_SKEW_INDEX = torch.tensor([0, 2, 1, 2, 0, 0, 1, 0, 0])
+_SKEW_SIGN = torch.tensor([0.0, -1.0, 1.0, 1.0, 0.0, -1.0, -1.0, 1.0, 0.0])
+
+
+def _skew_batch(v: torch.Tensor) -> torch.Tensor:
+    """[..., 3] → [..., 3, 3] cross-product matrices ([v]× w = v × w), from one gather and one product."""
+    return (v[..., _SKEW_INDEX] * _SKEW_SIGN.to(v.dtype)).reshape(*v.shape[:-1], 3, 3)
 
 
 def _matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
