@@ -222,7 +222,7 @@ class KeypointFK(torch.nn.Module):
         ax = _skew_batch(axis)  # [B, d, 3, 3]
         cols = torch.einsum("bdij,bkj->bkdi", ax, x) - (ax @ pivot[..., None])[..., 0][:, None]  # [B, 18, d, 3]
         if self._any_slide:
-            cols = torch.where(self._slide[:, None], axis[:, None], cols)
+            cols = torch.where(self._slide, axis[:, None], cols)
         cols = cols * self._moves
         skew = -_skew_batch(x - pos[:, None, :])  # d(ω × r)/dω = −[r]×, [B, 18, 3, 3]
         eye = self._basis.expand(x.shape[0], x.shape[1], 3, 3)

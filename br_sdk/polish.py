@@ -146,7 +146,8 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     wts = weights or Weights.of(emb)
     n = len(q)
     keys = torch.unique(torch.cat([torch.arange(0, n, max(int(every), 1)), torch.tensor([n - 1])]))
-    p1, r1, q1, _ = gauss_newton(pos[keys], rot[keys], q[keys], y[keys], emb, iters, wts)
+    parts = [gauss_newton(pos[k], rot[k], q[k], y[k], emb, iters, wts)[:3] for k in keys.split(CHUNK)]
+    p1, r1, q1 = (torch.cat(v) for v in zip(*parts, strict=True))
     dq, dp = q1 - q[keys], p1 - pos[keys]
     dw = matrix_to_axis_angle(r1 @ rot[keys].transpose(-1, -2))  # world-frame correction of the root rotation
     if len(keys) < n:  # linear interpolation between the keyframes

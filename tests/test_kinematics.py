@@ -83,12 +83,27 @@ def _rotvec(w: np.ndarray) -> np.ndarray:
     return Rotation.from_rotvec(w).as_matrix()
 
 
-@pytest.mark.parametrize("name", ["mini", "unitree_g1"])
+def _slide_waist_urdf() -> str:
+    """The mini robot with its waist a prismatic joint (a lift along z) instead of a yaw hinge."""
+    from minirobot import urdf_text
+
+    text = urdf_text()
+    old = '<joint name="waist_yaw" type="revolute">'
+    assert old in text
+    text = text.replace(old, '<joint name="waist_yaw" type="prismatic">')
+    return text.replace('<axis xyz="0 0 1"/><limit lower="-1.5" upper="1.5"', '<axis xyz="0 0 1"/><limit lower="-0.1" '
+                        'upper="0.1"', 1)
+
+
+@pytest.mark.parametrize("name", ["mini", "mini_slide", "unitree_g1"])
 def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
-    """KeypointFK.jacobian (root translation, world rotation, DoF columns) against central differences of MuJoCo's
-    own mj_kinematics, at random in-limit configurations."""
+    """KeypointFK.jacobian (root translation, world rotation, DoF columns; hinge and slide joints) against central
+    differences of MuJoCo's own mj_kinematics, at random in-limit configurations."""
     if name == "mini":
         emb = load_embodiment(write_robot(tmp_path / "mini"))
+    elif name == "mini_slide":
+        emb = load_embodiment(write_robot(tmp_path / "mini", urdf=_slide_waist_urdf()))
+        assert emb.fk._any_slide
     else:
         try:
             emb = load_embodiment(BUILTIN_EMBODIMENTS / name)
