@@ -36,7 +36,9 @@ def foot_heights(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
     return np.stack([soles[:, :nl, 2].min(-1), soles[:, nl:, 2].min(-1)], axis=1)
 
 
-def _check_match(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> None:
+def check_match(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> None:
+    """Refuse a robot motion that is not for ``emb`` or not frame for frame the human ``motion`` (robot, DoF order,
+    frame count, rate), naming the field."""
     if robot_motion.robot and robot_motion.robot != emb.name:
         raise MotionError(f"robot motion is for {robot_motion.robot!r}, not {emb.name!r}", field="robot",
                           fix=f"evaluate with --robot {robot_motion.robot}")
@@ -69,7 +71,7 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     emb = resolve_robot(robot)
     rm = robot_motion if isinstance(robot_motion, RobotMotion) else RobotMotion.load(robot_motion)
     human = load_human_motion(motion)
-    _check_match(rm, human, emb)
+    check_match(rm, human, emb)
     x = robot_keypoints(rm, emb)
     y = ik_targets(human, emb)
     return metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))

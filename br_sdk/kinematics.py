@@ -152,6 +152,10 @@ class KeypointFK(torch.nn.Module):
     def dof(self) -> int:
         return len(self.dof_names)
 
+    def dof_moving(self, keypoints: Sequence[int]) -> torch.Tensor:
+        """bool [d]: the DoF that move any of these keypoints (indices into the 18)."""
+        return self._moves[list(keypoints), :, 0].any(0)
+
     def node_poses(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Every joint node's pose in the root frame for ``q`` [B, d], batch last: (R [N, 3, 3, B], t [N, 3, B]);
         node 0 is the root frame itself. With the batch as the contiguous last dimension, each level's 3×3

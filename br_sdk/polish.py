@@ -87,11 +87,14 @@ class Weights:
 
 @torch.no_grad()
 def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
-                 iters: int, weights: Weights) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+                 iters: int, weights: Weights, free: torch.Tensor | None = None
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step).
 
     Args:
         pos: [B, 3] m, rot: [B, 3, 3], q: [B, d] rad: the start; y: [B, 18, 3] keypoint targets (m).
+        free: bool [6 + d]: the unknowns solved for (root translation, root rotation, DoF); the others keep their
+            start. Default all.
 
     Returns:
         (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
@@ -110,15 +113,19 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
         g[:, 6:] += weights.posture * (weights.q_nom - qq)
         diag = torch.diagonal(A, dim1=-2, dim2=-1)
         A = A + torch.diag_embed(weights.damping + MARQUARDT * diag + EPS)
+        if free is not None:  # fixed unknowns: identity rows and columns, zero right-hand side
+            f = free.to(A.dtype)
+            A = A * f[:, None] * f[None, :] + torch.diag(1 - f)
+            g = g * f
         step = _spd_solve(A, g)
         # joints the step would push through a limit are held at it and the step re-solved without them
         out = torch.zeros_like(step, dtype=torch.bool)
         out[:, 6:] = ((qq + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((qq + step[:, 6:] > hi) & (step[:, 6:] > 0))
         hit = out.any(-1).nonzero()[:, 0]  # only these frames are solved again
         if len(hit):
-            free = (~out[hit]).to(A.dtype)
-            A2 = A[hit] * free[:, :, None] * free[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
-            step[hit] = _spd_solve(A2, g[hit] * free)  # zero for the held joints
+            keep = (~out[hit]).to(A.dtype)
+            A2 = A[hit] * keep[:, :, None] * keep[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
+            step[hit] = _spd_solve(A2, g[hit] * keep)  # zero for the held joints
         p = p + step[:, :3]
         r = axis_angle_to_matrix(step[:, 3:6]) @ r
         qq = torch.maximum(torch.minimum(qq + step[:, 6:], hi), lo)

@@ -49,7 +49,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
         motion: HumanMotion (keypoints [T, 18, 3] m, Z-up) or a path to a ``.bvh`` / ``.npz``.
         robot: robot name or Embodiment.
         method: ``"decoder"`` (the robot's decoder) or ``"ik"`` (per-frame IK, :func:`br_sdk.ik.retarget_ik`).
-        refine: apply contact-aware refinement (needs :mod:`br_sdk.refinement`).
+        refine: apply contact-aware refinement (:func:`br_sdk.refinement.refine`: contact feet on the ground,
+            support feet anchored by lower-body IK; the contacts and support frames are in ``extras``).
         polish: ``method="decoder"`` only: then this many batched Gauss-Newton steps from the decoder's
             output (:func:`br_sdk.polish.polish`); 0 = the decoder alone.
         polish_above_mm: with ``polish``: polish only the frames the decoder misses by more than this
@@ -100,14 +101,6 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
 
 
 def _refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> RobotMotion:
-    try:
-        mod = importlib.import_module("br_sdk.refinement")
-    except ModuleNotFoundError as e:
-        if e.name != "br_sdk.refinement":
-            raise
-        mod = None
-    fn = getattr(mod, "refine", None)
-    if fn is None:
-        raise BrSdkError("contact-aware refinement is not available yet", field="refine",
-                         fix="retarget without --refine")
-    return fn(robot_motion, motion, emb)
+    from br_sdk.refinement import refine
+
+    return refine(robot_motion, motion, emb)

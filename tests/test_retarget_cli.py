@@ -10,6 +10,7 @@ from conftest import shared_or_skip
 from test_ik import mj_keypoints, smooth_motion
 
 from br_sdk.cli import main
+from br_sdk.motion_types import RobotMotion
 
 
 @pytest.fixture
@@ -50,6 +51,24 @@ def test_retarget_json_and_replay(capsys, human_file, mini_registered, tmp_path)
         assert float(d["fps"]) == 30.0 and str(d["robot"]) == "mini_humanoid"
     got = mj_keypoints(mini_registered.model, qpos, mini_registered.keypoint_points())
     assert np.linalg.norm(got - kp, axis=-1).mean() < 0.002
+
+
+def test_retarget_refine_reports_contacts_and_saves(capsys, human_file, tmp_path):
+    """``--refine`` reports its contact and support frames; the saved motion loads and differs from the plain one
+    only where refinement acts (the root and the legs)."""
+    path, _ = human_file
+    out, plain = tmp_path / "refined.npz", tmp_path / "plain.npz"
+    doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--refine", "--out",
+                            str(out), "--json"])
+    run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(plain),
+                      "--json"])
+    assert doc["refined"] is True and 0 <= doc["support_frames"] <= doc["contact_frames"] <= 45
+    a, b = RobotMotion.load(plain), RobotMotion.load(out)
+    assert a.num_frames == b.num_frames == 45 and a.joint_names == b.joint_names
+    upper = [i for i, n in enumerate(a.joint_names) if n.split("_")[-1] in ("pitch", "elbow", "wrist", "yaw")
+             and "hip" not in n]
+    assert len(upper) == 7  # waist yaw, both shoulders, elbows and wrists of the mini robot: not refined
+    np.testing.assert_array_equal(a.dof_pos[:, upper], b.dof_pos[:, upper])
 
 
 def test_retarget_text_output(capsys, human_file, tmp_path):

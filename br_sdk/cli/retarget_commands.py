@@ -6,7 +6,8 @@
   sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.polish.keyframe_polish`; 0 = the
   network alone); ``--polish N`` follows the decoder with N batched Gauss-Newton steps on every frame
   (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
-  sets the decoder's shared network's (auto, float32, bfloat16).
+  sets the decoder's shared network's (auto, float32, bfloat16); ``--refine`` applies contact-aware refinement
+  (:mod:`br_sdk.refinement`) and reports its contact and support frames.
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -45,7 +46,8 @@ def _ik_options(args: argparse.Namespace):
 def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=METHODS, default="decoder",
                    help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
-    p.add_argument("--refine", action="store_true", help="contact-aware refinement (when available)")
+    p.add_argument("--refine", action="store_true",
+                   help="contact-aware refinement: contact feet on the ground, support feet anchored (lower-body IK)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
                    help="decoder only: then N batched Gauss-Newton steps on the keypoints from the decoder's output")
     p.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
@@ -115,6 +117,8 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         motion, summary = result.motion, result.summary()
     if args.refine:
         motion = _refine(motion, human, emb)
+        summary |= {"refined": True, "contact_frames": int(motion.extras["contacts"].any(1).sum()),
+                    "support_frames": int(motion.extras["support"].any(1).sum())}
     return emb, human, motion, summary
 
 

@@ -45,7 +45,7 @@ def point_speed(points: np.ndarray, fps: float) -> np.ndarray:
     return np.linalg.norm(disp, axis=-1) / dt
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[start, end) runs of True."""
     padded = np.concatenate([[False], mask, [False]])
     d = np.diff(padded.astype(np.int8))
@@ -58,10 +58,10 @@ def clean_runs(mask: np.ndarray, min_frames: int) -> np.ndarray:
     out = mask.copy()
     gap = min_frames // 2
     if gap > 0:
-        for s, e in _runs(~out):
+        for s, e in runs(~out):
             if s > 0 and e < len(out) and e - s < gap:
                 out[s:e] = True
-    for s, e in _runs(out):
+    for s, e in runs(out):
         if e - s < min_frames:
             out[s:e] = False
     return out
