@@ -1,11 +1,12 @@
 """Decoder vs IK oracle, per robot, on the same motions (the issue's Table-2-style comparison).
 
-    python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--out FILE.json]
+    python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--refine] [--out FILE.json]
 
 Motions: held-out generated motion (seed 1000, never used in training) and every BVH file in ``--bvh``
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
 Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
 decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
+With ``--refine`` also the decoder followed by contact-aware refinement (:mod:`br_sdk.refinement`: FS, Viol).
 With ``--polish N`` also the decoder followed by N IK iterations per frame (with ``--polish-above MM`` only on the
 frames the decoder misses by more than MM, :func:`br_sdk.polish.frames_above`). Prints one JSON document (and writes it
 to ``--out``).
@@ -30,24 +31,29 @@ def _mean(rows: list[dict], weights: list[int]) -> dict:
     return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in rows[0]}
 
 
-def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> dict:
+def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False) -> dict:
     import br_sdk
     from br_sdk.decoder import load_decoder
     from br_sdk.ik import ik_targets
     from br_sdk.polish import polish as polish_ik
+    from br_sdk.refinement import refine as refine_motion
 
     emb = br_sdk.get_robot(robot)
     dec = load_decoder(robot, emb)
     out = {}
     for name, motions in sets.items():
-        res = {"decoder": [], "ik": [], "polish": []}
-        secs = {"decoder": 0.0, "ik": 0.0, "polish": 0.0}
+        res = {"decoder": [], "ik": [], "polish": [], "refine": []}
+        secs = {"decoder": 0.0, "ik": 0.0, "polish": 0.0, "refine": 0.0}
         capped = polished = 0
         for m in motions:
             t = time.perf_counter()
             rm = dec.decode(m)
             secs["decoder"] += time.perf_counter() - t
             res["decoder"].append(br_sdk.evaluate(rm, m, emb))
+            if refine:
+                t = time.perf_counter()
+                res["refine"].append(br_sdk.evaluate(refine_motion(rm, m, emb), m, emb))
+                secs["refine"] += time.perf_counter() - t
             if polish:
                 t = time.perf_counter()
                 pm = polish_ik(dec.decode(m), ik_targets(m, emb), emb, polish, above_mm=polish_above)
@@ -62,6 +68,7 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> d
         frames = [m.num_frames for m in motions]
         d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
         p = _mean(res["polish"], frames) if polish else {}
+        rf = _mean(res["refine"], frames) if refine else {}
         bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
         out[name] = {"frames": int(sum(frames)),
                      "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},
@@ -72,6 +79,8 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0) -> d
                      **({f"decoder_polish{polish}": {k: p[k] for k in KEYS}
                          | {"frames_per_s": sum(frames) / secs["polish"], "above_mm": polish_above,
                             "polished_pct": 100 * polished / sum(frames)}} if polish else {}),
+                     **({"decoder_refine": {k: rf[k] for k in KEYS} | {"refine_frames_per_s": sum(frames)
+                                                                       / secs["refine"]}} if refine else {}),
                      "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
                      "fail65_zero_where_ik_zero": not (i["fail65_pct"] == 0 and d["fail65_pct"] > 0)}
     return out
@@ -87,6 +96,8 @@ def main() -> int:
                     help="also measure the decoder followed by N IK iterations per frame (br_sdk.polish.polish)")
     ap.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
                     help="with --polish: only on the frames the decoder misses by more than MM")
+    ap.add_argument("--refine", action="store_true",
+                    help="also measure the decoder followed by contact-aware refinement (br_sdk.refinement.refine)")
     a = ap.parse_args()
     import br_sdk
     from br_sdk.decoder import bundle_path
@@ -99,7 +110,7 @@ def main() -> int:
     doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version()},
            "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
     for r in robots:
-        doc["robots"][r] = run(r, sets, a.polish, a.polish_above)
+        doc["robots"][r] = run(r, sets, a.polish, a.polish_above, a.refine)
         for s, v in doc["robots"][r].items():
             print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
                   f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"
@@ -110,6 +121,12 @@ def main() -> int:
                 print(f"{'':<15} {'':<18} +polish {a.polish}: {pv['mampjpe_mm']:6.1f} mm, {pv['frames_per_s']:.0f} "
                       f"frames/s, jitter {pv['jitter_10m_s3']:.2f}, fail65 {pv['fail65_pct']:.1f}, "
                       f"{pv['polished_pct']:.0f} % of frames", file=sys.stderr)
+            if a.refine:
+                rv = v["decoder_refine"]
+                print(f"{'':<15} {'':<18} +refine: FS {rv['fs_mm_frame']:.2f} "
+                      f"(decoder {v['decoder']['fs_mm_frame']:.2f}) mm/frame, Viol {rv['viol_pct']:.1f} "
+                      f"({v['decoder']['viol_pct']:.1f}) %, MAMPJPE "
+                      f"{rv['mampjpe_mm']:.1f} mm, jitter {rv['jitter_10m_s3']:.2f}", file=sys.stderr)
     text = json.dumps(doc, indent=2)
     if a.out:
         a.out.write_text(text + "\n")
