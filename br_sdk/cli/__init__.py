@@ -10,13 +10,18 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 import warnings
+
+# MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
+if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 from br_sdk.errors import BrSdkError
 
 COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands",
-                   "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands")
+                   "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands", "br_sdk.cli.playback_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:
