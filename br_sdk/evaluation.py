@@ -36,15 +36,20 @@ def foot_heights(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
     return np.stack([soles[:, :nl, 2].min(-1), soles[:, nl:, 2].min(-1)], axis=1)
 
 
-def check_match(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> None:
-    """Refuse a robot motion that is not for ``emb`` or not frame for frame the human ``motion`` (robot, DoF order,
-    frame count, rate), naming the field."""
+def check_robot(robot_motion: RobotMotion, emb: Embodiment) -> None:
+    """Refuse a robot motion made for another robot or DoF order than ``emb``, naming the field."""
     if robot_motion.robot and robot_motion.robot != emb.name:
         raise MotionError(f"robot motion is for {robot_motion.robot!r}, not {emb.name!r}", field="robot",
-                          fix=f"evaluate with --robot {robot_motion.robot}")
+                          fix=f"use --robot {robot_motion.robot}")
     if tuple(robot_motion.joint_names) != tuple(emb.joint_names):
         raise MotionError("joint_names do not match the robot's DoF order", field="joint_names",
                           fix="retarget the motion again for this robot")
+
+
+def check_match(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> None:
+    """Refuse a robot motion that is not for ``emb`` (:func:`check_robot`) or not frame for frame the human
+    ``motion`` (frame count, rate), naming the field."""
+    check_robot(robot_motion, emb)
     if robot_motion.num_frames != motion.num_frames:
         raise MotionError(f"robot motion has {robot_motion.num_frames} frames, the human motion "
                           f"{motion.num_frames}", field="root_pos", fix="evaluate against the motion it came from")

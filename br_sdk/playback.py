@@ -22,7 +22,8 @@ import mujoco
 import numpy as np
 
 from br_sdk.embodiment import Embodiment
-from br_sdk.errors import BrSdkError, MotionError
+from br_sdk.errors import BrSdkError
+from br_sdk.evaluation import check_robot
 from br_sdk.motion_types import RobotMotion
 
 LIMIT_TOL = 1e-4
@@ -33,16 +34,6 @@ PENETRATION_TOL = 0.01
 
 class PlaybackError(BrSdkError):
     """A motion cannot be played back (wrong robot, no renderer, ...)."""
-
-
-def check_robot(rm: RobotMotion, emb: Embodiment) -> None:
-    """Refuse a motion made for another robot or DoF order, naming the field."""
-    if rm.robot and rm.robot != emb.name:
-        raise MotionError(f"robot motion is for {rm.robot!r}, not {emb.name!r}", field="robot",
-                          fix=f"play it with --robot {rm.robot}")
-    if tuple(rm.joint_names) != tuple(emb.joint_names):
-        raise MotionError("joint_names do not match the robot's DoF order", field="joint_names",
-                          fix="retarget the motion again for this robot")
 
 
 def _qpos(rm: RobotMotion) -> np.ndarray:

@@ -28,8 +28,9 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_playback(args: argparse.Namespace) -> int:
+    from br_sdk.evaluation import check_robot
     from br_sdk.motion_types import RobotMotion
-    from br_sdk.playback import check_robot, kinematic_checks, render_video
+    from br_sdk.playback import kinematic_checks, render_video
     from br_sdk.retargeting import resolve_robot
 
     if args.physics:
