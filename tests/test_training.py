@@ -69,6 +69,9 @@ def test_killed_and_resumed_job_matches_an_uninterrupted_run(tmp_path, env):
     run = tmp_path / "killed"
     assert {"metrics.json", "curves.png", "job.yaml", "history.json", "shared.safetensors"} <= {
         f.name for f in run.iterdir()}
+    # held-out metrics of the decoder as shipped (keyframe stage) and of its network alone; the stage only helps
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["heldout"]["mampjpe_mm"] < m["heldout_network"]["mampjpe_mm"]
 
 
 def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):

@@ -31,7 +31,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 from torch import nn
 
-from br_sdk.decoder import SHARED_BUNDLE, Decoder, load_shared, new_head, save_bundle
+from br_sdk.decoder import KEYFRAME_STEPS, SHARED_BUNDLE, Decoder, load_shared, new_head, save_bundle
 from br_sdk.embodiment import Embodiment
 from br_sdk.io import atomic_write_bytes, atomic_write_text
 from br_sdk.keypoints import KEYPOINTS
@@ -261,18 +261,19 @@ class Trainer:
         elapsed = self.elapsed_before + time.perf_counter() - start
         return self.finish(elapsed, stopped_early) if self.rank == 0 else {}
 
-    def decoder(self) -> Decoder:
-        return Decoder(self.cfg, self.shared, self.head, self.emb, {})
+    def decoder(self, keyframe_steps: int = KEYFRAME_STEPS) -> Decoder:
+        return Decoder(self.cfg, self.shared, self.head, self.emb, {}, keyframe_steps=keyframe_steps)
 
     def finish(self, elapsed: float, stopped_early: bool) -> dict:
         from br_sdk.evaluation import evaluate_decoder
 
         held = heldout_motions(self.job.data, self.cfg.fps)
-        metrics = evaluate_decoder(self.decoder(), held) if held else {}
+        metrics = evaluate_decoder(self.decoder(), held) if held else {}  # as shipped: with the keyframe stage
+        network = evaluate_decoder(self.decoder(keyframe_steps=0), held) if held else {}
         meta = {
             "job": self.job.model_dump(mode="json"),
             "steps": self.step, "train_seconds": round(elapsed, 1), "stopped_early": stopped_early,
-            "frames": len(self.table), "heldout": metrics, "robot": self.emb.name,
+            "frames": len(self.table), "heldout": metrics, "heldout_network": network, "robot": self.emb.name,
             "spec_sha256": self.emb.spec_sha256, "shared": self.shared_meta or None,
             "versions": {"br_sdk": _version(), "torch": torch.__version__, "python": platform.python_version()},
             "machine": {"cpu": platform.machine(), "threads": torch.get_num_threads()},
@@ -283,7 +284,7 @@ class Trainer:
             files["shared"] = str(save_bundle(self.out / "shared.safetensors", self.cfg, self.shared, None, None,
                                               {"pretrained_on": self.emb.name, **meta}))
         doc = {"robot": self.emb.name, "kind": self.job.kind, "steps": self.step, "train_seconds": round(elapsed, 1),
-               "stopped_early": stopped_early, "heldout": metrics, "files": files,
+               "stopped_early": stopped_early, "heldout": metrics, "heldout_network": network, "files": files,
                "final_loss": self.history[-1] if self.history else None}
         # the run directory's record names its files relative to itself (it is published as is)
         atomic_write_text(self.out / "metrics.json",
