@@ -1,4 +1,4 @@
-"""Decoder commands: ``pretrain``, ``adapt``, ``bench``, ``demo``."""
+"""Decoder commands: ``pretrain``, ``adapt``, ``bench``, ``export``, ``demo``."""
 from __future__ import annotations
 
 import argparse
@@ -194,6 +194,39 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}× ({doc['precision']}"
               + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×" if "decoder_ik_ratio_float32" in doc else "")
               + f"; network alone {doc['decoder_ik_ratio_network']:.0f}×)")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------- export
+def add_export_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write a robot's decoder for another project: the bundle, or --onnx its network")
+    p.add_argument("robot", metavar="NAME", help="robot name (its shipped decoder) or a decoder bundle path")
+    p.add_argument("--out", type=Path, required=True, help="FILE.safetensors (bundle) or, with --onnx, FILE.onnx")
+    p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_export)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from br_sdk.decoder import load_decoder
+    from br_sdk.export import export_bundle, export_onnx
+
+    dec = load_decoder(args.robot, precision="float32")
+    if args.onnx:
+        from br_sdk.human.generator import generate_clip
+
+        sample = generate_clip("walk", seed=0, fps=dec.cfg.fps, duration=3.0).keypoints
+        doc = {"robot": dec.robot.name, "kind": "onnx"} | export_onnx(dec, args.out, sample)
+    else:
+        doc = {"robot": dec.robot.name, "kind": "bundle", "bundle": str(export_bundle(dec, args.out))}
+    doc["bytes"] = args.out.stat().st_size
+    if args.json:
+        emit_json(doc)
+        return 0
+    what = "ONNX network" if args.onnx else "decoder bundle"
+    print(f"wrote {args.out} ({what} of {doc['robot']}, {doc['bytes'] / 1e6:.1f} MB)")
+    if doc.get("max_abs_diff") is not None:
+        print(f"onnxruntime vs torch on a 3 s walk: max |Δ| {doc['max_abs_diff']:.1e}")
     return 0
 
 
