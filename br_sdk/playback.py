@@ -10,6 +10,16 @@ Kinematic replay (:func:`kinematic_checks`), every frame ``qpos = [root_pos, roo
 - self-collision: frames where two bodies of the robot that MuJoCo does not filter (not parent and child)
   interpenetrate by more than :data:`PENETRATION_TOL`.
 
+Physics replay (:func:`physics_replay`): MuJoCo simulates the motion from frame 0 (pose and finite-difference
+velocity) with the model's position actuators tracking ``dof_pos`` (gains :data:`PHYSICS_KP` / :data:`PHYSICS_KV`,
+joint armature at least :data:`PHYSICS_ARMATURE`, implicit-fast integration) and a *root assistance*: a PD wrench on
+the root towards its reference pose (critically damped at :data:`ASSIST_HZ` for the robot's mass). The assistance
+never lets the robot fall, and how much of it the motion needs is the measure: the residual force as a fraction of
+the robot's weight (≈ 0 when the feet carry the body, ≈ 1 when the motion floats) and the residual torque as a
+fraction of weight × nominal root height, plus how far the simulated keypoints drift from the kinematic ones. Open
+contacts, floating or penetrating feet and impossible balance show up there; it is not the paper's Exec SR, which
+needs a learned tracker.
+
 Video (:func:`render_video`): offscreen rendering with ``mujoco.Renderer`` (needs EGL or OSMesa: the CLI sets
 ``MUJOCO_GL=egl`` when there is no display), a camera that follows the root, H.264 MP4 through PyAV.
 """
@@ -87,6 +97,119 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
         "self_collision_frames": int(colliding.sum()), "self_collision_first_frames": _frames(colliding),
         "self_collision_pairs": [f"{a} / {b}" for (a, b), _ in sorted(pairs.items(), key=lambda kv: -kv[1])[:5]],
     }
+
+
+PHYSICS_KP = 1000.0
+"""N·m/rad (N/m): position-actuator stiffness in the physics replay (the compiled model's own is a soft 200)."""
+PHYSICS_KV = 40.0
+"""N·m·s/rad: its damping."""
+PHYSICS_ARMATURE = 0.02
+"""kg·m²: the least joint armature (rotor inertia) in the physics replay; descriptions often give none, and tiny
+wrist and ankle links are then unstable under stiff position control."""
+ASSIST_HZ = 2.0
+"""Natural frequency of the root assistance (critically damped, scaled by mass and inertia)."""
+
+
+def physics_replay(rm: RobotMotion, emb: Embodiment, progress: Callable[[int], None] | None = None) -> dict:
+    """Simulate the motion with root assistance (module docstring).
+
+    Returns:
+        ``{"assist_force_mean", "assist_force_p95"}`` (fractions of the robot's weight), ``{"assist_torque_mean",
+        "assist_torque_p95"}`` (fractions of weight × nominal root height), ``"keypoint_drift_mm"`` (mean distance of
+        the simulated keypoints from the kinematic ones) and ``"joint_error_deg"`` (mean |q_sim − q_ref|).
+    """
+    check_robot(rm, emb)
+    model = emb.model
+    act = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in emb.joint_names])
+    if (act < 0).any():
+        raise PlaybackError("the compiled model has no position actuator for every DoF", field="actuators",
+                            fix="recompile the robot (br-sdk check NAME)")
+    saved = (model.opt.integrator, model.dof_armature.copy(), model.actuator_gainprm.copy(),
+             model.actuator_biasprm.copy())
+    try:
+        model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        model.dof_armature[6:] = np.maximum(model.dof_armature[6:], PHYSICS_ARMATURE)
+        model.actuator_gainprm[act, 0] = PHYSICS_KP
+        model.actuator_biasprm[act, 1:3] = (-PHYSICS_KP, -PHYSICS_KV)
+        return _simulate(rm, emb, act, progress)
+    finally:
+        model.opt.integrator = saved[0]
+        model.dof_armature[:], model.actuator_gainprm[:], model.actuator_biasprm[:] = saved[1:]
+
+
+def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Callable[[int], None] | None) -> dict:
+    model = emb.model
+    data, ref = mujoco.MjData(model), mujoco.MjData(model)
+    qpos = _qpos(rm)
+    n = len(qpos)
+    root = int(model.jnt_bodyid[0])
+    mass = float(model.body_subtreemass[root])
+    weight, height = mass * float(np.linalg.norm(model.opt.gravity)), float(emb.nominal_qpos()[2])
+    mujoco.mj_resetData(model, data)
+    data.qpos[:] = qpos[0]
+    mujoco.mj_forward(model, data)
+    w = 2 * np.pi * ASSIST_HZ
+    com_inertia = max(mass * 0.1, 1e-3)  # ≈ m r² with r ≈ 0.3 m: the body about its root
+    kp_p, kd_p, kp_r, kd_r = mass * w * w, 2 * mass * w, com_inertia * w * w, 2 * com_inertia * w
+    if n > 1:
+        mujoco.mj_differentiatePos(model, data.qvel, 1.0 / rm.fps, qpos[0], qpos[1])
+    sub = max(1, round(1.0 / (rm.fps * model.opt.timestep)))
+    pts = emb.keypoint_points()
+    bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in pts])
+    offsets = np.array([o for _, o in pts], np.float64)
+    force, torque, drift, jerr = [], [], [], []
+    frc = np.zeros(model.nv)
+    for t in range(n - 1):
+        step = _diff(model, qpos[t], qpos[t + 1])  # the reference's velocity × frame time
+        v_ref = step[:3] * rm.fps
+        for k in range(sub):
+            a = (k + 1) / sub
+            target = qpos[t].copy()  # the reference pose a fraction a of the way to the next frame
+            mujoco.mj_integratePos(model, target, step * a, 1.0)
+            data.ctrl[act] = target[7:]
+            f = kp_p * (target[:3] - data.qpos[:3]) + kd_p * (v_ref - data.qvel[:3])
+            rot = np.empty(3)
+            q_err = np.empty(4)
+            mujoco.mju_mulQuat(q_err, target[3:7], _conj(data.qpos[3:7]))
+            mujoco.mju_quat2Vel(rot, q_err, 1.0)
+            r_ref = np.empty(9)
+            mujoco.mju_quat2Mat(r_ref, target[3:7])
+            w_ref = r_ref.reshape(3, 3) @ step[3:6] * rm.fps  # free joint: local angular velocity → world
+            omega = data.xmat[root].reshape(3, 3) @ data.qvel[3:6]
+            tq = kp_r * rot + kd_r * (w_ref - omega)
+            frc[:] = 0
+            mujoco.mj_applyFT(model, data, f, tq, data.xpos[root], root, frc)
+            data.qfrc_applied[:] = frc
+            mujoco.mj_step(model, data)
+        force.append(np.linalg.norm(f) / weight)
+        torque.append(np.linalg.norm(tq) / (weight * height))
+        ref.qpos[:] = qpos[t + 1]
+        mujoco.mj_kinematics(model, ref)
+        sim_kp = data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
+        ref_kp = ref.xpos[bodies] + np.einsum("kij,kj->ki", ref.xmat[bodies].reshape(-1, 3, 3), offsets)
+        drift.append(np.linalg.norm(sim_kp - ref_kp, axis=-1).mean())
+        jerr.append(np.abs(data.qpos[7:] - qpos[t + 1, 7:]).mean())
+        if progress:
+            progress(1)
+
+    def stats(v: list[float]) -> tuple[float, float]:
+        return (float(np.mean(v)), float(np.percentile(v, 95))) if v else (float("nan"), float("nan"))
+
+    fm, fp = stats(force)
+    tm, tp = stats(torque)
+    return {"assist_force_mean": fm, "assist_force_p95": fp, "assist_torque_mean": tm, "assist_torque_p95": tp,
+            "keypoint_drift_mm": 1000 * float(np.mean(drift)) if drift else float("nan"),
+            "joint_error_deg": float(np.degrees(np.mean(jerr))) if jerr else float("nan")}
+
+
+def _conj(q: np.ndarray) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    v = np.empty(model.nv)
+    mujoco.mj_differentiatePos(model, v, 1.0, a, b)
+    return v
 
 
 def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: int = 640, height: int = 480,

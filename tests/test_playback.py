@@ -52,6 +52,20 @@ def test_limits_speed_and_penetration_are_found_where_they_are(mini):
     assert doc["penetration_max_mm"] == pytest.approx(50.0, abs=2.0)
 
 
+def test_physics_assistance_is_zero_standing_and_the_weight_floating(mini):
+    """Standing at the nominal pose the feet carry the robot: the root assistance is a few % of its weight; the same
+    pose 10 cm above the ground needs all of it (1.0 ± 0.05 of the weight on average), and the joints track."""
+    from br_sdk.playback import physics_replay
+
+    stand = physics_replay(_standing(mini, 45), mini)
+    lifted = _standing(mini, 45)
+    lifted.root_pos[:, 2] += 0.1
+    floating = physics_replay(lifted, mini)
+    assert stand["assist_force_mean"] < 0.1 and stand["keypoint_drift_mm"] < 10
+    assert floating["assist_force_mean"] == pytest.approx(1.0, abs=0.05)
+    assert floating["joint_error_deg"] < 1.0
+
+
 def test_video_has_one_frame_per_output_frame(mini, tmp_path):
     """45 motion frames at 30 fps rendered at 15 fps: 23 frames of the asked size in the MP4 (decoded with PyAV)."""
     import av
@@ -74,7 +88,7 @@ def test_cli_json_and_errors(mini, tmp_path, capsys):
     assert main(["playback", str(path), "--robot", mini.name, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["robot"] == mini.name and doc["frames"] == 12 and doc["penetration_frames"] == 0
-    assert main(["playback", str(path), "--robot", mini.name, "--physics"]) == 2
-    assert "--physics" in capsys.readouterr().err
+    assert main(["playback", str(path), "--robot", mini.name, "--physics", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["physics"]["assist_force_mean"] < 0.2
     assert main(["playback", str(path), "--robot", "unitree_g1"]) == 2
     assert "not 'unitree_g1'" in capsys.readouterr().err

@@ -1,7 +1,8 @@
-"""``br-sdk playback MOTION --robot NAME [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot motion ``.npz``
-in MuJoCo and report its kinematic checks (:func:`br_sdk.playback.kinematic_checks`: joint limits, joint speed,
-ground penetration, self-collision); ``--video`` renders it (:func:`br_sdk.playback.render_video`). ``--physics``
-(a physics replay) is not available yet and says so.
+"""``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot motion
+``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.playback.kinematic_checks`: joint limits, joint
+speed, ground penetration, self-collision); ``--physics`` adds a simulated replay with root assistance
+(:func:`br_sdk.playback.physics_replay`: how much help the motion needs); ``--video`` renders it
+(:func:`br_sdk.playback.render_video`).
 """
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
                                         "self-collision checks; --video renders an MP4")
     p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
     p.add_argument("--robot", required=True, help="the robot it was made for")
-    p.add_argument("--physics", action="store_true", help="physics replay (not available yet)")
+    p.add_argument("--physics", action="store_true",
+                   help="also simulate it (joints tracked, root assisted) and report the assistance it needs")
     p.add_argument("--video", type=Path, metavar="FILE.mp4", help="render the motion to this MP4")
     p.add_argument("--video-fps", type=float, default=30.0, help="video frame rate (default 30; ≤ the motion's)")
     p.add_argument("--width", type=int, default=640)
@@ -30,12 +32,9 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 def cmd_playback(args: argparse.Namespace) -> int:
     from br_sdk.evaluation import check_robot
     from br_sdk.motion_types import RobotMotion
-    from br_sdk.playback import kinematic_checks, render_video
+    from br_sdk.playback import kinematic_checks, physics_replay, render_video
     from br_sdk.retargeting import resolve_robot
 
-    if args.physics:
-        raise BrSdkError("a physics replay is not available yet", field="--physics",
-                         fix="drop --physics for the kinematic checks (and --video to look at the motion)")
     if args.video is not None and (args.width < 16 or args.height < 16 or args.video_fps <= 0):
         raise BrSdkError(f"video size {args.width}×{args.height} at {args.video_fps:g} fps", field="--video",
                          fix="--width and --height ≥ 16, --video-fps > 0")
@@ -49,6 +48,8 @@ def cmd_playback(args: argparse.Namespace) -> int:
                       f"{emb.spec_sha256[:12]}; retarget it again if the robot changed", stacklevel=1)
     t = time.perf_counter()
     doc = {"motion": str(args.motion), "robot": emb.name} | kinematic_checks(motion, emb)
+    if args.physics:
+        doc["physics"] = physics_replay(motion, emb)
     if args.video is not None:
         bar = None
         if not args.json and sys.stderr.isatty():
@@ -82,6 +83,11 @@ def cmd_playback(args: argparse.Namespace) -> int:
         print(f"  joints: {', '.join(doc['speed_joints'])}")
     if doc["self_collision_pairs"]:
         print(f"  pairs: {'; '.join(doc['self_collision_pairs'])}")
+    if "physics" in doc:
+        ph = doc["physics"]
+        print(f"physics replay: root assistance {100 * ph['assist_force_mean']:.0f} % of the weight on average "
+              f"({100 * ph['assist_force_p95']:.0f} % at the 95th percentile), keypoints "
+              f"{ph['keypoint_drift_mm']:.0f} mm from the kinematic motion, joints {ph['joint_error_deg']:.1f}° off")
     if "video" in doc:
         print(f"wrote {doc['video']}")
     return 0
