@@ -65,7 +65,7 @@ class Weights:
 
     w: torch.Tensor  # [18] squared keypoint weights
     rows: torch.Tensor  # [54] the same per residual row (x, y, z of each keypoint)
-    damping: torch.Tensor  # [6 + d] posture term on the DoF (w_post²), none on the root
+    posture_diag: torch.Tensor  # [6 + d] the posture term's diagonal: w_post² on the DoF, 0 on the root
     posture: float  # w_post²
     q_nom: torch.Tensor  # [d] rad
     lo: torch.Tensor  # [d] clamp bounds (rad / m)
@@ -112,7 +112,7 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
         g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]
         g[:, 6:] += weights.posture * (weights.q_nom - qq)
         diag = torch.diagonal(A, dim1=-2, dim2=-1)
-        A = A + torch.diag_embed(weights.damping + MARQUARDT * diag + EPS)
+        A = A + torch.diag_embed(weights.posture_diag + MARQUARDT * diag + EPS)
         if free is not None:  # fixed unknowns: identity rows and columns, zero right-hand side
             f = free.to(A.dtype)
             A = A * f[:, None] * f[None, :] + torch.diag(1 - f)
