@@ -149,3 +149,33 @@ def test_evaluate_cmu_walk_on_g1(capsys):
     assert doc["frames"] > 300
     assert doc["metrics"]["mampjpe_mm"] < 60.0 and doc["metrics"]["fail100_pct"] == 0.0
     assert doc["ik"]["cap_hit_frames"] == 0
+
+
+def test_retarget_a_folder_resumes_and_reports_bad_files(capsys, human_file, tmp_path):
+    """A folder in, a folder out (same relative paths): outputs equal the one-file command's; a second run keeps
+    the outputs that are newer than their inputs; a broken file is listed (exit 2) and the others are written."""
+    import shutil
+
+    path, _ = human_file
+    src = tmp_path / "in"
+    (src / "sub").mkdir(parents=True)
+    shutil.copy(path, src / "a.npz")
+    shutil.copy(path, src / "sub" / "b.npz")
+    out = tmp_path / "out"
+    argv = ["retarget", str(src), "--robot", "mini_humanoid", "--method", "ik", "--out", str(out), "--json"]
+    doc = run_json(capsys, argv)
+    assert doc["files"] == 2 and doc["written"] == 2 and doc["failed"] == [] and doc["frames"] == 90
+    single = tmp_path / "single.npz"
+    run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(single),
+                      "--json"])
+    np.testing.assert_array_equal(RobotMotion.load(out / "sub" / "b.npz").dof_pos, RobotMotion.load(single).dof_pos)
+    again = run_json(capsys, argv)
+    assert again["written"] == 0 and again["skipped"] == 2
+    (src / "broken.npz").write_bytes(b"not a motion")
+    rc = main(argv)
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert rc == 2 and doc["written"] == 0 and [f["file"] for f in doc["failed"]] == [str(src / "broken.npz")]
+    assert "broken.npz" in captured.err
+    assert main(["retarget", str(src), "--robot", "mini_humanoid", "--out", str(tmp_path / "x.npz")]) == 2
+    assert "--out is a folder" in capsys.readouterr().err

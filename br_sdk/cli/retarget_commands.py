@@ -8,6 +8,8 @@
   (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
   sets the decoder's shared network's (auto, float32, bfloat16); ``--refine`` applies contact-aware refinement
   (:mod:`br_sdk.refinement`) and reports its contact and support frames.
+- ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
+  newer than their input kept (resume), failures listed and the rest done.
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
   retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -64,25 +66,37 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
 
-def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
-    """Load the input and robot and retarget with the chosen method (progress bar on a terminal, never with --json).
+def _check_flags(args: argparse.Namespace) -> None:
+    if args.polish_above and not args.polish:
+        raise BrSdkError("--polish-above selects the frames --polish works on", field="--polish-above",
+                         fix="add --polish N (e.g. --polish 2), or drop --polish-above")
+    if args.method == "decoder" and args.keyframe_steps < 0:
+        raise BrSdkError(f"--keyframe-steps must be ≥ 0, got {args.keyframe_steps}", field="--keyframe-steps",
+                         fix=f"e.g. --keyframe-steps {KEYFRAME_STEPS}, or 0 for the network alone")
+    if args.method != "decoder" and args.polish:
+        raise BrSdkError("--polish starts from the decoder's output", field="--polish",
+                         fix="use --method decoder with --polish, or drop --polish")
+
+
+def _decoder(args: argparse.Namespace, emb):
+    from br_sdk.decoder import load_decoder
+
+    return load_decoder(emb.name, emb, precision=args.precision, keyframe_steps=args.keyframe_steps)
+
+
+def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec=None, quiet: bool = False) -> tuple:
+    """Load the input and robot (unless given) and retarget with the chosen method (progress bar on a terminal,
+    never with --json or ``quiet``).
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
     from br_sdk.retargeting import _refine, load_human_motion, resolve_robot
 
-    emb = resolve_robot(args.robot)
-    human = load_human_motion(Path(args.input))
-    if args.polish_above and not args.polish:
-        raise BrSdkError("--polish-above selects the frames --polish works on", field="--polish-above",
-                         fix="add --polish N (e.g. --polish 2), or drop --polish-above")
+    _check_flags(args)
+    emb = resolve_robot(args.robot) if emb is None else emb
+    human = load_human_motion(Path(args.input)) if human is None else human
     if args.method == "decoder":
-        from br_sdk.decoder import load_decoder
-
-        if args.keyframe_steps < 0:
-            raise BrSdkError(f"--keyframe-steps must be ≥ 0, got {args.keyframe_steps}", field="--keyframe-steps",
-                             fix=f"e.g. --keyframe-steps {KEYFRAME_STEPS}, or 0 for the network alone")
-        dec = load_decoder(emb.name, emb, precision=args.precision, keyframe_steps=args.keyframe_steps)
+        dec = _decoder(args, emb) if dec is None else dec
         t0 = time.perf_counter()
         motion = dec.decode(human)
         if args.polish:
@@ -99,13 +113,10 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
         if args.polish:
             summary["polished_frames"] = int(motion.extras["polish_solved"].sum())
     else:
-        if args.polish:
-            raise BrSdkError("--polish starts from the decoder's output", field="--polish",
-                             fix="use --method decoder with --polish, or drop --polish")
         from br_sdk.ik import retarget_ik
 
         bar = None
-        if not args.json and sys.stderr.isatty():
+        if not (args.json or quiet) and sys.stderr.isatty():
             from tqdm import tqdm
 
             bar = tqdm(total=human.num_frames, unit="frame", file=sys.stderr, desc=f"{what} {emb.name}")
@@ -134,9 +145,10 @@ def _capped_line(summary: dict) -> str:
 # ------------------------------------------------------------------------------------------------ retarget
 def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("retarget", help="human motion file → robot motion npz (decoder, or --method ik)")
-    p.add_argument("input", help="human motion (.bvh or .npz)")
+    p.add_argument("input", help="human motion (.bvh or .npz), or a folder of them")
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
-    p.add_argument("--out", required=True, help="robot motion .npz to write (DESIGN §7)")
+    p.add_argument("--out", required=True, help="robot motion .npz to write (DESIGN §7); a folder for a folder")
+    p.add_argument("--overwrite", action="store_true", help="folder input: redo outputs that are up to date")
     _add_ik_arguments(p)
     p.set_defaults(func=cmd_retarget)
 
@@ -145,6 +157,8 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk retarget``."""
     from br_sdk.cli import emit_json
 
+    if Path(args.input).is_dir():
+        return _retarget_folder(args)
     out = Path(args.out)
     if out.suffix.lower() != ".npz":
         raise BrSdkError("the output must be a .npz file", file=out, field="--out", fix="name it OUT.npz")
@@ -170,6 +184,69 @@ def cmd_retarget(args: argparse.Namespace) -> int:
               f"({summary['solver']})")
         print(_capped_line(summary))
     return 0
+
+
+MOTION_SUFFIXES = (".bvh", ".npz")
+
+
+def _retarget_folder(args: argparse.Namespace) -> int:
+    """``retarget DIR --out OUTDIR``: every .bvh / .npz under DIR → OUTDIR/<same relative path>.npz with one loaded
+    decoder. An output newer than its input is kept (an interrupted run resumes; ``--overwrite`` redoes it); a file
+    that fails is reported and the others go on; exit status 2 when any failed."""
+    from br_sdk.cli import emit_json
+    from br_sdk.retargeting import load_human_motion, resolve_robot
+
+    src, out = Path(args.input), Path(args.out)
+    if out.suffix.lower() == ".npz" or out.is_file():
+        raise BrSdkError("with a folder as input, --out is a folder", file=out, field="--out",
+                         fix="give a directory (it is created), e.g. --out robot_motions/")
+    files = sorted(f for f in src.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file()
+                   and out.resolve() not in f.resolve().parents)
+    if not files:
+        raise BrSdkError("no .bvh or .npz motion files in the folder", file=src, field="INPUT",
+                         fix="give a folder of human motions, or one file")
+    _check_flags(args)
+    emb = resolve_robot(args.robot)
+    dec = _decoder(args, emb) if args.method == "decoder" else None
+    written, skipped, failed, frames = [], [], [], 0
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(files), unit="file", file=sys.stderr, desc=f"retarget {emb.name}")
+    t0 = time.perf_counter()
+    try:
+        for f in files:
+            dest = out / f.relative_to(src).with_suffix(".npz")
+            if dest.exists() and not args.overwrite and dest.stat().st_mtime >= f.stat().st_mtime:
+                skipped.append(str(dest))
+            else:
+                try:
+                    human = load_human_motion(f)
+                    _, _, motion, _ = _run_retarget(args, "retarget", human=human, emb=emb, dec=dec, quiet=True)
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    motion.save(dest)
+                    written.append(str(dest))
+                    frames += human.num_frames
+                except (BrSdkError, OSError) as e:
+                    failed.append({"file": str(f), "error": e.line() if isinstance(e, BrSdkError) else str(e)})
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    dt = time.perf_counter() - t0
+    doc = {"robot": emb.name, "input": str(src), "out": str(out), "method": args.method, "files": len(files),
+           "written": len(written), "skipped": len(skipped), "failed": failed, "frames": frames,
+           "seconds": round(dt, 2), "frames_per_s": frames / dt if dt > 0 else 0.0}
+    if args.json:
+        emit_json(doc)
+    else:
+        print(f"{emb.name}: {len(written)} written, {len(skipped)} up to date, {len(failed)} failed of {len(files)} "
+              f"files → {out} ({frames} frames, {doc['frames_per_s']:.0f} frames/s)")
+    for item in failed:
+        print(f"error: {item['file']}: {item['error']}", file=sys.stderr)
+    return 2 if failed else 0
 
 
 # ------------------------------------------------------------------------------------------------ evaluate
