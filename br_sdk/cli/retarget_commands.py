@@ -159,6 +159,9 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
     if Path(args.input).is_dir():
         return _retarget_folder(args)
+    if not Path(args.input).exists():
+        raise BrSdkError("no such file or folder", file=args.input, field="INPUT",
+                         fix="give a .bvh / .npz human motion or a folder of them")
     out = Path(args.out)
     if out.suffix.lower() != ".npz":
         raise BrSdkError("the output must be a .npz file", file=out, field="--out", fix="name it OUT.npz")
