@@ -257,3 +257,26 @@ def test_learning_rate_reaches_its_floor_by_the_time_limit():
     assert lr(10, 100, 300) == pytest.approx(0.05 + 0.95 * 0.5)  # half the time spent, a tenth of the steps
     assert lr(10, 100, 450) == pytest.approx(0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * 0.75)))
     assert lr(10, 100, 600) == pytest.approx(0.05)  # at the deadline: the floor
+
+
+def test_ik_labels_are_the_oracles_solution_and_feed_the_label_loss(mini_spec, isolated_home):
+    """``data.ik_labels``: a generated clip carries retarget_ik's joints and root orientation, build_table turns
+    them into (finite) labels, a proportion copy keeps them and a distal-bent copy (turned hands and feet) drops
+    them."""
+    import numpy as np
+
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.ik import retarget_ik
+    from br_sdk.training.data import augment_proportions, build_table, ik_labelled
+
+    emb = br_sdk.register_robot(mini_spec)
+    m = generate_clip("wave", seed=3, duration=1.0)
+    lab = ik_labelled(m, emb)
+    ik = retarget_ik(m, emb).motion
+    np.testing.assert_array_equal(lab.meta["dof"], ik.dof_pos)
+    np.testing.assert_array_equal(lab.meta["root_quat"], ik.root_quat)
+    table = build_table(emb, [m, lab], 30.0)
+    n = m.num_frames
+    assert table.q_label[:n].isnan().all() and table.q_label[n:].isfinite().all()
+    assert "dof" in augment_proportions(lab, np.random.default_rng(0), 0.12).meta
+    assert "dof" not in augment_proportions(lab, np.random.default_rng(0), 0.12, distal_sigma_deg=20).meta

@@ -216,7 +216,8 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
     out[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(out[:, feet, 2].min(-1))
     meta = {**m.meta, "proportion_factors": f.round(4).tolist()}
-    if direction_sigma_deg > 0:
+    if direction_sigma_deg > 0 or (distal_sigma_deg > 0 and m.meta.get("source") != "robot_space"):
+        # turned links: an IK-labelled human clip's labels no longer hold
         meta.pop("dof", None)
         meta.pop("root_quat", None)
     return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop", meta=meta)
@@ -252,6 +253,8 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     """The job's training motions: generated + robot-space + user files (all at ``fps``)."""
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
+    if getattr(data, "ik_labels", False):
+        motions = [ik_labelled(m, emb) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
                                    tilt_deg=data.robot_space_tilt_deg)
@@ -261,6 +264,16 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
                                           data.trunk_fraction_range, data.shoulder_elevation_deg,
                                           data.distal_sigma_deg)
                       for _ in range(data.proportion_copies) for m in motions]
+
+
+def ik_labelled(m: HumanMotion, emb: Embodiment) -> HumanMotion:
+    """``m`` with the IK oracle's solution for ``emb`` as joint and root-orientation labels (``meta["dof"]``,
+    ``meta["root_quat"]``, ``meta["robot"]``), as robot-space clips carry theirs."""
+    from br_sdk.ik import retarget_ik
+
+    r = retarget_ik(m, emb).motion
+    meta = {**m.meta, "robot": emb.name, "dof": r.dof_pos, "root_quat": r.root_quat}
+    return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta)
 
 
 def heldout_motions(data, fps: float) -> list[HumanMotion]:

@@ -47,6 +47,8 @@ class DataSpec(_M):
                                                                   "turned by a per-clip offset and a slow bend, "
                                                                   "each ~ N(0, σ²) deg per axis "
                                                                   "(training.data.distal_rotations)")
+    ik_labels: bool = Field(False, description="label the generated human clips with the IK oracle's joint angles "
+                                               "and root orientation for the robot (the label loss)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 
