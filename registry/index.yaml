@@ -37,10 +37,10 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 5430256
-      steps: 5018
-      train_seconds: 840.1
-      heldout_mampjpe_mm: 6.88
+      size_bytes: 5430624
+      steps: 3871
+      train_seconds: 750.2
+      heldout_mampjpe_mm: 3.93
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
@@ -78,10 +78,10 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782316
-      steps: 6459
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 3.83
+      size_bytes: 4782692
+      steps: 5733
+      train_seconds: 750.1
+      heldout_mampjpe_mm: 2.18
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -91,10 +91,10 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 5378376
-      steps: 6091
-      train_seconds: 840.2
-      heldout_mampjpe_mm: 7.29
+      size_bytes: 5378736
+      steps: 4916
+      train_seconds: 750.2
+      heldout_mampjpe_mm: 5.82
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml

@@ -32,6 +32,7 @@ data:
   trunk_fraction_range: null
   shoulder_elevation_deg: 0.0
   distal_sigma_deg: 20.0
+  ik_labels: true
   heldout_minutes: 3.0
   heldout_seed: 1000
 train:
@@ -43,7 +44,7 @@ train:
   weight_decay: 0.0
   checkpoint_every: 250
   threads: 1
-  time_limit_min: 14.0
+  time_limit_min: 12.5
 losses:
   geo: 1.0
   dir: 0.1
