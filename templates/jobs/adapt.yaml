@@ -22,11 +22,14 @@ data:
   proportion_copies: 1
   proportion_sigma: 0.12
   distal_sigma_deg: 20       # augmented human copies: hands and feet bent as real mocap has them (G1 BVH 14.9 → 13.2)
+  ik_labels: true             # the IK oracle's joints as labels of the generated clips (~1.5 min of IK first; BVH,
+                               # network alone: GR1-T1 25.0 → 22.7, H1 29.1 → 28.5, G1 12.4 → 12.4, TienKung 21.1 → 20.8)
   heldout_minutes: 3
   heldout_seed: 1000
-# With the residual gradient 6200–7500 of the 8000 steps fit in the 14-min limit on one core of a 2-core
+# With the residual gradient ~5000–7500 of the 8000 steps fit in the 12.5-min limit (+ ~1.5 min of IK labels: under
+# 15 min in all) on one core of a 2-core
 # laptop-class CPU (two jobs at once); the learning-rate schedule follows the clock, so a run stopped by the limit
 # is annealed by then.
 train: {steps: 8000, batch: 80, window: 16, lr: 0.002, warmup: 100, checkpoint_every: 250, threads: 1,
-        time_limit_min: 14}
+        time_limit_min: 12.5}
 losses: {geo: 1.0, dir: 0.1, trans: 0.5, ori: 0.05, temp: 0.5, lim: 10.0, world: 0.5, label: 1.0}
