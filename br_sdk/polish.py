@@ -98,7 +98,19 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
 
     Returns:
         (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
+        Frames are solved :data:`CHUNK` at a time.
     """
+    parts = [_gauss_newton(pos[i:i + CHUNK], rot[i:i + CHUNK], q[i:i + CHUNK], y[i:i + CHUNK], emb, iters, weights,
+                           free) for i in range(0, len(q), CHUNK)]
+    if not parts:
+        return pos, rot, q, torch.zeros(0, dtype=torch.bool)
+    return tuple(torch.cat(v) for v in zip(*parts, strict=True))
+
+
+def _gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
+                  iters: int, weights: Weights, free: torch.Tensor | None
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`gauss_newton` on one chunk of frames."""
     lo, hi, d = weights.lo, weights.hi, emb.dof
     p, r, qq = pos, rot, q
     start_cost = None
@@ -153,8 +165,7 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     wts = weights or Weights.of(emb)
     n = len(q)
     keys = torch.unique(torch.cat([torch.arange(0, n, max(int(every), 1)), torch.tensor([n - 1])]))
-    parts = [gauss_newton(pos[k], rot[k], q[k], y[k], emb, iters, wts)[:3] for k in keys.split(CHUNK)]
-    p1, r1, q1 = (torch.cat(v) for v in zip(*parts, strict=True))
+    p1, r1, q1, _ = gauss_newton(pos[keys], rot[keys], q[keys], y[keys], emb, iters, wts)
     dq, dp = q1 - q[keys], p1 - pos[keys]
     dw = matrix_to_axis_angle(r1 @ rot[keys].transpose(-1, -2))  # world-frame correction of the root rotation
     if len(keys) < n:  # linear interpolation between the keyframes
@@ -210,13 +221,11 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         raise MotionError(f"polish frames must be a bool mask of shape [{n}], got {list(np.shape(frames))}",
                           field="frames")
     solved = np.ones(n, bool) if frames is None else np.asarray(frames, bool)
-    solve = torch.as_tensor(np.flatnonzero(solved))
+    idx = torch.as_tensor(np.flatnonzero(solved))
     pos_out, rot_out, q_out = pos_all.clone(), rot_all.clone(), q_all.clone()
     kept = torch.ones(n, dtype=torch.bool)
-    for s in range(0, len(solve), CHUNK):
-        idx = solve[s:s + CHUNK]
-        pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = gauss_newton(pos_all[idx], rot_all[idx], q_all[idx],
-                                                                         y_all[idx], emb, iters, wts)
+    pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = gauss_newton(pos_all[idx], rot_all[idx], q_all[idx],
+                                                                     y_all[idx], emb, iters, wts)
     pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), matrix_to_quat(rot_out).numpy(), q_out.numpy())
     q = np.clip(q, wts.lo.numpy(), wts.hi.numpy())
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,

@@ -119,7 +119,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
 def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarray, emb: Embodiment,
             iters: int) -> np.ndarray:
     """Joint angles [B, d] after Gauss-Newton steps over the leg DoF only (root and other joints fixed)."""
-    from br_sdk.polish import CHUNK, Weights, gauss_newton
+    from br_sdk.polish import Weights, gauss_newton
     from br_sdk.rotations import quat_to_matrix
 
     fk = emb.fk
@@ -131,9 +131,7 @@ def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarra
     r = quat_to_matrix(torch.as_tensor(quat, dtype=torch.float32))
     qq = torch.as_tensor(q, dtype=torch.float32)
     y = torch.as_tensor(targets, dtype=torch.float32)
-    out = [gauss_newton(p[i:i + CHUNK], r[i:i + CHUNK], qq[i:i + CHUNK], y[i:i + CHUNK], emb, iters, wts, free)[2]
-           for i in range(0, len(q), CHUNK)]
-    return torch.cat(out).numpy().astype(np.float64) if out else q.astype(np.float64)
+    return gauss_newton(p, r, qq, y, emb, iters, wts, free)[2].numpy().astype(np.float64)
 
 
 def _fill(v: np.ndarray) -> np.ndarray:
