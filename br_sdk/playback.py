@@ -46,8 +46,12 @@ class PlaybackError(BrSdkError):
     """A motion cannot be played back (wrong robot, no renderer, ...)."""
 
 
-def _qpos(rm: RobotMotion) -> np.ndarray:
-    return np.concatenate([rm.root_pos, rm.root_quat, rm.dof_pos], axis=1).astype(np.float64)
+def check_video_path(path: str | Path) -> Path:
+    """The video file name :func:`render_video` accepts (``.mp4``), refused with the fix otherwise."""
+    path = Path(path)
+    if path.suffix.lower() != ".mp4":
+        raise PlaybackError("the video must be an .mp4 file", file=path, field="--video", fix="e.g. --video out.mp4")
+    return path
 
 
 def _frames(mask: np.ndarray, limit: int = 20) -> list[int]:
@@ -71,7 +75,7 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
     pen = np.zeros(len(q))
     selfpen = np.zeros(len(q))
     pairs: dict[tuple[str, str], int] = {}
-    for t, qp in enumerate(_qpos(rm)):
+    for t, qp in enumerate(rm.qpos()):
         data.qpos[:] = qp
         mujoco.mj_forward(model, data)
         for c in data.contact[:data.ncon]:
@@ -140,7 +144,7 @@ def physics_replay(rm: RobotMotion, emb: Embodiment, progress: Callable[[int], N
 def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Callable[[int], None] | None) -> dict:
     model = emb.model
     data, ref = mujoco.MjData(model), mujoco.MjData(model)
-    qpos = _qpos(rm)
+    qpos = rm.qpos()
     n = len(qpos)
     root = int(model.jnt_bodyid[0])
     mass = float(model.body_subtreemass[root])
@@ -168,9 +172,9 @@ def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Calla
             mujoco.mj_integratePos(model, target, step * a, 1.0)
             data.ctrl[act] = target[7:]
             f = kp_p * (target[:3] - data.qpos[:3]) + kd_p * (v_ref - data.qvel[:3])
-            rot = np.empty(3)
-            q_err = np.empty(4)
-            mujoco.mju_mulQuat(q_err, target[3:7], _conj(data.qpos[3:7]))
+            rot, q_err, q_inv = np.empty(3), np.empty(4), np.empty(4)
+            mujoco.mju_negQuat(q_inv, data.qpos[3:7])
+            mujoco.mju_mulQuat(q_err, target[3:7], q_inv)
             mujoco.mju_quat2Vel(rot, q_err, 1.0)
             r_ref = np.empty(9)
             mujoco.mju_quat2Mat(r_ref, target[3:7])
@@ -185,9 +189,7 @@ def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Calla
         torque.append(np.linalg.norm(tq) / (weight * height))
         ref.qpos[:] = qpos[t + 1]
         mujoco.mj_kinematics(model, ref)
-        sim_kp = data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
-        ref_kp = ref.xpos[bodies] + np.einsum("kij,kj->ki", ref.xmat[bodies].reshape(-1, 3, 3), offsets)
-        drift.append(np.linalg.norm(sim_kp - ref_kp, axis=-1).mean())
+        drift.append(np.linalg.norm(_points(data, bodies, offsets) - _points(ref, bodies, offsets), axis=-1).mean())
         jerr.append(np.abs(data.qpos[7:] - qpos[t + 1, 7:]).mean())
         if progress:
             progress(1)
@@ -202,8 +204,9 @@ def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Calla
             "joint_error_deg": float(np.degrees(np.mean(jerr))) if jerr else float("nan")}
 
 
-def _conj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
+def _points(data: mujoco.MjData, bodies: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """[K, 3] world positions of points at ``offsets`` [K, 3] in ``bodies`` [K] (after kinematics)."""
+    return data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
 
 
 def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -219,9 +222,7 @@ def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: i
     import av
 
     check_robot(rm, emb)
-    path = Path(path)
-    if path.suffix.lower() != ".mp4":
-        raise PlaybackError("the video must be an .mp4 file", file=path, field="--video", fix="e.g. --video out.mp4")
+    path = check_video_path(path)
     model = emb.model
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, height)
@@ -236,7 +237,7 @@ def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: i
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance, cam.azimuth, cam.elevation = 3.0, 135.0, -15.0
-    qpos = _qpos(rm)
+    qpos = rm.qpos()
     look = qpos[idx, :3].copy()
     look[:, 2] = 0.8 * float(emb.nominal_qpos()[2])
     path.parent.mkdir(parents=True, exist_ok=True)

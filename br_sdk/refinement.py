@@ -30,6 +30,7 @@ import torch
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import MotionError
 from br_sdk.keypoints import ANKLE_KEYPOINTS, FOOT_KEYPOINTS, KEYPOINT_INDEX
+from br_sdk.metrics import FEET
 from br_sdk.motion_types import HumanMotion, RobotMotion
 
 SIDES = ("left", "right")
@@ -84,7 +85,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
 
     # 3. support feet and the anchors of their ankle and foot keypoints
     kp = emb.keypoints(pos, quat, q).astype(np.float64)
-    speed = point_speed(kp[:, [FOOT_KEYPOINTS[s] for s in SIDES]] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2]
+    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
     support = contacts & (speed <= opt.support_speed)
     anchors = np.full((n, 2, 2, 2), np.nan)  # [T, foot, (ankle, foot), xy]
     for f, side in enumerate(SIDES):
@@ -94,7 +95,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
     any_support = support.any(1)
     if any_support.any():
         # 4. root horizontal correction: the mean over support feet of anchor − foot keypoint
-        foot_xy = kp[:, [FOOT_KEYPOINTS[s] for s in SIDES], :2]
+        foot_xy = kp[:, list(FEET), :2]
         diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
         count = support.sum(1)[:, None]
         xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
@@ -143,9 +144,10 @@ def _fill(v: np.ndarray) -> np.ndarray:
     return np.interp(t, t[ok], v[ok])
 
 
-def _smooth(v: np.ndarray, sigma: float, axis: int = 0) -> np.ndarray:
+def _smooth(v: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian over time (axis 0, σ frames); as it is for σ ≤ 0."""
     if sigma <= 0 or len(v) < 2:
         return v
     from scipy.ndimage import gaussian_filter1d
 
-    return gaussian_filter1d(v, sigma, axis=axis, mode="nearest")
+    return gaussian_filter1d(v, sigma, axis=0, mode="nearest")

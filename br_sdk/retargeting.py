@@ -96,11 +96,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
 
         out = retarget_ik(human, emb, options=ik_options, progress=progress).motion
     if refine:
-        out = _refine(out, human, emb)
+        from br_sdk.refinement import refine as refine_motion
+
+        out = refine_motion(out, human, emb)
     return out
 
-
-def _refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment) -> RobotMotion:
-    from br_sdk.refinement import refine
-
-    return refine(robot_motion, motion, emb)

@@ -32,11 +32,11 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 def cmd_playback(args: argparse.Namespace) -> int:
     from br_sdk.evaluation import check_robot
     from br_sdk.motion_types import RobotMotion
-    from br_sdk.playback import kinematic_checks, physics_replay, render_video
+    from br_sdk.playback import check_video_path, kinematic_checks, physics_replay, render_video
     from br_sdk.retargeting import resolve_robot
 
-    if args.video is not None and args.video.suffix.lower() != ".mp4":
-        raise BrSdkError("the video must be an .mp4 file", file=args.video, field="--video", fix="e.g. --video out.mp4")
+    if args.video is not None:
+        check_video_path(args.video)
     if args.video is not None and (args.width < 16 or args.height < 16 or args.video_fps <= 0):
         raise BrSdkError(f"video size {args.width}×{args.height} at {args.video_fps:g} fps", field="--video",
                          fix="--width and --height ≥ 16, --video-fps > 0")

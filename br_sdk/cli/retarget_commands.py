@@ -90,7 +90,7 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
-    from br_sdk.retargeting import _refine, load_human_motion, resolve_robot
+    from br_sdk.retargeting import load_human_motion, resolve_robot
 
     _check_flags(args)
     emb = resolve_robot(args.robot) if emb is None else emb
@@ -127,7 +127,9 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
                 bar.close()
         motion, summary = result.motion, result.summary()
     if args.refine:
-        motion = _refine(motion, human, emb)
+        from br_sdk.refinement import refine
+
+        motion = refine(motion, human, emb)
         summary |= {"refined": True, "contact_frames": int(motion.extras["contacts"].any(1).sum()),
                     "support_frames": int(motion.extras["support"].any(1).sum())}
     return emb, human, motion, summary

@@ -253,7 +253,7 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     """The job's training motions: generated + robot-space + user files (all at ``fps``)."""
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
-    if getattr(data, "ik_labels", False):
+    if data.ik_labels:
         motions = [ik_labelled(m, emb) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
