@@ -203,6 +203,14 @@ class Decoder:
         """What ``precision`` resolved to on this CPU: ``"bfloat16"`` or ``"float32"``."""
         return "bfloat16" if self.bf16 else "float32"
 
+    def observations(self, keypoints: np.ndarray, fps: float
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network's inputs for keypoints [T, 18, 3] at the model's rate: features [T, F]
+        (:func:`~br_sdk.features.canonicalise` of :func:`~br_sdk.features.model_input`), heading and body frames
+        [T, 3, 3], and the robot targets y [T, 18, 3] (m)."""
+        feats, H, B = canonicalise(torch.as_tensor(model_input(keypoints, self.cfg.canonical_body)), fps)
+        return feats, H, B, torch.as_tensor(self.robot.targets(keypoints))
+
     @torch.inference_mode()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -212,9 +220,7 @@ class Decoder:
         (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers), and 0 for a causal (streaming) model, which must not see
         the future.
         """
-        a = torch.as_tensor(model_input(keypoints, self.cfg.canonical_body))
-        y = torch.as_tensor(self.robot.targets(keypoints))
-        feats, H, B = canonicalise(a, fps)
+        feats, H, B, y = self.observations(keypoints, fps)
         with bf16_layers(self.bf16):
             h, dp = (v.float() for v in self.shared(feats[None]))
         pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)

@@ -5,12 +5,11 @@
 - :func:`export_onnx`: the network of the decoder (shared model, the robot's head and its learned correction passes,
   which evaluate the robot's FK) as one ONNX file, for runtimes without torch. Its inputs are the model-rate
   (30 fps) preprocessed observations that :meth:`br_sdk.decoder.Decoder.predict` computes —
-  ``features`` [1, T, F] (:func:`br_sdk.features.canonicalise` of :func:`br_sdk.features.model_input`),
-  ``targets`` [1, T, 18, 3] (:meth:`br_sdk.embodiment.Embodiment.targets`), ``heading`` and ``body``
-  [1, T, 3, 3] — and its outputs ``root_pos`` [1, T, 3] m, ``root_rot`` [1, T, 3, 3] and ``dof_pos`` [1, T, d] rad
-  (within the limits). The Gauss-Newton keyframe stage and the output smoothing are not in the graph (run
-  :func:`br_sdk.polish.keyframe_polish` after it for the shipped accuracy). The file's metadata names the robot, its
-  spec hash, the joint order, the model rate and these conventions.
+  ``features`` [1, T, F], ``targets`` [1, T, 18, 3], ``heading`` and ``body`` [1, T, 3, 3]
+  (:meth:`br_sdk.decoder.Decoder.observations`) — and its outputs ``root_pos`` [1, T, 3] m, ``root_rot``
+  [1, T, 3, 3] and ``dof_pos`` [1, T, d] rad (within the limits). The Gauss-Newton keyframe stage and the output
+  smoothing are not in the graph (run :func:`br_sdk.polish.keyframe_polish` after it for the shipped accuracy).
+  The file's metadata names the robot, its spec hash, the joint order, the model rate and these conventions.
 """
 from __future__ import annotations
 
@@ -63,12 +62,9 @@ class _Network(torch.nn.Module):
 
 def network_inputs(decoder: Decoder, keypoints: np.ndarray) -> dict[str, np.ndarray]:
     """The ONNX graph's inputs for keypoints [T, 18, 3] at the model's rate (float32, batch of one)."""
-    from br_sdk.features import canonicalise, model_input
-
-    feats, H, B = canonicalise(torch.as_tensor(model_input(keypoints, decoder.cfg.canonical_body)), decoder.cfg.fps)
-    y = decoder.robot.targets(keypoints)
-    return {"features": feats[None].numpy().astype(np.float32), "targets": np.asarray(y, np.float32)[None],
-            "heading": H[None].numpy().astype(np.float32), "body": B[None].numpy().astype(np.float32)}
+    feats, H, B, y = decoder.observations(keypoints, decoder.cfg.fps)
+    return {k: v[None].numpy().astype(np.float32) for k, v in
+            (("features", feats), ("targets", y), ("heading", H), ("body", B))}
 
 
 def export_onnx(decoder: Decoder, out: str | Path, keypoints: np.ndarray) -> dict:
