@@ -13,6 +13,7 @@ decodes all frames in one batched pass (each correction pass evaluates the robot
 """
 from __future__ import annotations
 
+import copy
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from br_sdk.embodiment import Embodiment
 from br_sdk.errors import BrSdkError
 from br_sdk.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.io import atomic_write_bytes
+from br_sdk.kernels import CompiledFK
 from br_sdk.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.motion_types import HumanMotion, RobotMotion
 from br_sdk.polish import Weights, keyframe_polish
@@ -49,11 +51,12 @@ class DecoderError(BrSdkError):
 
 
 PRECISIONS = ("auto", "float32", "bfloat16")
-"""Inference precision of the shared network's layers (encoder, temporal module, trunk): ``auto`` = bfloat16 where
-the CPU multiplies bfloat16 natively (AMX or AVX-512 BF16; the network ~1.6× faster there), float32 elsewhere. The
-robot's head, kinematics, targets and features are float32 or float64 in every mode. bfloat16's rounding is
-independent from frame to frame and shows as jitter (G1, generated held-out: 5.95 → 7.25 m/s³), so its outputs are
-smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`: 6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders)."""
+"""Inference precision of the shared network (encoder, temporal module, trunk; a bfloat16 copy of its weights):
+``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or AVX-512 BF16; the network ~2× faster
+there), float32 elsewhere. The robot's head, kinematics, targets and features are float32 or float64 in every mode.
+bfloat16's rounding is independent from frame to frame and shows as jitter (G1, generated held-out: 5.95 → 7.25
+m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`: 6.05 m/s³; MAMPJPE +0.04–0.1 mm on
+the shipped decoders)."""
 
 
 def native_bf16() -> bool:
@@ -61,12 +64,6 @@ def native_bf16() -> bool:
     cpu = torch.cpu
     checks = [getattr(cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
     return any(bool(f()) for f in checks if f is not None)
-
-
-def bf16_layers(enabled: bool) -> torch.autocast:
-    """A context in which linear and convolution layers compute in bfloat16 on the CPU (``torch.autocast``),
-    normalisations and everything else in float32; a no-op when not ``enabled``."""
-    return torch.autocast("cpu", dtype=torch.bfloat16, enabled=enabled)
 
 
 def use_bf16(precision: str) -> bool:
@@ -192,7 +189,9 @@ class Decoder:
         self.head.eval()
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
+        self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
         self._weights = Weights.of(self.robot)
+        self._fk = CompiledFK(self.robot.fk)
         if self.keyframe_steps < 0 or self.keyframe_every < 1:
             raise DecoderError(f"keyframe_steps must be ≥ 0 and keyframe_every ≥ 1, got {self.keyframe_steps} and "
                                f"{self.keyframe_every}", field="keyframe_steps",
@@ -221,9 +220,8 @@ class Decoder:
         the future.
         """
         feats, H, B, y = self.observations(keypoints, fps)
-        with bf16_layers(self.bf16):
-            h, dp = (v.float() for v in self.shared(feats[None]))
-        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self.robot.fk, self._lo, self._hi)
+        h, dp = (v.float() for v in self._network(feats[None].to(torch.bfloat16 if self.bf16 else torch.float32)))
+        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
         if self.keyframe_steps > 0:

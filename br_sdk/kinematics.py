@@ -143,10 +143,6 @@ class KeypointFK(torch.nn.Module):
         for k, j in pairs:
             moves[k, j] = 1.0
         buf("_moves", moves)  # [18, d, 1]: 1 where DoF j moves keypoint k
-        slide = [tree.slide[order[int(new[jname[n]]) - 1]] for n in dof_names]
-        buf("_slide", [[bool(v)] for v in slide], torch.bool)  # [d, 1]
-        self._any_slide = any(slide)
-        buf("_basis", np.eye(3))
 
     @property
     def dof(self) -> int:
@@ -197,50 +193,6 @@ class KeypointFK(torch.nn.Module):
     def forward(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """The 18 keypoints [..., 18, 3] (m, world)."""
         return self.points(root_pos, root_rot, q, "keypoints")
-
-    def jacobian(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Keypoints and their analytic Jacobian from one FK pass, for B frames.
-
-        Columns: root translation (3, world), root rotation (3, a small world-frame rotation ω about the root
-        origin, ``R ← exp([ω]×) R``), then the d DoF. A hinge's column is ``a × (x − p)`` (world axis a, pivot p)
-        for the keypoints it moves, a slide's is ``a``.
-
-        Args:
-            root_pos: [B, 3] m; root_rot: [B, 3, 3] (or wxyz / 6D); q: [B, d].
-
-        Returns:
-            (x [B, 18, 3] m, J [B, 18, 3, 6 + d]).
-        """
-        q = q.to(self._dtype)
-        rot = as_matrix(root_rot.to(self._dtype)).reshape(-1, 3, 3)
-        pos = root_pos.to(self._dtype).reshape(-1, 3)
-        local, R, t = self._local_points(q, "keypoints")
-        x = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]  # [B, 18, 3]
-        n = self._dof_node
-        axis_root = _matvec(R[n], self._axis[n - 1][..., None].expand(-1, -1, len(q))).permute(2, 0, 1)
-        axis = torch.einsum("bij,bdj->bdi", rot, axis_root)  # [B, d, 3] world axes
-        pivot = torch.einsum("bij,bdj->bdi", rot, t[n].permute(2, 0, 1)) + pos[:, None, :]  # [B, d, 3]
-        # every (keypoint, DoF) pair at once: a × (x − p) = [a]× x − a × p, zero where the DoF does not move the
-        # keypoint (_moves [18, d, 1]); a few small products instead of a gather and scatter per pair
-        ax = _skew_batch(axis)  # [B, d, 3, 3]
-        cols = torch.einsum("bdij,bkj->bkdi", ax, x) - (ax @ pivot[..., None])[..., 0][:, None]  # [B, 18, d, 3]
-        if self._any_slide:
-            cols = torch.where(self._slide, axis[:, None], cols)
-        cols = cols * self._moves
-        skew = -_skew_batch(x - pos[:, None, :])  # d(ω × r)/dω = −[r]×, [B, 18, 3, 3]
-        eye = self._basis.expand(x.shape[0], x.shape[1], 3, 3)
-        J = torch.cat([eye, skew, cols.transpose(-1, -2)], dim=-1)
-        return x, J
-
-
-_SKEW_INDEX = torch.tensor([0, 2, 1, 2, 0, 0, 1, 0, 0])
-_SKEW_SIGN = torch.tensor([0.0, -1.0, 1.0, 1.0, 0.0, -1.0, -1.0, 1.0, 0.0])
-
-
-def _skew_batch(v: torch.Tensor) -> torch.Tensor:
-    """[..., 3] → [..., 3, 3] cross-product matrices ([v]× w = v × w), from one gather and one product."""
-    return (v[..., _SKEW_INDEX] * _SKEW_SIGN.to(v.dtype)).reshape(*v.shape[:-1], 3, 3)
 
 
 def _matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

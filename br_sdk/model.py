@@ -67,7 +67,11 @@ class ModelConfig:
 
 
 class TemporalBlock(nn.Module):
-    """Residual dilated 1-D convolution over time; [B, C, T] → [B, C, T] (replicate padding)."""
+    """Residual dilated 1-D convolution over time; [B, T, C] → [B, T, C] (replicate padding).
+
+    The convolution runs time-major as one matrix product of the k dilated shifts side by side ([B, T, k C] @
+    [k C, C]): no transposes between the per-frame layers, and one large product instead of a convolution over a
+    transposed tensor (2–3× faster on CPU in bfloat16). The weights keep ``nn.Conv1d``'s layout."""
 
     def __init__(self, channels: int, kernel: int, dilation: int, causal: bool) -> None:
         super().__init__()
@@ -77,9 +81,13 @@ class TemporalBlock(nn.Module):
         self.pad = (span, 0) if causal else (span // 2, span - span // 2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.conv(nn.functional.pad(x, self.pad, mode="replicate"))
-        y = self.norm(y.transpose(1, 2)).transpose(1, 2)
-        return x + nn.functional.gelu(y)
+        left, right = self.pad
+        T, dil = x.shape[1], self.conv.dilation[0]
+        xp = torch.cat([x[:, :1].expand(-1, left, -1), x, x[:, -1:].expand(-1, right, -1)], 1)
+        shifts = torch.cat([xp[:, i * dil:i * dil + T] for i in range(self.conv.kernel_size[0])], -1)
+        w = self.conv.weight  # [C_out, C_in, k] → [C_out, k C_in], tap-major like `shifts`
+        y = nn.functional.linear(shifts, w.permute(0, 2, 1).reshape(w.shape[0], -1), self.conv.bias)
+        return x + nn.functional.gelu(self.norm(y))
 
 
 class SharedModel(nn.Module):
@@ -98,10 +106,10 @@ class SharedModel(nn.Module):
 
     def representation(self, feats: torch.Tensor) -> torch.Tensor:
         """[B, T, F] → trunk output h [B, T, hidden]."""
-        u = self.encoder(feats).transpose(1, 2)
+        u = self.encoder(feats)
         for block in self.temporal:
             u = block(u)
-        return self.trunk(u.transpose(1, 2))
+        return self.trunk(u)
 
     def forward(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """[B, T, F] → (h [B, T, hidden], Δp [B, T, 3])."""

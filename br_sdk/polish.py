@@ -1,7 +1,7 @@
 """Polish: a few batched Gauss-Newton steps on the keypoints, starting from a decoder's output.
 
-Every frame is solved at once: one FK pass per iteration gives the keypoints x and their analytic Jacobian J
-(:meth:`br_sdk.kinematics.KeypointFK.jacobian`, columns root translation, root rotation, DoF); the step solves
+Frames are independent: per frame and iteration one FK pass gives the keypoints x and their analytic Jacobian J
+(columns root translation, root rotation, DoF; compiled, :mod:`br_sdk.kernels`), and the step solves
 
     (Jᵀ W J + w_post² I_q + λ diag(Jᵀ W J) + ε I) Δ = Jᵀ W (y − x) + w_post² (q_nom − q)
 
@@ -26,15 +26,11 @@ from br_sdk.errors import MotionError
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 from br_sdk.motion_types import RobotMotion
 from br_sdk.rotations import (
-    axis_angle_to_matrix,
-    matrix_to_axis_angle,
     matrix_to_quat,
     quat_to_matrix,
     smooth_quaternions,
 )
 
-CHUNK = 4096
-"""Frames per batch (bounds memory: J is [B, 18, 3, 6 + d] float32)."""
 MARQUARDT = 1e-2
 EPS = 1e-6
 SMOOTHING_S = 1 / 60
@@ -45,27 +41,11 @@ DILATE_S = 1 / 15
 END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"])
 
 
-def _spd_solve(A: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Solve the symmetric positive-definite systems A [B, n, n] x = b [B, n] (Cholesky; LU where it fails)."""
-    L, info = torch.linalg.cholesky_ex(A)
-    x = torch.cholesky_solve(b[..., None], L)[..., 0]
-    bad = info != 0
-    if bool(bad.any()):
-        x[bad] = torch.linalg.solve(A[bad], b[bad])
-    return x
-
-
-def _cost(x: torch.Tensor, y: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-    return ((y - x).square().sum(-1) * w).sum(-1)
-
-
 @dataclass(frozen=True)
 class Weights:
     """The Gauss-Newton step's weights for one robot (the IK oracle's, :class:`br_sdk.ik.IKOptions`)."""
 
     w: torch.Tensor  # [18] squared keypoint weights
-    rows: torch.Tensor  # [54] the same per residual row (x, y, z of each keypoint)
-    posture_diag: torch.Tensor  # [6 + d] the posture term's diagonal: w_post² on the DoF, 0 on the root
     posture: float  # w_post²
     q_nom: torch.Tensor  # [d] rad
     lo: torch.Tensor  # [d] clamp bounds (rad / m)
@@ -81,15 +61,15 @@ class Weights:
         w = w.square()
         lo, hi = emb.clamp_bounds()
         post = opt.posture_weight**2
-        return cls(w, w.repeat_interleave(3), torch.cat([torch.zeros(6), torch.full((emb.dof,), post)]), post,
-                   torch.tensor(emb.nominal_dof(), dtype=torch.float32), lo, hi)
+        return cls(w, post, torch.tensor(emb.nominal_dof(), dtype=torch.float32), lo, hi)
 
 
 @torch.no_grad()
 def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
                  iters: int, weights: Weights, free: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step).
+    """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step), compiled
+    (:func:`br_sdk.kernels.gauss_newton`, float64, one frame at a time).
 
     Args:
         pos: [B, 3] m, rot: [B, 3, 3], q: [B, d] rad: the start; y: [B, 18, 3] keypoint targets (m).
@@ -97,54 +77,15 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
             start. Default all.
 
     Returns:
-        (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
-        Frames are solved :data:`CHUNK` at a time.
+        float32 (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
     """
-    parts = [_gauss_newton(pos[i:i + CHUNK], rot[i:i + CHUNK], q[i:i + CHUNK], y[i:i + CHUNK], emb, iters, weights,
-                           free) for i in range(0, len(q), CHUNK)]
-    if not parts:
-        return pos, rot, q, torch.zeros(0, dtype=torch.bool)
-    return tuple(torch.cat(v) for v in zip(*parts, strict=True))
+    from br_sdk import kernels
 
-
-def _gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
-                  iters: int, weights: Weights, free: torch.Tensor | None
-                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`gauss_newton` on one chunk of frames."""
-    lo, hi, d = weights.lo, weights.hi, emb.dof
-    p, r, qq = pos, rot, q
-    start_cost = None
-    for _ in range(iters):
-        x, J = emb.fk.jacobian(p, r, qq)
-        if start_cost is None:
-            start_cost = _cost(x, y, weights.w)
-        Jf = J.reshape(len(y), 54, 6 + d)
-        JtW = Jf.transpose(1, 2) * weights.rows
-        A = JtW @ Jf
-        g = (JtW @ (y - x).reshape(len(y), 54, 1))[..., 0]
-        g[:, 6:] += weights.posture * (weights.q_nom - qq)
-        diag = torch.diagonal(A, dim1=-2, dim2=-1)
-        A = A + torch.diag_embed(weights.posture_diag + MARQUARDT * diag + EPS)
-        if free is not None:  # fixed unknowns: identity rows and columns, zero right-hand side
-            f = free.to(A.dtype)
-            A = A * f[:, None] * f[None, :] + torch.diag(1 - f)
-            g = g * f
-        step = _spd_solve(A, g)
-        # joints the step would push through a limit are held at it and the step re-solved without them
-        out = torch.zeros_like(step, dtype=torch.bool)
-        out[:, 6:] = ((qq + step[:, 6:] < lo) & (step[:, 6:] < 0)) | ((qq + step[:, 6:] > hi) & (step[:, 6:] > 0))
-        hit = out.any(-1).nonzero()[:, 0]  # only these frames are solved again
-        if len(hit):
-            keep = (~out[hit]).to(A.dtype)
-            A2 = A[hit] * keep[:, :, None] * keep[:, None, :] + torch.diag_embed(out[hit].to(A.dtype))
-            step[hit] = _spd_solve(A2, g[hit] * keep)  # zero for the held joints
-        p = p + step[:, :3]
-        r = axis_angle_to_matrix(step[:, 3:6]) @ r
-        qq = torch.maximum(torch.minimum(qq + step[:, 6:], hi), lo)
-    kept = _cost(emb.fk(p, r, qq), y, weights.w) >= start_cost
-    p, r, qq = torch.where(kept[:, None], pos, p), torch.where(kept[:, None, None], rot, r), \
-        torch.where(kept[:, None], q, qq)
-    return p, r, qq, kept
+    out = kernels.gauss_newton(emb.fk, pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), iters, weights.w.numpy(),
+                               weights.posture, weights.q_nom.numpy(), weights.lo.numpy(), weights.hi.numpy(),
+                               None if free is None else free.numpy(), MARQUARDT, EPS)
+    p, r, qq, kept = (torch.from_numpy(v) for v in out)
+    return p.float(), r.float(), qq.float(), kept
 
 
 @torch.no_grad()
@@ -162,25 +103,27 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     Returns:
         (pos, rot, q), joints within the clamp bounds.
     """
+    from scipy.spatial.transform import Rotation
+
+    from br_sdk import kernels
+
     wts = weights or Weights.of(emb)
-    n = len(q)
-    keys = torch.unique(torch.cat([torch.arange(0, n, max(int(every), 1)), torch.tensor([n - 1])]))
-    p1, r1, q1, _ = gauss_newton(pos[keys], rot[keys], q[keys], y[keys], emb, iters, wts)
-    dq, dp = q1 - q[keys], p1 - pos[keys]
-    dw = matrix_to_axis_angle(r1 @ rot[keys].transpose(-1, -2))  # world-frame correction of the root rotation
+    P, Rm, Q = (np.asarray(v.numpy(), np.float64) for v in (pos, rot, q))
+    n = len(Q)
+    keys = np.unique(np.r_[np.arange(0, n, max(int(every), 1)), n - 1])
+    p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[keys], Rm[keys], Q[keys], y.numpy()[keys], iters, wts.w.numpy(),
+                                         wts.posture, wts.q_nom.numpy(), wts.lo.numpy(), wts.hi.numpy(), None,
+                                         MARQUARDT, EPS)
+    dq, dp = q1 - Q[keys], p1 - P[keys]
+    dw = Rotation.from_matrix(r1 @ Rm[keys].transpose(0, 2, 1)).as_rotvec()  # world-frame root rotation correction
     if len(keys) < n:  # linear interpolation between the keyframes
-        t = torch.arange(n, dtype=torch.float32)
-        i1 = torch.searchsorted(keys, torch.arange(n), right=False).clamp(1, len(keys) - 1)
+        i1 = np.searchsorted(keys, np.arange(n)).clip(1, len(keys) - 1)
         i0 = i1 - 1
-        k0, k1 = keys[i0].float(), keys[i1].float()
-        a = ((t - k0) / (k1 - k0))[:, None]
-
-        def lerp(v: torch.Tensor) -> torch.Tensor:
-            return (1 - a) * v[i0] + a * v[i1]
-
-        dq, dp, dw = lerp(dq), lerp(dp), lerp(dw)
-    q = torch.maximum(torch.minimum(q + dq, wts.hi), wts.lo)
-    return pos + dp, axis_angle_to_matrix(dw) @ rot, q
+        a = ((np.arange(n) - keys[i0]) / (keys[i1] - keys[i0]))[:, None]
+        dq, dp, dw = ((1 - a) * v[i0] + a * v[i1] for v in (dq, dp, dw))
+    q_out = np.clip(Q + dq, wts.lo.numpy(), wts.hi.numpy())
+    r_out = Rotation.from_rotvec(dw).as_matrix() @ Rm
+    return tuple(torch.from_numpy(v.astype(np.float32)) for v in (P + dp, r_out, q_out))
 
 
 @torch.no_grad()

@@ -62,16 +62,6 @@ def axis_angle_to_matrix(w: torch.Tensor) -> torch.Tensor:
     return torch.eye(3, dtype=w.dtype, device=w.device) + s * kx + (1 - c) * (kx @ kx)
 
 
-def matrix_to_axis_angle(m: torch.Tensor) -> torch.Tensor:
-    """[..., 3, 3] → [..., 3] rotation vectors (rad, angle in [0, π]; the inverse of :func:`axis_angle_to_matrix`)."""
-    q = matrix_to_quat(m)  # w ≥ 0
-    v = q[..., 1:]
-    s = v.norm(dim=-1, keepdim=True)
-    angle = 2 * torch.atan2(s, q[..., :1])
-    scale = torch.where(s > 1e-8, angle / s.clamp_min(1e-12), 2.0 / q[..., :1].clamp_min(1e-12))  # small angles: 2v/w
-    return v * scale
-
-
 def as_matrix(rot: torch.Tensor) -> torch.Tensor:
     """Accept a root orientation as [..., 4] wxyz, [..., 6] 6D or [..., 3, 3] and return [..., 3, 3]."""
     if rot.shape[-2:] == (3, 3):

@@ -7,21 +7,25 @@ import pytest
 import torch
 from minirobot import write_robot
 
+from br_sdk import kernels
 from br_sdk.embodiment import load_embodiment, mj_points, random_configurations
 from br_sdk.errors import AssetError
 from br_sdk.paths import BUILTIN_EMBODIMENTS
+from br_sdk.rotations import quat_to_matrix
 
 BUILTINS = sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml"))
 
 
 def _parity(emb, n=32, seed=1) -> float:
+    """Largest distance (m) of the torch FK (keypoints and soles) and the compiled keypoint FK from MuJoCo's."""
     qpos = random_configurations(emb, n, seed)
     pts = emb.keypoint_points() + emb.sole_points()
     data = mujoco.MjData(emb.model)
     ref = np.stack([mj_points(emb.model, qp, pts, data) for qp in qpos])
     t = torch.as_tensor(qpos, dtype=torch.float32)
     ours = torch.cat([emb.fk(t[:, :3], t[:, 3:7], t[:, 7:]), emb.fk.points(t[:, :3], t[:, 3:7], t[:, 7:], "soles")], 1)
-    return float(np.abs(ours.detach().numpy() - ref).max())
+    compiled = kernels.keypoints(emb.fk, qpos[:, :3], quat_to_matrix(t[:, 3:7]).numpy(), qpos[:, 7:])
+    return max(float(np.abs(ours.detach().numpy() - ref).max()), float(np.abs(compiled - ref[:, :18]).max()))
 
 
 def test_parity_on_the_mini_robot(tmp_path):
@@ -97,13 +101,13 @@ def _slide_waist_urdf() -> str:
 
 @pytest.mark.parametrize("name", ["mini", "mini_slide", "unitree_g1"])
 def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
-    """KeypointFK.jacobian (root translation, world rotation, DoF columns; hinge and slide joints) against central
+    """kernels.jacobian (root translation, world rotation, DoF columns; hinge and slide joints) against central
     differences of MuJoCo's own mj_kinematics, at random in-limit configurations."""
     if name == "mini":
         emb = load_embodiment(write_robot(tmp_path / "mini"))
     elif name == "mini_slide":
         emb = load_embodiment(write_robot(tmp_path / "mini", urdf=_slide_waist_urdf()))
-        assert emb.fk._any_slide
+        assert emb.model.jnt_type[emb.model.joint("waist_yaw").id] == mujoco.mjtJoint.mjJNT_SLIDE
     else:
         try:
             emb = load_embodiment(BUILTIN_EMBODIMENTS / name)
@@ -111,8 +115,8 @@ def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
             pytest.skip(f"{name}: description not available here ({e.problem})")
     fk = type(emb.fk)(emb.model, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float64)
     qpos = random_configurations(emb, 3, seed=4)
-    t = torch.as_tensor(qpos)
-    x, J = fk.jacobian(t[:, :3], t[:, 3:7], t[:, 7:])
+    rot = quat_to_matrix(torch.as_tensor(qpos[:, 3:7])).numpy()
+    x, J = kernels.jacobian(fk, qpos[:, :3], rot, qpos[:, 7:])
     pts = emb.keypoint_points()
     data = mujoco.MjData(emb.model)
 
@@ -121,7 +125,7 @@ def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
 
     eps = 1e-6
     for b, qp in enumerate(qpos):
-        np.testing.assert_allclose(x[b].numpy(), f(qp), atol=1e-9)
+        np.testing.assert_allclose(x[b], f(qp), atol=1e-9)
         num = np.empty((18, 3, 6 + emb.dof))
         for i in range(3):
             up, dn = qp.copy(), qp.copy()
@@ -147,7 +151,7 @@ def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
             up[7 + j] += eps
             dn[7 + j] -= eps
             num[..., 6 + j] = (f(up) - f(dn)) / (2 * eps)
-        np.testing.assert_allclose(J[b].numpy(), num, atol=1e-6)
+        np.testing.assert_allclose(J[b], num, atol=1e-6)
 
 
 def test_batched_leading_dimensions(tmp_path):
