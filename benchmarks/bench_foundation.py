@@ -43,7 +43,9 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
     import torch
 
     import br_sdk
+    from br_sdk import kernels
     from br_sdk.embodiment import mj_points, random_configurations
+    from br_sdk.rotations import quat_to_matrix
 
     emb = br_sdk.get_robot(name)
     qpos = random_configurations(emb, batch, seed=0)
@@ -61,7 +63,9 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
 
     with torch.no_grad():
         fwd = best(lambda: emb.fk(pos, quat, q))
-        jac = best(lambda: emb.fk.jacobian(pos, quat, q))
+        rot = quat_to_matrix(quat).numpy()
+        jac = best(lambda: kernels.jacobian(emb.fk, qpos[:, :3], rot, qpos[:, 7:]))
+        compiled = best(lambda: kernels.keypoints(emb.fk, qpos[:, :3], rot, qpos[:, 7:]))
     qg = q.clone().requires_grad_(True)
     pg = pos.clone().requires_grad_(True)
     rg = quat.clone().requires_grad_(True)
@@ -71,7 +75,7 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
     n_mj = min(batch, 1024)
     mj = best(lambda: [mj_points(emb.model, qp, pts, data) for qp in qpos[:n_mj]]) * batch / n_mj
     return {"forward_frames_per_s": batch / fwd, "forward_backward_frames_per_s": batch / fb,
-            "jacobian_frames_per_s": batch / jac,
+            "jacobian_frames_per_s": batch / jac, "compiled_forward_frames_per_s": batch / compiled,
             "mujoco_loop_frames_per_s": batch / mj, "forward_vs_mujoco": mj / fwd,
             "forward_backward_vs_mujoco": mj / fb, "torch_threads": torch.get_num_threads(),
             "_np": np.__version__}
