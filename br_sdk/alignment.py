@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba as nb
 import numpy as np
 
 from br_sdk.errors import MotionError
@@ -35,20 +36,6 @@ MIN_LINK_LENGTH = 1e-6
 _PARENT_INDEX = np.array(PARENTS[1:])
 
 
-def _ancestry() -> np.ndarray:
-    """[18, 17]: entry (j, k − 1) is 1 when link k (π(k) → k) lies on the chain pelvis → keypoint j."""
-    m = np.zeros((18, NUM_LINKS))
-    for j in range(1, 18):
-        k = j
-        while k > 0:
-            m[j, k - 1] = 1.0
-            k = PARENTS[k]
-    return m
-
-
-_ANCESTRY = _ancestry()
-
-
 def link_vectors(keypoints: np.ndarray) -> np.ndarray:
     """[..., 18, 3] → [..., 17, 3]: a_j − a_π(j) for j = 1…17."""
     kp = np.asarray(keypoints)
@@ -57,19 +44,26 @@ def link_vectors(keypoints: np.ndarray) -> np.ndarray:
 
 def chain_sum(root: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     """Keypoints from a root and link vectors, the inverse of :func:`link_vectors`: ``y_0 = root``,
-    ``y_j = y_π(j) + v_j``. root [..., 3], vectors [..., 17, 3] → float64 [..., 18, 3].
-
-    One product with the ancestry matrix of the keypoint tree (a non-finite vector reaches only its own
-    descendants, as in the recursion)."""
+    ``y_j = y_π(j) + v_j``. root [..., 3], vectors [..., 17, 3] → float64 [..., 18, 3] (compiled; a non-finite
+    vector reaches only its own descendants)."""
     v = np.asarray(vectors, dtype=np.float64)
-    if not np.isfinite(v).all():
-        y = np.empty((*v.shape[:-2], 18, 3))
-        y[..., 0, :] = root
+    lead = v.shape[:-2]
+    r = np.broadcast_to(np.asarray(root, dtype=np.float64), (*lead, 3))
+    y = _chain(np.ascontiguousarray(r.reshape(-1, 3)), np.ascontiguousarray(v.reshape(-1, NUM_LINKS, 3)),
+               _PARENT_INDEX)
+    return y.reshape(*lead, 18, 3)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _chain(root, v, parent):  # pragma: no cover - compiled
+    y = np.empty((len(v), 18, 3))
+    for t in range(len(v)):
+        for c in range(3):
+            y[t, 0, c] = root[t, c]
         for j in range(1, 18):
-            y[..., j, :] = y[..., PARENTS[j], :] + v[..., j - 1, :]
-        return y
-    chains = np.moveaxis(np.tensordot(_ANCESTRY, v, ([1], [-2])), 0, -2)  # [..., 18, 3]
-    return np.asarray(root, dtype=np.float64)[..., None, :] + chains
+            for c in range(3):
+                y[t, j, c] = y[t, parent[j - 1], c] + v[t, j - 1, c]
+    return y
 
 
 def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
@@ -301,20 +295,54 @@ def conform_trunk(keypoints: np.ndarray, trunk: Trunk) -> np.ndarray:
         float64 [..., 18, 3].
     """
     a = np.array(keypoints, dtype=np.float64)
-    frame = trunk_axes(a)
-    mid = 0.5 * (a[..., SHOULDERS[0], :] + a[..., SHOULDERS[1], :])
-    axis = mid - a[..., 0, :]
-    a[..., TORSO, :] = (a[..., 0, :] + trunk.fraction * axis + _norm(axis) * (frame @ trunk.torso_offset))
-    for arm, u in zip(ARM_SLICES, trunk.shoulder_dirs, strict=True):
-        shoulder = a[..., arm.start, :]
-        moved = a[..., TORSO, :] + _norm(shoulder - a[..., TORSO, :]) * (frame @ u)
-        a[..., arm, :] += (moved - shoulder)[..., None, :]
-    return a
+    flat = np.ascontiguousarray(a.reshape(-1, 18, 3))
+    _conform(flat, float(trunk.fraction), np.asarray(trunk.torso_offset, np.float64),
+             np.asarray(trunk.shoulder_dirs, np.float64), TORSO, SHOULDERS[0], SHOULDERS[1],
+             np.array([[s.start, s.stop] for s in ARM_SLICES], np.int64))
+    return flat.reshape(a.shape)
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
-    """[..., 3] → [..., 1] Euclidean norms (faster than np.linalg.norm for small last axes)."""
-    return np.sqrt(np.einsum("...c,...c->...", v, v))[..., None]
+@nb.njit(cache=True, error_model="numpy")
+def _conform(a, fraction, offset, dirs, torso, left, right, arms):  # pragma: no cover - compiled
+    """:func:`conform_trunk` in place on a [T, 18, 3], one frame at a time (the frame and the axis from the source's
+    shoulders and pelvis; each arm moves with its shoulder)."""
+    F = np.empty((3, 3))  # columns forward, left, up
+    ax = np.empty(3)
+    for t in range(len(a)):
+        n2 = 0.0
+        for c in range(3):
+            ax[c] = 0.5 * (a[t, left, c] + a[t, right, c]) - a[t, 0, c]
+            n2 += ax[c] * ax[c]
+        length = np.sqrt(n2)
+        dot = 0.0
+        for c in range(3):
+            F[c, 2] = ax[c] / length
+            F[c, 1] = a[t, left, c] - a[t, right, c]
+            dot += F[c, 1] * F[c, 2]
+        n2 = 0.0
+        for c in range(3):
+            F[c, 1] -= dot * F[c, 2]
+            n2 += F[c, 1] * F[c, 1]
+        n = np.sqrt(n2)
+        for c in range(3):
+            F[c, 1] /= n
+        F[0, 0] = F[1, 1] * F[2, 2] - F[2, 1] * F[1, 2]
+        F[1, 0] = F[2, 1] * F[0, 2] - F[0, 1] * F[2, 2]
+        F[2, 0] = F[0, 1] * F[1, 2] - F[1, 1] * F[0, 2]
+        for c in range(3):
+            a[t, torso, c] = (a[t, 0, c] + fraction * ax[c]
+                              + length * (F[c, 0] * offset[0] + F[c, 1] * offset[1] + F[c, 2] * offset[2]))
+        for k in range(len(arms)):
+            s = arms[k, 0]
+            n2 = 0.0
+            for c in range(3):
+                n2 += (a[t, s, c] - a[t, torso, c]) ** 2
+            n = np.sqrt(n2)
+            for c in range(3):
+                shift = (a[t, torso, c] + n * (F[c, 0] * dirs[k, 0] + F[c, 1] * dirs[k, 1] + F[c, 2] * dirs[k, 2])
+                         - a[t, s, c])
+                for j in range(s, arms[k, 1]):
+                    a[t, j, c] += shift
 
 
 def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],

@@ -115,7 +115,7 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
                                          wts.posture, wts.q_nom.numpy(), wts.lo.numpy(), wts.hi.numpy(), None,
                                          MARQUARDT, EPS)
     dq, dp = q1 - Q[keys], p1 - P[keys]
-    dw = Rotation.from_matrix(r1 @ Rm[keys].transpose(0, 2, 1)).as_rotvec()  # world-frame root rotation correction
+    dw = Rotation.from_matrix(r1 @ Rm[keys].transpose(0, 2, 1), assume_valid=True).as_rotvec()  # world-frame correction
     if len(keys) < n:  # linear interpolation between the keyframes
         i1 = np.searchsorted(keys, np.arange(n)).clip(1, len(keys) - 1)
         i0 = i1 - 1
