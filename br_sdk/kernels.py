@@ -3,13 +3,13 @@
 The torch :class:`~br_sdk.kinematics.KeypointFK` is differentiable and serves training; a decoder's inference
 spends most of its time in small tensor operations around it (the learned passes' FK, the keyframe stage's
 Jacobian and 35×35 solves), whose cost is dispatch, not arithmetic. Here the same constants (read from a
-``KeypointFK``, so both follow one tree) drive loops compiled by numba, one frame per iteration (``prange`` over
-frames), in float64:
+``KeypointFK``, so both follow one tree) drive loops compiled by numba, one frame at a time, in float64:
 
-- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames;
-- :func:`gauss_newton` — :func:`br_sdk.polish.gauss_newton`'s steps (same equations: Jᵀ W J + posture +
-  Marquardt, joints pushed through a limit held there and the step solved again, a frame that does not improve
-  keeps its start).
+- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames (:class:`CompiledFK` wraps it for torch callers);
+- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d];
+- :func:`gauss_newton` — :mod:`br_sdk.polish`'s step (Jᵀ W J + posture + Marquardt, accumulated over each
+  keypoint's non-zero columns only; Cholesky; joints pushed through a limit held there and the step solved again;
+  a frame that does not improve keeps its start).
 
 Functions compile on first use and are cached on disk (``cache=True``: next to this file, or in numba's user cache
 directory where the package folder is read-only), so only a fresh install pays the compilation (~10–30 s).
@@ -48,7 +48,7 @@ class Tree:
 
     @classmethod
     def of(cls, fk: KeypointFK) -> Tree:
-        cached = getattr(fk, "_numba_tree", None)
+        cached = getattr(fk, "_compiled_tree", None)
         if cached is not None:
             return cached
 
@@ -67,7 +67,7 @@ class Tree:
         tree = cls(parent, a("_node_dof", np.int64), a("_ref"), a("_hinge"), a("_A0"), a("_A1"), a("_A2"),
                    a("_Ct"), a("_Ca"), a("_axis"), a("_keypoints_nodes", np.int64), a("_keypoints_offsets"),
                    a("_dof_node", np.int64), cols, np.array([len(c) for c in lists], np.int64))
-        object.__setattr__(fk, "_numba_tree", tree)
+        fk._compiled_tree = tree
         return tree
 
     def args(self) -> tuple:
@@ -76,7 +76,7 @@ class Tree:
 
 
 # --------------------------------------------------------------------------------------------- kernels
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _node_poses(q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t):  # pragma: no cover - compiled
     """Every node's pose in the root frame into R [N, 3, 3], t [N, 3] (parents come before children)."""
     for i in range(3):
@@ -105,7 +105,7 @@ def _node_poses(q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t):  # p
             t[n, i] = acc
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _points(pos, rot, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
     """World keypoints x [18, 3] from the node poses and the root pose (pos [3], rot [3, 3])."""
     for k in range(len(kp_node)):
@@ -117,7 +117,7 @@ def _points(pos, rot, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
             x[k, i] = pos[i] + rot[i, 0] * a0 + rot[i, 1] * a1 + rot[i, 2] * a2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _cost(x, y, w):  # pragma: no cover - compiled
     c = 0.0
     for k in range(x.shape[0]):
@@ -125,7 +125,7 @@ def _cost(x, y, w):  # pragma: no cover - compiled
     return c
 
 
-@nb.njit(cache=True, fastmath=True)
+@nb.njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
 def _solve_spd(A, g, out, L):  # pragma: no cover - compiled
     """out = A⁻¹ g for a symmetric positive-definite A [n, n] (Cholesky into the scratch L; LU where a pivot is not
     positive)."""
@@ -155,7 +155,7 @@ def _solve_spd(A, g, out, L):  # pragma: no cover - compiled
         out[i] = s / L[i, i]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rotate(w, r):  # pragma: no cover - compiled
     """r ← exp([w]×) r for a rotation vector w [3] (Rodrigues) and r [3, 3]."""
     th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
@@ -179,7 +179,7 @@ def _rotate(w, r):  # pragma: no cover - compiled
             r[i, j] = E[i, 0] * old[0, j] + E[i, 1] * old[1, j] + E[i, 2] * old[2, j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _keypoints(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node,
                kp_off):  # pragma: no cover - compiled
     B = q.shape[0]
@@ -193,7 +193,7 @@ def _keypoints(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, ax
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _axes(p, r, R, t, axis, dof_node, ax, pv):  # pragma: no cover - compiled
     """Each DoF's world axis ax [d, 3] and pivot pv [d, 3] (root pose p [3], r [3, 3]; node poses R, t)."""
     for j in range(len(dof_node)):
@@ -206,7 +206,7 @@ def _axes(p, r, R, t, axis, dof_node, ax, pv):  # pragma: no cover - compiled
             pv[j, i] = p[i] + r[i, 0] * t[m, 0] + r[i, 1] * t[m, 1] + r[i, 2] * t[m, 2]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _columns(k, x, p, ax, pv, hinge, dof_node, cols, mk, Jc):  # pragma: no cover - compiled
     """Keypoint k's Jacobian columns cols[k, :mk] into Jc [3, mk]: root translation (identity), root rotation
     (a small world rotation ω: e_c × (x − p)), a hinge's a × (x − pivot), a slide's a."""
@@ -232,7 +232,7 @@ def _columns(k, x, p, ax, pv, hinge, dof_node, cols, mk, Jc):  # pragma: no cove
                 Jc[0, a], Jc[1, a], Jc[2, a] = a0, a1, a2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _jacobian(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols,
               ncols):  # pragma: no cover - compiled
     B, d = q.shape
@@ -257,7 +257,7 @@ def _jacobian(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axi
     return xs, J
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
                   hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols
                   ):  # pragma: no cover - compiled
