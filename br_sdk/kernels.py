@@ -156,14 +156,13 @@ def _solve_spd(A, g, out, L):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _rotate(w, r):  # pragma: no cover - compiled
-    """r ← exp([w]×) r for a rotation vector w [3] (Rodrigues) and r [3, 3]."""
+def _rotate(w, r, E, old):  # pragma: no cover - compiled
+    """r ← exp([w]×) r for a rotation vector w [3] (Rodrigues) and r [3, 3]; E, old: [3, 3] scratch."""
     th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     if th < 1e-12:
         return
     kx, ky, kz = w[0] / th, w[1] / th, w[2] / th
     s, c1 = np.sin(th), 1.0 - np.cos(th)
-    E = np.empty((3, 3))
     E[0, 0] = 1.0 - c1 * (ky * ky + kz * kz)
     E[1, 1] = 1.0 - c1 * (kx * kx + kz * kz)
     E[2, 2] = 1.0 - c1 * (kx * kx + ky * ky)
@@ -173,7 +172,7 @@ def _rotate(w, r):  # pragma: no cover - compiled
     E[2, 0] = -s * ky + c1 * kx * kz
     E[1, 2] = -s * kx + c1 * ky * kz
     E[2, 1] = s * kx + c1 * ky * kz
-    old = r.copy()
+    old[:] = r
     for i in range(3):
         for j in range(3):
             r[i, j] = E[i, 0] * old[0, j] + E[i, 1] * old[1, j] + E[i, 2] * old[2, j]
@@ -185,9 +184,9 @@ def _keypoints(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, ax
     B = q.shape[0]
     N = len(parent) + 1
     out = np.empty((B, len(kp_node), 3))
+    R = np.empty((N, 3, 3))
+    t = np.empty((N, 3))
     for b in range(B):
-        R = np.empty((N, 3, 3))
-        t = np.empty((N, 3))
         _node_poses(q[b], parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
         _points(pos[b], rot[b], R, t, kp_node, kp_off, out[b])
     return out
@@ -267,17 +266,19 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
     n = 6 + d
     p_out, r_out, q_out = pos.copy(), rot.copy(), q.copy()
     kept = np.zeros(B, np.bool_)
+    R = np.empty((N, 3, 3))  # scratch, allocated once (a malloc per frame costs as much as the frame's work)
+    t = np.empty((N, 3))
+    x = np.empty((K, 3))
+    ax = np.empty((d, 3))  # world joint axes
+    pv = np.empty((d, 3))  # world joint pivots
+    Jc = np.empty((3, cols.shape[1]))  # one keypoint's non-zero Jacobian columns
+    A = np.empty((n, n))
+    g = np.empty(n)
+    step = np.empty(n)
+    L = np.empty((n, n))
+    E = np.empty((3, 3))
+    old = np.empty((3, 3))
     for b in range(B):
-        R = np.empty((N, 3, 3))
-        t = np.empty((N, 3))
-        x = np.empty((K, 3))
-        ax = np.empty((d, 3))  # world joint axes
-        pv = np.empty((d, 3))  # world joint pivots
-        Jc = np.empty((3, cols.shape[1]))  # one keypoint's non-zero Jacobian columns
-        A = np.empty((n, n))
-        g = np.empty(n)
-        step = np.empty(n)
-        L = np.empty((n, n))
         p, r, qq = p_out[b], r_out[b], q_out[b]
         start = 0.0
         for it in range(iters):
@@ -328,7 +329,7 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
                 _solve_spd(A, g, step, L)
             for i in range(3):
                 p[i] += step[i]
-            _rotate(step[3:6], r)
+            _rotate(step[3:6], r, E, old)
             for j in range(d):
                 qq[j] = min(max(qq[j] + step[6 + j], lo[j]), hi[j])
         _node_poses(qq, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
