@@ -51,12 +51,36 @@ class DecoderError(BrSdkError):
 
 
 PRECISIONS = ("auto", "float32", "bfloat16")
-"""Inference precision of the shared network (encoder, temporal module, trunk; a bfloat16 copy of its weights):
-``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or AVX-512 BF16; the network ~2× faster
-there), float32 elsewhere. The robot's head, kinematics, targets and features are float32 or float64 in every mode.
-bfloat16's rounding is independent from frame to frame and shows as jitter (G1, generated held-out: 5.95 → 7.25
-m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`: 6.05 m/s³; MAMPJPE +0.04–0.1 mm on
-the shipped decoders)."""
+"""Inference precision of the networks: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or
+AVX-512 BF16; the shared network ~2× faster there), float32 elsewhere. In bfloat16 the shared network (encoder,
+temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's linear layers compute in
+bfloat16 (:class:`BF16Linear`) while its nominal state, additions, kinematics, targets, features and the keyframe
+stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter (G1,
+generated held-out: 5.95 → 7.25 m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`:
+6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders); the head's layers in bfloat16 add ~3 % of jitter and
+change MAMPJPE by ≤ 0.01 mm after the keyframe stage."""
+
+
+class BF16Linear(torch.nn.Module):
+    """A linear layer computing in bfloat16 (its weights cast once), float32 in and out."""
+
+    def __init__(self, layer: torch.nn.Linear) -> None:
+        super().__init__()
+        self.layer = copy.deepcopy(layer).to(torch.bfloat16)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.layer(x.to(torch.bfloat16)).float()
+
+
+def bf16_linears(module: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``module`` whose ``nn.Linear`` layers are :class:`BF16Linear` (parameters outside them, e.g. the
+    head's nominal state, stay float32)."""
+    out = copy.deepcopy(module)
+    for parent in list(out.modules()):
+        for name, child in parent.named_children():
+            if isinstance(child, torch.nn.Linear):
+                setattr(parent, name, BF16Linear(child))
+    return out
 
 
 def native_bf16() -> bool:
@@ -190,6 +214,7 @@ class Decoder:
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
         self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
+        self._head = bf16_linears(self.head) if self.bf16 else self.head
         self._weights = Weights.of(self.robot)
         self._fk = CompiledFK(self.robot.fk)
         if self.keyframe_steps < 0 or self.keyframe_every < 1:
@@ -221,7 +246,7 @@ class Decoder:
         """
         feats, H, B, y = self.observations(keypoints, fps)
         h, dp = (v.float() for v in self._network(feats[None].to(torch.bfloat16 if self.bf16 else torch.float32)))
-        pos, rot, q = decode_robot(self.head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
+        pos, rot, q = decode_robot(self._head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
         if self.keyframe_steps > 0:
