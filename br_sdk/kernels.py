@@ -45,6 +45,8 @@ class Tree:
     dof_node: np.ndarray  # [d] int64
     cols: np.ndarray  # [18, m] int64: each keypoint's Jacobian columns that can be non-zero (0..5 root, 6 + DoF),
     ncols: np.ndarray  # [18] int64    sorted, padded; the first ncols[k] are used
+    perm: np.ndarray  # [6 + d] int64: the unknowns in elimination order (DoF in post-order, then the root)
+    first: np.ndarray  # [6 + d] int64: first non-zero column of each row of the permuted normal matrix
 
     @classmethod
     def of(cls, fk: KeypointFK) -> Tree:
@@ -64,15 +66,48 @@ class Tree:
         cols = np.zeros((len(lists), max(map(len, lists))), np.int64)
         for k, c in enumerate(lists):
             cols[k, :len(c)] = c
+        perm, first = _elimination_order(parent, a("_node_dof", np.int64))
         tree = cls(parent, a("_node_dof", np.int64), a("_ref"), a("_hinge"), a("_A0"), a("_A1"), a("_A2"),
                    a("_Ct"), a("_Ca"), a("_axis"), a("_keypoints_nodes", np.int64), a("_keypoints_offsets"),
-                   a("_dof_node", np.int64), cols, np.array([len(c) for c in lists], np.int64))
+                   a("_dof_node", np.int64), cols, np.array([len(c) for c in lists], np.int64), perm, first)
         fk._compiled_tree = tree
         return tree
 
     def args(self) -> tuple:
         return (self.parent, self.node_dof, self.ref, self.hinge, self.A0, self.A1, self.A2, self.Ct, self.Ca,
                 self.axis, self.kp_node, self.kp_off)
+
+
+def _elimination_order(parent: np.ndarray, node_dof: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An order of the Gauss-Newton unknowns whose Cholesky factor has no fill outside its envelope.
+
+    Two DoF share a keypoint (a non-zero in Jᵀ W J) only when one is an ancestor of the other in the joint tree.
+    In a post-order of the tree every joint's descendants come right before it, so row i of the factor is non-zero
+    exactly from its first descendant to i; the root's six unknowns, coupled with everything, come last (dense
+    rows). For G1 that is ~1.1k multiply-adds per factorisation instead of ~7.1k.
+
+    Returns:
+        (perm [6 + d]: unknown index (0..5 root, 6 + DoF) at each position, first [6 + d]: the envelope's first
+        column per position).
+    """
+    children: dict[int, list[int]] = {}
+    for n, p in enumerate(parent, start=1):
+        children.setdefault(int(p), []).append(n)
+    order: list[int] = []  # nodes ≥ 1 in post-order
+    span: dict[int, int] = {}  # node → position of its first descendant in `order`
+    stack = [(0, False)]
+    while stack:
+        node, done = stack.pop()
+        if done:
+            if node:
+                span[node] = min([span[c] for c in children.get(node, [])] + [len(order)])
+                order.append(node)
+            continue
+        stack.append((node, True))
+        stack.extend((c, False) for c in reversed(children.get(node, [])))
+    perm = [6 + int(node_dof[n - 1]) for n in order] + list(range(6))
+    first = [span[n] for n in order] + [0] * 6
+    return np.array(perm, np.int64), np.array(first, np.int64)
 
 
 # --------------------------------------------------------------------------------------------- kernels
@@ -126,33 +161,36 @@ def _cost(x, y, w):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
-def _solve_spd(A, g, out, L):  # pragma: no cover - compiled
-    """out = A⁻¹ g for a symmetric positive-definite A [n, n] (Cholesky into the scratch L; LU where a pivot is not
-    positive)."""
+def _solve_spd(A, g, out, L, z, perm, first):  # pragma: no cover - compiled
+    """out = A⁻¹ g for a symmetric positive-definite A [n, n]: envelope Cholesky of A permuted by ``perm`` (row i
+    of the factor is non-zero from column ``first[i]`` only; :meth:`Tree.of` picks an order without fill outside
+    it), into the scratch L [n, n] and z [n]; LU on A where a pivot is not positive."""
     n = len(g)
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
-            out[:] = np.linalg.solve(A, g)
-            return
-        L[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = A[i, j]
-            for k in range(j):
+    for i in range(n):
+        pi, fi = perm[i], first[i]
+        for j in range(fi, i + 1):
+            s = A[pi, perm[j]]
+            for k in range(max(fi, first[j]), j):
                 s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
-    for i in range(n):  # L z = g
-        s = g[i]
-        for k in range(i):
-            s -= L[i, k] * out[k]
-        out[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):  # Lᵀ x = z
-        s = out[i]
+            if j < i:
+                L[i, j] = s / L[j, j]
+            elif s <= 0.0:
+                out[:] = np.linalg.solve(A, g)
+                return
+            else:
+                L[i, i] = np.sqrt(s)
+    for i in range(n):  # L z = P g
+        s = g[perm[i]]
+        for k in range(first[i], i):
+            s -= L[i, k] * z[k]
+        z[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ x = z, out = Pᵀ x
+        s = z[i]
         for k in range(i + 1, n):
-            s -= L[k, i] * out[k]
-        out[i] = s / L[i, i]
+            if first[k] <= i:
+                s -= L[k, i] * z[k]
+        z[i] = s / L[i, i]
+        out[perm[i]] = z[i]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -258,7 +296,7 @@ def _jacobian(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axi
 
 @nb.njit(cache=True, error_model="numpy")
 def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
-                  hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols
+                  hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols, perm, first
                   ):  # pragma: no cover - compiled
     B, d = q.shape
     K = len(kp_node)
@@ -276,6 +314,7 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
     g = np.empty(n)
     step = np.empty(n)
     L = np.empty((n, n))
+    z = np.empty(n)
     E = np.empty((3, 3))
     old = np.empty((3, 3))
     for b in range(B):
@@ -314,7 +353,7 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
                         A[c, i] = 0.0
                     A[i, i] = 1.0
                     g[i] = 0.0
-            _solve_spd(A, g, step, L)
+            _solve_spd(A, g, step, L, z, perm, first)
             held = False  # joints the step would push through a limit are held there and the step solved again
             for j in range(d):
                 v = qq[j] + step[6 + j]
@@ -326,7 +365,7 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
                     A[6 + j, 6 + j] = 1.0
                     g[6 + j] = 0.0
             if held:
-                _solve_spd(A, g, step, L)
+                _solve_spd(A, g, step, L, z, perm, first)
             for i in range(3):
                 p[i] += step[i]
             _rotate(step[3:6], r, E, old)
@@ -384,7 +423,7 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
     return _gauss_newton(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (d,)), _f64(y, (18, 3)),
                          np.asarray(w, np.float64), float(posture), np.asarray(q_nom, np.float64),
                          np.asarray(lo, np.float64), np.asarray(hi, np.float64), f, int(iters), float(marquardt),
-                         float(eps), *tree.args(), tree.dof_node, tree.cols, tree.ncols)
+                         float(eps), *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
 
 
 class CompiledFK:
