@@ -120,3 +120,24 @@ def test_compiled_fk_is_called_like_the_torch_module(mini):
     got = kernels.CompiledFK(mini.fk)(pos, rot, q)
     assert got.shape == (2, 5, 18, 3) and got.dtype == torch.float32
     torch.testing.assert_close(got, mini.fk(pos, rot, q), atol=2e-6, rtol=0)
+
+
+def test_elimination_order_keeps_the_normal_matrix_inside_its_envelope(mini):
+    """Tree.perm / Tree.first: in the permuted Jᵀ J (random configurations, every keypoint), no row has a non-zero
+    left of its envelope's first column, so the envelope Cholesky drops nothing; perm is a permutation and the root
+    comes last."""
+    from br_sdk.embodiment import random_configurations
+
+    tree = kernels.Tree.of(mini.fk)
+    n = 6 + mini.dof
+    assert sorted(tree.perm) == list(range(n)) and list(tree.perm[-6:]) == list(range(6))
+    qpos = random_configurations(mini, 8, seed=1)
+    rot = Rotation.from_quat(qpos[:, [4, 5, 6, 3]]).as_matrix()
+    _, J = kernels.jacobian(mini.fk, qpos[:, :3], rot, qpos[:, 7:])
+    pattern = np.zeros((n, n), bool)
+    for Jb in J.reshape(len(qpos), 54, n):
+        pattern |= np.abs(Jb.T @ Jb) > 1e-12
+    P = pattern[np.ix_(tree.perm, tree.perm)]
+    for i in range(n):
+        assert not P[i, :tree.first[i]].any(), f"row {i} has entries left of column {tree.first[i]}"
+    assert tree.first[:-6].max() > 0  # the envelope is narrower than the full matrix
