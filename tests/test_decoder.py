@@ -43,6 +43,28 @@ def test_features_are_invariant_to_where_and_which_way(clip):
     torch.testing.assert_close(b1, rz @ b0, atol=1e-9, rtol=0)
 
 
+def test_features_match_their_definition_computed_by_hand(clip):
+    """canonicalise against the module docstring's definitions in numpy: B = trunk_frame (torch, used by the
+    losses), the heading-frame block Hᵀ (a_j − a_0) / L, root height / L, the root velocity in the heading frame
+    by central differences (one-sided at the ends), the yaw rate, and L = the lower median of thigh + shank."""
+    from br_sdk.features import trunk_frame
+
+    kp = clip.keypoints.astype(np.float64)
+    f, H, B = (v.numpy() for v in canonicalise(torch.tensor(kp), clip.fps))
+    np.testing.assert_allclose(B, trunk_frame(torch.tensor(kp)).numpy(), atol=1e-12)
+    segs = [np.linalg.norm(kp[:, b] - kp[:, a], axis=-1) for a, b in ((10, 11), (11, 12), (14, 15), (15, 16))]
+    L = sum(np.sort(s)[(len(s) - 1) // 2] for s in segs) / 2
+    assert f[0, 131] == pytest.approx(L, abs=1e-12)
+    for t in (0, 17, len(kp) - 1):
+        np.testing.assert_allclose(f[t, :51], ((kp[t, 1:] - kp[t, 0]) @ H[t] / L).reshape(-1), atol=1e-12)
+        assert f[t, 126] == pytest.approx(kp[t, 0, 2] / L, abs=1e-12)
+        t0, t1 = max(t - 1, 0), min(t + 1, len(kp) - 1)
+        vel = (kp[t1, 0] - kp[t0, 0]) / ((t1 - t0) / clip.fps)
+        np.testing.assert_allclose(f[t, 127:130], vel @ H[t] / L, atol=1e-9)
+    yaw = np.unwrap(np.arctan2(H[:, 1, 0], H[:, 0, 0]))
+    np.testing.assert_allclose(f[17, 130], (yaw[18] - yaw[16]) * clip.fps / 2, atol=1e-9)
+
+
 def test_body_and_chest_features_ignore_any_rotation_of_the_body(clip):
     """Body-frame (51) and chest-frame (24) blocks depend on the pose only, not on tilt or heading."""
     from scipy.spatial.transform import Rotation
