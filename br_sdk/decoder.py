@@ -35,7 +35,7 @@ from br_sdk.polish import Weights, keyframe_polish
 from br_sdk.rotations import (
     continuous_quaternions,
     matrix_to_6d,
-    matrix_to_quat,
+    matrix_to_wxyz,
     quat_to_matrix,
     smooth_quaternions,
 )
@@ -255,7 +255,7 @@ class Decoder:
                                          self._weights)
         default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
-        return _smooth(pos.numpy(), matrix_to_quat(rot).numpy(), q.numpy(), sigma)
+        return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
 
     def decode(self, motion: HumanMotion) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""

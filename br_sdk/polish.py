@@ -26,7 +26,7 @@ from br_sdk.errors import MotionError
 from br_sdk.keypoints import KEYPOINT_INDEX as K
 from br_sdk.motion_types import RobotMotion
 from br_sdk.rotations import (
-    matrix_to_quat,
+    matrix_to_wxyz,
     quat_to_matrix,
     smooth_quaternions,
 )
@@ -169,7 +169,8 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
     kept = torch.ones(n, dtype=torch.bool)
     pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = gauss_newton(pos_all[idx], rot_all[idx], q_all[idx],
                                                                      y_all[idx], emb, iters, wts)
-    pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), matrix_to_quat(rot_out).numpy(), q_out.numpy())
+    quat = matrix_to_wxyz(rot_out.numpy()).astype(np.float32)
+    pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), quat, q_out.numpy())
     q = np.clip(q, wts.lo.numpy(), wts.hi.numpy())
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,

@@ -1,4 +1,4 @@
-"""Rotation conversions (torch, batched): quaternions are wxyz, 6D is the first two columns of R."""
+"""Rotation conversions (torch, batched; numpy where named): quaternions are wxyz, 6D is the first two columns of R."""
 from __future__ import annotations
 
 import numpy as np
@@ -17,24 +17,14 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     ], dim=-1).reshape(*q.shape[:-1], 3, 3)
 
 
-def matrix_to_quat(m: torch.Tensor) -> torch.Tensor:
-    """[..., 3, 3] → [..., 4] wxyz with w ≥ 0 (numerically stable branch per element)."""
-    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
-    cands = torch.stack([
-        torch.stack([1 + m00 + m11 + m22, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                     m[..., 1, 0] - m[..., 0, 1]], -1),
-        torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22, m[..., 0, 1] + m[..., 1, 0],
-                     m[..., 0, 2] + m[..., 2, 0]], -1),
-        torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0], 1 - m00 + m11 - m22,
-                     m[..., 1, 2] + m[..., 2, 1]], -1),
-        torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
-                     1 - m00 - m11 + m22], -1),
-    ], -2)  # [..., 4, 4]: row k is 4 * q_k * q
-    diag = torch.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    best = diag.argmax(-1, keepdim=True)
-    q = torch.gather(cands, -2, best[..., None].expand(*best.shape, 4)).squeeze(-2)
-    q = F.normalize(q, dim=-1)
-    return torch.where(q[..., :1] < 0, -q, q)
+def matrix_to_wxyz(m: np.ndarray) -> np.ndarray:
+    """[..., 3, 3] rotation matrices (numpy) → [..., 4] wxyz with w ≥ 0, float64 (scipy; the matrices are taken as
+    orthonormal)."""
+    from scipy.spatial.transform import Rotation
+
+    m = np.asarray(m, dtype=np.float64)
+    xyzw = Rotation.from_matrix(m.reshape(-1, 3, 3), assume_valid=True).as_quat(canonical=True)
+    return xyzw[:, [3, 0, 1, 2]].reshape(*m.shape[:-2], 4)
 
 
 def matrix_to_6d(m: torch.Tensor) -> torch.Tensor:

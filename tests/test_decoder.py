@@ -293,6 +293,18 @@ def test_quaternion_signs_are_made_continuous():
     np.testing.assert_array_equal(got, np.stack([a, a, b, b, b]))
 
 
+def test_matrix_to_wxyz_inverts_quat_to_matrix_with_w_non_negative():
+    """Hand-made: a 90° turn about z is (cos 45°, 0, 0, sin 45°); random quaternions come back up to sign, w ≥ 0."""
+    from br_sdk.rotations import matrix_to_wxyz, quat_to_matrix
+
+    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(matrix_to_wxyz(rz), [math.sqrt(0.5), 0, 0, math.sqrt(0.5)], atol=1e-12)
+    q = np.random.default_rng(0).normal(size=(50, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    got = matrix_to_wxyz(quat_to_matrix(torch.tensor(q)).numpy())
+    np.testing.assert_allclose(got, q * np.sign(q[:, :1]), atol=1e-12)
+
+
 @pytest.mark.parametrize("residual_grad", [False, True])
 def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip, residual_grad):
     """Without ``residual_grad`` the pass's input is a constant: d Σ q / dθ of the first pass's joint branch equals
