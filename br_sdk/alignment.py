@@ -1,6 +1,6 @@
 """Morphology alignment (paper eq. 4) and rigid Procrustes alignment.
 
-Numpy functions (float32 in/out at the API boundary):
+Numpy functions (float32 in/out at the API boundary; their per-frame loops compiled with numba):
 
 - :func:`human_link_lengths`: ℓ^(h) [17] of a subject from their own motion (median link length over frames).
 - :func:`align_morphology`: robot-proportioned targets ``y0 = a0``, ``y_j = y_π(j) + ℓr_j / ℓh_j (a_j − a_π(j))``.
@@ -42,30 +42,6 @@ def link_vectors(keypoints: np.ndarray) -> np.ndarray:
     return kp[..., 1:, :] - np.take(kp, _PARENT_INDEX, axis=-2)
 
 
-def chain_sum(root: np.ndarray, vectors: np.ndarray) -> np.ndarray:
-    """Keypoints from a root and link vectors, the inverse of :func:`link_vectors`: ``y_0 = root``,
-    ``y_j = y_π(j) + v_j``. root [..., 3], vectors [..., 17, 3] → float64 [..., 18, 3] (compiled; a non-finite
-    vector reaches only its own descendants)."""
-    v = np.asarray(vectors, dtype=np.float64)
-    lead = v.shape[:-2]
-    r = np.broadcast_to(np.asarray(root, dtype=np.float64), (*lead, 3))
-    y = _chain(np.ascontiguousarray(r.reshape(-1, 3)), np.ascontiguousarray(v.reshape(-1, NUM_LINKS, 3)),
-               _PARENT_INDEX)
-    return y.reshape(*lead, 18, 3)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _chain(root, v, parent):  # pragma: no cover - compiled
-    y = np.empty((len(v), 18, 3))
-    for t in range(len(v)):
-        for c in range(3):
-            y[t, 0, c] = root[t, c]
-        for j in range(1, 18):
-            for c in range(3):
-                y[t, j, c] = y[t, parent[j - 1], c] + v[t, j - 1, c]
-    return y
-
-
 def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
     """ℓ^(h): median over frames of each link length.
 
@@ -75,10 +51,22 @@ def human_link_lengths(keypoints: np.ndarray) -> np.ndarray:
     Returns:
         float32 [17] metres, in :data:`~br_sdk.keypoints.LINK_NAMES` order.
     """
-    vec = link_vectors(np.asarray(keypoints, dtype=np.float64))
-    lengths = np.sqrt(np.einsum("...c,...c->...", vec, vec))
+    lengths = _link_lengths(np.ascontiguousarray(np.asarray(keypoints, dtype=np.float64).reshape(-1, 18, 3)),
+                            _PARENT_INDEX)
     median = np.median if np.isfinite(lengths).all() else np.nanmedian  # nanmedian is several times slower
     return median(lengths, axis=0).astype(np.float32)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _link_lengths(a, parent):  # pragma: no cover - compiled
+    """[T, 18, 3] → [T, 17] link lengths ‖a_j − a_π(j)‖."""
+    out = np.empty((len(a), 17))
+    for t in range(len(a)):
+        for j in range(1, 18):
+            p = parent[j - 1]
+            out[t, j - 1] = np.sqrt((a[t, j, 0] - a[t, p, 0]) ** 2 + (a[t, j, 1] - a[t, p, 1]) ** 2
+                                    + (a[t, j, 2] - a[t, p, 2]) ** 2)
+    return out
 
 
 def robot_lengths_array(robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float]) -> np.ndarray:
@@ -112,9 +100,14 @@ def align_morphology(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.
         y, float32, same shape as ``keypoints``.
     """
     a = np.asarray(keypoints, dtype=np.float64)
-    lr = robot_lengths_array(robot_lengths)
-    lh = human_link_lengths(a.reshape(-1, 18, 3)).astype(np.float64) if human_lengths is None \
-        else np.asarray(human_lengths, dtype=np.float64)
+    lh = human_link_lengths(a.reshape(-1, 18, 3)).astype(np.float64) if human_lengths is None else human_lengths
+    return _proportioned(a, robot_lengths_array(robot_lengths), lh, a[..., 0, :]).astype(np.float32)
+
+
+def _proportioned(a: np.ndarray, lr: np.ndarray, lh: np.ndarray, root: np.ndarray) -> np.ndarray:
+    """Eq. 4 from a given root trajectory: ``y_0 = root``, ``y_j = y_π(j) + (ℓr_j / ℓh_j)(a_j − a_π(j))``, float64
+    [..., 18, 3]; a zero-length human link is a MotionError."""
+    lh = np.asarray(lh, dtype=np.float64)
     if lh.shape != (NUM_LINKS,):
         raise MotionError(f"human lengths must have shape [{NUM_LINKS}], got {list(lh.shape)}",
                           field="human_lengths")
@@ -122,7 +115,22 @@ def align_morphology(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.
     if short:
         raise MotionError(f"human link(s) {', '.join(short)} have zero length; they cannot be scaled",
                           field="human_lengths", fix="check the keypoint mapping of the source skeleton")
-    return chain_sum(a[..., 0, :], link_vectors(a) * (lr / lh)[:, None]).astype(np.float32)
+    flat = np.ascontiguousarray(a.reshape(-1, 18, 3))
+    r = np.ascontiguousarray(np.broadcast_to(root, (*a.shape[:-2], 3)).reshape(-1, 3), dtype=np.float64)
+    return _scaled_chain(r, flat, lr / lh, _PARENT_INDEX).reshape(a.shape)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _scaled_chain(root, a, ratio, parent):  # pragma: no cover - compiled
+    y = np.empty_like(a)
+    for t in range(len(a)):
+        for c in range(3):
+            y[t, 0, c] = root[t, c]
+        for j in range(1, 18):
+            p = parent[j - 1]
+            for c in range(3):
+                y[t, j, c] = y[t, p, c] + ratio[j - 1] * (a[t, j, c] - a[t, p, c])
+    return y
 
 
 def kabsch(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -363,14 +371,15 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     if trunk is not None:
         a = conform_trunk(a, trunk)
     lh = human_link_lengths(a) if human_lengths is None else np.asarray(human_lengths)
-    y = align_morphology(a, robot_lengths, lh).astype(np.float64)
+    lr = robot_lengths_array(robot_lengths)
+    root = a[:, 0].copy()
+    if scale_root:
+        s = leg_scale(lr, lh)
+        root[:, :2] = root[0, :2] + s * (root[:, :2] - root[0, :2])
+        root[:, 2] *= s
+    y = _proportioned(a, lr, lh, root)
     if not scale_root:
         return y.astype(np.float32)
-    s = leg_scale(robot_lengths, lh)
-    root = a[:, 0].copy()
-    root[:, :2] = root[0, :2] + s * (root[:, :2] - root[0, :2])
-    root[:, 2] *= s
-    y = y - y[:, :1] + root[:, None]
     feet = [KEYPOINTS.index("left_foot"), KEYPOINTS.index("right_foot")]
     y[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(y[:, feet, 2].min(-1))
     return y.astype(np.float32)

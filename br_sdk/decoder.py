@@ -7,7 +7,7 @@ holds ``format``, ``config`` (model sizes and ``corrections``, JSON), ``robot``,
 has only ``shared.*``: it is what adaptation starts from.
 
 :meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
-decodes all frames in one batched pass (each correction pass evaluates the robot's FK once), takes
+decodes all frames in one batched pass (each correction pass evaluates the robot's compiled FK once), takes
 :data:`KEYFRAME_STEPS` Gauss-Newton steps on the keypoints at every :data:`KEYFRAME_EVERY`-th frame
 (:func:`br_sdk.polish.keyframe_polish`), and resamples the result back to the motion's frame rate.
 """

@@ -216,15 +216,20 @@ def test_numpy_api_does_not_import_torch() -> None:
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
-def test_chain_sum_inverts_link_vectors_and_keeps_a_gap_to_its_descendants():
-    """chain_sum(root, link_vectors(a)) = a (any leading dims); a NaN keypoint spoils only the links it ends and
-    starts, so only it and the keypoints below it in the tree (right elbow → wrist, hand) come out NaN."""
-    from br_sdk.alignment import chain_sum, link_vectors
+def test_own_lengths_give_the_motion_back_and_a_gap_reaches_only_its_descendants():
+    """align_morphology with the subject's own link lengths returns the motion (any leading dims); a NaN keypoint
+    spoils only the links it ends and starts, so only it and the keypoints below it in the tree (right elbow →
+    wrist, hand) come out NaN."""
+    from br_sdk.alignment import align_morphology, human_link_lengths
 
-    a = np.random.default_rng(3).normal(size=(2, 4, 18, 3))
-    np.testing.assert_allclose(chain_sum(a[..., 0, :], link_vectors(a)), a, atol=1e-12)
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(2, 4, 18, 3))
+    lengths = rng.uniform(0.1, 0.5, 17)
+    np.testing.assert_allclose(align_morphology(a, lengths, lengths), a, atol=1e-6)
     b = a[0].copy()
     b[1, KEYPOINT_INDEX["right_elbow"]] = np.nan
-    bad = np.isnan(chain_sum(b[:, 0], link_vectors(b))).any(-1)
+    lh = human_link_lengths(b)
+    assert np.isfinite(lh).all()
+    bad = np.isnan(align_morphology(b, lh, lh)).any(-1)
     want = {KEYPOINT_INDEX[k] for k in ("right_elbow", "right_wrist", "right_hand")}
     assert set(np.flatnonzero(bad[1])) == want and not bad[[0, 2, 3]].any()
