@@ -17,12 +17,16 @@ directory where the package folder is read-only), so only a fresh install pays t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 import torch
 
 from br_sdk.kinematics import KeypointFK
+
+if TYPE_CHECKING:
+    from br_sdk.polish import Weights
 
 
 @dataclass(frozen=True)
@@ -113,7 +117,9 @@ def _elimination_order(parent: np.ndarray, node_dof: np.ndarray) -> tuple[np.nda
 # --------------------------------------------------------------------------------------------- kernels
 @nb.njit(cache=True, error_model="numpy")
 def _node_poses(q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t):  # pragma: no cover - compiled
-    """Every node's pose in the root frame into R [N, 3, 3], t [N, 3] (parents come before children)."""
+    """Every node's pose in the root frame into R [N, 3, 3], t [N, 3] (parents come before children): node n's
+    R_n = R_p (A0 + s A1 + c1 A2) (a hinge: s = sin θ, c1 = 1 − cos θ) and t_n = t_p + R_p (Ct + sl Ca) (a slide: sl
+    = its travel)."""
     for i in range(3):
         for j in range(3):
             R[0, i, j] = 1.0 if i == j else 0.0
@@ -404,14 +410,13 @@ def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.n
 
 
 def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, y: np.ndarray,
-                 iters: int, w: np.ndarray, posture: float, q_nom: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                 free: np.ndarray | None = None, marquardt: float = 1e-2, eps: float = 1e-6
+                 iters: int, weights: Weights, free: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``iters`` Gauss-Newton steps per frame (:func:`br_sdk.polish.gauss_newton`'s equations), float64.
+    """``iters`` Gauss-Newton steps per frame (:mod:`br_sdk.polish`'s equations), float64.
 
     Args:
         root_pos: [B, 3] m, root_rot: [B, 3, 3], q: [B, d]: the start; y: [B, 18, 3] targets (m).
-        w: [18] squared keypoint weights; posture: w_post² on (q_nom − q); lo, hi: [d] joint bounds.
+        weights: :class:`br_sdk.polish.Weights` (keypoint weights, posture, joint bounds, damping).
         free: bool [6 + d] the unknowns solved for (default all).
 
     Returns:
@@ -420,10 +425,10 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
     tree = Tree.of(fk)
     d = len(tree.dof_node)
     f = np.ones(6 + d, np.uint8) if free is None else np.asarray(free, np.uint8)
+    w = weights
     return _gauss_newton(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (d,)), _f64(y, (18, 3)),
-                         np.asarray(w, np.float64), float(posture), np.asarray(q_nom, np.float64),
-                         np.asarray(lo, np.float64), np.asarray(hi, np.float64), f, int(iters), float(marquardt),
-                         float(eps), *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
+                         w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps, *tree.args(),
+                         tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
 
 
 class CompiledFK:

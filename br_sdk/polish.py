@@ -43,25 +43,25 @@ END_EFFECTORS = (K["left_hand"], K["right_hand"], K["left_foot"], K["right_foot"
 
 @dataclass(frozen=True)
 class Weights:
-    """The Gauss-Newton step's weights for one robot (the IK oracle's, :class:`br_sdk.ik.IKOptions`)."""
+    """The Gauss-Newton step's weights for one robot (the IK oracle's, :class:`br_sdk.ik.IKOptions`), float64."""
 
-    w: torch.Tensor  # [18] squared keypoint weights
+    w: np.ndarray  # [18] squared keypoint weights
     posture: float  # w_post²
-    q_nom: torch.Tensor  # [d] rad
-    lo: torch.Tensor  # [d] clamp bounds (rad / m)
-    hi: torch.Tensor
+    q_nom: np.ndarray  # [d] rad
+    lo: np.ndarray  # [d] clamp bounds (rad / m)
+    hi: np.ndarray
+    marquardt: float = MARQUARDT
+    eps: float = EPS
 
     @classmethod
     def of(cls, emb: Embodiment, options: object | None = None) -> Weights:
         from br_sdk.ik import IKOptions
 
         opt = options or IKOptions()
-        w = torch.full((18,), opt.keypoint_weight)  # task weights act on residuals, as in the IK: squared in the cost
+        w = np.full(18, float(opt.keypoint_weight))  # task weights act on residuals, as in the IK: squared in the cost
         w[list(END_EFFECTORS)] = opt.end_effector_weight
-        w = w.square()
-        lo, hi = emb.clamp_bounds()
-        post = opt.posture_weight**2
-        return cls(w, post, torch.tensor(emb.nominal_dof(), dtype=torch.float32), lo, hi)
+        lo, hi = (v.numpy().astype(np.float64) for v in emb.clamp_bounds())
+        return cls(w**2, float(opt.posture_weight) ** 2, emb.nominal_dof(), lo, hi)
 
 
 @torch.no_grad()
@@ -81,9 +81,8 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
     """
     from br_sdk import kernels
 
-    out = kernels.gauss_newton(emb.fk, pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), iters, weights.w.numpy(),
-                               weights.posture, weights.q_nom.numpy(), weights.lo.numpy(), weights.hi.numpy(),
-                               None if free is None else free.numpy(), MARQUARDT, EPS)
+    out = kernels.gauss_newton(emb.fk, pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), iters, weights,
+                               None if free is None else free.numpy())
     p, r, qq, kept = (torch.from_numpy(v) for v in out)
     return p.float(), r.float(), qq.float(), kept
 
@@ -111,9 +110,7 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     P, Rm, Q = (np.asarray(v.numpy(), np.float64) for v in (pos, rot, q))
     n = len(Q)
     keys = np.unique(np.r_[np.arange(0, n, max(int(every), 1)), n - 1])
-    p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[keys], Rm[keys], Q[keys], y.numpy()[keys], iters, wts.w.numpy(),
-                                         wts.posture, wts.q_nom.numpy(), wts.lo.numpy(), wts.hi.numpy(), None,
-                                         MARQUARDT, EPS)
+    p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[keys], Rm[keys], Q[keys], y.numpy()[keys], iters, wts)
     dq, dp = q1 - Q[keys], p1 - P[keys]
     dw = Rotation.from_matrix(r1 @ Rm[keys].transpose(0, 2, 1), assume_valid=True).as_rotvec()  # world-frame correction
     if len(keys) < n:  # linear interpolation between the keyframes
@@ -121,7 +118,7 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
         i0 = i1 - 1
         a = ((np.arange(n) - keys[i0]) / (keys[i1] - keys[i0]))[:, None]
         dq, dp, dw = ((1 - a) * v[i0] + a * v[i1] for v in (dq, dp, dw))
-    q_out = np.clip(Q + dq, wts.lo.numpy(), wts.hi.numpy())
+    q_out = np.clip(Q + dq, wts.lo, wts.hi)
     r_out = Rotation.from_rotvec(dw).as_matrix() @ Rm
     return tuple(torch.from_numpy(v.astype(np.float32)) for v in (P + dp, r_out, q_out))
 
@@ -171,7 +168,7 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
                                                                      y_all[idx], emb, iters, wts)
     quat = matrix_to_wxyz(rot_out.numpy()).astype(np.float32)
     pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), quat, q_out.numpy())
-    q = np.clip(q, wts.lo.numpy(), wts.hi.numpy())
+    q = np.clip(q, wts.lo, wts.hi)
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
                        extras={"polish_iters": np.int32(iters), "polish_solved": solved,

@@ -328,7 +328,7 @@ def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
     torch.testing.assert_close(q[keys], qk, atol=1e-6, rtol=0)
     torch.testing.assert_close(p[keys], pk, atol=1e-6, rtol=0)
     torch.testing.assert_close(r[keys], rk, atol=1e-5, rtol=0)
-    lo, hi = w.lo.numpy(), w.hi.numpy()
+    lo, hi = w.lo, w.hi
     dq = (qk - q0[keys]).numpy()
     for t, (a, b, ka, kb) in {6: (1, 2, 4, 8), 21: (5, 6, 20, 22)}.items():
         f = (t - ka) / (kb - ka)

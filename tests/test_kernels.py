@@ -53,7 +53,7 @@ def _weights(emb):
     from br_sdk.ik import IKOptions
 
     wts = Weights.of(emb, IKOptions(posture_weight=W_POST))
-    return wts.w.numpy().astype(np.float64), wts
+    return wts.w, wts
 
 
 def test_one_step_equals_the_normal_equations_solved_by_hand(mini):
@@ -68,8 +68,7 @@ def test_one_step_equals_the_normal_equations_solved_by_hand(mini):
     cases = [(y, None), (y, np.r_[np.zeros(6, bool), np.ones(mini.dof, bool)])]  # all free; the root frozen
     for target, free in cases:
         exp = _by_hand(mini, pos0, rot0, q0, target, w, free)
-        got = kernels.gauss_newton(mini.fk, pos0[None], rot0[None], q0[None], target[None], 1, w, wts.posture,
-                                   wts.q_nom.numpy(), wts.lo.numpy(), wts.hi.numpy(), free)
+        got = kernels.gauss_newton(mini.fk, pos0[None], rot0[None], q0[None], target[None], 1, wts, free)
         for e, g_ in zip(exp[:3], got[:3], strict=False):
             np.testing.assert_allclose(g_[0], e, atol=1e-9)
         assert not got[3][0]
@@ -91,8 +90,7 @@ def test_a_limit_pushing_step_is_solved_again_without_the_held_joint(mini):
     y = kernels.keypoints(mini.fk, pos0[None], rot0[None], beyond[None])[0]
     exp = _by_hand(mini, pos0, rot0, q0, y, w)
     assert exp[3][6 + j], "the test's target must push the joint through its limit"
-    got = kernels.gauss_newton(mini.fk, pos0[None], rot0[None], q0[None], y[None], 1, w, wts.posture,
-                               wts.q_nom.numpy(), wts.lo.numpy(), wts.hi.numpy())
+    got = kernels.gauss_newton(mini.fk, pos0[None], rot0[None], q0[None], y[None], 1, wts)
     np.testing.assert_allclose(got[2][0], exp[2], atol=1e-9)
     assert got[2][0, j] == hi[j]
 
@@ -100,12 +98,11 @@ def test_a_limit_pushing_step_is_solved_again_without_the_held_joint(mini):
 def test_a_start_that_cannot_improve_is_kept(mini):
     """At the exact solution with the posture term pulling away, a step cannot lower the weighted keypoint error:
     the frame keeps its start, bit for bit, and reports it."""
-    w, wts = _weights(mini)
+    _, wts = _weights(mini)
     q = mini.nominal_dof() + 0.3
     pos, rot = np.array([0.0, 0.0, 0.9]), np.eye(3)
     y = kernels.keypoints(mini.fk, pos[None], rot[None], q[None])
-    got = kernels.gauss_newton(mini.fk, pos[None], rot[None], q[None], y, 2, w, wts.posture, wts.q_nom.numpy(),
-                               wts.lo.numpy(), wts.hi.numpy())
+    got = kernels.gauss_newton(mini.fk, pos[None], rot[None], q[None], y, 2, wts)
     assert got[3][0]
     np.testing.assert_array_equal(got[2][0], q)
     np.testing.assert_array_equal(got[0][0], pos)

@@ -139,10 +139,16 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
 BENCH_REPEATS = 50
 """Timed decoder passes over the motion (each ~50 ms for a minute of motion); the fastest one is reported, and the
 median beside it."""
+IK_REPEATS = 3
+"""Timed IK passes over the motion (each ~1 s for 20 s of motion), after an untimed warm-up on its first
+:data:`IK_WARMUP_FRAMES` frames (the first call of a process is ~30 % slower); the fastest one is reported, like the
+decoder's."""
+IK_WARMUP_FRAMES = 30
 
 
 def bench(robot: str, seconds: float, seed: int) -> dict:
-    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s.
+    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s, both the
+    fastest of their timed passes, both warm.
 
     The decoder runs as shipped: its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
     instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
@@ -153,6 +159,7 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     from br_sdk.decoder import load_decoder
     from br_sdk.demo import concatenate
     from br_sdk.human.generator import generate_motions
+    from br_sdk.motion_types import HumanMotion
     from br_sdk.retargeting import retarget
 
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
@@ -168,13 +175,18 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
             t = time.perf_counter()
             d.decode(motion)
             reps[k].append(time.perf_counter() - t)
-    t = time.perf_counter()
-    retarget(motion, robot, method="ik")
-    ik_fps = motion.num_frames / (time.perf_counter() - t)
+    retarget(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps), robot, method="ik")  # warm, as above
+    ik_times = []
+    for _ in range(IK_REPEATS):
+        t = time.perf_counter()
+        retarget(motion, robot, method="ik")
+        ik_times.append(time.perf_counter() - t)
+    ik_fps = motion.num_frames / min(ik_times)
     dec_fps = motion.num_frames / min(reps["default"])
     doc = {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
-           "ik_frames_per_s": ik_fps, "decoder_ik_ratio": dec_fps / ik_fps,
+           "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
+           "decoder_ik_ratio": dec_fps / ik_fps,
            "precision": dec.active_precision, "keyframe_steps": dec.keyframe_steps,
            "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
     net_fps = motion.num_frames / min(reps["network"])
