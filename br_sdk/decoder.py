@@ -53,33 +53,33 @@ class DecoderError(BrSdkError):
 PRECISIONS = ("auto", "float32", "bfloat16")
 """Inference precision of the networks: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or
 AVX-512 BF16; the shared network ~2× faster there), float32 elsewhere. In bfloat16 the shared network (encoder,
-temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's linear layers compute in
-bfloat16 (:class:`BF16Linear`) while its nominal state, additions, kinematics, targets, features and the keyframe
+temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's layer stacks compute in
+bfloat16 (:class:`BF16Block`) while its nominal state, additions, kinematics, targets, features and the keyframe
 stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter (G1,
 generated held-out: 5.95 → 7.25 m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`:
 6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders); the head's layers in bfloat16 add ~3 % of jitter and
 change MAMPJPE by ≤ 0.01 mm after the keyframe stage."""
 
 
-class BF16Linear(torch.nn.Module):
-    """A linear layer computing in bfloat16 (its weights cast once), float32 in and out."""
+class BF16Block(torch.nn.Module):
+    """A copy of a layer stack (``nn.Sequential``) computing in bfloat16 throughout, float32 in and out."""
 
-    def __init__(self, layer: torch.nn.Linear) -> None:
+    def __init__(self, block: torch.nn.Module) -> None:
         super().__init__()
-        self.layer = copy.deepcopy(layer).to(torch.bfloat16)
+        self.block = copy.deepcopy(block).to(torch.bfloat16)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.layer(x.to(torch.bfloat16)).float()
+        return self.block(x.to(torch.bfloat16)).float()
 
 
-def bf16_linears(module: torch.nn.Module) -> torch.nn.Module:
-    """A copy of ``module`` whose ``nn.Linear`` layers are :class:`BF16Linear` (parameters outside them, e.g. the
-    head's nominal state, stay float32)."""
+def bf16_blocks(module: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``module`` whose ``nn.Sequential`` layer stacks are :class:`BF16Block` (the activations between
+    their layers stay bfloat16; parameters outside them, e.g. the head's nominal state, stay float32)."""
     out = copy.deepcopy(module)
     for parent in list(out.modules()):
         for name, child in parent.named_children():
-            if isinstance(child, torch.nn.Linear):
-                setattr(parent, name, BF16Linear(child))
+            if isinstance(child, torch.nn.Sequential):
+                setattr(parent, name, BF16Block(child))
     return out
 
 
@@ -214,7 +214,7 @@ class Decoder:
         self._lo, self._hi = self.robot.clamp_bounds()
         self.bf16 = use_bf16(self.precision)
         self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
-        self._head = bf16_linears(self.head) if self.bf16 else self.head
+        self._head = bf16_blocks(self.head) if self.bf16 else self.head
         self._weights = Weights.of(self.robot)
         self._fk = CompiledFK(self.robot.fk)
         if self.keyframe_steps < 0 or self.keyframe_every < 1:

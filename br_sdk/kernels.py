@@ -339,7 +339,13 @@ def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marqua
                 _columns(k, x, p, ax, pv, hinge, dof_node, cols, mk, Jc)
                 wk = w[k]
                 d0, d1, d2 = y[b, k, 0] - x[k, 0], y[b, k, 1] - x[k, 1], y[b, k, 2] - x[k, 2]
-                for a in range(mk):
+                g[0] += wk * d0  # the root translation's columns are the identity: rows 0-2 need no products
+                g[1] += wk * d1
+                g[2] += wk * d2
+                for c3 in range(3):
+                    for e in range(c3, mk):
+                        A[c3, cols[k, e]] += wk * Jc[c3, e]
+                for a in range(3, mk):
                     ca = cols[k, a]
                     u0, u1, u2 = wk * Jc[0, a], wk * Jc[1, a], wk * Jc[2, a]
                     g[ca] += u0 * d0 + u1 * d1 + u2 * d2

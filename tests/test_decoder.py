@@ -133,23 +133,24 @@ def test_bfloat16_layers_stay_close_to_float32(mini_decoder, clip):
         load_decoder(path, precision="float16")
 
 
-def test_bf16_linears_copy_the_head_in_bfloat16_and_leave_it_alone(mini_decoder):
-    """bf16_linears: every nn.Linear of the copy computes in bfloat16 (float32 in and out) to within bfloat16's
-    rounding of the float32 layer; the nominal state stays float32; the original head is untouched."""
-    from br_sdk.decoder import BF16Linear, bf16_linears
+def test_bf16_blocks_copy_the_head_in_bfloat16_and_leave_it_alone(mini_decoder):
+    """bf16_blocks: every layer stack of the copy computes in bfloat16 (float32 in and out) to within bfloat16's
+    rounding of the float32 stack; the nominal state stays float32; the original head is untouched."""
+    from br_sdk.decoder import BF16Block, bf16_blocks
 
     dec, _ = mini_decoder
-    copy_ = bf16_linears(dec.head)
-    linears = [m for m in dec.head.modules() if isinstance(m, torch.nn.Linear)]
-    wrapped = [m for m in copy_.modules() if isinstance(m, BF16Linear)]
-    assert len(wrapped) == len(linears) > 0
-    assert all(m.weight.dtype == torch.float32 for m in linears)
+    copy_ = bf16_blocks(dec.head)
+    stacks = [m for m in dec.head.modules() if isinstance(m, torch.nn.Sequential)]
+    wrapped = [m for m in copy_.modules() if isinstance(m, BF16Block)]
+    assert len(wrapped) == len(stacks) > 0
+    assert all(p.dtype == torch.float32 for p in dec.head.parameters())
+    assert all(p.dtype == torch.bfloat16 for m in wrapped for p in m.parameters())
     assert copy_.mu_q.dtype == torch.float32 and torch.equal(copy_.mu_q, dec.head.mu_q)
-    x = torch.randn(7, linears[0].in_features)
+    x = torch.randn(7, stacks[0][0].in_features)
     with torch.no_grad():
-        ref, got = linears[0](x), wrapped[0](x)
+        ref, got = stacks[0](x), wrapped[0](x)
     assert got.dtype == torch.float32
-    assert 0 < (got - ref).abs().max() < 0.02 * ref.abs().max()
+    assert 0 < (got - ref).abs().max() < 0.03 * ref.abs().max()
 
 
 def test_bundle_round_trip_decodes_identically(mini_decoder, clip):
