@@ -136,13 +136,13 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench)
 
 
-BENCH_REPEATS = 50
-"""Timed decoder passes over the motion (each ~50 ms for a minute of motion); the fastest one is reported, and the
+BENCH_REPEATS = 60
+"""Timed decoder passes over the motion (each ~15 ms for 20 s of motion); the fastest one is reported, and the
 median beside it."""
 IK_REPEATS = 3
 """Timed IK passes over the motion (each ~1 s for 20 s of motion), after an untimed warm-up on its first
-:data:`IK_WARMUP_FRAMES` frames (the first call of a process is ~30 % slower); the fastest one is reported, like the
-decoder's."""
+:data:`IK_WARMUP_FRAMES` frames (the first call of a process is ~30 % slower), each after a third of the decoder's
+passes (this machine's speed drifts over seconds); the fastest one is reported, like the decoder's."""
 IK_WARMUP_FRAMES = 30
 
 
@@ -170,14 +170,14 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     for d in decoders.values():
         d.decode(motion)
-    for _ in range(BENCH_REPEATS):  # the best of many short repetitions: throughput without the scheduler's noise
-        for k, d in decoders.items():
-            t = time.perf_counter()
-            d.decode(motion)
-            reps[k].append(time.perf_counter() - t)
     retarget(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps), robot, method="ik")  # warm, as above
     ik_times = []
-    for _ in range(IK_REPEATS):
+    for _ in range(IK_REPEATS):  # rounds of decoder passes and one IK pass: both see the machine in the same state
+        for _ in range(BENCH_REPEATS // IK_REPEATS):  # the best of many short repetitions: without the scheduler
+            for k, d in decoders.items():
+                t = time.perf_counter()
+                d.decode(motion)
+                reps[k].append(time.perf_counter() - t)
         t = time.perf_counter()
         retarget(motion, robot, method="ik")
         ik_times.append(time.perf_counter() - t)
