@@ -3,16 +3,17 @@
 The torch :class:`~br_sdk.kinematics.KeypointFK` is differentiable and serves training; a decoder's inference
 spends most of its time in small tensor operations around it (the learned passes' FK, the keyframe stage's
 Jacobian and 35×35 solves), whose cost is dispatch, not arithmetic. Here the same constants (read from a
-``KeypointFK``, so both follow one tree) drive loops compiled by numba, one frame at a time, in float64:
+``KeypointFK``, so both follow one tree) drive loops compiled by numba, in float64:
 
-- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames (:class:`CompiledFK` wraps it for torch callers);
-- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d];
-- :func:`gauss_newton` — :mod:`br_sdk.polish`'s step (Jᵀ W J + posture + Marquardt, accumulated over each
-  keypoint's non-zero columns only; Cholesky; joints pushed through a limit held there and the step solved again;
-  a frame that does not improve keeps its start).
+- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames, the frames innermost so that the compiler
+  vectorises them (:class:`CompiledFK` wraps it for torch callers);
+- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d], one frame at a time;
+- :func:`gauss_newton` — :mod:`br_sdk.polish`'s step, one frame at a time (Jᵀ W J + posture + Marquardt,
+  accumulated over each keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a limit held
+  there and the step solved again; a frame that does not improve keeps its start).
 
 Functions compile on first use and are cached on disk (``cache=True``: next to this file, or in numba's user cache
-directory where the package folder is read-only), so only a fresh install pays the compilation (~10–30 s).
+directory where the package folder is read-only), so only a fresh install pays the compilation (~30 s).
 """
 from __future__ import annotations
 
@@ -223,16 +224,44 @@ def _rotate(w, r, E, old):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _keypoints(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node,
-               kp_off):  # pragma: no cover - compiled
-    B = q.shape[0]
-    N = len(parent) + 1
+def _keypoints(pos, rot, S, C1, SL, parent, A0, A1, A2, Ct, Ca, kp_node, kp_off):  # pragma: no cover - compiled
+    """Keypoints [B, 18, 3] of B frames, the frames innermost (vectorised): node poses R [N, 3, 3, B], t [N, 3, B]
+    from each node's sin θ, 1 − cos θ and slide travel S, C1, SL [N − 1, B] (numpy computes those vectorised too)."""
+    M, B = S.shape
+    R = np.empty((M + 1, 3, 3, B))
+    t = np.empty((M + 1, 3, B))
+    for i in range(3):
+        for j in range(3):
+            R[0, i, j, :] = 1.0 if i == j else 0.0
+        t[0, i, :] = 0.0
+    for n in range(1, M + 1):
+        m, p = n - 1, parent[n - 1]
+        for i in range(3):
+            for j in range(3):
+                a0, a1, a2 = A0[m, 0, j], A0[m, 1, j], A0[m, 2, j]
+                b0, b1, b2 = A1[m, 0, j], A1[m, 1, j], A1[m, 2, j]
+                c0, c1, c2 = A2[m, 0, j], A2[m, 1, j], A2[m, 2, j]
+                for b in range(B):
+                    s, c = S[m, b], C1[m, b]
+                    R[n, i, j, b] = (R[p, i, 0, b] * (a0 + s * b0 + c * c0) + R[p, i, 1, b] * (a1 + s * b1 + c * c1)
+                                     + R[p, i, 2, b] * (a2 + s * b2 + c * c2))
+            u0, u1, u2, v0, v1, v2 = Ct[m, 0], Ct[m, 1], Ct[m, 2], Ca[m, 0], Ca[m, 1], Ca[m, 2]
+            for b in range(B):
+                sl = SL[m, b]
+                t[n, i, b] = (t[p, i, b] + R[p, i, 0, b] * (u0 + v0 * sl) + R[p, i, 1, b] * (u1 + v1 * sl)
+                              + R[p, i, 2, b] * (u2 + v2 * sl))
     out = np.empty((B, len(kp_node), 3))
-    R = np.empty((N, 3, 3))
-    t = np.empty((N, 3))
-    for b in range(B):
-        _node_poses(q[b], parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
-        _points(pos[b], rot[b], R, t, kp_node, kp_off, out[b])
+    loc = np.empty((3, B))
+    for k in range(len(kp_node)):
+        nd = kp_node[k]
+        o0, o1, o2 = kp_off[k, 0], kp_off[k, 1], kp_off[k, 2]
+        for i in range(3):
+            for b in range(B):
+                loc[i, b] = t[nd, i, b] + R[nd, i, 0, b] * o0 + R[nd, i, 1, b] * o1 + R[nd, i, 2, b] * o2
+        for b in range(B):
+            for i in range(3):
+                out[b, k, i] = (pos[b, i] + rot[b, i, 0] * loc[0, b] + rot[b, i, 1] * loc[1, b]
+                                + rot[b, i, 2] * loc[2, b])
     return out
 
 
@@ -402,7 +431,11 @@ def keypoints(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.
     """The 18 keypoints float64 [B, 18, 3] (m, world) of B frames: root_pos [B, 3] m, root_rot [B, 3, 3],
     q [B, d] rad / m."""
     tree = Tree.of(fk)
-    return _keypoints(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (len(tree.dof_node),)), *tree.args())
+    th = np.ascontiguousarray((_f64(q, (len(tree.dof_node),))[:, tree.node_dof] - tree.ref).T)  # [N − 1, B]
+    hinge = (tree.hinge > 0.5)[:, None]
+    S, C1, SL = np.where(hinge, np.sin(th), 0.0), np.where(hinge, 1.0 - np.cos(th), 0.0), np.where(hinge, 0.0, th)
+    return _keypoints(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), S, C1, SL, tree.parent, tree.A0, tree.A1,
+                      tree.A2, tree.Ct, tree.Ca, tree.kp_node, tree.kp_off)
 
 
 def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray

@@ -99,6 +99,13 @@ def _slide_waist_urdf() -> str:
                         'upper="0.1"', 1)
 
 
+def test_parity_with_a_slide_joint(tmp_path):
+    """The torch FK and the compiled keypoint FK (frames innermost, slide travel from numpy) against MuJoCo on the
+    mini robot with a prismatic waist."""
+    emb = load_embodiment(write_robot(tmp_path / "mini", urdf=_slide_waist_urdf()))
+    assert _parity(emb) <= 1e-5
+
+
 @pytest.mark.parametrize("name", ["mini", "mini_slide", "unitree_g1"])
 def test_analytic_jacobian_matches_mujoco_finite_differences(tmp_path, name):
     """kernels.jacobian (root translation, world rotation, DoF columns; hinge and slide joints) against central
