@@ -1,16 +1,17 @@
-"""Compiled (numba) kinematics for inference: keypoint FK and the per-frame Gauss-Newton step.
+"""Compiled (numba) kinematics for inference: keypoint FK and the Gauss-Newton step.
 
 The torch :class:`~br_sdk.kinematics.KeypointFK` is differentiable and serves training; a decoder's inference
 spends most of its time in small tensor operations around it (the learned passes' FK, the keyframe stage's
 Jacobian and 35×35 solves), whose cost is dispatch, not arithmetic. Here the same constants (read from a
-``KeypointFK``, so both follow one tree) drive loops compiled by numba, in float64:
+``KeypointFK``, so both follow one tree) drive loops compiled by numba, in float64, with the frames as the
+innermost loop wherever the work is the same for every frame, so that the compiler vectorises across frames:
 
-- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames, the frames innermost so that the compiler
-  vectorises them (:class:`CompiledFK` wraps it for torch callers);
-- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d], one frame at a time;
-- :func:`gauss_newton` — :mod:`br_sdk.polish`'s step, one frame at a time (Jᵀ W J + posture + Marquardt,
-  accumulated over each keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a limit held
-  there and the step solved again; a frame that does not improve keeps its start).
+- :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames (:class:`CompiledFK` wraps it for torch callers);
+- :func:`gauss_newton` — :mod:`br_sdk.polish`'s step (Jᵀ W J + posture + Marquardt, accumulated over each
+  keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a limit held there and those frames
+  solved again; a frame that does not improve keeps its start);
+- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d], one frame at a time (tests and
+  benchmarks).
 
 Functions compile on first use and are cached on disk (``cache=True``: next to this file, or in numba's user cache
 directory where the package folder is read-only), so only a fresh install pays the compilation (~30 s).
@@ -160,112 +161,6 @@ def _points(pos, rot, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _cost(x, y, w):  # pragma: no cover - compiled
-    c = 0.0
-    for k in range(x.shape[0]):
-        c += w[k] * ((y[k, 0] - x[k, 0]) ** 2 + (y[k, 1] - x[k, 1]) ** 2 + (y[k, 2] - x[k, 2]) ** 2)
-    return c
-
-
-@nb.njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
-def _solve_spd(A, g, out, L, z, perm, first):  # pragma: no cover - compiled
-    """out = A⁻¹ g for a symmetric positive-definite A [n, n]: envelope Cholesky of A permuted by ``perm`` (row i
-    of the factor is non-zero from column ``first[i]`` only; :meth:`Tree.of` picks an order without fill outside
-    it), into the scratch L [n, n] and z [n]; LU on A where a pivot is not positive."""
-    n = len(g)
-    for i in range(n):
-        pi, fi = perm[i], first[i]
-        for j in range(fi, i + 1):
-            s = A[pi, perm[j]]
-            for k in range(max(fi, first[j]), j):
-                s -= L[i, k] * L[j, k]
-            if j < i:
-                L[i, j] = s / L[j, j]
-            elif s <= 0.0:
-                out[:] = np.linalg.solve(A, g)
-                return
-            else:
-                L[i, i] = np.sqrt(s)
-    for i in range(n):  # L z = P g
-        s = g[perm[i]]
-        for k in range(first[i], i):
-            s -= L[i, k] * z[k]
-        z[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):  # Lᵀ x = z, out = Pᵀ x
-        s = z[i]
-        for k in range(i + 1, n):
-            if first[k] <= i:
-                s -= L[k, i] * z[k]
-        z[i] = s / L[i, i]
-        out[perm[i]] = z[i]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _rotate(w, r, E, old):  # pragma: no cover - compiled
-    """r ← exp([w]×) r for a rotation vector w [3] (Rodrigues) and r [3, 3]; E, old: [3, 3] scratch."""
-    th = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    if th < 1e-12:
-        return
-    kx, ky, kz = w[0] / th, w[1] / th, w[2] / th
-    s, c1 = np.sin(th), 1.0 - np.cos(th)
-    E[0, 0] = 1.0 - c1 * (ky * ky + kz * kz)
-    E[1, 1] = 1.0 - c1 * (kx * kx + kz * kz)
-    E[2, 2] = 1.0 - c1 * (kx * kx + ky * ky)
-    E[0, 1] = -s * kz + c1 * kx * ky
-    E[1, 0] = s * kz + c1 * kx * ky
-    E[0, 2] = s * ky + c1 * kx * kz
-    E[2, 0] = -s * ky + c1 * kx * kz
-    E[1, 2] = -s * kx + c1 * ky * kz
-    E[2, 1] = s * kx + c1 * ky * kz
-    old[:] = r
-    for i in range(3):
-        for j in range(3):
-            r[i, j] = E[i, 0] * old[0, j] + E[i, 1] * old[1, j] + E[i, 2] * old[2, j]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _keypoints(pos, rot, S, C1, SL, parent, A0, A1, A2, Ct, Ca, kp_node, kp_off):  # pragma: no cover - compiled
-    """Keypoints [B, 18, 3] of B frames, the frames innermost (vectorised): node poses R [N, 3, 3, B], t [N, 3, B]
-    from each node's sin θ, 1 − cos θ and slide travel S, C1, SL [N − 1, B] (numpy computes those vectorised too)."""
-    M, B = S.shape
-    R = np.empty((M + 1, 3, 3, B))
-    t = np.empty((M + 1, 3, B))
-    for i in range(3):
-        for j in range(3):
-            R[0, i, j, :] = 1.0 if i == j else 0.0
-        t[0, i, :] = 0.0
-    for n in range(1, M + 1):
-        m, p = n - 1, parent[n - 1]
-        for i in range(3):
-            for j in range(3):
-                a0, a1, a2 = A0[m, 0, j], A0[m, 1, j], A0[m, 2, j]
-                b0, b1, b2 = A1[m, 0, j], A1[m, 1, j], A1[m, 2, j]
-                c0, c1, c2 = A2[m, 0, j], A2[m, 1, j], A2[m, 2, j]
-                for b in range(B):
-                    s, c = S[m, b], C1[m, b]
-                    R[n, i, j, b] = (R[p, i, 0, b] * (a0 + s * b0 + c * c0) + R[p, i, 1, b] * (a1 + s * b1 + c * c1)
-                                     + R[p, i, 2, b] * (a2 + s * b2 + c * c2))
-            u0, u1, u2, v0, v1, v2 = Ct[m, 0], Ct[m, 1], Ct[m, 2], Ca[m, 0], Ca[m, 1], Ca[m, 2]
-            for b in range(B):
-                sl = SL[m, b]
-                t[n, i, b] = (t[p, i, b] + R[p, i, 0, b] * (u0 + v0 * sl) + R[p, i, 1, b] * (u1 + v1 * sl)
-                              + R[p, i, 2, b] * (u2 + v2 * sl))
-    out = np.empty((B, len(kp_node), 3))
-    loc = np.empty((3, B))
-    for k in range(len(kp_node)):
-        nd = kp_node[k]
-        o0, o1, o2 = kp_off[k, 0], kp_off[k, 1], kp_off[k, 2]
-        for i in range(3):
-            for b in range(B):
-                loc[i, b] = t[nd, i, b] + R[nd, i, 0, b] * o0 + R[nd, i, 1, b] * o1 + R[nd, i, 2, b] * o2
-        for b in range(B):
-            for i in range(3):
-                out[b, k, i] = (pos[b, i] + rot[b, i, 0] * loc[0, b] + rot[b, i, 1] * loc[1, b]
-                                + rot[b, i, 2] * loc[2, b])
-    return out
-
-
-@nb.njit(cache=True, error_model="numpy")
 def _axes(p, r, R, t, axis, dof_node, ax, pv):  # pragma: no cover - compiled
     """Each DoF's world axis ax [d, 3] and pivot pv [d, 3] (root pose p [3], r [3, 3]; node poses R, t)."""
     for j in range(len(dof_node)):
@@ -330,96 +225,296 @@ def _jacobian(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axi
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _gauss_newton(pos, rot, q, y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
+def _chol_frames(A, g, out, L, s, perm, first, idx):  # pragma: no cover - compiled
+    """out[:, b] = A[:, :, b]⁻¹ g[:, b] for the frames b in idx: envelope Cholesky with the frames innermost.
+    A, L [n, n, B]; g, out [n, B]; s [B] scratch. Returns a bool [B]: frames whose pivot was not positive (solved
+    by LU instead)."""
+    n = A.shape[0]
+    m = len(idx)
+    bad = np.zeros(A.shape[2], np.bool_)
+    for i in range(n):
+        pi, fi = perm[i], first[i]
+        for j in range(fi, i + 1):
+            pj, fj = perm[j], max(fi, first[j])
+            for u in range(m):
+                s[u] = A[pi, pj, idx[u]]
+            for k in range(fj, j):
+                for u in range(m):
+                    s[u] -= L[i, k, u] * L[j, k, u]
+            if j < i:
+                for u in range(m):
+                    L[i, j, u] = s[u] / L[j, j, u]
+            else:
+                for u in range(m):
+                    if s[u] <= 0.0:
+                        bad[idx[u]] = True
+                        s[u] = 1.0
+                    L[i, i, u] = np.sqrt(s[u])
+    z = np.empty((n, m))
+    for i in range(n):
+        for u in range(m):
+            s[u] = g[perm[i], idx[u]]
+        for k in range(first[i], i):
+            for u in range(m):
+                s[u] -= L[i, k, u] * z[k, u]
+        for u in range(m):
+            z[i, u] = s[u] / L[i, i, u]
+    for i in range(n - 1, -1, -1):
+        for u in range(m):
+            s[u] = z[i, u]
+        for k in range(i + 1, n):
+            if first[k] <= i:
+                for u in range(m):
+                    s[u] -= L[k, i, u] * z[k, u]
+        for u in range(m):
+            z[i, u] = s[u] / L[i, i, u]
+            out[perm[i], idx[u]] = z[i, u]
+    for u in range(m):
+        b = idx[u]
+        if bad[b]:
+            out[:, b] = np.linalg.solve(np.ascontiguousarray(A[:, :, b]), np.ascontiguousarray(g[:, b]))
+    return bad
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t):  # pragma: no cover - compiled
+    """:func:`_node_poses` for B frames at once, the frames innermost (vectorised): Q [d, B] → R [N, 3, 3, B],
+    t [N, 3, B]."""
+    M = len(parent)
+    B = Q.shape[1]
+    for i in range(3):
+        for j in range(3):
+            R[0, i, j, :] = 1.0 if i == j else 0.0
+        t[0, i, :] = 0.0
+    S = np.empty(B)
+    C = np.empty(B)
+    SL = np.empty(B)
+    for n in range(1, M + 1):
+        m, p = n - 1, parent[n - 1]
+        if hinge[m] > 0.5:
+            for b in range(B):
+                th = Q[node_dof[m], b] - ref[m]
+                S[b] = np.sin(th)
+                C[b] = 1.0 - np.cos(th)
+                SL[b] = 0.0
+        else:
+            for b in range(B):
+                S[b] = 0.0
+                C[b] = 0.0
+                SL[b] = Q[node_dof[m], b] - ref[m]
+        for i in range(3):
+            for j in range(3):
+                a0, a1, a2 = A0[m, 0, j], A0[m, 1, j], A0[m, 2, j]
+                b0, b1, b2 = A1[m, 0, j], A1[m, 1, j], A1[m, 2, j]
+                c0, c1, c2 = A2[m, 0, j], A2[m, 1, j], A2[m, 2, j]
+                for b in range(B):
+                    s, c = S[b], C[b]
+                    R[n, i, j, b] = (R[p, i, 0, b] * (a0 + s * b0 + c * c0) + R[p, i, 1, b] * (a1 + s * b1 + c * c1)
+                                     + R[p, i, 2, b] * (a2 + s * b2 + c * c2))
+            u0, u1, u2, v0, v1, v2 = Ct[m, 0], Ct[m, 1], Ct[m, 2], Ca[m, 0], Ca[m, 1], Ca[m, 2]
+            for b in range(B):
+                sl = SL[b]
+                t[n, i, b] = (t[p, i, b] + R[p, i, 0, b] * (u0 + v0 * sl) + R[p, i, 1, b] * (u1 + v1 * sl)
+                              + R[p, i, 2, b] * (u2 + v2 * sl))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _points_frames(P, Rr, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
+    """:func:`_points` for B frames, frames innermost: x [18, 3, B]."""
+    B = P.shape[1]
+    for k in range(len(kp_node)):
+        nd = kp_node[k]
+        o0, o1, o2 = kp_off[k, 0], kp_off[k, 1], kp_off[k, 2]
+        for b in range(B):
+            l0 = t[nd, 0, b] + R[nd, 0, 0, b] * o0 + R[nd, 0, 1, b] * o1 + R[nd, 0, 2, b] * o2
+            l1 = t[nd, 1, b] + R[nd, 1, 0, b] * o0 + R[nd, 1, 1, b] * o1 + R[nd, 1, 2, b] * o2
+            l2 = t[nd, 2, b] + R[nd, 2, 0, b] * o0 + R[nd, 2, 1, b] * o1 + R[nd, 2, 2, b] * o2
+            for i in range(3):
+                x[k, i, b] = P[i, b] + Rr[i, 0, b] * l0 + Rr[i, 1, b] * l1 + Rr[i, 2, b] * l2
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _cost_frames(x, Y, w, out):  # pragma: no cover - compiled
+    """Weighted squared keypoint error per frame into out [B]."""
+    B = x.shape[2]
+    out[:] = 0.0
+    for k in range(x.shape[0]):
+        for b in range(B):
+            out[b] += w[k] * ((Y[k, 0, b] - x[k, 0, b]) ** 2 + (Y[k, 1, b] - x[k, 1, b]) ** 2
+                              + (Y[k, 2, b] - x[k, 2, b]) ** 2)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _keypoints(P, Rr, Q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node,
+               kp_off):  # pragma: no cover - compiled
+    """Keypoints x [18, 3, B] of B frames given frames innermost (P [3, B], Rr [3, 3, B], Q [d, B])."""
+    B = Q.shape[1]
+    R = np.empty((len(parent) + 1, 3, 3, B))
+    t = np.empty((len(parent) + 1, 3, B))
+    x = np.empty((len(kp_node), 3, B))
+    _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
+    _points_frames(P, Rr, R, t, kp_node, kp_off, x)
+    return x
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
                   hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols, perm, first
                   ):  # pragma: no cover - compiled
-    B, d = q.shape
+    """Gauss-Newton steps on B frames with the frames innermost (vectorised): P [3, B], Rr [3, 3, B], Q [d, B]
+    updated in place towards Y [18, 3, B]; returns kept [B] (frames that did not improve, reset to their start)."""
+    d, B = Q.shape
     K = len(kp_node)
     N = len(parent) + 1
     n = 6 + d
-    p_out, r_out, q_out = pos.copy(), rot.copy(), q.copy()
-    kept = np.zeros(B, np.bool_)
-    R = np.empty((N, 3, 3))  # scratch, allocated once (a malloc per frame costs as much as the frame's work)
-    t = np.empty((N, 3))
-    x = np.empty((K, 3))
-    ax = np.empty((d, 3))  # world joint axes
-    pv = np.empty((d, 3))  # world joint pivots
-    Jc = np.empty((3, cols.shape[1]))  # one keypoint's non-zero Jacobian columns
-    A = np.empty((n, n))
-    g = np.empty(n)
-    step = np.empty(n)
-    L = np.empty((n, n))
-    z = np.empty(n)
-    E = np.empty((3, 3))
-    old = np.empty((3, 3))
-    for b in range(B):
-        p, r, qq = p_out[b], r_out[b], q_out[b]
-        start = 0.0
-        for it in range(iters):
-            _node_poses(qq, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
-            _points(p, r, R, t, kp_node, kp_off, x)
-            if it == 0:
-                start = _cost(x, y[b], w)
-            _axes(p, r, R, t, axis, dof_node, ax, pv)
-            A[:] = 0.0
-            g[:] = 0.0
-            for k in range(K):  # A += w_k J_kᵀ J_k, g += w_k J_kᵀ (y_k − x_k) over keypoint k's non-zero columns
-                mk = ncols[k]
-                _columns(k, x, p, ax, pv, hinge, dof_node, cols, mk, Jc)
-                wk = w[k]
-                d0, d1, d2 = y[b, k, 0] - x[k, 0], y[b, k, 1] - x[k, 1], y[b, k, 2] - x[k, 2]
-                g[0] += wk * d0  # the root translation's columns are the identity: rows 0-2 need no products
-                g[1] += wk * d1
-                g[2] += wk * d2
-                for c3 in range(3):
-                    for e in range(c3, mk):
-                        A[c3, cols[k, e]] += wk * Jc[c3, e]
-                for a in range(3, mk):
-                    ca = cols[k, a]
-                    u0, u1, u2 = wk * Jc[0, a], wk * Jc[1, a], wk * Jc[2, a]
-                    g[ca] += u0 * d0 + u1 * d1 + u2 * d2
-                    for e in range(a, mk):
-                        A[ca, cols[k, e]] += u0 * Jc[0, e] + u1 * Jc[1, e] + u2 * Jc[2, e]
-            for i in range(n):  # cols are sorted, so only A[i, c ≥ i] was filled
-                for c in range(i + 1, n):
-                    A[c, i] = A[i, c]
-            for i in range(n):
-                A[i, i] += (posture if i >= 6 else 0.0) + marquardt * A[i, i] + eps
-            for j in range(d):
-                g[6 + j] += posture * (q_nom[j] - qq[j])
-            for i in range(n):  # fixed unknowns: identity rows and columns, zero right-hand side
-                if free[i] == 0:
+    P0, R0, Q0 = P.copy(), Rr.copy(), Q.copy()
+    R = np.empty((N, 3, 3, B))
+    t = np.empty((N, 3, B))
+    x = np.empty((K, 3, B))
+    ax = np.empty((d, 3, B))
+    pv = np.empty((d, 3, B))
+    Jc = np.empty((3, cols.shape[1], B))
+    A = np.empty((n, n, B))
+    g = np.empty((n, B))
+    step = np.empty((n, B))
+    L = np.empty((n, n, B))
+    s = np.empty(B)
+    start = np.empty(B)
+    held = np.zeros(B, np.bool_)
+    all_frames = np.arange(B)
+    for it in range(iters):
+        _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
+        _points_frames(P, Rr, R, t, kp_node, kp_off, x)
+        if it == 0:
+            _cost_frames(x, Y, w, start)
+        for j in range(d):  # world axes and pivots
+            m = dof_node[j]
+            for b in range(B):
+                a0 = R[m, 0, 0, b] * axis[m - 1, 0] + R[m, 0, 1, b] * axis[m - 1, 1] + R[m, 0, 2, b] * axis[m - 1, 2]
+                a1 = R[m, 1, 0, b] * axis[m - 1, 0] + R[m, 1, 1, b] * axis[m - 1, 1] + R[m, 1, 2, b] * axis[m - 1, 2]
+                a2 = R[m, 2, 0, b] * axis[m - 1, 0] + R[m, 2, 1, b] * axis[m - 1, 1] + R[m, 2, 2, b] * axis[m - 1, 2]
+                for i in range(3):
+                    ax[j, i, b] = Rr[i, 0, b] * a0 + Rr[i, 1, b] * a1 + Rr[i, 2, b] * a2
+                    pv[j, i, b] = (P[i, b] + Rr[i, 0, b] * t[m, 0, b] + Rr[i, 1, b] * t[m, 1, b]
+                                   + Rr[i, 2, b] * t[m, 2, b])
+        A[:] = 0.0
+        g[:] = 0.0
+        for k in range(K):
+            mk = ncols[k]
+            for a in range(mk):
+                c = cols[k, a]
+                if c < 3:
+                    for i in range(3):
+                        v = 1.0 if i == c else 0.0
+                        for b in range(B):
+                            Jc[i, a, b] = v
+                elif c < 6:
+                    for b in range(B):
+                        r0, r1, r2 = x[k, 0, b] - P[0, b], x[k, 1, b] - P[1, b], x[k, 2, b] - P[2, b]
+                        if c == 3:
+                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = 0.0, -r2, r1
+                        elif c == 4:
+                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = r2, 0.0, -r0
+                        else:
+                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = -r1, r0, 0.0
+                else:
+                    j = c - 6
+                    if hinge[dof_node[j] - 1] > 0.5:
+                        for b in range(B):
+                            a0, a1, a2 = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
+                            e0, e1, e2 = x[k, 0, b] - pv[j, 0, b], x[k, 1, b] - pv[j, 1, b], x[k, 2, b] - pv[j, 2, b]
+                            Jc[0, a, b] = a1 * e2 - a2 * e1
+                            Jc[1, a, b] = a2 * e0 - a0 * e2
+                            Jc[2, a, b] = a0 * e1 - a1 * e0
+                    else:
+                        for b in range(B):
+                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
+            wk = w[k]
+            for c3 in range(3):
+                for b in range(B):
+                    g[c3, b] += wk * (Y[k, c3, b] - x[k, c3, b])
+                for e in range(c3, mk):
+                    ce = cols[k, e]
+                    for b in range(B):
+                        A[c3, ce, b] += wk * Jc[c3, e, b]
+            for a in range(3, mk):
+                ca = cols[k, a]
+                for b in range(B):
+                    g[ca, b] += wk * (Jc[0, a, b] * (Y[k, 0, b] - x[k, 0, b]) + Jc[1, a, b] * (Y[k, 1, b] - x[k, 1, b])
+                                      + Jc[2, a, b] * (Y[k, 2, b] - x[k, 2, b]))
+                for e in range(a, mk):
+                    ce = cols[k, e]
+                    for b in range(B):
+                        A[ca, ce, b] += wk * (Jc[0, a, b] * Jc[0, e, b] + Jc[1, a, b] * Jc[1, e, b]
+                                              + Jc[2, a, b] * Jc[2, e, b])
+        for i in range(n):
+            for c in range(i + 1, n):
+                for b in range(B):
+                    A[c, i, b] = A[i, c, b]
+        for i in range(n):
+            extra = posture if i >= 6 else 0.0
+            for b in range(B):
+                A[i, i, b] += extra + marquardt * A[i, i, b] + eps
+        for j in range(d):
+            for b in range(B):
+                g[6 + j, b] += posture * (q_nom[j] - Q[j, b])
+        for i in range(n):
+            if free[i] == 0:
+                for c in range(n):
+                    for b in range(B):
+                        A[i, c, b] = 0.0
+                        A[c, i, b] = 0.0
+                for b in range(B):
+                    A[i, i, b] = 1.0
+                    g[i, b] = 0.0
+        _chol_frames(A, g, step, L, s, perm, first, all_frames)
+        held[:] = False
+        for j in range(d):
+            for b in range(B):
+                v = Q[j, b] + step[6 + j, b]
+                if (v < lo[j] and step[6 + j, b] < 0) or (v > hi[j] and step[6 + j, b] > 0):
+                    held[b] = True
                     for c in range(n):
-                        A[i, c] = 0.0
-                        A[c, i] = 0.0
-                    A[i, i] = 1.0
-                    g[i] = 0.0
-            _solve_spd(A, g, step, L, z, perm, first)
-            held = False  # joints the step would push through a limit are held there and the step solved again
-            for j in range(d):
-                v = qq[j] + step[6 + j]
-                if (v < lo[j] and step[6 + j] < 0) or (v > hi[j] and step[6 + j] > 0):
-                    held = True
-                    for c in range(n):
-                        A[6 + j, c] = 0.0
-                        A[c, 6 + j] = 0.0
-                    A[6 + j, 6 + j] = 1.0
-                    g[6 + j] = 0.0
-            if held:
-                _solve_spd(A, g, step, L, z, perm, first)
+                        A[6 + j, c, b] = 0.0
+                        A[c, 6 + j, b] = 0.0
+                    A[6 + j, 6 + j, b] = 1.0
+                    g[6 + j, b] = 0.0
+        hit = np.flatnonzero(held)
+        if len(hit):
+            _chol_frames(A, g, step, L, s, perm, first, hit)
+        for b in range(B):
             for i in range(3):
-                p[i] += step[i]
-            _rotate(step[3:6], r, E, old)
+                P[i, b] += step[i, b]
+            w0, w1, w2 = step[3, b], step[4, b], step[5, b]
+            th = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            if th >= 1e-12:
+                kx, ky, kz = w0 / th, w1 / th, w2 / th
+                sn, c1 = np.sin(th), 1.0 - np.cos(th)
+                e00 = 1.0 - c1 * (ky * ky + kz * kz)
+                e11 = 1.0 - c1 * (kx * kx + kz * kz)
+                e22 = 1.0 - c1 * (kx * kx + ky * ky)
+                e01, e10 = -sn * kz + c1 * kx * ky, sn * kz + c1 * kx * ky
+                e02, e20 = sn * ky + c1 * kx * kz, -sn * ky + c1 * kx * kz
+                e12, e21 = -sn * kx + c1 * ky * kz, sn * kx + c1 * ky * kz
+                for j in range(3):
+                    o0, o1, o2 = Rr[0, j, b], Rr[1, j, b], Rr[2, j, b]
+                    Rr[0, j, b] = e00 * o0 + e01 * o1 + e02 * o2
+                    Rr[1, j, b] = e10 * o0 + e11 * o1 + e12 * o2
+                    Rr[2, j, b] = e20 * o0 + e21 * o1 + e22 * o2
             for j in range(d):
-                qq[j] = min(max(qq[j] + step[6 + j], lo[j]), hi[j])
-        _node_poses(qq, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
-        _points(p, r, R, t, kp_node, kp_off, x)
-        if iters > 0 and _cost(x, y[b], w) >= start:
-            kept[b] = True
-            p[:] = pos[b]
-            r[:] = rot[b]
-            qq[:] = q[b]
-    return p_out, r_out, q_out, kept
+                Q[j, b] = min(max(Q[j, b] + step[6 + j, b], lo[j]), hi[j])
+    kept = np.zeros(B, np.bool_)
+    if iters > 0:
+        _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
+        _points_frames(P, Rr, R, t, kp_node, kp_off, x)
+        _cost_frames(x, Y, w, s)
+        for b in range(B):
+            if s[b] >= start[b]:
+                kept[b] = True
+                P[:, b] = P0[:, b]
+                Rr[:, :, b] = R0[:, :, b]
+                Q[:, b] = Q0[:, b]
+    return kept
 
 
 # ------------------------------------------------------------------------------------------------ API
@@ -427,15 +522,19 @@ def _f64(a: np.ndarray, shape_tail: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(a, dtype=np.float64).reshape(-1, *shape_tail))
 
 
+def _frames_last(root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, d: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 copies with the frames innermost: P [3, B], Rr [3, 3, B], Q [d, B]."""
+    return (np.ascontiguousarray(_f64(root_pos, (3,)).T),
+            np.ascontiguousarray(_f64(root_rot, (3, 3)).transpose(1, 2, 0)), np.ascontiguousarray(_f64(q, (d,)).T))
+
+
 def keypoints(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray) -> np.ndarray:
     """The 18 keypoints float64 [B, 18, 3] (m, world) of B frames: root_pos [B, 3] m, root_rot [B, 3, 3],
     q [B, d] rad / m."""
     tree = Tree.of(fk)
-    th = np.ascontiguousarray((_f64(q, (len(tree.dof_node),))[:, tree.node_dof] - tree.ref).T)  # [N − 1, B]
-    hinge = (tree.hinge > 0.5)[:, None]
-    S, C1, SL = np.where(hinge, np.sin(th), 0.0), np.where(hinge, 1.0 - np.cos(th), 0.0), np.where(hinge, 0.0, th)
-    return _keypoints(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), S, C1, SL, tree.parent, tree.A0, tree.A1,
-                      tree.A2, tree.Ct, tree.Ca, tree.kp_node, tree.kp_off)
+    P, Rr, Q = _frames_last(root_pos, root_rot, q, len(tree.dof_node))
+    return np.ascontiguousarray(_keypoints(P, Rr, Q, *tree.args()).transpose(2, 0, 1))
 
 
 def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray
@@ -464,10 +563,12 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
     tree = Tree.of(fk)
     d = len(tree.dof_node)
     f = np.ones(6 + d, np.uint8) if free is None else np.asarray(free, np.uint8)
+    P, Rr, Q = _frames_last(root_pos, root_rot, q, d)
+    Y = np.ascontiguousarray(_f64(y, (18, 3)).transpose(1, 2, 0))
     w = weights
-    return _gauss_newton(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (d,)), _f64(y, (18, 3)),
-                         w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps, *tree.args(),
-                         tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
+    kept = _gauss_newton(P, Rr, Q, Y, w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps,
+                         *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
+    return np.ascontiguousarray(P.T), np.ascontiguousarray(Rr.transpose(2, 0, 1)), np.ascontiguousarray(Q.T), kept
 
 
 class CompiledFK:
