@@ -69,7 +69,7 @@ def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch
                  iters: int, weights: Weights, free: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step), compiled
-    (:func:`br_sdk.kernels.gauss_newton`, float64, one frame at a time).
+    (:func:`br_sdk.kernels.gauss_newton`, float64, vectorised across the frames).
 
     Args:
         pos: [B, 3] m, rot: [B, 3, 3], q: [B, d] rad: the start; y: [B, 18, 3] keypoint targets (m).
