@@ -103,7 +103,7 @@ def canonicalise(kp: torch.Tensor, fps: float, leg: torch.Tensor | None = None
     legs = np.full(len(a), np.nan) if leg is None else np.asarray(leg.detach().cpu().numpy(), np.float64).reshape(-1)
     out = [_canonical(c, float(fps), float(g), _LEG_INDEX, _ARM_INDEX, _FRAME_INDEX)
            for c, g in zip(a, legs, strict=True)]
-    return tuple(torch.from_numpy(np.stack(v).reshape(*lead, T, *v[0].shape[1:])).to(kp.dtype)
+    return tuple(torch.from_numpy(np.stack(v).reshape(*lead, T, *v[0].shape[1:])).to(kp.device, kp.dtype)
                  for v in zip(*out, strict=True))
 
 
