@@ -10,8 +10,8 @@ innermost loop wherever the work is the same for every frame, so that the compil
 - :func:`gauss_newton` — :mod:`br_sdk.polish`'s step (Jᵀ W J + posture + Marquardt, accumulated over each
   keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a limit held there and those frames
   solved again; a frame that does not improve keeps its start);
-- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d], one frame at a time (tests and
-  benchmarks).
+- :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d] from the same code as the step's
+  (for tests and benchmarks).
 
 Functions compile on first use and are cached on disk (``cache=True``: next to this file, or in numba's user cache
 directory where the package folder is read-only), so only a fresh install pays the compilation (~30 s).
@@ -72,8 +72,9 @@ class Tree:
         cols = np.zeros((len(lists), max(map(len, lists))), np.int64)
         for k, c in enumerate(lists):
             cols[k, :len(c)] = c
-        perm, first = _elimination_order(parent, a("_node_dof", np.int64))
-        tree = cls(parent, a("_node_dof", np.int64), a("_ref"), a("_hinge"), a("_A0"), a("_A1"), a("_A2"),
+        node_dof = a("_node_dof", np.int64)
+        perm, first = _elimination_order(parent, node_dof)
+        tree = cls(parent, node_dof, a("_ref"), a("_hinge"), a("_A0"), a("_A1"), a("_A2"),
                    a("_Ct"), a("_Ca"), a("_axis"), a("_keypoints_nodes", np.int64), a("_keypoints_offsets"),
                    a("_dof_node", np.int64), cols, np.array([len(c) for c in lists], np.int64), perm, first)
         fk._compiled_tree = tree
@@ -118,117 +119,9 @@ def _elimination_order(parent: np.ndarray, node_dof: np.ndarray) -> tuple[np.nda
 
 # --------------------------------------------------------------------------------------------- kernels
 @nb.njit(cache=True, error_model="numpy")
-def _node_poses(q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t):  # pragma: no cover - compiled
-    """Every node's pose in the root frame into R [N, 3, 3], t [N, 3] (parents come before children): node n's
-    R_n = R_p (A0 + s A1 + c1 A2) (a hinge: s = sin θ, c1 = 1 − cos θ) and t_n = t_p + R_p (Ct + sl Ca) (a slide: sl
-    = its travel)."""
-    for i in range(3):
-        for j in range(3):
-            R[0, i, j] = 1.0 if i == j else 0.0
-        t[0, i] = 0.0
-    for n in range(1, len(parent) + 1):
-        m = n - 1
-        th = q[node_dof[m]] - ref[m]
-        p = parent[m]
-        if hinge[m] > 0.5:
-            s, c1 = np.sin(th), 1.0 - np.cos(th)
-            sl = 0.0
-        else:
-            s, c1 = 0.0, 0.0
-            sl = th
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += R[p, i, k] * (A0[m, k, j] + s * A1[m, k, j] + c1 * A2[m, k, j])
-                R[n, i, j] = acc
-            acc = t[p, i]
-            for k in range(3):
-                acc += R[p, i, k] * (Ct[m, k] + Ca[m, k] * sl)
-            t[n, i] = acc
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _points(pos, rot, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
-    """World keypoints x [18, 3] from the node poses and the root pose (pos [3], rot [3, 3])."""
-    for k in range(len(kp_node)):
-        n = kp_node[k]
-        a0 = t[n, 0] + R[n, 0, 0] * kp_off[k, 0] + R[n, 0, 1] * kp_off[k, 1] + R[n, 0, 2] * kp_off[k, 2]
-        a1 = t[n, 1] + R[n, 1, 0] * kp_off[k, 0] + R[n, 1, 1] * kp_off[k, 1] + R[n, 1, 2] * kp_off[k, 2]
-        a2 = t[n, 2] + R[n, 2, 0] * kp_off[k, 0] + R[n, 2, 1] * kp_off[k, 1] + R[n, 2, 2] * kp_off[k, 2]
-        for i in range(3):
-            x[k, i] = pos[i] + rot[i, 0] * a0 + rot[i, 1] * a1 + rot[i, 2] * a2
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _axes(p, r, R, t, axis, dof_node, ax, pv):  # pragma: no cover - compiled
-    """Each DoF's world axis ax [d, 3] and pivot pv [d, 3] (root pose p [3], r [3, 3]; node poses R, t)."""
-    for j in range(len(dof_node)):
-        m = dof_node[j]
-        a0 = R[m, 0, 0] * axis[m - 1, 0] + R[m, 0, 1] * axis[m - 1, 1] + R[m, 0, 2] * axis[m - 1, 2]
-        a1 = R[m, 1, 0] * axis[m - 1, 0] + R[m, 1, 1] * axis[m - 1, 1] + R[m, 1, 2] * axis[m - 1, 2]
-        a2 = R[m, 2, 0] * axis[m - 1, 0] + R[m, 2, 1] * axis[m - 1, 1] + R[m, 2, 2] * axis[m - 1, 2]
-        for i in range(3):
-            ax[j, i] = r[i, 0] * a0 + r[i, 1] * a1 + r[i, 2] * a2
-            pv[j, i] = p[i] + r[i, 0] * t[m, 0] + r[i, 1] * t[m, 1] + r[i, 2] * t[m, 2]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _columns(k, x, p, ax, pv, hinge, dof_node, cols, mk, Jc):  # pragma: no cover - compiled
-    """Keypoint k's Jacobian columns cols[k, :mk] into Jc [3, mk]: root translation (identity), root rotation
-    (a small world rotation ω: e_c × (x − p)), a hinge's a × (x − pivot), a slide's a."""
-    r0, r1, r2 = x[k, 0] - p[0], x[k, 1] - p[1], x[k, 2] - p[2]
-    for a in range(mk):
-        c = cols[k, a]
-        if c < 3:
-            Jc[0, a], Jc[1, a], Jc[2, a] = 0.0, 0.0, 0.0
-            Jc[c, a] = 1.0
-        elif c == 3:
-            Jc[0, a], Jc[1, a], Jc[2, a] = 0.0, -r2, r1
-        elif c == 4:
-            Jc[0, a], Jc[1, a], Jc[2, a] = r2, 0.0, -r0
-        elif c == 5:
-            Jc[0, a], Jc[1, a], Jc[2, a] = -r1, r0, 0.0
-        else:
-            j = c - 6
-            a0, a1, a2 = ax[j, 0], ax[j, 1], ax[j, 2]
-            if hinge[dof_node[j] - 1] > 0.5:
-                e0, e1, e2 = x[k, 0] - pv[j, 0], x[k, 1] - pv[j, 1], x[k, 2] - pv[j, 2]
-                Jc[0, a], Jc[1, a], Jc[2, a] = a1 * e2 - a2 * e1, a2 * e0 - a0 * e2, a0 * e1 - a1 * e0
-            else:
-                Jc[0, a], Jc[1, a], Jc[2, a] = a0, a1, a2
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _jacobian(pos, rot, q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols,
-              ncols):  # pragma: no cover - compiled
-    B, d = q.shape
-    K = len(kp_node)
-    N = len(parent) + 1
-    xs = np.empty((B, K, 3))
-    J = np.zeros((B, K, 3, 6 + d))
-    R = np.empty((N, 3, 3))
-    t = np.empty((N, 3))
-    ax = np.empty((d, 3))
-    pv = np.empty((d, 3))
-    Jc = np.empty((3, cols.shape[1]))
-    for b in range(B):
-        _node_poses(q[b], parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, R, t)
-        _points(pos[b], rot[b], R, t, kp_node, kp_off, xs[b])
-        _axes(pos[b], rot[b], R, t, axis, dof_node, ax, pv)
-        for k in range(K):
-            _columns(k, xs[b], pos[b], ax, pv, hinge, dof_node, cols, ncols[k], Jc)
-            for a in range(ncols[k]):
-                for i in range(3):
-                    J[b, k, i, cols[k, a]] = Jc[i, a]
-    return xs, J
-
-
-@nb.njit(cache=True, error_model="numpy")
 def _chol_frames(A, g, out, L, s, perm, first, idx):  # pragma: no cover - compiled
     """out[:, b] = A[:, :, b]⁻¹ g[:, b] for the frames b in idx: envelope Cholesky with the frames innermost.
-    A, L [n, n, B]; g, out [n, B]; s [B] scratch. Returns a bool [B]: frames whose pivot was not positive (solved
-    by LU instead)."""
+    A, L [n, n, B]; g, out [n, B]; s [B] scratch. A frame whose pivot is not positive is solved by LU instead."""
     n = A.shape[0]
     m = len(idx)
     bad = np.zeros(A.shape[2], np.bool_)
@@ -273,13 +166,13 @@ def _chol_frames(A, g, out, L, s, perm, first, idx):  # pragma: no cover - compi
         b = idx[u]
         if bad[b]:
             out[:, b] = np.linalg.solve(np.ascontiguousarray(A[:, :, b]), np.ascontiguousarray(g[:, b]))
-    return bad
 
 
 @nb.njit(cache=True, error_model="numpy")
 def _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t):  # pragma: no cover - compiled
-    """:func:`_node_poses` for B frames at once, the frames innermost (vectorised): Q [d, B] → R [N, 3, 3, B],
-    t [N, 3, B]."""
+    """Every node's pose in the root frame for B frames, the frames innermost (vectorised): Q [d, B] → R [N, 3, 3, B],
+    t [N, 3, B] (parents come before children): R_n = R_p (A0 + s A1 + c1 A2) for a hinge (s = sin θ, c1 = 1 − cos θ),
+    t_n = t_p + R_p (Ct + sl Ca) (sl = a slide's travel)."""
     M = len(parent)
     B = Q.shape[1]
     for i in range(3):
@@ -320,7 +213,7 @@ def _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t):  #
 
 @nb.njit(cache=True, error_model="numpy")
 def _points_frames(P, Rr, R, t, kp_node, kp_off, x):  # pragma: no cover - compiled
-    """:func:`_points` for B frames, frames innermost: x [18, 3, B]."""
+    """World keypoints x [18, 3, B] from the node poses and the root pose (P [3, B], Rr [3, 3, B])."""
     B = P.shape[1]
     for k in range(len(kp_node)):
         nd = kp_node[k]
@@ -358,6 +251,80 @@ def _keypoints(P, Rr, Q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis,
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _axes_frames(P, Rr, R, t, axis, dof_node, ax, pv):  # pragma: no cover - compiled
+    """Each DoF's world axis ax [d, 3, B] and pivot pv [d, 3, B] from the root pose (P [3, B], Rr [3, 3, B]) and
+    the node poses (R, t)."""
+    for j in range(len(dof_node)):
+        m = dof_node[j]
+        for b in range(P.shape[1]):
+            a0 = R[m, 0, 0, b] * axis[m - 1, 0] + R[m, 0, 1, b] * axis[m - 1, 1] + R[m, 0, 2, b] * axis[m - 1, 2]
+            a1 = R[m, 1, 0, b] * axis[m - 1, 0] + R[m, 1, 1, b] * axis[m - 1, 1] + R[m, 1, 2, b] * axis[m - 1, 2]
+            a2 = R[m, 2, 0, b] * axis[m - 1, 0] + R[m, 2, 1, b] * axis[m - 1, 1] + R[m, 2, 2, b] * axis[m - 1, 2]
+            for i in range(3):
+                ax[j, i, b] = Rr[i, 0, b] * a0 + Rr[i, 1, b] * a1 + Rr[i, 2, b] * a2
+                pv[j, i, b] = (P[i, b] + Rr[i, 0, b] * t[m, 0, b] + Rr[i, 1, b] * t[m, 1, b]
+                               + Rr[i, 2, b] * t[m, 2, b])
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _columns_frames(k, x, P, ax, pv, hinge, dof_node, cols, mk, Jc):  # pragma: no cover - compiled
+    """Keypoint k's Jacobian columns cols[k, :mk] into Jc [3, mk, B]: root translation (identity), root rotation
+    (a small world rotation ω: e_c × (x − p)), a hinge's a × (x − pivot), a slide's a."""
+    B = P.shape[1]
+    for a in range(mk):
+        c = cols[k, a]
+        if c < 3:
+            for i in range(3):
+                v = 1.0 if i == c else 0.0
+                for b in range(B):
+                    Jc[i, a, b] = v
+        elif c < 6:
+            for b in range(B):
+                r0, r1, r2 = x[k, 0, b] - P[0, b], x[k, 1, b] - P[1, b], x[k, 2, b] - P[2, b]
+                if c == 3:
+                    Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = 0.0, -r2, r1
+                elif c == 4:
+                    Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = r2, 0.0, -r0
+                else:
+                    Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = -r1, r0, 0.0
+        else:
+            j = c - 6
+            if hinge[dof_node[j] - 1] > 0.5:
+                for b in range(B):
+                    a0, a1, a2 = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
+                    e0, e1, e2 = x[k, 0, b] - pv[j, 0, b], x[k, 1, b] - pv[j, 1, b], x[k, 2, b] - pv[j, 2, b]
+                    Jc[0, a, b] = a1 * e2 - a2 * e1
+                    Jc[1, a, b] = a2 * e0 - a0 * e2
+                    Jc[2, a, b] = a0 * e1 - a1 * e0
+            else:
+                for b in range(B):
+                    Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _jacobian(P, Rr, Q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols,
+              ncols):  # pragma: no cover - compiled
+    """Keypoints x [18, 3, B] and their Jacobian J [18, 3, 6 + d, B], frames innermost."""
+    d, B = Q.shape
+    K = len(kp_node)
+    R = np.empty((len(parent) + 1, 3, 3, B))
+    t = np.empty((len(parent) + 1, 3, B))
+    x = np.empty((K, 3, B))
+    ax = np.empty((d, 3, B))
+    pv = np.empty((d, 3, B))
+    Jc = np.empty((3, cols.shape[1], B))
+    J = np.zeros((K, 3, 6 + d, B))
+    _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
+    _points_frames(P, Rr, R, t, kp_node, kp_off, x)
+    _axes_frames(P, Rr, R, t, axis, dof_node, ax, pv)
+    for k in range(K):
+        _columns_frames(k, x, P, ax, pv, hinge, dof_node, cols, ncols[k], Jc)
+        for a in range(ncols[k]):
+            J[k, :, cols[k, a], :] = Jc[:, a, :]
+    return x, J
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
                   hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols, perm, first
                   ):  # pragma: no cover - compiled
@@ -387,48 +354,12 @@ def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt
         _points_frames(P, Rr, R, t, kp_node, kp_off, x)
         if it == 0:
             _cost_frames(x, Y, w, start)
-        for j in range(d):  # world axes and pivots
-            m = dof_node[j]
-            for b in range(B):
-                a0 = R[m, 0, 0, b] * axis[m - 1, 0] + R[m, 0, 1, b] * axis[m - 1, 1] + R[m, 0, 2, b] * axis[m - 1, 2]
-                a1 = R[m, 1, 0, b] * axis[m - 1, 0] + R[m, 1, 1, b] * axis[m - 1, 1] + R[m, 1, 2, b] * axis[m - 1, 2]
-                a2 = R[m, 2, 0, b] * axis[m - 1, 0] + R[m, 2, 1, b] * axis[m - 1, 1] + R[m, 2, 2, b] * axis[m - 1, 2]
-                for i in range(3):
-                    ax[j, i, b] = Rr[i, 0, b] * a0 + Rr[i, 1, b] * a1 + Rr[i, 2, b] * a2
-                    pv[j, i, b] = (P[i, b] + Rr[i, 0, b] * t[m, 0, b] + Rr[i, 1, b] * t[m, 1, b]
-                                   + Rr[i, 2, b] * t[m, 2, b])
+        _axes_frames(P, Rr, R, t, axis, dof_node, ax, pv)
         A[:] = 0.0
         g[:] = 0.0
         for k in range(K):
             mk = ncols[k]
-            for a in range(mk):
-                c = cols[k, a]
-                if c < 3:
-                    for i in range(3):
-                        v = 1.0 if i == c else 0.0
-                        for b in range(B):
-                            Jc[i, a, b] = v
-                elif c < 6:
-                    for b in range(B):
-                        r0, r1, r2 = x[k, 0, b] - P[0, b], x[k, 1, b] - P[1, b], x[k, 2, b] - P[2, b]
-                        if c == 3:
-                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = 0.0, -r2, r1
-                        elif c == 4:
-                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = r2, 0.0, -r0
-                        else:
-                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = -r1, r0, 0.0
-                else:
-                    j = c - 6
-                    if hinge[dof_node[j] - 1] > 0.5:
-                        for b in range(B):
-                            a0, a1, a2 = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
-                            e0, e1, e2 = x[k, 0, b] - pv[j, 0, b], x[k, 1, b] - pv[j, 1, b], x[k, 2, b] - pv[j, 2, b]
-                            Jc[0, a, b] = a1 * e2 - a2 * e1
-                            Jc[1, a, b] = a2 * e0 - a0 * e2
-                            Jc[2, a, b] = a0 * e1 - a1 * e0
-                    else:
-                        for b in range(B):
-                            Jc[0, a, b], Jc[1, a, b], Jc[2, a, b] = ax[j, 0, b], ax[j, 1, b], ax[j, 2, b]
+            _columns_frames(k, x, P, ax, pv, hinge, dof_node, cols, mk, Jc)
             wk = w[k]
             for c3 in range(3):
                 for b in range(B):
@@ -543,8 +474,9 @@ def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.n
     root_rot [B, 3, 3], q [B, d]). Columns: root translation (world), root rotation (a small world-frame rotation ω
     about the root origin, ``R ← exp([ω]×) R``), then the d DoF."""
     tree = Tree.of(fk)
-    return _jacobian(_f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (len(tree.dof_node),)), *tree.args(),
-                     tree.dof_node, tree.cols, tree.ncols)
+    P, Rr, Q = _frames_last(root_pos, root_rot, q, len(tree.dof_node))
+    x, J = _jacobian(P, Rr, Q, *tree.args(), tree.dof_node, tree.cols, tree.ncols)
+    return np.ascontiguousarray(x.transpose(2, 0, 1)), np.ascontiguousarray(J.transpose(3, 0, 1, 2))
 
 
 def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, y: np.ndarray,
