@@ -78,12 +78,6 @@ def trunk_frame(kp: torch.Tensor) -> torch.Tensor:
                   kp[..., K["torso"], :] - kp[..., K["pelvis"], :])
 
 
-def chest_frame(kp: torch.Tensor) -> torch.Tensor:
-    """[..., 18, 3] → [..., 3, 3] chest frame C: left = right → left shoulder, up = torso → shoulder midpoint."""
-    ls, rs = kp[..., K["left_shoulder"], :], kp[..., K["right_shoulder"], :]
-    return _frame(ls - rs, (ls + rs) / 2 - kp[..., K["torso"], :])
-
-
 def canonicalise(kp: torch.Tensor, fps: float, leg: torch.Tensor | None = None
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Features, heading rotations and body frames of a motion (compiled, one frame at a time, float64 inside).
