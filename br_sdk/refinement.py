@@ -14,7 +14,7 @@ Given a robot motion and the human motion it came from (same frames and rate):
    ankle and foot keypoints.
 4. Root horizontal correction: the mean over support feet of (anchor − foot keypoint), interpolated between
    support frames and smoothed like the height.
-5. Lower-body IK: on support frames, batched Gauss-Newton steps (:func:`br_sdk.polish.gauss_newton`, the IK
+5. Lower-body IK: on support frames, batched Gauss-Newton steps (:func:`br_sdk.kernels.gauss_newton`, the IK
    oracle's weights) over the leg joints only (the DoF that move an ankle or foot keypoint and not the torso),
    towards the anchored ankle and foot keypoints of the support feet and the current position of every other
    keypoint. The residual Δq_t = q^IK_t − q̂_t (zero off support) is smoothed over time (Filt of eq. 9) and added
@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from br_sdk.embodiment import Embodiment
 from br_sdk.errors import MotionError
@@ -120,19 +119,17 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
 def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarray, emb: Embodiment,
             iters: int) -> np.ndarray:
     """Joint angles [B, d] after Gauss-Newton steps over the leg DoF only (root and other joints fixed)."""
-    from br_sdk.polish import Weights, gauss_newton
-    from br_sdk.rotations import quat_to_matrix
+    from scipy.spatial.transform import Rotation
+
+    from br_sdk import kernels
+    from br_sdk.polish import Weights
 
     fk = emb.fk
     feet = [k for s in SIDES for k in (ANKLE_KEYPOINTS[s], FOOT_KEYPOINTS[s])]
-    legs = fk.dof_moving(feet) & ~fk.dof_moving([KEYPOINT_INDEX["torso"]])
-    free = torch.cat([torch.zeros(6, dtype=torch.bool), legs])
-    wts = Weights.of(emb)
-    p = torch.as_tensor(pos, dtype=torch.float32)
-    r = quat_to_matrix(torch.as_tensor(quat, dtype=torch.float32))
-    qq = torch.as_tensor(q, dtype=torch.float32)
-    y = torch.as_tensor(targets, dtype=torch.float32)
-    return gauss_newton(p, r, qq, y, emb, iters, wts, free)[2].numpy().astype(np.float64)
+    legs = (fk.dof_moving(feet) & ~fk.dof_moving([KEYPOINT_INDEX["torso"]])).numpy()
+    free = np.r_[np.zeros(6, bool), legs]
+    rot = Rotation.from_quat(np.asarray(quat, np.float64)[:, [1, 2, 3, 0]]).as_matrix()  # scipy is xyzw
+    return kernels.gauss_newton(fk, pos, rot, q, targets, iters, Weights.of(emb), free)[2]
 
 
 def _fill(v: np.ndarray) -> np.ndarray:
