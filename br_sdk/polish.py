@@ -65,35 +65,13 @@ class Weights:
 
 
 @torch.no_grad()
-def gauss_newton(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
-                 iters: int, weights: Weights, free: torch.Tensor | None = None
-                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``iters`` Gauss-Newton steps on B independent frames (the module docstring's step), compiled
-    (:func:`br_sdk.kernels.gauss_newton`, float64, vectorised across the frames).
-
-    Args:
-        pos: [B, 3] m, rot: [B, 3, 3], q: [B, d] rad: the start; y: [B, 18, 3] keypoint targets (m).
-        free: bool [6 + d]: the unknowns solved for (root translation, root rotation, DoF); the others keep their
-            start. Default all.
-
-    Returns:
-        float32 (pos, rot, q, kept [B] bool): a frame whose weighted error did not decrease keeps its start (kept).
-    """
-    from br_sdk import kernels
-
-    out = kernels.gauss_newton(emb.fk, pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), iters, weights,
-                               None if free is None else free.numpy())
-    p, r, qq, kept = (torch.from_numpy(v) for v in out)
-    return p.float(), r.float(), qq.float(), kept
-
-
-@torch.no_grad()
 def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
                     iters: int, every: int, weights: Weights | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`gauss_newton` on every ``every``-th frame (and the last), its corrections interpolated linearly in
-    between: a learned decoder's error changes slowly over time, so on the shipped decoders ``every`` = 4 at 30 fps
-    (7.5 solves per second) keeps nearly all of the per-frame gain (:data:`KEYFRAME_EVERY`) at a quarter of its cost.
+    """:func:`br_sdk.kernels.gauss_newton` on every ``every``-th frame (and the last), its corrections interpolated
+    linearly in between: a learned decoder's error changes slowly over time, so on the shipped decoders ``every`` = 4
+    at 30 fps (7.5 solves per second) keeps nearly all of the per-frame gain (:data:`KEYFRAME_EVERY`) at a quarter of
+    its cost.
 
     Args:
         pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: one motion in time order; y: [T, 18, 3] targets (m).
@@ -123,7 +101,6 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     return tuple(torch.from_numpy(v.astype(np.float32)) for v in (P + dp, r_out, q_out))
 
 
-@torch.no_grad()
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
            options: object | None = None, frames: np.ndarray | None = None, above_mm: float = 0.0) -> RobotMotion:
     """``iters`` batched Gauss-Newton steps per frame towards ``targets``, from ``robot_motion``.
@@ -142,37 +119,38 @@ def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iter
         RobotMotion with ``extras["polish_iters"]``, ``extras["polish_solved"]`` [T] (the frames solved) and
         ``extras["polish_kept_start"]`` [T] (frames left as they were).
     """
-    y_all = torch.as_tensor(np.asarray(targets, np.float32))
+    from br_sdk import kernels
+
+    y_all = np.asarray(targets, np.float64)
     n = robot_motion.num_frames
-    if tuple(y_all.shape) != (n, 18, 3):
+    if y_all.shape != (n, 18, 3):
         raise MotionError(f"polish targets must have shape [{n}, 18, 3], got {list(y_all.shape)}", field="keypoints")
-    if not torch.isfinite(y_all).all():
+    if not np.isfinite(y_all).all():
         raise MotionError("polish targets contain NaN/inf", field="keypoints", fix="fill or drop the bad frames first")
     if iters < 1:
         raise MotionError(f"polish needs at least 1 iteration, got {iters}", field="polish",
                           fix="use --polish N with N ≥ 1")
     wts = Weights.of(emb, options)
-    pos_all = torch.as_tensor(np.asarray(robot_motion.root_pos, np.float32))
-    rot_all = quat_to_matrix(torch.as_tensor(np.asarray(robot_motion.root_quat, np.float32)))
-    q_all = torch.as_tensor(np.asarray(robot_motion.dof_pos, np.float32))
     if frames is None and above_mm > 0:
-        frames = frames_above(robot_motion, y_all.numpy(), emb, above_mm)
+        frames = frames_above(robot_motion, y_all, emb, above_mm)
     if frames is not None and np.shape(frames) != (n,):
         raise MotionError(f"polish frames must be a bool mask of shape [{n}], got {list(np.shape(frames))}",
                           field="frames")
     solved = np.ones(n, bool) if frames is None else np.asarray(frames, bool)
-    idx = torch.as_tensor(np.flatnonzero(solved))
-    pos_out, rot_out, q_out = pos_all.clone(), rot_all.clone(), q_all.clone()
-    kept = torch.ones(n, dtype=torch.bool)
-    pos_out[idx], rot_out[idx], q_out[idx], kept[idx] = gauss_newton(pos_all[idx], rot_all[idx], q_all[idx],
-                                                                     y_all[idx], emb, iters, wts)
-    quat = matrix_to_wxyz(rot_out.numpy()).astype(np.float32)
-    pos, quat, q = _smooth_correction(robot_motion, pos_out.numpy(), quat, q_out.numpy())
+    idx = np.flatnonzero(solved)
+    pos_out = np.array(robot_motion.root_pos, np.float64)
+    quat_out = np.array(robot_motion.root_quat, np.float32)
+    q_out = np.array(robot_motion.dof_pos, np.float64)
+    rot = quat_to_matrix(torch.as_tensor(quat_out[idx])).numpy()
+    kept = np.ones(n, bool)
+    pos_out[idx], rot_solved, q_out[idx], kept[idx] = kernels.gauss_newton(emb.fk, pos_out[idx], rot, q_out[idx],
+                                                                          y_all[idx], iters, wts)
+    quat_out[idx] = matrix_to_wxyz(rot_solved)
+    pos, quat, q = _smooth_correction(robot_motion, pos_out.astype(np.float32), quat_out, q_out.astype(np.float32))
     q = np.clip(q, wts.lo, wts.hi)
     return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=q, fps=robot_motion.fps, joint_names=emb.joint_names,
                        robot=emb.name, spec_sha256=emb.spec_sha256,
-                       extras={"polish_iters": np.int32(iters), "polish_solved": solved,
-                               "polish_kept_start": kept.numpy()})
+                       extras={"polish_iters": np.int32(iters), "polish_solved": solved, "polish_kept_start": kept})
 
 
 def frames_above(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, threshold_mm: float,

@@ -303,15 +303,20 @@ def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
 
 
 def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
-    """keyframe_polish: every ``every``-th frame (and the last) is exactly gauss_newton's result for that frame;
-    between keyframes the joint and root-position corrections are the linear interpolation of their neighbours'
-    (hand-computed here); every=1 equals gauss_newton on all frames; the keypoints (MuJoCo FK) end closer to the
-    targets than the start."""
+    """keyframe_polish: every ``every``-th frame (and the last) is exactly kernels.gauss_newton's result for that
+    frame; between keyframes the joint and root-position corrections are the linear interpolation of their
+    neighbours' (hand-computed here); every=1 equals kernels.gauss_newton on all frames; the keypoints (MuJoCo FK)
+    end closer to the targets than the start."""
     import torch
     from scipy.spatial.transform import Rotation
 
-    from br_sdk.polish import Weights, gauss_newton, keyframe_polish
+    from br_sdk import kernels
+    from br_sdk.polish import Weights, keyframe_polish
     from br_sdk.rotations import quat_to_matrix
+
+    def gauss_newton(p, r, qq, yy, emb, iters, wts):  # the kernel on torch tensors, float32 out
+        out = kernels.gauss_newton(emb.fk, p.numpy(), r.numpy(), qq.numpy(), yy.numpy(), iters, wts)
+        return (*(torch.from_numpy(v).float() for v in out[:3]), out[3])
 
     pos, quat, dof = smooth_motion(mini, 23, 30.0, seed=5)
     kp = mini.keypoints(pos, quat, dof)
