@@ -6,9 +6,9 @@ Motions: held-out generated motion (seed 1000, never used in training) and every
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
 Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
 decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
-With ``--refine`` also the decoder followed by contact-aware refinement (:mod:`br_sdk.refinement`: FS, Viol).
+With ``--refine`` also the decoder followed by contact-aware refinement (:mod:`br_sdk.retargeting.refinement`: FS, Viol).
 With ``--polish N`` also the decoder followed by N IK iterations per frame (with ``--polish-above MM`` only on the
-frames the decoder misses by more than MM, :func:`br_sdk.polish.frames_above`). Prints one JSON document (and writes it
+frames the decoder misses by more than MM, :func:`br_sdk.retargeting.polish.frames_above`). Prints one JSON document (and writes it
 to ``--out``).
 """
 from __future__ import annotations
@@ -33,10 +33,10 @@ def _mean(rows: list[dict], weights: list[int]) -> dict:
 
 def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False) -> dict:
     import br_sdk
-    from br_sdk.decoder import load_decoder
-    from br_sdk.ik import ik_targets
-    from br_sdk.polish import polish as polish_ik
-    from br_sdk.refinement import refine as refine_motion
+    from br_sdk.retargeting.decoder import load_decoder
+    from br_sdk.retargeting.ik import ik_targets
+    from br_sdk.retargeting.polish import polish as polish_ik
+    from br_sdk.retargeting.refinement import refine as refine_motion
 
     emb = br_sdk.get_robot(robot)
     dec = load_decoder(robot, emb)
@@ -93,15 +93,15 @@ def main() -> int:
     ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--polish", type=int, default=0, metavar="N",
-                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.polish.polish)")
+                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.retargeting.polish.polish)")
     ap.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
                     help="with --polish: only on the frames the decoder misses by more than MM")
     ap.add_argument("--refine", action="store_true",
-                    help="also measure the decoder followed by contact-aware refinement (br_sdk.refinement.refine)")
+                    help="also measure the decoder followed by contact-aware refinement (br_sdk.retargeting.refinement.refine)")
     a = ap.parse_args()
     import br_sdk
-    from br_sdk.decoder import bundle_path
     from br_sdk.human.generator import generate_motions
+    from br_sdk.retargeting.decoder import bundle_path
 
     sets = {"generated_heldout": generate_motions(a.minutes, seed=1000)}
     if a.bvh.is_dir():

@@ -19,7 +19,7 @@ import time
 
 COLD = """
 import time
-t = time.perf_counter(); import torch, mujoco, br_sdk.embodiment; imp = time.perf_counter() - t
+t = time.perf_counter(); import torch, mujoco, br_sdk.robots.embodiment; imp = time.perf_counter() - t
 t = time.perf_counter(); e = br_sdk.get_robot({name!r}); dt = time.perf_counter() - t
 print(imp, dt)
 """
@@ -43,9 +43,9 @@ def fk_throughput(name: str, batch: int, repeats: int) -> dict:
     import torch
 
     import br_sdk
-    from br_sdk import kernels
-    from br_sdk.embodiment import mj_points, random_configurations
-    from br_sdk.rotations import quat_to_matrix
+    from br_sdk.core.rotations import quat_to_matrix
+    from br_sdk.robots.embodiment import mj_points, random_configurations
+    from br_sdk.solve import kernels
 
     emb = br_sdk.get_robot(name)
     qpos = random_configurations(emb, batch, seed=0)

@@ -1,4 +1,4 @@
-"""IK throughput: frames/s of per-frame mink IK (br_sdk.ik) on a generated motion, one process.
+"""IK throughput: frames/s of per-frame mink IK (br_sdk.retargeting.ik) on a generated motion, one process.
 
     python benchmarks/bench_ik.py [--robot unitree_g1] [--minutes 1.0] [--fps 30] [--seed 0]
 
@@ -26,10 +26,10 @@ def main() -> None:
 
     import mink  # noqa: F401  (import cost outside the timing)
 
-    from br_sdk import ik
-    from br_sdk.evaluation import evaluate
+    from br_sdk.evaluation.scores import evaluate
     from br_sdk.human.generator import generate_motions
-    from br_sdk.registry import get_robot
+    from br_sdk.retargeting import ik
+    from br_sdk.robots.registry import get_robot
 
     emb = get_robot(args.robot)
     clips = generate_motions(args.minutes, seed=args.seed, fps=args.fps)

@@ -19,22 +19,22 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from br_sdk.keypoints import KEYPOINTS
+from br_sdk.core.keypoints import KEYPOINTS
 
 __version__ = "0.1.0"
 
 _LAZY = {
-    "list_robots": "br_sdk.registry",
-    "get_robot": "br_sdk.registry",
-    "register_robot": "br_sdk.registry",
-    "Embodiment": "br_sdk.embodiment",
-    "EmbodimentSpec": "br_sdk.spec",
-    "HumanMotion": "br_sdk.motion_types",
-    "RobotMotion": "br_sdk.motion_types",
+    "list_robots": "br_sdk.robots.registry",
+    "get_robot": "br_sdk.robots.registry",
+    "register_robot": "br_sdk.robots.registry",
+    "Embodiment": "br_sdk.robots.embodiment",
+    "EmbodimentSpec": "br_sdk.robots.spec",
+    "HumanMotion": "br_sdk.core.motion_types",
+    "RobotMotion": "br_sdk.core.motion_types",
     "load_motion": "br_sdk.human",
-    "evaluate": "br_sdk.evaluation",
-    "retarget": "br_sdk.retargeting",
-    "load_decoder": "br_sdk.decoder",
+    "evaluate": "br_sdk.evaluation.scores",
+    "retarget": "br_sdk.retargeting.pipeline",
+    "load_decoder": "br_sdk.retargeting.decoder",
 }
 
 __all__ = ["KEYPOINTS", *_LAZY]

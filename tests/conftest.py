@@ -24,7 +24,7 @@ def isolated_home(tmp_path_factory, monkeypatch):
     cache.mkdir(parents=True, exist_ok=True)
     (home / "cache").symlink_to(cache, target_is_directory=True)
     monkeypatch.setenv("BR_SDK_HOME", str(home))
-    from br_sdk import registry
+    from br_sdk.robots import registry
 
     registry._CACHE.clear()
     yield home

@@ -5,8 +5,8 @@ import sys
 import torch
 import torch.distributed as dist
 
-from br_sdk.training.jobs import load_job
-from br_sdk.training.trainer import Trainer
+from br_sdk.learn.jobs import load_job
+from br_sdk.learn.trainer import Trainer
 
 job = load_job(sys.argv[1])
 tr = Trainer(job, progress=False, log=lambda *a: None)

@@ -65,7 +65,7 @@ def spec_dict(urdf_file: str = "mini.urdf", name: str = "mini_humanoid") -> dict
                f"{side}_wrist": (f"{side}_wrist_link", (0, 0, 0)), f"{side}_hand": (f"{side}_hand", (0, 0, -0.08)),
                f"{side}_hip": (f"{side}_thigh", (0, 0, 0)), f"{side}_knee": (f"{side}_shank", (0, 0, 0)),
                f"{side}_ankle": (f"{side}_foot", (0, 0, 0)), f"{side}_foot": (f"{side}_foot", (0.15, 0, -0.06))}
-    from br_sdk.keypoints import KEYPOINTS
+    from br_sdk.core.keypoints import KEYPOINTS
 
     return {
         "name": name, "display_name": "Mini humanoid", "version": "1",

@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
-from br_sdk.alignment import (
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
+from br_sdk.human.alignment import (
     Trunk,
     align_morphology,
     align_morphology_torch,
@@ -24,8 +26,6 @@ from br_sdk.alignment import (
     trunk_axes,
     trunk_fraction,
 )
-from br_sdk.errors import MotionError
-from br_sdk.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 
 finite = st.floats(-2, 2, allow_nan=False, width=64)
 poses = arrays(np.float64, st.tuples(st.integers(1, 6), st.just(18), st.just(3)), elements=finite)
@@ -152,7 +152,7 @@ def test_targets_do_not_depend_on_where_a_skeleton_puts_its_chest() -> None:
 
 def test_a_robot_pose_is_its_own_target(mini_spec) -> None:
     """Keypoints of the robot itself (nominal pose, many frames) are reachable exactly: targets = keypoints."""
-    from br_sdk.embodiment import load_embodiment
+    from br_sdk.robots.embodiment import load_embodiment
 
     emb = load_embodiment(mini_spec)
     assert emb.trunk.fraction == pytest.approx(0.8)  # mini robot: pelvis −0.05, torso 0.35, shoulders 0.45 m
@@ -212,7 +212,7 @@ def test_torch_versions_match_numpy_and_are_differentiable() -> None:
 
 
 def test_numpy_api_does_not_import_torch() -> None:
-    code = "import sys, br_sdk.alignment, br_sdk.metrics; sys.exit(int('torch' in sys.modules))"
+    code = "import sys, br_sdk.human.alignment, br_sdk.evaluation.metrics; sys.exit(int('torch' in sys.modules))"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
@@ -220,7 +220,7 @@ def test_own_lengths_give_the_motion_back_and_a_gap_reaches_only_its_descendants
     """align_morphology with the subject's own link lengths returns the motion (any leading dims); a NaN keypoint
     spoils only the links it ends and starts, so only it and the keypoints below it in the tree (right elbow →
     wrist, hand) come out NaN."""
-    from br_sdk.alignment import align_morphology, human_link_lengths
+    from br_sdk.human.alignment import align_morphology, human_link_lengths
 
     rng = np.random.default_rng(3)
     a = rng.normal(size=(2, 4, 18, 3))

@@ -12,10 +12,10 @@ from conftest import SHARED
 from minirobot import spec_dict, urdf_text
 
 import br_sdk
-from br_sdk.autospec import PartialHumanoidError, propose
 from br_sdk.cli import main
-from br_sdk.embodiment import load_embodiment, mj_points
-from br_sdk.keypoints import KEYPOINTS
+from br_sdk.core.keypoints import KEYPOINTS
+from br_sdk.robots.autospec import PartialHumanoidError, propose
+from br_sdk.robots.embodiment import load_embodiment, mj_points
 
 ARMS = ("shoulder", "elbow", "wrist", "hand")
 LEGS = ("hip", "knee", "ankle", "foot")
@@ -125,7 +125,7 @@ def compare_with_builtin(name: str) -> dict:
     mine = [(prop.spec.keypoints[k].link, prop.spec.keypoints[k].offset) for k in KEYPOINTS]
     d = np.linalg.norm(mj_points(hw.model, hw.nominal_qpos(), mine) - hw.nominal_keypoints(), axis=1)
     links = sum(prop.spec.keypoints[k].link == hw.spec.keypoints[k].link for k in KEYPOINTS)
-    from br_sdk.checks import run_checks
+    from br_sdk.evaluation.robot_checks import run_checks
 
     results = run_checks(load_embodiment(prop.spec))
     return {"links": links, "max": float(d.max()), "mean": float(d.mean()),

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from br_sdk.errors import MotionError
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX as K
 from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.loader import UNITS, estimate_standing_height, load_motion, resample
 from br_sdk.human.skeletons import detect_bvh_skeleton, normalize_joint_name
-from br_sdk.keypoints import KEYPOINT_INDEX as K
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 BVH_DIR = SHARED / "motions" / "bvh"

@@ -7,7 +7,7 @@ import mujoco
 import pytest
 
 from br_sdk.cli import main
-from br_sdk.keypoints import KEYPOINTS
+from br_sdk.core.keypoints import KEYPOINTS
 
 
 def run_json(capsys, *argv) -> tuple[int, dict]:
@@ -59,7 +59,7 @@ def test_check_reports_scale_drift(capsys, tmp_path):
     from minirobot import spec_dict, write_robot
 
     from br_sdk import register_robot
-    from br_sdk.keypoints import LINK_NAMES
+    from br_sdk.core.keypoints import LINK_NAMES
 
     spec = spec_dict()
     spec["scale_table"] = {k: 0.3 for k in LINK_NAMES}

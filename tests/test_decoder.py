@@ -10,11 +10,11 @@ import torch
 import yaml
 
 import br_sdk
-from br_sdk.decoder import Decoder, DecoderError, load_decoder, native_bf16, new_head, save_bundle
-from br_sdk.features import NUM_FEATURES, canonicalise
+from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.generator import generate_clip
-from br_sdk.model import ModelConfig, SharedModel
-from br_sdk.motion_types import HumanMotion
+from br_sdk.nets.features import NUM_FEATURES, canonicalise
+from br_sdk.nets.model import ModelConfig, SharedModel
+from br_sdk.retargeting.decoder import Decoder, DecoderError, load_decoder, native_bf16, new_head, save_bundle
 
 
 def _rotx(a: float) -> np.ndarray:
@@ -47,7 +47,7 @@ def test_features_match_their_definition_computed_by_hand(clip):
     """canonicalise against the module docstring's definitions in numpy: B = trunk_frame (torch, used by the
     losses), the heading-frame block Hᵀ (a_j − a_0) / L, root height / L, the root velocity in the heading frame
     by central differences (one-sided at the ends), the yaw rate, and L = the lower median of thigh + shank."""
-    from br_sdk.features import trunk_frame
+    from br_sdk.nets.features import trunk_frame
 
     kp = clip.keypoints.astype(np.float64)
     f, H, B = (v.numpy() for v in canonicalise(torch.tensor(kp), clip.fps))
@@ -136,7 +136,7 @@ def test_bfloat16_layers_stay_close_to_float32(mini_decoder, clip):
 def test_bf16_blocks_copy_the_head_in_bfloat16_and_leave_it_alone(mini_decoder):
     """bf16_blocks: every layer stack of the copy computes in bfloat16 (float32 in and out) to within bfloat16's
     rounding of the float32 stack; the nominal state stays float32; the original head is untouched."""
-    from br_sdk.decoder import BF16Block, bf16_blocks
+    from br_sdk.retargeting.decoder import BF16Block, bf16_blocks
 
     dec, _ = mini_decoder
     copy_ = bf16_blocks(dec.head)
@@ -191,7 +191,7 @@ def test_correction_pass_adds_its_output_to_the_first_pass(mini_decoder, clip):
     same model without the pass (hand-composed here with scipy's rotation vectors)."""
     from scipy.spatial.transform import Rotation
 
-    from br_sdk.rotations import quat_to_matrix
+    from br_sdk.core.rotations import quat_to_matrix
 
     dec, _ = mini_decoder
     d = dec.robot.dof
@@ -266,7 +266,7 @@ def test_output_smoothing_is_a_gaussian_over_time_and_off_when_causal(mini_decod
     (checked against scipy on the raw output); a causal model's output is left raw."""
     from scipy.ndimage import gaussian_filter1d
 
-    from br_sdk.decoder import OUTPUT_SMOOTHING_FRAMES
+    from br_sdk.retargeting.decoder import OUTPUT_SMOOTHING_FRAMES
 
     dec, _ = mini_decoder
     kp = clip.keypoints
@@ -286,7 +286,7 @@ def test_output_smoothing_is_a_gaussian_over_time_and_off_when_causal(mini_decod
 
 def test_quaternion_signs_are_made_continuous():
     """Each sign follows the product of the signs of consecutive dot products (hand-made case), same rotations."""
-    from br_sdk.rotations import continuous_quaternions
+    from br_sdk.core.rotations import continuous_quaternions
 
     a = np.array([1.0, 0.0, 0.0, 0.0])
     b = np.array([0.6, 0.8, 0.0, 0.0])
@@ -296,7 +296,7 @@ def test_quaternion_signs_are_made_continuous():
 
 def test_matrix_to_wxyz_inverts_quat_to_matrix_with_w_non_negative():
     """Hand-made: a 90° turn about z is (cos 45°, 0, 0, sin 45°); random quaternions come back up to sign, w ≥ 0."""
-    from br_sdk.rotations import matrix_to_wxyz, quat_to_matrix
+    from br_sdk.core.rotations import matrix_to_wxyz, quat_to_matrix
 
     rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     np.testing.assert_allclose(matrix_to_wxyz(rz), [math.sqrt(0.5), 0, 0, math.sqrt(0.5)], atol=1e-12)
@@ -310,7 +310,7 @@ def test_matrix_to_wxyz_inverts_quat_to_matrix_with_w_non_negative():
 def test_correction_residual_carries_gradient_only_when_asked(mini_decoder, clip, residual_grad):
     """Without ``residual_grad`` the pass's input is a constant: d Σ q / dθ of the first pass's joint branch equals
     that of the first pass alone (Δq does not depend on θ); with it, the residual's path adds to it."""
-    from br_sdk.model import decode_robot
+    from br_sdk.nets.model import decode_robot
 
     dec, _ = mini_decoder
     feats, H, B = canonicalise(torch.as_tensor(clip.keypoints), clip.fps)
@@ -336,10 +336,10 @@ def test_canonical_body_is_the_generators_and_hides_skeleton_and_proportions(cli
     """The canonical trunk and lengths are what the built-in generator's clips have (the shared model's pretraining
     data), and with ``canonical_body`` a clip performed by a body of other proportions whose skeleton puts its
     chest joint elsewhere and its shoulders higher gives the encoder the same features."""
-    from br_sdk.alignment import Trunk, conform_trunk, human_link_lengths
-    from br_sdk.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, model_input
+    from br_sdk.human.alignment import Trunk, conform_trunk, human_link_lengths
     from br_sdk.human.generator import generate_motions
-    from br_sdk.training.data import augment_proportions
+    from br_sdk.learn.data import augment_proportions
+    from br_sdk.nets.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, model_input
 
     gen = generate_motions(1.0, seed=5)
     trunks = [Trunk.from_keypoints(m.keypoints[0]) for m in gen]
@@ -364,7 +364,7 @@ def test_canonical_body_is_the_generators_and_hides_skeleton_and_proportions(cli
 
 def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip):
     """A bundle trained with canonical_body decodes with it after loading (and differs from one without)."""
-    from br_sdk.alignment import Trunk, conform_trunk
+    from br_sdk.human.alignment import Trunk, conform_trunk
 
     emb = br_sdk.register_robot(mini_spec)
     cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), canonical_body=True)
@@ -384,11 +384,11 @@ def test_canonical_body_setting_travels_in_the_bundle(mini_spec, tmp_path, clip)
 
 
 def test_keyframe_stage_brings_the_output_to_the_targets_and_streams_causally(mini_decoder, clip):
-    """With ``keyframe_steps`` the decoder's keypoints (MuJoCo FK, br_sdk.evaluation) end several times closer to
+    """With ``keyframe_steps`` the decoder's keypoints (MuJoCo FK, br_sdk.evaluation.scores) end several times closer to
     the robot targets than the network's output alone; a causal decoder solves every frame, so its output for the
     first frames does not change when later frames of the motion do. Bad settings name the field."""
-    from br_sdk.evaluation import robot_keypoints
-    from br_sdk.metrics import mampjpe
+    from br_sdk.evaluation.metrics import mampjpe
+    from br_sdk.robots.motion_checks import robot_keypoints
 
     net, path = mini_decoder
     dec = load_decoder(path, precision="float32", keyframe_steps=2, keyframe_every=4)

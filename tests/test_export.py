@@ -9,10 +9,10 @@ import torch
 
 import br_sdk
 from br_sdk.cli import main
-from br_sdk.decoder import Decoder, load_decoder, new_head, save_bundle
-from br_sdk.export import ExportError, export_bundle, export_onnx, network_inputs
 from br_sdk.human.generator import generate_clip
-from br_sdk.model import ModelConfig, SharedModel
+from br_sdk.learn.export import ExportError, export_bundle, export_onnx, network_inputs
+from br_sdk.nets.model import ModelConfig, SharedModel
+from br_sdk.retargeting.decoder import Decoder, load_decoder, new_head, save_bundle
 
 
 @pytest.fixture
@@ -63,7 +63,7 @@ def test_onnx_network_matches_the_torch_network(mini_bundle, tmp_path):
 
 
 def test_cli_export_writes_the_shipped_bundle(tmp_path, capsys):
-    from br_sdk.decoder import bundle_path
+    from br_sdk.retargeting.decoder import bundle_path
 
     out = tmp_path / "g1.safetensors"
     assert main(["export", "unitree_g1", "--out", str(out), "--json"]) == 0

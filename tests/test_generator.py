@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from br_sdk.cli.human_commands import add_generate_parser
+from br_sdk.core.keypoints import KEYPOINT_INDEX as K
+from br_sdk.core.keypoints import PARENTS
 from br_sdk.human.body import DOF_INDEX, JOINT_RANGES_DEG, Body, arm_ik, forward_kinematics, root_rotation
 from br_sdk.human.generator import MOTION_KINDS, generate_clip, generate_motions, soft_clip
 from br_sdk.human.loader import load_motion
-from br_sdk.keypoints import KEYPOINT_INDEX as K
-from br_sdk.keypoints import PARENTS
 
 CLIPS = {kind: generate_clip(kind, seed=7, duration=4.0) for kind in MOTION_KINDS}
 

@@ -1,4 +1,4 @@
-"""IK retargeting (br_sdk.ik / br_sdk.retarget / br_sdk.evaluation): round trips, MuJoCo replay, limits, caps."""
+"""IK retargeting (br_sdk.retargeting.ik / br_sdk.retarget / br_sdk.evaluation.scores): round trips, MuJoCo replay, limits, caps."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -7,11 +7,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from br_sdk import checks, ik
-from br_sdk.embodiment import random_configurations
-from br_sdk.errors import AssetError, BrSdkError
-from br_sdk.motion_types import HumanMotion, RobotMotion
-from br_sdk.polish import polish
+from br_sdk.core.errors import AssetError, BrSdkError
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.retargeting import ik
+from br_sdk.retargeting.polish import polish
+from br_sdk.evaluation import robot_checks as checks
+from br_sdk.robots.embodiment import random_configurations
 
 BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
            "atlas")
@@ -19,7 +20,7 @@ BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_g
 
 @pytest.fixture
 def mini(mini_spec):
-    from br_sdk.embodiment import load_embodiment
+    from br_sdk.robots.embodiment import load_embodiment
 
     return load_embodiment(mini_spec)
 
@@ -73,7 +74,7 @@ def test_round_trip_mini(mini):
 def test_round_trip_and_reachability_builtin(name, monkeypatch):
     """Each built-in robot: IK recovers the FK keypoints of a 1 s motion within 2 mm mean, and the reachability
     check passes. Robots whose assets are unavailable here are skipped."""
-    from br_sdk import registry
+    from br_sdk.robots import registry
 
     if name not in registry.list_robots():
         pytest.skip(f"{name} is not registered here")
@@ -190,8 +191,8 @@ def human_from_robot(emb, n: int = 60, fps: float = 30.0, seed: int = 0) -> tupl
 def test_ik_targets_follow_eq4_and_scale_the_root(mini):
     """Targets keep eq. 4's link vectors (lengths ℓ^(r), directions of the human) and put the pelvis on the
     human's trajectory scaled by the leg-length ratio; the feet keep the human's ground height."""
-    from br_sdk.alignment import link_vectors
-    from br_sdk.keypoints import PARENTS
+    from br_sdk.core.keypoints import PARENTS
+    from br_sdk.human.alignment import link_vectors
 
     human, _ = human_from_robot(mini)
     big = HumanMotion(keypoints=human.keypoints * 1.5, fps=human.fps)  # a human 1.5× the robot's size
@@ -267,8 +268,8 @@ def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
     """frames_above selects the frames whose keypoints (MuJoCo FK) miss the targets beyond the threshold after
     removing their mean offset (a pure shift selects nothing), grown by DILATE_S; polish with that mask
     improves them and leaves frames beyond the smoothing's reach exactly as they were."""
-    from br_sdk.polish import DILATE_S, frames_above
-    from br_sdk.retargeting import retarget
+    from br_sdk.retargeting.pipeline import retarget
+    from br_sdk.retargeting.polish import DILATE_S, frames_above
 
     pos, quat, dof = smooth_motion(mini, 90, 30.0, seed=4)
     kp = mini.keypoints(pos, quat, dof)
@@ -310,9 +311,10 @@ def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
     import torch
     from scipy.spatial.transform import Rotation
 
-    from br_sdk import kernels
-    from br_sdk.polish import Weights, keyframe_polish
-    from br_sdk.rotations import quat_to_matrix
+    from br_sdk.core.rotations import quat_to_matrix
+    from br_sdk.retargeting.polish import keyframe_polish
+    from br_sdk.solve import kernels
+    from br_sdk.solve.weights import Weights
 
     def gauss_newton(p, r, qq, yy, emb, iters, wts):  # the kernel on torch tensors, float32 out
         out = kernels.gauss_newton(emb.fk, p.numpy(), r.numpy(), qq.numpy(), yy.numpy(), iters, wts)

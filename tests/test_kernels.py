@@ -11,9 +11,9 @@ import torch
 from minirobot import write_robot
 from scipy.spatial.transform import Rotation
 
-from br_sdk import kernels
-from br_sdk.embodiment import load_embodiment
-from br_sdk.polish import EPS, MARQUARDT, Weights
+from br_sdk.robots.embodiment import load_embodiment
+from br_sdk.solve import kernels
+from br_sdk.solve.weights import EPS, MARQUARDT, Weights
 
 W_POST = 0.1
 
@@ -50,7 +50,7 @@ def _by_hand(emb, pos, rot, q, y, w, free=None):
 
 
 def _weights(emb):
-    from br_sdk.ik import IKOptions
+    from br_sdk.retargeting.ik import IKOptions
 
     wts = Weights.of(emb, IKOptions(posture_weight=W_POST))
     return wts.w, wts
@@ -123,7 +123,7 @@ def test_elimination_order_keeps_the_normal_matrix_inside_its_envelope(mini):
     """Tree.perm / Tree.first: in the permuted Jᵀ J (random configurations, every keypoint), no row has a non-zero
     left of its envelope's first column, so the envelope Cholesky drops nothing; perm is a permutation and the root
     comes last."""
-    from br_sdk.embodiment import random_configurations
+    from br_sdk.robots.embodiment import random_configurations
 
     tree = kernels.Tree.of(mini.fk)
     n = 6 + mini.dof

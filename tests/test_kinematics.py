@@ -7,11 +7,11 @@ import pytest
 import torch
 from minirobot import write_robot
 
-from br_sdk import kernels
-from br_sdk.embodiment import load_embodiment, mj_points, random_configurations
-from br_sdk.errors import AssetError
-from br_sdk.paths import BUILTIN_EMBODIMENTS
-from br_sdk.rotations import quat_to_matrix
+from br_sdk.core.errors import AssetError
+from br_sdk.core.paths import BUILTIN_EMBODIMENTS
+from br_sdk.core.rotations import quat_to_matrix
+from br_sdk.robots.embodiment import load_embodiment, mj_points, random_configurations
+from br_sdk.solve import kernels
 
 BUILTINS = sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml"))
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from br_sdk import metrics
-from br_sdk.keypoints import KEYPOINT_INDEX as K
+from br_sdk.core.keypoints import KEYPOINT_INDEX as K
+from br_sdk.evaluation import metrics
 
 
 def skeleton(t: int = 50) -> np.ndarray:

@@ -9,12 +9,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from br_sdk.errors import MotionError
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX as K
+from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.loader import load_motion
 from br_sdk.human.npz import joints_to_keypoints, save_motion_npz
 from br_sdk.human.skeletons import JOINT_SKELETONS
-from br_sdk.keypoints import KEYPOINT_INDEX as K
-from br_sdk.motion_types import HumanMotion
 
 
 def smpl_like(t: int = 20) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""MuJoCo playback (br_sdk.playback, ``br-sdk playback``): kinematic checks on hand-made motions, video files."""
+"""MuJoCo playback (br_sdk.evaluation.playback, ``br-sdk playback``): kinematic checks on hand-made motions, video files."""
 from __future__ import annotations
 
 import json
@@ -8,8 +8,8 @@ import pytest
 
 import br_sdk
 from br_sdk.cli import main
-from br_sdk.motion_types import RobotMotion
-from br_sdk.playback import PlaybackError, kinematic_checks, render_video
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.evaluation.playback import PlaybackError, kinematic_checks, render_video
 
 FPS = 30.0
 
@@ -55,7 +55,7 @@ def test_limits_speed_and_penetration_are_found_where_they_are(mini):
 def test_physics_assistance_is_zero_standing_and_the_weight_floating(mini):
     """Standing at the nominal pose the feet carry the robot: the root assistance is a few % of its weight; the same
     pose 10 cm above the ground needs all of it (1.0 ± 0.05 of the weight on average), and the joints track."""
-    from br_sdk.playback import physics_replay
+    from br_sdk.evaluation.playback import physics_replay
 
     stand = physics_replay(_standing(mini, 45), mini)
     lifted = _standing(mini, 45)

@@ -1,4 +1,4 @@
-"""Contact-aware refinement (br_sdk.refinement): grounded contact feet, anchored support feet, legs only.
+"""Contact-aware refinement (br_sdk.retargeting.refinement): grounded contact feet, anchored support feet, legs only.
 
 Foot heights and positions are checked with MuJoCo's own mj_kinematics, independently of the torch FK the
 refinement uses."""
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import br_sdk
-from br_sdk.embodiment import load_embodiment, mj_points
-from br_sdk.errors import BrSdkError, MotionError
-from br_sdk.keypoints import KEYPOINT_INDEX
-from br_sdk.motion_types import HumanMotion, RobotMotion
-from br_sdk.refinement import RefineOptions, refine
+from br_sdk.core.errors import BrSdkError, MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.retargeting.refinement import RefineOptions, refine
+from br_sdk.robots.embodiment import load_embodiment, mj_points
 
 FPS = 30.0
 

@@ -11,8 +11,8 @@ import yaml
 from minirobot import write_robot
 
 import br_sdk
-from br_sdk import registry
-from br_sdk.errors import RegistryError
+from br_sdk.core.errors import RegistryError
+from br_sdk.robots import registry
 
 BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
            "atlas")

@@ -10,7 +10,7 @@ from conftest import shared_or_skip
 from test_ik import mj_keypoints, smooth_motion
 
 from br_sdk.cli import main
-from br_sdk.motion_types import RobotMotion
+from br_sdk.core.motion_types import RobotMotion
 
 
 @pytest.fixture
@@ -138,8 +138,8 @@ def test_bad_paths_are_one_line(capsys, human_file, tmp_path):
 def test_evaluate_cmu_walk_on_g1(capsys):
     """Real mocap (../shared): CMU 02_01 walk on the G1 — MAMPJPE in the range of the paper's oracle rows."""
     bvh = shared_or_skip("motions", "bvh", "cmu_02_01.bvh")
-    from br_sdk import registry
-    from br_sdk.errors import AssetError
+    from br_sdk.core.errors import AssetError
+    from br_sdk.robots import registry
 
     try:
         registry.get_robot("unitree_g1")

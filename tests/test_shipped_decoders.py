@@ -8,7 +8,7 @@ import pytest
 
 import br_sdk
 from br_sdk.cli import main
-from br_sdk.decoder import DECODERS_DIR, SHARED_BUNDLE, bundle_path, read_bundle
+from br_sdk.retargeting.decoder import DECODERS_DIR, SHARED_BUNDLE, bundle_path, read_bundle
 
 SHIPPED = sorted(p.parent.name for p in DECODERS_DIR.glob("*/decoder.safetensors"))
 
@@ -44,9 +44,9 @@ def test_retarget_uses_the_shipped_decoder_by_default():
 
 def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
     """``--precision float32`` gives exactly the float32 decoder's motion; bfloat16 differs from it slightly."""
-    from br_sdk.decoder import load_decoder
     from br_sdk.human.generator import generate_clip
     from br_sdk.human.npz import save_motion_npz
+    from br_sdk.retargeting.decoder import load_decoder
 
     src = save_motion_npz(generate_clip("wave", seed=2, duration=2.0), tmp_path / "wave.npz")
     runs = {}
@@ -63,11 +63,11 @@ def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
 def test_retarget_cli_keyframe_steps(tmp_path, capsys):
     """``--keyframe-steps 0`` gives exactly the network's output; the default's keypoints (MuJoCo FK) are closer
     to the robot targets; a negative count names the flag."""
-    from br_sdk.decoder import KEYFRAME_STEPS, load_decoder
-    from br_sdk.evaluation import robot_keypoints
+    from br_sdk.evaluation.metrics import mampjpe
     from br_sdk.human.generator import generate_clip
     from br_sdk.human.npz import save_motion_npz
-    from br_sdk.metrics import mampjpe
+    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, load_decoder
+    from br_sdk.robots.motion_checks import robot_keypoints
 
     src = save_motion_npz(generate_clip("reach", seed=3, duration=3.0), tmp_path / "reach.npz")
     emb, human = br_sdk.get_robot("unitree_g1"), br_sdk.load_motion(src)
@@ -104,10 +104,10 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] >= 100
     assert doc["decoder_ik_ratio"] == pytest.approx(doc["decoder_frames_per_s"] / doc["ik_frames_per_s"])
-    from br_sdk.decoder import native_bf16
+    from br_sdk.retargeting.decoder import native_bf16
 
     assert doc["precision"] == ("bfloat16" if native_bf16() else "float32")
-    from br_sdk.decoder import KEYFRAME_STEPS
+    from br_sdk.retargeting.decoder import KEYFRAME_STEPS
 
     assert doc["keyframe_steps"] == KEYFRAME_STEPS
     assert doc["decoder_ik_ratio_network"] == pytest.approx(doc["decoder_frames_per_s_network"]

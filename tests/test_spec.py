@@ -9,8 +9,8 @@ import sys
 import pytest
 from minirobot import spec_dict
 
-from br_sdk.errors import SpecError
-from br_sdk.spec import EmbodimentSpec
+from br_sdk.core.errors import SpecError
+from br_sdk.robots.spec import EmbodimentSpec
 
 
 def test_yaml_round_trip_is_lossless(tmp_path):
@@ -33,7 +33,7 @@ def test_hash_changes_with_content_not_key_order():
 def test_keypoints_are_kept_in_contract_order():
     d = spec_dict()
     d["keypoints"] = dict(reversed(list(d["keypoints"].items())))
-    from br_sdk.keypoints import KEYPOINTS
+    from br_sdk.core.keypoints import KEYPOINTS
 
     assert tuple(EmbodimentSpec.from_dict(d).keypoints) == KEYPOINTS
 

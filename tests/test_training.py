@@ -99,9 +99,9 @@ def test_proportion_augmentation_keeps_the_robot_targets():
     """A body of other proportions doing the same motion has the same robot targets (eq. 4 keeps directions)."""
     import numpy as np
 
-    from br_sdk.alignment import link_vectors, robot_targets
+    from br_sdk.human.alignment import link_vectors, robot_targets
     from br_sdk.human.generator import generate_clip
-    from br_sdk.training.data import augment_proportions
+    from br_sdk.learn.data import augment_proportions
 
     m = generate_clip("walk_turn", seed=1, duration=3.0)
     aug = augment_proportions(m, np.random.default_rng(0), 0.12)
@@ -118,9 +118,9 @@ def test_trunk_augmentation_moves_the_chest_and_shoulders_but_not_the_robot_targ
     the input changes by centimetres, a robot's targets (which conform the trunk to the robot's) do not."""
     import numpy as np
 
-    from br_sdk.alignment import Trunk, robot_targets, trunk_fraction
+    from br_sdk.human.alignment import Trunk, robot_targets, trunk_fraction
     from br_sdk.human.generator import generate_clip
-    from br_sdk.training.data import augment_proportions
+    from br_sdk.learn.data import augment_proportions
 
     m = generate_clip("wave", seed=3, duration=3.0)
     robot = Trunk(0.6, np.zeros(3), np.array([[0.0, 0.8, 0.6], [0.0, -0.8, 0.6]]))
@@ -141,9 +141,9 @@ def test_direction_augmentation_turns_links_rigidly():
     """Turned links keep their (scaled) lengths; σ = 0 leaves the proportion augmentation unchanged."""
     import numpy as np
 
-    from br_sdk.alignment import link_vectors
+    from br_sdk.human.alignment import link_vectors
     from br_sdk.human.generator import generate_clip
-    from br_sdk.training.data import augment_proportions
+    from br_sdk.learn.data import augment_proportions
 
     m = generate_clip("reach", seed=2, duration=3.0)
     plain = augment_proportions(m, np.random.default_rng(4), 0.12)
@@ -156,7 +156,7 @@ def test_direction_augmentation_turns_links_rigidly():
     v0, v1 = link_vectors(m.keypoints), link_vectors(turned.keypoints)
     cos = (v0 * v1).sum(-1) / np.linalg.norm(v0, axis=-1) / np.linalg.norm(v1, axis=-1)
     assert cos.min() < np.cos(np.radians(1.0))  # directions did turn
-    from br_sdk.alignment import kabsch
+    from br_sdk.human.alignment import kabsch
 
     for i in range(v0.shape[1]):  # ... by one constant rotation per link: v1 = f R v0 for every frame
         x = np.concatenate([v0[:, i], -v0[:, i]]).astype(np.float64)  # ± copies: centroid 0, a pure rotation
@@ -170,10 +170,10 @@ def test_distal_augmentation_bends_hands_and_feet_only(mini_spec, isolated_home)
     a robot-space clip is left alone, so its joint labels hold."""
     import numpy as np
 
-    from br_sdk.alignment import link_vectors
+    from br_sdk.core.keypoints import LINK_NAMES
+    from br_sdk.human.alignment import link_vectors
     from br_sdk.human.generator import generate_clip
-    from br_sdk.keypoints import LINK_NAMES
-    from br_sdk.training.data import DISTAL_LINKS, augment_proportions, robot_space_motions
+    from br_sdk.learn.data import DISTAL_LINKS, augment_proportions, robot_space_motions
 
     m = generate_clip("walk", seed=1, duration=4.0)
     bent = augment_proportions(m, np.random.default_rng(2), 0.0, distal_sigma_deg=20)
@@ -198,9 +198,9 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
     and the robot targets of a proportion-augmented copy are the same keypoints again (so its labels hold)."""
     import numpy as np
 
-    from br_sdk.alignment import kabsch, robot_targets
-    from br_sdk.embodiment import mj_points
-    from br_sdk.training.data import augment_proportions, robot_space_motions
+    from br_sdk.human.alignment import kabsch, robot_targets
+    from br_sdk.learn.data import augment_proportions, robot_space_motions
+    from br_sdk.robots.embodiment import mj_points
 
     emb = br_sdk.register_robot(mini_spec)
     (m,) = robot_space_motions(emb, 8 / 60, seed=5, fps=30.0, spread=0.9, tilt_deg=20)
@@ -221,9 +221,9 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
 def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_path, env, monkeypatch):
     """publish() copies a run into the registry with a job whose ``out`` still points at the run directory and a
     metrics.json that names files, not absolute paths of the machine that trained it."""
-    import br_sdk.decoder as decoder_mod
+    import br_sdk.retargeting.decoder as decoder_mod
     from br_sdk.cli.model_commands import publish
-    from br_sdk.training.jobs import load_job
+    from br_sdk.learn.jobs import load_job
 
     job = _job(tmp_path, "pub", train=TINY["train"] | {"steps": 4})
     r = _cli("pretrain", "--job", job, "--json", env=env)
@@ -244,8 +244,8 @@ def test_learning_rate_reaches_its_floor_by_the_time_limit():
     import math
     from types import SimpleNamespace
 
-    from br_sdk.training.jobs import job_from_dict
-    from br_sdk.training.trainer import Trainer
+    from br_sdk.learn.jobs import job_from_dict
+    from br_sdk.learn.trainer import Trainer
 
     def lr(time_limit, step, elapsed):
         job = job_from_dict({"kind": "adapt", "robot": "x", "out": "o", "train": {
@@ -266,8 +266,8 @@ def test_ik_labels_are_the_oracles_solution_and_feed_the_label_loss(mini_spec, i
     import numpy as np
 
     from br_sdk.human.generator import generate_clip
-    from br_sdk.ik import retarget_ik
-    from br_sdk.training.data import augment_proportions, build_table, ik_labelled
+    from br_sdk.learn.data import augment_proportions, build_table, ik_labelled
+    from br_sdk.retargeting.ik import retarget_ik
 
     emb = br_sdk.register_robot(mini_spec)
     m = generate_clip("wave", seed=3, duration=1.0)

@@ -2,7 +2,7 @@
 
 Each command module defines ``add_*_parser(subparsers)`` functions that register a sub-command with
 ``set_defaults(func=handler)``; ``handler(args) -> int``. Commands that report take ``--json`` and then
-print exactly one JSON document on stdout. A :class:`~br_sdk.errors.BrSdkError` becomes one line on
+print exactly one JSON document on stdout. A :class:`~br_sdk.core.errors.BrSdkError` becomes one line on
 stderr and exit status 2 (a traceback only with ``--debug``).
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ import warnings
 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-from br_sdk.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError
 
 COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands",
                    "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands", "br_sdk.cli.playback_commands")

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.errors import BrSdkError
-from br_sdk.io import atomic_write_text
-from br_sdk.motion_types import HumanMotion
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.io import atomic_write_text
+from br_sdk.core.motion_types import HumanMotion
 
 
 def motion_summary(motion: HumanMotion) -> dict:

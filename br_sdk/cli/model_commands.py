@@ -8,9 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from br_sdk import paths
 from br_sdk.cli import emit_json
-from br_sdk.io import atomic_write_text
+from br_sdk.core import paths
+from br_sdk.core.io import atomic_write_text
 
 PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
 
@@ -29,7 +29,7 @@ def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
     With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
     bundle summarises it for ``registry/index.yaml``.
     """
-    from br_sdk.decoder import DECODERS_DIR
+    from br_sdk.retargeting.decoder import DECODERS_DIR
 
     dest = DECODERS_DIR / robot
     dest.mkdir(parents=True, exist_ok=True)
@@ -90,15 +90,15 @@ def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from br_sdk.training.jobs import JobError, load_job
-    from br_sdk.training.trainer import Trainer
+    from br_sdk.learn.jobs import JobError, load_job
+    from br_sdk.learn.trainer import Trainer
 
     if args.command == "pretrain":
         job = load_job(args.job)
         if job.kind != "pretrain":
             raise JobError("this is an adapt job", file=args.job, field="kind", fix="use br-sdk adapt NAME --job FILE")
     else:
-        from br_sdk.registry import get_robot
+        from br_sdk.robots.registry import get_robot
 
         get_robot(args.name)  # unknown robots fail here, with the list of known ones
         job = load_job(args.job or paths.TEMPLATES_DIR / "jobs" / "adapt.yaml")
@@ -156,11 +156,11 @@ def bench(robot: str, seconds: float, seed: int) -> dict:
     import numpy as np
     import torch
 
-    from br_sdk.decoder import load_decoder
-    from br_sdk.demo import concatenate
+    from br_sdk.core.motion_types import HumanMotion
+    from br_sdk.evaluation.demo import concatenate
     from br_sdk.human.generator import generate_motions
-    from br_sdk.motion_types import HumanMotion
-    from br_sdk.retargeting import retarget
+    from br_sdk.retargeting.decoder import load_decoder
+    from br_sdk.retargeting.pipeline import retarget
 
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     dec = load_decoder(robot)
@@ -220,8 +220,8 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from br_sdk.decoder import load_decoder
-    from br_sdk.export import export_bundle, export_onnx
+    from br_sdk.learn.export import export_bundle, export_onnx
+    from br_sdk.retargeting.decoder import load_decoder
 
     dec = load_decoder(args.robot, precision="float32")
     if args.onnx:
@@ -253,7 +253,7 @@ def add_demo_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from br_sdk.demo import run_demo
+    from br_sdk.evaluation.demo import run_demo
 
     t = time.perf_counter()
     log = _log(args)

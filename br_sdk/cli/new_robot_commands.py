@@ -6,13 +6,13 @@ import sys
 import warnings
 from pathlib import Path
 
-from br_sdk import registry
-from br_sdk.autospec import propose, render_plugin, write_spec
-from br_sdk.checks import run_checks
 from br_sdk.cli import emit_json
-from br_sdk.embodiment import load_embodiment
-from br_sdk.io import atomic_write_text
-from br_sdk.spec import with_scale_table_text
+from br_sdk.core.io import atomic_write_text
+from br_sdk.robots import registry
+from br_sdk.robots.autospec import propose, render_plugin, write_spec
+from br_sdk.evaluation.robot_checks import run_checks
+from br_sdk.robots.embodiment import load_embodiment
+from br_sdk.robots.spec import with_scale_table_text
 
 
 def add_new_robot_parser(sub: argparse._SubParsersAction) -> None:

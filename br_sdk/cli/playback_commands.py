@@ -1,8 +1,8 @@
 """``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot motion
-``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.playback.kinematic_checks`: joint limits, joint
+``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.evaluation.playback.kinematic_checks`: joint limits, joint
 speed, ground penetration, self-collision); ``--physics`` adds a simulated replay with root assistance
-(:func:`br_sdk.playback.physics_replay`: how much help the motion needs); ``--video`` renders it
-(:func:`br_sdk.playback.render_video`).
+(:func:`br_sdk.evaluation.playback.physics_replay`: how much help the motion needs); ``--video`` renders it
+(:func:`br_sdk.evaluation.playback.render_video`).
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from br_sdk.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError
 
 
 def add_playback_parser(sub: argparse._SubParsersAction) -> None:
@@ -30,10 +30,10 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_playback(args: argparse.Namespace) -> int:
-    from br_sdk.evaluation import check_robot
-    from br_sdk.motion_types import RobotMotion
-    from br_sdk.playback import check_video_path, kinematic_checks, physics_replay, render_video
-    from br_sdk.retargeting import resolve_robot
+    from br_sdk.core.motion_types import RobotMotion
+    from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_replay, render_video
+    from br_sdk.robots.motion_checks import check_robot
+    from br_sdk.robots.registry import resolve_robot
 
     if args.video is not None:
         check_video_path(args.video)

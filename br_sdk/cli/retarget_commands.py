@@ -3,11 +3,11 @@
 - ``retarget INPUT --robot NAME [--method decoder|ik] [--keyframe-steps N] [--polish N [--polish-above MM]]
   [--precision P] [--refine] --out OUT.npz [--json]``: human motion file → robot motion npz (DESIGN §7); prints
   frames, fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps``
-  sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.polish.keyframe_polish`; 0 = the
+  sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.retargeting.polish.keyframe_polish`; 0 = the
   network alone); ``--polish N`` follows the decoder with N batched Gauss-Newton steps on every frame
-  (:mod:`br_sdk.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
+  (:mod:`br_sdk.retargeting.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
   sets the decoder's shared network's (auto, float32, bfloat16); ``--refine`` applies contact-aware refinement
-  (:mod:`br_sdk.refinement`) and reports its contact and support frames.
+  (:mod:`br_sdk.retargeting.refinement`) and reports its contact and support frames.
 - ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
   newer than their input kept (resume), failures listed and the rest done.
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
@@ -21,9 +21,9 @@ import sys
 import time
 from pathlib import Path
 
-from br_sdk.decoder import KEYFRAME_EVERY, KEYFRAME_STEPS, PRECISIONS
-from br_sdk.errors import BrSdkError
-from br_sdk.retargeting import METHODS
+from br_sdk.core.errors import BrSdkError
+from br_sdk.retargeting.decoder import KEYFRAME_EVERY, KEYFRAME_STEPS, PRECISIONS
+from br_sdk.retargeting.pipeline import METHODS
 
 # Imports of numpy / MuJoCo / torch stay inside the handlers so `br-sdk --help` stays fast.
 
@@ -31,7 +31,7 @@ from br_sdk.retargeting import METHODS
 def _ik_options(args: argparse.Namespace):
     from dataclasses import replace
 
-    from br_sdk.ik import IKOptions
+    from br_sdk.retargeting.ik import IKOptions
 
     opt = IKOptions()
     if getattr(args, "max_iters", None) is not None:
@@ -79,7 +79,7 @@ def _check_flags(args: argparse.Namespace) -> None:
 
 
 def _decoder(args: argparse.Namespace, emb):
-    from br_sdk.decoder import load_decoder
+    from br_sdk.retargeting.decoder import load_decoder
 
     return load_decoder(emb.name, emb, precision=args.precision, keyframe_steps=args.keyframe_steps)
 
@@ -90,7 +90,8 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
-    from br_sdk.retargeting import load_human_motion, resolve_robot
+    from br_sdk.human.loader import load_human_motion
+    from br_sdk.robots.registry import resolve_robot
 
     _check_flags(args)
     emb = resolve_robot(args.robot) if emb is None else emb
@@ -100,8 +101,8 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
         t0 = time.perf_counter()
         motion = dec.decode(human)
         if args.polish:
-            from br_sdk.ik import ik_targets
-            from br_sdk.polish import polish
+            from br_sdk.retargeting.ik import ik_targets
+            from br_sdk.retargeting.polish import polish
 
             motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args),
                             above_mm=args.polish_above)
@@ -113,7 +114,7 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
         if args.polish:
             summary["polished_frames"] = int(motion.extras["polish_solved"].sum())
     else:
-        from br_sdk.ik import retarget_ik
+        from br_sdk.retargeting.ik import retarget_ik
 
         bar = None
         if not (args.json or quiet) and sys.stderr.isatty():
@@ -127,7 +128,7 @@ def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec
                 bar.close()
         motion, summary = result.motion, result.summary()
     if args.refine:
-        from br_sdk.refinement import refine
+        from br_sdk.retargeting.refinement import refine
 
         motion = refine(motion, human, emb)
         summary |= {"refined": True, "contact_frames": int(motion.extras["contacts"].any(1).sum()),
@@ -199,7 +200,8 @@ def _retarget_folder(args: argparse.Namespace) -> int:
     decoder. An output newer than its input is kept (an interrupted run resumes; ``--overwrite`` redoes it); a file
     that fails is reported and the others go on; exit status 2 when any failed."""
     from br_sdk.cli import emit_json
-    from br_sdk.retargeting import load_human_motion, resolve_robot
+    from br_sdk.human.loader import load_human_motion
+    from br_sdk.robots.registry import resolve_robot
 
     src, out = Path(args.input), Path(args.out)
     if out.suffix.lower() == ".npz" or out.is_file():
@@ -272,9 +274,10 @@ def _fmt(x: float) -> str:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk evaluate``."""
     from br_sdk.cli import emit_json
-    from br_sdk.evaluation import METRIC_UNITS, evaluate
-    from br_sdk.motion_types import RobotMotion
-    from br_sdk.retargeting import load_human_motion, resolve_robot
+    from br_sdk.core.motion_types import RobotMotion
+    from br_sdk.evaluation.scores import METRIC_UNITS, evaluate
+    from br_sdk.human.loader import load_human_motion
+    from br_sdk.robots.registry import resolve_robot
 
     doc: dict = {"robot": args.robot, "input": str(args.input)}
     if args.motion:

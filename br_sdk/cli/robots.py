@@ -6,13 +6,13 @@ import json
 import sys
 from pathlib import Path
 
-from br_sdk import registry
-from br_sdk.checks import run_checks
 from br_sdk.cli import emit_json
-from br_sdk.embodiment import Embodiment
-from br_sdk.errors import BrSdkError, RegistryError
-from br_sdk.keypoints import KEYPOINTS
-from br_sdk.spec import schema
+from br_sdk.core.errors import BrSdkError, RegistryError
+from br_sdk.core.keypoints import KEYPOINTS
+from br_sdk.robots import registry
+from br_sdk.evaluation.robot_checks import run_checks
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.spec import schema
 
 
 def add_list_parser(sub: argparse._SubParsersAction) -> None:
@@ -133,8 +133,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def _write_scale_table(emb: Embodiment) -> None:
-    from br_sdk.io import atomic_write_text
-    from br_sdk.spec import with_scale_table_text
+    from br_sdk.core.io import atomic_write_text
+    from br_sdk.robots.spec import with_scale_table_text
 
     if not emb.spec_file:
         raise RegistryError(f"{emb.name} has no spec file to update", field="scale_table")
@@ -182,7 +182,7 @@ def cmd_index(args: argparse.Namespace) -> int:
             raise RegistryError(f"cannot resolve the descriptions of {', '.join(missing)}", field="source",
                                 fix="set BR_SDK_ASSET_PATH (see README) before writing the index")
         registry.INDEX_FILE.parent.mkdir(parents=True, exist_ok=True)
-        from br_sdk.io import atomic_write_text
+        from br_sdk.core.io import atomic_write_text
 
         atomic_write_text(registry.INDEX_FILE, text)
         print(f"wrote {registry.INDEX_FILE}")

@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from br_sdk.keypoints import KEYPOINT_INDEX
+from br_sdk.core.keypoints import KEYPOINT_INDEX
 
 DOF_NAMES: tuple[str, ...] = (
     "spine_flex", "spine_lat", "spine_twist",

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.errors import MotionError
+from br_sdk.core.errors import MotionError
 
 _ROT_AXES = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
 _POS_AXES = {"xposition": 0, "yposition": 1, "zposition": 2}

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from br_sdk.keypoints import ANKLE_KEYPOINTS, FOOT_KEYPOINTS
+from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FOOT_KEYPOINTS
 
 
 def point_speed(points: np.ndarray, fps: float) -> np.ndarray:

@@ -22,6 +22,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from br_sdk.core.keypoints import FOOT_KEYPOINTS
+from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.body import (
     DOF_INDEX,
     DOF_NAMES,
@@ -34,8 +36,6 @@ from br_sdk.human.body import (
     root_rotation,
 )
 from br_sdk.human.contacts import clean_runs
-from br_sdk.keypoints import FOOT_KEYPOINTS
-from br_sdk.motion_types import HumanMotion
 
 G = 9.81
 _LEG_DOFS = [i for i, n in enumerate(DOF_NAMES) if any(k in n for k in ("hip", "knee", "ankle"))]

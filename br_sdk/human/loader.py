@@ -1,4 +1,4 @@
-"""``load_motion``: any supported human-motion file → :class:`~br_sdk.motion_types.HumanMotion`.
+"""``load_motion``: any supported human-motion file → :class:`~br_sdk.core.motion_types.HumanMotion`.
 
 Pipeline (BVH and joint ``.npz``): map the source joints to the 18 keypoints → scale to metres → Z-up →
 check for NaN/inf (or fill gaps) → ground (lowest foot on z = 0) → resample to ``fps`` → foot contacts
@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.errors import MotionError
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX
+from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.contacts import detect_contacts
 from br_sdk.human.npz import read_motion_npz, y_up_to_z_up
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
-from br_sdk.keypoints import KEYPOINT_INDEX
-from br_sdk.motion_types import HumanMotion
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
 """Metres per file unit. ``cmu`` is the CMU ASF length unit (1/0.45 inch = 0.056444 m)."""
@@ -382,3 +382,10 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
                           fix="extract 3D joints first and save them as a joints .npz (skeleton smpl24)")
     raise MotionError(f"unsupported motion file type {suffix or '(none)'!r}", file=path,
                       fix="use .bvh or .npz (keypoints or joints + skeleton)")
+
+
+def load_human_motion(motion: HumanMotion | str | Path) -> HumanMotion:
+    """A HumanMotion as is, or loaded from a ``.bvh`` / ``.npz`` path (:func:`load_motion`)."""
+    if isinstance(motion, HumanMotion):
+        return motion
+    return load_motion(Path(motion))

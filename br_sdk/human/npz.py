@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.errors import MotionError
+from br_sdk.core.errors import MotionError
+from br_sdk.core.io import atomic_write_bytes
+from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.skeletons import JOINT_SKELETONS, pelvis_at_hip_centre
-from br_sdk.io import atomic_write_bytes
-from br_sdk.motion_types import HumanMotion
 
 UP_AXES = ("z", "y")
 

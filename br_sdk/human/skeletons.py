@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from br_sdk.errors import MotionError
-from br_sdk.keypoints import KEYPOINT_INDEX, KEYPOINTS
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import KEYPOINT_INDEX, KEYPOINTS
 
 EXTRAPOLATE = "<extrapolate>"
 """Candidate meaning: hand = wrist + HAND_EXTRAPOLATION × (wrist − elbow)."""

@@ -1,0 +1,129 @@
+"""The two motion data types that flow through the SDK (DESIGN §1, §7).
+
+- :class:`HumanMotion`: 18 keypoints [T, 18, 3] in metres, world Z-up, and a frame rate.
+- :class:`RobotMotion`: root position [T, 3] m, root orientation [T, 4] wxyz, joint angles [T, d] rad.
+"""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from br_sdk.core.errors import MotionError
+from br_sdk.core.io import atomic_write_bytes
+
+
+@dataclass
+class HumanMotion:
+    """Human motion as the 18 shared keypoints.
+
+    Attributes:
+        keypoints: float32 [T, 18, 3], metres, world frame Z-up, ground at z = 0.
+        fps: frames per second.
+        contacts: optional bool [T, 2] foot contact (left, right).
+        name: a label (file stem, generator clip name, ...).
+        meta: free-form provenance (source file, skeleton, units, filled frames, ...).
+    """
+
+    keypoints: np.ndarray
+    fps: float
+    contacts: np.ndarray | None = None
+    name: str = "motion"
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.keypoints = np.asarray(self.keypoints, dtype=np.float32)
+        if self.keypoints.ndim != 3 or self.keypoints.shape[1:] != (18, 3):
+            raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(self.keypoints.shape)}",
+                              field="keypoints", fix="map the skeleton to the 18 shared keypoints first")
+        self.fps = float(self.fps)
+        if not self.fps > 0:
+            raise MotionError(f"fps must be positive, got {self.fps}", field="fps")
+        if self.contacts is not None:
+            self.contacts = np.asarray(self.contacts, dtype=bool)
+            if self.contacts.shape != (len(self.keypoints), 2):
+                raise MotionError(f"contacts must have shape [T, 2], got {list(self.contacts.shape)}",
+                                  field="contacts")
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.keypoints)
+
+    @property
+    def duration(self) -> float:
+        """Seconds."""
+        return self.num_frames / self.fps
+
+
+@dataclass
+class RobotMotion:
+    """A robot motion (DESIGN §7) that MuJoCo replays as is: qpos = [root_pos, root_quat, dof_pos].
+
+    Attributes:
+        root_pos: float32 [T, 3] metres, world frame.
+        root_quat: float32 [T, 4] unit quaternions, wxyz.
+        dof_pos: float32 [T, d] joint positions (rad / m) in ``joint_names`` order.
+        fps: frames per second.
+        joint_names: the d joint names (the spec's DoF order).
+        robot: the embodiment name.
+        spec_sha256: hash of the spec the motion was made for.
+    """
+
+    root_pos: np.ndarray
+    root_quat: np.ndarray
+    dof_pos: np.ndarray
+    fps: float
+    joint_names: tuple[str, ...]
+    robot: str
+    spec_sha256: str = ""
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.root_pos = np.asarray(self.root_pos, dtype=np.float32)
+        self.root_quat = np.asarray(self.root_quat, dtype=np.float32)
+        self.dof_pos = np.asarray(self.dof_pos, dtype=np.float32)
+        self.joint_names = tuple(str(j) for j in self.joint_names)
+        t = len(self.root_pos)
+        if self.root_pos.shape != (t, 3) or self.root_quat.shape != (t, 4) or self.dof_pos.shape != (
+                t, len(self.joint_names)):
+            raise MotionError(
+                f"shapes root_pos {list(self.root_pos.shape)}, root_quat {list(self.root_quat.shape)}, dof_pos "
+                f"{list(self.dof_pos.shape)} do not match [T,3], [T,4], [T,{len(self.joint_names)}]",
+                field="root_pos/root_quat/dof_pos")
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.root_pos)
+
+    def qpos(self) -> np.ndarray:
+        """float64 [T, 7 + d]: MuJoCo qpos rows (free joint first)."""
+        return np.concatenate([self.root_pos, self.root_quat, self.dof_pos], axis=1).astype(np.float64)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the robot motion ``.npz`` of DESIGN §7 atomically."""
+        buf = io.BytesIO()
+        np.savez(buf, root_pos=self.root_pos, root_quat=self.root_quat, dof_pos=self.dof_pos,
+                 fps=np.float64(self.fps), joint_names=np.array(self.joint_names, dtype=str),
+                 robot=np.array(self.robot), spec_sha256=np.array(self.spec_sha256),
+                 **{k: np.asarray(v) for k, v in self.extras.items()})
+        return atomic_write_bytes(path, buf.getvalue())
+
+    @classmethod
+    def load(cls, path: str | Path) -> RobotMotion:
+        path = Path(path)
+        try:
+            d = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MotionError(f"cannot read robot motion ({e})", file=path) from None
+        need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
+        missing = [k for k in need if k not in d.files]
+        if missing:
+            raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
+                              fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
+        core = set(need) | {"spec_sha256"}
+        return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
+                   joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
+                   spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
+                   extras={k: d[k] for k in d.files if k not in core})

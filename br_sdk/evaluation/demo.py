@@ -1,0 +1,130 @@
+"""``br-sdk demo``: generate a motion, decode it for every robot with a shipped decoder, write a report.
+
+The report folder holds one robot motion ``.npz`` per robot (DESIGN §7), the human motion, ``report.json``,
+``report.md`` (a metrics table) and two plots: per-frame keypoint error (MAMPJPE) and foot height over time.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from br_sdk.core.errors import AssetError
+from br_sdk.core.io import atomic_write_text
+from br_sdk.core.motion_types import HumanMotion
+from br_sdk.evaluation.metrics import mampjpe_per_frame
+from br_sdk.evaluation.scores import evaluate
+from br_sdk.human.body import Body
+from br_sdk.human.generator import generate_clip
+from br_sdk.human.npz import save_motion_npz
+from br_sdk.retargeting.decoder import bundle_path, load_decoder
+from br_sdk.robots.motion_checks import foot_heights, robot_keypoints
+from br_sdk.robots.registry import get_robot, list_robots
+
+DEMO_KINDS = ("walk_turn", "wave", "squat", "reach")
+
+
+def demo_motion(seed: int = 0, seconds_each: float = 6.0) -> HumanMotion:
+    """A few generated clips of one subject, concatenated (30 fps)."""
+
+    rng = np.random.default_rng(seed)
+    body = Body.sample(rng)
+    clips = [generate_clip(k, seed=seed + i, duration=seconds_each, body=body) for i, k in enumerate(DEMO_KINDS)]
+    return concatenate(clips, name="demo")
+
+
+def concatenate(clips: list[HumanMotion], name: str = "motion", blend_s: float = 0.5) -> HumanMotion:
+    """One motion from clips at the same rate, each continuing (horizontally) where the previous one ended.
+
+    Consecutive clips are joined by ``blend_s`` seconds of smoothstep interpolation between the last pose of one and
+    the first pose of the next (keypoint positions; link lengths are only approximately kept during a blend).
+    """
+    n = max(1, round(blend_s * clips[0].fps))
+    w = (lambda u: u * u * (3 - 2 * u))(np.arange(1, n + 1) / (n + 1))[:, None, None]
+    kp = [clips[0].keypoints]
+    cts = [clips[0].contacts]
+    for c in clips[1:]:
+        k = c.keypoints.copy()
+        k[..., :2] += kp[-1][-1, 0, :2] - k[0, 0, :2]
+        kp.append(((1 - w) * kp[-1][-1] + w * k[0]).astype(np.float32))
+        cts.append(None if c.contacts is None else np.repeat(c.contacts[:1], n, 0))
+        kp.append(k)
+        cts.append(c.contacts)
+    contacts = np.concatenate(cts) if all(c is not None for c in cts) else None
+    return HumanMotion(np.concatenate(kp), clips[0].fps, contacts=contacts, name=name,
+                       meta={"clips": [c.name for c in clips]})
+
+
+def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress=None) -> dict:
+
+    out.mkdir(parents=True, exist_ok=True)
+    motion = demo_motion(seed)
+    save_motion_npz(motion, out / "human.npz")
+    names = robots or [n for n in list_robots() if bundle_path(n).is_file()]
+    rows, curves, skipped = {}, {}, {}
+    for n in names:
+        try:
+            emb = get_robot(n)
+        except AssetError as e:  # e.g. a git-sourced description offline: say so, decode the others
+            skipped[n] = e.line()
+            if progress:
+                progress(f"skipped {n}: {e.line()}")
+            continue
+        dec = load_decoder(n, emb)
+        rm = dec.decode(motion)
+        rm.save(out / f"{n}.npz")
+        rows[n] = evaluate(rm, motion, emb)
+        x = robot_keypoints(rm, emb)
+        curves[n] = {"mampjpe": mampjpe_per_frame(x, emb.targets(motion.keypoints)),
+                     "feet": foot_heights(rm, emb)}
+        if progress:
+            progress(f"decoded {n}")
+    _plots(out, curves, motion.fps)
+    doc = {"motion": {"frames": motion.num_frames, "fps": motion.fps, "kinds": list(DEMO_KINDS)},
+           "robots": rows, "skipped": skipped, "files": sorted(p.name for p in out.iterdir())}
+    atomic_write_text(out / "report.json", json.dumps(doc, indent=2))
+    atomic_write_text(out / "report.md", _table(rows, motion))
+    return doc
+
+
+def _table(rows: dict, motion: HumanMotion) -> str:
+    keys = ("mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fs_mm_frame", "viol_pct", "fail65_pct",
+            "fail100_pct")
+    lines = [f"# br-sdk demo: {motion.num_frames} frames at {motion.fps:g} fps ({', '.join(DEMO_KINDS)})", "",
+             "| robot | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for n, r in rows.items():
+        lines.append(f"| {n} | " + " | ".join(f"{r[k]:.2f}" for k in keys) + " |")
+    lines += ["", "![keypoint error](keypoint_error.png)", "", "![foot height](foot_height.png)", ""]
+    return "\n".join(lines)
+
+
+def _plots(out: Path, curves: dict, fps: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for n, c in curves.items():
+        ax.plot(np.arange(len(c["mampjpe"])) / fps, c["mampjpe"], label=n, lw=1)
+    ax.set(xlabel="time (s)", ylabel="MAMPJPE (mm)", title="keypoint error per frame")
+    ax.legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(out / "keypoint_error.png", dpi=110)
+    plt.close(fig)
+    k = len(curves)
+    fig, axes = plt.subplots(k, 1, figsize=(9, 1.4 * k + 0.6), sharex=True, squeeze=False)
+    for ax, (n, c) in zip(axes[:, 0], curves.items(), strict=True):
+        t = np.arange(len(c["feet"])) / fps
+        ax.plot(t, 1000 * c["feet"][:, 0], lw=1, label="left")
+        ax.plot(t, 1000 * c["feet"][:, 1], lw=1, label="right")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylabel("mm")
+        ax.set_title(n, fontsize=8, loc="left")
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle("lowest sole point height")
+    fig.tight_layout()
+    fig.savefig(out / "foot_height.png", dpi=110)
+    plt.close(fig)

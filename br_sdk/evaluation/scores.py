@@ -1,0 +1,57 @@
+"""``br_sdk.evaluate``: the metrics of DESIGN §8 for a robot motion against the human motion it came from.
+
+The robot's FK keypoints x [T, 18, 3] are compared with the robot-proportioned targets y of the human motion
+(:func:`br_sdk.retargeting.ik.ik_targets`: the source given the robot's trunk geometry, paper eq. 4, the pelvis trajectory
+scaled to the robot's leg length — the same targets the IK oracle solves for) by
+:func:`br_sdk.evaluation.metrics.compute_all`. Contacts are the human's (``motion.contacts``; detected on y when absent); foot
+heights for Viol are the robot's lowest sole contact point per foot.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.evaluation import metrics
+from br_sdk.human.loader import load_human_motion
+from br_sdk.retargeting.ik import ik_targets
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.motion_checks import check_match, foot_heights, robot_keypoints
+from br_sdk.robots.registry import resolve_robot
+
+METRIC_UNITS: dict[str, str] = {
+    "mampjpe_mm": "mm", "rte_mm": "mm", "tde_deg": "deg", "ede_deg": "deg", "jitter_10m_s3": "10 m/s³",
+    "accel_mm_frame2": "mm/frame²", "fs_mm_frame": "mm/frame", "viol_pct": "%", "fail65_pct": "%",
+    "fail100_pct": "%",
+}
+
+
+def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str | Path,
+             robot: Embodiment | str) -> dict[str, float]:
+    """Metrics of a robot motion against the human motion it was made from.
+
+    Args:
+        robot_motion: RobotMotion or path to its ``.npz`` (DESIGN §7).
+        motion: HumanMotion or path (``.bvh`` / ``.npz``); same frames and fps as the robot motion.
+        robot: robot name or Embodiment.
+
+    Returns:
+        :func:`br_sdk.evaluation.metrics.compute_all`'s dict (keys in :data:`METRIC_UNITS`; NaN where undefined).
+    """
+
+    emb = resolve_robot(robot)
+    rm = robot_motion if isinstance(robot_motion, RobotMotion) else RobotMotion.load(robot_motion)
+    human = load_human_motion(motion)
+    check_match(rm, human, emb)
+    x = robot_keypoints(rm, emb)
+    y = ik_targets(human, emb)
+    return metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))
+
+
+def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
+    """Frame-weighted mean of :func:`evaluate` over ``motions``, each decoded by ``decoder`` at its own rate."""
+    rows = [evaluate(decoder.decode(m), m, decoder.robot) for m in motions]
+    w = np.asarray([m.num_frames for m in motions], float)
+    keys = rows[0].keys() if rows else []
+    return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in keys}

@@ -1,0 +1,128 @@
+"""Decoders for other projects (``br-sdk export``): the bundle itself, or its network as ONNX.
+
+- :func:`export_bundle`: a copy of the robot's decoder bundle (one safetensors file: spec, weights, metadata; it
+  loads anywhere with ``br_sdk.load_decoder(path)``, which checks the spec hash).
+- :func:`export_onnx`: the network of the decoder (shared model, the robot's head and its learned correction passes,
+  which evaluate the robot's FK) as one ONNX file, for runtimes without torch. Its inputs are the model-rate
+  (30 fps) preprocessed observations that :meth:`br_sdk.retargeting.decoder.Decoder.predict` computes —
+  ``features`` [1, T, F], ``targets`` [1, T, 18, 3], ``heading`` and ``body`` [1, T, 3, 3]
+  (:meth:`br_sdk.retargeting.decoder.Decoder.observations`) — and its outputs ``root_pos`` [1, T, 3] m, ``root_rot``
+  [1, T, 3, 3] and ``dof_pos`` [1, T, d] rad (within the limits). The Gauss-Newton keyframe stage and the output
+  smoothing are not in the graph (run :func:`br_sdk.retargeting.polish.keyframe_polish` after it for the shipped accuracy).
+  The file's metadata names the robot, its spec hash, the joint order, the model rate and these conventions.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.io import atomic_write_bytes
+from br_sdk.nets.model import decode_robot
+from br_sdk.retargeting.decoder import Decoder
+
+
+class ExportError(BrSdkError):
+    """A decoder cannot be exported (missing optional packages, wrong file name, ...)."""
+
+
+def export_bundle(decoder: Decoder, out: str | Path) -> Path:
+    """Copy the decoder's bundle to ``out`` (``.safetensors``), atomically."""
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise ExportError("a decoder bundle is a .safetensors file", file=out, field="--out",
+                          fix="e.g. --out my_robot_decoder.safetensors (or --onnx --out FILE.onnx)")
+    if decoder.path is None:
+        raise ExportError("this decoder was not loaded from a bundle", field="decoder",
+                          fix="load it with br_sdk.load_decoder")
+    return atomic_write_bytes(out, Path(decoder.path).read_bytes())
+
+
+class _Network(torch.nn.Module):
+    """The decoder's network on preprocessed inputs (module docstring)."""
+
+    def __init__(self, decoder: Decoder) -> None:
+        super().__init__()
+        self.shared, self.head, self.fk = decoder.shared, decoder.head, decoder.robot.fk
+        lo, hi = decoder.robot.clamp_bounds()
+        self.register_buffer("lo", lo.float())
+        self.register_buffer("hi", hi.float())
+
+    def forward(self, features: torch.Tensor, targets: torch.Tensor, heading: torch.Tensor, body: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        h, dp = self.shared(features)
+        pos, rot, q = decode_robot(self.head, h, dp, targets, heading, body, self.fk, self.lo, self.hi)
+        return pos, rot, torch.maximum(torch.minimum(q, self.hi), self.lo)
+
+
+def network_inputs(decoder: Decoder, keypoints: np.ndarray) -> dict[str, np.ndarray]:
+    """The ONNX graph's inputs for keypoints [T, 18, 3] at the model's rate (float32, batch of one)."""
+    feats, H, B, y = decoder.observations(keypoints, decoder.cfg.fps)
+    return {k: v[None].numpy().astype(np.float32) for k, v in
+            (("features", feats), ("targets", y), ("heading", H), ("body", B))}
+
+
+def export_onnx(decoder: Decoder, out: str | Path, keypoints: np.ndarray) -> dict:
+    """Write the decoder's network as ONNX (one file, weights inline) and check it against torch.
+
+    Args:
+        decoder: a loaded decoder (its precision is ignored: the graph is float32).
+        out: ``.onnx`` path.
+        keypoints: [T, 18, 3] a sample motion at the model's rate, to trace the graph and to compare with.
+
+    Returns:
+        ``{"onnx": path, "max_abs_diff": float | None}``: the largest difference between onnxruntime's and
+        torch's outputs on the sample (None when onnxruntime is not installed).
+    """
+    out = Path(out)
+    if out.suffix != ".onnx":
+        raise ExportError("an ONNX export is a .onnx file", file=out, field="--out", fix="e.g. --out decoder.onnx")
+    try:
+        import onnx
+        import onnxscript  # noqa: F401 - torch.onnx's exporter needs it
+    except ModuleNotFoundError as e:
+        raise ExportError(f"ONNX export needs the {e.name} package", field="--onnx",
+                          fix="pip install 'br-sdk[onnx]'") from None
+    net = _Network(decoder).eval()
+    inputs = network_inputs(decoder, keypoints)
+    args = tuple(torch.as_tensor(inputs[k]) for k in ("features", "targets", "heading", "body"))
+    T = torch.export.Dim("T", min=2)
+    quiet = logging.getLogger("torch.onnx")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # the exporter's notes on optional packages are not the user's concern
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = [r.numpy() for r in net(*args)]
+        program = torch.onnx.export(net, args, dynamo=True, input_names=list(inputs),
+                                    output_names=["root_pos", "root_rot", "dof_pos"],
+                                    dynamic_shapes={"features": {1: T}, "targets": {1: T}, "heading": {1: T},
+                                                    "body": {1: T}}, verbose=False)
+    quiet.setLevel(level)
+    model = program.model_proto
+    emb = decoder.robot
+    meta = {"robot": emb.name, "spec_sha256": emb.spec_sha256, "joint_names": json.dumps(list(emb.joint_names)),
+            "fps": str(decoder.cfg.fps), "canonical_body": str(decoder.cfg.canonical_body),
+            "inputs": "features [1,T,F] = br_sdk.nets.features.canonicalise(model_input(keypoints)); targets [1,T,18,3] = "
+                      "Embodiment.targets(keypoints); heading, body [1,T,3,3] from canonicalise; keypoints at fps",
+            "outputs": "root_pos [1,T,3] m, root_rot [1,T,3,3], dof_pos [1,T,d] rad in joint_names order",
+            "not_included": "br_sdk.retargeting.polish.keyframe_polish (the shipped decoder's last stage), output smoothing"}
+    for k, v in meta.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, v
+    atomic_write_bytes(out, model.SerializeToString())
+    onnx.checker.check_model(str(out))
+    diff = None
+    try:
+        import onnxruntime as ort
+    except ModuleNotFoundError:
+        ort = None
+    if ort is not None:
+        sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+        got = sess.run(None, inputs)
+        diff = float(max(np.abs(a - b).max() for a, b in zip(got, reference, strict=True)))
+    return {"onnx": str(out), "max_abs_diff": diff}

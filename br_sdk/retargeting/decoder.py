@@ -1,0 +1,348 @@
+"""Decoder bundles: one safetensors file holding the spec, the weights and metadata (DESIGN §7), and inference.
+
+A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
+(the robot's orientation and DoF branches, μ_r and its correction passes ``head.correctors.*``); its metadata
+holds ``format``, ``config`` (model sizes and ``corrections``, JSON), ``robot``, ``spec_sha256``, ``spec_yaml``,
+``joint_names`` and ``meta`` (training data, metrics, versions, JSON). A *shared* bundle (``shared.safetensors``)
+has only ``shared.*``: it is what adaptation starts from.
+
+:meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
+decodes all frames in one batched pass (each correction pass evaluates the robot's compiled FK once), takes
+:data:`KEYFRAME_STEPS` Gauss-Newton steps on the keypoints at every :data:`KEYFRAME_EVERY`-th frame
+(:func:`br_sdk.retargeting.polish.keyframe_polish`), and resamples the result back to the motion's frame rate.
+"""
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import save as st_save
+
+from br_sdk.core import paths
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.io import atomic_write_bytes
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.rotations import (
+    continuous_quaternions,
+    matrix_to_6d,
+    matrix_to_wxyz,
+    quat_to_matrix,
+    smooth_quaternions,
+)
+from br_sdk.human.loader import resample
+from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
+from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, decode_robot
+from br_sdk.retargeting.polish import keyframe_polish
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.registry import get_robot
+from br_sdk.solve.kernels import CompiledFK
+from br_sdk.solve.weights import Weights
+
+FORMAT = "br_sdk.decoder/1"
+SHARED_FORMAT = "br_sdk.shared/1"
+DECODERS_DIR = paths.REGISTRY_DIR / "decoders"
+SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
+
+
+class DecoderError(BrSdkError):
+    """A decoder bundle is missing, malformed or for another robot."""
+
+
+PRECISIONS = ("auto", "float32", "bfloat16")
+"""Inference precision of the networks: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or
+AVX-512 BF16; the shared network ~2× faster there), float32 elsewhere. In bfloat16 the shared network (encoder,
+temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's layer stacks compute in
+bfloat16 (:class:`BF16Block`) while its nominal state, additions, kinematics, targets, features and the keyframe
+stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter (G1,
+generated held-out: 5.95 → 7.25 m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`:
+6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders); the head's layers in bfloat16 add ~3 % of jitter and
+change MAMPJPE by ≤ 0.01 mm after the keyframe stage."""
+
+
+class BF16Block(torch.nn.Module):
+    """A copy of a layer stack (``nn.Sequential``) computing in bfloat16 throughout, float32 in and out."""
+
+    def __init__(self, block: torch.nn.Module) -> None:
+        super().__init__()
+        self.block = copy.deepcopy(block).to(torch.bfloat16)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.block(x.to(torch.bfloat16)).float()
+
+
+def bf16_blocks(module: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``module`` whose ``nn.Sequential`` layer stacks are :class:`BF16Block` (the activations between
+    their layers stay bfloat16; parameters outside them, e.g. the head's nominal state, stay float32)."""
+    out = copy.deepcopy(module)
+    for parent in list(out.modules()):
+        for name, child in parent.named_children():
+            if isinstance(child, torch.nn.Sequential):
+                setattr(parent, name, BF16Block(child))
+    return out
+
+
+def native_bf16() -> bool:
+    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16)."""
+    cpu = torch.cpu
+    checks = [getattr(cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    return any(bool(f()) for f in checks if f is not None)
+
+
+def use_bf16(precision: str) -> bool:
+    """Resolve a :data:`PRECISIONS` entry to whether the layers run in bfloat16."""
+    if precision not in PRECISIONS:
+        raise DecoderError(f"unknown precision {precision!r}", field="precision", fix=f"use one of {PRECISIONS}")
+    return precision == "bfloat16" or (precision == "auto" and native_bf16())
+
+
+def nominal_state(emb: Embodiment, canonical_body: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """μ_r initialisation from the spec's nominal pose: (μ_p [3], μ_o [6], μ_q [d]).
+
+    μ_p is the root position relative to the nominal pelvis keypoint in the robot's heading frame (the nominal
+    pose faces +x), μ_o the 6D nominal root orientation relative to the nominal body frame
+    (:func:`~br_sdk.nets.features.trunk_frame` of the nominal keypoints as the encoder observes them,
+    :func:`~br_sdk.nets.features.model_input`), μ_q the nominal joint angles.
+    """
+    qpos = emb.nominal_qpos()
+    kp = emb.nominal_keypoints()
+    mu_p = torch.tensor(qpos[:3] - kp[0], dtype=torch.float32)
+    body = trunk_frame(torch.as_tensor(model_input(kp[None], canonical_body)[0]))
+    mu_o = matrix_to_6d(body.T @ quat_to_matrix(torch.tensor(qpos[3:7], dtype=torch.float32)))
+    return mu_p, mu_o, torch.tensor(qpos[7:], dtype=torch.float32)
+
+
+def new_head(cfg: ModelConfig, emb: Embodiment) -> RobotHead:
+    return RobotHead(cfg, emb.dof, *nominal_state(emb, cfg.canonical_body))
+
+
+# ------------------------------------------------------------------------------------------------ files
+def _prefixed(module: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
+    return {f"{prefix}.{k}": v.detach().contiguous().clone() for k, v in module.state_dict().items()}
+
+
+def save_bundle(path: str | Path, cfg: ModelConfig, shared: SharedModel, head: RobotHead | None,
+                emb: Embodiment | None, meta: dict) -> Path:
+    """Write a decoder bundle (or, with ``head=None``, a shared bundle) atomically."""
+    tensors = _prefixed(shared, "shared")
+    md = {"format": SHARED_FORMAT if head is None else FORMAT, "config": json.dumps(cfg.to_dict()),
+          "meta": json.dumps(meta, default=str)}
+    if head is not None:
+        tensors |= _prefixed(head, "head")
+        md |= {"robot": emb.name, "spec_sha256": emb.spec_sha256, "spec_yaml": emb.spec.to_yaml(),
+               "joint_names": json.dumps(list(emb.joint_names))}
+    return atomic_write_bytes(path, st_save(tensors, metadata=md))
+
+
+def read_bundle(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    path = Path(path)
+    if not path.is_file():
+        raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            md = f.metadata() or {}
+            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open has no iterator
+    except Exception as e:
+        raise DecoderError(f"not a safetensors decoder bundle ({e})", file=path,
+                           fix="re-export the decoder (br-sdk adapt) or download it again") from None
+    if md.get("format") not in (FORMAT, SHARED_FORMAT):
+        raise DecoderError(f"unknown bundle format {md.get('format')!r}", file=path, field="format",
+                           fix=f"expected {FORMAT}")
+    return tensors, md
+
+
+def _sub(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
+
+
+def _config(md: dict[str, str], path: Path) -> ModelConfig:
+    """The bundle's model config, refused when its input features are not this version's."""
+    cfg = ModelConfig.from_dict(json.loads(md["config"]))
+    if cfg.features != NUM_FEATURES:
+        raise DecoderError(f"bundle was trained on {cfg.features} input features, this br_sdk computes "
+                           f"{NUM_FEATURES}", file=path, field="config.features",
+                           fix="re-train it with this version (br-sdk pretrain / br-sdk adapt)")
+    return cfg
+
+
+def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
+    """The shared model of any bundle: (config, model in eval mode, meta)."""
+    tensors, md = read_bundle(path)
+    cfg = _config(md, Path(path))
+    shared = SharedModel(cfg)
+    shared.load_state_dict(_sub(tensors, "shared"))
+    return cfg, shared.eval(), json.loads(md.get("meta", "{}"))
+
+
+# ---------------------------------------------------------------------------------------------- decoder
+OUTPUT_SMOOTHING_FRAMES = 0.5
+"""σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: jitter −19 % (G1, generated held-out) for
++0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
+BF16_SMOOTHING_FRAMES = 0.6
+"""The same with bfloat16 layers (:data:`PRECISIONS`)."""
+KEYFRAME_STEPS = 2
+"""Gauss-Newton steps of the decoder's last stage (:func:`br_sdk.retargeting.polish.keyframe_polish`). On the BVH set they take the
+shipped decoders from 12.4 → 7.5 mm MAMPJPE (G1; IK 6.5), 29.1 → 23.2 (H1; IK 20.5) and 25.0 → 15.7 (GR1-T1; IK
+12.5); one step: 7.9, 24.5, 18.3. A limit-aware step matters: clamping instead gave 7.3, 26.1, 19.5."""
+KEYFRAME_EVERY = 4
+"""Their keyframe spacing in model frames (30 fps: 7.5 solves per second). Every 2nd frame: 7.4, 23.6, 17.6 with
+one step; every 6th with two: 7.9, 24.2, 16.9."""
+
+
+@dataclass
+class Decoder:
+    """A robot's decoder: shared model + its head. ``decode(motion) -> RobotMotion``."""
+
+    cfg: ModelConfig
+    shared: SharedModel
+    head: RobotHead
+    robot: Embodiment
+    meta: dict
+    path: Path | None = None
+    precision: str = "auto"
+    """Of the shared network's layers (:data:`PRECISIONS`)."""
+    keyframe_steps: int = KEYFRAME_STEPS
+    """Gauss-Newton steps on the keypoints after the network (:func:`br_sdk.retargeting.polish.keyframe_polish`); 0 = the
+    network's output alone."""
+    keyframe_every: int = KEYFRAME_EVERY
+    """Their keyframe spacing (model frames); a causal model solves every frame (it must not see the future)."""
+
+    def __post_init__(self) -> None:
+        self.shared.eval()
+        self.head.eval()
+        self._lo, self._hi = self.robot.clamp_bounds()
+        self.bf16 = use_bf16(self.precision)
+        self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
+        self._head = bf16_blocks(self.head) if self.bf16 else self.head
+        self._weights = Weights.of(self.robot)
+        self._fk = CompiledFK(self.robot.fk)
+        if self.keyframe_steps < 0 or self.keyframe_every < 1:
+            raise DecoderError(f"keyframe_steps must be ≥ 0 and keyframe_every ≥ 1, got {self.keyframe_steps} and "
+                               f"{self.keyframe_every}", field="keyframe_steps",
+                               fix=f"e.g. {KEYFRAME_STEPS} steps every {KEYFRAME_EVERY} frames, or 0 steps")
+
+    @property
+    def active_precision(self) -> str:
+        """What ``precision`` resolved to on this CPU: ``"bfloat16"`` or ``"float32"``."""
+        return "bfloat16" if self.bf16 else "float32"
+
+    def observations(self, keypoints: np.ndarray, fps: float
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network's inputs for keypoints [T, 18, 3] at the model's rate: features [T, F]
+        (:func:`~br_sdk.nets.features.canonicalise` of :func:`~br_sdk.nets.features.model_input`), heading and body frames
+        [T, 3, 3], and the robot targets y [T, 18, 3] (m)."""
+        feats, H, B = canonicalise(torch.as_tensor(model_input(keypoints, self.cfg.canonical_body)), fps)
+        return feats, H, B, torch.as_tensor(self.robot.targets(keypoints))
+
+    @torch.inference_mode()
+    def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
+
+        ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
+        (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers), and 0 for a causal (streaming) model, which must not see
+        the future.
+        """
+        feats, H, B, y = self.observations(keypoints, fps)
+        h, dp = (v.float() for v in self._network(feats[None].to(torch.bfloat16 if self.bf16 else torch.float32)))
+        pos, rot, q = decode_robot(self._head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
+        pos, rot = pos[0], rot[0]
+        q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
+        if self.keyframe_steps > 0:
+            every = 1 if self.cfg.causal else self.keyframe_every
+            pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
+                                         self._weights)
+        default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
+        sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
+        return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
+
+    def decode(self, motion: HumanMotion) -> RobotMotion:
+        """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""
+
+        if motion.num_frames < 2:
+            raise DecoderError(f"a motion needs at least 2 frames, got {motion.num_frames}", field="keypoints")
+        kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
+        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps)
+        pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
+        return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)
+
+
+def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gaussian smoothing over time (σ frames) of root position, joints (stays within limits: a convex combination)
+    and sign-continuous quaternions (renormalised)."""
+    if sigma <= 0 or len(pos) < 2:
+        return pos, quat, q
+    from scipy.ndimage import gaussian_filter1d
+
+    def f(a: np.ndarray) -> np.ndarray:
+        return gaussian_filter1d(a, sigma, axis=0, mode="nearest").astype(np.float32)
+
+    return f(pos), smooth_quaternions(quat, sigma), f(q)
+
+
+def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: float, fps_out: float, n_out: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear resampling of root position and joints, normalised-lerp of quaternions (sign-continuous)."""
+    n_in = len(pos)
+    if abs(fps_in - fps_out) < 1e-9 and n_in == n_out:
+        return pos, quat, q
+    quat = continuous_quaternions(quat)
+    u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
+    i0 = np.floor(u).astype(int)
+    i1 = np.minimum(i0 + 1, n_in - 1)
+    w = (u - i0)[:, None]
+
+    def lerp(a: np.ndarray) -> np.ndarray:
+        return ((1 - w) * a[i0] + w * a[i1]).astype(np.float32)
+
+    qt = lerp(quat)
+    qt /= np.linalg.norm(qt, axis=1, keepdims=True)
+    return lerp(pos), qt, lerp(q)
+
+
+def bundle_path(name_or_path: str | Path) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".safetensors" or p.exists():
+        return p
+    return DECODERS_DIR / str(name_or_path) / "decoder.safetensors"
+
+
+def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
+                 keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY) -> Decoder:
+    """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
+
+    ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`; ``keyframe_steps`` /
+    ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off).
+
+    The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
+    robot (or another robot) is refused with the fix.
+    """
+
+    path = bundle_path(name_or_path)
+    if not path.is_file():
+        raise DecoderError(f"no decoder for {name_or_path!r}", file=path,
+                           fix=f"adapt one: br-sdk adapt {name_or_path} (or give a bundle path)")
+    tensors, md = read_bundle(path)
+    if md.get("format") != FORMAT:
+        raise DecoderError("this is a shared-model bundle, not a robot decoder", file=path, field="format",
+                           fix="use a robot's decoder.safetensors")
+    emb = robot or get_robot(md["robot"])
+    if emb.name != md["robot"]:
+        raise DecoderError(f"decoder is for robot {md['robot']!r}, not {emb.name!r}", file=path, field="robot",
+                           fix=f"use the decoder of {emb.name} (br-sdk adapt {emb.name})")
+    if emb.spec_sha256 != md["spec_sha256"]:
+        raise DecoderError(f"decoder was trained for spec {md['spec_sha256'][:12]} of {emb.name}, the registered "
+                           f"spec is {emb.spec_sha256[:12]}", file=path, field="spec_sha256",
+                           fix=f"re-run br-sdk adapt {emb.name} for the current spec")
+    cfg = _config(md, path)
+    shared = SharedModel(cfg)
+    shared.load_state_dict(_sub(tensors, "shared"))
+    head = new_head(cfg, emb)
+    head.load_state_dict(_sub(tensors, "head"))
+    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision, keyframe_steps,
+                   keyframe_every)

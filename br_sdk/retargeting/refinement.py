@@ -1,0 +1,147 @@
+"""Contact-aware refinement (paper §3.3, eq. 9): the feet of a robot motion touch the ground where the human's do,
+and support feet do not slide.
+
+Given a robot motion and the human motion it came from (same frames and rate):
+
+1. Contacts c [T, 2] (left, right): the human's (``motion.contacts``), else detected on the robot targets
+   (:func:`br_sdk.human.contacts.detect_contacts` on :func:`br_sdk.retargeting.ik.ik_targets`) — the contacts
+   :func:`br_sdk.evaluate` scores Viol and FS on.
+2. Root height: on a frame with a contact, the root moves vertically so that the lowest sole point of its lowest
+   contact foot is on the ground (z = 0): no floating, no penetration. Between contact frames the correction is
+   interpolated linearly (held before the first and after the last), then smoothed over time.
+3. Support s = c ∧ (horizontal speed of the robot's foot keypoint ≤ τ_v, :attr:`RefineOptions.support_speed`):
+   each run of support frames of a foot gets one anchor, the median horizontal position over the run of its
+   ankle and foot keypoints.
+4. Root horizontal correction: the mean over support feet of (anchor − foot keypoint), interpolated between
+   support frames and smoothed like the height.
+5. Lower-body IK: on support frames, batched Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton`, the IK
+   oracle's weights) over the leg joints only (the DoF that move an ankle or foot keypoint and not the torso),
+   towards the anchored ankle and foot keypoints of the support feet and the current position of every other
+   keypoint. The residual Δq_t = q^IK_t − q̂_t (zero off support) is smoothed over time (Filt of eq. 9) and added
+   back: q_t = q̂_t + Filt(Δq)_t, clamped to the limits.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from br_sdk.core.errors import MotionError
+from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOINT_INDEX, SIDES
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.human.contacts import detect_contacts, point_speed, runs
+from br_sdk.retargeting.ik import ik_targets
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.motion_checks import check_match, foot_heights
+from br_sdk.solve import kernels
+from br_sdk.solve.weights import Weights
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Settings of :func:`refine` (units: m/s, s).
+
+    Attributes:
+        support_speed: τ_v, the horizontal foot speed (m/s) below which a contact foot supports the body.
+        smoothing_s: σ (s) of the Gaussian over time applied to the root corrections and to the IK residual.
+        ik_iters: Gauss-Newton steps of the lower-body IK per support frame.
+    """
+
+    support_speed: float = 0.2
+    smoothing_s: float = 1 / 30
+    ik_iters: int = 3
+
+
+def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
+           options: RefineOptions | None = None) -> RobotMotion:
+    """Contact-aware refinement of ``robot_motion`` (the module docstring's steps).
+
+    Returns:
+        RobotMotion with ``extras["contacts"]`` and ``extras["support"]`` (bool [T, 2], left/right) beside any
+        extras it had.
+    """
+
+    opt = options or RefineOptions()
+    check_match(robot_motion, motion, emb)
+    if opt.support_speed <= 0 or opt.smoothing_s < 0 or opt.ik_iters < 1:
+        raise MotionError(f"refine options out of range: {opt}", field="refine",
+                          fix="support_speed > 0, smoothing_s ≥ 0, ik_iters ≥ 1")
+    fps, n = robot_motion.fps, robot_motion.num_frames
+    contacts = motion.contacts if motion.contacts is not None else detect_contacts(ik_targets(motion, emb), fps)
+    contacts = np.asarray(contacts, bool)
+    pos = np.asarray(robot_motion.root_pos, np.float64).copy()
+    quat = np.asarray(robot_motion.root_quat, np.float32)
+    q = np.asarray(robot_motion.dof_pos, np.float32)
+    sigma = opt.smoothing_s * fps
+
+    # 2. root height: the lowest contact foot's lowest sole point on the ground
+    h = foot_heights(robot_motion, emb)  # [T, 2]
+    on = contacts.any(1)
+    if on.any():
+        low = np.where(contacts, h, np.inf).min(1)
+        pos[:, 2] += _smooth(_fill(np.where(on, -low, np.nan)), sigma)
+
+    # 3. support feet and the anchors of their ankle and foot keypoints
+    kp = emb.keypoints(pos, quat, q).astype(np.float64)
+    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
+    support = contacts & (speed <= opt.support_speed)
+    anchors = np.full((n, 2, 2, 2), np.nan)  # [T, foot, (ankle, foot), xy]
+    for f, side in enumerate(SIDES):
+        pts = [ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side]]
+        for a, b in runs(support[:, f]):
+            anchors[a:b, f] = np.median(kp[a:b, pts, :2], axis=0)
+    any_support = support.any(1)
+    if any_support.any():
+        # 4. root horizontal correction: the mean over support feet of anchor − foot keypoint
+        foot_xy = kp[:, list(FEET), :2]
+        diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
+        count = support.sum(1)[:, None]
+        xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
+        xy = np.stack([_smooth(_fill(xy[:, i]), sigma) for i in range(2)], 1)
+        pos[:, :2] += xy
+        # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
+        targets = emb.keypoints(pos, quat, q).astype(np.float64)
+        for f, side in enumerate(SIDES):
+            on_f = support[:, f]
+            for j, k in enumerate((ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side])):
+                targets[on_f, k, :2] = anchors[on_f, f, j]
+        frames = np.flatnonzero(any_support)
+        dq = np.zeros(q.shape)
+        dq[frames] = _leg_ik(pos[frames], quat[frames], q[frames], targets[frames], emb, opt.ik_iters) - q[frames]
+        lo, hi = (b.numpy() for b in emb.clamp_bounds())
+        q = np.clip(q + _smooth(dq, sigma), lo, hi).astype(np.float32)
+    extras = dict(robot_motion.extras) | {"contacts": contacts, "support": support}
+    return RobotMotion(pos.astype(np.float32), quat, q, fps, robot_motion.joint_names, robot_motion.robot,
+                       robot_motion.spec_sha256, extras=extras)
+
+
+def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarray, emb: Embodiment,
+            iters: int) -> np.ndarray:
+    """Joint angles [B, d] after Gauss-Newton steps over the leg DoF only (root and other joints fixed)."""
+    from scipy.spatial.transform import Rotation
+
+
+    fk = emb.fk
+    feet = [k for s in SIDES for k in (ANKLE_KEYPOINTS[s], FOOT_KEYPOINTS[s])]
+    legs = (fk.dof_moving(feet) & ~fk.dof_moving([KEYPOINT_INDEX["torso"]])).numpy()
+    free = np.r_[np.zeros(6, bool), legs]
+    rot = Rotation.from_quat(np.asarray(quat, np.float64)[:, [1, 2, 3, 0]]).as_matrix()  # scipy is xyzw
+    return kernels.gauss_newton(fk, pos, rot, q, targets, iters, Weights.of(emb), free)[2]
+
+
+def _fill(v: np.ndarray) -> np.ndarray:
+    """[T] with NaNs → linear interpolation between the finite values, held at the ends (zeros if none)."""
+    ok = np.isfinite(v)
+    if not ok.any():
+        return np.zeros_like(v)
+    t = np.arange(len(v))
+    return np.interp(t, t[ok], v[ok])
+
+
+def _smooth(v: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian over time (axis 0, σ frames); as it is for σ ≤ 0."""
+    if sigma <= 0 or len(v) < 2:
+        return v
+    from scipy.ndimage import gaussian_filter1d
+
+    return gaussian_filter1d(v, sigma, axis=0, mode="nearest")

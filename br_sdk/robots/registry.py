@@ -1,0 +1,213 @@
+"""The robot registry: built-in ``embodiments/``, the user directory and ``br_sdk.embodiments`` plugins.
+
+Discovery order (first wins): the user directory ``$BR_SDK_HOME/embodiments`` (where ``register_robot``
+writes, so ``overwrite=True`` can shadow anything), installed plugins, then the built-ins.
+A plugin is a distribution declaring an entry point in the group ``br_sdk.embodiments`` whose object is
+a folder path (str / Path) or a callable returning folder or file paths; each folder holds
+``<name>/embodiment.yaml`` sub-folders or is one itself.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+import json
+import re
+import shutil
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from br_sdk.core import paths
+from br_sdk.core.errors import AssetError, RegistryError, SpecError
+from br_sdk.core.io import atomic_write_text
+from br_sdk.robots.embodiment import Embodiment, load_embodiment
+from br_sdk.robots.spec import EmbodimentSpec
+
+ENTRY_POINT_GROUP = "br_sdk.embodiments"
+INDEX_FILE = paths.REGISTRY_DIR / "index.yaml"
+
+
+@dataclass(frozen=True)
+class RegistryEntry:
+    """Where a robot's spec was found: ``origin`` is ``user``, ``plugin:<dist>`` or ``builtin``."""
+
+    name: str
+    path: Path
+    origin: str
+
+
+def _spec_files(folder: Path) -> list[Path]:
+    folder = Path(folder)
+    if folder.is_file():
+        return [folder]
+    if (folder / "embodiment.yaml").is_file():
+        return [folder / "embodiment.yaml"]
+    return sorted(p for p in folder.glob("*/embodiment.yaml"))
+
+
+def _plugin_files() -> list[tuple[str, Path]]:
+    out = []
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        dist = ep.dist.name if ep.dist else ep.name
+        try:
+            obj = ep.load()
+            found = obj() if callable(obj) else obj
+            found = [found] if isinstance(found, str | Path) else list(found)
+        except Exception as e:
+            warnings.warn(f"plugin {dist} ({ep.value}): cannot load its embodiments ({e})", stacklevel=2)
+            continue
+        out += [(f"plugin:{dist}", f) for p in found for f in _spec_files(Path(p))]
+    return out
+
+
+_NAME_LINE = re.compile(r"^name:\s*['\"]?([A-Za-z0-9_]+)['\"]?\s*(#.*)?$", re.MULTILINE)
+
+
+def _name_of(path: Path) -> str | None:
+    """The spec's ``name`` (a top-level ``name:`` line; full YAML parse only when the line is unusual)."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return None
+    m = _NAME_LINE.search(text)
+    if m:
+        return m.group(1)
+    try:
+        data = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError:
+        return None
+    return data.get("name") if isinstance(data, dict) else None
+
+
+def discover() -> dict[str, RegistryEntry]:
+    """Every robot the registry can see, ``{name: entry}`` (first source wins; shadowed duplicates warn)."""
+    sources = [("user", f) for f in _spec_files(paths.user_embodiments())] if paths.user_embodiments().is_dir() else []
+    sources += _plugin_files()
+    sources += [("builtin", f) for f in _spec_files(paths.BUILTIN_EMBODIMENTS)]
+    found: dict[str, RegistryEntry] = {}
+    for origin, f in sources:
+        name = _name_of(f)
+        if not name:
+            warnings.warn(f"{f}: not an embodiment spec (no name); skipped", stacklevel=2)
+            continue
+        if name in found:
+            if origin != "builtin" or found[name].origin != "user":
+                warnings.warn(f"{f}: robot {name!r} ({origin}) is shadowed by {found[name].path} "
+                              f"({found[name].origin})", stacklevel=2)
+            continue
+        found[name] = RegistryEntry(name, f, origin)
+    return found
+
+
+def list_robots() -> list[str]:
+    """Names of all registered robots, sorted."""
+    return sorted(discover())
+
+
+_CACHE: dict[tuple[str, str, float], Embodiment] = {}
+
+
+def get_robot(name: str) -> Embodiment:
+    """The :class:`Embodiment` registered as ``name`` (cached per process while its spec file is unchanged)."""
+    if isinstance(name, Embodiment):
+        return name
+    entries = discover()
+    if name not in entries:
+        known = ", ".join(sorted(entries)) or "none"
+        raise RegistryError(f"unknown robot {name!r}", field="name",
+                            fix=f"use one of: {known}; or register it with `br-sdk register PATH`")
+    e = entries[name]
+    key = (name, str(e.path), e.path.stat().st_mtime)
+    if key not in _CACHE:
+        _CACHE[key] = load_embodiment(e.path)
+    return _CACHE[key]
+
+
+def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False) -> Embodiment:
+    """Validate a spec fully (compile, links, sides, limits) and add it to ``$BR_SDK_HOME/embodiments``.
+
+    A spec that does not validate is never written; a name already registered is an error unless
+    ``overwrite=True``. A relative ``source.file`` is rewritten as an absolute path.
+    """
+    emb = load_embodiment(spec)
+    spec_obj = emb.spec
+    existing = discover().get(spec_obj.name)
+    if existing and not overwrite:
+        raise RegistryError(f"robot {spec_obj.name!r} is already registered ({existing.origin}: {existing.path})",
+                            file=emb.spec_file, field="name",
+                            fix="choose another name, or pass overwrite=True (CLI: --overwrite)")
+    data = spec_obj.to_dict()
+    if spec_obj.source.kind == "file":
+        data["source"]["file"] = str(emb.description.original)
+    clean = EmbodimentSpec.from_dict(data)
+    dest = paths.user_embodiments() / clean.name
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{clean.name}.", dir=dest.parent))
+    try:
+        atomic_write_text(staging / "embodiment.yaml", clean.to_yaml())
+        backup = None
+        if dest.exists():
+            backup = dest.with_name(f".{clean.name}.old")
+            shutil.rmtree(backup, ignore_errors=True)
+            dest.rename(backup)
+        staging.rename(dest)
+        if backup:
+            shutil.rmtree(backup, ignore_errors=True)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    _CACHE.clear()
+    return load_embodiment(dest / "embodiment.yaml")
+
+
+def unregister_robot(name: str) -> None:
+    """Remove a user-registered robot (built-ins and plugins cannot be removed here)."""
+    dest = paths.user_embodiments() / name
+    if not (dest / "embodiment.yaml").is_file():
+        raise RegistryError(f"{name!r} is not in the user registry {paths.user_embodiments()}", field="name")
+    shutil.rmtree(dest)
+    _CACHE.clear()
+
+
+# ------------------------------------------------------------------------------------------------ index
+def build_index() -> dict:
+    """The ``registry/index.yaml`` document for the built-in robots (spec hash, DoF, source, decoders)."""
+    robots = {}
+    for f in _spec_files(paths.BUILTIN_EMBODIMENTS):
+        spec = EmbodimentSpec.from_yaml(f)
+        robots[spec.name] = {
+            "display_name": spec.display_name,
+            "spec": str(f.relative_to(paths.REPO_ROOT)),
+            "spec_sha256": spec.sha256(),
+            "dof": _dof_of(f),
+            "source": spec.source.describe(),
+            "decoders": _decoders_of(spec.name),
+        }
+    return {"generated_by": "br-sdk index --write", "robots": dict(sorted(robots.items()))}
+
+
+def _dof_of(f: Path) -> int | None:
+    """DoF of a built-in robot, or None when its description cannot be resolved on this machine."""
+    try:
+        return load_embodiment(f).dof
+    except (SpecError, AssetError):
+        return None
+
+
+def _decoders_of(name: str) -> list[dict]:
+    """The shipped decoder of a robot, summarised by its ``registry/decoders/<name>/card.json``."""
+    card = paths.REGISTRY_DIR / "decoders" / name / "card.json"
+    return [json.loads(card.read_text())] if card.is_file() else []
+
+
+def index_text() -> str:
+    return "# Generated by `br-sdk index --write`; checked by tests/test_registry.py. Do not edit.\n" + yaml.safe_dump(
+        build_index(), sort_keys=False)
+
+
+def resolve_robot(robot: Embodiment | str) -> Embodiment:
+    """An Embodiment as is, or the registered robot of that name."""
+    if isinstance(robot, Embodiment):
+        return robot
+    return get_robot(str(robot))
