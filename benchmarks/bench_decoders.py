@@ -4,12 +4,11 @@
 
 Motions: held-out generated motion (seed 1000, never used in training) and every BVH file in ``--bvh``
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
-Jitter and Accel of the shipped decoder and of IK retargeting (``br_sdk.retarget(..., method="ik")``), the
+Jitter and Accel of the shipped decoder and of IK retargeting (both through the retargeting pipeline), the
 decoder/IK MAMPJPE ratio, the bound ``max(1.15 × IK, IK + 5 mm)``, and frames/s of both measured in this run.
-With ``--refine`` also the decoder followed by contact-aware refinement (:mod:`br_sdk.retargeting.refinement`: FS, Viol).
+With ``--refine`` also the decoder followed by contact-aware refinement (FS, Viol).
 With ``--polish N`` also the decoder followed by N IK iterations per frame (with ``--polish-above MM`` only on the
-frames the decoder misses by more than MM, :func:`br_sdk.retargeting.polish.frames_above`). Prints one JSON document (and writes it
-to ``--out``).
+frames the decoder misses by more than MM). Prints one JSON document (and writes it to ``--out``).
 """
 from __future__ import annotations
 
@@ -22,49 +21,47 @@ from pathlib import Path
 
 import numpy as np
 
+import br_sdk
+from br_sdk.human.generator import generate_motions
+from br_sdk.retargeting.decoder import bundle_path
+from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+
 KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_frame2", "rte_mm", "fs_mm_frame",
         "viol_pct")
 
 
 def _mean(rows: list[dict], weights: list[int]) -> dict:
+    """Frame-weighted mean of each metric over the clips where it is defined (a NaN — e.g. FS on a clip without
+    support frames — leaves that clip out of that metric's mean instead of counting as 0)."""
     w = np.asarray(weights, float)
-    return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in rows[0]}
+    out = {}
+    for k in rows[0]:
+        v = np.array([r[k] for r in rows], float)
+        ok = np.isfinite(v)
+        out[k] = float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
+    return out
 
 
 def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False) -> dict:
-    import br_sdk
-    from br_sdk.retargeting.decoder import load_decoder
-    from br_sdk.retargeting.ik import ik_targets
-    from br_sdk.retargeting.polish import polish as polish_ik
-    from br_sdk.retargeting.refinement import refine as refine_motion
-
     emb = br_sdk.get_robot(robot)
-    dec = load_decoder(robot, emb)
+    methods = {"decoder": Retargeter(emb), "ik": Retargeter(emb, RetargetOptions(method="ik"))}
+    if refine:
+        methods["refine"] = Retargeter(emb, RetargetOptions(refine=True))
+    if polish:
+        methods["polish"] = Retargeter(emb, RetargetOptions(polish=polish, polish_above_mm=polish_above))
     out = {}
     for name, motions in sets.items():
-        res = {"decoder": [], "ik": [], "polish": [], "refine": []}
-        secs = {"decoder": 0.0, "ik": 0.0, "polish": 0.0, "refine": 0.0}
+        res: dict[str, list[dict]] = {k: [] for k in methods}
+        secs = dict.fromkeys(methods, 0.0)
         capped = polished = 0
         for m in motions:
-            t = time.perf_counter()
-            rm = dec.decode(m)
-            secs["decoder"] += time.perf_counter() - t
-            res["decoder"].append(br_sdk.evaluate(rm, m, emb))
-            if refine:
+            for k, r in methods.items():
                 t = time.perf_counter()
-                res["refine"].append(br_sdk.evaluate(refine_motion(rm, m, emb), m, emb))
-                secs["refine"] += time.perf_counter() - t
-            if polish:
-                t = time.perf_counter()
-                pm = polish_ik(dec.decode(m), ik_targets(m, emb), emb, polish, above_mm=polish_above)
-                secs["polish"] += time.perf_counter() - t
-                polished += int(pm.extras["polish_solved"].sum())
-                res["polish"].append(br_sdk.evaluate(pm, m, emb))
-            t = time.perf_counter()
-            rm = br_sdk.retarget(m, emb, method="ik")
-            secs["ik"] += time.perf_counter() - t
-            capped += int(np.asarray(rm.extras.get("ik_hit_cap", [])).sum())
-            res["ik"].append(br_sdk.evaluate(rm, m, emb))
+                rm, summary = r.run(m)
+                secs[k] += time.perf_counter() - t
+                res[k].append(br_sdk.evaluate(rm, m, emb))
+                capped += summary["cap_hit_frames"] if k == "ik" else 0
+                polished += summary.get("polished_frames", 0)
         frames = [m.num_frames for m in motions]
         d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
         p = _mean(res["polish"], frames) if polish else {}
@@ -79,8 +76,8 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refi
                      **({f"decoder_polish{polish}": {k: p[k] for k in KEYS}
                          | {"frames_per_s": sum(frames) / secs["polish"], "above_mm": polish_above,
                             "polished_pct": 100 * polished / sum(frames)}} if polish else {}),
-                     **({"decoder_refine": {k: rf[k] for k in KEYS} | {"refine_frames_per_s": sum(frames)
-                                                                       / secs["refine"]}} if refine else {}),
+                     **({"decoder_refine": {k: rf[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["refine"]}}
+                        if refine else {}),
                      "jitter_not_above_ik": d["jitter_10m_s3"] <= i["jitter_10m_s3"],
                      "fail65_zero_where_ik_zero": not (i["fail65_pct"] == 0 and d["fail65_pct"] > 0)}
     return out
@@ -93,15 +90,12 @@ def main() -> int:
     ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--polish", type=int, default=0, metavar="N",
-                    help="also measure the decoder followed by N IK iterations per frame (br_sdk.retargeting.polish.polish)")
+                    help="also measure the decoder followed by N Gauss-Newton steps per frame")
     ap.add_argument("--polish-above", type=float, default=0.0, metavar="MM",
                     help="with --polish: only on the frames the decoder misses by more than MM")
     ap.add_argument("--refine", action="store_true",
-                    help="also measure the decoder followed by contact-aware refinement (br_sdk.retargeting.refinement.refine)")
+                    help="also measure the decoder followed by contact-aware refinement")
     a = ap.parse_args()
-    import br_sdk
-    from br_sdk.human.generator import generate_motions
-    from br_sdk.retargeting.decoder import bundle_path
 
     sets = {"generated_heldout": generate_motions(a.minutes, seed=1000)}
     if a.bvh.is_dir():

@@ -221,14 +221,14 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
 def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_path, env, monkeypatch):
     """publish() copies a run into the registry with a job whose ``out`` still points at the run directory and a
     metrics.json that names files, not absolute paths of the machine that trained it."""
-    import br_sdk.retargeting.decoder as decoder_mod
-    from br_sdk.cli.model_commands import publish
+    import br_sdk.learn.publish as publish_mod
     from br_sdk.learn.jobs import load_job
+    from br_sdk.learn.publish import publish
 
     job = _job(tmp_path, "pub", train=TINY["train"] | {"steps": 4})
     r = _cli("pretrain", "--job", job, "--json", env=env)
     assert r.wait(timeout=300) == 0, r.stderr.read()
-    monkeypatch.setattr(decoder_mod, "DECODERS_DIR", tmp_path / "registry")
+    monkeypatch.setattr(publish_mod, "DECODERS_DIR", tmp_path / "registry")
     dest = publish(tmp_path / "pub", "mini_humanoid", shared=True)
     metrics = json.loads((dest / "metrics.json").read_text())
     assert metrics["files"] == {"decoder": "decoder.safetensors", "shared": "shared.safetensors"}

@@ -2,17 +2,12 @@
 from __future__ import annotations
 
 import argparse
-import json
-import shutil
 import sys
 import time
 from pathlib import Path
 
 from br_sdk.cli import emit_json
 from br_sdk.core import paths
-from br_sdk.core.io import atomic_write_text
-
-PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
 
 
 def _progress(args: argparse.Namespace) -> bool:
@@ -21,50 +16,6 @@ def _progress(args: argparse.Namespace) -> bool:
 
 def _log(args: argparse.Namespace):
     return (lambda *a: None) if getattr(args, "json", False) else (lambda *a: print(*a, file=sys.stderr))
-
-
-def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
-    """Copy a finished run's decoder, metrics, curves and job into ``registry/decoders/<robot>/``.
-
-    With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
-    bundle summarises it for ``registry/index.yaml``.
-    """
-    from br_sdk.retargeting.decoder import DECODERS_DIR
-
-    dest = DECODERS_DIR / robot
-    dest.mkdir(parents=True, exist_ok=True)
-    for f in PUBLISHED:
-        if (run_dir / f).is_file():
-            shutil.copyfile(run_dir / f, dest / f)
-    _relocate_job(dest / "job.yaml", run_dir)
-    metrics = json.loads((run_dir / "metrics.json").read_text())
-    card = {"file": f"decoders/{robot}/decoder.safetensors", "kind": metrics["kind"],
-            "size_bytes": (dest / "decoder.safetensors").stat().st_size, "steps": metrics["steps"],
-            "train_seconds": metrics["train_seconds"],
-            "heldout_mampjpe_mm": round(metrics["heldout"].get("mampjpe_mm", float("nan")), 2)}
-    atomic_write_text(dest / "card.json", json.dumps(card, indent=2) + "\n")
-    if shared:
-        sdest = DECODERS_DIR / "shared"
-        sdest.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(run_dir / "shared.safetensors", sdest / "shared.safetensors")
-        for f in ("metrics.json", "curves.png", "job.yaml"):
-            shutil.copyfile(run_dir / f, sdest / f)
-        _relocate_job(sdest / "job.yaml", run_dir)
-    return dest
-
-
-def _relocate_job(job_file: Path, run_dir: Path) -> None:
-    """A published job's ``out`` (and an absolute ``init``) point, relative to where the job now lies, at the same
-    places, so ``br-sdk adapt NAME --job registry/decoders/NAME/job.yaml`` re-runs it."""
-    import os
-
-    import yaml
-
-    doc = yaml.safe_load(job_file.read_text())
-    doc["out"] = os.path.relpath(run_dir.resolve(), job_file.parent.resolve())
-    if doc.get("init") and Path(doc["init"]).is_absolute():
-        doc["init"] = os.path.relpath(doc["init"], job_file.parent.resolve())
-    atomic_write_text(job_file, yaml.safe_dump(doc, sort_keys=False))
 
 
 # ------------------------------------------------------------------------------------------- pretrain
@@ -115,6 +66,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if not doc:  # not rank 0 under torchrun
         return 0
     if args.publish:
+        from br_sdk.learn.publish import publish
+
         doc["published"] = str(publish(job.out_dir, job.robot, shared=job.kind == "pretrain"))
     if args.json:
         emit_json(doc)
@@ -136,68 +89,9 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench)
 
 
-BENCH_REPEATS = 60
-"""Timed decoder passes over the motion (each ~15 ms for 20 s of motion); the fastest one is reported, and the
-median beside it."""
-IK_REPEATS = 3
-"""Timed IK passes over the motion (each ~1 s for 20 s of motion), after an untimed warm-up on its first
-:data:`IK_WARMUP_FRAMES` frames (the first call of a process is ~30 % slower), each after a third of the decoder's
-passes (this machine's speed drifts over seconds); the fastest one is reported, like the decoder's."""
-IK_WARMUP_FRAMES = 30
-
-
-def bench(robot: str, seconds: float, seed: int) -> dict:
-    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s, both the
-    fastest of their timed passes, both warm.
-
-    The decoder runs as shipped: its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
-    instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
-    stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``)."""
-    import numpy as np
-    import torch
-
-    from br_sdk.core.motion_types import HumanMotion
-    from br_sdk.evaluation.demo import concatenate
-    from br_sdk.human.generator import generate_motions
-    from br_sdk.retargeting.decoder import load_decoder
-    from br_sdk.retargeting.pipeline import retarget
-
-    motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
-    dec = load_decoder(robot)
-    decoders = {"default": dec, "network": load_decoder(robot, keyframe_steps=0)}
-    if dec.bf16:
-        decoders["float32"] = load_decoder(robot, precision="float32")
-    reps: dict[str, list[float]] = {k: [] for k in decoders}
-    for d in decoders.values():
-        d.decode(motion)
-    retarget(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps), robot, method="ik")  # warm, as above
-    ik_times = []
-    for _ in range(IK_REPEATS):  # rounds of decoder passes and one IK pass: both see the machine in the same state
-        for _ in range(BENCH_REPEATS // IK_REPEATS):  # the best of many short repetitions: without the scheduler
-            for k, d in decoders.items():
-                t = time.perf_counter()
-                d.decode(motion)
-                reps[k].append(time.perf_counter() - t)
-        t = time.perf_counter()
-        retarget(motion, robot, method="ik")
-        ik_times.append(time.perf_counter() - t)
-    ik_fps = motion.num_frames / min(ik_times)
-    dec_fps = motion.num_frames / min(reps["default"])
-    doc = {"robot": robot, "frames": motion.num_frames, "fps": motion.fps, "decoder_frames_per_s": dec_fps,
-           "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
-           "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
-           "decoder_ik_ratio": dec_fps / ik_fps,
-           "precision": dec.active_precision, "keyframe_steps": dec.keyframe_steps,
-           "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
-    net_fps = motion.num_frames / min(reps["network"])
-    doc |= {"decoder_frames_per_s_network": net_fps, "decoder_ik_ratio_network": net_fps / ik_fps}
-    if "float32" in reps:
-        fps32 = motion.num_frames / min(reps["float32"])
-        doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
-    return doc
-
-
 def cmd_bench(args: argparse.Namespace) -> int:
+    from br_sdk.evaluation.bench import bench
+
     doc = bench(args.robot, args.seconds, args.seed)
     if args.json:
         emit_json(doc)

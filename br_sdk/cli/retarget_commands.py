@@ -28,20 +28,35 @@ from br_sdk.retargeting.pipeline import METHODS
 # Imports of numpy / MuJoCo / torch stay inside the handlers so `br-sdk --help` stays fast.
 
 
-def _ik_options(args: argparse.Namespace):
+def _options(args: argparse.Namespace):
+    """The :class:`~br_sdk.retargeting.pipeline.RetargetOptions` the flags ask for (checked)."""
     from dataclasses import replace
 
     from br_sdk.retargeting.ik import IKOptions
+    from br_sdk.retargeting.pipeline import RetargetOptions
 
-    opt = IKOptions()
+    ik = IKOptions()
     if getattr(args, "max_iters", None) is not None:
         if args.max_iters < 1:
             raise BrSdkError(f"--max-iters must be at least 1, got {args.max_iters}", field="--max-iters")
-        opt = replace(opt, max_iters=args.max_iters)
+        ik = replace(ik, max_iters=args.max_iters)
     if getattr(args, "collision", False):
-        opt = replace(opt, collision_avoidance=True)
+        ik = replace(ik, collision_avoidance=True)
     if getattr(args, "no_velocity_limits", False):
-        opt = replace(opt, velocity_limits=False)
+        ik = replace(ik, velocity_limits=False)
+    if args.polish_above and not args.polish:
+        raise BrSdkError("--polish-above selects the frames --polish works on", field="--polish-above",
+                         fix="add --polish N (e.g. --polish 2), or drop --polish-above")
+    if args.method == "decoder" and args.keyframe_steps < 0:
+        raise BrSdkError(f"--keyframe-steps must be ≥ 0, got {args.keyframe_steps}", field="--keyframe-steps",
+                         fix=f"e.g. --keyframe-steps {KEYFRAME_STEPS}, or 0 for the network alone")
+    if args.method != "decoder" and args.polish:
+        raise BrSdkError("--polish starts from the decoder's output", field="--polish",
+                         fix="use --method decoder with --polish, or drop --polish")
+    opt = RetargetOptions(method=args.method, refine=args.refine, polish=args.polish,
+                          polish_above_mm=args.polish_above, precision=args.precision,
+                          keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik)
+    opt.check()
     return opt
 
 
@@ -66,73 +81,27 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
 
-def _check_flags(args: argparse.Namespace) -> None:
-    if args.polish_above and not args.polish:
-        raise BrSdkError("--polish-above selects the frames --polish works on", field="--polish-above",
-                         fix="add --polish N (e.g. --polish 2), or drop --polish-above")
-    if args.method == "decoder" and args.keyframe_steps < 0:
-        raise BrSdkError(f"--keyframe-steps must be ≥ 0, got {args.keyframe_steps}", field="--keyframe-steps",
-                         fix=f"e.g. --keyframe-steps {KEYFRAME_STEPS}, or 0 for the network alone")
-    if args.method != "decoder" and args.polish:
-        raise BrSdkError("--polish starts from the decoder's output", field="--polish",
-                         fix="use --method decoder with --polish, or drop --polish")
-
-
-def _decoder(args: argparse.Namespace, emb):
-    from br_sdk.retargeting.decoder import load_decoder
-
-    return load_decoder(emb.name, emb, precision=args.precision, keyframe_steps=args.keyframe_steps)
-
-
-def _run_retarget(args: argparse.Namespace, what: str, human=None, emb=None, dec=None, quiet: bool = False) -> tuple:
-    """Load the input and robot (unless given) and retarget with the chosen method (progress bar on a terminal,
-    never with --json or ``quiet``).
+def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
+    """Retarget ``args.input`` with the flags' options (a progress bar on a terminal, never with --json).
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
     from br_sdk.human.loader import load_human_motion
-    from br_sdk.robots.registry import resolve_robot
+    from br_sdk.retargeting.pipeline import Retargeter
 
-    _check_flags(args)
-    emb = resolve_robot(args.robot) if emb is None else emb
-    human = load_human_motion(Path(args.input)) if human is None else human
-    if args.method == "decoder":
-        dec = _decoder(args, emb) if dec is None else dec
-        t0 = time.perf_counter()
-        motion = dec.decode(human)
-        if args.polish:
-            from br_sdk.retargeting.ik import ik_targets
-            from br_sdk.retargeting.polish import polish
+    retargeter = Retargeter(args.robot, _options(args))
+    emb = retargeter.emb
+    human = load_human_motion(Path(args.input))
+    bar = None
+    if not args.json and sys.stderr.isatty() and args.method == "ik":
+        from tqdm import tqdm
 
-            motion = polish(motion, ik_targets(human, emb), emb, args.polish, options=_ik_options(args),
-                            above_mm=args.polish_above)
-        dt = time.perf_counter() - t0
-        summary = {"frames": human.num_frames, "fps": human.fps, "frames_per_s": human.num_frames / max(dt, 1e-9),
-                   "decoder": str(dec.path), "precision": dec.active_precision,
-                   "keyframe_steps": dec.keyframe_steps, "keyframe_every": dec.keyframe_every,
-                   "polish_iters": args.polish, "cap_hit_frames": 0}
-        if args.polish:
-            summary["polished_frames"] = int(motion.extras["polish_solved"].sum())
-    else:
-        from br_sdk.retargeting.ik import retarget_ik
-
-        bar = None
-        if not (args.json or quiet) and sys.stderr.isatty():
-            from tqdm import tqdm
-
-            bar = tqdm(total=human.num_frames, unit="frame", file=sys.stderr, desc=f"{what} {emb.name}")
-        try:
-            result = retarget_ik(human, emb, options=_ik_options(args), progress=bar.update if bar else None)
-        finally:
-            if bar is not None:
-                bar.close()
-        motion, summary = result.motion, result.summary()
-    if args.refine:
-        from br_sdk.retargeting.refinement import refine
-
-        motion = refine(motion, human, emb)
-        summary |= {"refined": True, "contact_frames": int(motion.extras["contacts"].any(1).sum()),
-                    "support_frames": int(motion.extras["support"].any(1).sum())}
+        bar = tqdm(total=human.num_frames, unit="frame", file=sys.stderr, desc=f"{what} {emb.name}")
+    try:
+        motion, summary = retargeter.run(human, progress=bar.update if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
     return emb, human, motion, summary
 
 
@@ -192,68 +161,36 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     return 0
 
 
-MOTION_SUFFIXES = (".bvh", ".npz")
-
-
 def _retarget_folder(args: argparse.Namespace) -> int:
-    """``retarget DIR --out OUTDIR``: every .bvh / .npz under DIR → OUTDIR/<same relative path>.npz with one loaded
-    decoder. An output newer than its input is kept (an interrupted run resumes; ``--overwrite`` redoes it); a file
-    that fails is reported and the others go on; exit status 2 when any failed."""
+    """``retarget DIR --out OUTDIR``: :func:`br_sdk.retargeting.pipeline.retarget_folder` with one retargeter; exit
+    status 2 when any file failed."""
     from br_sdk.cli import emit_json
-    from br_sdk.human.loader import load_human_motion
-    from br_sdk.robots.registry import resolve_robot
+    from br_sdk.retargeting.pipeline import Retargeter, check_folder, retarget_folder
 
     src, out = Path(args.input), Path(args.out)
-    if out.suffix.lower() == ".npz" or out.is_file():
-        raise BrSdkError("with a folder as input, --out is a folder", file=out, field="--out",
-                         fix="give a directory (it is created), e.g. --out robot_motions/")
-    files = sorted(f for f in src.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file()
-                   and out.resolve() not in f.resolve().parents)
-    if not files:
-        raise BrSdkError("no .bvh or .npz motion files in the folder", file=src, field="INPUT",
-                         fix="give a folder of human motions, or one file")
-    _check_flags(args)
-    emb = resolve_robot(args.robot)
-    dec = _decoder(args, emb) if args.method == "decoder" else None
-    written, skipped, failed, frames = [], [], [], 0
+    files = check_folder(src, out)
+    retargeter = Retargeter(args.robot, _options(args))
+    emb = retargeter.emb
     bar = None
     if not args.json and sys.stderr.isatty():
         from tqdm import tqdm
 
-        bar = tqdm(total=len(files), unit="file", file=sys.stderr, desc=f"retarget {emb.name}")
-    t0 = time.perf_counter()
+        bar = tqdm(total=len(files), unit="file", file=sys.stderr,
+                   desc=f"retarget {emb.name}")
     try:
-        for f in files:
-            dest = out / f.relative_to(src).with_suffix(".npz")
-            if dest.exists() and not args.overwrite and dest.stat().st_mtime >= f.stat().st_mtime:
-                skipped.append(str(dest))
-            else:
-                try:
-                    human = load_human_motion(f)
-                    _, _, motion, _ = _run_retarget(args, "retarget", human=human, emb=emb, dec=dec, quiet=True)
-                    dest.parent.mkdir(parents=True, exist_ok=True)
-                    motion.save(dest)
-                    written.append(str(dest))
-                    frames += human.num_frames
-                except (BrSdkError, OSError) as e:
-                    failed.append({"file": str(f), "error": e.line() if isinstance(e, BrSdkError) else str(e)})
-            if bar is not None:
-                bar.update(1)
+        doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None)
     finally:
         if bar is not None:
             bar.close()
-    dt = time.perf_counter() - t0
-    doc = {"robot": emb.name, "input": str(src), "out": str(out), "method": args.method, "files": len(files),
-           "written": len(written), "skipped": len(skipped), "failed": failed, "frames": frames,
-           "seconds": round(dt, 2), "frames_per_s": frames / dt if dt > 0 else 0.0}
+    doc = {"robot": emb.name, "input": str(src), "out": str(out), "method": args.method, **doc}
     if args.json:
         emit_json(doc)
     else:
-        print(f"{emb.name}: {len(written)} written, {len(skipped)} up to date, {len(failed)} failed of {len(files)} "
-              f"files → {out} ({frames} frames, {doc['frames_per_s']:.0f} frames/s)")
-    for item in failed:
+        print(f"{emb.name}: {doc['written']} written, {doc['skipped']} up to date, {len(doc['failed'])} failed of "
+              f"{doc['files']} files → {out} ({doc['frames']} frames, {doc['frames_per_s']:.0f} frames/s)")
+    for item in doc["failed"]:
         print(f"error: {item['file']}: {item['error']}", file=sys.stderr)
-    return 2 if failed else 0
+    return 2 if doc["failed"] else 0
 
 
 # ------------------------------------------------------------------------------------------------ evaluate

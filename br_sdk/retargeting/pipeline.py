@@ -1,21 +1,27 @@
-"""``br_sdk.retarget``: human motion → robot motion (DESIGN §5; this module is ``br_sdk.retargeting.pipeline``).
+"""``br_sdk.retarget``: human motion → robot motion, the one pipeline the API, the CLI and the benchmarks call.
 
 Methods:
 
+- ``"decoder"`` (default): the robot's decoder (:func:`br_sdk.retargeting.decoder.load_decoder`), then optionally
+  ``polish`` Gauss-Newton steps on every frame (:func:`br_sdk.retargeting.polish.polish`);
 - ``"ik"``: per-frame mink IK towards the robot-proportioned targets (:mod:`br_sdk.retargeting.ik`) — the oracle.
-- ``"decoder"`` (default): the robot's decoder (:func:`br_sdk.load_decoder`; shipped under ``registry/decoders``).
 
-``refine=True`` applies contact-aware refinement (paper §3.3) when :mod:`br_sdk.retargeting.refinement` is installed.
+Either may be followed by contact-aware refinement (``refine``, paper §3.3, :mod:`br_sdk.retargeting.refinement`).
+
+:class:`RetargetOptions` holds the choices, :class:`Retargeter` loads what they need once (the decoder) and retargets
+any number of motions for one robot, :func:`retarget_folder` walks a folder with one retargeter (resumable).
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.loader import load_human_motion
-from br_sdk.retargeting.decoder import KEYFRAME_STEPS, load_decoder
+from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
 from br_sdk.retargeting.ik import IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import refine as refine_motion
@@ -23,60 +29,178 @@ from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
 
 METHODS = ("decoder", "ik")
+MOTION_SUFFIXES = (".bvh", ".npz")
+"""Human motion files :func:`retarget_folder` picks up."""
+
+Progress = Callable[[int], None]
+
+
+@dataclass(frozen=True)
+class RetargetOptions:
+    """What :class:`Retargeter` does (units: mm for ``polish_above_mm``).
+
+    Attributes:
+        method: ``"decoder"`` or ``"ik"`` (:data:`METHODS`).
+        refine: contact-aware refinement after either method (contact feet on the ground, support feet anchored
+            by lower-body IK; the contacts and support frames are in the output's ``extras``).
+        polish: decoder only: this many batched Gauss-Newton steps on every frame after it; 0 = none.
+        polish_above_mm: with ``polish``: only on the frames the decoder misses by more than this (mean keypoint
+            error, :func:`br_sdk.retargeting.polish.frames_above`); 0 = every frame.
+        precision: decoder only: of its shared network (:data:`br_sdk.retargeting.decoder.PRECISIONS`).
+        keyframe_steps: decoder only: Gauss-Newton steps of its last stage (None = the default,
+            :data:`br_sdk.retargeting.decoder.KEYFRAME_STEPS`; 0 = the network's output alone).
+        decoder: decoder only: a bundle path (or robot name) instead of the robot's registered decoder.
+        ik_options: :class:`br_sdk.retargeting.ik.IKOptions` of the IK (and the weights of ``polish``).
+    """
+
+    method: str = "decoder"
+    refine: bool = False
+    polish: int = 0
+    polish_above_mm: float = 0.0
+    precision: str = "auto"
+    keyframe_steps: int | None = None
+    decoder: str | Path | None = None
+    ik_options: IKOptions = field(default_factory=IKOptions)
+
+    def check(self) -> None:
+        """Refuse contradictory or out-of-range choices, naming the option and the fix."""
+        if self.method not in METHODS:
+            raise BrSdkError(f"unknown method {self.method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
+        if self.polish < 0:
+            raise BrSdkError(f"polish must be ≥ 0, got {self.polish}", field="polish", fix="e.g. polish=2")
+        if self.polish and self.method != "decoder":
+            raise BrSdkError("polish starts from the decoder's output", field="polish",
+                             fix="use the decoder method with polish, or polish=0 with IK")
+        if self.polish_above_mm and not self.polish:
+            raise BrSdkError("polish_above_mm selects the frames polish works on", field="polish_above_mm",
+                             fix="give polish=N (e.g. 2) as well, or polish_above_mm=0")
+        if self.keyframe_steps is not None and self.keyframe_steps < 0:
+            raise BrSdkError(f"keyframe_steps must be ≥ 0, got {self.keyframe_steps}", field="keyframe_steps",
+                             fix=f"e.g. {KEYFRAME_STEPS}, or 0 for the network alone")
+        if self.precision not in PRECISIONS:
+            raise BrSdkError(f"unknown precision {self.precision!r}", field="precision",
+                             fix=f"use one of: {', '.join(PRECISIONS)}")
+        if not isinstance(self.ik_options, IKOptions):
+            raise BrSdkError("ik_options must be a br_sdk.retargeting.ik.IKOptions", field="ik_options")
+
+
+class Retargeter:
+    """Retargets human motions onto one robot with one set of :class:`RetargetOptions` (the decoder loaded once)."""
+
+    def __init__(self, robot: Embodiment | str, options: RetargetOptions | None = None) -> None:
+        self.options = opt = options or RetargetOptions()
+        opt.check()
+        self.emb = resolve_robot(robot)
+        self.decoder: Decoder | None = None
+        if opt.method == "decoder":
+            steps = KEYFRAME_STEPS if opt.keyframe_steps is None else opt.keyframe_steps
+            self.decoder = load_decoder(opt.decoder or self.emb.name, self.emb, precision=opt.precision,
+                                        keyframe_steps=steps)
+
+    def run(self, motion: HumanMotion | str | Path, progress: Progress | None = None
+            ) -> tuple[RobotMotion, dict]:
+        """Retarget one motion.
+
+        Returns:
+            (robot motion [T frames at the motion's fps], JSON-ready summary: frames, fps, frames/s of the method,
+            the decoder's file and settings or the IK's residual (mm) and iteration-cap frames, and with ``refine``
+            the contact and support frame counts).
+        """
+        opt, emb = self.options, self.emb
+        human = load_human_motion(motion)
+        t0 = time.perf_counter()
+        if self.decoder is not None:
+            out = self.decoder.decode(human)
+            if opt.polish:
+                out = polish_ik(out, ik_targets(human, emb), emb, opt.polish, options=opt.ik_options,
+                                above_mm=opt.polish_above_mm)
+            dt = time.perf_counter() - t0
+            if progress:
+                progress(human.num_frames)
+            summary = {"frames": human.num_frames, "fps": human.fps,
+                       "frames_per_s": human.num_frames / max(dt, 1e-9), "decoder": str(self.decoder.path),
+                       "precision": self.decoder.active_precision, "keyframe_steps": self.decoder.keyframe_steps,
+                       "keyframe_every": self.decoder.keyframe_every, "polish_iters": opt.polish,
+                       "cap_hit_frames": 0}
+            if opt.polish:
+                summary["polished_frames"] = int(out.extras["polish_solved"].sum())
+        else:
+            result = retarget_ik(human, emb, options=opt.ik_options, progress=progress)
+            out, summary = result.motion, result.summary()
+        if opt.refine:
+            out = refine_motion(out, human, emb)
+            summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
+                        "support_frames": int(out.extras["support"].any(1).sum())}
+        return out, summary
 
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
-             *, polish: int = 0, ik_options: object | None = None, progress: Callable[[int], None] | None = None,
-             polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None) -> RobotMotion:
-    """Retarget a human motion onto a robot.
+             *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
+             polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
+             decoder: str | Path | None = None) -> RobotMotion:
+    """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
-        motion: HumanMotion (keypoints [T, 18, 3] m, Z-up) or a path to a ``.bvh`` / ``.npz``.
+        motion: HumanMotion (keypoints [T, 18, 3] m, Z-up) or a path to a human motion file.
         robot: robot name or Embodiment.
-        method: ``"decoder"`` (the robot's decoder) or ``"ik"`` (per-frame IK, :func:`br_sdk.retargeting.ik.retarget_ik`).
-        refine: apply contact-aware refinement (:func:`br_sdk.retargeting.refinement.refine`: contact feet on the ground,
-            support feet anchored by lower-body IK; the contacts and support frames are in ``extras``).
-        polish: ``method="decoder"`` only: then this many batched Gauss-Newton steps from the decoder's
-            output (:func:`br_sdk.retargeting.polish.polish`); 0 = the decoder alone.
-        polish_above_mm: with ``polish``: polish only the frames the decoder misses by more than this
-            (:func:`br_sdk.retargeting.polish.frames_above`); 0 = every frame.
-        ik_options: :class:`br_sdk.retargeting.ik.IKOptions` for ``method="ik"`` (and the weights of ``polish``).
-        progress: called with the number of frames done (1 per frame).
-        precision: ``method="decoder"``: of the decoder's shared network (:data:`br_sdk.retargeting.decoder.PRECISIONS`).
-        keyframe_steps: ``method="decoder"``: Gauss-Newton steps of the decoder's last stage (default
-            :data:`br_sdk.retargeting.decoder.KEYFRAME_STEPS`; 0 = the network's output alone).
+        progress: called with the number of frames done.
 
     Returns:
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
         for ``"ik"`` its ``extras`` hold the per-frame IK residual (m), iterations and iteration-cap flags.
     """
-    if polish and method != "decoder":
-        raise BrSdkError("polish starts from the decoder's output", field="polish",
-                         fix="use method='decoder' with polish, or polish=0 with method='ik'")
-    if polish_above_mm and not polish:
-        raise BrSdkError("polish_above_mm selects the frames polish works on", field="polish_above_mm",
-                         fix="give polish=N (e.g. 2) as well, or polish_above_mm=0")
-    if method not in METHODS:
-        raise BrSdkError(f"unknown method {method!r}", field="method", fix=f"use one of: {', '.join(METHODS)}")
+    opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
+                          precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
+                          ik_options=IKOptions() if ik_options is None else ik_options)
+    return Retargeter(robot, opt).run(motion, progress)[0]
 
-    if ik_options is not None and not isinstance(ik_options, IKOptions):
-        raise BrSdkError("ik_options must be a br_sdk.retargeting.ik.IKOptions", field="ik_options")
-    emb = resolve_robot(robot)
-    human = load_human_motion(motion)
-    if method == "decoder":
 
-        steps = KEYFRAME_STEPS if keyframe_steps is None else keyframe_steps
-        out = load_decoder(emb.name, emb, precision=precision, keyframe_steps=steps).decode(human)
-        if polish:
+def motion_files(folder: Path, exclude: Path | None = None) -> list[Path]:
+    """The human motion files (:data:`MOTION_SUFFIXES`) under ``folder``, sorted, none inside ``exclude``."""
+    ex = exclude.resolve() if exclude is not None else None
+    return sorted(f for f in folder.rglob("*") if f.suffix.lower() in MOTION_SUFFIXES and f.is_file()
+                  and (ex is None or ex not in f.resolve().parents))
 
-            out = polish_ik(out, ik_targets(human, emb), emb, polish, options=ik_options, above_mm=polish_above_mm)
+
+def check_folder(src: Path, out: Path) -> list[Path]:
+    """The motion files of a folder job ``src`` → ``out``, or the error that names what is wrong with either."""
+    if out.suffix.lower() == ".npz" or out.is_file():
+        raise BrSdkError("with a folder as input, --out is a folder", file=out, field="--out",
+                         fix="give a directory (it is created), e.g. --out robot_motions/")
+    files = motion_files(src, exclude=out)
+    if not files:
+        raise BrSdkError(f"no {' or '.join(MOTION_SUFFIXES)} motion files in the folder", file=src, field="INPUT",
+                         fix="give a folder of human motions, or one file")
+    return files
+
+
+def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: bool = False,
+                    progress: Progress | None = None) -> dict:
+    """Every human motion file under ``src`` → ``out/<same relative path>.npz``. An output newer than its input is
+    kept (an interrupted run resumes; ``overwrite`` redoes it); a file that fails is listed and the others go on.
+
+    Returns:
+        JSON-ready dict: files, written, skipped, failed (file and one-line error each), frames, seconds, frames/s.
+    """
+    files = check_folder(src, out)
+    written, skipped, failed, frames = [], [], [], 0
+    t0 = time.perf_counter()
+    for f in files:
+        dest = out / f.relative_to(src).with_suffix(".npz")
+        if dest.exists() and not overwrite and dest.stat().st_mtime >= f.stat().st_mtime:
+            skipped.append(str(dest))
+        else:
+            try:
+                human = load_human_motion(f)
+                motion, _ = retargeter.run(human)
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                motion.save(dest)
+                written.append(str(dest))
+                frames += human.num_frames
+            except (BrSdkError, OSError) as e:
+                failed.append({"file": str(f), "error": e.line() if isinstance(e, BrSdkError) else str(e)})
         if progress:
-            progress(human.num_frames)
-    else:
-
-        out = retarget_ik(human, emb, options=ik_options, progress=progress).motion
-    if refine:
-
-        out = refine_motion(out, human, emb)
-    return out
-
+            progress(1)
+    dt = time.perf_counter() - t0
+    return {"files": len(files), "written": len(written), "skipped": len(skipped), "failed": failed,
+            "frames": frames, "seconds": round(dt, 2), "frames_per_s": frames / dt if dt > 0 else 0.0}

@@ -1,0 +1,72 @@
+"""``br-sdk bench``: decoder and IK throughput on the same generated motion, both warm, in one run.
+
+Both go through the retargeting pipeline (:class:`br_sdk.retargeting.pipeline.Retargeter`), as a user's call does.
+This machine's speed drifts over seconds, so the decoder's timed passes are interleaved with IK's and the fastest
+of each is reported (medians beside them).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from br_sdk.core.motion_types import HumanMotion
+from br_sdk.evaluation.demo import concatenate
+from br_sdk.human.generator import generate_motions
+from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+
+BENCH_REPEATS = 60
+"""Timed decoder passes over the motion ; the fastest one is reported, and the
+median beside it."""
+IK_REPEATS = 3
+"""Timed IK passes over the motion , after an untimed warm-up on its first
+:data:`IK_WARMUP_FRAMES` frames (a process's first call is slower), each after a third of the decoder's
+passes (this machine's speed drifts over seconds); the fastest one is reported, like the decoder's."""
+IK_WARMUP_FRAMES = 30
+
+
+def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path | None = None) -> dict:
+    """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s, both the
+    fastest of their timed passes, both warm.
+
+    The decoder runs as shipped: its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
+    instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
+    stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``)."""
+    motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
+    default = Retargeter(robot, RetargetOptions(decoder=decoder))
+    dec = default.decoder
+    decoders = {"default": default, "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0))}
+    if dec.bf16:
+        decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32"))
+    ik = Retargeter(robot, RetargetOptions(method="ik"))
+    reps: dict[str, list[float]] = {k: [] for k in decoders}
+    for d in decoders.values():
+        d.run(motion)
+    ik.run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))  # warm, as above
+    ik_times = []
+    for _ in range(IK_REPEATS):  # rounds of decoder passes and one IK pass: both see the machine in the same state
+        for _ in range(BENCH_REPEATS // IK_REPEATS):  # the best of many short repetitions: without the scheduler
+            for k, d in decoders.items():
+                t = time.perf_counter()
+                d.run(motion)
+                reps[k].append(time.perf_counter() - t)
+        t = time.perf_counter()
+        ik.run(motion)
+        ik_times.append(time.perf_counter() - t)
+    ik_fps = motion.num_frames / min(ik_times)
+    dec_fps = motion.num_frames / min(reps["default"])
+    doc = {"robot": default.emb.name, "decoder": str(dec.path), "frames": motion.num_frames, "fps": motion.fps,
+           "decoder_frames_per_s": dec_fps,
+           "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
+           "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
+           "decoder_ik_ratio": dec_fps / ik_fps,
+           "precision": dec.active_precision, "keyframe_steps": dec.keyframe_steps,
+           "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
+    net_fps = motion.num_frames / min(reps["network"])
+    doc |= {"decoder_frames_per_s_network": net_fps, "decoder_ik_ratio_network": net_fps / ik_fps}
+    if "float32" in reps:
+        fps32 = motion.num_frames / min(reps["float32"])
+        doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
+    return doc
