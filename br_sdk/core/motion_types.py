@@ -25,6 +25,10 @@ class HumanMotion:
         contacts: optional bool [T, 2] foot contact (left, right).
         name: a label (file stem, generator clip name, ...).
         meta: free-form provenance (source file, skeleton, units, filled frames, ...).
+        root: optional float32 [T, 3] metres, same frame as ``keypoints``: the source skeleton's own pelvis/root
+            joint (BVH ``Hips``, SMPL joint 0) where the pelvis keypoint is the hip midpoint; the paper's target
+            convention reads it (:func:`br_sdk.human.alignment.paper_keypoints`). None when the source has no
+            separate root joint (then the pelvis keypoint is the source's pelvis).
     """
 
     keypoints: np.ndarray
@@ -32,6 +36,7 @@ class HumanMotion:
     contacts: np.ndarray | None = None
     name: str = "motion"
     meta: dict = field(default_factory=dict)
+    root: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.keypoints = np.asarray(self.keypoints, dtype=np.float32)
@@ -46,6 +51,11 @@ class HumanMotion:
             if self.contacts.shape != (len(self.keypoints), 2):
                 raise MotionError(f"contacts must have shape [T, 2], got {list(self.contacts.shape)}",
                                   field="contacts")
+        if self.root is not None:
+            self.root = np.asarray(self.root, dtype=np.float32)
+            if self.root.shape != (len(self.keypoints), 3):
+                raise MotionError(f"root must have shape [T, 3], got {list(self.root.shape)}", field="root",
+                                  fix="one source root position per keypoint frame, or None")
 
     @property
     def num_frames(self) -> int:

@@ -7,6 +7,8 @@ Numpy functions (float32 in/out at the API boundary; their per-frame loops compi
 - :class:`Trunk` / :func:`conform_trunk`: a robot's rigid trunk (torso keypoint's fraction of the pelvis →
   shoulder-midpoint axis, shoulder directions) and source keypoints given that trunk before eq. 4.
 - :func:`procrustes_align`: per-frame Kabsch (rotation + translation, no scale, det = +1) of x onto y.
+- :func:`robot_targets` (``targets="conformed"``, the default) and :func:`paper_targets` (``targets="paper"``): the
+  two target conventions (:data:`TARGET_CONVENTIONS`).
 
 Torch versions (differentiable, for the training losses) have a ``_torch`` suffix; torch is imported inside
 them only, so ``import br_sdk.human.alignment`` does not import torch.
@@ -380,6 +382,69 @@ def robot_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.nda
     y = _proportioned(a, lr, lh, root)
     if not scale_root:
         return y.astype(np.float32)
+    feet = [KEYPOINTS.index("left_foot"), KEYPOINTS.index("right_foot")]
+    y[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(y[:, feet, 2].min(-1))
+    return y.astype(np.float32)
+
+
+TARGET_CONVENTIONS = ("conformed", "paper")
+"""``"conformed"``: :func:`robot_targets` with the robot's trunk (:func:`conform_trunk`; the pelvis keypoint is the
+hip midpoint). ``"paper"``: :func:`paper_targets` (eq. 4 on the source joints as they are, pelvis = the source's
+root joint)."""
+
+
+def check_convention(targets: str) -> str:
+    """``targets`` if it is one of :data:`TARGET_CONVENTIONS`, else a MotionError naming them."""
+    if targets not in TARGET_CONVENTIONS:
+        raise MotionError(f"unknown target convention {targets!r}", field="targets",
+                          fix=f"use one of: {', '.join(TARGET_CONVENTIONS)}")
+    return targets
+
+
+def paper_keypoints(keypoints: np.ndarray, root: np.ndarray | None = None) -> np.ndarray:
+    """The paper's human keypoints a: the 18 keypoints with the pelvis replaced by the source's own root joint.
+
+    Args:
+        keypoints: [T, 18, 3] metres (the pelvis keypoint is the hip midpoint for BVH and SMPL sources).
+        root: [T, 3] metres, the source's pelvis/root joint (:attr:`HumanMotion.root`); None keeps the pelvis
+            keypoint (sources whose pelvis keypoint already is their root, e.g. the generator's).
+
+    Returns:
+        float64 [T, 18, 3].
+    """
+    a = np.array(keypoints, dtype=np.float64)
+    if root is not None:
+        r = np.asarray(root, dtype=np.float64)
+        if r.shape != (*a.shape[:-2], 3):
+            raise MotionError(f"root must have shape {[*a.shape[:-2], 3]}, got {list(r.shape)}", field="root")
+        a[..., 0, :] = r
+    return a
+
+
+def paper_targets(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.ndarray | Mapping[str, float],
+                  root: np.ndarray | None = None, human_lengths: np.ndarray | None = None, *,
+                  scale_root: bool = True) -> np.ndarray:
+    """The paper's targets: eq. 4 on the source joints as they are, float32 [T, 18, 3] metres.
+
+    ``a`` = :func:`paper_keypoints` (pelvis = the source's root joint), ``ℓ^(h)`` = :func:`human_link_lengths` of
+    ``a`` (median over frames), ``y_0 = a_0``, ``y_j = y_π(j) + ℓr_j / ℓh_j (a_j − a_π(j))``; no trunk is conformed.
+    With ``scale_root`` every frame is then translated as a whole so that its pelvis follows the leg-scaled root
+    trajectory of :func:`robot_targets` (feet on the ground, steps the robot's size): a per-frame translation, so
+    MAMPJPE (per-frame Procrustes), TDE and EDE (directions) are the same as with ``y_0 = a_0``.
+    """
+    a = paper_keypoints(keypoints, root)
+    if a.ndim != 3:
+        a = a.reshape(-1, 18, 3)
+    lh = human_link_lengths(a).astype(np.float64) if human_lengths is None else np.asarray(human_lengths)
+    lr = robot_lengths_array(robot_lengths)
+    y = _proportioned(a, lr, lh, a[:, 0])
+    if not scale_root:
+        return y.astype(np.float32)
+    s = leg_scale(lr, lh)
+    p = a[:, 0].copy()
+    p[:, :2] = p[0, :2] + s * (p[:, :2] - p[0, :2])
+    p[:, 2] *= s
+    y += (p - a[:, 0])[:, None, :]
     feet = [KEYPOINTS.index("left_foot"), KEYPOINTS.index("right_foot")]
     y[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(y[:, feet, 2].min(-1))
     return y.astype(np.float32)

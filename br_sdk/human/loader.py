@@ -232,7 +232,9 @@ def resample(keypoints: np.ndarray, fps_in: float, fps_out: float,
 
 
 def _finish(kp: np.ndarray, src_fps: float, *, path: Path, fps: float | None, fill_gaps: bool, ground: bool,
-            contacts: np.ndarray | None, meta: dict, field: str) -> HumanMotion:
+            contacts: np.ndarray | None, meta: dict, field: str, root: np.ndarray | None = None) -> HumanMotion:
+    if root is not None:  # the source root joint rides along as a 19th point through every transform below
+        kp = np.concatenate([kp, np.asarray(root, dtype=kp.dtype)[:, None]], axis=1)
     kp, filled = check_finite(kp, fill_gaps, file=path, field=field)
     if fill_gaps:
         meta["filled_frames"] = int(filled)
@@ -254,12 +256,15 @@ def _finish(kp: np.ndarray, src_fps: float, *, path: Path, fps: float | None, fi
         kp, contacts = resample(kp, src_fps, float(fps), contacts)
         out_fps = float(fps)
     meta["source_fps"] = float(src_fps)
+    if root is not None:
+        kp, root = kp[:, :18], kp[:, 18].astype(np.float32)
     if contacts is None:
         contacts = detect_contacts(kp, out_fps)
         meta["contacts"] = "detected"
     else:
         meta["contacts"] = "file"
-    return HumanMotion(keypoints=kp.astype(np.float32), fps=out_fps, contacts=contacts, name=path.stem, meta=meta)
+    return HumanMotion(keypoints=kp.astype(np.float32), fps=out_fps, contacts=contacts, name=path.stem, meta=meta,
+                       root=root)
 
 
 def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
@@ -292,11 +297,14 @@ def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float |
         raise MotionError(f"unknown BVH skeleton {skeleton!r}", file=path, field="skeleton",
                           fix=f"use one of {', '.join(BVH_SKELETONS)}")
     mapping = resolve_bvh_map(names, sk, file=str(path))
-    kp = apply_bvh_map(bvh_positions(data), mapping)
+    positions = bvh_positions(data)
+    kp = apply_bvh_map(positions, mapping)
+    root = positions[:, int(mapping[KEYPOINT_INDEX["pelvis"]])]  # the pelvis keypoint's own joint (e.g. Hips)
     if up not in ("y", "z"):
         raise MotionError(f"unknown up axis {up!r}", file=path, field="up", fix="use 'y' or 'z'")
     if up == "y":
         kp = y_up_to_z_up(kp)
+        root = y_up_to_z_up(root)
     finite = kp[np.isfinite(kp).all(axis=(1, 2))]
     height_units = estimate_standing_height(finite) if len(finite) else float("nan")
     if units is None:
@@ -304,12 +312,14 @@ def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float |
     else:
         unit_name, scale = resolve_units(units)
     kp = kp * scale
+    root = root * scale
     kp, dropped = drop_rest_frame(kp)
+    root = root[1:] if dropped else root
     meta = {"source": str(path), "format": "bvh", "dropped_rest_frame": dropped, "skeleton": sk.name,
             "units": unit_name, "unit_scale": scale,
             "standing_height_m": float(height_units * scale), "up": up}
     return _finish(kp, data.fps, path=path, fps=fps, fill_gaps=fill_gaps, ground=ground, contacts=None,
-                   meta=meta, field="MOTION")
+                   meta=meta, field="MOTION", root=root)
 
 
 def load_npz(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
@@ -329,9 +339,11 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
     src_fps = raw.fps if raw.fps is not None else fps
     if src_fps is None:
         raise MotionError("no frame rate", file=path, field="fps", fix="add an 'fps' entry or pass fps=")
+    root = raw.root
     if units is not None:
         meta["units"], scale = resolve_units(units)
         kp = kp * scale
+        root = None if root is None else root * scale
     if raw.layout == "joints":
         finite = kp[np.isfinite(kp).all(axis=(1, 2))]
         height = estimate_standing_height(finite) if len(finite) else float("nan")
@@ -342,7 +354,7 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
         meta["standing_height_m"] = float(height)
     do_ground = (raw.layout == "joints") if ground is None else ground
     return _finish(kp, float(src_fps), path=path, fps=fps, fill_gaps=fill_gaps, ground=do_ground,
-                   contacts=raw.contacts, meta=meta, field=raw.layout)
+                   contacts=raw.contacts, meta=meta, field=raw.layout, root=root)
 
 
 def load_motion(path: str | Path, *, fps: float | None = None, units: str | float | None = None,

@@ -39,6 +39,8 @@ class RawNpzMotion:
         contacts: bool [T, 2] or None.
         layout: ``"keypoints"`` or ``"joints"``.
         meta: skeleton, up axis, ...
+        root: float64 [T, 3] the source's pelvis/root joint (``joints``: the layout's pelvis joint, SMPL 0;
+            ``keypoints``: an optional ``root`` entry), or None.
     """
 
     keypoints: np.ndarray
@@ -46,6 +48,7 @@ class RawNpzMotion:
     contacts: np.ndarray | None
     layout: str
     meta: dict = field(default_factory=dict)
+    root: np.ndarray | None = None
 
 
 def y_up_to_z_up(points: np.ndarray) -> np.ndarray:
@@ -102,6 +105,7 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
     with d:
         files = set(d.files)
         meta: dict = {}
+        root = None
         if up is None and "up" in files:
             up = _scalar_str(d, "up").lower()
         if up is not None and up not in UP_AXES:
@@ -113,13 +117,20 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
                 if kp.ndim != 3 or kp.shape[1:] != (18, 3):
                     raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(kp.shape)}", file=path,
                                       field="keypoints", fix="store the 18 shared keypoints in DESIGN order")
+                if "root" in files:
+                    root = np.asarray(d["root"], dtype=np.float64)
+                    if root.shape != (len(kp), 3):
+                        raise MotionError(f"root must have shape [T, 3], got {list(root.shape)}", file=path,
+                                          field="root", fix="one source root position per frame, or leave it out")
             elif "joints" in files:
                 layout = "joints"
                 if "skeleton" not in files:
                     raise MotionError("a 'joints' array needs a 'skeleton' entry", file=path, field="skeleton",
                                       fix=f"add skeleton= one of {', '.join(JOINT_SKELETONS)}")
                 skeleton = _scalar_str(d, "skeleton").lower()
-                kp = joints_to_keypoints(np.asarray(d["joints"], dtype=np.float64), skeleton, file=path)
+                joints = np.asarray(d["joints"], dtype=np.float64)
+                kp = joints_to_keypoints(joints, skeleton, file=path)
+                root = joints[:, JOINT_SKELETONS[skeleton].indices[0]]
                 meta["skeleton"] = skeleton
                 if up is None:
                     up = "z"
@@ -148,17 +159,20 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
             raise MotionError(f"bad array ({e})", file=path) from None
     if up == "y":
         kp = y_up_to_z_up(kp)
+        root = None if root is None else y_up_to_z_up(root)
     meta["up"] = up or "z"
-    return RawNpzMotion(keypoints=kp, fps=fps, contacts=contacts, layout=layout, meta=meta)
+    return RawNpzMotion(keypoints=kp, fps=fps, contacts=contacts, layout=layout, meta=meta, root=root)
 
 
 def save_motion_npz(motion: HumanMotion, path: str | Path) -> Path:
     """Write ``motion`` as a keypoints ``.npz`` atomically: ``keypoints`` float32 [T, 18, 3], ``fps`` float64,
-    ``contacts`` bool [T, 2] when present, ``name`` string."""
+    ``contacts`` bool [T, 2] and ``root`` float32 [T, 3] when present, ``name`` string."""
     buf = io.BytesIO()
     arrays: dict[str, np.ndarray] = {"keypoints": np.asarray(motion.keypoints, dtype=np.float32),
                                      "fps": np.float64(motion.fps), "name": np.array(motion.name)}
     if motion.contacts is not None:
         arrays["contacts"] = np.asarray(motion.contacts, dtype=bool)
+    if motion.root is not None:
+        arrays["root"] = np.asarray(motion.root, dtype=np.float32)
     np.savez(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())

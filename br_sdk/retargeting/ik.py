@@ -184,10 +184,17 @@ def _mat_to_quat(r: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def ik_targets(motion: HumanMotion, emb: Embodiment, *, scale_root: bool = True) -> np.ndarray:
-    """Robot-proportioned targets of a human motion for ``emb``, float64 [T, 18, 3] m: :meth:`Embodiment.targets`
-    (the source given the robot's trunk geometry, paper eq. 4, pelvis trajectory scaled to the legs)."""
-    return emb.targets(motion.keypoints, scale_root=scale_root).astype(np.float64)
+def ik_targets(motion: HumanMotion, emb: Embodiment, *, scale_root: bool = True,
+               targets: str = "conformed") -> np.ndarray:
+    """Robot-proportioned targets of a human motion for ``emb``, float64 [T, 18, 3] m: :meth:`Embodiment.targets`.
+
+    ``targets="conformed"`` (default): the source given the robot's trunk geometry, paper eq. 4, pelvis trajectory
+    scaled to the legs. ``"paper"``: eq. 4 on the source joints as they are, from the source's root joint
+    (``motion.root``), translated per frame onto the leg-scaled root trajectory
+    (:func:`br_sdk.human.alignment.paper_targets`).
+    """
+    return emb.targets(motion.keypoints, scale_root=scale_root, convention=targets,
+                       root=motion.root).astype(np.float64)
 
 
 # --------------------------------------------------------------------------------------------- mink pieces
@@ -524,10 +531,20 @@ def solve_keypoints(emb: Embodiment, targets: np.ndarray, fps: float, *, options
     return IKResult(motion, kp, y, residual, iters, capped, seconds, ik.solver)
 
 
+PAPER_IK_OPTIONS = IKOptions(direction_weight=0.1)
+"""The IK's default options for the paper's targets: a lower w_dir, since the paper's pelvis → torso direction
+(from the source's root joint to its chest joint) is one a robot's rigid trunk cannot follow together with the
+torso and shoulder positions; at the default w_dir the direction terms pull the trunk off them."""
+
+
 def retarget_ik(motion: HumanMotion, emb: Embodiment, *, options: IKOptions | None = None,
-                progress: Callable[[int], None] | None = None) -> IKResult:
-    """Human motion → robot motion by per-frame IK towards :func:`ik_targets`."""
-    return solve_keypoints(emb, ik_targets(motion, emb), motion.fps, options=options, progress=progress)
+                progress: Callable[[int], None] | None = None, targets: str = "conformed") -> IKResult:
+    """Human motion → robot motion by per-frame IK towards :func:`ik_targets` (``targets``: its convention; with
+    ``"paper"`` and no ``options``, :data:`PAPER_IK_OPTIONS`)."""
+    if options is None and targets == "paper":
+        options = PAPER_IK_OPTIONS
+    return solve_keypoints(emb, ik_targets(motion, emb, targets=targets), motion.fps, options=options,
+                           progress=progress)
 
 
 # ----------------------------------------------------------------------------------------------- check

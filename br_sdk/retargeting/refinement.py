@@ -53,8 +53,9 @@ class RefineOptions:
 
 
 def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
-           options: RefineOptions | None = None) -> RobotMotion:
-    """Contact-aware refinement of ``robot_motion`` (the module docstring's steps).
+           options: RefineOptions | None = None, *, targets: str = "conformed") -> RobotMotion:
+    """Contact-aware refinement of ``robot_motion`` (the module docstring's steps); ``targets``: the convention of
+    the targets contacts are detected on when ``motion.contacts`` is None (:func:`br_sdk.retargeting.ik.ik_targets`).
 
     Returns:
         RobotMotion with ``extras["contacts"]`` and ``extras["support"]`` (bool [T, 2], left/right) beside any
@@ -67,7 +68,9 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         raise MotionError(f"refine options out of range: {opt}", field="refine",
                           fix="support_speed > 0, smoothing_s ≥ 0, ik_iters ≥ 1")
     fps, n = robot_motion.fps, robot_motion.num_frames
-    contacts = motion.contacts if motion.contacts is not None else detect_contacts(ik_targets(motion, emb), fps)
+    contacts = motion.contacts
+    if contacts is None:
+        contacts = detect_contacts(ik_targets(motion, emb, targets=targets), fps)
     contacts = np.asarray(contacts, bool)
     pos = np.asarray(robot_motion.root_pos, np.float64).copy()
     quat = np.asarray(robot_motion.root_quat, np.float32)

@@ -17,7 +17,7 @@ import torch
 from br_sdk.core.errors import SpecError
 from br_sdk.core.io import atomic_write_text
 from br_sdk.core.keypoints import KEYPOINT_INDEX, KEYPOINTS, LINK_NAMES, PARENTS
-from br_sdk.human.alignment import Trunk, robot_targets
+from br_sdk.human.alignment import Trunk, check_convention, paper_targets, robot_targets
 from br_sdk.robots import assets
 from br_sdk.robots.kinematics import KeypointFK
 from br_sdk.robots.spec import EmbodimentSpec
@@ -177,9 +177,16 @@ class Embodiment:
         pelvis → shoulder-midpoint axis, 2/3 for auto-generated specs, and the shoulder directions)."""
         return Trunk.from_keypoints(self.nominal_keypoints())
 
-    def targets(self, keypoints: np.ndarray, *, scale_root: bool = True) -> np.ndarray:
-        """Robot-proportioned targets of human keypoints [T, 18, 3] m for this robot, float32 [T, 18, 3] m:
-        :func:`br_sdk.human.alignment.robot_targets` with this robot's link lengths and trunk."""
+    def targets(self, keypoints: np.ndarray, *, scale_root: bool = True, convention: str = "conformed",
+                root: np.ndarray | None = None) -> np.ndarray:
+        """Robot-proportioned targets of human keypoints [T, 18, 3] m for this robot, float32 [T, 18, 3] m.
+
+        ``convention="conformed"`` (default): :func:`br_sdk.human.alignment.robot_targets` with this robot's link
+        lengths and trunk (``root`` unused). ``"paper"``: :func:`br_sdk.human.alignment.paper_targets` (eq. 4 on the
+        source joints as they are; ``root`` [T, 3] m is the source's root joint, :attr:`HumanMotion.root`).
+        """
+        if check_convention(convention) == "paper":
+            return paper_targets(keypoints, self.scale_vector(), root, scale_root=scale_root)
         return robot_targets(keypoints, self.scale_vector(), scale_root=scale_root, trunk=self.trunk)
 
     # -------------------------------------------------------------------------------------------- export
