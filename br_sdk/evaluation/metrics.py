@@ -202,6 +202,16 @@ def exec_success_rate(*_args: object, **_kwargs: object) -> float:
     raise NotImplementedError("Exec SR needs a physics tracker in MuJoCo; it is not computed by br_sdk.evaluation.metrics")
 
 
+def pose_errors(robot_keypoints: np.ndarray, target_keypoints: np.ndarray, suffix: str = "") -> dict[str, float]:
+    """The target-dependent pose metrics alone: ``{"mampjpe{suffix}_mm", "tde{suffix}_deg", "ede{suffix}_deg"}``
+    (:func:`mampjpe`, :func:`tde`, :func:`ede` of x and y, both [T, 18, 3] metres), e.g. against a second target
+    convention."""
+    x, y = _f(robot_keypoints), _f(target_keypoints)
+    if x.shape != y.shape or x.ndim != 3 or x.shape[1:] != (18, 3):
+        raise ValueError(f"robot and target keypoints must both be [T, 18, 3], got {x.shape} and {y.shape}")
+    return {f"mampjpe{suffix}_mm": mampjpe(x, y), f"tde{suffix}_deg": tde(x, y), f"ede{suffix}_deg": ede(x, y)}
+
+
 def compute_all(robot_keypoints: np.ndarray, target_keypoints: np.ndarray, fps: float,
                 contacts: np.ndarray | None = None, root_pos: np.ndarray | None = None,
                 target_root_pos: np.ndarray | None = None, foot_heights: np.ndarray | None = None,

@@ -1,10 +1,15 @@
 """``br_sdk.evaluate``: the metrics of DESIGN §8 for a robot motion against the human motion it came from.
 
 The robot's FK keypoints x [T, 18, 3] are compared with the robot-proportioned targets y of the human motion
-(:func:`br_sdk.retargeting.ik.ik_targets`: the source given the robot's trunk geometry, paper eq. 4, the pelvis trajectory
-scaled to the robot's leg length — the same targets the IK oracle solves for) by
-:func:`br_sdk.evaluation.metrics.compute_all`. Contacts are the human's (``motion.contacts``; detected on y when absent); foot
-heights for Viol are the robot's lowest sole contact point per foot.
+(:func:`br_sdk.retargeting.ik.ik_targets`: the source given the robot's trunk geometry, paper eq. 4, the pelvis
+trajectory scaled to the robot's leg length — the same targets the IK oracle solves for) by
+:func:`br_sdk.evaluation.metrics.compute_all`. Contacts are the human's (``motion.contacts``; detected on y when
+absent); foot heights for Viol are the robot's lowest sole contact point per foot.
+
+MAMPJPE, TDE and EDE are also reported against the paper's targets (``targets="paper"`` of
+:func:`~br_sdk.retargeting.ik.ik_targets`: eq. 4 on the source joints as they are, from the source's root joint), as
+``mampjpe_paper_mm``, ``tde_paper_deg`` and ``ede_paper_deg``, whichever targets the motion was made with: those are
+the numbers to set beside the paper's tables.
 """
 from __future__ import annotations
 
@@ -23,8 +28,10 @@ from br_sdk.robots.registry import resolve_robot
 METRIC_UNITS: dict[str, str] = {
     "mampjpe_mm": "mm", "rte_mm": "mm", "tde_deg": "deg", "ede_deg": "deg", "jitter_10m_s3": "10 m/s³",
     "accel_mm_frame2": "mm/frame²", "fs_mm_frame": "mm/frame", "viol_pct": "%", "fail65_pct": "%",
-    "fail100_pct": "%",
+    "fail100_pct": "%", "mampjpe_paper_mm": "mm", "tde_paper_deg": "deg", "ede_paper_deg": "deg",
 }
+PAPER_KEYS = {"mampjpe_paper_mm": "mampjpe_mm", "tde_paper_deg": "tde_deg", "ede_paper_deg": "ede_deg"}
+"""The metrics reported under both conventions: paper-convention key → the default (conformed) key."""
 
 
 def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str | Path,
@@ -37,7 +44,9 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
         robot: robot name or Embodiment.
 
     Returns:
-        :func:`br_sdk.evaluation.metrics.compute_all`'s dict (keys in :data:`METRIC_UNITS`; NaN where undefined).
+        :func:`br_sdk.evaluation.metrics.compute_all`'s dict against the conformed targets, plus
+        ``mampjpe_paper_mm``, ``tde_paper_deg`` and ``ede_paper_deg`` against the paper's (keys in
+        :data:`METRIC_UNITS`; NaN where undefined).
     """
 
     emb = resolve_robot(robot)
@@ -46,7 +55,8 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     check_match(rm, human, emb)
     x = robot_keypoints(rm, emb)
     y = ik_targets(human, emb)
-    return metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))
+    out = metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))
+    return out | metrics.pose_errors(x, ik_targets(human, emb, targets="paper"), suffix="_paper")
 
 
 def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
