@@ -161,15 +161,6 @@ def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False
     return load_embodiment(dest / "embodiment.yaml")
 
 
-def unregister_robot(name: str) -> None:
-    """Remove a user-registered robot (built-ins and plugins cannot be removed here)."""
-    dest = paths.user_embodiments() / name
-    if not (dest / "embodiment.yaml").is_file():
-        raise RegistryError(f"{name!r} is not in the user registry {paths.user_embodiments()}", field="name")
-    shutil.rmtree(dest)
-    _CACHE.clear()
-
-
 # ------------------------------------------------------------------------------------------------ index
 def build_index() -> dict:
     """The ``registry/index.yaml`` document for the built-in robots (spec hash, DoF, source, decoders)."""
@@ -178,7 +169,7 @@ def build_index() -> dict:
         spec = EmbodimentSpec.from_yaml(f)
         robots[spec.name] = {
             "display_name": spec.display_name,
-            "spec": str(f.relative_to(paths.REPO_ROOT)),
+            "spec": f.relative_to(paths.DATA_DIR).as_posix(),
             "spec_sha256": spec.sha256(),
             "dof": _dof_of(f),
             "source": spec.source.describe(),
