@@ -1,0 +1,707 @@
+"""Closed-loop execution of a robot motion in MuJoCo: a torque-controlled robot, real contacts, no help at the root.
+
+:func:`execute` simulates the motion's robot from the reference's first frame and lets a :class:`Tracker` choose
+the joint torques at every simulation step; nothing else acts on the body (no root wrench, no position servo).
+:func:`execute_clips` applies the paper's protocol (600-frame clips) and gives Exec SR and Exec MAMPJPE.
+
+The simulated robot (:func:`sim_model`) is a copy of the embodiment's compiled model with
+
+- one motor actuator per DoF (``ctrl`` = joint torque in N·m, N for slides), clamped at the description's effort
+  limit, :data:`DEFAULT_EFFORT` where the description has none;
+- joint armature (rotor inertia) at least :data:`MIN_ARMATURE` and the implicit-fast integrator at ``sim_hz``;
+- the model's own collision geoms against the ground plane (MuJoCo's soft contacts, the model's friction).
+
+The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP solved at every step
+(see its docstring). A clip *fails* at the first reference frame where the simulated robot is farther from the
+reference than these thresholds (the termination rules of whole-body motion trackers trained in simulation):
+
+- ``root_height``: |z_root − z_root_ref| > :data:`ROOT_HEIGHT_TOL` m;
+- ``root_orientation``: |g_z − g_z_ref| > :data:`ROOT_ORIENTATION_TOL`, where g_z is the z component of the
+  gravity direction seen in the root frame (1 upright, 0 lying; the difference ignores the heading);
+- ``end_effector_height``: |z − z_ref| > :data:`EE_HEIGHT_TOL` m for a wrist or an ankle keypoint.
+
+A simulation that diverges (non-finite state) ends as ``root_height`` with value ``nan``.
+Exec MAMPJPE is the keypoint error of the executed frames against the reference's keypoints (both by MuJoCo's
+forward kinematics), per frame rigidly aligned (Kabsch, as the SDK's MAMPJPE), in mm.
+"""
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import daqp
+import mujoco
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.keypoints import KEYPOINT_INDEX
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.physics.contacts import contact_schedule, foot_contacts
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.motion_checks import check_robot
+
+DEFAULT_EFFORT = 150.0
+"""N·m (N for slides): the torque limit of a DoF whose description gives no effort limit."""
+MIN_ARMATURE = 0.01
+"""kg·m²: the least joint armature of the simulated robot (descriptions often give none; tiny wrist and ankle links
+are then stiff to integrate)."""
+FRICTION = 0.8
+"""Friction coefficient of the tracker's contact-force pyramids (the simulation keeps the model's own friction)."""
+ROOT_HEIGHT_TOL = 0.25
+"""m: root height error that ends a clip."""
+ROOT_ORIENTATION_TOL = 0.8
+"""Difference of the z component of the gravity direction in the root frame that ends a clip (0.8 ≈ the reference
+upright and the robot tilted by 78°, or a 37° tilt against a reference leaning 53° the other way)."""
+EE_HEIGHT_TOL = 0.25
+"""m: height error of a wrist or ankle keypoint that ends a clip."""
+END_EFFECTORS = ("left_wrist", "right_wrist", "left_ankle", "right_ankle")
+"""Keypoints whose height error is checked."""
+CLIP_FRAMES = 600
+"""Frames per clip in :func:`execute_clips` (the paper's protocol)."""
+SMOOTH_FRAMES = 1.0
+"""Standard deviation (frames) of the Gaussian smoothing of the reference's velocities and accelerations."""
+
+
+class ExecutionError(BrSdkError):
+    """A motion cannot be executed (wrong robot, too short, ...)."""
+
+
+@dataclass
+class ExecResult:
+    """Outcome of one execution.
+
+    Attributes:
+        success: the simulation reached the reference's last frame without termination.
+        frames: reference frames executed (all of them on success; on failure the frames before the failing one).
+        mampjpe_mm: mean per-frame aligned keypoint error of the executed frames, mm (nan when none).
+        failure: None, or ``{"reason": "root_height" | "root_orientation" | "end_effector_height", "frame": int,
+            "value": float}`` (frame index in the motion given; value in m, or the gravity-z difference).
+        qpos: float64 [frames, 7 + d] the executed states at the motion's frame times.
+        sim_seconds: simulated time, s.
+        wall_seconds: wall-clock time of the simulation loop, s.
+        qp_failures: steps where the tracker's QP found no solution (the previous torques were kept).
+    """
+
+    success: bool
+    frames: int
+    mampjpe_mm: float
+    failure: dict | None
+    qpos: np.ndarray
+    sim_seconds: float = 0.0
+    wall_seconds: float = 0.0
+    qp_failures: int = 0
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second (> 1: faster than real time)."""
+        return self.sim_seconds / self.wall_seconds if self.wall_seconds > 0 else float("nan")
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (no arrays)."""
+        return {"success": self.success, "frames": self.frames, "mampjpe_mm": self.mampjpe_mm,
+                "failure": self.failure, "realtime_factor": self.realtime_factor, "qp_failures": self.qp_failures}
+
+
+# ------------------------------------------------------------------------------------------------ the robot
+def sim_model(emb: Embodiment, sim_hz: float = 500.0) -> mujoco.MjModel:
+    """The torque-controlled copy of ``emb.model`` described in the module docstring.
+
+    Returns:
+        a new ``MjModel``: actuator ``i`` drives DoF ``emb.joint_names[i]`` with ``ctrl`` in N·m (N), clamped to
+        ±effort; timestep ``1 / sim_hz`` s.
+    """
+    if not sim_hz >= 200.0:
+        raise ExecutionError(f"the simulation rate must be at least 200 Hz, got {sim_hz}", field="sim_hz",
+                             fix="use sim_hz=500")
+    m = copy.deepcopy(emb.model)
+    m.opt.timestep = 1.0 / float(sim_hz)
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    m.dof_armature[6:] = np.maximum(m.dof_armature[6:], MIN_ARMATURE)
+    effort = effort_limits(emb)
+    act = actuator_dofs(m, emb)
+    m.actuator_dyntype[:] = mujoco.mjtDyn.mjDYN_NONE
+    m.actuator_gaintype[:] = mujoco.mjtGain.mjGAIN_FIXED
+    m.actuator_biastype[:] = mujoco.mjtBias.mjBIAS_NONE
+    m.actuator_gainprm[:] = 0.0
+    m.actuator_gainprm[:, 0] = 1.0
+    m.actuator_biasprm[:] = 0.0
+    m.actuator_gear[:] = 0.0
+    m.actuator_gear[:, 0] = 1.0
+    m.actuator_ctrllimited[:] = 1
+    m.actuator_forcelimited[:] = 1
+    m.actuator_ctrlrange[:] = np.stack([-effort, effort], 1)
+    m.actuator_forcerange[:] = np.stack([-effort, effort], 1)
+    assert len(act) == emb.dof
+    return m
+
+
+def effort_limits(emb: Embodiment) -> np.ndarray:
+    """float64 [d]: the torque limit of each DoF (N·m or N), :data:`DEFAULT_EFFORT` where the description has none."""
+    eff = np.asarray(emb.limits.effort, np.float64)
+    return np.where(np.isfinite(eff) & (eff > 0), eff, DEFAULT_EFFORT)
+
+
+def actuator_dofs(model: mujoco.MjModel, emb: Embodiment) -> np.ndarray:
+    """int [d]: the DoF (``qvel`` index) each actuator drives; actuator ``i`` must drive ``emb.joint_names[i]``."""
+    if model.nu != emb.dof:
+        raise ExecutionError(f"the compiled model has {model.nu} actuators for {emb.dof} DoF", field="actuators",
+                             fix="recompile the robot (br-sdk check NAME)")
+    out = np.empty(model.nu, dtype=int)
+    for i in range(model.nu):
+        j = int(model.actuator_trnid[i, 0])
+        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) != emb.joint_names[i]:
+            raise ExecutionError("the actuators are not in the DoF order", field="actuators",
+                                 fix="recompile the robot (br-sdk check NAME)")
+        out[i] = int(model.jnt_dofadr[j])
+    return out
+
+
+# -------------------------------------------------------------------------------------------- the reference
+def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    v = np.empty(model.nv)
+    mujoco.mj_differentiatePos(model, v, 1.0, a, b)
+    return v
+
+
+def _derivatives(x: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Smoothed first and second time derivatives of [T, ...] samples (central differences, Gaussian σ)."""
+    if len(x) < 2:
+        return np.zeros_like(x), np.zeros_like(x)
+    v = np.gradient(x, axis=0) * fps
+    v = gaussian_filter1d(v, SMOOTH_FRAMES, axis=0, mode="nearest")
+    a = np.gradient(v, axis=0) * fps
+    a = gaussian_filter1d(a, SMOOTH_FRAMES, axis=0, mode="nearest")
+    return v, a
+
+
+@dataclass
+class Reference:
+    """The reference motion as the tracker reads it (per reference frame; :meth:`sample` interpolates).
+
+    Attributes:
+        model: the simulated robot (:func:`sim_model`).
+        emb: the embodiment.
+        fps: frames per second.
+        qpos: [T, 7 + d]; qvel, qacc: [T, nv] (MuJoCo's tangent space: root linear velocity in the world frame,
+            angular velocity in the root frame), smoothed.
+        dq: [T − 1, nv] ``mj_differentiatePos`` between consecutive frames (per frame, not per second).
+        feet: bool [T, 2] (left, right) scheduled foot contact.
+        com, com_vel, com_acc: [T, 3] whole-body centre of mass (m, m/s, m/s²).
+        foot_pos, foot_vel, foot_acc: [T, 2, 3] origin of each foot link; foot_rot: [T, 2, 3, 3].
+        root_omega: [T, 3] root angular velocity in the world frame; root_alpha: [T, 3] its derivative.
+        keypoints: [T, 18, 3] m (MuJoCo FK).
+    """
+
+    model: mujoco.MjModel
+    emb: Embodiment
+    fps: float
+    qpos: np.ndarray
+    qvel: np.ndarray
+    qacc: np.ndarray
+    dq: np.ndarray
+    feet: np.ndarray
+    com: np.ndarray
+    com_vel: np.ndarray
+    com_acc: np.ndarray
+    foot_pos: np.ndarray
+    foot_vel: np.ndarray
+    foot_acc: np.ndarray
+    foot_rot: np.ndarray
+    root_omega: np.ndarray
+    root_alpha: np.ndarray
+    keypoints: np.ndarray
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.qpos)
+
+    def index(self, t: float) -> tuple[int, float]:
+        """(frame k, fraction a in [0, 1)) of time ``t`` s, clamped to the motion."""
+        u = min(max(t * self.fps, 0.0), self.num_frames - 1.0)
+        k = min(int(u), self.num_frames - 2) if self.num_frames > 1 else 0
+        return k, u - k
+
+    def sample_qpos(self, t: float) -> np.ndarray:
+        """[7 + d] the reference pose at time ``t`` s (root orientation interpolated on the sphere)."""
+        k, a = self.index(t)
+        out = self.qpos[k].copy()
+        if self.num_frames > 1 and a > 0:
+            mujoco.mj_integratePos(self.model, out, self.dq[k], a)
+        return out
+
+    def lerp(self, x: np.ndarray, t: float) -> np.ndarray:
+        """Linear interpolation of per-frame samples ``x`` [T, ...] at time ``t`` s."""
+        k, a = self.index(t)
+        if self.num_frames == 1:
+            return x[0]
+        return (1.0 - a) * x[k] + a * x[k + 1]
+
+
+def keypoint_sites(emb: Embodiment) -> tuple[np.ndarray, np.ndarray]:
+    """(bodies int [18], offsets float64 [18, 3]) of the 18 keypoints in ``emb.model``."""
+    pts = emb.keypoint_points()
+    bodies = np.array([mujoco.mj_name2id(emb.model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in pts])
+    return bodies, np.array([o for _, o in pts], np.float64)
+
+
+def _points(data: mujoco.MjData, bodies: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    return data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
+
+
+def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjModel,
+                   contacts: np.ndarray | None = None) -> Reference:
+    """Everything the tracker reads from the reference, computed once.
+
+    Args:
+        robot_motion: the motion (for ``emb``), T ≥ 2 frames.
+        emb: the robot.
+        model: the simulated robot (:func:`sim_model`).
+        contacts: bool [T, P] sole-point schedule (:func:`br_sdk.physics.contacts.contact_schedule` when None).
+    """
+    check_robot(robot_motion, emb)
+    qpos = robot_motion.qpos()
+    t, fps = len(qpos), float(robot_motion.fps)
+    if t < 2:
+        raise ExecutionError("a motion to execute needs at least 2 frames", field="frames")
+    sched = contact_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
+    if sched.shape != (t, sum(emb.sole_counts)):
+        raise ExecutionError(f"contacts must have shape [{t}, {sum(emb.sole_counts)}], got {list(sched.shape)}",
+                             field="contacts")
+    feet = foot_contacts(sched, emb)
+    dq = np.stack([_diff(model, qpos[i], qpos[i + 1]) for i in range(t - 1)])
+    vel_fwd = dq * fps  # velocity between frames i and i + 1
+    qvel = np.empty((t, model.nv))
+    qvel[0], qvel[-1] = vel_fwd[0], vel_fwd[-1]
+    qvel[1:-1] = 0.5 * (vel_fwd[:-1] + vel_fwd[1:])
+    qvel = gaussian_filter1d(qvel, SMOOTH_FRAMES, axis=0, mode="nearest")
+    qacc = gaussian_filter1d(np.gradient(qvel, axis=0) * fps, SMOOTH_FRAMES, axis=0, mode="nearest")
+    data = mujoco.MjData(model)
+    root = int(model.jnt_bodyid[0])
+    foot_bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[s].link) for s in ("left", "right")]
+    kb, ko = keypoint_sites(emb)
+    com = np.empty((t, 3))
+    fpos = np.empty((t, 2, 3))
+    frot = np.empty((t, 2, 3, 3))
+    rrot = np.empty((t, 3, 3))
+    kps = np.empty((t, 18, 3))
+    for i in range(t):
+        data.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        com[i] = data.subtree_com[root]
+        fpos[i] = data.xpos[foot_bodies]
+        frot[i] = data.xmat[foot_bodies].reshape(2, 3, 3)
+        rrot[i] = data.xmat[root].reshape(3, 3)
+        kps[i] = _points(data, kb, ko)
+    com_vel, com_acc = _derivatives(com, fps)
+    foot_vel, foot_acc = _derivatives(fpos, fps)
+    omega = np.einsum("tij,tj->ti", rrot, qvel[:, 3:6])
+    alpha = gaussian_filter1d(np.gradient(omega, axis=0) * fps, SMOOTH_FRAMES, axis=0, mode="nearest")
+    return Reference(model=model, emb=emb, fps=fps, qpos=qpos, qvel=qvel, qacc=qacc, dq=dq, feet=feet, com=com,
+                     com_vel=com_vel, com_acc=com_acc, foot_pos=fpos, foot_vel=foot_vel, foot_acc=foot_acc,
+                     foot_rot=frot, root_omega=omega, root_alpha=alpha, keypoints=kps, extras={"schedule": sched})
+
+
+# ------------------------------------------------------------------------------------------------ trackers
+class Tracker(Protocol):
+    """What :func:`execute` drives: ``reset`` once per execution, then ``step`` at every simulation step."""
+
+    def reset(self, reference: Reference) -> None:
+        """Prepare for a new execution of ``reference`` (its ``model`` is the simulated robot)."""
+
+    def step(self, state: mujoco.MjData) -> np.ndarray:
+        """Joint torques [d] (N·m; the DoF order of the embodiment) for the simulation state ``state`` at
+        ``state.time`` s (after ``mj_step1``: kinematics, mass matrix and bias forces are current)."""
+
+
+def rotation_error(r_target: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """[3] rotation vector (rad, world frame) that turns rotation matrix ``r`` [3, 3] into ``r_target`` [3, 3]."""
+    e = r_target @ r.T
+    v = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
+    s = np.linalg.norm(v)
+    c = 0.5 * (np.trace(e) - 1.0)
+    angle = np.arctan2(s, c)
+    return v * (angle / s) if s > 1e-9 else v
+
+
+@dataclass
+class QPGains:
+    """Task gains and weights of :class:`WholeBodyQP` (stiffness kp 1/s², damping kd 1/s, weight w on the squared
+    acceleration error of the task)."""
+
+    root_kp: float = 100.0
+    root_kd: float = 20.0
+    root_pos_w: float = 10.0
+    root_rot_w: float = 30.0
+    com_kp: float = 100.0
+    com_kd: float = 20.0
+    com_w: float = 100.0
+    foot_kp: float = 200.0
+    foot_kd: float = 28.0
+    swing_w: float = 30.0
+    stance_w: float = 1000.0
+    stance_kd: float = 20.0
+    posture_kp: float = 150.0
+    posture_kd: float = 24.0
+    posture_w: float = 1.0
+    qacc_reg: float = 1e-4
+    force_reg: float = 1e-6
+    ramp_s: float = 0.08
+    """Seconds over which a foot's force bound ramps up after touch-down and down before lift-off."""
+    touch_height: float = 0.03
+    """m: a scheduled stance foot counts as a contact only when its lowest sole point is below this height."""
+
+
+class WholeBodyQP:
+    """Whole-body inverse-dynamics QP (TSID-style) solved at every simulation step with DAQP.
+
+    Variables ``x = [qacc (nv), β (4P)]``: generalised accelerations and the magnitudes of the friction-pyramid edges
+    (:data:`FRICTION`, 4 edges) at the P sole points. With ``M``, ``h`` (bias minus passive forces) and the sole
+    points' Jacobians ``J_c``, the contact generalised force is ``J_cᵀ E β``.
+
+    - Equality: the 6 floating-base rows ``M_u qacc + h_u = (J_cᵀ E β)_u``.
+    - Inequalities: torque limits ``|M_a qacc + h_a − (J_cᵀ E β)_a| ≤ τ_max``; ``0 ≤ β ≤ w_foot · β_max``, where
+      ``w_foot`` is 0 for a foot in the air and ramps 0 → 1 over ``ramp_s`` after a scheduled touch-down and
+      1 → 0 before a scheduled lift-off (a foot counts as on the ground when scheduled *and* its lowest sole point is
+      below ``touch_height`` in the simulation).
+    - Cost (weighted least squares on task accelerations, PD feedback to the reference plus its feed-forward
+      acceleration): stance sole points at zero acceleration (with velocity damping); swing feet's origin and
+      orientation; the centre of mass; the root position and orientation; the posture (all joints); small
+      regularisation of ``qacc`` and ``β``.
+
+    Torques are ``τ = M_a qacc + h_a − (J_cᵀ E β)_a`` clamped to the limits.
+    """
+
+    def __init__(self, gains: QPGains | None = None, *, friction: float = FRICTION) -> None:
+        self.gains = gains or QPGains()
+        self.friction = friction
+        self.failures = 0
+
+    # ------------------------------------------------------------------------------------------------- setup
+    def reset(self, reference: Reference) -> None:
+        self.ref = reference
+        m, emb = reference.model, reference.emb
+        self.model = m
+        self.nv = m.nv
+        self.root = int(m.jnt_bodyid[0])
+        self.act = actuator_dofs(m, emb)
+        self.tau_max = effort_limits(emb)
+        self.feet_body = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[s].link)
+                          for s in ("left", "right")]
+        nl, nr = emb.sole_counts
+        self.sole_foot = np.array([0] * nl + [1] * nr)
+        self.sole_body = np.array([self.feet_body[f] for f in self.sole_foot])
+        self.sole_off = np.array([p for _, p in emb.sole_points()], np.float64)
+        self.np = len(self.sole_off)
+        mu = self.friction
+        edges = np.array([[mu, 0, 1], [-mu, 0, 1], [0, mu, 1], [0, -mu, 1]], np.float64)
+        self.edges = edges / np.linalg.norm(edges, axis=1, keepdims=True)  # [4, 3] unit forces
+        self.nb = 4 * self.np
+        self.n = self.nv + self.nb
+        mass = float(m.body_subtreemass[self.root])
+        self.weight = mass * float(np.linalg.norm(m.opt.gravity))
+        self.beta_max = 3.0 * self.weight / max(1, min(nl, nr))  # per edge: far above any standing load
+        self.tau = np.zeros(m.nu)
+        self.failures = 0
+        self._jp = np.zeros((3, self.nv))
+        self._jr = np.zeros((3, self.nv))
+        self._m = np.zeros((self.nv, self.nv))
+        # foot force-bound ramps from the schedule: per foot, per frame, the weight at frame times
+        self.ramp = self._ramps(reference.feet, reference.fps)
+
+    def _ramps(self, feet: np.ndarray, fps: float) -> np.ndarray:
+        """float [T, 2]: per foot, distance in seconds to the nearest scheduled switch inside its contact run, over
+        ``ramp_s`` and clipped to [0, 1] (runs touching the clip's ends do not ramp there)."""
+        t = len(feet)
+        out = np.zeros((t, 2))
+        r = max(self.gains.ramp_s, 1e-6)
+        for f in range(2):
+            c = feet[:, f]
+            i = 0
+            while i < t:
+                if not c[i]:
+                    i += 1
+                    continue
+                j = i
+                while j < t and c[j]:
+                    j += 1
+                k = np.arange(i, j)
+                up = (k - i + 0.5) / fps / r if i > 0 else np.full(len(k), np.inf)
+                down = (j - 0.5 - k) / fps / r if j < t else np.full(len(k), np.inf)
+                out[i:j, f] = np.clip(np.minimum(up, down), 0.0, 1.0)
+                i = j
+        return out
+
+    # -------------------------------------------------------------------------------------------------- step
+    def step(self, state: mujoco.MjData) -> np.ndarray:
+        m, d, ref, g = self.model, state, self.ref, self.gains
+        nv, n = self.nv, self.n
+        t = float(d.time)
+        qref = ref.sample_qpos(t)
+        vref = ref.lerp(ref.qvel, t)
+        aref = ref.lerp(ref.qacc, t)
+        k, frac = ref.index(t)
+        kn = min(k + (1 if frac >= 0.5 else 0), ref.num_frames - 1)  # the nearest frame
+        mujoco.mj_fullM(m, d, self._m)
+        M = self._m
+        h = d.qfrc_bias - d.qfrc_passive
+        v = d.qvel
+        rows: list[np.ndarray] = []
+        targets: list[np.ndarray] = []
+        weights: list[np.ndarray] = []
+
+        def task(j: np.ndarray, a: np.ndarray, w: float | np.ndarray) -> None:
+            rows.append(j)
+            targets.append(a)
+            weights.append(np.broadcast_to(np.asarray(w, float), (len(a),)))
+
+        # root position (free joint: world-frame linear acceleration of the root origin)
+        jr = np.zeros((3, nv))
+        jr[:, :3] = np.eye(3)
+        a = aref[:3] + g.root_kp * (qref[:3] - d.qpos[:3]) + g.root_kd * (vref[:3] - v[:3])
+        task(jr, a, g.root_pos_w)
+        # root orientation, world frame
+        jp, jrot = self._jp, self._jr
+        mujoco.mj_jacBody(m, d, jp, jrot, self.root)
+        r_ref = np.empty(9)
+        mujoco.mju_quat2Mat(r_ref, qref[3:7])
+        omega = jrot @ v
+        a = (ref.lerp(ref.root_alpha, t) + g.root_kp * rotation_error(r_ref.reshape(3, 3), d.xmat[self.root].reshape(
+            3, 3)) + g.root_kd * (ref.lerp(ref.root_omega, t) - omega))
+        task(jrot.copy(), a, g.root_rot_w)
+        # centre of mass
+        jc = np.zeros((3, nv))
+        mujoco.mj_jacSubtreeCom(m, d, jc, self.root)
+        a = (ref.lerp(ref.com_acc, t) + g.com_kp * (ref.lerp(ref.com, t) - d.subtree_com[self.root])
+             + g.com_kd * (ref.lerp(ref.com_vel, t) - jc @ v))
+        task(jc, a, g.com_w)
+        # feet
+        ramp = self.ramp[kn]
+        sole_w = np.zeros(self.np)
+        jsole = np.zeros((3 * self.np, nv))
+        sole_pos = d.xpos[self.sole_body] + np.einsum("kij,kj->ki", d.xmat[self.sole_body].reshape(-1, 3, 3),
+                                                      self.sole_off)
+        for f in range(2):
+            pts = np.flatnonzero(self.sole_foot == f)
+            low = sole_pos[pts, 2].min() < g.touch_height
+            if ref.feet[kn, f] and low:
+                for p in pts:
+                    jpp = np.zeros((3, nv))
+                    mujoco.mj_jac(m, d, jpp, None, sole_pos[p], int(self.sole_body[p]))
+                    jsole[3 * p:3 * p + 3] = jpp
+                    task(jpp, -g.stance_kd * (jpp @ v), g.stance_w)
+                    sole_w[p] = ramp[f]
+            else:
+                b = self.feet_body[f]
+                jp2, jr2 = np.zeros((3, nv)), np.zeros((3, nv))
+                mujoco.mj_jacBody(m, d, jp2, jr2, b)
+                a = (ref.lerp(ref.foot_acc[:, f], t) + g.foot_kp * (ref.lerp(ref.foot_pos[:, f], t) - d.xpos[b])
+                     + g.foot_kd * (ref.lerp(ref.foot_vel[:, f], t) - jp2 @ v))
+                task(jp2, a, g.swing_w)
+                a = g.foot_kp * rotation_error(ref.foot_rot[kn, f], d.xmat[b].reshape(3, 3)) - g.foot_kd * (jr2 @ v)
+                task(jr2, a, g.swing_w)
+        # posture
+        jq = np.zeros((nv - 6, nv))
+        jq[:, 6:] = np.eye(nv - 6)
+        qerr = np.empty(nv)
+        mujoco.mj_differentiatePos(m, qerr, 1.0, d.qpos, qref)
+        a = aref[6:] + g.posture_kp * qerr[6:] + g.posture_kd * (vref[6:] - v[6:])
+        task(jq, a, g.posture_w)
+
+        J = np.vstack(rows)
+        b = np.concatenate(targets)
+        w = np.concatenate(weights)
+        H = np.zeros((n, n))
+        f = np.zeros(n)
+        Jw = J.T * w
+        H[:nv, :nv] = Jw @ J + g.qacc_reg * np.eye(nv)
+        f[:nv] = -Jw @ b
+        H[nv:, nv:] = g.force_reg * np.eye(self.nb)
+        # contact generalised force per edge: [nv, nb]
+        jce = np.einsum("pin,ki->npk", jsole.reshape(self.np, 3, nv), self.edges).reshape(nv, self.nb)
+        A = np.hstack([np.vstack([M[:6], M[self.act]]), -np.vstack([jce[:6], jce[self.act]])])
+        hu, ha = h[:6], h[self.act]
+        inf = 1e30
+        ub_x = np.concatenate([np.full(nv, inf), np.repeat(sole_w * self.beta_max, 4)])
+        lb_x = np.concatenate([np.full(nv, -inf), np.zeros(self.nb)])
+        bu = np.concatenate([ub_x, -hu, self.tau_max - ha])
+        bl = np.concatenate([lb_x, -hu, -self.tau_max - ha])
+        sense = np.zeros(len(bu), dtype=np.int32)
+        sense[n:n + 6] = 5
+        x, _, flag, _ = daqp.solve(H, f, A, bu, bl, sense)
+        if flag < 1:
+            self.failures += 1
+            return self.tau
+        qacc, beta = x[:nv], x[nv:]
+        tau = M[self.act] @ qacc + ha - jce[self.act] @ beta
+        self.tau = np.clip(tau, -self.tau_max, self.tau_max)
+        self.last_forces = (beta.reshape(self.np, 4) @ self.edges)  # [P, 3] world-frame contact forces, N
+        self.last_qacc = qacc
+        return self.tau
+
+
+# ----------------------------------------------------------------------------------------------- execution
+def gravity_z(quat: np.ndarray) -> float:
+    """z component of the gravity direction (−z) in the frame of a body with orientation ``quat`` (wxyz), sign
+    flipped so that upright is 1: the (2, 2) entry of its rotation matrix."""
+    _, x, y, _ = np.asarray(quat, float) / np.linalg.norm(quat)
+    return float(1.0 - 2.0 * (x * x + y * y))
+
+
+def check_termination(root_z: float, root_z_ref: float, root_quat: np.ndarray, root_quat_ref: np.ndarray,
+                      ee_z: np.ndarray, ee_z_ref: np.ndarray) -> tuple[str, float] | None:
+    """The termination rules of the module docstring for one frame.
+
+    Args:
+        root_z, root_z_ref: root heights, m.
+        root_quat, root_quat_ref: [4] wxyz.
+        ee_z, ee_z_ref: [E] end-effector keypoint heights, m.
+
+    Returns:
+        None, or (reason, value): the first rule broken, in the order root height, root orientation, end effector.
+    """
+    vals = (root_z, root_z_ref, *np.ravel(ee_z), *np.ravel(ee_z_ref))
+    if not np.all(np.isfinite(vals)) or not np.all(np.isfinite(root_quat)):
+        return "root_height", float("nan")
+    e = abs(root_z - root_z_ref)
+    if e > ROOT_HEIGHT_TOL:
+        return "root_height", float(e)
+    e = abs(gravity_z(root_quat) - gravity_z(root_quat_ref))
+    if e > ROOT_ORIENTATION_TOL:
+        return "root_orientation", float(e)
+    e = float(np.max(np.abs(np.asarray(ee_z) - np.asarray(ee_z_ref))))
+    if e > EE_HEIGHT_TOL:
+        return "end_effector_height", e
+    return None
+
+
+def _kabsch_error(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """[T] mm: per-frame mean distance after the rigid (rotation + translation) alignment of x [T, K, 3] onto y."""
+    xc = x - x.mean(1, keepdims=True)
+    yc = y - y.mean(1, keepdims=True)
+    u, _, vt = np.linalg.svd(np.einsum("tki,tkj->tij", xc, yc))
+    s = np.sign(np.linalg.det(np.einsum("tij,tjk->tik", u, vt)))
+    dmat = np.tile(np.eye(3), (len(x), 1, 1))
+    dmat[:, 2, 2] = s
+    r = np.einsum("tji,tjk,tlk->til", vt, dmat, u)  # r = V D Uᵀ maps x onto y
+    xa = np.einsum("tij,tkj->tki", r, xc)
+    return 1000.0 * np.linalg.norm(xa - yc, axis=-1).mean(-1)
+
+
+def _initial_state(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray, qvel: np.ndarray) -> None:
+    """Reference pose and velocity, lifted so that no geom starts inside the ground."""
+    mujoco.mj_resetData(model, data)
+    data.qpos[:] = qpos
+    data.qvel[:] = qvel
+    mujoco.mj_forward(model, data)
+    depth = 0.0
+    for c in data.contact[:data.ncon]:
+        if model.geom_bodyid[c.geom1] == 0 or model.geom_bodyid[c.geom2] == 0:
+            depth = max(depth, -float(c.dist))
+    if depth > 0:
+        data.qpos[2] += depth
+        mujoco.mj_forward(model, data)
+
+
+def execute(robot_motion: RobotMotion, emb: Embodiment, *, contacts: np.ndarray | None = None,
+            tracker: Tracker | None = None, sim_hz: float = 500.0,
+            progress: Callable[[int], None] | None = None) -> ExecResult:
+    """Execute a robot motion in MuJoCo with a tracker (module docstring).
+
+    Args:
+        robot_motion: the reference, T ≥ 2 frames, for ``emb``.
+        emb: the robot.
+        contacts: bool [T, P] sole-point contact schedule (default: :func:`br_sdk.physics.contacts.contact_schedule`).
+        tracker: default :class:`WholeBodyQP`.
+        sim_hz: simulation rate, ≥ 200 Hz.
+        progress: called with 1 after each reference frame.
+
+    Returns:
+        :class:`ExecResult`; ``failure["frame"]`` indexes ``robot_motion``'s frames.
+    """
+    import time
+
+    model = sim_model(emb, sim_hz)
+    ref = make_reference(robot_motion, emb, model, contacts)
+    tracker = tracker or WholeBodyQP()
+    tracker.reset(ref)
+    data = mujoco.MjData(model)
+    _initial_state(model, data, ref.qpos[0], ref.qvel[0])
+    kb, ko = keypoint_sites(emb)
+    ee = np.array([KEYPOINT_INDEX[k] for k in END_EFFECTORS])
+    root = int(model.jnt_bodyid[0])
+    n, fps, dt = ref.num_frames, ref.fps, model.opt.timestep
+    qpos_out = np.empty((n, model.nq))
+    kp_out = np.empty((n, 18, 3))
+    failure = None
+    k = 0
+    start = time.perf_counter()
+    while k < n:
+        mujoco.mj_step1(model, data)
+        while k < n and data.time >= k / fps - 0.5 * dt:
+            qpos_out[k] = data.qpos
+            kp_out[k] = _points(data, kb, ko)
+            verdict = check_termination(float(data.xpos[root, 2]), float(ref.qpos[k, 2]), data.qpos[3:7],
+                                        ref.qpos[k, 3:7], kp_out[k, ee, 2], ref.keypoints[k, ee, 2])
+            if verdict is not None:
+                failure = {"reason": verdict[0], "frame": int(k), "value": verdict[1]}
+                break
+            k += 1
+            if progress:
+                progress(1)
+        if failure is not None or k >= n:
+            break
+        data.ctrl[:] = tracker.step(data)
+        mujoco.mj_step2(model, data)
+    wall = time.perf_counter() - start
+    err = _kabsch_error(kp_out[:k], ref.keypoints[:k]) if k else np.zeros(0)
+    return ExecResult(success=failure is None, frames=k, mampjpe_mm=float(err.mean()) if k else float("nan"),
+                      failure=failure, qpos=qpos_out[:k].copy(), sim_seconds=float(data.time), wall_seconds=wall,
+                      qp_failures=int(getattr(tracker, "failures", 0)))
+
+
+def clip_starts(num_frames: int, clip_frames: int = CLIP_FRAMES) -> list[int]:
+    """First frames of the clips of a motion: one clip when it has at most ``clip_frames`` frames, else consecutive
+    clips of ``clip_frames`` and, when frames remain, a last clip ending at the motion's end."""
+    if num_frames <= clip_frames:
+        return [0]
+    starts = list(range(0, num_frames - clip_frames + 1, clip_frames))
+    if starts[-1] + clip_frames < num_frames:
+        starts.append(num_frames - clip_frames)
+    return starts
+
+
+def _slice(rm: RobotMotion, a: int, b: int) -> RobotMotion:
+    return RobotMotion(root_pos=rm.root_pos[a:b], root_quat=rm.root_quat[a:b], dof_pos=rm.dof_pos[a:b], fps=rm.fps,
+                       joint_names=rm.joint_names, robot=rm.robot, spec_sha256=rm.spec_sha256)
+
+
+def execute_clips(robot_motion: RobotMotion, emb: Embodiment, *, clip_frames: int = CLIP_FRAMES,
+                  contacts: np.ndarray | None = None, **kw) -> dict:
+    """Exec SR and Exec MAMPJPE of a motion over its clips (:func:`clip_starts`), each executed from its own first
+    frame by :func:`execute` (``**kw``: ``tracker``, ``sim_hz``, ``progress``).
+
+    Returns:
+        ``{"exec_sr_pct": % of clips executed to the end, "exec_mampjpe_mm": mean of the successful clips'
+        MAMPJPE (nan when none), "exec_mampjpe_all_mm": mean over all clips' executed frames, "clips": [{"start",
+        "frames", "success", "executed", "mampjpe_mm", "failure"}, ...]}`` (failure frames index the whole motion).
+    """
+    sched = contact_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
+    clips = []
+    for s in clip_starts(robot_motion.num_frames, clip_frames):
+        e = min(s + clip_frames, robot_motion.num_frames)
+        res = execute(_slice(robot_motion, s, e), emb, contacts=sched[s:e], **kw)
+        fail = dict(res.failure, frame=res.failure["frame"] + s) if res.failure else None
+        clips.append({"start": s, "frames": e - s, "success": res.success, "executed": res.frames,
+                      "mampjpe_mm": res.mampjpe_mm, "failure": fail, "realtime_factor": res.realtime_factor})
+    ok = [c for c in clips if c["success"]]
+    executed = sum(c["executed"] for c in clips)
+    return {"exec_sr_pct": 100.0 * len(ok) / len(clips),
+            "exec_mampjpe_mm": float(np.mean([c["mampjpe_mm"] for c in ok])) if ok else float("nan"),
+            "exec_mampjpe_all_mm": float(sum(c["mampjpe_mm"] * c["executed"] for c in clips if c["executed"])
+                                         / executed) if executed else float("nan"),
+            "clips": clips}

@@ -1,0 +1,147 @@
+"""Closed-loop execution (br_sdk.physics.tracker): a torque-controlled robot in MuJoCo, no help at the root."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import br_sdk
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.physics import tracker as trk
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return br_sdk.get_robot("unitree_g1")
+
+
+def standing(emb, frames: int, fps: float = 30.0) -> RobotMotion:
+    q = emb.nominal_qpos()
+    return RobotMotion(root_pos=np.tile(q[:3], (frames, 1)), root_quat=np.tile(q[3:7], (frames, 1)),
+                       dof_pos=np.tile(q[7:], (frames, 1)), fps=fps, joint_names=emb.joint_names, robot=emb.name)
+
+
+def test_sim_model_is_torque_controlled(g1):
+    """A ctrl of τ on a DoF is exactly τ of actuator force on that DoF, clamped at the effort limit; the root has
+    no actuator."""
+    m = trk.sim_model(g1, 500.0)
+    assert m.opt.timestep == pytest.approx(0.002)
+    d = mujoco.MjData(m)
+    d.qpos[:] = g1.nominal_qpos()
+    eff = trk.effort_limits(g1)
+    ctrl = np.linspace(-0.5, 0.5, m.nu) * eff
+    ctrl[0] = 3.0 * eff[0]  # beyond the limit: clamped
+    d.ctrl[:] = ctrl
+    mujoco.mj_forward(m, d)
+    dofs = trk.actuator_dofs(m, g1)
+    expect = ctrl.copy()
+    expect[0] = eff[0]
+    np.testing.assert_allclose(d.qfrc_actuator[dofs], expect, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(d.qfrc_actuator[:6], 0.0, atol=1e-12)
+    with pytest.raises(trk.ExecutionError):
+        trk.sim_model(g1, 100.0)
+
+
+def test_standing_short(g1):
+    res = trk.execute(standing(g1, 45), g1)
+    assert res.success and res.failure is None and res.frames == 45
+    assert res.qpos.shape == (45, 7 + g1.dof)
+    assert res.mampjpe_mm < 10.0
+    assert abs(res.qpos[-1, 2] - g1.nominal_qpos()[2]) < 0.03
+
+
+def test_qp_forces_of_standing_robot_carry_its_weight(g1):
+    """After a second of standing, the QP's contact forces sum to m·g (≤ 1 %), push only up and stay in the
+    friction pyramid; MuJoCo's own contact forces carry the same weight."""
+    qp = trk.WholeBodyQP()
+    res = trk.execute(standing(g1, 30), g1, tracker=qp)
+    assert res.success
+    m = qp.model
+    weight = float(m.body_subtreemass[qp.root]) * 9.81
+    f = qp.last_forces
+    assert f[:, 2].sum() == pytest.approx(weight, rel=0.01)
+    assert np.abs(f[:, :2].sum(0)).max() < 0.01 * weight
+    assert (f[:, 2] >= -1e-9).all()
+    assert (np.abs(f[:, :2]) <= trk.FRICTION * f[:, 2:3] + 1e-6).all()
+
+
+def test_root_flying_away_fails_on_root_height(g1):
+    """The reference root rises 1 m in 0.2 s from frame 20: the robot cannot follow, and the clip ends with
+    root_height at the first frame whose reference is more than the tolerance above where the robot can be."""
+    rm = standing(g1, 60)
+    rise = np.clip((np.arange(60) - 20) / 6.0, 0.0, 1.0)  # 6 frames = 0.2 s at 30 fps
+    rm.root_pos[:, 2] += rise
+    res = trk.execute(rm, g1)
+    assert not res.success
+    assert res.failure["reason"] == "root_height"
+    first = int(np.flatnonzero(rise > trk.ROOT_HEIGHT_TOL)[0])
+    # the robot may rise a few cm towards its reference: one frame of slack
+    assert first <= res.failure["frame"] <= first + 1
+    assert res.frames == res.failure["frame"]
+    assert res.failure["value"] > trk.ROOT_HEIGHT_TOL
+
+
+def _quat_tilt(deg: float, yaw_deg: float = 0.0) -> np.ndarray:
+    q, qy, out = np.empty(4), np.empty(4), np.empty(4)
+    mujoco.mju_axisAngle2Quat(q, np.array([1.0, 0.0, 0.0]), np.radians(deg))
+    mujoco.mju_axisAngle2Quat(qy, np.array([0.0, 0.0, 1.0]), np.radians(yaw_deg))
+    mujoco.mju_mulQuat(out, qy, q)
+    return out
+
+
+def test_termination_thresholds_on_hand_made_states():
+    up = np.array([1.0, 0.0, 0.0, 0.0])
+    ee = np.zeros(4)
+    ok = trk.check_termination(0.75, 0.75, up, up, ee, ee)
+    assert ok is None
+    assert trk.check_termination(0.75 - 0.24, 0.75, up, up, ee, ee) is None
+    reason, value = trk.check_termination(0.75 - 0.26, 0.75, up, up, ee, ee)
+    assert reason == "root_height" and value == pytest.approx(0.26)
+    # gravity in the root frame: cos(tilt); 70° → 1 − 0.342 = 0.658 passes, 80° → 0.826 fails
+    assert trk.check_termination(0.75, 0.75, _quat_tilt(70), up, ee, ee) is None
+    reason, value = trk.check_termination(0.75, 0.75, _quat_tilt(80), up, ee, ee)
+    assert reason == "root_orientation" and value == pytest.approx(1 - np.cos(np.radians(80)))
+    # heading does not count
+    assert trk.check_termination(0.75, 0.75, _quat_tilt(0, 170), up, ee, ee) is None
+    # gravity_z is MuJoCo's rotation matrix entry (2, 2)
+    for deg, yaw in ((10, 30), (95, -60), (170, 10)):
+        r = np.empty(9)
+        mujoco.mju_quat2Mat(r, _quat_tilt(deg, yaw))
+        assert trk.gravity_z(_quat_tilt(deg, yaw)) == pytest.approx(r[8])
+    high = ee.copy()
+    high[2] = 0.3
+    reason, value = trk.check_termination(0.75, 0.75, up, up, high, ee)
+    assert reason == "end_effector_height" and value == pytest.approx(0.3)
+    assert trk.check_termination(0.75, 0.75, up, up, ee + 0.2, ee) is None
+    assert trk.check_termination(float("nan"), 0.75, up, up, ee, ee)[0] == "root_height"
+
+
+def test_clip_starts_cover_the_motion():
+    assert trk.clip_starts(300) == [0]
+    assert trk.clip_starts(600) == [0]
+    assert trk.clip_starts(1200) == [0, 600]
+    assert trk.clip_starts(1300) == [0, 600, 700]
+
+
+def test_rotation_error_matches_mujoco():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        qa, qb = rng.normal(size=4), rng.normal(size=4)
+        qa, qb = qa / np.linalg.norm(qa), qb / np.linalg.norm(qb)
+        ra, rb = np.empty(9), np.empty(9)
+        mujoco.mju_quat2Mat(ra, qa)
+        mujoco.mju_quat2Mat(rb, qb)
+        e = trk.rotation_error(rb.reshape(3, 3), ra.reshape(3, 3))  # world-frame rotation taking a to b
+        qe = np.empty(4)
+        mujoco.mju_axisAngle2Quat(qe, e / np.linalg.norm(e), np.linalg.norm(e))
+        back = np.empty(4)
+        mujoco.mju_mulQuat(back, qe, qa)
+        assert min(np.abs(back - qb).max(), np.abs(back + qb).max()) < 1e-9
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", br_sdk.list_robots())
+def test_standing_20s_all_robots(name):
+    emb = br_sdk.get_robot(name)
+    res = trk.execute(standing(emb, 600), emb)
+    assert res.success, res.failure
