@@ -1,0 +1,252 @@
+"""Export to the tracking frameworks' formats (``br_sdk.export_motion``, ``br-sdk convert``), read back by hand from
+each framework's documented layout (numpy / csv module), against an independent MuJoCo FK and finite differences."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.formats import FORMATS, export_motion
+from br_sdk.formats.track import so3_derivative
+
+YAW_RATE = 0.8  # rad/s about world z
+SPEED = 0.3  # m/s along x
+DURATION = 2.0  # s
+
+
+@pytest.fixture(scope="module")
+def g1(tmp_path_factory):
+    from br_sdk.robots import registry
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("BR_SDK_HOME", str(tmp_path_factory.mktemp("home")))
+        emb = registry.get_robot("unitree_g1")
+        cached = dict(registry._CACHE)
+    return emb, cached
+
+
+@pytest.fixture
+def emb(g1):
+    """G1, also left in the registry's cache so the CLI does not compile it again."""
+    from br_sdk.robots import registry
+
+    registry._CACHE.update(g1[1])
+    return g1[0]
+
+
+def joint_value(t: np.ndarray, j: int) -> np.ndarray:
+    """Joint j at times t: a per-joint offset (0.01 j rad, so the order is visible) plus a slow sine."""
+    return 0.01 * j + 0.15 * np.sin(2.0 * t + 0.3 * j)
+
+
+def root_at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root position [T, 3] (constant speed along x, 0.75 m high) and quaternion wxyz [T, 4] (yaw about z)."""
+    pos = np.stack([SPEED * t, 0.05 + 0 * t, 0.75 + 0 * t], axis=1)
+    yaw = YAW_RATE * t
+    return pos, np.stack([np.cos(yaw / 2), 0 * t, 0 * t, np.sin(yaw / 2)], axis=1)
+
+
+def make_motion(emb, fps: float) -> RobotMotion:
+    t = np.arange(round(DURATION * fps) + 1) / fps
+    pos, quat = root_at(t)
+    dof = np.stack([joint_value(t, j) for j in range(emb.dof)], axis=1)
+    return RobotMotion(root_pos=pos, root_quat=quat, dof_pos=dof, fps=fps, joint_names=emb.joint_names,
+                       robot=emb.name, spec_sha256=emb.spec_sha256)
+
+
+def by_hand_qpos(motion: RobotMotion, fps_out: float) -> np.ndarray:
+    """The motion resampled independently: joints and root position by np.interp of the stored (float32) samples,
+    the yaw (a fixed axis, so slerp is linear in the angle) from the stored quaternions."""
+    t_in = np.arange(motion.num_frames) / motion.fps
+    n = math.floor((motion.num_frames - 1) * fps_out / motion.fps + 1e-9) + 1
+    t = np.arange(n) / fps_out
+    interp = lambda a: np.stack([np.interp(t, t_in, a[:, i].astype(np.float64)) for i in range(a.shape[1])], 1)  # noqa: E731
+    q = motion.root_quat.astype(np.float64)
+    yaw = np.unwrap(2 * np.arctan2(q[:, 3], q[:, 0]))
+    y = np.interp(t, t_in, yaw)
+    quat = np.stack([np.cos(y / 2), 0 * y, 0 * y, np.sin(y / 2)], axis=1)
+    return np.concatenate([interp(motion.root_pos), quat, interp(motion.dof_pos)], axis=1)
+
+
+def mj_fk(model, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    data = mujoco.MjData(model)
+    pos, quat = [], []
+    for q in qpos:
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+        pos.append(data.xpos.copy())
+        quat.append(data.xquat.copy())
+    return np.array(pos), np.array(quat)
+
+
+def central(x: np.ndarray, dt: float) -> np.ndarray:
+    """Central differences at the interior frames [1:-1]."""
+    return (x[2:] - x[:-2]) / (2 * dt)
+
+
+def load_plain(path):
+    d = np.load(path, allow_pickle=False)
+    assert all(d[k].dtype != object for k in d.files)
+    return d
+
+
+def body_names(model) -> list[str]:
+    return [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(model.nbody)]
+
+
+def test_csv_is_xyzw_in_the_joint_order_at_the_source_rate(emb, tmp_path):
+    motion = make_motion(emb, 30.0)
+    out = export_motion(motion, None, "csv", tmp_path / "m.csv")
+    with open(out, newline="") as f:
+        rows = np.array([[float(v) for v in r] for r in csv.reader(f)])
+    assert rows.shape == (motion.num_frames, 3 + 4 + emb.dof)  # no header, one row per source frame
+    t = np.arange(motion.num_frames) / 30.0
+    pos, _ = root_at(t)
+    np.testing.assert_allclose(rows[:, :3], pos, atol=1e-6)
+    yaw = YAW_RATE * t
+    np.testing.assert_allclose(rows[:, 3:7], np.stack([0 * t, 0 * t, np.sin(yaw / 2), np.cos(yaw / 2)], 1), atol=1e-6)
+    for j in range(emb.dof):
+        np.testing.assert_allclose(rows[:, 7 + j], joint_value(t, j), atol=1e-6)
+
+
+def test_csv_fps_resamples(emb, tmp_path):
+    out = export_motion(make_motion(emb, 30.0), emb, "csv", tmp_path / "m.csv", fps=50)
+    assert len(np.loadtxt(out, delimiter=",")) == 101
+
+
+@pytest.mark.parametrize("fmt", ["mjlab-npz", "beyondmimic-npz"])
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
+    motion = make_motion(emb, fps)
+    d = load_plain(export_motion(motion, "unitree_g1", fmt, tmp_path / "m.npz"))
+    assert d["fps"].shape == (1,) and d["fps"][0] == 50
+    n = round(DURATION * 50) + 1
+    assert d["joint_pos"].shape == (n, emb.dof)
+    assert tuple(d["joint_names"].tolist()) == emb.joint_names
+    assert d["body_names"].tolist() == body_names(emb.model)[1:]  # robot bodies in model order, root first
+    assert d["body_names"][0] == "pelvis"
+
+    qpos = by_hand_qpos(motion, 50.0)
+    np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:], atol=1e-6)
+    xpos, xquat = mj_fk(emb.model, qpos)
+    np.testing.assert_allclose(d["body_pos_w"], xpos[:, 1:], atol=1e-6)
+    sign = np.sign(np.sum(d["body_quat_w"] * xquat[:, 1:], axis=-1, keepdims=True))
+    np.testing.assert_allclose(d["body_quat_w"] * sign, xquat[:, 1:], atol=1e-6)
+    t = np.arange(n) / 50.0
+    np.testing.assert_allclose(d["body_quat_w"][:, 0],  # wxyz: the root's yaw about z in the last component
+                               np.stack([np.cos(YAW_RATE * t / 2), 0 * t, 0 * t, np.sin(YAW_RATE * t / 2)], 1),
+                               atol=1e-6)
+
+    dt = 1 / 50.0
+    np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:], dt), atol=1e-4)
+    np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos[:, 1:], dt), atol=1e-4)
+    np.testing.assert_allclose(d["body_lin_vel_w"][:, 0], np.tile([SPEED, 0, 0], (n, 1)), atol=1e-4)
+    np.testing.assert_allclose(d["body_ang_vel_w"][:, 0], np.tile([0, 0, YAW_RATE], (n, 1)), atol=1e-4)
+    # every body: world-frame SO(3) central difference of the independent FK orientations, by hand with scipy
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_quat(xquat[:, 1:].reshape(-1, 4), scalar_first=True)
+    r = r.as_matrix().reshape(n, -1, 3, 3)
+    rel = np.einsum("tbij,tbkj->tbik", r[2:], r[:-2])
+    w = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n - 2, -1, 3) / (2 * dt)
+    np.testing.assert_allclose(d["body_ang_vel_w"][1:-1], w, atol=1e-4)
+
+
+def test_holosoma_npz_has_full_qpos_qvel_and_the_world_body(emb, tmp_path):
+    motion = make_motion(emb, 30.0)
+    d = load_plain(export_motion(motion, emb, "holosoma-npz", tmp_path / "m.npz"))
+    n = round(DURATION * 50) + 1
+    assert d["fps"].tolist() == [50]
+    assert d["joint_pos"].shape == (n, 7 + emb.dof) and d["joint_vel"].shape == (n, 6 + emb.dof)
+    qpos = by_hand_qpos(motion, 50.0)
+    np.testing.assert_allclose(d["joint_pos"], qpos, atol=1e-6)  # root xyz, root quat wxyz, joints
+    np.testing.assert_allclose(d["joint_vel"][:, :3], np.tile([SPEED, 0, 0], (n, 1)), atol=1e-4)
+    np.testing.assert_allclose(d["joint_vel"][:, 3:6], np.tile([0, 0, YAW_RATE], (n, 1)), atol=1e-4)
+    np.testing.assert_allclose(d["joint_vel"][1:-1, 6:], central(qpos[:, 7:], 1 / 50), atol=1e-4)
+    assert d["body_names"].tolist() == body_names(emb.model) and d["body_names"][0] == "world"
+    assert tuple(d["joint_names"].tolist()) == emb.joint_names
+    xpos, _ = mj_fk(emb.model, qpos)
+    np.testing.assert_allclose(d["body_pos_w"], xpos, atol=1e-6)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_protomotions_is_wxyz(emb, tmp_path, suffix):
+    motion = make_motion(emb, 30.0)
+    out = export_motion(motion, emb, "protomotions", tmp_path / f"m{suffix}")
+    t = np.arange(motion.num_frames) / 30.0
+    pos, quat = root_at(t)
+    dof = np.stack([joint_value(t, j) for j in range(emb.dof)], 1)
+    if suffix == ".npz":
+        d = load_plain(out)
+        got_pos, got_quat, got_dof = d["base_frame_pos"], d["base_frame_wxyz"], d["joint_angles"]
+        assert float(d["fps"]) == 30.0 and tuple(d["joint_names"].tolist()) == emb.joint_names
+    else:
+        with open(out, newline="") as f:
+            rows = np.array([[float(v) for v in r] for r in csv.reader(f)])
+        got_pos, got_quat, got_dof = rows[:, :3], rows[:, 3:7], rows[:, 7:]
+    np.testing.assert_allclose(got_pos, pos, atol=1e-6)
+    np.testing.assert_allclose(got_quat, quat, atol=1e-6)  # w first
+    np.testing.assert_allclose(got_dof, dof, atol=1e-6)
+
+
+def test_gmr_is_xyzw_at_the_source_rate(emb, tmp_path):
+    motion = make_motion(emb, 120.0)
+    d = load_plain(export_motion(motion, emb, "gmr", tmp_path / "m.npz"))
+    assert float(d["fps"]) == 120.0 and d["root_pos"].shape == (motion.num_frames, 3)
+    t = np.arange(motion.num_frames) / 120.0
+    yaw = YAW_RATE * t
+    np.testing.assert_allclose(d["root_rot"], np.stack([0 * t, 0 * t, np.sin(yaw / 2), np.cos(yaw / 2)], 1), atol=1e-6)
+    np.testing.assert_allclose(d["dof_pos"][:, 5], joint_value(t, 5), atol=1e-6)
+    assert tuple(d["joint_names"].tolist()) == emb.joint_names
+
+
+def test_so3_derivative_of_a_constant_rate_rotation():
+    from scipy.spatial.transform import Rotation
+
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    t = np.arange(20) / 50.0
+    q = Rotation.from_rotvec(1.3 * t[:, None] * axis).as_quat(scalar_first=True)
+    np.testing.assert_allclose(so3_derivative(q, 1 / 50.0), np.tile(1.3 * axis, (20, 1)), atol=1e-9)
+
+
+def test_formats_list_matches_the_cli():
+    from br_sdk.cli.format_commands import FORMAT_NAMES
+
+    assert tuple(FORMATS) == FORMAT_NAMES
+
+
+# ------------------------------------------------------------------------------------------------------- CLI
+def test_cli_convert_json(emb, tmp_path, capsys):
+    from br_sdk.cli import main
+
+    src = make_motion(emb, 30.0).save(tmp_path / "robot.npz")
+    assert main(["convert", str(src), "--to", "mjlab-npz", "--out", str(tmp_path / "o.npz"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frames"] == 101 and doc["fps"] == 50 and doc["quaternion"] == "wxyz"
+    assert doc["joint_names"] == list(emb.joint_names)
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--to", "bvh", "--out", "o.npz"], "unknown format 'bvh'"),
+    (["--to", "csv", "--out", "o.npz"], "csv is written as .csv"),
+    (["--to", "csv", "--out", "o.csv", "--robot", "mini_humanoid"], "is for 'unitree_g1', not 'mini_humanoid'"),
+    (["--to", "csv", "--out", "o.csv", "--robot", "no_such_robot"], "unknown robot 'no_such_robot'"),
+    (["--to", "csv", "--out", "o.csv", "--fps", "0"], "fps must be positive"),
+])
+def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, mini_spec, extra, needle):
+    import br_sdk
+    from br_sdk.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    src = make_motion(emb, 30.0).save(tmp_path / "robot.npz")
+    if "mini_humanoid" in extra:
+        br_sdk.register_robot(mini_spec)
+    assert main(["convert", str(src), *extra]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+    assert not list(tmp_path.glob("o.*"))
