@@ -11,6 +11,7 @@ Public API (DESIGN §5)::
     br_sdk.retarget(motion, robot, method="decoder" | "ik") -> RobotMotion
     br_sdk.load_decoder(name_or_bundle_path) -> Decoder
     br_sdk.evaluate(robot_motion, motion, robot) -> dict[str, float]
+    br_sdk.export_motion(robot_motion, robot, fmt, path, fps=None) -> Path   # tracker formats
 
 Heavy modules (torch, MuJoCo) load on first use, so ``import br_sdk`` stays fast.
 """
@@ -35,6 +36,7 @@ _LAZY = {
     "evaluate": "br_sdk.evaluation.scores",
     "retarget": "br_sdk.retargeting.pipeline",
     "load_decoder": "br_sdk.retargeting.decoder",
+    "export_motion": "br_sdk.formats",
 }
 
 __all__ = ["KEYPOINTS", *_LAZY]

@@ -21,7 +21,8 @@ if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.env
 from br_sdk.core.errors import BrSdkError
 
 COMMAND_MODULES = ("br_sdk.cli.robots", "br_sdk.cli.human_commands", "br_sdk.cli.retarget_commands",
-                   "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands", "br_sdk.cli.playback_commands")
+                   "br_sdk.cli.new_robot_commands", "br_sdk.cli.model_commands", "br_sdk.cli.playback_commands",
+                   "br_sdk.cli.format_commands")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,12 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for mod_name in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(mod_name)
-        except ModuleNotFoundError as e:
-            if e.name == mod_name:
-                continue
-            raise
+        mod = importlib.import_module(mod_name)
         for attr in sorted(dir(mod)):
             if attr.startswith("add_") and attr.endswith("_parser"):
                 getattr(mod, attr)(sub)
