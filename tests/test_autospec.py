@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from minirobot import spec_dict, urdf_text
 import br_sdk
 from br_sdk.cli import main
 from br_sdk.core.keypoints import KEYPOINTS
+from br_sdk.core.paths import BUILTIN_EMBODIMENTS
 from br_sdk.robots.autospec import PartialHumanoidError, propose
 from br_sdk.robots.embodiment import load_embodiment, mj_points
 
@@ -107,8 +107,7 @@ def test_bad_source_is_one_line(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------------ the eight built-ins
-BUILTINS = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
-            "atlas")
+BUILTINS = tuple(sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml")))
 GIT_SOURCED = {"unitree_r1", "fourier_gr2v3", "tienkung", "atlas"}
 
 
@@ -146,15 +145,3 @@ def test_new_robot_reproduces_the_hand_written_spec(name, monkeypatch):
     r = compare_with_builtin(name)
     assert r["links"] >= 16 and r["max"] <= 0.03, r
     assert not r["failed"], r
-
-
-@pytest.mark.skipif(not os.environ.get("BR_SDK_AUTOSPEC_REPORT"), reason="set BR_SDK_AUTOSPEC_REPORT=1 to print")
-def test_print_comparison_table(monkeypatch, capsys):  # pragma: no cover - a report, not a check
-    rows = []
-    for n in BUILTINS:
-        _need_assets(n, monkeypatch)
-        r = compare_with_builtin(n)
-        rows.append(f"| {n} | {r['links']}/18 | {r['max'] * 100:.2f} | {r['mean'] * 100:.2f} | "
-                    f"{'pass' if not r['failed'] else ', '.join(r['failed'])} |")
-    with capsys.disabled():
-        print("\n" + "\n".join(rows))

@@ -6,6 +6,7 @@ import json
 import mujoco
 import pytest
 
+import br_sdk
 from br_sdk.cli import main
 from br_sdk.core.keypoints import KEYPOINTS
 
@@ -53,6 +54,23 @@ def test_check_json_is_one_document(capsys, mini_spec):
     names = {c["name"] for c in doc["robots"]["mini_humanoid"]["checks"]}
     assert {"compiles", "fk_parity", "keypoints_distinct", "left_right_sides", "nominal_within_limits",
             "soles_on_ground", "scale_table"} <= names
+
+
+@pytest.mark.parametrize("name", br_sdk.list_robots())
+def test_check_passes_on_every_registered_robot(capsys, name):
+    """`br-sdk check NAME --json` on every robot the registry lists: compiles, FK parity with MuJoCo, sides, nominal
+    pose, soles, scale table, IK reach — one JSON document whose `ok` is the conjunction of its checks."""
+    from br_sdk.core.errors import AssetError
+
+    try:
+        br_sdk.get_robot(name)
+    except AssetError as e:
+        pytest.skip(f"{name}: assets unavailable here ({e.line()})")
+    rc, doc = run_json(capsys, "check", name, "--json")
+    checks = doc["robots"][name]["checks"]
+    failed = [c["name"] for c in checks if not c["ok"]]
+    assert rc == 0 and doc["ok"] and not failed, f"{name}: failed checks {failed}"
+    assert {"compiles", "fk_parity", "reachability"} <= {c["name"] for c in checks}
 
 
 def test_check_reports_scale_drift(capsys, tmp_path):

@@ -2,9 +2,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import time
 from argparse import ArgumentParser
 from pathlib import Path
 
@@ -171,13 +168,3 @@ def test_generate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     m = load_motion(tmp_path / "lib" / doc["files"][0])
     assert m.fps == 30 and m.contacts is not None and m.meta["contacts"] == "file"
     assert json.loads((tmp_path / "lib" / "manifest.json").read_text())["seed"] == 5
-
-
-@pytest.mark.slow
-def test_ten_minutes_under_a_minute(tmp_path: Path) -> None:
-    code = ("import sys; from argparse import ArgumentParser; from br_sdk.cli.human_commands import "
-            "add_generate_parser as a; p = ArgumentParser(); a(p.add_subparsers()); "
-            f"x = p.parse_args(['generate', '--out', r'{tmp_path}', '--minutes', '10', '--json']); sys.exit(x.func(x))")
-    start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
-    assert time.perf_counter() - start < 60

@@ -9,13 +9,13 @@ import pytest
 
 from br_sdk.core.errors import AssetError, BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.paths import BUILTIN_EMBODIMENTS
+from br_sdk.evaluation import robot_checks as checks
 from br_sdk.retargeting import ik
 from br_sdk.retargeting.polish import polish
-from br_sdk.evaluation import robot_checks as checks
 from br_sdk.robots.embodiment import random_configurations
 
-BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
-           "atlas")
+BUILTIN = tuple(sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml")))
 
 
 @pytest.fixture

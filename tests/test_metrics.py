@@ -122,7 +122,3 @@ def test_fail_windows() -> None:
     assert metrics.fail_rate(e, 100) == pytest.approx(100 / 3)
     assert metrics.fail_rate(np.full(120, 70.0), 65) == 100.0
 
-
-def test_exec_sr_is_a_placeholder() -> None:
-    with pytest.raises(NotImplementedError):
-        metrics.exec_success_rate()

@@ -12,10 +12,10 @@ from minirobot import write_robot
 
 import br_sdk
 from br_sdk.core.errors import RegistryError
+from br_sdk.core.paths import BUILTIN_EMBODIMENTS
 from br_sdk.robots import registry
 
-BUILTIN = ("unitree_g1", "unitree_h1", "unitree_r1", "fourier_gr1t1", "fourier_gr2v3", "booster_t1", "tienkung",
-           "atlas")
+BUILTIN = tuple(sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml")))
 
 
 def test_the_eight_builtins_are_listed():

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,7 +27,10 @@ def test_shipped_bundle_is_small_and_documented(name):
     assert md["robot"] == name
     folder = path.parent
     metrics = json.loads((folder / "metrics.json").read_text())
-    assert metrics["robot"] == name and metrics["heldout"]["mampjpe_mm"] > 0
+    card = json.loads((folder / "card.json").read_text())
+    assert metrics["robot"] == name
+    assert card["heldout_mampjpe_mm"] == pytest.approx(metrics["heldout"]["mampjpe_mm"], abs=0.006)
+    assert card["size_bytes"] == path.stat().st_size
     assert (folder / "job.yaml").is_file() and (folder / "curves.png").is_file()
 
 
@@ -100,18 +104,17 @@ def test_demo_writes_motions_and_a_report(tmp_path, capsys):
 
 
 def test_bench_reports_the_decoder_ik_ratio(capsys):
+    """The bench times the shipped decoder as shipped (its bundle, precision and keyframe stage) on the motion it
+    says, and reports the network alone (and float32 where the default is bfloat16) beside it."""
+    from br_sdk.evaluation.demo import concatenate
+    from br_sdk.human.generator import generate_motions
+    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, native_bf16
+
     assert main(["bench", "--robot", "unitree_g1", "--seconds", "4", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["frames"] >= 100
-    assert doc["decoder_ik_ratio"] == pytest.approx(doc["decoder_frames_per_s"] / doc["ik_frames_per_s"])
-    from br_sdk.retargeting.decoder import native_bf16
-
+    assert doc["frames"] == concatenate(generate_motions(4 / 60, seed=3), name="bench").num_frames
+    assert Path(doc["decoder"]) == bundle_path("unitree_g1")
     assert doc["precision"] == ("bfloat16" if native_bf16() else "float32")
-    from br_sdk.retargeting.decoder import KEYFRAME_STEPS
-
     assert doc["keyframe_steps"] == KEYFRAME_STEPS
-    assert doc["decoder_ik_ratio_network"] == pytest.approx(doc["decoder_frames_per_s_network"]
-                                                            / doc["ik_frames_per_s"])
-    if native_bf16():  # the float32 figures beside the default's
-        assert doc["decoder_ik_ratio_float32"] == pytest.approx(doc["decoder_frames_per_s_float32"]
-                                                                / doc["ik_frames_per_s"])
+    assert ("decoder_ik_ratio_float32" in doc) == native_bf16()
+    assert {"decoder_ik_ratio", "decoder_ik_ratio_network", "ik_frames_per_s_median"} <= set(doc)

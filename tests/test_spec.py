@@ -65,6 +65,17 @@ def test_git_source_needs_a_pinned_commit():
         EmbodimentSpec.from_dict(d)
 
 
+@pytest.mark.parametrize("key, value", [("path", "../../etc/passwd"), ("mirror", "a/../../b.urdf"),
+                                        ("path", "/abs/r.urdf")])
+def test_source_paths_stay_inside_their_root(key, value):
+    d = spec_dict()
+    d["source"] = {"git": "https://example.com/r.git", "commit": "0" * 40, "path": "r.urdf"} | {key: value}
+    with pytest.raises(SpecError, match=key):
+        EmbodimentSpec.from_dict(d)
+    d["source"][key] = "robots/r.urdf"
+    assert EmbodimentSpec.from_dict(d).source.kind == "git"
+
+
 def test_schema_command_prints_the_json_schema():
     r = subprocess.run([sys.executable, "-m", "br_sdk.cli", "schema"], capture_output=True, text=True, check=True)
     doc = json.loads(r.stdout)

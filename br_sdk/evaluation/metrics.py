@@ -5,8 +5,7 @@ Inputs are the robot's 18 FK keypoints ``x`` [T, 18, 3] and the robot-proportion
 Outputs are in the paper's units (mm, deg, %, 10 m/s³). Every function returns a Python float; a metric with
 nothing to measure (no contact frames, T too short) returns NaN.
 
-Exec SR (execution success rate of a tracker in MuJoCo) needs a physics simulation and is not computed here:
-see :func:`exec_success_rate`.
+Exec SR and Exec MAMPJPE (a tracker executing the motion in MuJoCo) come from :mod:`br_sdk.physics`.
 """
 from __future__ import annotations
 
@@ -191,15 +190,6 @@ def fail_rate(per_frame_mampjpe: np.ndarray, threshold_mm: float, *, window: int
         return math.nan
     means = np.array([e[s:s + window].mean() for s in starts])
     return float(100.0 * (means > threshold_mm).mean())
-
-
-def exec_success_rate(*_args: object, **_kwargs: object) -> float:
-    """Exec SR, %: share of 600-frame clips that a physics tracker executes in MuJoCo to the end without
-    termination on root height, root orientation or end-effector height error.
-
-    Placeholder: it needs a simulation-based tracker and is not part of :func:`compute_all`.
-    """
-    raise NotImplementedError("Exec SR needs a physics tracker in MuJoCo; it is not computed by br_sdk.evaluation.metrics")
 
 
 def pose_errors(robot_keypoints: np.ndarray, target_keypoints: np.ndarray, suffix: str = "") -> dict[str, float]:

@@ -59,6 +59,11 @@ class SourceSpec(_Model):
             raise ValueError("a package source needs `path` (the file inside the distribution)")
         if self.git and not (self.commit and self.path):
             raise ValueError("a git source needs `commit` (a pinned SHA) and `path` (the file in the repository)")
+        for key in ("path", "mirror"):
+            value = getattr(self, key)
+            if value is not None and (Path(value).is_absolute() or ".." in Path(value).parts):
+                raise ValueError(f"`{key}` must be a relative path inside the package, repository or asset folder "
+                                 f"(no '..', not absolute), got {value!r}")
         if self.format is None:
             suffix = Path(self.file or self.path or "").suffix.lower()
             if suffix not in _FORMATS:
