@@ -270,6 +270,52 @@ class Decoder:
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
         return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)
 
+    # ------------------------------------------------------------------------------ incremental (streaming) use
+    @property
+    def temporal_span(self) -> tuple[int, int]:
+        """(past, future): how many model frames before and after a frame the temporal module's output at that frame
+        depends on (the sum of its blocks' left and right paddings; future = 0 for a causal model)."""
+        blocks = list(self.shared.temporal)
+        return sum(b.pad[0] for b in blocks), sum(b.pad[1] for b in blocks)
+
+    @torch.inference_mode()
+    def encode_frames(self, feats: torch.Tensor) -> torch.Tensor:
+        """The shared network's per-frame encoder: features [T, F] → [T, hidden] (the network's dtype), so that a
+        stream encodes each frame once (:mod:`br_sdk.stream`)."""
+        return self._network.encoder(feats.to(torch.bfloat16 if self.bf16 else torch.float32)[None])[0]
+
+    @torch.inference_mode()
+    def decode_window(self, enc: torch.Tensor, index: int, y: torch.Tensor, H: torch.Tensor, B: torch.Tensor
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """One frame of :meth:`predict` from a window of encoder outputs, without re-running the whole motion.
+
+        The temporal module runs over ``enc`` [W, hidden] (:meth:`encode_frames` of W consecutive model frames, its
+        edges padded as :meth:`predict` pads a motion's ends), then the trunk, the heads, the correction passes,
+        the clamp and :attr:`keyframe_steps` Gauss-Newton steps on frame ``index`` of the window only. With the
+        window spanning :attr:`temporal_span` around ``index`` (or reaching the motion's ends) the result is
+        :meth:`predict`'s for that frame before its keyframe interpolation and output smoothing.
+
+        Args:
+            enc: [W, hidden] encoder outputs; index: the frame in the window to decode.
+            y: [18, 3] that frame's robot targets (m); H, B: [3, 3] its heading and body frames.
+
+        Returns:
+            (root_pos [3] m, root_rot [3, 3], q [d] rad within the clamp bounds), float32.
+        """
+        u = enc[None]
+        for block in self._network.temporal:
+            u = block(u)
+        h = self._network.trunk(u[:, index:index + 1])
+        h, dp = h.float(), self._network.root_translation(h).float()
+        y1 = y.float()[None, None]
+        pos, rot, q = decode_robot(self._head, h, dp, y1, H.float()[None, None], B.float()[None, None], self._fk,
+                                   self._lo, self._hi)
+        pos, rot = pos[0], rot[0]
+        q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
+        if self.keyframe_steps > 0:
+            pos, rot, q = keyframe_polish(pos, rot, q, y1[0], self.robot, self.keyframe_steps, 1, self._weights)
+        return pos[0], rot[0], q[0]
+
 
 def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
