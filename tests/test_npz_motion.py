@@ -66,6 +66,10 @@ def test_joint_layouts_map_to_keypoints(skeleton: str) -> None:
     np.testing.assert_array_equal(kp[:, K["torso"]], j[:, 9])
     np.testing.assert_array_equal(kp[:, K["pelvis"]], (j[:, 1] + j[:, 2]) / 2)
     np.testing.assert_array_equal(kp[:, K["left_foot"]], j[:, 10])
+    if skeleton == "smpl22":  # no hand joint: the wrist extended along the forearm
+        np.testing.assert_allclose(kp[:, K["left_hand"]], j[:, 20] + 0.35 * (j[:, 20] - j[:, 18]))
+        np.testing.assert_allclose(kp[:, K["right_hand"]], j[:, 21] + 0.35 * (j[:, 21] - j[:, 19]))
+        return
     hand = {"smpl24": 22, "smplh52": 22, "smplx55": 25}[skeleton]
     np.testing.assert_array_equal(kp[:, K["left_hand"]], j[:, hand])
     np.testing.assert_array_equal(kp[:, K["right_hand"]], j[:, {"smpl24": 23, "smplh52": 37, "smplx55": 40}[skeleton]])

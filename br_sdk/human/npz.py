@@ -4,10 +4,11 @@ Two layouts are read:
 
 - ``keypoints`` float [T, 18, 3] (metres, Z-up, the shared keypoint order) and ``fps``;
 - ``joints`` float [T, J, 3] with ``skeleton`` in :data:`~br_sdk.human.skeletons.JOINT_SKELETONS`
-  (``smpl24``, ``smplh52``, ``smplx55``) and ``fps`` (``mocap_framerate`` is accepted too, as in AMASS).
+  (``smpl22``, ``smpl24``, ``smplh52``, ``smplx55``) and ``fps`` (``mocap_framerate`` is accepted too, as in AMASS).
   Joint positions are metres; the up axis comes from the ``up`` argument, else an ``up`` entry in the file
-  (``"z"`` or ``"y"``), else ``"z"`` (AMASS joint positions are Z-up; SMPL's canonical frame and most
-  SMPL-estimation outputs are Y-up — pass ``up="y"`` for those).
+  (``"z"``, ``"y"`` or ``"humanml3d"``), else ``"humanml3d"`` for ``smpl22`` (HumanML3D's joint set and frame,
+  :func:`humanml3d_to_z_up`) and ``"z"`` for the others (AMASS joint positions are Z-up; SMPL's canonical frame and
+  most SMPL-estimation outputs are Y-up — pass ``up="y"`` for those).
 
 Both may carry ``contacts`` bool [T, 2] (left, right). Files are read with ``allow_pickle=False``.
 Writing (:func:`save_motion_npz`) produces the ``keypoints`` layout atomically.
@@ -23,10 +24,12 @@ import numpy as np
 
 from br_sdk.core.errors import MotionError
 from br_sdk.core.io import atomic_write_bytes
+from br_sdk.core.keypoints import KEYPOINTS
 from br_sdk.core.motion_types import HumanMotion
-from br_sdk.human.skeletons import JOINT_SKELETONS, pelvis_at_hip_centre
+from br_sdk.human.skeletons import HAND_FROM_FOREARM, JOINT_SKELETONS, extrapolate_hand, pelvis_at_hip_centre
 
-UP_AXES = ("z", "y")
+UP_AXES = ("z", "y", "humanml3d")
+"""Source frames: Z-up, Y-up (a +90° rotation about x from Z-up), or HumanML3D's (:func:`humanml3d_to_z_up`)."""
 
 
 @dataclass
@@ -61,6 +64,30 @@ def y_up_to_z_up(points: np.ndarray) -> np.ndarray:
     return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
 
 
+def humanml3d_to_z_up(points: np.ndarray) -> np.ndarray:
+    """HumanML3D's frame → Z-up: (x, y, z) → (−x, z, y).
+
+    HumanML3D builds its joints from AMASS (Z-up) by ``joints @ [[1, 0, 0], [0, 0, 1], [0, 1, 0]]`` (swap y and z:
+    Y-up, a reflection) and then ``x *= −1`` (a second reflection), so AMASS (x, y, z) becomes (−x, z, y): a proper
+    rotation (180° about (0, 1, 1)/√2), left and right preserved. The map is its own inverse.
+    """
+    p = np.asarray(points)
+    return np.stack([-p[..., 0], p[..., 2], p[..., 1]], axis=-1)
+
+
+z_up_to_humanml3d = humanml3d_to_z_up
+"""Z-up → HumanML3D's frame: the same map (it is its own inverse)."""
+
+
+def to_z_up(points: np.ndarray, up: str | None) -> np.ndarray:
+    """Points in the source frame ``up`` (:data:`UP_AXES`; None = Z-up) → Z-up."""
+    if up == "y":
+        return y_up_to_z_up(points)
+    if up == "humanml3d":
+        return humanml3d_to_z_up(points)
+    return np.asarray(points)
+
+
 def joints_to_keypoints(joints: np.ndarray, skeleton: str, *, file: str | Path | None = None) -> np.ndarray:
     """[T, J, 3] joint positions in a known layout → [T, 18, 3] keypoints (same units and axes).
 
@@ -76,7 +103,11 @@ def joints_to_keypoints(joints: np.ndarray, skeleton: str, *, file: str | Path |
         raise MotionError(f"joints must have shape [T, {sk.num_joints}, 3] for skeleton {skeleton}, got "
                           f"{list(joints.shape)}", file=file, field="joints",
                           fix="check the skeleton name matches the joint array")
-    return pelvis_at_hip_centre(joints[:, list(sk.indices), :].copy())
+    kp = joints[:, [max(i, 0) for i in sk.indices], :].copy()
+    for k, i in enumerate(sk.indices):
+        if i == HAND_FROM_FOREARM:
+            kp[:, k] = extrapolate_hand(kp, KEYPOINTS[k].split("_")[0])
+    return pelvis_at_hip_centre(kp)
 
 
 def _scalar_str(d: np.lib.npyio.NpzFile, key: str) -> str:
@@ -109,7 +140,7 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
         if up is None and "up" in files:
             up = _scalar_str(d, "up").lower()
         if up is not None and up not in UP_AXES:
-            raise MotionError(f"unknown up axis {up!r}", file=path, field="up", fix="use 'z' or 'y'")
+            raise MotionError(f"unknown up axis {up!r}", file=path, field="up", fix="use 'z', 'y' or 'humanml3d'")
         try:
             if "keypoints" in files:
                 layout = "keypoints"
@@ -133,7 +164,7 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
                 root = joints[:, JOINT_SKELETONS[skeleton].indices[0]]
                 meta["skeleton"] = skeleton
                 if up is None:
-                    up = "z"
+                    up = "humanml3d" if skeleton == "smpl22" else "z"
             else:
                 raise MotionError("no 'keypoints' or 'joints' array", file=path, field="keypoints",
                                   fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps'")
@@ -157,9 +188,8 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
                 contacts = contacts.astype(bool)
         except ValueError as e:  # e.g. a string where numbers are expected
             raise MotionError(f"bad array ({e})", file=path) from None
-    if up == "y":
-        kp = y_up_to_z_up(kp)
-        root = None if root is None else y_up_to_z_up(root)
+    kp = to_z_up(kp, up)
+    root = None if root is None else to_z_up(root, up)
     meta["up"] = up or "z"
     return RawNpzMotion(keypoints=kp, fps=fps, contacts=contacts, layout=layout, meta=meta, root=root)
 

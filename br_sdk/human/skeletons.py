@@ -164,6 +164,14 @@ def pelvis_at_hip_centre(kp: np.ndarray) -> np.ndarray:
     return kp
 
 
+def extrapolate_hand(kp: np.ndarray, side: str) -> np.ndarray:
+    """[..., 3] hand point beyond the wrist of ``side`` ("left"/"right") of [..., 18, 3] keypoints:
+    wrist + HAND_EXTRAPOLATION × (wrist − elbow)."""
+    wrist = kp[..., KEYPOINT_INDEX[f"{side}_wrist"], :]
+    elbow = kp[..., KEYPOINT_INDEX[f"{side}_elbow"], :]
+    return wrist + HAND_EXTRAPOLATION * (wrist - elbow)
+
+
 def apply_bvh_map(positions: np.ndarray, mapping: list[int | str]) -> np.ndarray:
     """[F, J, 3] joint positions → [F, 18, 3] keypoints using a resolved map."""
     kp = np.zeros((positions.shape[0], len(KEYPOINTS), 3), dtype=positions.dtype)
@@ -190,6 +198,10 @@ _SMPL_BODY = {
 }
 
 
+HAND_FROM_FOREARM = -1
+"""A :class:`JointSkeleton` index meaning: no hand joint; hand = wrist + HAND_EXTRAPOLATION × (wrist − elbow)."""
+
+
 def _joint_map(hand_left: int, hand_right: int) -> tuple[int, ...]:
     full = {**_SMPL_BODY, "left_hand": hand_left, "right_hand": hand_right}
     return tuple(full[k] for k in KEYPOINTS)
@@ -197,7 +209,8 @@ def _joint_map(hand_left: int, hand_right: int) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class JointSkeleton:
-    """A joint-array layout: ``num_joints`` and the joint index of each of the 18 keypoints."""
+    """A joint-array layout: ``num_joints`` and the joint index of each of the 18 keypoints
+    (:data:`HAND_FROM_FOREARM` for a hand the layout does not have)."""
 
     name: str
     num_joints: int
@@ -206,6 +219,9 @@ class JointSkeleton:
 
 
 JOINT_SKELETONS: dict[str, JointSkeleton] = {
+    "smpl22": JointSkeleton("smpl22", 22, _joint_map(HAND_FROM_FOREARM, HAND_FROM_FOREARM),
+                            "SMPL's first 22 (body) joints, as HumanML3D and text-to-motion models write them; "
+                            "no hand joint: hand = wrist extended along the forearm"),
     "smpl24": JointSkeleton("smpl24", 24, _joint_map(22, 23),
                             "SMPL's 24 joints; hand = SMPL 22/23"),
     "smplh52": JointSkeleton("smplh52", 52, _joint_map(22, 37),
