@@ -78,7 +78,20 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
+    p.add_argument("--units", default=None, metavar="UNIT",
+                   help="units of the input (m, cm, mm, inch, cmu or metres per unit); default: detected (BVH) or "
+                        "metres (.npz, checked against a plausible body height)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+
+def _units(args: argparse.Namespace) -> str | float | None:
+    u = getattr(args, "units", None)
+    if u is None:
+        return None
+    try:
+        return float(u)
+    except ValueError:
+        return u
 
 
 def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
@@ -91,7 +104,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     retargeter = Retargeter(args.robot, _options(args))
     emb = retargeter.emb
-    human = load_human_motion(Path(args.input))
+    human = load_human_motion(Path(args.input), units=_units(args))
     bar = None
     if not args.json and sys.stderr.isatty() and args.method == "ik":
         from tqdm import tqdm
@@ -178,7 +191,8 @@ def _retarget_folder(args: argparse.Namespace) -> int:
         bar = tqdm(total=len(files), unit="file", file=sys.stderr,
                    desc=f"retarget {emb.name}")
     try:
-        doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None)
+        doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None,
+                              units=_units(args))
     finally:
         if bar is not None:
             bar.close()
@@ -222,7 +236,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not path.exists():
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
-        human = load_human_motion(Path(args.input))
+        human = load_human_motion(Path(args.input), units=_units(args))
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:

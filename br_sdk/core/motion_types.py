@@ -67,6 +67,10 @@ class HumanMotion:
         return self.num_frames / self.fps
 
 
+QUAT_NORM_TOL = 1e-3
+"""A stored root quaternion whose norm differs from 1 by more than this is refused (float32 round-off is ~1e-7)."""
+
+
 @dataclass
 class RobotMotion:
     """A robot motion (DESIGN §7) that MuJoCo replays as is: qpos = [root_pos, root_quat, dof_pos].
@@ -101,7 +105,19 @@ class RobotMotion:
             raise MotionError(
                 f"shapes root_pos {list(self.root_pos.shape)}, root_quat {list(self.root_quat.shape)}, dof_pos "
                 f"{list(self.dof_pos.shape)} do not match [T,3], [T,4], [T,{len(self.joint_names)}]",
-                field="root_pos/root_quat/dof_pos")
+                field="root_pos/root_quat/dof_pos",
+                fix="one row per frame in each, dof_pos with one column per joint_names entry; retarget again")
+        for name in ("root_pos", "root_quat", "dof_pos"):
+            bad = np.flatnonzero(~np.isfinite(getattr(self, name)).all(axis=1))
+            if len(bad):
+                raise MotionError(f"{len(bad)} frames with NaN or inf values (first: frame {bad[0]})", field=name,
+                                  fix="retarget the motion again, or drop those frames")
+        norm = np.linalg.norm(self.root_quat, axis=1)
+        bad = np.flatnonzero(np.abs(norm - 1.0) > QUAT_NORM_TOL)
+        if len(bad):
+            raise MotionError(f"{len(bad)} root quaternions are not unit length (frame {bad[0]}: norm "
+                              f"{norm[bad[0]]:.3g})", field="root_quat",
+                              fix="store unit quaternions, w x y z (normalise them; a zero quaternion is no rotation)")
 
     @property
     def num_frames(self) -> int:
@@ -133,7 +149,10 @@ class RobotMotion:
             raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
                               fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
         core = set(need) | {"spec_sha256"}
-        return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
-                   joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
-                   spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
-                   extras={k: d[k] for k in d.files if k not in core})
+        try:
+            return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
+                       joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
+                       spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
+                       extras={k: d[k] for k in d.files if k not in core})
+        except MotionError as e:
+            raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None

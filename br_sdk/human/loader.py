@@ -21,6 +21,7 @@ from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.contacts import detect_contacts
 from br_sdk.human.npz import read_motion_npz, y_up_to_z_up
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
+from br_sdk.human.video import load_video
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
 """Metres per file unit. ``cmu`` is the CMU ASF length unit (1/0.45 inch = 0.056444 m)."""
@@ -91,6 +92,26 @@ def detect_units(height_in_units: float, *, file: str | Path | None = None) -> t
         raise MotionError(f"cannot tell the units: the closest guess ({name}) gives a {implied:.2f} m tall person",
                           file=file, field="units", fix="pass units= (m, cm, mm, inch, cmu or metres per unit)")
     return name, UNITS[name]
+
+
+KEYPOINT_HEIGHT_M = (0.5, 2.5)
+"""A keypoints file in metres implies a standing height in this range (a small humanoid to a tall adult); outside
+it the file is refused with the likely unit, since a keypoints file carries no unit of its own."""
+
+
+def check_keypoint_units(keypoints: np.ndarray, *, file: str | Path | None = None) -> None:
+    """Refuse 18-keypoint frames [T, 18, 3] whose implied standing height is not that of a body in metres, naming
+    the unit it likely is in and the ``--units`` fix."""
+    finite = keypoints[np.isfinite(keypoints).all(axis=(1, 2))]
+    if not len(finite):
+        return
+    height = estimate_standing_height(finite)
+    lo, hi = KEYPOINT_HEIGHT_M
+    if lo <= height <= hi or not math.isfinite(height) or height <= 0:
+        return
+    likely = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / TYPICAL_HEIGHT_M)))
+    raise MotionError(f"keypoints imply a {height:.3g} m tall body; they look like {likely}, not metres", file=file,
+                      field="keypoints", fix=f"pass --units {likely} (units='{likely}'), or store metres")
 
 
 def nonfinite_frames(keypoints: np.ndarray) -> np.ndarray:
@@ -344,6 +365,8 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
         meta["units"], scale = resolve_units(units)
         kp = kp * scale
         root = None if root is None else root * scale
+    if raw.layout == "keypoints" and units is None:
+        check_keypoint_units(kp, file=path)
     if raw.layout == "joints":
         finite = kp[np.isfinite(kp).all(axis=(1, 2))]
         height = estimate_standing_height(finite) if len(finite) else float("nan")
@@ -389,15 +412,14 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
                         ground=True if ground is None else ground)
     if suffix in NPZ_EXTENSIONS:
         return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
-    if suffix in VIDEO_EXTENSIONS:
-        raise MotionError("video input is not supported by this loader yet", file=path,
-                          fix="extract 3D joints first and save them as a joints .npz (skeleton smpl24)")
+    if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video]); height 1.70 m (load_video for more)
+        return load_video(path, fps=fps)
     raise MotionError(f"unsupported motion file type {suffix or '(none)'!r}", file=path,
                       fix="use .bvh or .npz (keypoints or joints + skeleton)")
 
 
-def load_human_motion(motion: HumanMotion | str | Path) -> HumanMotion:
-    """A HumanMotion as is, or loaded from a ``.bvh`` / ``.npz`` path (:func:`load_motion`)."""
+def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None) -> HumanMotion:
+    """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` when given)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion))
+    return load_motion(Path(motion), units=units)

@@ -3,8 +3,15 @@
 A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
 (the robot's orientation and DoF branches, μ_r and its correction passes ``head.correctors.*``); its metadata
 holds ``format``, ``config`` (model sizes and ``corrections``, JSON), ``robot``, ``spec_sha256``, ``spec_yaml``,
-``joint_names`` and ``meta`` (training data, metrics, versions, JSON). A *shared* bundle (``shared.safetensors``)
-has only ``shared.*``: it is what adaptation starts from.
+``joint_names``, ``meta`` (training data, metrics, versions, JSON), ``tensors_sha256`` (:func:`tensors_sha256`, checked
+on load), and what decoding needs beyond the weights: ``model_xml`` (the mesh-free MJCF of the compiled model,
+:func:`br_sdk.robots.standalone.kinematic_mjcf`; its sha256 in ``model_xml_sha256``) and ``limits`` (velocity and
+effort, JSON), so a bundle decodes where its robot is not registered or its description files are absent. A
+*shared* bundle (``shared.safetensors``) has only ``shared.*``: it is what adaptation starts from.
+
+Bundles of the first format (``br_sdk.decoder/1``, ``br_sdk.shared/1``) have no content hash and no model: they
+load with a warning (``br-sdk export`` re-writes one in the current format); a current-format bundle without a
+valid hash is refused. ``docs/packaging.md`` describes the file.
 
 :meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
 decodes all frames in one batched pass (each correction pass evaluates the robot's compiled FK once), takes
@@ -14,17 +21,21 @@ decodes all frames in one batched pass (each correction pass evaluates the robot
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
+import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from safetensors import safe_open
 from safetensors.torch import save as st_save
 
 from br_sdk.core import paths
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import AssetError, BrSdkError, SpecError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import (
@@ -39,13 +50,18 @@ from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.retargeting.polish import keyframe_polish
 from br_sdk.robots.embodiment import Embodiment
-from br_sdk.robots.registry import get_robot
+from br_sdk.robots.registry import discover, get_robot
+from br_sdk.robots.spec import EmbodimentSpec
+from br_sdk.robots.standalone import StandaloneEmbodiment, kinematic_mjcf, limits_doc
 from br_sdk.solve.kernels import CompiledFK
 from br_sdk.solve.weights import Weights
 
-FORMAT = "br_sdk.decoder/1"
-SHARED_FORMAT = "br_sdk.shared/1"
+FORMAT = "br_sdk.decoder/2"
+SHARED_FORMAT = "br_sdk.shared/2"
+LEGACY_FORMATS = {"br_sdk.decoder/1": FORMAT, "br_sdk.shared/1": SHARED_FORMAT}
+"""Formats without a content hash or a model, read with a warning: {old format: the current one of that kind}."""
 DECODERS_DIR = paths.REGISTRY_DIR / "decoders"
+"""The shipped decoders (package data); the user's installed ones are under :func:`br_sdk.core.paths.user_decoders`."""
 SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
 
 
@@ -125,20 +141,47 @@ def _prefixed(module: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
     return {f"{prefix}.{k}": v.detach().contiguous().clone() for k, v in module.state_dict().items()}
 
 
+_DTYPES = {torch.float64: "F64", torch.float32: "F32", torch.float16: "F16", torch.bfloat16: "BF16",
+           torch.int64: "I64", torch.int32: "I32", torch.int16: "I16", torch.int8: "I8", torch.uint8: "U8",
+           torch.bool: "BOOL"}
+
+
+def tensors_sha256(tensors: dict[str, torch.Tensor]) -> str:
+    """The content hash of a bundle's tensors: sha256 over, for each tensor in name order, ``name``, NUL, its
+    safetensors dtype (``F32``, ...), NUL, its shape (comma-separated), NUL, then its bytes (little-endian, row-major,
+    as the file stores them)."""
+    h = hashlib.sha256()
+    for name in sorted(tensors):
+        t = tensors[name].detach().cpu().contiguous()
+        h.update(f"{name}\0{_DTYPES[t.dtype]}\0{','.join(map(str, t.shape))}\0".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
 def save_bundle(path: str | Path, cfg: ModelConfig, shared: SharedModel, head: RobotHead | None,
                 emb: Embodiment | None, meta: dict) -> Path:
-    """Write a decoder bundle (or, with ``head=None``, a shared bundle) atomically."""
+    """Write a decoder bundle (or, with ``head=None``, a shared bundle) atomically, in the current format: with its
+    content hash and, for a decoder, the robot's spec and mesh-free kinematic model."""
     tensors = _prefixed(shared, "shared")
     md = {"format": SHARED_FORMAT if head is None else FORMAT, "config": json.dumps(cfg.to_dict()),
           "meta": json.dumps(meta, default=str)}
     if head is not None:
         tensors |= _prefixed(head, "head")
+        xml = kinematic_mjcf(emb)
         md |= {"robot": emb.name, "spec_sha256": emb.spec_sha256, "spec_yaml": emb.spec.to_yaml(),
-               "joint_names": json.dumps(list(emb.joint_names))}
+               "joint_names": json.dumps(list(emb.joint_names)), "model_xml": xml,
+               "model_xml_sha256": hashlib.sha256(xml.encode()).hexdigest(), "limits": json.dumps(limits_doc(emb))}
+    md["tensors_sha256"] = tensors_sha256(tensors)
     return atomic_write_bytes(path, st_save(tensors, metadata=md))
 
 
 def read_bundle(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """A bundle's tensors and metadata, its content hash checked (:func:`tensors_sha256`).
+
+    Raises :class:`DecoderError` for a file that is not a bundle, of an unknown format, or whose tensors (or
+    embedded model) do not match their hash — a corrupted or edited file. A first-format bundle (no hash) loads with
+    a warning.
+    """
     path = Path(path)
     if not path.is_file():
         raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
@@ -149,9 +192,24 @@ def read_bundle(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, st
     except Exception as e:
         raise DecoderError(f"not a safetensors decoder bundle ({e})", file=path,
                            fix="re-export the decoder (br-sdk adapt) or download it again") from None
-    if md.get("format") not in (FORMAT, SHARED_FORMAT):
-        raise DecoderError(f"unknown bundle format {md.get('format')!r}", file=path, field="format",
-                           fix=f"expected {FORMAT}")
+    fmt = md.get("format")
+    if fmt in LEGACY_FORMATS:
+        warnings.warn(f"{path}: a {fmt} bundle has no content hash, so corruption cannot be detected; write it in the "
+                      f"current format with `br-sdk export {path} --out NEW.safetensors`", stacklevel=2)
+        return tensors, md
+    if fmt not in (FORMAT, SHARED_FORMAT):
+        raise DecoderError(f"unknown bundle format {fmt!r}", file=path, field="format",
+                           fix=f"expected {FORMAT} (a newer br_sdk may read it: pip install -U br-sdk)")
+    fix = "the file is corrupted or was edited: download or export it again (br-sdk export NAME --out FILE)"
+    if "tensors_sha256" not in md:
+        raise DecoderError(f"a {fmt} bundle without its content hash", file=path, field="tensors_sha256", fix=fix)
+    got = tensors_sha256(tensors)
+    if got != md["tensors_sha256"]:
+        raise DecoderError(f"the tensors do not match the bundle's content hash (sha256 {got[:12]}, recorded "
+                           f"{md['tensors_sha256'][:12]})", file=path, field="tensors_sha256", fix=fix)
+    if "model_xml" in md and hashlib.sha256(md["model_xml"].encode()).hexdigest() != md.get("model_xml_sha256"):
+        raise DecoderError("the embedded kinematic model does not match its hash", file=path,
+                           field="model_xml_sha256", fix=fix)
     return tensors, md
 
 
@@ -184,6 +242,8 @@ OUTPUT_SMOOTHING_FRAMES = 0.5
 +0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
 BF16_SMOOTHING_FRAMES = 0.6
 """The same with bfloat16 layers (:data:`PRECISIONS`)."""
+SINGLE_POSE_FRAMES = 8
+"""A one-frame motion (a single pose) is decoded as this many model frames of that pose held still."""
 KEYFRAME_STEPS = 2
 """Gauss-Newton steps of the decoder's last stage (:func:`br_sdk.retargeting.polish.keyframe_polish`). On the BVH set they take the
 shipped decoders from 12.4 → 7.5 mm MAMPJPE (G1; IK 6.5), 29.1 → 23.2 (H1; IK 20.5) and 25.0 → 15.7 (GR1-T1; IK
@@ -263,8 +323,13 @@ class Decoder:
     def decode(self, motion: HumanMotion) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""
 
-        if motion.num_frames < 2:
-            raise DecoderError(f"a motion needs at least 2 frames, got {motion.num_frames}", field="keypoints")
+        if motion.num_frames == 0:
+            raise DecoderError("the motion has no frames", field="keypoints", fix="give at least one frame")
+        if motion.num_frames == 1:  # a single pose: decoded as that pose held still, at the model's rate
+            held = HumanMotion(np.repeat(motion.keypoints, SINGLE_POSE_FRAMES, axis=0), self.cfg.fps)
+            out = self.decode(held)
+            return RobotMotion(out.root_pos[:1], out.root_quat[:1], out.dof_pos[:1], motion.fps, out.joint_names,
+                               out.robot, out.spec_sha256)
         kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
         pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps)
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
@@ -351,33 +416,114 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
     return lerp(pos), qt, lerp(q)
 
 
+_ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
 def bundle_path(name_or_path: str | Path) -> Path:
+    """The bundle a robot name or a path stands for.
+
+    A ``str`` that is a robot name (snake_case, no suffix) is looked up in the user registry
+    (``$BR_SDK_HOME/decoders/NAME/decoder.safetensors``, where ``br-sdk adapt`` installs), then among the shipped
+    decoders (``registry/decoders/NAME/``); a folder in the working directory of that name is not looked at (give
+    ``./NAME`` for it). When neither holds one, the user-registry path is returned (it does not exist). Anything
+    else is a path: a bundle file, or a folder holding ``decoder.safetensors`` (a run directory).
+    """
+    if isinstance(name_or_path, str) and _ROBOT_NAME.match(name_or_path):
+        found = [d / name_or_path / "decoder.safetensors" for d in (paths.user_decoders(), DECODERS_DIR)]
+        return next((f for f in found if f.is_file()), found[0])
     p = Path(name_or_path)
-    if p.suffix == ".safetensors" or p.exists():
-        return p
-    return DECODERS_DIR / str(name_or_path) / "decoder.safetensors"
+    return p / "decoder.safetensors" if p.is_dir() else p
+
+
+def installed_decoder(name: str) -> Path:
+    """Where the user registry keeps the decoder of robot ``name`` (:func:`br_sdk.core.paths.user_decoders`)."""
+    return paths.user_decoders() / name / "decoder.safetensors"
+
+
+INSTALLED_BESIDE = ("metrics.json", "job.yaml", "curves.png")
+"""A run directory's files that :func:`install_decoder` copies beside the bundle, when present."""
+
+
+def install_decoder(bundle: str | Path, name: str) -> Path:
+    """Install a decoder bundle as robot ``name``'s in the user registry (:func:`installed_decoder`), atomically,
+    with the run's :data:`INSTALLED_BESIDE` files found beside it; ``load_decoder(name)`` then finds it first.
+
+    The bundle must be a valid decoder (:func:`read_bundle`) for that robot."""
+    bundle = Path(bundle)
+    _, md = read_bundle(bundle)
+    if md.get("format") not in (FORMAT, "br_sdk.decoder/1") or md.get("robot") != name:
+        raise DecoderError(f"not a decoder of {name!r} (robot {md.get('robot')!r})", file=bundle, field="robot",
+                           fix=f"install the decoder.safetensors of a br-sdk adapt {name} run")
+    dest = installed_decoder(name)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    for f in INSTALLED_BESIDE:
+        if (bundle.parent / f).is_file():
+            atomic_write_bytes(dest.parent / f, (bundle.parent / f).read_bytes())
+    return atomic_write_bytes(dest, bundle.read_bytes())
+
+
+def no_decoder_error(name: str) -> DecoderError:
+    """The error for a robot without a decoder, naming the run directory of ``br-sdk adapt NAME`` when there is
+    one in the working directory."""
+    run = Path("runs") / f"adapt_{name}"
+    where = f"./{run.as_posix()}/"
+    if (run / "decoder.safetensors").is_file():
+        fix = (f"a finished adaptation run is in {where}: pass --decoder {run.as_posix()}/decoder.safetensors, or "
+               f"install it: br-sdk install-decoder {run.as_posix()}/decoder.safetensors")
+    elif (run / "checkpoint.safetensors").is_file():
+        fix = f"an unfinished adaptation run is in {where}: finish it with br-sdk adapt {name} --resume"
+    else:
+        fix = f"adapt one: br-sdk adapt {name} (or give a bundle path)"
+    return DecoderError(f"no decoder for {name!r} (neither installed in {paths.user_decoders()} nor shipped)",
+                        file=installed_decoder(name), fix=fix)
+
+
+def bundle_robot(md: dict[str, str], path: Path) -> Embodiment:
+    """The robot a decoder bundle decodes for: the registered robot of its name when that loads, else (not
+    registered, or its description files unavailable) the bundle's own kinematic model
+    (:class:`~br_sdk.robots.standalone.StandaloneEmbodiment`)."""
+    name = md["robot"]
+    if name in discover():
+        try:
+            return get_robot(name)
+        except (AssetError, SpecError):
+            if "model_xml" not in md:
+                raise
+    elif "model_xml" not in md:
+        raise DecoderError(f"robot {name!r} is not registered and this {md['format']} bundle carries no kinematic "
+                           "model", file=path, field="robot",
+                           fix=f"register the robot (br-sdk register PATH), or re-export the bundle where it is: "
+                               f"br-sdk export {name} --out FILE.safetensors")
+    spec = EmbodimentSpec.from_dict(yaml.safe_load(md["spec_yaml"]), file=None)
+    if spec.sha256() != md["spec_sha256"]:
+        raise DecoderError("the embedded spec does not match the bundle's spec hash", file=path, field="spec_yaml",
+                           fix="the file is corrupted or was edited: download or export it again")
+    return StandaloneEmbodiment(spec, md["model_xml"], json.loads(md.get("limits", "{}")), where=path)
 
 
 def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
                  keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY) -> Decoder:
-    """Load a decoder by robot name (the shipped one under ``registry/decoders``) or bundle path.
+    """Load a decoder by robot name or bundle path (:func:`bundle_path`: the user's installed decoder first, then
+    the shipped one).
 
     ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`; ``keyframe_steps`` /
     ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off).
 
-    The bundle's spec hash must match the registered robot's: a decoder trained for another version of a
-    robot (or another robot) is refused with the fix.
+    The bundle's content hash is checked (:func:`read_bundle`), and its spec hash must match the robot's: a
+    decoder trained for another version of a robot (or another robot) is refused with the fix. ``robot`` defaults
+    to :func:`bundle_robot` (the registered robot, else the bundle's own model).
     """
 
     path = bundle_path(name_or_path)
     if not path.is_file():
-        raise DecoderError(f"no decoder for {name_or_path!r}", file=path,
-                           fix=f"adapt one: br-sdk adapt {name_or_path} (or give a bundle path)")
+        if isinstance(name_or_path, str) and _ROBOT_NAME.match(name_or_path):
+            raise no_decoder_error(name_or_path)
+        raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
     tensors, md = read_bundle(path)
-    if md.get("format") != FORMAT:
+    if md.get("format") not in (FORMAT, "br_sdk.decoder/1"):
         raise DecoderError("this is a shared-model bundle, not a robot decoder", file=path, field="format",
                            fix="use a robot's decoder.safetensors")
-    emb = robot or get_robot(md["robot"])
+    emb = robot or bundle_robot(md, path)
     if emb.name != md["robot"]:
         raise DecoderError(f"decoder is for robot {md['robot']!r}, not {emb.name!r}", file=path, field="robot",
                            fix=f"use the decoder of {emb.name} (br-sdk adapt {emb.name})")
