@@ -111,6 +111,15 @@ def _read_model_npz(path: Path) -> dict[str, np.ndarray]:
         raise MotionError(f"cannot read the body model ({e})", file=path, field="body_model") from None
 
 
+def _read_model_pickle(path: Path) -> dict[str, np.ndarray]:
+    """A pickled body model (only reached with ``allow_pickle_model=True``: unpickling can run code)."""
+    import pickle
+
+    with open(path, "rb") as f:
+        data = pickle.load(f, encoding="latin1")  # the user opted in for this file
+    return {k: np.asarray(v) if not hasattr(v, "toarray") else v for k, v in dict(data).items()}
+
+
 def _pinned_vertex_ids(family: str) -> dict[str, int]:
     """smplx's extra vertex keypoints, all pinned to vertex 0: only the skeleton joints are used here."""
     from smplx.vertex_ids import vertex_ids
@@ -135,21 +144,17 @@ def body_model(family: str, path: Path, num_betas: int, gender: str):
     common = {"gender": gender, "use_pca": False, "flat_hand_mean": True, "num_betas": num_betas,
               "dtype": torch.float64, "vertex_ids": _pinned_vertex_ids(family)}
     try:
-        if family == "smplh":
-            if path.suffix == ".npz":
-                data = _read_model_npz(path)
-                for side in "lr":  # AMASS's SMPL-H files carry no hand PCA; unused with full axis-angle hands
-                    data.setdefault(f"hands_components{side}", np.eye(45))
-                    data.setdefault(f"hands_mean{side}", np.zeros(45))
-                sd = data["shapedirs"]
-                if sd.ndim == 3 and sd.shape[-1] < smplx.SMPLH.SHAPE_SPACE_DIM:  # else smplx keeps only 10 betas
-                    data["shapedirs"] = np.concatenate(
-                        [sd, np.zeros((*sd.shape[:2], smplx.SMPLH.SHAPE_SPACE_DIM - sd.shape[-1]), sd.dtype)], -1)
-                with contextlib.redirect_stdout(sys.stderr):  # smplx prints notes; stdout may carry --json
-                    return smplx.SMPLH(model_path=str(path), data_struct=smplx.utils.Struct(**data), ext="npz",
-                                       **common)
-            with contextlib.redirect_stdout(sys.stderr):
-                return smplx.SMPLH(model_path=str(path), ext="pkl", **common)
+        if family == "smplh":  # the model's arrays read here (npz without pickle), handed to smplx as a Struct
+            data = _read_model_npz(path) if path.suffix == ".npz" else _read_model_pickle(path)
+            for side in "lr":  # AMASS's SMPL-H files carry no hand PCA; unused with full axis-angle hands
+                data.setdefault(f"hands_components{side}", np.eye(45))
+                data.setdefault(f"hands_mean{side}", np.zeros(45))
+            sd = data["shapedirs"]
+            if sd.ndim == 3 and sd.shape[-1] < smplx.SMPLH.SHAPE_SPACE_DIM:  # else smplx keeps only 10 betas
+                data["shapedirs"] = np.concatenate(
+                    [sd, np.zeros((*sd.shape[:2], smplx.SMPLH.SHAPE_SPACE_DIM - sd.shape[-1]), sd.dtype)], -1)
+            with contextlib.redirect_stdout(sys.stderr):  # smplx prints notes; stdout may carry --json
+                return smplx.SMPLH(model_path=str(path), data_struct=smplx.utils.Struct(**data), ext="npz", **common)
         if path.suffix == ".npz":
             _read_model_npz(path)  # proves the file has no object arrays before smplx opens it (allow_pickle=True)
         with contextlib.redirect_stdout(sys.stderr):

@@ -17,9 +17,11 @@ import numpy as np
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import HumanMotion
+from br_sdk.human.amass import is_amass_npz, read_amass
 from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.contacts import detect_contacts
-from br_sdk.human.npz import read_motion_npz, y_up_to_z_up
+from br_sdk.human.humanml3d import HUMANML3D_FPS, read_humanml3d_npy
+from br_sdk.human.npz import RawNpzMotion, read_motion_npz, y_up_to_z_up
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
 from br_sdk.human.video import load_video
 
@@ -40,6 +42,7 @@ ankle height ≈ 0.039 H (Winter, *Biomechanics and Motor Control of Human Movem
 
 BVH_EXTENSIONS = (".bvh",)
 NPZ_EXTENSIONS = (".npz",)
+NPY_EXTENSIONS = (".npy",)
 VIDEO_EXTENSIONS = (".mp4", ".mov", ".avi", ".mkv", ".webm")
 
 
@@ -343,21 +346,51 @@ def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float |
                    meta=meta, field="MOTION", root=root)
 
 
+def _npz_names(path: Path) -> set[str]:
+    """The array names of an ``.npz`` (empty when it cannot be read: the reader reports why)."""
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return set(d.files)
+    except Exception:  # any unreadable file is reported by read_motion_npz
+        return set()
+
+
 def load_npz(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
-             fill_gaps: bool = False, up: str | None = None, ground: bool | None = None) -> HumanMotion:
-    """Load a motion ``.npz`` (layouts in :mod:`br_sdk.human.npz`).
+             fill_gaps: bool = False, up: str | None = None, ground: bool | None = None,
+             body_model: str | Path | None = None, allow_pickle_model: bool = False) -> HumanMotion:
+    """Load a motion ``.npz`` (layouts in :mod:`br_sdk.human.npz`; AMASS parameters in :mod:`br_sdk.human.amass`).
 
     ``keypoints`` layout: returned as stored unless ``units``, ``up``, ``ground`` or ``fps`` ask otherwise.
     ``joints`` layout: metres unless ``units`` says otherwise (checked: the implied standing height must be
-    1.0–2.4 m), Z-up unless ``up``/the file say ``"y"``, grounded by default.
+    1.0–2.4 m), Z-up unless ``up``/the file say ``"y"``, grounded by default. An AMASS file (``poses``, ``trans``,
+    ...) becomes joints through the body model in ``body_model`` (or ``$BR_SDK_BODY_MODELS``).
     """
     path = Path(path)
-    raw = read_motion_npz(path, up=up)
-    meta = {"source": str(path), "format": "npz", "layout": raw.layout, **raw.meta}
+    if is_amass_npz(_npz_names(path)):
+        raw = read_amass(path, body_model_dir=body_model, allow_pickle_model=allow_pickle_model, up=up)
+    else:
+        raw = read_motion_npz(path, up=up)
+    return _load_raw(raw, path, "npz", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground)
+
+
+def load_humanml3d(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
+                   fill_gaps: bool = False, up: str | None = None, ground: bool | None = None) -> HumanMotion:
+    """Load a HumanML3D-layout joints ``.npy`` (:mod:`br_sdk.human.humanml3d`): metres, HumanML3D's frame unless
+    ``up`` says otherwise, grounded by default. The file has no rate: ``fps`` is its rate, default 20."""
+    path = Path(path)
+    raw = read_humanml3d_npy(path, up=up)
+    return _load_raw(raw, path, "humanml3d", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground,
+                     default_fps=HUMANML3D_FPS)
+
+
+def _load_raw(raw: RawNpzMotion, path: Path, fmt: str, *, fps: float | None, units: str | float | None,
+              fill_gaps: bool, ground: bool | None, default_fps: float | None = None) -> HumanMotion:
+    """The shared part of :func:`load_npz` and :func:`load_humanml3d`: units, body-size check, grounding, rate."""
+    meta = {"source": str(path), "format": fmt, "layout": raw.layout, **raw.meta}
     kp = raw.keypoints
     if len(kp) == 0:
         raise MotionError("the motion has no frames", file=path, field=raw.layout)
-    src_fps = raw.fps if raw.fps is not None else fps
+    src_fps = raw.fps if raw.fps is not None else fps if fps is not None else default_fps
     if src_fps is None:
         raise MotionError("no frame rate", file=path, field="fps", fix="add an 'fps' entry or pass fps=")
     root = raw.root
@@ -382,8 +415,9 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
 
 def load_motion(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
                 fill_gaps: bool = False, up: str | None = None, skeleton: str | None = None,
-                ground: bool | None = None) -> HumanMotion:
-    """Load human motion from ``.bvh`` or ``.npz``.
+                ground: bool | None = None, body_model: str | Path | None = None,
+                allow_pickle_model: bool = False) -> HumanMotion:
+    """Load human motion from ``.bvh``, ``.npz`` (keypoints, joints or AMASS parameters), HumanML3D ``.npy`` or video.
 
     Args:
         path: the file.
@@ -392,10 +426,16 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
             from the body size; ``.npz`` default: as stored (metres).
         fill_gaps: interpolate NaN/inf frames linearly (count in ``meta["filled_frames"]``); default: raise
             MotionError naming the file and the number of bad frames.
-        up: source up axis (``"y"`` or ``"z"``). BVH default ``"y"``; joints ``.npz`` default: the file's ``up``
-            entry, else ``"z"`` (AMASS); keypoints ``.npz`` default: as stored.
+        up: source up axis (``"y"``, ``"z"`` or ``"humanml3d"``). BVH default ``"y"``; joints ``.npz`` default: the
+            file's ``up`` entry, else ``"humanml3d"`` for skeleton ``smpl22`` and ``"z"`` otherwise (AMASS);
+            HumanML3D ``.npy`` default ``"humanml3d"``; keypoints ``.npz`` default: as stored.
         skeleton: BVH skeleton family (default: detected from the joint names).
         ground: put the lowest foot on z = 0 (default: yes for BVH and joints, no for keypoints).
+        body_model: AMASS only: the folder (or file) of the SMPL-H / SMPL-X body model; default
+            ``$BR_SDK_BODY_MODELS`` (:mod:`br_sdk.human.amass`).
+        allow_pickle_model: AMASS only: also read a ``.pkl`` body model (a pickle: only for files you trust).
+
+    A file without a frame rate (HumanML3D ``.npy``: 20 fps by default) takes ``fps`` as its rate.
 
     Returns:
         HumanMotion with keypoints float32 [T, 18, 3] metres Z-up, fps, contacts bool [T, 2].
@@ -411,11 +451,14 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
         return load_bvh(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up or "y", skeleton=skeleton,
                         ground=True if ground is None else ground)
     if suffix in NPZ_EXTENSIONS:
-        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
+        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground, body_model=body_model,
+                        allow_pickle_model=allow_pickle_model)
+    if suffix in NPY_EXTENSIONS:
+        return load_humanml3d(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
     if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video]); height 1.70 m (load_video for more)
         return load_video(path, fps=fps)
     raise MotionError(f"unsupported motion file type {suffix or '(none)'!r}", file=path,
-                      fix="use .bvh or .npz (keypoints or joints + skeleton)")
+                      fix="use .bvh, .npz (keypoints, joints + skeleton, AMASS), HumanML3D .npy or a video")
 
 
 def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None) -> HumanMotion:
