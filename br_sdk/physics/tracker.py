@@ -40,6 +40,7 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.physics.contacts import contact_schedule, foot_contacts
+from br_sdk.physics.tracker_balance import balanced_com
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
@@ -190,6 +191,8 @@ class Reference:
         dq: [T − 1, nv] ``mj_differentiatePos`` between consecutive frames (per frame, not per second).
         feet: bool [T, 2] (left, right) scheduled foot contact.
         com, com_vel, com_acc: [T, 3] whole-body centre of mass (m, m/s, m/s²).
+        plan, plan_vel, plan_acc: [T, 3] the balanced CoM plan (:func:`br_sdk.physics.tracker_balance.balanced_com`;
+            the reference's CoM when ``balance`` is off).
         foot_pos, foot_vel, foot_acc: [T, 2, 3] origin of each foot link; foot_rot: [T, 2, 3, 3].
         root_omega: [T, 3] root angular velocity in the world frame; root_alpha: [T, 3] its derivative.
         keypoints: [T, 18, 3] m (MuJoCo FK).
@@ -213,6 +216,9 @@ class Reference:
     root_omega: np.ndarray
     root_alpha: np.ndarray
     keypoints: np.ndarray
+    plan: np.ndarray
+    plan_vel: np.ndarray
+    plan_acc: np.ndarray
     extras: dict = field(default_factory=dict)
 
     @property
@@ -253,7 +259,7 @@ def _points(data: mujoco.MjData, bodies: np.ndarray, offsets: np.ndarray) -> np.
 
 
 def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjModel,
-                   contacts: np.ndarray | None = None) -> Reference:
+                   contacts: np.ndarray | None = None, *, balance: bool = True) -> Reference:
     """Everything the tracker reads from the reference, computed once.
 
     Args:
@@ -261,6 +267,7 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
         emb: the robot.
         model: the simulated robot (:func:`sim_model`).
         contacts: bool [T, P] sole-point schedule (:func:`br_sdk.physics.contacts.contact_schedule` when None).
+        balance: plan a balanced CoM (:mod:`br_sdk.physics.tracker_balance`).
     """
     check_robot(robot_motion, emb)
     qpos = robot_motion.qpos()
@@ -301,9 +308,16 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
     foot_vel, foot_acc = _derivatives(fpos, fps)
     omega = np.einsum("tij,tj->ti", rrot, qvel[:, 3:6])
     alpha = gaussian_filter1d(np.gradient(omega, axis=0) * fps, SMOOTH_FRAMES, axis=0, mode="nearest")
+    if balance:
+        soles = emb.soles(robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos).astype(np.float64)
+        plan = balanced_com(com, soles, sched, fps)
+        plan_vel, plan_acc = _derivatives(plan, fps)
+    else:
+        plan, plan_vel, plan_acc = com, com_vel, com_acc
     return Reference(model=model, emb=emb, fps=fps, qpos=qpos, qvel=qvel, qacc=qacc, dq=dq, feet=feet, com=com,
                      com_vel=com_vel, com_acc=com_acc, foot_pos=fpos, foot_vel=foot_vel, foot_acc=foot_acc,
-                     foot_rot=frot, root_omega=omega, root_alpha=alpha, keypoints=kps, extras={"schedule": sched})
+                     foot_rot=frot, root_omega=omega, root_alpha=alpha, keypoints=kps, plan=plan, plan_vel=plan_vel,
+                     plan_acc=plan_acc, extras={"schedule": sched})
 
 
 # ------------------------------------------------------------------------------------------------ trackers
@@ -342,7 +356,7 @@ class QPGains:
     com_w: float = 100.0
     foot_kp: float = 200.0
     foot_kd: float = 28.0
-    swing_w: float = 30.0
+    swing_w: float = 300.0
     stance_w: float = 1000.0
     stance_kd: float = 20.0
     posture_kp: float = 150.0
@@ -350,6 +364,11 @@ class QPGains:
     posture_w: float = 1.0
     qacc_reg: float = 1e-4
     force_reg: float = 1e-6
+    step_gain: float = 1.0
+    """Gain on the capture-point error added to the swing feet's targets (foot placement for balance)."""
+    anchor_s: float = 0.1
+    """s: time constant of the anchor, the horizontal offset of the stance feet from the reference's, added to the
+    root, CoM and swing-foot targets (the robot keeps to where it stands instead of sliding back to the reference)."""
     ramp_s: float = 0.08
     """Seconds over which a foot's force bound ramps up after touch-down and down before lift-off."""
     touch_height: float = 0.03
@@ -406,6 +425,8 @@ class WholeBodyQP:
         self.weight = mass * float(np.linalg.norm(m.opt.gravity))
         self.beta_max = 3.0 * self.weight / max(1, min(nl, nr))  # per edge: far above any standing load
         self.tau = np.zeros(m.nu)
+        self.anchor = np.zeros(2)
+        self.stance = [False, False]
         self.failures = 0
         self._jp = np.zeros((3, self.nv))
         self._jr = np.zeros((3, self.nv))
@@ -415,7 +436,8 @@ class WholeBodyQP:
 
     def _ramps(self, feet: np.ndarray, fps: float) -> np.ndarray:
         """float [T, 2]: per foot, distance in seconds to the nearest scheduled switch inside its contact run, over
-        ``ramp_s`` and clipped to [0, 1] (runs touching the clip's ends do not ramp there)."""
+        ``ramp_s`` and clipped to [0, 1] (runs touching the clip's ends do not ramp there); 1 throughout a contact
+        while the other foot is in the air."""
         t = len(feet)
         out = np.zeros((t, 2))
         r = max(self.gains.ramp_s, 1e-6)
@@ -434,7 +456,8 @@ class WholeBodyQP:
                 down = (j - 0.5 - k) / fps / r if j < t else np.full(len(k), np.inf)
                 out[i:j, f] = np.clip(np.minimum(up, down), 0.0, 1.0)
                 i = j
-        return out
+        # a foot ramps only while the other one stands (no double support: no ramp)
+        return np.where(feet[:, ::-1], out, feet.astype(float))
 
     # -------------------------------------------------------------------------------------------------- step
     def step(self, state: mujoco.MjData) -> np.ndarray:
@@ -446,6 +469,19 @@ class WholeBodyQP:
         aref = ref.lerp(ref.qacc, t)
         k, frac = ref.index(t)
         kn = min(k + (1 if frac >= 0.5 else 0), ref.num_frames - 1)  # the nearest frame
+        foot_ref = ref.lerp(ref.foot_pos, t)  # [2, 3]
+        sole_pos = d.xpos[self.sole_body] + np.einsum("kij,kj->ki", d.xmat[self.sole_body].reshape(-1, 3, 3),
+                                                      self.sole_off)
+        low = [sole_pos[self.sole_foot == f, 2].min() < g.touch_height for f in range(2)]
+        stance = [bool(ref.feet[kn, f]) and low[f] for f in range(2)]
+        for f in range(2):  # a late touch-down: the foot that stood keeps standing until the other one lands
+            if not stance[f] and self.stance[f] and low[f] and not stance[1 - f]:
+                stance[f] = True
+        self.stance = stance
+        if any(stance):  # anchor: where the stance feet stand against where the reference has them (xy)
+            meas = np.mean([d.xpos[self.feet_body[f], :2] - foot_ref[f, :2] for f in range(2) if stance[f]], 0)
+            self.anchor += min(1.0, m.opt.timestep / max(g.anchor_s, 1e-6)) * (meas - self.anchor)
+        off = np.array([self.anchor[0], self.anchor[1], 0.0])
         mujoco.mj_fullM(m, d, self._m)
         M = self._m
         h = d.qfrc_bias - d.qfrc_passive
@@ -462,7 +498,11 @@ class WholeBodyQP:
         # root position (free joint: world-frame linear acceleration of the root origin)
         jr = np.zeros((3, nv))
         jr[:, :3] = np.eye(3)
-        a = aref[:3] + g.root_kp * (qref[:3] - d.qpos[:3]) + g.root_kd * (vref[:3] - v[:3])
+        shift = ref.lerp(ref.plan, t) - ref.lerp(ref.com, t)  # the balanced plan moves the root with the CoM
+        shift_v = ref.lerp(ref.plan_vel, t) - ref.lerp(ref.com_vel, t)
+        shift_a = ref.lerp(ref.plan_acc, t) - ref.lerp(ref.com_acc, t)
+        a = (aref[:3] + shift_a + g.root_kp * (qref[:3] + shift + off - d.qpos[:3])
+             + g.root_kd * (vref[:3] + shift_v - v[:3]))
         task(jr, a, g.root_pos_w)
         # root orientation, world frame
         jp, jrot = self._jp, self._jr
@@ -476,30 +516,32 @@ class WholeBodyQP:
         # centre of mass
         jc = np.zeros((3, nv))
         mujoco.mj_jacSubtreeCom(m, d, jc, self.root)
-        a = (ref.lerp(ref.com_acc, t) + g.com_kp * (ref.lerp(ref.com, t) - d.subtree_com[self.root])
-             + g.com_kd * (ref.lerp(ref.com_vel, t) - jc @ v))
+        com_t, com_v = ref.lerp(ref.plan, t) + off, ref.lerp(ref.plan_vel, t)
+        com, vcom = d.subtree_com[self.root], jc @ v
+        a = ref.lerp(ref.plan_acc, t) + g.com_kp * (com_t - com) + g.com_kd * (com_v - vcom)
         task(jc, a, g.com_w)
+        # capture-point error (xy): where a swing foot should land in addition to the reference's step
+        omega0 = np.sqrt(9.81 / max(com_t[2], 0.1))
+        cp_err = np.zeros(3)
+        cp_err[:2] = g.step_gain * ((com - com_t) + (vcom - com_v) / omega0)[:2]
         # feet
         ramp = self.ramp[kn]
         sole_w = np.zeros(self.np)
         jsole = np.zeros((3 * self.np, nv))
-        sole_pos = d.xpos[self.sole_body] + np.einsum("kij,kj->ki", d.xmat[self.sole_body].reshape(-1, 3, 3),
-                                                      self.sole_off)
         for f in range(2):
             pts = np.flatnonzero(self.sole_foot == f)
-            low = sole_pos[pts, 2].min() < g.touch_height
-            if ref.feet[kn, f] and low:
+            if stance[f]:
                 for p in pts:
                     jpp = np.zeros((3, nv))
                     mujoco.mj_jac(m, d, jpp, None, sole_pos[p], int(self.sole_body[p]))
                     jsole[3 * p:3 * p + 3] = jpp
                     task(jpp, -g.stance_kd * (jpp @ v), g.stance_w)
-                    sole_w[p] = ramp[f]
+                    sole_w[p] = ramp[f] if ref.feet[kn, f] else 1.0
             else:
                 b = self.feet_body[f]
                 jp2, jr2 = np.zeros((3, nv)), np.zeros((3, nv))
                 mujoco.mj_jacBody(m, d, jp2, jr2, b)
-                a = (ref.lerp(ref.foot_acc[:, f], t) + g.foot_kp * (ref.lerp(ref.foot_pos[:, f], t) - d.xpos[b])
+                a = (ref.lerp(ref.foot_acc[:, f], t) + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
                      + g.foot_kd * (ref.lerp(ref.foot_vel[:, f], t) - jp2 @ v))
                 task(jp2, a, g.swing_w)
                 a = g.foot_kp * rotation_error(ref.foot_rot[kn, f], d.xmat[b].reshape(3, 3)) - g.foot_kd * (jr2 @ v)

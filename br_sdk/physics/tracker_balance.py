@@ -1,0 +1,120 @@
+"""A balanced centre-of-mass plan for the tracker: the reference's CoM, moved just enough that its zero-moment
+point stays inside the support polygon.
+
+A kinematic reference (retargeted mocap) rarely has a ZMP inside its feet: its CoM may hang beside the stance foot
+in single support, and a tracker that follows it falls. Under the linear inverted pendulum with the reference's own
+CoM height z(t), the ZMP of a CoM trajectory c(t) is ``p = c_xy − z / (g + z̈) · c̈_xy``. :func:`balanced_com`
+finds the horizontal CoM trajectory closest to the reference whose ZMP lies in the support polygon, by a few rounds
+of a banded least-squares problem (per axis):
+
+    minimise  Σ_t ‖c_t − k_t c̈_t − p*_t‖² + ZMP_REF_WEIGHT² ‖c_t − c_ref,t‖² + SMOOTH_WEIGHT² ‖c̈_t‖² · (1/fps²)²
+
+where ``p*`` is the ZMP of the previous round projected onto the support polygon (the convex hull of the scheduled
+sole points, shrunk towards its centre by :data:`SUPPORT_SHRINK`), and frames without support (flight) carry no ZMP
+term. Accelerations are second differences at the motion's frame rate.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import diags, identity
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import ConvexHull, QhullError
+
+G = 9.81
+SUPPORT_SHRINK = 0.3
+"""Fraction by which the support polygon shrinks towards its centroid (a margin for the tracker's errors)."""
+ZMP_REF_WEIGHT = 0.1
+"""Weight of staying near the reference CoM, relative to the ZMP term (both in metres)."""
+SMOOTH_WEIGHT = 0.02
+"""Weight of the CoM's acceleration × frame time² (damps the least-squares solution's ripples)."""
+ROUNDS = 4
+"""Rounds of project-and-solve."""
+
+
+def project_to_polygon(p: np.ndarray, pts: np.ndarray, shrink: float = SUPPORT_SHRINK) -> np.ndarray:
+    """The point of the convex hull of ``pts`` [N, 2] (shrunk by ``shrink`` towards its centroid) nearest to ``p``
+    [2] (``p`` itself when inside). A degenerate hull (one point, or points on a line) projects onto the points'
+    segment."""
+    pts = np.asarray(pts, float)
+    c = pts.mean(0)
+    pts = c + (1.0 - shrink) * (pts - c)
+    try:
+        hull = pts[ConvexHull(pts).vertices] if len(pts) >= 3 else pts
+    except QhullError:
+        hull = pts
+    if len(hull) >= 3:
+        edges = np.roll(hull, -1, axis=0) - hull
+        cross = edges[:, 0] * (p[1] - hull[:, 1]) - edges[:, 1] * (p[0] - hull[:, 0])
+        if (cross >= 0).all():  # ConvexHull orders 2-D vertices counter-clockwise
+            return p.copy()
+        segs = list(zip(hull, np.roll(hull, -1, axis=0), strict=True))
+    elif len(hull) == 2:
+        segs = [(hull[0], hull[1])]
+    else:
+        return hull[0].copy()
+    best, dist = p, np.inf
+    for a, b in segs:
+        ab = b - a
+        u = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
+        q = a + u * ab
+        e = np.linalg.norm(p - q)
+        if e < dist:
+            best, dist = q, e
+    return best
+
+
+def _second_difference(t: int, fps: float):
+    """[T, T] sparse second difference × fps² (rows 0 and T − 1 copy their neighbours' stencils)."""
+    main = np.full(t, -2.0)
+    off = np.ones(t - 1)
+    d2 = diags([off, main, off], [-1, 0, 1], shape=(t, t), format="lil")
+    d2[0, :3] = [1.0, -2.0, 1.0]
+    d2[t - 1, t - 3:] = [1.0, -2.0, 1.0]
+    return d2.tocsr() * fps * fps
+
+
+def zmp(com: np.ndarray, fps: float) -> np.ndarray:
+    """[T, 2] ZMP (m) of a CoM trajectory ``com`` [T, 3] under the linear inverted pendulum with its own height."""
+    d2 = _second_difference(len(com), fps)
+    acc = d2 @ com
+    k = com[:, 2] / np.maximum(G + acc[:, 2], 0.1 * G)
+    return com[:, :2] - k[:, None] * acc[:, :2]
+
+
+def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: float) -> np.ndarray:
+    """The balanced CoM plan of the module docstring.
+
+    Args:
+        com: [T, 3] reference CoM, m.
+        soles: [T, P, 3] reference sole points, m.
+        schedule: bool [T, P] their contacts.
+        fps: frames per second.
+
+    Returns:
+        float64 [T, 3]: the plan (z unchanged).
+    """
+    com = np.asarray(com, np.float64)
+    t = len(com)
+    if t < 3:
+        return com.copy()
+    d2 = _second_difference(t, fps)
+    acc_z = d2 @ com[:, 2]
+    k = com[:, 2] / np.maximum(G + acc_z, 0.1 * G)
+    supported = schedule.any(1)
+    A = (identity(t, format="csr") - diags(k) @ d2)
+    W = diags(supported.astype(float))
+    reg = (ZMP_REF_WEIGHT ** 2) * identity(t, format="csr")
+    smooth = (SMOOTH_WEIGHT / (fps * fps)) ** 2 * (d2.T @ d2)
+    lhs = (A.T @ W @ A + reg + smooth).tocsc()
+    plan = com.copy()
+    for _ in range(ROUNDS):
+        p = plan[:, :2] - k[:, None] * (d2 @ plan[:, :2])
+        target = p.copy()
+        for i in np.flatnonzero(supported):
+            target[i] = project_to_polygon(p[i], soles[i, schedule[i], :2])
+        if np.allclose(target, p, atol=1e-4):
+            break
+        for ax in range(2):
+            rhs = A.T @ (W @ target[:, ax]) + ZMP_REF_WEIGHT ** 2 * com[:, ax]
+            plan[:, ax] = spsolve(lhs, rhs)
+    return plan
