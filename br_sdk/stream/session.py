@@ -249,7 +249,12 @@ class StreamSession:
         Raises:
             StreamError: wrong shape, NaN/inf, or a closed session (the session is unchanged).
         """
-        kp = self._check(frame)
+        return self.push_keypoints(self.check_frame(frame))
+
+    def push_keypoints(self, keypoints: np.ndarray) -> list[RobotFrame]:
+        """:meth:`push` of a frame already given as the 18 keypoints [18, 3] (m), whatever the session's skeleton
+        (e.g. from :meth:`check_frame`)."""
+        kp = self._check_keypoints(np.asarray(keypoints, np.float64))
         j = self._n_in
         self._inputs[j] = kp
         self._inputs.pop(j - 2, None)
@@ -260,6 +265,11 @@ class StreamSession:
             out.append(self._emit(self._next_out))
         return out
 
+    @property
+    def last_frame(self) -> np.ndarray | None:
+        """The newest input frame as pushed ([18, 3] keypoints), None before the first."""
+        return self._inputs.get(self._n_in - 1)
+
     def flush(self) -> list[RobotFrame]:
         """End of the stream: the robot frames not yet returned (the clip's end, as offline decoding treats it).
         The session is closed afterwards."""
@@ -268,7 +278,9 @@ class StreamSession:
         return out
 
     # ---------------------------------------------------------------------------------------- internals
-    def _check(self, frame: np.ndarray) -> np.ndarray:
+    def check_frame(self, frame: np.ndarray) -> np.ndarray:
+        """The frame as the session would push it: float64 [18, 3] keypoints (joints mapped with the session's
+        skeleton); raises StreamError for what :meth:`push` refuses."""
         if self.closed:
             raise StreamError("the stream was flushed", field="push", fix="open a new session")
         try:
@@ -283,6 +295,11 @@ class StreamSession:
                 a = joints_to_keypoints(a[None], self.skeleton)[0]
             except BrSdkError as e:
                 raise StreamError(e.problem, field="frame", fix=e.fix) from None
+        return self._check_keypoints(a)
+
+    def _check_keypoints(self, a: np.ndarray) -> np.ndarray:
+        if self.closed:
+            raise StreamError("the stream was flushed", field="push", fix="open a new session")
         if a.shape != (len(KEYPOINTS), 3):
             raise StreamError(f"a frame must have shape [18, 3] (the 18 keypoints, m), got {list(a.shape)}",
                               field="frame", fix="send the 18 keypoints, or open the session with skeleton=")
