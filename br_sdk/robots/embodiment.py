@@ -54,6 +54,10 @@ class Embodiment:
         self.description = assets.prepare_description(spec, spec_file=where)
         self.mjspec = assets.build_mjspec(spec, self.description, where=where)
         assets.add_position_actuators(self.mjspec, self._efforts())
+        self._compile(where)
+
+    def _compile(self, where: str) -> None:
+        """Compile :attr:`mjspec`, read the joint order, build the keypoint FK and validate links, pose and sides."""
         self.model = assets.compile_spec(self.mjspec, where=where)
         m = self.model
         if m.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE:
