@@ -266,3 +266,20 @@ def test_amass_object_arrays_in_a_model_are_refused(body_models, tmp_path):
     amass_file(tmp_path / "a.npz")
     with pytest.raises(MotionError, match="pickled objects"):
         load_motion(tmp_path / "a.npz", body_model=bad)
+
+
+def test_retarget_folder_picks_up_humanml3d_npy(clip, tmp_path, capsys):
+    import json
+
+    from br_sdk.cli import main
+    from br_sdk.core.motion_types import RobotMotion
+
+    src = tmp_path / "generated"
+    src.mkdir()
+    short = clip.keypoints[:30].astype(np.float64)
+    np.save(src / "sample_00.npy", z_up_to_humanml3d(smpl22_from_keypoints(short)))
+    assert main(["retarget", str(src), "--robot", "unitree_g1", "--out", str(tmp_path / "out"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["written"] == 1 and doc["failed"] == []
+    robot = RobotMotion.load(tmp_path / "out" / "sample_00.npz")
+    assert robot.num_frames == 30 and robot.fps == 20.0

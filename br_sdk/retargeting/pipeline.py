@@ -22,14 +22,15 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.loader import load_human_motion
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
-from br_sdk.retargeting.ik import IKOptions, ik_targets, retarget_ik
+from br_sdk.human.alignment import TARGET_CONVENTIONS
+from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import refine as refine_motion
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
 
 METHODS = ("decoder", "ik")
-MOTION_SUFFIXES = (".bvh", ".npz")
+MOTION_SUFFIXES = (".bvh", ".npz", ".npy")
 """Human motion files :func:`retarget_folder` picks up."""
 
 Progress = Callable[[int], None]
@@ -50,7 +51,11 @@ class RetargetOptions:
         keyframe_steps: decoder only: Gauss-Newton steps of its last stage (None = the default,
             :data:`br_sdk.retargeting.decoder.KEYFRAME_STEPS`; 0 = the network's output alone).
         decoder: decoder only: a bundle path (or robot name) instead of the robot's registered decoder.
-        ik_options: :class:`br_sdk.retargeting.ik.IKOptions` of the IK (and the weights of ``polish``).
+        ik_options: :class:`br_sdk.retargeting.ik.IKOptions` of the IK (and the weights of ``polish``); None = the
+            targets' default (``IKOptions()``, or :data:`br_sdk.retargeting.ik.PAPER_IK_OPTIONS` for ``"paper"``).
+        targets: the target convention every stage solves for (:data:`br_sdk.human.alignment.TARGET_CONVENTIONS`):
+            ``"conformed"`` (default) or ``"paper"`` (eq. 4 on the source joints as they are; the decoder's network
+            still sees the conformed targets, its keyframe stage and ``polish`` solve for the paper's).
     """
 
     method: str = "decoder"
@@ -60,7 +65,8 @@ class RetargetOptions:
     precision: str = "auto"
     keyframe_steps: int | None = None
     decoder: str | Path | None = None
-    ik_options: IKOptions = field(default_factory=IKOptions)
+    ik_options: IKOptions | None = None
+    targets: str = "conformed"
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -80,8 +86,18 @@ class RetargetOptions:
         if self.precision not in PRECISIONS:
             raise BrSdkError(f"unknown precision {self.precision!r}", field="precision",
                              fix=f"use one of: {', '.join(PRECISIONS)}")
-        if not isinstance(self.ik_options, IKOptions):
+        if self.ik_options is not None and not isinstance(self.ik_options, IKOptions):
             raise BrSdkError("ik_options must be a br_sdk.retargeting.ik.IKOptions", field="ik_options")
+        if self.targets not in TARGET_CONVENTIONS:
+            raise BrSdkError(f"unknown targets {self.targets!r}", field="targets",
+                             fix=f"use one of: {', '.join(TARGET_CONVENTIONS)}")
+
+    @property
+    def ik(self) -> IKOptions:
+        """The IK options in effect (``ik_options``, else the targets' default)."""
+        if self.ik_options is not None:
+            return self.ik_options
+        return PAPER_IK_OPTIONS if self.targets == "paper" else IKOptions()
 
 
 class Retargeter:
@@ -110,9 +126,9 @@ class Retargeter:
         human = load_human_motion(motion)
         t0 = time.perf_counter()
         if self.decoder is not None:
-            out = self.decoder.decode(human)
+            out = self.decoder.decode(human, targets=opt.targets)
             if opt.polish:
-                out = polish_ik(out, ik_targets(human, emb), emb, opt.polish, options=opt.ik_options,
+                out = polish_ik(out, ik_targets(human, emb, targets=opt.targets), emb, opt.polish, options=opt.ik,
                                 above_mm=opt.polish_above_mm)
             dt = time.perf_counter() - t0
             if progress:
@@ -125,10 +141,10 @@ class Retargeter:
             if opt.polish:
                 summary["polished_frames"] = int(out.extras["polish_solved"].sum())
         else:
-            result = retarget_ik(human, emb, options=opt.ik_options, progress=progress)
+            result = retarget_ik(human, emb, options=opt.ik, progress=progress, targets=opt.targets)
             out, summary = result.motion, result.summary()
         if opt.refine:
-            out = refine_motion(out, human, emb)
+            out = refine_motion(out, human, emb, targets=opt.targets)
             summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
                         "support_frames": int(out.extras["support"].any(1).sum())}
         return out, summary
@@ -137,7 +153,7 @@ class Retargeter:
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
-             decoder: str | Path | None = None) -> RobotMotion:
+             decoder: str | Path | None = None, targets: str = "conformed") -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -151,7 +167,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     """
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
-                          ik_options=IKOptions() if ik_options is None else ik_options)
+                          ik_options=ik_options, targets=targets)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
