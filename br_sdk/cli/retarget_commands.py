@@ -1,7 +1,8 @@
 """``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
 
-- ``retarget INPUT --robot NAME [--method decoder|ik] [--keyframe-steps N] [--polish N [--polish-above MM]]
-  [--precision P] [--refine] --out OUT.npz [--json]``: human motion file → robot motion npz (DESIGN §7); prints
+- ``retarget INPUT --robot NAME [--method decoder|ik] [--targets conformed|paper] [--keyframe-steps N]
+  [--polish N [--polish-above MM]] [--precision P] [--refine] --out OUT.npz [--json]``: human motion file →
+  robot motion npz (DESIGN §7); prints
   frames, fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps``
   sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.retargeting.polish.keyframe_polish`; 0 = the
   network alone); ``--polish N`` follows the decoder with N batched Gauss-Newton steps on every frame
@@ -32,10 +33,10 @@ def _options(args: argparse.Namespace):
     """The :class:`~br_sdk.retargeting.pipeline.RetargetOptions` the flags ask for (checked)."""
     from dataclasses import replace
 
-    from br_sdk.retargeting.ik import IKOptions
+    from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions
     from br_sdk.retargeting.pipeline import RetargetOptions
 
-    ik = IKOptions()
+    ik = PAPER_IK_OPTIONS if getattr(args, "targets", "conformed") == "paper" else IKOptions()
     if getattr(args, "max_iters", None) is not None:
         if args.max_iters < 1:
             raise BrSdkError(f"--max-iters must be at least 1, got {args.max_iters}", field="--max-iters")
@@ -55,7 +56,8 @@ def _options(args: argparse.Namespace):
                          fix="use --method decoder with --polish, or drop --polish")
     opt = RetargetOptions(method=args.method, refine=args.refine, polish=args.polish,
                           polish_above_mm=args.polish_above, precision=args.precision,
-                          keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik)
+                          keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
+                          targets=getattr(args, "targets", "conformed"))
     opt.check()
     return opt
 
@@ -65,6 +67,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
     p.add_argument("--refine", action="store_true",
                    help="contact-aware refinement: contact feet on the ground, support feet anchored (lower-body IK)")
+    p.add_argument("--targets", choices=("conformed", "paper"), default="conformed",
+                   help="target convention: conformed (default: the source given the robot's trunk) or paper (eq. 4 "
+                        "on the source joints as they are, pelvis = the source's root joint)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
                    help="decoder only: then N batched Gauss-Newton steps on the keypoints from the decoder's output")
     p.add_argument("--polish-above", type=float, default=0.0, metavar="MM",

@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.human.loader import load_human_motion
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
-from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import refine as refine_motion
