@@ -131,6 +131,39 @@ REST = {  # SMPL's canonical frame (Y-up, facing +z, the body's left at +x), met
 }
 
 
+SMPLX_PARENTS = [*SMPLH_PARENTS[:22], 15, 15, 15]  # + jaw, left eye, right eye on the head
+for _wrist in (20, 21):
+    for _finger in range(5):
+        _base = len(SMPLX_PARENTS)
+        SMPLX_PARENTS += [_wrist, _base, _base + 1]
+
+
+def synthetic_smplx(path, seed=0):
+    """A tiny SMPL-X-layout model file: 55 joints, 90 vertices, 400 shape+expression directions (as the real files),
+    landmarks on a few faces."""
+    rng = np.random.default_rng(seed)
+    nj, nv = 55, 90
+    rest = np.zeros((nj, 3))
+    for i in range(nj):
+        p = SMPLX_PARENTS[i]
+        rest[i] = REST[i] if i in REST else rest[p] + (np.sign(rest[p, 0]) * 0.03, -0.01 * (i % 3), 0.02)
+    v = np.concatenate([rest, rng.normal(scale=0.2, size=(nv - nj, 3))])
+    jreg = np.zeros((nj, nv))
+    jreg[np.arange(nj), np.arange(nj)] = 1.0
+    weights = np.zeros((nv, nj))
+    weights[np.arange(nv), np.arange(nv) % nj] = 1.0
+    model = {"v_template": v, "J_regressor": jreg, "shapedirs": rng.normal(scale=0.01, size=(nv, 3, 400)),
+             "posedirs": rng.normal(scale=0.001, size=(nv, 3, 9 * (nj - 1))), "weights": weights,
+             "kintree_table": np.array([[4294967295, *SMPLX_PARENTS[1:]], list(range(nj))], dtype=np.int64),
+             "f": rng.integers(0, nv, size=(40, 3)).astype(np.int32),
+             "lmk_faces_idx": np.arange(5, dtype=np.int64), "lmk_bary_coords": np.full((5, 3), 1 / 3),
+             "hands_componentsl": np.eye(45), "hands_componentsr": np.eye(45),
+             "hands_meanl": np.zeros(45), "hands_meanr": np.zeros(45)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **model)
+    return model
+
+
 def synthetic_smplh(folder, gender="male", seed=0):
     """A tiny SMPL-H-layout model ``folder/smplh/<gender>/model.npz``: 52 joints, 80 vertices, each joint regressed
     from one vertex, random shape directions (so betas move the joints)."""
@@ -167,16 +200,17 @@ def rodrigues(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * kx @ kx
 
 
-def fk_by_hand(model, poses, betas, trans) -> np.ndarray:
-    """[T, 52, 3]: the skeleton of ``model`` with shape ``betas`` posed by axis-angle ``poses`` [T, 156], + trans."""
+def fk_by_hand(model, poses, betas, trans, parents=SMPLH_PARENTS) -> np.ndarray:
+    """[T, J, 3]: the skeleton of ``model`` with shape ``betas`` posed by axis-angle ``poses`` [T, 3 J], + trans."""
+    nj = len(parents)
     shaped = model["v_template"] + model["shapedirs"][:, :, :len(betas)] @ betas
     rest = model["J_regressor"] @ shaped
-    out = np.zeros((len(poses), 52, 3))
+    out = np.zeros((len(poses), nj, 3))
     for t in range(len(poses)):
-        rots, pos = [None] * 52, np.zeros((52, 3))
-        for i in range(52):
+        rots, pos = [None] * nj, np.zeros((nj, 3))
+        for i in range(nj):
             r = rodrigues(poses[t, 3 * i:3 * i + 3])
-            p = SMPLH_PARENTS[i]
+            p = parents[i]
             if p < 0:
                 rots[i], pos[i] = r, rest[i]
             else:
@@ -220,6 +254,26 @@ def test_amass_through_a_synthetic_smplh_model(body_models, tmp_path, capsys):
     np.testing.assert_allclose(m.root, joints[:, 0], atol=1e-5)
     assert kp[:, K["torso"], 2].mean() > kp[:, K["left_knee"], 2].mean() + 0.3  # standing up in Z-up
     assert capsys.readouterr().out == ""  # nothing on stdout (it may carry a --json document)
+
+
+def test_amass_smplx_through_a_synthetic_model(tmp_path):
+    pytest.importorskip("smplx", reason="AMASS input needs the optional smplx package (pip install br-sdk[amass])")
+    model = synthetic_smplx(tmp_path / "models" / "smplx" / "SMPLX_NEUTRAL.npz")
+    rng = np.random.default_rng(4)
+    n = 8
+    poses = rng.normal(scale=0.15, size=(n, 165))
+    poses[:, :3] = [np.pi / 2, 0.1, 0]
+    trans = np.c_[np.zeros(n), np.linspace(0, 0.3, n), np.full(n, 0.9)]
+    betas = rng.normal(size=16)
+    np.savez(tmp_path / "clip_stageii.npz", poses=poses, betas=betas, trans=trans,
+             mocap_frame_rate=np.float64(60.0), gender=np.array("neutral"), surface_model_type=np.array("smplx"))
+    m = load_motion(tmp_path / "clip_stageii.npz", body_model=tmp_path / "models", ground=False)
+    assert m.fps == 60.0 and m.meta["skeleton"] == "smplx55"
+    joints = fk_by_hand(model, poses, betas, trans, parents=SMPLX_PARENTS)
+    for name in ("torso", "left_elbow", "right_knee", "left_foot"):
+        np.testing.assert_allclose(m.keypoints[:, K[name]], joints[:, SMPL_OF_KEYPOINT[name]], atol=1e-5)
+    np.testing.assert_allclose(m.keypoints[:, K["left_hand"]], joints[:, 25], atol=1e-5)
+    np.testing.assert_allclose(m.keypoints[:, K["right_hand"]], joints[:, 40], atol=1e-5)
 
 
 def test_amass_body_model_from_the_environment(body_models, tmp_path, monkeypatch):

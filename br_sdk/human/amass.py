@@ -130,6 +130,7 @@ def _pinned_vertex_ids(family: str) -> dict[str, int]:
 def _smplx():
     try:
         import smplx
+        import smplx.vertex_joint_selector
     except ModuleNotFoundError:
         raise MotionError("reading AMASS files needs the smplx package", field="body_model",
                           fix='pip install "br-sdk[amass]"') from None
@@ -142,26 +143,37 @@ def body_model(family: str, path: Path, num_betas: int, gender: str):
 
     smplx = _smplx()
     common = {"gender": gender, "use_pca": False, "flat_hand_mean": True, "num_betas": num_betas,
-              "dtype": torch.float64, "vertex_ids": _pinned_vertex_ids(family)}
+              "dtype": torch.float64}
     try:
-        if family == "smplh":  # the model's arrays read here (npz without pickle), handed to smplx as a Struct
-            data = _read_model_npz(path) if path.suffix == ".npz" else _read_model_pickle(path)
-            for side in "lr":  # AMASS's SMPL-H files carry no hand PCA; unused with full axis-angle hands
-                data.setdefault(f"hands_components{side}", np.eye(45))
-                data.setdefault(f"hands_mean{side}", np.zeros(45))
-            sd = data["shapedirs"]
-            if sd.ndim == 3 and sd.shape[-1] < smplx.SMPLH.SHAPE_SPACE_DIM:  # else smplx keeps only 10 betas
-                data["shapedirs"] = np.concatenate(
-                    [sd, np.zeros((*sd.shape[:2], smplx.SMPLH.SHAPE_SPACE_DIM - sd.shape[-1]), sd.dtype)], -1)
-            with contextlib.redirect_stdout(sys.stderr):  # smplx prints notes; stdout may carry --json
-                return smplx.SMPLH(model_path=str(path), data_struct=smplx.utils.Struct(**data), ext="npz", **common)
-        if path.suffix == ".npz":
-            _read_model_npz(path)  # proves the file has no object arrays before smplx opens it (allow_pickle=True)
-        with contextlib.redirect_stdout(sys.stderr):
-            return smplx.SMPLX(model_path=str(path), ext=path.suffix[1:], num_expression_coeffs=10, **common)
+        model = _construct(smplx, family, path, common)
     except (KeyError, AttributeError, ValueError, RuntimeError, IndexError) as e:
         raise MotionError(f"not a usable {family.upper()} model ({type(e).__name__}: {e})", file=path,
                           field="body_model", fix=f"use the model files from {WHERE_TO_GET[family]}") from None
+    # smplx appends keypoints taken from fixed vertex ids after the skeleton; only the skeleton is used here, so
+    # they are pinned to vertex 0 (which every model has)
+    model.vertex_joint_selector = smplx.vertex_joint_selector.VertexJointSelector(
+        vertex_ids=_pinned_vertex_ids(family)).to(torch.float64)
+    return model
+
+
+def _construct(smplx, family: str, path: Path, common: dict):
+    """The smplx module for a model file: SMPL-H from arrays read here (its npz without pickle), SMPL-X through
+    smplx's own loader after the file is proven free of object arrays."""
+    if family == "smplh":  # the model's arrays read here (npz without pickle), handed to smplx as a Struct
+        data = _read_model_npz(path) if path.suffix == ".npz" else _read_model_pickle(path)
+        for side in "lr":  # AMASS's SMPL-H files carry no hand PCA; unused with full axis-angle hands
+            data.setdefault(f"hands_components{side}", np.eye(45))
+            data.setdefault(f"hands_mean{side}", np.zeros(45))
+        sd = data["shapedirs"]
+        if sd.ndim == 3 and sd.shape[-1] < smplx.SMPLH.SHAPE_SPACE_DIM:  # else smplx keeps only 10 betas
+            data["shapedirs"] = np.concatenate(
+                [sd, np.zeros((*sd.shape[:2], smplx.SMPLH.SHAPE_SPACE_DIM - sd.shape[-1]), sd.dtype)], -1)
+        with contextlib.redirect_stdout(sys.stderr):  # smplx prints notes; stdout may carry --json
+            return smplx.SMPLH(model_path=str(path), data_struct=smplx.utils.Struct(**data), ext="npz", **common)
+    if path.suffix == ".npz":
+        _read_model_npz(path)  # proves the file has no object arrays before smplx opens it (allow_pickle=True)
+    with contextlib.redirect_stdout(sys.stderr):
+        return smplx.SMPLX(model_path=str(path), ext=path.suffix[1:], num_expression_coeffs=10, **common)
 
 
 def amass_joints(poses: np.ndarray, betas: np.ndarray, trans: np.ndarray, model, family: str) -> np.ndarray:
