@@ -337,3 +337,18 @@ def test_retarget_folder_picks_up_humanml3d_npy(clip, tmp_path, capsys):
     assert doc["written"] == 1 and doc["failed"] == []
     robot = RobotMotion.load(tmp_path / "out" / "sample_00.npz")
     assert robot.num_frames == 30 and robot.fps == 20.0
+
+
+def test_cli_retarget_amass_with_body_model(body_models, tmp_path, capsys, monkeypatch):
+    import json
+
+    from br_sdk.cli import main
+
+    root, _ = body_models
+    monkeypatch.setenv("BR_SDK_BODY_MODELS", str(tmp_path / "elsewhere"))  # --body-model wins; restored afterwards
+    amass_file(tmp_path / "a.npz", n=24)
+    out = tmp_path / "g1.npz"
+    assert main(["retarget", str(tmp_path / "a.npz"), "--robot", "unitree_g1", "--body-model", str(root),
+                 "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)  # exactly one JSON document: nothing else on stdout
+    assert doc["frames"] == 24 and out.exists()

@@ -62,6 +62,16 @@ def _options(args: argparse.Namespace):
     return opt
 
 
+class _BodyModelDir(argparse.Action):
+    """``--body-model DIR``: the AMASS body-model folder for this run (the same as ``BR_SDK_BODY_MODELS=DIR``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        import os
+
+        os.environ["BR_SDK_BODY_MODELS"] = str(values)
+        setattr(namespace, self.dest, values)
+
+
 def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=METHODS, default="decoder",
                    help="decoder: the robot's shipped decoder (default); ik: per-frame IK, the oracle")
@@ -86,6 +96,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", default=None, metavar="UNIT",
                    help="units of the input (m, cm, mm, inch, cmu or metres per unit); default: detected (BVH) or "
                         "metres (.npz, checked against a plausible body height)")
+    p.add_argument("--body-model", action=_BodyModelDir, default=None, metavar="DIR",
+                   help="AMASS input: the folder of the SMPL-H / SMPL-X model .npz files you obtained "
+                        "(default: $BR_SDK_BODY_MODELS; docs/formats.md)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
 
