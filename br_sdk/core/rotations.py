@@ -5,6 +5,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from br_sdk.core.timeseries import smooth
+
 
 def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     """[..., 4] wxyz (normalised here) → [..., 3, 3]."""
@@ -75,8 +77,5 @@ def continuous_quaternions(quat: np.ndarray) -> np.ndarray:
 def smooth_quaternions(quat: np.ndarray, sigma: float) -> np.ndarray:
     """[T, 4] wxyz → the same, Gaussian-smoothed over time (σ frames) after making the signs continuous, renormalised
     (a good approximation of rotation averaging for neighbouring frames)."""
-    from scipy.ndimage import gaussian_filter1d
-
-    q = continuous_quaternions(np.asarray(quat, dtype=np.float64))
-    q = gaussian_filter1d(q, sigma, axis=0, mode="nearest")
+    q = smooth(continuous_quaternions(np.asarray(quat, dtype=np.float64)), sigma)
     return (q / np.linalg.norm(q, axis=1, keepdims=True)).astype(np.float32)

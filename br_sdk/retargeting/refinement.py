@@ -29,6 +29,7 @@ import numpy as np
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOINT_INDEX, SIDES
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.timeseries import smooth
 from br_sdk.human.contacts import detect_contacts, point_speed, runs
 from br_sdk.retargeting.ik import ik_targets
 from br_sdk.robots.embodiment import Embodiment
@@ -82,7 +83,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
     on = contacts.any(1)
     if on.any():
         low = np.where(contacts, h, np.inf).min(1)
-        pos[:, 2] += _smooth(_fill(np.where(on, -low, np.nan)), sigma)
+        pos[:, 2] += smooth(_fill(np.where(on, -low, np.nan)), sigma)
 
     # 3. support feet and the anchors of their ankle and foot keypoints
     kp = emb.keypoints(pos, quat, q).astype(np.float64)
@@ -100,7 +101,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
         count = support.sum(1)[:, None]
         xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
-        xy = np.stack([_smooth(_fill(xy[:, i]), sigma) for i in range(2)], 1)
+        xy = np.stack([smooth(_fill(xy[:, i]), sigma) for i in range(2)], 1)
         pos[:, :2] += xy
         # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
         targets = emb.keypoints(pos, quat, q).astype(np.float64)
@@ -112,7 +113,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         dq = np.zeros(q.shape)
         dq[frames] = _leg_ik(pos[frames], quat[frames], q[frames], targets[frames], emb, opt.ik_iters) - q[frames]
         lo, hi = (b.numpy() for b in emb.clamp_bounds())
-        q = np.clip(q + _smooth(dq, sigma), lo, hi).astype(np.float32)
+        q = np.clip(q + smooth(dq, sigma), lo, hi).astype(np.float32)
     extras = dict(robot_motion.extras) | {"contacts": contacts, "support": support}
     return RobotMotion(pos.astype(np.float32), quat, q, fps, robot_motion.joint_names, robot_motion.robot,
                        robot_motion.spec_sha256, extras=extras)
@@ -139,12 +140,3 @@ def _fill(v: np.ndarray) -> np.ndarray:
         return np.zeros_like(v)
     t = np.arange(len(v))
     return np.interp(t, t[ok], v[ok])
-
-
-def _smooth(v: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian over time (axis 0, σ frames); as it is for σ ≤ 0."""
-    if sigma <= 0 or len(v) < 2:
-        return v
-    from scipy.ndimage import gaussian_filter1d
-
-    return gaussian_filter1d(v, sigma, axis=0, mode="nearest")
