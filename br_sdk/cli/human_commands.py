@@ -8,23 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from br_sdk.core.errors import BrSdkError
-from br_sdk.core.io import atomic_write_text
-from br_sdk.core.motion_types import HumanMotion
-
-
-def motion_summary(motion: HumanMotion) -> dict:
-    """A JSON-ready summary: name, frames, fps, seconds, contact fractions, pelvis travel (m), keypoint z range."""
-    kp = np.asarray(motion.keypoints, dtype=np.float64)
-    out = {"name": motion.name, "frames": motion.num_frames, "fps": motion.fps,
-           "seconds": round(motion.duration, 3),
-           "pelvis_travel_m": round(float(np.linalg.norm(kp[-1, 0, :2] - kp[0, 0, :2])), 3) if len(kp) else 0.0,
-           "z_range_m": [round(float(kp[..., 2].min()), 3), round(float(kp[..., 2].max()), 3)] if len(kp) else []}
-    if motion.contacts is not None and len(kp):
-        out["contact_fraction"] = [round(float(x), 3) for x in motion.contacts.mean(axis=0)]
-    return out
 
 
 def _progress_bar(total: int, enabled: bool):
@@ -37,8 +21,7 @@ def _progress_bar(total: int, enabled: bool):
 
 def run_generate(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk generate``."""
-    from br_sdk.human.generator import generate_motions
-    from br_sdk.human.npz import save_motion_npz
+    from br_sdk.human.library import write_library
 
     if not (math.isfinite(args.minutes) and args.minutes > 0):
         raise BrSdkError(f"--minutes must be positive, got {args.minutes}", field="--minutes")
@@ -54,18 +37,12 @@ def run_generate(args: argparse.Namespace) -> int:
     total = round(args.minutes * 60 * args.fps)
     bar = _progress_bar(total, not args.json and sys.stderr.isatty())
     start = time.perf_counter()
-    clips = generate_motions(args.minutes, seed=args.seed, fps=args.fps, progress=bar.update if bar else None)
-    files = []
-    for m in clips:
-        path = out / f"{m.name}.npz"
-        save_motion_npz(m, path)
-        files.append({**motion_summary(m), "file": path.name, "height_m": round(m.meta["body"]["height"], 3)})
-    if bar is not None:
-        bar.close()
+    try:
+        files = write_library(out, args.minutes, seed=args.seed, fps=args.fps, progress=bar.update if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
     elapsed = time.perf_counter() - start
-    manifest = {"generator": "br_sdk.human.generator", "seed": args.seed, "fps": args.fps,
-                "minutes": args.minutes, "clips": files}
-    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     frames = sum(f["frames"] for f in files)
     if args.json:
         print(json.dumps({"out": str(out), "clips": len(files), "frames": frames, "seconds": frames / args.fps,

@@ -8,10 +8,9 @@ from pathlib import Path
 
 from br_sdk.cli import emit_json
 from br_sdk.core.errors import BrSdkError, RegistryError
-from br_sdk.core.keypoints import KEYPOINTS
-from br_sdk.robots import registry
 from br_sdk.evaluation.robot_checks import run_checks
-from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots import registry
+from br_sdk.robots.describe import robot_summary, write_scale_table
 from br_sdk.robots.spec import schema
 
 
@@ -30,33 +29,6 @@ def cmd_list(args: argparse.Namespace) -> int:
         for r in rows:
             print(f"{r['name']:<20} {r['origin']:<12} {r['spec']}")
     return 0
-
-
-def robot_summary(emb: Embodiment) -> dict:
-    lim = emb.limits
-    return {
-        "name": emb.name,
-        "display_name": emb.spec.display_name,
-        "dof": emb.dof,
-        "source": emb.spec.source.describe(),
-        "description_file": str(emb.description.original),
-        "spec_sha256": emb.spec_sha256,
-        "root_link": emb.spec.root_link,
-        "joints": [{"name": n, "lower": _f(lim.lower[i]), "upper": _f(lim.upper[i]),
-                    "velocity": _f(lim.velocity[i]), "effort": _f(lim.effort[i]),
-                    "nominal": float(emb.nominal_dof()[i])} for i, n in enumerate(emb.joint_names)],
-        "keypoints": {k: {"link": emb.spec.keypoints[k].link, "offset": list(emb.spec.keypoints[k].offset)}
-                      for k in KEYPOINTS},
-        "feet": {s: {"link": f.link, "contact_points": [list(p) for p in f.contact_points]}
-                 for s, f in emb.spec.feet.items()},
-        "nominal": {"root_height": emb.spec.nominal.root_height, "root_quat": list(emb.spec.nominal.root_quat)},
-        "scale_table": emb.scale_table,
-        "scale_table_source": "stored" if emb.spec.scale_table else "derived",
-    }
-
-
-def _f(x: float) -> float | None:
-    return None if x != x or abs(x) == float("inf") else float(x)
 
 
 def add_show_parser(sub: argparse._SubParsersAction) -> None:
@@ -115,7 +87,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         try:
             emb = registry.get_robot(name)
             if args.write_scale_table:
-                _write_scale_table(emb)
+                path = write_scale_table(emb)
+                print(f"wrote the scale table of {emb.name} to {path}", file=sys.stderr)
                 emb = registry.get_robot(name)
             results = [r.to_dict() for r in run_checks(emb)]
         except BrSdkError as e:
@@ -130,17 +103,6 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.json:
         emit_json({"ok": ok_all, "robots": report})
     return 0 if ok_all else 1
-
-
-def _write_scale_table(emb: Embodiment) -> None:
-    from br_sdk.core.io import atomic_write_text
-    from br_sdk.robots.spec import with_scale_table_text
-
-    if not emb.spec_file:
-        raise RegistryError(f"{emb.name} has no spec file to update", field="scale_table")
-    path = Path(emb.spec_file)
-    atomic_write_text(path, with_scale_table_text(path.read_text(), emb.derived_scale_table()))
-    print(f"wrote the scale table of {emb.name} to {path}", file=sys.stderr)
 
 
 def add_schema_parser(sub: argparse._SubParsersAction) -> None:
