@@ -45,6 +45,7 @@ from br_sdk.core.rotations import (
     quat_to_matrix,
     smooth_quaternions,
 )
+from br_sdk.core.timeseries import smooth
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, decode_robot
@@ -242,6 +243,11 @@ OUTPUT_SMOOTHING_FRAMES = 0.5
 +0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
 BF16_SMOOTHING_FRAMES = 0.6
 """The same with bfloat16 layers (:data:`PRECISIONS`)."""
+BF16_PRE_SMOOTHING_FRAMES = 0.6
+"""σ (model frames) of a Gaussian over the network's outputs *before* the keyframe stage with bfloat16 layers: their
+rounding noise is independent from frame to frame, and the keyframe stage corrects only every
+:data:`KEYFRAME_EVERY`-th frame, so without it the frames in between keep that noise (on slow motion at 30 fps
+the decoder's jitter was up to 6× the IK's)."""
 SINGLE_POSE_FRAMES = 8
 """A one-frame motion (a single pose) is decoded as this many model frames of that pose held still."""
 KEYFRAME_STEPS = 2
@@ -299,29 +305,38 @@ class Decoder:
         return feats, H, B, torch.as_tensor(self.robot.targets(keypoints))
 
     @torch.inference_mode()
-    def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None, *, targets: str = "conformed",
+                root: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
 
         ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
-        (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers), and 0 for a causal (streaming) model, which must not see
-        the future.
+        (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers, whose outputs are also smoothed by
+        :data:`BF16_PRE_SMOOTHING_FRAMES` before a keyframe stage), and 0 for a causal (streaming) model, which must
+        not see the future. ``targets``: the convention the keyframe stage solves for (the network always sees the
+        conformed targets it was trained on); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
         """
         feats, H, B, y = self.observations(keypoints, fps)
         h, dp = (v.float() for v in self._network(feats[None].to(torch.bfloat16 if self.bf16 else torch.float32)))
         pos, rot, q = decode_robot(self._head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
         pos, rot = pos[0], rot[0]
         q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
+        if self.bf16 and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
+            p1, w1, q1 = _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(),
+                                 BF16_PRE_SMOOTHING_FRAMES)
+            pos, rot, q = torch.from_numpy(p1), quat_to_matrix(torch.from_numpy(w1)), torch.from_numpy(q1)
         if self.keyframe_steps > 0:
             every = 1 if self.cfg.causal else self.keyframe_every
+            if targets != "conformed":
+                y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
             pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
                                          self._weights)
         default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
 
-    def decode(self, motion: HumanMotion) -> RobotMotion:
-        """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back)."""
+    def decode(self, motion: HumanMotion, targets: str = "conformed") -> RobotMotion:
+        """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back);
+        ``targets``: the convention of the keyframe stage's targets (:meth:`predict`)."""
 
         if motion.num_frames == 0:
             raise DecoderError("the motion has no frames", field="keypoints", fix="give at least one frame")
@@ -331,8 +346,10 @@ class Decoder:
             return RobotMotion(out.root_pos[:1], out.root_quat[:1], out.dof_pos[:1], motion.fps, out.joint_names,
                                out.robot, out.spec_sha256)
         kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
-        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps)
+        root = None if motion.root is None else resample(motion.root[:, None], motion.fps, self.cfg.fps)[0][:, 0]
+        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps, targets=targets, root=root)
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
+        q = np.clip(q, self._lo.numpy(), self._hi.numpy())  # a cubic spline can overshoot a limit
         return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)
 
     # ------------------------------------------------------------------------------ incremental (streaming) use
@@ -388,32 +405,30 @@ def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float
     and sign-continuous quaternions (renormalised)."""
     if sigma <= 0 or len(pos) < 2:
         return pos, quat, q
-    from scipy.ndimage import gaussian_filter1d
-
-    def f(a: np.ndarray) -> np.ndarray:
-        return gaussian_filter1d(a, sigma, axis=0, mode="nearest").astype(np.float32)
-
-    return f(pos), smooth_quaternions(quat, sigma), f(q)
+    return smooth(pos, sigma).astype(np.float32), smooth_quaternions(quat, sigma), smooth(q, sigma).astype(np.float32)
 
 
 def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: float, fps_out: float, n_out: int
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Linear resampling of root position and joints, normalised-lerp of quaternions (sign-continuous)."""
+    """Resampling by a natural cubic spline through the model frames (root position, joints and sign-continuous
+    quaternion components, renormalised): piecewise-linear resampling puts a kink, i.e. a jerk spike, at every model
+    frame, which at 60–120 fps made the output several times jerkier than the IK's on smooth motion."""
+    from scipy.interpolate import CubicSpline
+
     n_in = len(pos)
     if abs(fps_in - fps_out) < 1e-9 and n_in == n_out:
         return pos, quat, q
     quat = continuous_quaternions(quat)
     u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
-    i0 = np.floor(u).astype(int)
-    i1 = np.minimum(i0 + 1, n_in - 1)
-    w = (u - i0)[:, None]
+    if n_in < 2:
+        return tuple(np.repeat(a[:1], n_out, axis=0) for a in (pos, quat, q))
 
-    def lerp(a: np.ndarray) -> np.ndarray:
-        return ((1 - w) * a[i0] + w * a[i1]).astype(np.float32)
+    def spline(a: np.ndarray) -> np.ndarray:
+        return CubicSpline(np.arange(n_in), np.asarray(a, np.float64), axis=0, bc_type="natural")(u).astype(np.float32)
 
-    qt = lerp(quat)
+    qt = spline(quat)
     qt /= np.linalg.norm(qt, axis=1, keepdims=True)
-    return lerp(pos), qt, lerp(q)
+    return spline(pos), qt, spline(q)
 
 
 _ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")

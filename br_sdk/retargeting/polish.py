@@ -26,6 +26,7 @@ from br_sdk.core.rotations import (
     quat_to_matrix,
     smooth_quaternions,
 )
+from br_sdk.core.timeseries import smooth
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.solve import kernels
 from br_sdk.solve.weights import Weights
@@ -41,10 +42,10 @@ DILATE_S = 1 / 15
 def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: torch.Tensor, emb: Embodiment,
                     iters: int, every: int, weights: Weights | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """:func:`br_sdk.solve.kernels.gauss_newton` on every ``every``-th frame (and the last), its corrections interpolated
-    linearly in between: a learned decoder's error changes slowly over time, so on the shipped decoders ``every`` = 4
-    at 30 fps (7.5 solves per second) keeps nearly all of the per-frame gain (:data:`KEYFRAME_EVERY`) at a quarter of
-    its cost.
+    """:func:`br_sdk.solve.kernels.gauss_newton` on every ``every``-th frame (and the last), its corrections
+    interpolated in between (:func:`interpolate_corrections`, a cubic spline): a learned decoder's error changes
+    slowly over time, so on the shipped decoders ``every`` = 4 at 30 fps (7.5 solves per second) keeps nearly all of
+    the per-frame gain (:data:`KEYFRAME_EVERY`) at a quarter of its cost.
 
     Args:
         pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: one motion in time order; y: [T, 18, 3] targets (m).
@@ -63,14 +64,21 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[keys], Rm[keys], Q[keys], y.numpy()[keys], iters, wts)
     dq, dp = q1 - Q[keys], p1 - P[keys]
     dw = Rotation.from_matrix(r1 @ Rm[keys].transpose(0, 2, 1), assume_valid=True).as_rotvec()  # world-frame correction
-    if len(keys) < n:  # linear interpolation between the keyframes
-        i1 = np.searchsorted(keys, np.arange(n)).clip(1, len(keys) - 1)
-        i0 = i1 - 1
-        a = ((np.arange(n) - keys[i0]) / (keys[i1] - keys[i0]))[:, None]
-        dq, dp, dw = ((1 - a) * v[i0] + a * v[i1] for v in (dq, dp, dw))
+    if len(keys) < n:
+        dq, dp, dw = interpolate_corrections(keys, n, dq, dp, dw)
     q_out = np.clip(Q + dq, wts.lo, wts.hi)
     r_out = Rotation.from_rotvec(dw).as_matrix() @ Rm
     return tuple(torch.from_numpy(v.astype(np.float32)) for v in (P + dp, r_out, q_out))
+
+
+def interpolate_corrections(keys: np.ndarray, n: int, *values: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Keyframe corrections [K, ...] at frames ``keys`` (increasing, first 0, last n − 1) → every frame [n, ...]:
+    a natural cubic spline through them (C²: unlike linear interpolation the corrections add no kink, i.e. no jerk
+    spike, at a keyframe; a straight line through two keyframes)."""
+    from scipy.interpolate import CubicSpline
+
+    t = np.arange(n)
+    return tuple(CubicSpline(keys, v, axis=0, bc_type="natural")(t) for v in values)
 
 
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
@@ -144,15 +152,9 @@ def _smooth_correction(start: RobotMotion, pos: np.ndarray, quat: np.ndarray, q:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Frames are polished independently, so their corrections jitter: smooth the corrections (and the root
     quaternions) over time with a Gaussian of σ = :data:`SMOOTHING_S` seconds (the caller clamps to the limits)."""
-    from scipy.ndimage import gaussian_filter1d
-
     sigma = SMOOTHING_S * start.fps
     if len(q) < 2 or sigma <= 0:
         return pos, quat, q
-
-    def f(a: np.ndarray) -> np.ndarray:
-        return gaussian_filter1d(a, sigma, axis=0, mode="nearest")
-
-    q = np.asarray(start.dof_pos) + f(q - start.dof_pos)
-    pos = np.asarray(start.root_pos) + f(pos - start.root_pos)
+    q = np.asarray(start.dof_pos) + smooth(q - start.dof_pos, sigma)
+    pos = np.asarray(start.root_pos) + smooth(pos - start.root_pos, sigma)
     return pos.astype(np.float32), smooth_quaternions(quat, sigma), q.astype(np.float32)
