@@ -1,4 +1,4 @@
-"""Decoder commands: ``pretrain``, ``adapt``, ``bench``, ``export``, ``demo``."""
+"""Decoder commands: ``pretrain``, ``adapt``, ``install-decoder``, ``bench``, ``export``, ``demo``."""
 from __future__ import annotations
 
 import argparse
@@ -36,8 +36,30 @@ def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=int, help="override train.steps")
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
     p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/NAME")
+    p.add_argument("--no-install", action="store_true",
+                   help="leave the user registry as it is (by default the new decoder is installed there, "
+                        "$BR_SDK_HOME/decoders/NAME, and used for NAME from then on)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
+
+
+def add_install_decoder_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("install-decoder", help="install a decoder bundle for its robot in the user registry")
+    p.add_argument("bundle", type=Path, help="a decoder.safetensors (e.g. runs/adapt_NAME/decoder.safetensors)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_install_decoder)
+
+
+def cmd_install_decoder(args: argparse.Namespace) -> int:
+    from br_sdk.retargeting.decoder import install_decoder, read_bundle
+
+    _, md = read_bundle(args.bundle)
+    dest = install_decoder(args.bundle, md.get("robot", ""))
+    if args.json:
+        emit_json({"robot": md["robot"], "installed": str(dest)})
+    else:
+        print(f"installed the decoder of {md['robot']}: {dest}")
+    return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -65,6 +87,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     doc = Trainer(job, progress=_progress(args), log=_log(args)).run(resume=args.resume)
     if not doc:  # not rank 0 under torchrun
         return 0
+    if job.kind == "adapt" and not args.no_install:
+        from br_sdk.retargeting.decoder import install_decoder
+
+        doc["installed"] = str(install_decoder(job.out_dir / "decoder.safetensors", job.robot))
     if args.publish:
         from br_sdk.learn.publish import publish
 
@@ -76,6 +102,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"{doc['kind']} {doc['robot']}: {doc['steps']} steps in {doc['train_seconds']:.0f} s; held-out "
               f"MAMPJPE {h.get('mampjpe_mm', float('nan')):.1f} mm, Jitter {h.get('jitter_10m_s3', float('nan')):.2f}")
         print(f"run directory: {job.out_dir}")
+        if "installed" in doc:
+            print(f"installed: {doc['installed']} (br-sdk retarget ... --robot {job.robot} uses it)")
     return 0
 
 
@@ -85,6 +113,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default="unitree_g1")
     p.add_argument("--seconds", type=float, default=20.0, help="length of the generated motion (30 fps)")
     p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--decoder", metavar="PATH", default=None,
+                   help="this bundle (or a run directory) instead of the robot's installed or shipped decoder")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
@@ -92,7 +122,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
 def cmd_bench(args: argparse.Namespace) -> int:
     from br_sdk.evaluation.bench import bench
 
-    doc = bench(args.robot, args.seconds, args.seed)
+    doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder)
     if args.json:
         emit_json(doc)
     else:
@@ -106,7 +136,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------------- export
 def add_export_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a robot's decoder for another project: the bundle, or --onnx its network")
-    p.add_argument("robot", metavar="NAME", help="robot name (its shipped decoder) or a decoder bundle path")
+    p.add_argument("robot", metavar="NAME", help="robot name (its installed or shipped decoder) or a decoder bundle "
+                                                 "path; the bundle written carries the spec, the mesh-free kinematic "
+                                                 "model and a content hash, so it loads where the robot is not "
+                                                 "registered")
     p.add_argument("--out", type=Path, required=True, help="FILE.safetensors (bundle) or, with --onnx, FILE.onnx")
     p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
     p.add_argument("--json", action="store_true")
@@ -114,10 +147,14 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    import warnings
+
     from br_sdk.learn.export import export_bundle, export_onnx
     from br_sdk.retargeting.decoder import load_decoder
 
-    dec = load_decoder(args.robot, precision="float32")
+    with warnings.catch_warnings():  # a first-format bundle's warning says to export it: what this does
+        warnings.filterwarnings("ignore", message=".*has no content hash")
+        dec = load_decoder(args.robot, precision="float32")
     if args.onnx:
         from br_sdk.human.generator import generate_clip
 

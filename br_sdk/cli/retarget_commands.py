@@ -90,6 +90,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                         f"(default {KEYFRAME_STEPS}); 0 = the network's output alone")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="decoder only: of its shared network; auto = bfloat16 where the CPU multiplies it natively")
+    p.add_argument("--decoder", metavar="PATH", default=None,
+                   help="decoder only: this bundle (or a run directory holding decoder.safetensors) instead of the "
+                        "robot's installed or shipped decoder")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")

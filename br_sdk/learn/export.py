@@ -1,15 +1,17 @@
 """Decoders for other projects (``br-sdk export``): the bundle itself, or its network as ONNX.
 
-- :func:`export_bundle`: a copy of the robot's decoder bundle (one safetensors file: spec, weights, metadata; it
-  loads anywhere with ``br_sdk.load_decoder(path)``, which checks the spec hash).
+- :func:`export_bundle`: the robot's decoder bundle as one self-contained safetensors file (spec and its hash,
+  weights and their content hash, the mesh-free kinematic model, metadata): it loads anywhere with
+  ``br_sdk.load_decoder(path)``, where the robot is not registered or its description files are absent, and a
+  corrupted or edited file is refused (:func:`br_sdk.retargeting.decoder.read_bundle`).
 - :func:`export_onnx`: the network of the decoder (shared model, the robot's head and its learned correction passes,
   which evaluate the robot's FK) as one ONNX file, for runtimes without torch. Its inputs are the model-rate
   (30 fps) preprocessed observations that :meth:`br_sdk.retargeting.decoder.Decoder.predict` computes —
   ``features`` [1, T, F], ``targets`` [1, T, 18, 3], ``heading`` and ``body`` [1, T, 3, 3]
   (:meth:`br_sdk.retargeting.decoder.Decoder.observations`) — and its outputs ``root_pos`` [1, T, 3] m, ``root_rot``
   [1, T, 3, 3] and ``dof_pos`` [1, T, d] rad (within the limits). The Gauss-Newton keyframe stage and the output
-  smoothing are not in the graph (run :func:`br_sdk.retargeting.polish.keyframe_polish` after it for the shipped accuracy).
-  The file's metadata names the robot, its spec hash, the joint order, the model rate and these conventions.
+  smoothing are not in the graph (run :func:`br_sdk.retargeting.polish.keyframe_polish` after it for the shipped
+  accuracy). The file's metadata names the robot, its spec hash, the joint order, the model rate and these conventions.
 """
 from __future__ import annotations
 
@@ -20,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors import safe_open
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.nets.model import decode_robot
-from br_sdk.retargeting.decoder import Decoder
+from br_sdk.retargeting.decoder import FORMAT, Decoder, save_bundle
 
 
 class ExportError(BrSdkError):
@@ -32,7 +35,12 @@ class ExportError(BrSdkError):
 
 
 def export_bundle(decoder: Decoder, out: str | Path) -> Path:
-    """Copy the decoder's bundle to ``out`` (``.safetensors``), atomically."""
+    """Write the decoder's bundle to ``out`` (``.safetensors``), atomically, in the current format.
+
+    A bundle already in the current format (content hash and kinematic model) is copied byte for byte; one of the
+    first format is written anew from the loaded decoder (same tensors and metadata, plus the hash and the model of
+    the robot it was loaded with).
+    """
     out = Path(out)
     if out.suffix != ".safetensors":
         raise ExportError("a decoder bundle is a .safetensors file", file=out, field="--out",
@@ -40,7 +48,11 @@ def export_bundle(decoder: Decoder, out: str | Path) -> Path:
     if decoder.path is None:
         raise ExportError("this decoder was not loaded from a bundle", field="decoder",
                           fix="load it with br_sdk.load_decoder")
-    return atomic_write_bytes(out, Path(decoder.path).read_bytes())
+    with safe_open(str(decoder.path), framework="pt") as f:  # the decoder's loading checked the file's hashes
+        md = f.metadata() or {}
+    if md.get("format") == FORMAT and "model_xml" in md:
+        return atomic_write_bytes(out, Path(decoder.path).read_bytes())
+    return save_bundle(out, decoder.cfg, decoder.shared, decoder.head, decoder.robot, decoder.meta)
 
 
 class _Network(torch.nn.Module):
@@ -107,10 +119,12 @@ def export_onnx(decoder: Decoder, out: str | Path, keypoints: np.ndarray) -> dic
     emb = decoder.robot
     meta = {"robot": emb.name, "spec_sha256": emb.spec_sha256, "joint_names": json.dumps(list(emb.joint_names)),
             "fps": str(decoder.cfg.fps), "canonical_body": str(decoder.cfg.canonical_body),
-            "inputs": "features [1,T,F] = br_sdk.nets.features.canonicalise(model_input(keypoints)); targets [1,T,18,3] = "
-                      "Embodiment.targets(keypoints); heading, body [1,T,3,3] from canonicalise; keypoints at fps",
+            "inputs": "features [1,T,F] = br_sdk.nets.features.canonicalise(model_input(keypoints)); "
+                      "targets [1,T,18,3] = Embodiment.targets(keypoints); heading, body [1,T,3,3] from canonicalise; "
+                      "keypoints at fps",
             "outputs": "root_pos [1,T,3] m, root_rot [1,T,3,3], dof_pos [1,T,d] rad in joint_names order",
-            "not_included": "br_sdk.retargeting.polish.keyframe_polish (the shipped decoder's last stage), output smoothing"}
+            "not_included": "br_sdk.retargeting.polish.keyframe_polish (the shipped decoder's last stage), "
+                            "output smoothing"}
     for k, v in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = k, v
