@@ -11,7 +11,7 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 5419280
+      size_bytes: 5450792
       steps: 5091
       train_seconds: 840.2
       heldout_mampjpe_mm: 13.42
@@ -24,7 +24,7 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4757148
+      size_bytes: 4775540
       steps: 6430
       train_seconds: 840.1
       heldout_mampjpe_mm: 4.75
@@ -37,7 +37,7 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 5430624
+      size_bytes: 5461032
       steps: 3871
       train_seconds: 750.2
       heldout_mampjpe_mm: 3.93
@@ -51,7 +51,7 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4776372
+      size_bytes: 4804564
       steps: 5320
       train_seconds: 840.2
       heldout_mampjpe_mm: 6.06
@@ -65,7 +65,7 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 5383752
+      size_bytes: 5402120
       steps: 4865
       train_seconds: 840.3
       heldout_mampjpe_mm: 5.99
@@ -78,7 +78,7 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4782692
+      size_bytes: 4812556
       steps: 5733
       train_seconds: 750.1
       heldout_mampjpe_mm: 2.18
@@ -91,7 +91,7 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 5378736
+      size_bytes: 5398144
       steps: 4916
       train_seconds: 750.2
       heldout_mampjpe_mm: 5.82
@@ -105,7 +105,7 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4767184
+      size_bytes: 4793800
       steps: 6823
       train_seconds: 840.1
       heldout_mampjpe_mm: 6.93
