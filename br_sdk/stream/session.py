@@ -27,8 +27,9 @@ How a frame is decoded (the offline :meth:`br_sdk.retargeting.decoder.Decoder.de
    (:meth:`~br_sdk.retargeting.decoder.Decoder.decode_window`) run on that one frame: the stage solves every frame
    (offline solves every 4th and interpolates, which needs the future), and the offline output smoothing
    (a Gaussian of half a frame) is left out (it needs two future frames).
-6. Output frames are resampled back to the input rate (linear, quaternions normalised-lerp); an output frame
-   whose later model frame is not there yet (L = 0 above 30 fps) takes the earlier one.
+6. Output frames are resampled back to the input rate by a Catmull-Rom cubic through the four nearest model frames
+   (quaternion components sign-aligned, renormalised; offline decoding fits a natural cubic spline through all of
+   them), the model frames beyond the newest replaced by the newest (at L = 0 above 30 fps: the newest held).
 
 Causal contact handling (:attr:`StreamOptions.ground`): with contacts detected on the robot targets from the past
 (foot keypoint height and backward-difference speed), the root is raised or lowered so that the lowest sole point of
@@ -211,6 +212,7 @@ class StreamSession:
             mi = np.stack([self._model_input_fixed(f) for f in cal]) if self._canonical else cal
             legs = np.sort(_lengths(mi)[:, _LEG_LINKS], axis=0)[(len(mi) - 1) // 2]
         self._legs = _Running(4, limit, legs)
+        self._bounds = tuple(b.numpy().astype(np.float64) for b in self.robot.clamp_bounds())
         self._keep = self.past + self.future + math.ceil(self.lookahead * self.model_fps / self.fps) + 4
         self._inputs: dict[int, np.ndarray] = {}
         self._frames: dict[int, _ModelFrame] = {}
@@ -358,18 +360,22 @@ class StreamSession:
 
     def _emit(self, i: int) -> RobotFrame:
         u = i * self.model_fps / self.fps
-        k0 = min(math.floor(u + 1e-9), self._n_model - 1)
+        last = self._n_model - 1
+        k0 = min(math.floor(u + 1e-9), last)
         w = u - k0
         pos, rot, q = self._model_output(k0)
         quat = matrix_to_wxyz(rot[None])[0].astype(np.float64)
-        if w > 1e-9 and k0 + 1 < self._n_model:
-            p1, r1, q1 = self._model_output(k0 + 1)
-            quat1 = matrix_to_wxyz(r1[None])[0].astype(np.float64)
-            if quat1 @ quat < 0:
-                quat1 = -quat1
-            pos, q = (1 - w) * pos + w * p1, (1 - w) * q + w * q1
-            quat = (1 - w) * quat + w * quat1
+        if w > 1e-9 and k0 < last:  # Catmull-Rom through model frames k0 − 1 … k0 + 2 (indices clamped)
+            pts = [self._model_output(min(max(k, 0), last)) if k != k0 else (pos, rot, q)
+                   for k in (k0 - 1, k0, k0 + 1, k0 + 2)]
+            quats = [matrix_to_wxyz(r[None])[0].astype(np.float64) for _, r, _ in pts]
+            quats = [qq if qq @ quat >= 0 else -qq for qq in quats]
+            pos = catmull_rom([p for p, _, _ in pts], w)
+            q = catmull_rom([j for _, _, j in pts], w)
+            quat = catmull_rom(quats, w)
             quat /= np.linalg.norm(quat)
+        lo, hi = self._bounds
+        q = np.clip(q, lo, hi)  # a cubic can overshoot a limit
         if self._last_quat is not None and quat @ self._last_quat < 0:
             quat = -quat
         self._last_quat = quat
@@ -398,6 +404,13 @@ class StreamSession:
             a = 1.0 - math.exp(-dt / max(opt.ground_tau_s, 1e-6))
             self._ground += a * (-float(low) - self._ground)
         return self._ground
+
+
+def catmull_rom(points: list[np.ndarray], w: float) -> np.ndarray:
+    """The Catmull-Rom cubic through p0, p1, p2, p3 (equally spaced) at fraction ``w`` ∈ [0, 1] between p1 and p2."""
+    p0, p1, p2, p3 = points
+    return 0.5 * (2 * p1 + (p2 - p0) * w + (2 * p0 - 5 * p1 + 4 * p2 - p3) * w ** 2
+                  + (3 * (p1 - p2) + p3 - p0) * w ** 3)
 
 
 def open(robot: Embodiment | str, fps: float = 30.0, lookahead: int = 4, *, skeleton: str | None = None,
