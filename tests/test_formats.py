@@ -205,6 +205,20 @@ def test_gmr_is_xyzw_at_the_source_rate(emb, tmp_path):
     assert tuple(d["joint_names"].tolist()) == emb.joint_names
 
 
+def test_quaternions_stay_continuous_through_full_turns(emb):
+    from br_sdk.formats import reference_track
+
+    motion = make_motion(emb, 30.0)
+    t = np.arange(motion.num_frames) / 30.0
+    yaw = 5.0 * t  # 10 rad: w changes sign twice
+    motion.root_quat = np.stack([np.cos(yaw / 2), 0 * t, 0 * t, np.sin(yaw / 2)], axis=1).astype(np.float32)
+    motion.root_quat[::7] *= -1  # the same rotations with the other sign on some frames
+    track = reference_track(motion, emb, 50.0)
+    assert (np.einsum("ti,ti->t", track.root_quat[1:], track.root_quat[:-1]) > 0).all()
+    assert (np.einsum("tbi,tbi->tb", track.body_quat[1:], track.body_quat[:-1]) > 0).all()
+    np.testing.assert_allclose(track.root_ang_vel[:, 2], 5.0, atol=1e-3)  # slerp took the short way every time
+
+
 def test_so3_derivative_of_a_constant_rate_rotation():
     from scipy.spatial.transform import Rotation
 

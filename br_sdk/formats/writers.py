@@ -20,7 +20,7 @@ from br_sdk.core.motion_types import RobotMotion
 from br_sdk.formats.track import ReferenceTrack, reference_track, wxyz_to_xyzw
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
-from br_sdk.robots.registry import resolve_robot
+from br_sdk.robots.registry import list_robots, resolve_robot
 
 CONTROL_RATE_HZ = 50.0
 """Default rate of the tracker npz formats: their trackers advance one reference frame per 50 Hz control step."""
@@ -169,6 +169,10 @@ def export_track(robot_motion: RobotMotion | str | Path, robot: Embodiment | str
             raise MotionError("the robot motion does not say which robot it is for", field="robot",
                               fix="pass --robot NAME")
         robot = motion.robot
+    if isinstance(robot, str) and motion.robot and motion.robot != robot and robot in list_robots():  # refused
+        # before compiling the robot (an unknown name is left to resolve_robot, which says so)
+        raise MotionError(f"robot motion is for {motion.robot!r}, not {robot!r}", field="robot",
+                          fix=f"use --robot {motion.robot}")
     emb = resolve_robot(robot)
     check_robot(motion, emb)
     track = reference_track(motion, emb, fps if fps is not None else spec.default_fps)
