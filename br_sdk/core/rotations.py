@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy.spatial.transform import Rotation
 
 from br_sdk.core.timeseries import smooth
 
@@ -19,14 +20,30 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     ], dim=-1).reshape(*q.shape[:-1], 3, 3)
 
 
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """[..., 4] wxyz (the SDK's order, MuJoCo's) → [..., 4] xyzw (scipy's, and some trackers' files)."""
+    q = np.asarray(q)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
+    """[..., 4] xyzw → [..., 4] wxyz."""
+    q = np.asarray(q)
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def wxyz_to_matrix(q: np.ndarray) -> np.ndarray:
+    """[..., 4] wxyz (numpy; normalised here) → [..., 3, 3] rotation matrices, float64 (scipy)."""
+    q = np.asarray(q, dtype=np.float64)
+    return Rotation.from_quat(wxyz_to_xyzw(q.reshape(-1, 4))).as_matrix().reshape(*q.shape[:-1], 3, 3)
+
+
 def matrix_to_wxyz(m: np.ndarray) -> np.ndarray:
     """[..., 3, 3] rotation matrices (numpy) → [..., 4] wxyz with w ≥ 0, float64 (scipy; the matrices are taken as
     orthonormal)."""
-    from scipy.spatial.transform import Rotation
-
     m = np.asarray(m, dtype=np.float64)
     xyzw = Rotation.from_matrix(m.reshape(-1, 3, 3), assume_valid=True).as_quat(canonical=True)
-    return xyzw[:, [3, 0, 1, 2]].reshape(*m.shape[:-2], 4)
+    return xyzw_to_wxyz(xyzw).reshape(*m.shape[:-2], 4)
 
 
 def matrix_to_6d(m: torch.Tensor) -> torch.Tensor:

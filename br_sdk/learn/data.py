@@ -10,23 +10,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from br_sdk.core.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
 from br_sdk.core.motion_types import HumanMotion
-from br_sdk.core.rotations import quat_to_matrix
+from br_sdk.core.rotations import quat_to_matrix, xyzw_to_wxyz
 from br_sdk.human import load_motion
 from br_sdk.human.alignment import Trunk, conform_trunk, link_vectors
 from br_sdk.human.generator import generate_motions
 from br_sdk.nets.features import canonicalise, model_input
 from br_sdk.retargeting.ik import retarget_ik
 from br_sdk.robots.embodiment import Embodiment
-
-if TYPE_CHECKING:
-    from scipy.spatial.transform import Rotation
 
 MOTION_SUFFIXES = (".bvh", ".npz")
 
@@ -114,11 +111,8 @@ def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, 
 
 
 def _yaw_tilt_quat(yaw: np.ndarray, roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    r = Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1))
-    xyzw = r.as_quat()
-    return np.concatenate([xyzw[:, 3:], xyzw[:, :3]], 1)
+    """[T] yaw, roll, pitch (rad) → [T, 4] wxyz of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    return xyzw_to_wxyz(Rotation.from_euler("ZYX", np.stack([yaw, pitch, roll], -1)).as_quat())
 
 
 def random_trunk(keypoints: np.ndarray, rng: np.random.Generator, fraction_range: tuple[float, float],
@@ -147,8 +141,6 @@ def distal_rotations(n: int, fps: float, rng: np.random.Generator, sigma_deg: fl
     as real mocap has them. Generated hands follow the forearm (bend median 2°) and feet stay near 66° from the shin,
     where CMU/SFU clips have 11–35° wrist bends (up to 74°) and 85–95° at the ankle.
     """
-    from scipy.spatial.transform import Rotation
-
     t = np.arange(n) / fps
     rots = []
     for _ in DISTAL_LINKS:
@@ -190,8 +182,6 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
             i = LINK_NAMES.index(name)
             vec[:, i] = rot.apply(vec[:, i])
     if direction_sigma_deg > 0:
-        from scipy.spatial.transform import Rotation
-
         axes = rng.normal(size=(len(LINK_NAMES), 3))
         angles = np.radians(rng.normal(0, direction_sigma_deg, len(LINK_NAMES)))
         rots = Rotation.from_rotvec(axes / np.linalg.norm(axes, axis=1, keepdims=True) * angles[:, None])

@@ -39,6 +39,7 @@ import qpsolvers
 from br_sdk.core.errors import BrSdkError, MotionError
 from br_sdk.core.keypoints import DIRECTED_LINKS, KEYPOINT_INDEX
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.rotations import matrix_to_wxyz
 from br_sdk.human.alignment import kabsch
 from br_sdk.robots.embodiment import Embodiment, mj_points, random_configurations
 from br_sdk.solve.weights import TaskWeights
@@ -176,12 +177,6 @@ def keypoint_frame(kp: np.ndarray) -> np.ndarray:
     up = up / np.maximum(np.linalg.norm(up, axis=-1, keepdims=True), 1e-9)
     fwd = np.cross(left, up)
     return np.stack([fwd, left, up], axis=-1)
-
-
-def _mat_to_quat(r: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(r, dtype=np.float64).reshape(9))
-    return q / np.linalg.norm(q)
 
 
 def ik_targets(motion: HumanMotion, emb: Embodiment, *, scale_root: bool = True,
@@ -377,7 +372,7 @@ class IKSolver:
         else:
             r = self.root_rotation_target(y)
             q[0:3] = y[K["pelvis"]] - r @ self.pelvis_in_root
-        q[3:7] = _mat_to_quat(r)
+        q[3:7] = matrix_to_wxyz(r)
         return q
 
     def solve_continuation(self, y: np.ndarray, q_start: np.ndarray, max_iters: int, stages: int = 1

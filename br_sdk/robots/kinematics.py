@@ -21,13 +21,7 @@ import mujoco
 import numpy as np
 import torch
 
-from br_sdk.core.rotations import as_matrix
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    out = np.zeros(9)
-    mujoco.mju_quat2Mat(out, np.asarray(q, dtype=np.float64))
-    return out.reshape(3, 3)
+from br_sdk.core.rotations import as_matrix, wxyz_to_matrix
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -53,7 +47,7 @@ class _Tree:
         while stack:
             b = stack.pop()
             node, R, t = self.body_frame[int(model.body_parentid[b])]
-            Rb = _quat_matrix(model.body_quat[b])
+            Rb = wxyz_to_matrix(model.body_quat[b])
             R, t = R @ Rb, R @ model.body_pos[b] + t  # body b in the frame of `node`
             for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
                 kind = int(model.jnt_type[j])
@@ -162,7 +156,7 @@ class KeypointFK(torch.nn.Module):
         R_loc = self._A0[..., None] + s * self._A1[..., None] + c1 * self._A2[..., None]  # [N-1, 3, 3, B]
         t_loc = self._Ct[..., None] + self._Ca[..., None] * (th * (1 - h))[:, None]  # [N-1, 3, B]
         B = q.shape[0]
-        Rs = [torch.eye(3, dtype=q.dtype)[None, :, :, None].expand(1, 3, 3, B)]
+        Rs = [torch.eye(3, dtype=q.dtype, device=q.device)[None, :, :, None].expand(1, 3, 3, B)]
         ts = [q.new_zeros(1, 3, B)]
         for a, b in self._levels:  # nodes a..b-1 form one level; their parents are on the level before
             par = self._parent[a - 1:b - 1]
