@@ -14,11 +14,10 @@ z away from the camera) and *image* landmarks (x, y as fractions of the image wi
    ``k`` = least-squares fit of the image offsets of the 12 limb landmarks from the hip centre to their world
    offsets (x, y); the hip centre is then at ``((u − c_u) / k, (v − c_v) / k)`` metres across and down at depth
    ``f / k``, with ``f`` = the focal length in pixels from the horizontal field of view ``fov_deg`` (default 60°).
-   Horizontal position = (across, depth) relative to the first frame; height = the image's vertical motion, then
-   grounded by foot contacts: the most common height of the lower foot keypoint (2 cm bins) is the ground, then on
-   frames where a foot keypoint is low and slow
-   (:func:`br_sdk.human.contacts.detect_contacts`) the root is moved vertically so that the lower contact foot is on
-   z = 0 (linear between contact frames, held at the ends).
+   Horizontal position = (across, depth) relative to the first frame. Height: the lower foot keypoint is put on
+   the ground (z = 0) in every frame — the image's vertical motion divided by ``k`` was tried and is too noisy
+   for a single camera (tens of cm on the examples), so jumps and flight phases are not recovered; the contacts
+   (:func:`br_sdk.human.contacts.detect_contacts`: foot low and slow) then come from the horizontal foot speed.
 4. **Filtering**: a One-Euro filter (Casiez et al., CHI 2012: a first-order low-pass whose cut-off rises with the
    speed) over every keypoint coordinate and the root, vectorised (:class:`OneEuro`); then each link is given its
    median length over the clip (directions kept, from the pelvis outward), so the estimated body is rigid.
@@ -30,9 +29,8 @@ z away from the camera) and *image* landmarks (x, y as fractions of the image wi
    interpolation and counted in ``meta["filled_frames"]``. No frame is invented beyond the first and last
    detection.
 
-The stream reads a video the same way one frame at a time (:class:`VideoPose`), without the steps that need the
-whole clip: the scale comes from ``height`` and the landmarks of the frames so far, frames without a person are
-skipped, the root height uses the lowest foot so far.
+``br-sdk stream VIDEO`` reads the whole video this way first and then streams its frames (a live camera is not
+supported yet: steps 2, 4 and 5 use the whole clip).
 """
 from __future__ import annotations
 
@@ -218,21 +216,12 @@ def longest_track(image: np.ndarray, found: np.ndarray) -> tuple[np.ndarray, np.
     return keep, np.asarray(found, bool) & ~keep
 
 
-def ground_by_contacts(kp: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Root-height correction from foot contacts (module docstring, step 3): ([T, 18, 3] corrected, contacts)."""
-    feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
+def ground_feet(kp: np.ndarray) -> np.ndarray:
+    """[T, 18, 3] with each frame moved vertically so that its lower foot keypoint (left_foot, right_foot, the toe
+    tips) is on z = 0 (module docstring, step 3)."""
     out = np.array(kp, np.float64)
-    low = out[:, feet, 2].min(1)
-    hist, edges = np.histogram(low, bins=np.arange(low.min(), low.max() + 0.04, 0.02))
-    out[..., 2] -= edges[np.argmax(hist)] + 0.01  # the most common lowest-foot height is the ground
-    contacts = detect_contacts(out, fps)
-    on = contacts.any(1)
-    if on.any():
-        h = np.where(contacts, out[:, feet, 2], np.inf).min(1)
-        t = np.arange(len(out))
-        corr = np.interp(t, t[on], -h[on])
-        out[..., 2] += corr[:, None]
-    return out, contacts
+    out[..., 2] -= out[:, [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]], 2].min(1)[:, None]
+    return out
 
 
 def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.ndarray, fps: float, width: int,
@@ -260,6 +249,7 @@ def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.nda
     f, w, im = found[sl], np.asarray(world, np.float64)[sl], np.asarray(image, np.float64)[sl]
     body = landmarks_to_keypoints(w)
     root = image_root(w, im, width, height, fov_deg) @ _WORLD_TO_ZUP.T
+    root[:, 2] = 0.0  # the height comes from the feet (step 3)
     body, root = fill_gaps(body, f), fill_gaps(root, f)
     scale = height_m / standing_height(body[f])
     body, root = body * scale, (root - root[0]) * scale
@@ -268,7 +258,8 @@ def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.nda
         body = np.stack([fb(b) for b in body])
         root = np.stack([fr(r) for r in root])
     body = rigid_lengths(body)
-    kp, contacts = ground_by_contacts(body + root[:, None, :], fps)
+    kp = ground_feet(body + root[:, None, :])
+    contacts = detect_contacts(kp, fps)
     meta = {"first_frame": first, "no_person_frames": np.flatnonzero(~found & ~other).tolist(),
             "other_track_frames": np.flatnonzero(other).tolist(),
             "filled_frames": int((~f).sum()), "scale": float(scale), "height_m": float(height_m),
