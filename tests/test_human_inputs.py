@@ -352,3 +352,16 @@ def test_cli_retarget_amass_with_body_model(body_models, tmp_path, capsys, monke
                  "--out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)  # exactly one JSON document: nothing else on stdout
     assert doc["frames"] == 24 and out.exists()
+
+
+def test_cli_retarget_fps_is_the_rate_of_a_npy(clip, tmp_path, capsys):
+    import json
+
+    from br_sdk.cli import main
+
+    path = tmp_path / "sample.npy"
+    np.save(path, z_up_to_humanml3d(smpl22_from_keypoints(clip.keypoints[:24].astype(np.float64))))
+    assert main(["retarget", str(path), "--robot", "unitree_g1", "--fps", "30", "--out", str(tmp_path / "o.npz"),
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frames"] == 24 and doc["fps"] == 30.0

@@ -102,6 +102,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--body-model", action=_BodyModelDir, default=None, metavar="DIR",
                    help="AMASS input: the folder of the SMPL-H / SMPL-X model .npz files you obtained "
                         "(default: $BR_SDK_BODY_MODELS; docs/formats.md)")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="the input's frame rate where the file has none (HumanML3D .npy: default 20); other inputs "
+                        "are resampled to F")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
 
@@ -125,7 +128,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     retargeter = Retargeter(args.robot, _options(args))
     emb = retargeter.emb
-    human = load_human_motion(Path(args.input), units=_units(args))
+    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps)
     bar = None
     if not args.json and sys.stderr.isatty() and args.method == "ik":
         from tqdm import tqdm
@@ -213,7 +216,7 @@ def _retarget_folder(args: argparse.Namespace) -> int:
                    desc=f"retarget {emb.name}")
     try:
         doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None,
-                              units=_units(args))
+                              units=_units(args), fps=args.fps)
     finally:
         if bar is not None:
             bar.close()
@@ -257,7 +260,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not path.exists():
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
-        human = load_human_motion(Path(args.input), units=_units(args))
+        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps)
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:

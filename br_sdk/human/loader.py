@@ -461,8 +461,10 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
                       fix="use .bvh, .npz (keypoints, joints + skeleton, AMASS), HumanML3D .npy or a video")
 
 
-def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None) -> HumanMotion:
-    """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` when given)."""
+def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None,
+                      fps: float | None = None) -> HumanMotion:
+    """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` and ``fps`` when given: ``fps``
+    is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion), units=units)
+    return load_motion(Path(motion), units=units, fps=fps)

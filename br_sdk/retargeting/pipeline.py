@@ -191,10 +191,12 @@ def check_folder(src: Path, out: Path) -> list[Path]:
 
 
 def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: bool = False,
-                    progress: Progress | None = None, units: str | float | None = None) -> dict:
+                    progress: Progress | None = None, units: str | float | None = None,
+                    fps: float | None = None) -> dict:
     """Every human motion file under ``src`` → ``out/<same relative path>.npz``. An output newer than its input is
     kept (an interrupted run resumes; ``overwrite`` redoes it); a file that fails is listed and the others go on.
     ``units``: of every input file (:func:`br_sdk.human.loader.load_motion`); default: detected or metres.
+    ``fps``: the rate of files that have none (HumanML3D ``.npy``), the output rate of the others; default: theirs.
 
     Returns:
         JSON-ready dict: files, written, skipped, failed (file and one-line error each), frames, seconds, frames/s.
@@ -208,7 +210,7 @@ def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: 
             skipped.append(str(dest))
         else:
             try:
-                human = load_human_motion(f, units=units)
+                human = load_human_motion(f, units=units, fps=fps)
                 motion, _ = retargeter.run(human)
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 motion.save(dest)
