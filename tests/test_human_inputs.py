@@ -305,7 +305,7 @@ def test_amass_pickled_model_needs_the_opt_in(body_models, tmp_path):
     with open(pkl_root / "smplh" / "SMPLH_MALE.pkl", "wb") as f:
         pickle.dump(data, f)
     poses, betas, trans = amass_file(tmp_path / "a.npz")
-    with pytest.raises(MotionError, match="--allow-pickle-model"):
+    with pytest.raises(MotionError, match="allow_pickle_model=True"):
         load_motion(tmp_path / "a.npz", body_model=pkl_root)
     m = load_motion(tmp_path / "a.npz", body_model=pkl_root, allow_pickle_model=True, ground=False)
     joints = fk_by_hand(model, poses, betas, trans)

@@ -11,7 +11,7 @@ from the model's site (their licence does not allow shipping them):
   ``DIR/<gender>/model.npz``; ``neutral`` when the file's gender has no model; DIR may also be the model file itself.
 
 Model ``.npz`` files are read without pickle. A ``.pkl`` model is a pickle: it is used only with
-``allow_pickle_model=True`` (CLI ``--allow-pickle-model``), since unpickling a file can run code.
+``allow_pickle_model=True`` (Python API only, no CLI switch), since unpickling a file can run code.
 
 The joints are what AMASS's own pipeline computes: the model's skeleton posed by ``poses`` with shape ``betas``,
 plus ``trans``; AMASS hand poses are full axis-angle (no PCA, no mean hand pose added).
@@ -93,8 +93,8 @@ def find_body_model(family: str, gender: str, body_model: str | Path | None, *, 
     if pkl and not allow_pickle_model:
         raise MotionError(f"only a pickled model ({pkl[0].name}) was found; pickles are read only when asked",
                           file=pkl[0], field="body_model",
-                          fix="use the model's .npz files, or pass --allow-pickle-model (allow_pickle_model=True) "
-                              "if you trust this file")
+                          fix="use the model's .npz files, or, for a file you trust, load it in Python with "
+                              "br_sdk.load_motion(path, allow_pickle_model=True)")
     raise MotionError(f"no {family.upper()} {gender} body model under {root}", file=file, field="body_model",
                       fix=f"get the model files from {where}; expected e.g. {root / family / gender / 'model.npz'}")
 
