@@ -1,4 +1,5 @@
-"""MuJoCo playback (br_sdk.evaluation.playback, ``br-sdk playback``): kinematic checks on hand-made motions, video files."""
+"""MuJoCo playback (br_sdk.evaluation.playback, ``br-sdk playback``): kinematic checks on hand-made motions, the
+physics verdict, video files."""
 from __future__ import annotations
 
 import json
@@ -52,18 +53,24 @@ def test_limits_speed_and_penetration_are_found_where_they_are(mini):
     assert doc["penetration_max_mm"] == pytest.approx(50.0, abs=2.0)
 
 
-def test_physics_assistance_is_zero_standing_and_the_weight_floating(mini):
-    """Standing at the nominal pose the feet carry the robot: the root assistance is a few % of its weight; the same
-    pose 10 cm above the ground needs all of it (1.0 ± 0.05 of the weight on average), and the joints track."""
-    from br_sdk.evaluation.playback import physics_replay
+def test_physics_check_standing_and_floating(mini):
+    """``--physics``: standing at the nominal pose is feasible (the feet carry the weight) and, when the tracker is
+    installed, executed to the end; the same pose 10 cm above the ground is infeasible (the whole weight is
+    residual)."""
+    from br_sdk.evaluation.playback import physics_check
 
-    stand = physics_replay(_standing(mini, 45), mini)
-    lifted = _standing(mini, 45)
+    doc, sim = physics_check(_standing(mini, 15), mini)
+    assert doc["feasible"] and doc["feasibility"]["residual_force_p95"] < 1e-3
+    assert doc["feasibility"]["torque_ratio_p95"] < 1.0
+    if doc["exec_success"] is not None:
+        assert doc["exec_success"] and doc["exec_frames"] == 15 and doc["failure"] is None
+        assert sim.shape == (15, mini.model.nq) and doc["exec_mampjpe_mm"] < 20
+    lifted = _standing(mini, 15)
     lifted.root_pos[:, 2] += 0.1
-    floating = physics_replay(lifted, mini)
-    assert stand["assist_force_mean"] < 0.1 and stand["keypoint_drift_mm"] < 10
-    assert floating["assist_force_mean"] == pytest.approx(1.0, abs=0.05)
-    assert floating["joint_error_deg"] < 1.0
+    doc, sim = physics_check(lifted, mini, execute=False)
+    assert not doc["feasible"] and doc["feasibility"]["residual_force_p95"] == pytest.approx(1.0, abs=1e-3)
+    assert sim is None and doc["exec_success"] is None and doc["exec"] == "skipped"
+    json.dumps(doc, allow_nan=False)
 
 
 def test_video_has_one_frame_per_output_frame(mini, tmp_path):
@@ -83,12 +90,48 @@ def test_video_has_one_frame_per_output_frame(mini, tmp_path):
         render_video(_standing(mini, 5), mini, tmp_path / "v.avi")
 
 
+def test_video_with_a_ghost(mini, tmp_path):
+    """With executed states the simulated robot is drawn solid and the reference as a translucent ghost: where the
+    two differ (the simulated robot held 20 cm to the side) the picture differs from the plain replay; executed
+    states of the wrong width are refused."""
+    import av
+
+    rm = _standing(mini, 6)
+    sim = rm.qpos()[:3].copy()
+    sim[:, 1] += 0.2
+    try:
+        plain = render_video(rm, mini, tmp_path / "a.mp4", width=64, height=48)
+    except PlaybackError as e:
+        pytest.skip(f"no offscreen OpenGL here: {e}")
+    ghost = render_video(rm, mini, tmp_path / "b.mp4", width=64, height=48, sim_qpos=sim)
+
+    def frames(p):
+        with av.open(str(p)) as c:
+            return [f.to_ndarray(format="rgb24").astype(float) for f in c.decode(video=0)]
+
+    a, b = frames(plain), frames(ghost)
+    assert len(a) == len(b) == 6
+    assert np.abs(a[-1] - b[-1]).mean() > 1.0  # after the executed 3 frames the last state is held
+    with pytest.raises(PlaybackError, match="executed states"):
+        render_video(rm, mini, tmp_path / "c.mp4", width=64, height=48, sim_qpos=sim[:, :5])
+
+
 def test_cli_json_and_errors(mini, tmp_path, capsys):
     path = _standing(mini, 12).save(tmp_path / "m.npz")
     assert main(["playback", str(path), "--robot", mini.name, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["robot"] == mini.name and doc["frames"] == 12 and doc["penetration_frames"] == 0
     assert main(["playback", str(path), "--robot", mini.name, "--physics", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["physics"]["assist_force_mean"] < 0.2
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["feasible"] is True and doc["feasibility"]["residual_force_p95"] < 0.01
+    for key in ("torque_ratio_p95", "residual_moment_p95", "friction_use_p95", "longest_bad_run_frames"):
+        assert key in doc["feasibility"]
+    for key in ("exec_success", "exec_frames", "exec_mampjpe_mm", "failure"):
+        assert key in doc
+    assert main(["playback", str(path), "--robot", mini.name, "--physics", "--no-exec"]) == 0
+    out = capsys.readouterr().out
+    assert "feasibility: feasible" in out and "skipped" in out
+    assert main(["playback", str(path), "--robot", mini.name, "--physics", "--mu", "0"]) == 2
+    assert "--mu" in capsys.readouterr().err
     assert main(["playback", str(path), "--robot", "unitree_g1"]) == 2
     assert "not 'unitree_g1'" in capsys.readouterr().err

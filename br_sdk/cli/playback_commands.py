@@ -1,8 +1,14 @@
-"""``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot motion
-``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.evaluation.playback.kinematic_checks`: joint limits, joint
-speed, ground penetration, self-collision); ``--physics`` adds a simulated replay with root assistance
-(:func:`br_sdk.evaluation.playback.physics_replay`: how much help the motion needs); ``--video`` renders it
-(:func:`br_sdk.evaluation.playback.render_video`).
+"""``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot
+motion ``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.evaluation.playback.kinematic_checks`: joint
+limits, joint speed, ground penetration, self-collision); ``--physics`` adds the dynamic-feasibility verdict and the
+closed-loop execution in MuJoCo (:func:`br_sdk.evaluation.playback.physics_check`; ``docs/physics.md``); ``--video``
+renders it (:func:`br_sdk.evaluation.playback.render_video`: with ``--physics``, the simulated robot and the motion
+as a ghost).
+
+``--json`` prints one document: the kinematic checks' keys and, with ``--physics``, ``feasible`` (bool),
+``feasibility`` (``residual_force_p95`` as a fraction of m·g, ``torque_ratio_p95``, ... :meth:`FeasibilityReport.summary
+<br_sdk.physics.feasibility.FeasibilityReport.summary>`), ``exec_success``, ``exec_frames``, ``exec_mampjpe_mm``,
+``failure`` (null or ``{"reason", "frame", ...}``) and ``exec`` (the tracker's summary).
 """
 from __future__ import annotations
 
@@ -20,7 +26,10 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
     p.add_argument("--robot", required=True, help="the robot it was made for")
     p.add_argument("--physics", action="store_true",
-                   help="also simulate it (joints tracked, root assisted) and report the assistance it needs")
+                   help="also judge it physically: dynamic feasibility (contact forces, torques) and closed-loop "
+                        "execution in MuJoCo with no help at the root")
+    p.add_argument("--mu", type=float, default=0.8, help="--physics: sole-floor friction coefficient (default 0.8)")
+    p.add_argument("--no-exec", action="store_true", help="--physics: the feasibility verdict only (no simulation)")
     p.add_argument("--video", type=Path, metavar="FILE.mp4", help="render the motion to this MP4")
     p.add_argument("--video-fps", type=float, default=30.0, help="video frame rate (default 30; ≤ the motion's)")
     p.add_argument("--width", type=int, default=640)
@@ -31,7 +40,7 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 
 def cmd_playback(args: argparse.Namespace) -> int:
     from br_sdk.core.motion_types import RobotMotion
-    from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_replay, render_video
+    from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_check, render_video
     from br_sdk.robots.motion_checks import check_robot
     from br_sdk.robots.registry import resolve_robot
 
@@ -48,10 +57,24 @@ def cmd_playback(args: argparse.Namespace) -> int:
 
         warnings.warn(f"{args.motion}: made for spec {motion.spec_sha256[:12]} of {emb.name}, the registered one is "
                       f"{emb.spec_sha256[:12]}; retarget it again if the robot changed", stacklevel=1)
+    if not args.mu > 0:
+        raise BrSdkError(f"friction coefficient {args.mu:g}", field="--mu", fix="give μ > 0 (default 0.8)")
     t = time.perf_counter()
     doc = {"motion": str(args.motion), "robot": emb.name} | kinematic_checks(motion, emb)
+    sim_qpos = None
     if args.physics:
-        doc["physics"] = physics_replay(motion, emb)
+        bar = None
+        if not args.json and sys.stderr.isatty() and not args.no_exec:
+            from tqdm import tqdm
+
+            bar = tqdm(total=motion.num_frames, unit="frame", file=sys.stderr, desc="execute")
+        try:
+            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec,
+                                           progress=bar.update if bar else None)
+        finally:
+            if bar is not None:
+                bar.close()
+        doc |= phys
     if args.video is not None:
         bar = None
         if not args.json and sys.stderr.isatty():
@@ -61,7 +84,8 @@ def cmd_playback(args: argparse.Namespace) -> int:
             bar = tqdm(total=n, unit="frame", file=sys.stderr, desc=f"render {args.video.name}")
         try:
             doc["video"] = str(render_video(motion, emb, args.video, width=args.width, height=args.height,
-                                            fps=args.video_fps, progress=bar.update if bar else None))
+                                            fps=args.video_fps, progress=bar.update if bar else None,
+                                            sim_qpos=sim_qpos))
         finally:
             if bar is not None:
                 bar.close()
@@ -85,11 +109,41 @@ def cmd_playback(args: argparse.Namespace) -> int:
         print(f"  joints: {', '.join(doc['speed_joints'])}")
     if doc["self_collision_pairs"]:
         print(f"  pairs: {'; '.join(doc['self_collision_pairs'])}")
-    if "physics" in doc:
-        ph = doc["physics"]
-        print(f"physics replay: root assistance {100 * ph['assist_force_mean']:.0f} % of the weight on average "
-              f"({100 * ph['assist_force_p95']:.0f} % at the 95th percentile), keypoints "
-              f"{ph['keypoint_drift_mm']:.0f} mm from the kinematic motion, joints {ph['joint_error_deg']:.1f}° off")
+    if "feasibility" in doc:
+        _print_physics(doc)
     if "video" in doc:
         print(f"wrote {doc['video']}")
     return 0
+
+
+def _print_physics(doc: dict) -> None:
+    f = doc["feasibility"]
+
+    def num(x: float | None, fmt: str) -> str:
+        return "n/a" if x is None else format(x, fmt)
+
+    print(f"feasibility: {'feasible' if doc['feasible'] else 'NOT feasible'}"
+          + ("" if doc["feasible"] else f" ({'; '.join(f['reasons'])})"))
+    print(f"  residual force  p50 {num(f['residual_force_p50'], '.3f')}  p95 {num(f['residual_force_p95'], '.3f')}  "
+          f"max {num(f['residual_force_max'], '.2f')} × m·g")
+    print(f"  residual moment p50 {num(f['residual_moment_p50'], '.3f')}  p95 {num(f['residual_moment_p95'], '.3f')}  "
+          f"max {num(f['residual_moment_max'], '.2f')} × m·g·L")
+    worst = f["worst_joints"][0] if f["worst_joints"] else None
+    print(f"  torque / limit  p50 {num(f['torque_ratio_p50'], '.2f')}  p95 {num(f['torque_ratio_p95'], '.2f')}  "
+          f"max {num(f['torque_ratio_max'], '.2f')}" + (f"  (worst: {worst['joint']})" if worst else ""))
+    print(f"  friction use p95 {num(f['friction_use_p95'], '.2f')}, CoP margin p5 "
+          f"{num(f['cop_margin_mm_p5'], '.0f')} mm, sliding stance frames {f['sliding_frames']}, "
+          f"frames without contact {f['no_contact_frames']}")
+    print(f"  bad frames {f['bad_frames']} of {f['frames']}, longest run {f['longest_bad_run_frames']} from frame "
+          f"{f['longest_bad_run_start']}")
+    if doc.get("exec_success") is None:
+        why = doc.get("exec_unavailable") or "skipped (--no-exec)"
+        print(f"execution: {why}")
+        return
+    ex = doc.get("exec") or {}
+    rtf = ex.get("realtime_factor")
+    line = (f"execution: {'executed to the end' if doc['exec_success'] else 'FAILED'}, {doc['exec_frames']} frames, "
+            f"Exec MAMPJPE {num(doc['exec_mampjpe_mm'], '.1f')} mm" + (f", {rtf:.2f}× real time" if rtf else ""))
+    if doc["failure"]:
+        line += f"; {doc['failure']['reason']} at frame {doc['failure']['frame']}"
+    print(line)

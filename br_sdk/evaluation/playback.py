@@ -10,21 +10,21 @@ Kinematic replay (:func:`kinematic_checks`), every frame ``qpos = [root_pos, roo
 - self-collision: frames where two bodies of the robot that MuJoCo does not filter (not parent and child)
   interpenetrate by more than :data:`PENETRATION_TOL`.
 
-Physics replay (:func:`physics_replay`): MuJoCo simulates the motion from frame 0 (pose and finite-difference
-velocity) with the model's position actuators tracking ``dof_pos`` (gains :data:`PHYSICS_KP` / :data:`PHYSICS_KV`,
-joint armature at least :data:`PHYSICS_ARMATURE`, implicit-fast integration) and a *root assistance*: a PD wrench on
-the root towards its reference pose (critically damped at :data:`ASSIST_HZ` for the robot's mass). The assistance
-never lets the robot fall, and how much of it the motion needs is the measure: the residual force as a fraction of
-the robot's weight (≈ 0 when the feet carry the body, ≈ 1 when the motion floats) and the residual torque as a
-fraction of weight × nominal root height, plus how far the simulated keypoints drift from the kinematic ones. Open
-contacts, floating or penetrating feet and impossible balance show up there; it is not the paper's Exec SR, which
-needs a learned tracker.
+Physics (:func:`physics_check`, ``br-sdk playback --physics``): the dynamic-feasibility verdict of
+:func:`br_sdk.physics.feasibility.feasibility` (can contact forces at the soles, within friction, explain the
+motion, and within which torques) and, when the tracker is installed (:mod:`br_sdk.physics.tracker`), the closed-loop
+execution of the motion in MuJoCo with real contacts and no help at the root. ``docs/physics.md`` has the method.
+(The former root-assisted replay, which measured how much help a motion needs, is gone: the feasibility residual
+measures that exactly, and the tracker says whether the motion runs without help.)
 
 Video (:func:`render_video`): offscreen rendering with ``mujoco.Renderer`` (needs EGL or OSMesa: the CLI sets
-``MUJOCO_GL=egl`` when there is no display), a camera that follows the root, H.264 MP4 through PyAV.
+``MUJOCO_GL=egl`` when there is no display), a camera that follows the root, H.264 MP4 through PyAV. Given the
+executed states (``sim_qpos``), the solid robot is the simulated one and the reference is drawn over it as a
+translucent ghost (:data:`GHOST_RGBA`); after a failure the simulated robot stays where it ended.
 """
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import RobotMotion
+from br_sdk.physics.feasibility import MU_DEFAULT, feasibility
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
@@ -103,122 +104,57 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
     }
 
 
-PHYSICS_KP = 1000.0
-"""N·m/rad (N/m): position-actuator stiffness in the physics replay (the compiled model's own is a soft 200)."""
-PHYSICS_KV = 40.0
-"""N·m·s/rad: its damping."""
-PHYSICS_ARMATURE = 0.02
-"""kg·m²: the least joint armature (rotor inertia) in the physics replay; descriptions often give none, and tiny
-wrist and ankle links are then unstable under stiff position control."""
-ASSIST_HZ = 2.0
-"""Natural frequency of the root assistance (critically damped, scaled by mass and inertia)."""
+GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)
+"""Colour and opacity of the reference drawn as a ghost over the simulated robot."""
 
 
-def physics_replay(rm: RobotMotion, emb: Embodiment, progress: Callable[[int], None] | None = None) -> dict:
-    """Simulate the motion with root assistance (module docstring).
+def _tracker_execute() -> Callable | None:
+    """:func:`br_sdk.physics.tracker.execute` when the tracker is installed, else None."""
+    try:
+        mod = importlib.import_module("br_sdk.physics.tracker")
+    except ModuleNotFoundError as e:
+        if e.name != "br_sdk.physics.tracker":
+            raise
+        return None
+    return getattr(mod, "execute", None)
+
+
+def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, execute: bool = True,
+                  progress: Callable[[int], None] | None = None) -> tuple[dict, np.ndarray | None]:
+    """Feasibility and (``execute`` and the tracker installed) closed-loop execution of a robot motion.
 
     Returns:
-        ``{"assist_force_mean", "assist_force_p95"}`` (fractions of the robot's weight), ``{"assist_torque_mean",
-        "assist_torque_p95"}`` (fractions of weight × nominal root height), ``"keypoint_drift_mm"`` (mean distance of
-        the simulated keypoints from the kinematic ones) and ``"joint_error_deg"`` (mean |q_sim − q_ref|).
+        ``(doc, executed qpos [frames, 7 + d] or None)``; ``doc`` has ``feasible`` (bool), ``feasibility``
+        (:meth:`FeasibilityReport.summary`: ``residual_force_p95`` as a fraction of m·g, ``torque_ratio_p95``, ...),
+        ``exec_success`` (bool, None without execution), ``exec_frames``, ``exec_mampjpe_mm``, ``failure`` (None or
+        ``{"reason", "frame", ...}``) and ``exec`` (the tracker's summary, real-time factor included).
     """
     check_robot(rm, emb)
-    model = emb.model
-    act = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in emb.joint_names])
-    if (act < 0).any():
-        raise PlaybackError("the compiled model has no position actuator for every DoF", field="actuators",
-                            fix="recompile the robot (br-sdk check NAME)")
-    saved = (model.opt.integrator, model.dof_armature.copy(), model.actuator_gainprm.copy(),
-             model.actuator_biasprm.copy())
-    try:
-        model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        model.dof_armature[6:] = np.maximum(model.dof_armature[6:], PHYSICS_ARMATURE)
-        model.actuator_gainprm[act, 0] = PHYSICS_KP
-        model.actuator_biasprm[act, 1:3] = (-PHYSICS_KP, -PHYSICS_KV)
-        return _simulate(rm, emb, act, progress)
-    finally:
-        model.opt.integrator = saved[0]
-        model.dof_armature[:], model.actuator_gainprm[:], model.actuator_biasprm[:] = saved[1:]
-
-
-def _simulate(rm: RobotMotion, emb: Embodiment, act: np.ndarray, progress: Callable[[int], None] | None) -> dict:
-    model = emb.model
-    data, ref = mujoco.MjData(model), mujoco.MjData(model)
-    qpos = rm.qpos()
-    n = len(qpos)
-    root = int(model.jnt_bodyid[0])
-    mass = float(model.body_subtreemass[root])
-    weight, height = mass * float(np.linalg.norm(model.opt.gravity)), float(emb.nominal_qpos()[2])
-    mujoco.mj_resetData(model, data)
-    data.qpos[:] = qpos[0]
-    mujoco.mj_forward(model, data)
-    w = 2 * np.pi * ASSIST_HZ
-    com_inertia = max(mass * 0.1, 1e-3)  # ≈ m r² with r ≈ 0.3 m: the body about its root
-    kp_p, kd_p, kp_r, kd_r = mass * w * w, 2 * mass * w, com_inertia * w * w, 2 * com_inertia * w
-    if n > 1:
-        mujoco.mj_differentiatePos(model, data.qvel, 1.0 / rm.fps, qpos[0], qpos[1])
-    sub = max(1, round(1.0 / (rm.fps * model.opt.timestep)))
-    pts = emb.keypoint_points()
-    bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in pts])
-    offsets = np.array([o for _, o in pts], np.float64)
-    force, torque, drift, jerr = [], [], [], []
-    frc = np.zeros(model.nv)
-    for t in range(n - 1):
-        step = _diff(model, qpos[t], qpos[t + 1])  # the reference's velocity × frame time
-        v_ref = step[:3] * rm.fps
-        for k in range(sub):
-            a = (k + 1) / sub
-            target = qpos[t].copy()  # the reference pose a fraction a of the way to the next frame
-            mujoco.mj_integratePos(model, target, step * a, 1.0)
-            data.ctrl[act] = target[7:]
-            f = kp_p * (target[:3] - data.qpos[:3]) + kd_p * (v_ref - data.qvel[:3])
-            rot, q_err, q_inv = np.empty(3), np.empty(4), np.empty(4)
-            mujoco.mju_negQuat(q_inv, data.qpos[3:7])
-            mujoco.mju_mulQuat(q_err, target[3:7], q_inv)
-            mujoco.mju_quat2Vel(rot, q_err, 1.0)
-            r_ref = np.empty(9)
-            mujoco.mju_quat2Mat(r_ref, target[3:7])
-            w_ref = r_ref.reshape(3, 3) @ step[3:6] * rm.fps  # free joint: local angular velocity → world
-            omega = data.xmat[root].reshape(3, 3) @ data.qvel[3:6]
-            tq = kp_r * rot + kd_r * (w_ref - omega)
-            frc[:] = 0
-            mujoco.mj_applyFT(model, data, f, tq, data.xpos[root], root, frc)
-            data.qfrc_applied[:] = frc
-            mujoco.mj_step(model, data)
-        force.append(np.linalg.norm(f) / weight)
-        torque.append(np.linalg.norm(tq) / (weight * height))
-        ref.qpos[:] = qpos[t + 1]
-        mujoco.mj_kinematics(model, ref)
-        drift.append(np.linalg.norm(_points(data, bodies, offsets) - _points(ref, bodies, offsets), axis=-1).mean())
-        jerr.append(np.abs(data.qpos[7:] - qpos[t + 1, 7:]).mean())
-        if progress:
-            progress(1)
-
-    def stats(v: list[float]) -> tuple[float, float]:
-        return (float(np.mean(v)), float(np.percentile(v, 95))) if v else (float("nan"), float("nan"))
-
-    fm, fp = stats(force)
-    tm, tp = stats(torque)
-    return {"assist_force_mean": fm, "assist_force_p95": fp, "assist_torque_mean": tm, "assist_torque_p95": tp,
-            "keypoint_drift_mm": 1000 * float(np.mean(drift)) if drift else float("nan"),
-            "joint_error_deg": float(np.degrees(np.mean(jerr))) if jerr else float("nan")}
-
-
-def _points(data: mujoco.MjData, bodies: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """[K, 3] world positions of points at ``offsets`` [K, 3] in ``bodies`` [K] (after kinematics)."""
-    return data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
-
-
-def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    v = np.empty(model.nv)
-    mujoco.mj_differentiatePos(model, v, 1.0, a, b)
-    return v
+    rep = feasibility(rm, emb, mu=mu)
+    doc: dict = {"feasible": rep.feasible, "feasibility": rep.summary(), "exec_success": None, "exec_frames": None,
+                 "exec_mampjpe_mm": None, "failure": None}
+    run = _tracker_execute() if execute else None
+    if run is None:
+        doc["exec"] = None if execute else "skipped"
+        if execute:
+            doc["exec_unavailable"] = "br_sdk.physics.tracker is not installed"
+        return doc, None
+    res = run(rm, emb, contacts=rep.contacts, progress=progress)
+    summary = res.to_dict() if hasattr(res, "to_dict") else {}
+    mpj = float(res.mampjpe_mm)
+    doc |= {"exec_success": bool(res.success), "exec_frames": int(res.frames),
+            "exec_mampjpe_mm": mpj if np.isfinite(mpj) else None, "failure": res.failure,
+            "exec": {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in summary.items()}}
+    return doc, np.asarray(res.qpos)
 
 
 def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: int = 640, height: int = 480,
-                 fps: float = 30.0, progress: Callable[[int], None] | None = None) -> Path:
+                 fps: float = 30.0, progress: Callable[[int], None] | None = None,
+                 sim_qpos: np.ndarray | None = None) -> Path:
     """Render the motion to an H.264 MP4 at ``fps`` (≤ the motion's; frames are picked, not blended), the camera
-    following the root. Returns the path."""
+    following the root. With ``sim_qpos`` [k, 7 + d] (the executed states at the motion's first k frame times,
+    :func:`physics_check`) the simulated robot is drawn solid and the motion as a translucent ghost; frames after the
+    k-th show the last executed state. Returns the path."""
     import av
 
     check_robot(rm, emb)
@@ -238,7 +174,18 @@ def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: i
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance, cam.azimuth, cam.elevation = 3.0, 135.0, -15.0
     qpos = rm.qpos()
-    look = qpos[idx, :3].copy()
+    ghost = None
+    if sim_qpos is not None:
+        sim_qpos = np.asarray(sim_qpos, np.float64)
+        if sim_qpos.ndim != 2 or sim_qpos.shape[1] != model.nq or not len(sim_qpos):
+            raise PlaybackError(f"executed states have shape {list(sim_qpos.shape)}, not [k ≥ 1, {model.nq}]",
+                                field="sim_qpos")
+        ghost = mujoco.MjData(model)
+        opt, pert = mujoco.MjvOption(), mujoco.MjvPerturb()
+        shown = sim_qpos[np.minimum(np.arange(rm.num_frames), len(sim_qpos) - 1)]
+    else:
+        shown = qpos
+    look = shown[idx, :3].copy()
     look[:, 2] = 0.8 * float(emb.nominal_qpos()[2])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part.mp4")
@@ -248,10 +195,18 @@ def render_video(rm: RobotMotion, emb: Embodiment, path: str | Path, *, width: i
                                           rate=round(rate))
             stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
             for k, t in enumerate(idx):
-                data.qpos[:] = qpos[t]
+                data.qpos[:] = shown[t]
                 mujoco.mj_forward(model, data)
                 cam.lookat[:] = look[k]
                 renderer.update_scene(data, camera=cam)
+                if ghost is not None:
+                    ghost.qpos[:] = qpos[t]
+                    mujoco.mj_forward(model, ghost)
+                    scene = renderer.scene
+                    first = scene.ngeom
+                    mujoco.mjv_addGeoms(model, ghost, opt, pert, mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
+                    for g in range(first, scene.ngeom):
+                        scene.geoms[g].rgba[:] = GHOST_RGBA
                 frame = av.VideoFrame.from_ndarray(renderer.render(), format="rgb24")
                 for packet in stream.encode(frame):
                     container.mux(packet)
