@@ -79,7 +79,8 @@ class ExecResult:
         frames: reference frames executed (all of them on success; on failure the frames before the failing one).
         mampjpe_mm: mean per-frame aligned keypoint error of the executed frames, mm (nan when none).
         failure: None, or ``{"reason": "root_height" | "root_orientation" | "end_effector_height", "frame": int,
-            "value": float}`` (frame index in the motion given; value in m, or the gravity-z difference).
+            "value": float}`` (frame index in the motion given; value in m, or the gravity-z difference), plus
+            ``"keypoint"`` (the end effector) for ``end_effector_height``.
         qpos: float64 [frames, 7 + d] the executed states at the motion's frame times.
         sim_seconds: simulated time, s.
         wall_seconds: wall-clock time of the simulation loop, s.
@@ -342,6 +343,16 @@ def rotation_error(r_target: np.ndarray, r: np.ndarray) -> np.ndarray:
     return v * (angle / s) if s > 1e-9 else v
 
 
+def _skew(r: np.ndarray) -> np.ndarray:
+    """[3, 3] the cross-product matrix of r: ``_skew(r) @ x == np.cross(r, x)``."""
+    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 @dataclass
 class QPGains:
     """Task gains and weights of :class:`WholeBodyQP` (stiffness kp 1/s², damping kd 1/s, weight w on the squared
@@ -350,13 +361,13 @@ class QPGains:
     root_kp: float = 100.0
     root_kd: float = 20.0
     root_pos_w: float = 10.0
-    root_rot_w: float = 30.0
+    root_rot_w: float = 300.0
     com_kp: float = 100.0
     com_kd: float = 20.0
-    com_w: float = 100.0
+    com_w: float = 30.0
     foot_kp: float = 200.0
     foot_kd: float = 28.0
-    swing_w: float = 300.0
+    swing_w: float = 100.0
     stance_w: float = 1000.0
     stance_kd: float = 20.0
     posture_kp: float = 150.0
@@ -371,6 +382,11 @@ class QPGains:
     root, CoM and swing-foot targets (the robot keeps to where it stands instead of sliding back to the reference)."""
     ramp_s: float = 0.08
     """Seconds over which a foot's force bound ramps up after touch-down and down before lift-off."""
+    settle_kp: float = 100.0
+    settle_height: float = 0.003
+    """A stance sole point higher than ``settle_height`` (m) is pulled down with stiffness ``settle_kp`` (1/s²)."""
+    force_height: float = 0.015
+    """m: a stance sole point higher than this carries no force in the QP."""
     touch_height: float = 0.03
     """m: a scheduled stance foot counts as a contact only when its lowest sole point is below this height."""
 
@@ -382,15 +398,22 @@ class WholeBodyQP:
     (:data:`FRICTION`, 4 edges) at the P sole points. With ``M``, ``h`` (bias minus passive forces) and the sole
     points' Jacobians ``J_c``, the contact generalised force is ``J_cᵀ E β``.
 
-    - Equality: the 6 floating-base rows ``M_u qacc + h_u = (J_cᵀ E β)_u``.
-    - Inequalities: torque limits ``|M_a qacc + h_a − (J_cᵀ E β)_a| ≤ τ_max``; ``0 ≤ β ≤ w_foot · β_max``, where
-      ``w_foot`` is 0 for a foot in the air and ramps 0 → 1 over ``ramp_s`` after a scheduled touch-down and
-      1 → 0 before a scheduled lift-off (a foot counts as on the ground when scheduled *and* its lowest sole point is
-      below ``touch_height`` in the simulation).
-    - Cost (weighted least squares on task accelerations, PD feedback to the reference plus its feed-forward
-      acceleration): stance sole points at zero acceleration (with velocity damping); swing feet's origin and
-      orientation; the centre of mass; the root position and orientation; the posture (all joints); small
-      regularisation of ``qacc`` and ``β``.
+    - Equality: the 6 floating-base rows ``M_u qacc + h_u = (J_cᵀ E β)_u`` (no force at the root).
+    - Inequalities: torque limits ``|M_a qacc + h_a − (J_cᵀ E β)_a| ≤ τ_max``; ``0 ≤ β ≤ w · β_max`` per sole point,
+      where ``w`` is 0 for a foot in the air or a corner above ``force_height``, and, while the other foot stands,
+      ramps 0 → 1 over ``ramp_s`` after a scheduled touch-down and 1 → 0 before a scheduled lift-off.
+    - Stance: a foot stands when the schedule says so *and* its lowest sole point is below ``touch_height`` in the
+      simulation; when a touch-down comes late, the foot that stood keeps standing until the other one lands.
+    - Cost (weighted least squares on task accelerations; PD feedback to the reference plus its feed-forward
+      acceleration): stance sole points at zero acceleration (velocity damping; a lifted corner is pulled down);
+      swing feet's origin (reference + anchor + capture-point step) and a flat sole with the reference's heading;
+      the centre of mass along the balanced plan (:mod:`br_sdk.physics.tracker_balance`) + anchor; the root position
+      (reference, moved with the plan and the anchor) and orientation; the posture (all joints, reference angles);
+      small regularisation of ``qacc`` and ``β``.
+    - Anchor: the low-passed horizontal offset of the stance feet from the reference's feet; the robot keeps to
+      where it stands instead of being pulled back to the reference's footprints.
+    - Capture-point step: ``step_gain · ((c − c*) + (ċ − ċ*) / ω₀)`` (horizontal; ω₀ = √(g / z_c)) is added to the
+      swing foot's target, so a CoM that runs ahead or lags is caught by the next step.
 
     Torques are ``τ = M_a qacc + h_a − (J_cᵀ E β)_a`` clamped to the limits.
     """
@@ -424,6 +447,12 @@ class WholeBodyQP:
         mass = float(m.body_subtreemass[self.root])
         self.weight = mass * float(np.linalg.norm(m.opt.gravity))
         self.beta_max = 3.0 * self.weight / max(1, min(nl, nr))  # per edge: far above any standing load
+        nom = mujoco.MjData(m)
+        nom.qpos[:] = emb.nominal_qpos()
+        mujoco.mj_kinematics(m, nom)
+        r0 = nom.xmat[self.root].reshape(3, 3)
+        yaw0 = np.arctan2(r0[1, 0], r0[0, 0])
+        self.foot_flat = [_rot_z(-yaw0) @ nom.xmat[b].reshape(3, 3) for b in self.feet_body]  # heading 0, sole flat
         self.tau = np.zeros(m.nu)
         self.anchor = np.zeros(2)
         self.stance = [False, False]
@@ -431,6 +460,25 @@ class WholeBodyQP:
         self._jp = np.zeros((3, self.nv))
         self._jr = np.zeros((3, self.nv))
         self._m = np.zeros((self.nv, self.nv))
+        self._jc = np.zeros((3, self.nv))
+        parts = {"qvel": reference.qvel, "qacc": reference.qacc, "com": reference.com, "com_vel": reference.com_vel,
+                 "com_acc": reference.com_acc, "plan": reference.plan, "plan_vel": reference.plan_vel,
+                 "plan_acc": reference.plan_acc, "root_omega": reference.root_omega,
+                 "root_alpha": reference.root_alpha, "foot_pos": reference.foot_pos, "foot_vel": reference.foot_vel,
+                 "foot_acc": reference.foot_acc}
+        cols, self._slices, at = [], {}, 0
+        for name, x in parts.items():  # one [T, K] table: one interpolation per step
+            x = x.reshape(len(x), -1)
+            self._slices[name] = slice(at, at + x.shape[1])
+            at += x.shape[1]
+            cols.append(x)
+        self._table = np.ascontiguousarray(np.hstack(cols))
+        nu = len(self.act)
+        self._A = np.zeros((6 + nu, self.n))
+        self._bu = np.concatenate([np.full(self.nv, 1e30), np.zeros(self.nb), np.zeros(6 + nu)])
+        self._bl = np.concatenate([np.full(self.nv, -1e30), np.zeros(self.nb), np.zeros(6 + nu)])
+        self._sense = np.zeros(len(self._bu), dtype=np.int32)
+        self._sense[self.n:self.n + 6] = 5  # the floating-base rows are equalities
         # foot force-bound ramps from the schedule: per foot, per frame, the weight at frame times
         self.ramp = self._ramps(reference.feet, reference.fps)
 
@@ -459,17 +507,22 @@ class WholeBodyQP:
         # a foot ramps only while the other one stands (no double support: no ramp)
         return np.where(feet[:, ::-1], out, feet.astype(float))
 
+    def _flat(self, r: np.ndarray, f: int) -> np.ndarray:
+        """[3, 3] foot ``f``'s orientation with the heading of ``r`` and its sole flat on the ground (as standing)."""
+        r_rel = r @ self.foot_flat[f].T
+        return _rot_z(np.arctan2(r_rel[1, 0], r_rel[0, 0])) @ self.foot_flat[f]
+
     # -------------------------------------------------------------------------------------------------- step
     def step(self, state: mujoco.MjData) -> np.ndarray:
         m, d, ref, g = self.model, state, self.ref, self.gains
         nv, n = self.nv, self.n
         t = float(d.time)
         qref = ref.sample_qpos(t)
-        vref = ref.lerp(ref.qvel, t)
-        aref = ref.lerp(ref.qacc, t)
         k, frac = ref.index(t)
+        row = self._table[k] if ref.num_frames == 1 else (1.0 - frac) * self._table[k] + frac * self._table[k + 1]
+        r = {name: row[sl] for name, sl in self._slices.items()}
         kn = min(k + (1 if frac >= 0.5 else 0), ref.num_frames - 1)  # the nearest frame
-        foot_ref = ref.lerp(ref.foot_pos, t)  # [2, 3]
+        foot_ref = r["foot_pos"].reshape(2, 3)
         sole_pos = d.xpos[self.sole_body] + np.einsum("kij,kj->ki", d.xmat[self.sole_body].reshape(-1, 3, 3),
                                                       self.sole_off)
         low = [sole_pos[self.sole_foot == f, 2].min() < g.touch_height for f in range(2)]
@@ -486,98 +539,103 @@ class WholeBodyQP:
         M = self._m
         h = d.qfrc_bias - d.qfrc_passive
         v = d.qvel
-        rows: list[np.ndarray] = []
-        targets: list[np.ndarray] = []
-        weights: list[np.ndarray] = []
+        H = np.zeros((n, n))
+        f_lin = np.zeros(n)
+        Hq = H[:nv, :nv]
+        fq = f_lin[:nv]
 
-        def task(j: np.ndarray, a: np.ndarray, w: float | np.ndarray) -> None:
-            rows.append(j)
-            targets.append(a)
-            weights.append(np.broadcast_to(np.asarray(w, float), (len(a),)))
+        def task(j: np.ndarray, a: np.ndarray, w: float) -> None:
+            """Add w ‖J qacc − a‖² to the cost."""
+            jw = j.T * w
+            Hq[:] += jw @ j
+            fq[:] -= jw @ a
 
-        # root position (free joint: world-frame linear acceleration of the root origin)
-        jr = np.zeros((3, nv))
-        jr[:, :3] = np.eye(3)
-        shift = ref.lerp(ref.plan, t) - ref.lerp(ref.com, t)  # the balanced plan moves the root with the CoM
-        shift_v = ref.lerp(ref.plan_vel, t) - ref.lerp(ref.com_vel, t)
-        shift_a = ref.lerp(ref.plan_acc, t) - ref.lerp(ref.com_acc, t)
+        # root position (free joint: world-frame linear acceleration of the root origin) and posture: diagonal
+        vref, aref = r["qvel"], r["qacc"]
+        shift = r["plan"] - r["com"]  # the balanced plan moves the root with the CoM
+        shift_v = r["plan_vel"] - r["com_vel"]
+        shift_a = r["plan_acc"] - r["com_acc"]
         a = (aref[:3] + shift_a + g.root_kp * (qref[:3] + shift + off - d.qpos[:3])
              + g.root_kd * (vref[:3] + shift_v - v[:3]))
-        task(jr, a, g.root_pos_w)
+        qerr = np.empty(nv)
+        mujoco.mj_differentiatePos(m, qerr, 1.0, d.qpos, qref)
+        ap = aref[6:] + g.posture_kp * qerr[6:] + g.posture_kd * (vref[6:] - v[6:])
+        diag = np.full(nv, g.qacc_reg)
+        diag[:3] += g.root_pos_w
+        diag[6:] += g.posture_w
+        Hq[np.diag_indices(nv)] += diag
+        fq[:3] -= g.root_pos_w * a
+        fq[6:] -= g.posture_w * ap
         # root orientation, world frame
         jp, jrot = self._jp, self._jr
         mujoco.mj_jacBody(m, d, jp, jrot, self.root)
         r_ref = np.empty(9)
         mujoco.mju_quat2Mat(r_ref, qref[3:7])
-        omega = jrot @ v
-        a = (ref.lerp(ref.root_alpha, t) + g.root_kp * rotation_error(r_ref.reshape(3, 3), d.xmat[self.root].reshape(
-            3, 3)) + g.root_kd * (ref.lerp(ref.root_omega, t) - omega))
-        task(jrot.copy(), a, g.root_rot_w)
+        a = (r["root_alpha"] + g.root_kp * rotation_error(r_ref.reshape(3, 3), d.xmat[self.root].reshape(3, 3))
+             + g.root_kd * (r["root_omega"] - jrot @ v))
+        task(jrot, a, g.root_rot_w)
         # centre of mass
-        jc = np.zeros((3, nv))
+        jc = self._jc
         mujoco.mj_jacSubtreeCom(m, d, jc, self.root)
-        com_t, com_v = ref.lerp(ref.plan, t) + off, ref.lerp(ref.plan_vel, t)
+        com_t, com_v = r["plan"] + off, r["plan_vel"]
         com, vcom = d.subtree_com[self.root], jc @ v
-        a = ref.lerp(ref.plan_acc, t) + g.com_kp * (com_t - com) + g.com_kd * (com_v - vcom)
+        a = r["plan_acc"] + g.com_kp * (com_t - com) + g.com_kd * (com_v - vcom)
         task(jc, a, g.com_w)
-        # capture-point error (xy): where a swing foot should land in addition to the reference's step
+        # capture-point error (xy): where a swing foot lands in addition to the reference's step
         omega0 = np.sqrt(9.81 / max(com_t[2], 0.1))
-        cp_err = np.zeros(3)
-        cp_err[:2] = g.step_gain * ((com - com_t) + (vcom - com_v) / omega0)[:2]
+        cp_err = g.step_gain * ((com - com_t) + (vcom - com_v) / omega0)
+        cp_err[2] = 0.0
         # feet
         ramp = self.ramp[kn]
         sole_w = np.zeros(self.np)
-        jsole = np.zeros((3 * self.np, nv))
+        jsole = np.zeros((self.np, 3, nv))
+        foot_vel, foot_acc = r["foot_vel"].reshape(2, 3), r["foot_acc"].reshape(2, 3)
         for f in range(2):
-            pts = np.flatnonzero(self.sole_foot == f)
+            b = self.feet_body[f]
+            jpf, jrf = np.zeros((3, nv)), np.zeros((3, nv))
+            mujoco.mj_jacBody(m, d, jpf, jrf, b)
             if stance[f]:
-                for p in pts:
-                    jpp = np.zeros((3, nv))
-                    mujoco.mj_jac(m, d, jpp, None, sole_pos[p], int(self.sole_body[p]))
-                    jsole[3 * p:3 * p + 3] = jpp
-                    task(jpp, -g.stance_kd * (jpp @ v), g.stance_w)
-                    sole_w[p] = ramp[f] if ref.feet[kn, f] else 1.0
+                for p in np.flatnonzero(self.sole_foot == f):
+                    rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
+                    jpp = jpf - _skew(rel) @ jrf
+                    jsole[p] = jpp
+                    a = -g.stance_kd * (jpp @ v)
+                    a[2] -= g.settle_kp * max(sole_pos[p, 2] - g.settle_height, 0.0)  # a lifted corner comes down
+                    task(jpp, a, g.stance_w)
+                    if sole_pos[p, 2] < g.force_height:  # only corners on the ground push
+                        sole_w[p] = ramp[f] if ref.feet[kn, f] else 1.0
             else:
-                b = self.feet_body[f]
-                jp2, jr2 = np.zeros((3, nv)), np.zeros((3, nv))
-                mujoco.mj_jacBody(m, d, jp2, jr2, b)
-                a = (ref.lerp(ref.foot_acc[:, f], t) + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
-                     + g.foot_kd * (ref.lerp(ref.foot_vel[:, f], t) - jp2 @ v))
-                task(jp2, a, g.swing_w)
-                a = g.foot_kp * rotation_error(ref.foot_rot[kn, f], d.xmat[b].reshape(3, 3)) - g.foot_kd * (jr2 @ v)
-                task(jr2, a, g.swing_w)
-        # posture
-        jq = np.zeros((nv - 6, nv))
-        jq[:, 6:] = np.eye(nv - 6)
-        qerr = np.empty(nv)
-        mujoco.mj_differentiatePos(m, qerr, 1.0, d.qpos, qref)
-        a = aref[6:] + g.posture_kp * qerr[6:] + g.posture_kd * (vref[6:] - v[6:])
-        task(jq, a, g.posture_w)
-
-        J = np.vstack(rows)
-        b = np.concatenate(targets)
-        w = np.concatenate(weights)
-        H = np.zeros((n, n))
-        f = np.zeros(n)
-        Jw = J.T * w
-        H[:nv, :nv] = Jw @ J + g.qacc_reg * np.eye(nv)
-        f[:nv] = -Jw @ b
-        H[nv:, nv:] = g.force_reg * np.eye(self.nb)
+                a = (foot_acc[f] + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
+                     + g.foot_kd * (foot_vel[f] - jpf @ v))
+                task(jpf, a, g.swing_w)
+                a = g.foot_kp * rotation_error(self._flat(ref.foot_rot[kn, f], f), d.xmat[b].reshape(3, 3)) - (
+                    g.foot_kd * (jrf @ v))
+                task(jrf, a, g.swing_w)
+        H[nv:, nv:][np.diag_indices(self.nb)] = g.force_reg
         # contact generalised force per edge: [nv, nb]
-        jce = np.einsum("pin,ki->npk", jsole.reshape(self.np, 3, nv), self.edges).reshape(nv, self.nb)
-        A = np.hstack([np.vstack([M[:6], M[self.act]]), -np.vstack([jce[:6], jce[self.act]])])
+        jce = np.einsum("pin,ki->npk", jsole, self.edges).reshape(nv, self.nb)
+        A = self._A
+        A[:6, :nv] = M[:6]
+        A[6:, :nv] = M[self.act]
+        A[:6, nv:] = -jce[:6]
+        A[6:, nv:] = -jce[self.act]
         hu, ha = h[:6], h[self.act]
-        inf = 1e30
-        ub_x = np.concatenate([np.full(nv, inf), np.repeat(sole_w * self.beta_max, 4)])
-        lb_x = np.concatenate([np.full(nv, -inf), np.zeros(self.nb)])
-        bu = np.concatenate([ub_x, -hu, self.tau_max - ha])
-        bl = np.concatenate([lb_x, -hu, -self.tau_max - ha])
-        sense = np.zeros(len(bu), dtype=np.int32)
-        sense[n:n + 6] = 5
-        x, _, flag, _ = daqp.solve(H, f, A, bu, bl, sense)
+        bu, bl = self._bu, self._bl
+        bu[nv:n] = np.repeat(sole_w * self.beta_max, 4)
+        bu[n:n + 6] = -hu
+        bl[n:n + 6] = -hu
+        bu[n + 6:] = self.tau_max - ha
+        bl[n + 6:] = -self.tau_max - ha
+        x, _, flag, _ = daqp.solve(H, f_lin, A, bu, bl, self._sense)
         if flag < 1:
             self.failures += 1
             return self.tau
+        qacc, beta = x[:nv], x[nv:]
+        tau = M[self.act] @ qacc + ha - jce[self.act] @ beta
+        self.tau = np.clip(tau, -self.tau_max, self.tau_max)
+        self.last_forces = (beta.reshape(self.np, 4) @ self.edges)  # [P, 3] world-frame contact forces, N
+        self.last_qacc = qacc
+        return self.tau
         qacc, beta = x[:nv], x[nv:]
         tau = M[self.act] @ qacc + ha - jce[self.act] @ beta
         self.tau = np.clip(tau, -self.tau_max, self.tau_max)
@@ -691,6 +749,9 @@ def execute(robot_motion: RobotMotion, emb: Embodiment, *, contacts: np.ndarray 
                                         ref.qpos[k, 3:7], kp_out[k, ee, 2], ref.keypoints[k, ee, 2])
             if verdict is not None:
                 failure = {"reason": verdict[0], "frame": int(k), "value": verdict[1]}
+                if verdict[0] == "end_effector_height":
+                    failure["keypoint"] = END_EFFECTORS[int(np.argmax(np.abs(kp_out[k, ee, 2]
+                                                                         - ref.keypoints[k, ee, 2])))]
                 break
             k += 1
             if progress:

@@ -21,7 +21,7 @@ from scipy.sparse.linalg import spsolve
 from scipy.spatial import ConvexHull, QhullError
 
 G = 9.81
-SUPPORT_SHRINK = 0.3
+SUPPORT_SHRINK = 0.85
 """Fraction by which the support polygon shrinks towards its centroid (a margin for the tracker's errors)."""
 ZMP_REF_WEIGHT = 0.1
 """Weight of staying near the reference CoM, relative to the ZMP term (both in metres)."""
@@ -81,7 +81,8 @@ def zmp(com: np.ndarray, fps: float) -> np.ndarray:
     return com[:, :2] - k[:, None] * acc[:, :2]
 
 
-def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: float) -> np.ndarray:
+def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: float, *,
+                 shrink: float | None = None) -> np.ndarray:
     """The balanced CoM plan of the module docstring.
 
     Args:
@@ -89,6 +90,7 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
         soles: [T, P, 3] reference sole points, m.
         schedule: bool [T, P] their contacts.
         fps: frames per second.
+        shrink: the support polygon's shrink (default :data:`SUPPORT_SHRINK`).
 
     Returns:
         float64 [T, 3]: the plan (z unchanged).
@@ -107,11 +109,12 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
     smooth = (SMOOTH_WEIGHT / (fps * fps)) ** 2 * (d2.T @ d2)
     lhs = (A.T @ W @ A + reg + smooth).tocsc()
     plan = com.copy()
+    shrink = SUPPORT_SHRINK if shrink is None else shrink
     for _ in range(ROUNDS):
         p = plan[:, :2] - k[:, None] * (d2 @ plan[:, :2])
         target = p.copy()
         for i in np.flatnonzero(supported):
-            target[i] = project_to_polygon(p[i], soles[i, schedule[i], :2])
+            target[i] = project_to_polygon(p[i], soles[i, schedule[i], :2], shrink)
         if np.allclose(target, p, atol=1e-4):
             break
         for ax in range(2):
