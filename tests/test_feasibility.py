@@ -255,3 +255,19 @@ def test_polygon_margin():
     assert polygon_margin(seg, np.array([0.5, 0.0])) == pytest.approx(0.0)
     assert polygon_margin(seg, np.array([0.5, 0.2])) == pytest.approx(-0.2)
     assert polygon_margin(seg[:1], np.array([0.0, 0.3])) == pytest.approx(-0.3)
+
+
+def test_evaluate_exec_reports_exec_sr(mini, tmp_path, capsys):
+    """``br-sdk evaluate --exec``: Exec SR and Exec MAMPJPE over the input's clips (one clip here), in one JSON
+    document."""
+    from br_sdk.cli import main
+
+    rm = _hold(mini, 30)
+    kp = mini.keypoints(rm.root_pos, rm.root_quat, rm.dof_pos).astype(np.float32)
+    np.savez(tmp_path / "human.npz", keypoints=kp, fps=np.float64(FPS))
+    assert main(["evaluate", str(tmp_path / "human.npz"), "--robot", mini.name, "--method", "ik", "--exec",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert 0.0 <= doc["exec_sr_pct"] <= 100.0 and len(doc["exec_clips"]) == 1
+    assert doc["exec_sr_pct"] == 100.0 and doc["exec_mampjpe_mm"] < 50  # standing still executes
+    assert "mampjpe_mm" in doc["metrics"]

@@ -238,6 +238,9 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
     p.add_argument("--motion", default=None, help="evaluate this robot motion .npz instead of retargeting INPUT")
     p.add_argument("--out", default=None, help="also save the retargeted robot motion here (.npz)")
+    p.add_argument("--exec", action="store_true",
+                   help="also execute it in MuJoCo with the closed-loop tracker: Exec SR and Exec MAMPJPE over "
+                        "600-frame clips")
     _add_ik_arguments(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -272,6 +275,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             doc["out"] = str(args.out)
     metrics = evaluate(robot_motion, human, emb)
     doc |= {"frames": human.num_frames, "fps": human.fps, "metrics": metrics}
+    if args.exec:
+        from br_sdk.evaluation.scores import exec_scores
+
+        doc |= exec_scores(robot_motion, emb)
     if args.json:
         emit_json({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in doc.items()}
                   | {"metrics": {k: (None if math.isnan(v) else v) for k, v in metrics.items()}})
@@ -279,6 +286,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(f"{emb.name} ← {args.input} ({human.num_frames} frames at {human.fps:g} fps, {doc['method']})")
     for k, v in metrics.items():
         print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
+    if args.exec:
+        clips = doc["exec_clips"]
+        print(f"  {'exec_sr_pct':<18} {_fmt(doc['exec_sr_pct'])}  %  ({len(clips)} clip(s) of ≤ 600 frames)")
+        print(f"  {'exec_mampjpe_mm':<18} {_fmt(doc['exec_mampjpe_mm'])}  mm")
+        for c in clips:
+            if c["failure"]:
+                print(f"    clip from frame {c['start']}: {c['failure']['reason']} at frame {c['failure']['frame']}")
     if "ik" in doc:
         s = doc["ik"]
         print(f"  IK: {s['frames_per_s']:.0f} frames/s, residual mean {s['ik_residual_mm_mean']:.1f} mm; "

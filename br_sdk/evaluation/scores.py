@@ -13,10 +13,12 @@ the numbers to set beside the paper's tables.
 """
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import numpy as np
 
+from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation import metrics
 from br_sdk.human.loader import load_human_motion
@@ -65,3 +67,41 @@ def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
     w = np.asarray([m.num_frames for m in motions], float)
     keys = rows[0].keys() if rows else []
     return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in keys}
+
+
+EXEC_UNITS: dict[str, str] = {"exec_sr_pct": "%", "exec_mampjpe_mm": "mm"}
+"""Units of :func:`exec_scores`'s headline numbers."""
+
+
+def exec_scores(robot_motion: RobotMotion | str | Path, robot: Embodiment | str, *, clip_frames: int = 600,
+                progress=None) -> dict:
+    """Exec SR and Exec MAMPJPE of a robot motion (the paper's protocol): the closed-loop tracker
+    (:func:`br_sdk.physics.tracker.execute_clips`) runs each ``clip_frames``-frame clip of the motion in MuJoCo.
+
+    Returns:
+        ``{"exec_sr_pct": % of clips executed to the end, "exec_mampjpe_mm": mean Exec MAMPJPE of those (NaN when
+        none), "exec_clips": [per clip: start, frames, success, executed, mampjpe_mm, failure]}``.
+
+    Raises:
+        BrSdkError: the tracker is not installed.
+    """
+    try:
+        tracker = importlib.import_module("br_sdk.physics.tracker")
+    except ModuleNotFoundError as e:
+        if e.name != "br_sdk.physics.tracker":
+            raise
+        tracker = None
+    if tracker is None or not hasattr(tracker, "execute_clips"):
+        raise BrSdkError("closed-loop execution needs br_sdk.physics.tracker", field="--exec",
+                         fix="install a br_sdk with the physics tracker, or evaluate without --exec")
+    emb = resolve_robot(robot)
+    rm = robot_motion if isinstance(robot_motion, RobotMotion) else RobotMotion.load(robot_motion)
+    res = tracker.execute_clips(rm, emb, clip_frames=clip_frames, **({"progress": progress} if progress else {}))
+
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        return None if isinstance(v, float) and not np.isfinite(v) else v
+
+    return {"exec_sr_pct": float(res["exec_sr_pct"]), "exec_mampjpe_mm": float(res["exec_mampjpe_mm"]),
+            "exec_clips": [clean(c) for c in res["clips"]]}
