@@ -277,6 +277,11 @@ class VideoPose:
     def __init__(self, source: str | Path | int, model_complexity: int = 1) -> None:
         try:
             import cv2
+            from google.protobuf import message_factory
+
+            if not hasattr(message_factory.MessageFactory, "GetPrototype"):  # removed in protobuf 5; MediaPipe
+                # 0.10's graph set-up still calls it (and prints an AttributeError): the same class, by its new name
+                message_factory.MessageFactory.GetPrototype = lambda self, d: message_factory.GetMessageClass(d)
             from mediapipe.python.solution_base import SolutionBase
             from mediapipe.python.solutions import pose as mp_pose
         except ImportError as e:

@@ -1,0 +1,50 @@
+"""``br-sdk bench --stream``: per-frame latency of :mod:`br_sdk.stream` (push → robot frame), per lookahead, on a
+generated motion (30 fps). Accuracy against offline decoding: ``benchmarks/bench_stream.py``."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from br_sdk.core.motion_types import HumanMotion
+from br_sdk.human.generator import generate_clip
+from br_sdk.retargeting.decoder import load_decoder
+from br_sdk.robots.registry import resolve_robot
+from br_sdk.stream.session import open as open_stream
+
+WARMUP_FRAMES = 30
+"""Pushes not timed at the start of each session (the first calls compile and fill caches)."""
+
+
+def stream_latency(session: object, keypoints: np.ndarray, warmup: int = WARMUP_FRAMES
+                   ) -> tuple[list, np.ndarray]:
+    """Push every frame; (robot frames incl. the flushed ones, push times in ms of the pushes after ``warmup``
+    that returned a frame)."""
+    frames, times = [], []
+    for i, kp in enumerate(keypoints):
+        t0 = time.perf_counter()
+        out = session.push(kp)
+        dt = (time.perf_counter() - t0) * 1e3
+        if out and i >= warmup:
+            times.append(dt)
+        frames += out
+    return frames + session.flush(), np.asarray(times)
+
+
+def bench_stream(robot: str = "unitree_g1", lookaheads: tuple[int, ...] = (0, 4), seconds: float = 20.0,
+                 seed: int = 3, precision: str = "auto") -> dict:
+    """Latency p50/p99 (ms) per lookahead on one generated clip (``by_lookahead``); ``stream_p50_ms`` /
+    ``stream_p99_ms`` are the largest over ``lookaheads`` (by default L = 0 and 4)."""
+    emb = resolve_robot(robot)
+    clip: HumanMotion = generate_clip("walk_turn", seed=seed, duration=seconds)
+    dec = load_decoder(emb.name, emb, precision=precision)
+    doc: dict = {"robot": emb.name, "frames": clip.num_frames, "fps": clip.fps, "precision": dec.active_precision,
+                 "warmup_frames": WARMUP_FRAMES, "by_lookahead": {}}
+    for L in lookaheads:
+        _, t = stream_latency(open_stream(emb, fps=clip.fps, lookahead=L, decoder=dec), clip.keypoints)
+        row = {"p50_ms": float(np.percentile(t, 50)), "p99_ms": float(np.percentile(t, 99)),
+               "max_ms": float(t.max()), "latency_ms_at_fps": 1e3 * L / clip.fps}
+        doc["by_lookahead"][str(L)] = row
+    doc["stream_p50_ms"] = max(r["p50_ms"] for r in doc["by_lookahead"].values())
+    doc["stream_p99_ms"] = max(r["p99_ms"] for r in doc["by_lookahead"].values())
+    return doc
