@@ -29,8 +29,8 @@ def _files(folder: Path) -> set[str]:
 
 def test_package_data_is_found_through_importlib_resources():
     root = importlib.resources.files("br_sdk") / "data"
-    assert paths.DATA_DIR == root
-    assert (paths.BUILTIN_EMBODIMENTS, paths.REGISTRY_DIR, paths.TEMPLATES_DIR) == tuple(root / d for d in DATA)
+    assert root == paths.DATA_DIR
+    assert tuple(root / d for d in DATA) == (paths.BUILTIN_EMBODIMENTS, paths.REGISTRY_DIR, paths.TEMPLATES_DIR)
     assert len(list(paths.BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml"))) >= 8
     assert (paths.REGISTRY_DIR / "decoders" / "unitree_g1" / "decoder.safetensors").is_file()
     assert (paths.TEMPLATES_DIR / "jobs" / "adapt.yaml").is_file()
