@@ -115,11 +115,24 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=3)
     p.add_argument("--decoder", metavar="PATH", default=None,
                    help="this bundle (or a run directory) instead of the robot's installed or shipped decoder")
+    p.add_argument("--stream", action="store_true",
+                   help="instead: br_sdk.stream's per-frame latency (push → robot frame) at lookahead 0 and 4")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    if getattr(args, "stream", False):
+        from br_sdk.stream.bench import bench_stream
+
+        doc = bench_stream(args.robot, seconds=args.seconds, seed=args.seed)
+        if args.json:
+            emit_json(doc)
+        else:
+            for lookahead, row in doc["by_lookahead"].items():
+                print(f"{doc['robot']} stream, lookahead {lookahead}: p50 {row['p50_ms']:.2f} ms, p99 "
+                      f"{row['p99_ms']:.2f} ms per frame ({doc['precision']}, {doc['frames']} frames)")
+        return 0
     from br_sdk.evaluation.bench import bench
 
     doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder)
