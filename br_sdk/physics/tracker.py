@@ -7,7 +7,8 @@ the joint torques at every simulation step; nothing else acts on the body (no ro
 The simulated robot (:func:`sim_model`) is a copy of the embodiment's compiled model with
 
 - one motor actuator per DoF (``ctrl`` = joint torque in N·m, N for slides), clamped at the description's effort
-  limit, :data:`DEFAULT_EFFORT` where the description has none;
+  limit (where a description has none, the feasibility check's default: a share of m·g·L by joint class,
+  :func:`effort_limits`);
 - joint armature (rotor inertia) at least :data:`MIN_ARMATURE` and the implicit-fast integrator at ``sim_hz``;
 - the model's own collision geoms against the ground plane (MuJoCo's soft contacts, the model's friction).
 
@@ -40,12 +41,11 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.physics.contacts import contact_schedule, foot_contacts
+from br_sdk.physics.feasibility import effort_limits as feasibility_efforts
 from br_sdk.physics.tracker_balance import balanced_com
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
-DEFAULT_EFFORT = 150.0
-"""N·m (N for slides): the torque limit of a DoF whose description gives no effort limit."""
 MIN_ARMATURE = 0.01
 """kg·m²: the least joint armature of the simulated robot (descriptions often give none; tiny wrist and ankle links
 are then stiff to integrate)."""
@@ -141,9 +141,10 @@ def sim_model(emb: Embodiment, sim_hz: float = 500.0) -> mujoco.MjModel:
 
 
 def effort_limits(emb: Embodiment) -> np.ndarray:
-    """float64 [d]: the torque limit of each DoF (N·m or N), :data:`DEFAULT_EFFORT` where the description has none."""
-    eff = np.asarray(emb.limits.effort, np.float64)
-    return np.where(np.isfinite(eff) & (eff > 0), eff, DEFAULT_EFFORT)
+    """float64 [d]: the torque limit of each DoF (N·m or N), the same as the feasibility check's
+    (:func:`br_sdk.physics.feasibility.effort_limits`: the description's, else a documented share of m·g·L by joint
+    class)."""
+    return np.asarray(feasibility_efforts(emb)[0], np.float64)
 
 
 def actuator_dofs(model: mujoco.MjModel, emb: Embodiment) -> np.ndarray:
