@@ -28,6 +28,8 @@ forward kinematics), per frame rigidly aligned (Kabsch, as the SDK's MAMPJPE), i
 from __future__ import annotations
 
 import copy
+import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -108,16 +110,28 @@ class ExecResult:
 
 
 # ------------------------------------------------------------------------------------------------ the robot
+_SIM_MODELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def sim_model(emb: Embodiment, sim_hz: float = 500.0) -> mujoco.MjModel:
-    """The torque-controlled copy of ``emb.model`` described in the module docstring.
+    """The torque-controlled copy of ``emb.model`` described in the module docstring, built once per embodiment
+    and rate (shared between executions: treat it as read-only).
 
     Returns:
-        a new ``MjModel``: actuator ``i`` drives DoF ``emb.joint_names[i]`` with ``ctrl`` in N·m (N), clamped to
+        an ``MjModel``: actuator ``i`` drives DoF ``emb.joint_names[i]`` with ``ctrl`` in N·m (N), clamped to
         ±effort; timestep ``1 / sim_hz`` s.
     """
     if not sim_hz >= 200.0:
         raise ExecutionError(f"the simulation rate must be at least 200 Hz, got {sim_hz}", field="sim_hz",
                              fix="use sim_hz=500")
+    cache = _SIM_MODELS.setdefault(emb, {})
+    key = float(sim_hz)
+    if key not in cache:
+        cache[key] = _build_sim_model(emb, key)
+    return cache[key]
+
+
+def _build_sim_model(emb: Embodiment, sim_hz: float) -> mujoco.MjModel:
     m = copy.deepcopy(emb.model)
     m.opt.timestep = 1.0 / float(sim_hz)
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -724,8 +738,6 @@ def execute(robot_motion: RobotMotion, emb: Embodiment, *, contacts: np.ndarray 
     Returns:
         :class:`ExecResult`; ``failure["frame"]`` indexes ``robot_motion``'s frames.
     """
-    import time
-
     model = sim_model(emb, sim_hz)
     ref = make_reference(robot_motion, emb, model, contacts)
     tracker = tracker or WholeBodyQP()
