@@ -98,8 +98,9 @@ def detect_units(height_in_units: float, *, file: str | Path | None = None) -> t
 
 
 KEYPOINT_HEIGHT_M = (0.5, 2.5)
-"""A keypoints file in metres implies a standing height in this range (a small humanoid to a tall adult); outside
-it the file is refused with the likely unit, since a keypoints file carries no unit of its own."""
+"""A keypoints file in metres implies a standing height in this range (a small humanoid to a tall adult). Outside it,
+when another unit of :data:`UNITS` makes it a person's height (:data:`PLAUSIBLE_HEIGHT_M`), the file is refused
+naming that unit, since a keypoints file carries no unit of its own."""
 
 
 def check_keypoint_units(keypoints: np.ndarray, *, file: str | Path | None = None) -> None:
@@ -113,6 +114,9 @@ def check_keypoint_units(keypoints: np.ndarray, *, file: str | Path | None = Non
     if lo <= height <= hi or not math.isfinite(height) or height <= 0:
         return
     likely = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / TYPICAL_HEIGHT_M)))
+    plo, phi = PLAUSIBLE_HEIGHT_M
+    if likely == "m" or not plo <= height * UNITS[likely] <= phi:
+        return  # no unit makes it a person: not a unit mistake we can name (a small robot, a toy, synthetic data)
     raise MotionError(f"keypoints imply a {height:.3g} m tall body; they look like {likely}, not metres", file=file,
                       field="keypoints", fix=f"pass --units {likely} (units='{likely}'), or store metres")
 
