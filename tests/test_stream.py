@@ -189,3 +189,22 @@ def test_udp_server_and_client_in_two_processes(g1, clip, tmp_path):
                                atol=1e-4)
     saved = np.load(out)
     assert saved["dof_pos"].shape == (n, g1.dof)
+
+
+def test_causal_ground_correction_puts_contact_feet_on_the_floor(g1, exact_decoder):
+    """A human floating 3 cm above the floor: without the correction the robot's contact soles float with it; with
+    StreamOptions(ground=True) they come down to the floor (checked on the robot's own FK sole points)."""
+    from br_sdk.stream import StreamOptions
+
+    clip = generate_clip("walk", seed=4, duration=3.0)
+    kp = clip.keypoints + np.array([0.0, 0.0, 0.03], np.float32)
+    lowest = []
+    for ground in (False, True):
+        s = open_stream(g1, lookahead=2, decoder=exact_decoder, options=StreamOptions(ground=ground))
+        rm = frames_to_motion(_stream(s, kp), g1, clip.fps)
+        soles = g1.soles(rm.root_pos, rm.root_quat, rm.dof_pos)[..., 2]
+        ns = g1.sole_counts[0]
+        low = np.minimum(soles[:, :ns].min(1), soles[:, ns:].min(1))[30:]  # after the filter settled
+        lowest.append(np.median(low))
+    assert lowest[0] > 0.02  # floating
+    assert abs(lowest[1]) < 0.4 * lowest[0]
