@@ -75,7 +75,8 @@ def test_killed_and_resumed_job_matches_an_uninterrupted_run(tmp_path, env):
 
 
 def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
-    job = _job(tmp_path, "ddp", train=TINY["train"] | {"steps": 4})
+    """Two torchrun ranks with ``device: cpu`` reduce CPU tensors over gloo (NCCL cannot) and stay in sync."""
+    job = _job(tmp_path, "ddp", train=TINY["train"] | {"steps": 4}, device="cpu")
     result = tmp_path / "ddp.json"
     errors = []
     for _ in range(2):  # one relaunch: gloo's rendezvous on a loaded 2-core machine has aborted a rank (SIGABRT)
@@ -91,6 +92,7 @@ def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
     assert r.returncode == 0, "\n----\n".join(errors)
     doc = json.loads(result.read_text())
     assert doc["world"] == 2 and doc["steps"] == 4
+    assert doc["backend"] == "gloo" and doc["device"] == "cpu"
     assert doc["max_rank_diff"] == 0.0
     assert doc["moved"] > 0  # the weights did train
 

@@ -24,6 +24,9 @@ def add_pretrain_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--job", required=True, type=Path, help="job YAML (templates/jobs/pretrain.yaml)")
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
     p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/")
+    p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
+                   help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
+                        "torchrun each rank takes the GPU LOCAL_RANK")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
 
@@ -39,6 +42,9 @@ def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-install", action="store_true",
                    help="leave the user registry as it is (by default the new decoder is installed there, "
                         "$BR_SDK_HOME/decoders/NAME, and used for NAME from then on)")
+    p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
+                   help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
+                        "torchrun each rank takes the GPU LOCAL_RANK")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
 
@@ -84,6 +90,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             job.out = str(args.out.resolve())
         if args.steps:
             job.train.steps = args.steps
+    if args.device is not None:  # checked here so that an error names the flag, not the job file's field
+        from br_sdk.core.device import check_device, training_device
+
+        job.device = check_device(args.device, field="--device")
+        training_device(job.device, field="--device")
     doc = Trainer(job, progress=_progress(args), log=_log(args)).run(resume=args.resume)
     if not doc:  # not rank 0 under torchrun
         return 0
@@ -115,6 +126,9 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=3)
     p.add_argument("--decoder", metavar="PATH", default=None,
                    help="this bundle (or a run directory) instead of the robot's installed or shipped decoder")
+    p.add_argument("--device", default="cpu", metavar="{auto,cpu,cuda,cuda:N}",
+                   help="cpu (default): the CPU figures; cuda (or auto with a GPU): the decoder's network on the GPU "
+                        "too, beside the CPU figures of the same run")
     p.add_argument("--stream", action="store_true",
                    help="instead: br_sdk.stream's per-frame latency (push → robot frame) at lookahead 0 and 4")
     p.add_argument("--json", action="store_true")
@@ -135,7 +149,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from br_sdk.evaluation.bench import bench
 
-    doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder)
+    doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder, device=args.device)
     if args.json:
         emit_json(doc)
     else:

@@ -5,8 +5,9 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from br_sdk.core.device import DeviceError, check_device
 from br_sdk.core.errors import BrSdkError
 
 
@@ -101,6 +102,9 @@ class Job(_M):
     canonical_body: bool | None = Field(None, description="the encoder observes the motion retargeted to one "
                                                           "canonical body (features.model_input); null = the "
                                                           "shared model's")
+    device: str = Field("auto", description="where training runs: auto (a CUDA GPU when present, else the CPU), "
+                                            "cpu, cuda or cuda:N; under torchrun each rank takes the GPU LOCAL_RANK "
+                                            "(br_sdk.core.device)")
     model: ModelSpec = Field(default_factory=ModelSpec)
     data: DataSpec = Field(default_factory=DataSpec)
     train: TrainSpec = Field(default_factory=TrainSpec)
@@ -110,6 +114,14 @@ class Job(_M):
                                  "left_wrist": 1.5, "right_wrist": 1.5, "left_ankle": 1.5, "right_ankle": 1.5})
 
     _file: Path | None = None
+
+    @field_validator("device")
+    @classmethod
+    def _device(cls, v: str) -> str:
+        try:
+            return check_device(v, field="device")
+        except DeviceError as e:
+            raise ValueError(f"{e.problem} ({e.fix})") from None
 
     def resolve(self, p: str) -> Path:
         """A path in the job, relative to the job file's folder."""

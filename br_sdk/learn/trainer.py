@@ -9,11 +9,20 @@ step; written atomically every ``checkpoint_every`` steps), ``history.json``, ``
 and the bundles (``decoder.safetensors``; after pretraining also ``shared.safetensors``). ``resume=True``
 continues from the checkpoint and reaches the same final weights as an uninterrupted run with the same seed.
 
-Under ``torchrun`` (``WORLD_SIZE`` > 1) the trainable modules are wrapped in DistributedDataParallel (gloo on
-CPU, nccl on CUDA); each rank samples its own windows; rank 0 writes the files.
+The job's ``device`` (:func:`br_sdk.core.device.training_device`; ``auto`` = a CUDA GPU when present) holds the
+model, the frame table, the batches, the FK and the losses; the window sampler stays a CPU generator, so a run
+draws the same windows on any device. Checkpoints hold CPU tensors in the same format whatever the device, and
+resume on another device kind (a GPU run continued on the CPU, or the reverse). The held-out evaluation and the
+bundles are computed on the CPU, as the decoder ships.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) the trainable modules are wrapped in DistributedDataParallel with the
+backend of the device (:func:`br_sdk.core.device.ddp_backend`: NCCL for CUDA tensors, gloo for CPU tensors), one
+GPU per rank (``LOCAL_RANK``); each rank samples its own windows; rank 0 writes the files.
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import hashlib
 import json
 import math
@@ -32,6 +41,7 @@ from safetensors.torch import save as st_save
 from torch import nn
 
 from br_sdk import __version__
+from br_sdk.core.device import ddp_backend, describe, training_device
 from br_sdk.core.io import atomic_write_bytes, atomic_write_text
 from br_sdk.core.keypoints import KEYPOINTS
 from br_sdk.evaluation.scores import evaluate_decoder
@@ -65,10 +75,13 @@ class TrainNet(nn.Module):
         return decode_robot(self.head, inp[:, keep], dp[:, keep], y, H, B, fk, lower, upper, self.residual_grad)
 
 
-def _dist() -> tuple[int, int]:
+def _dist(device: torch.device) -> tuple[int, int]:
+    """(rank, world size); under ``torchrun`` the process group is started with the backend of the tensors the
+    training reduces (:func:`br_sdk.core.device.ddp_backend`), on this rank's GPU for NCCL."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        backend = ddp_backend(device)
+        dist.init_process_group(backend, device_id=device if backend == "nccl" else None)
     return (dist.get_rank(), dist.get_world_size()) if dist.is_initialized() else (0, 1)
 
 
@@ -77,7 +90,7 @@ def _flat_optim(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], st
     tensors = {}
     for pid, st in sd["state"].items():
         for k, v in st.items():
-            tensors[f"optim.{pid}.{k}"] = torch.as_tensor(v).clone()
+            tensors[f"optim.{pid}.{k}"] = torch.as_tensor(v).detach().cpu().clone()
     return tensors, json.dumps(sd["param_groups"])
 
 
@@ -97,7 +110,8 @@ class Trainer:
         self.job = job
         self.progress = progress
         self.log = log
-        self.rank, self.world = _dist()
+        self.device = training_device(job.device, file=str(job._file) if job._file else None)
+        self.rank, self.world = _dist(self.device)
         if job.train.threads:
             torch.set_num_threads(job.train.threads)
         torch.manual_seed(job.seed)
@@ -123,14 +137,23 @@ class Trainer:
             self.cfg = replace(self.cfg, canonical_body=job.canonical_body)
         self.head = new_head(self.cfg, self.emb)
         self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head, job.correction_gradient)
+        dev = self.device
+        self.net.to(dev)
+        self.shared.to(dev)  # adapt: frozen, outside the net
         self.params = [p for p in self.net.parameters() if p.requires_grad]
         self.opt = torch.optim.AdamW(self.params, lr=job.train.lr, weight_decay=job.train.weight_decay)
-        self.ddp = nn.parallel.DistributedDataParallel(self.net) if self.world > 1 else self.net
-        self.lower, self.upper = self.emb.clamp_bounds()
+        if self.world > 1:
+            self.ddp = nn.parallel.DistributedDataParallel(self.net, device_ids=[dev.index] if dev.type == "cuda"
+                                                           else None)
+        else:
+            self.ddp = self.net
+        # the robot's FK on the device (a copy: the embodiment's own stays on the CPU for everything else)
+        self.fk = self.emb.fk if dev.type == "cpu" else copy.deepcopy(self.emb.fk).to(dev)
+        self.lower, self.upper = (b.to(dev) for b in self.emb.clamp_bounds())
         w = torch.ones(len(KEYPOINTS))
         for k, v in job.keypoint_weights.items():
             w[KEYPOINTS.index(k)] = v
-        self.kp_w = w / w.mean()
+        self.kp_w = (w / w.mean()).to(dev)
         rf = self.cfg.receptive_field
         self.ctx = (rf - 1, 0) if self.cfg.causal else ((rf - 1) // 2, (rf - 1) // 2)
         self.sampler = torch.Generator().manual_seed(job.seed * 1000 + self.rank)
@@ -144,35 +167,41 @@ class Trainer:
         t0 = time.perf_counter()
         motions = training_motions(self.emb, self.job.data, self.cfg.fps, self.job.resolve)
         self.table: FrameTable = build_table(self.emb, motions, self.cfg.fps, self.cfg.canonical_body)
+        dev = self.device
+        # the frames on the device once (clip bounds stay on the CPU: they index, they are not indexed)
+        self.frames = dataclasses.replace(self.table, **{k: getattr(self.table, k).to(dev) for k in (
+            "feats", "H", "B", "y", "q_label", "rot_label")})
         self.win = self.job.train.window + sum(self.ctx)
         self.starts = self.table.window_starts(self.win)
         if self.job.kind == "adapt":  # frozen shared model: evaluate it once, clip by clip
             with torch.no_grad():
                 hs, dps = [], []
                 for sl in self.table.clips():
-                    h, dp = self.shared(self.table.feats[sl][None])
+                    h, dp = self.shared(self.frames.feats[sl][None])
                     hs.append(h[0])
                     dps.append(dp[0])
                 self.h, self.dp = torch.cat(hs), torch.cat(dps)
         self.log(f"data: {len(motions)} clips, {len(self.table)} frames at {self.cfg.fps:g} fps, "
                  f"{len(self.starts)} windows ({time.perf_counter() - t0:.1f} s)")
 
-    def batch_loss(self) -> tuple[torch.Tensor, dict[str, float]]:
+    def batch_loss(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """One batch's weighted loss and its terms (detached 0-d tensors on the device; :meth:`run` reads them in
+        one transfer). The windows are drawn on the CPU (the sampler) and their indices moved to the device."""
         B = self.job.train.batch
         pick = self.starts[torch.randint(len(self.starts), (B,), generator=self.sampler)]
-        idx = pick[:, None] + torch.arange(self.win)[None]
+        idx = (pick[:, None] + torch.arange(self.win)[None]).to(self.device)
         keep = slice(self.ctx[0], self.win - self.ctx[1])
-        inp, dp = (self.table.feats[idx], None) if self.job.kind == "pretrain" else (self.h[idx], self.dp[idx])
+        f = self.frames
+        inp, dp = (f.feats[idx], None) if self.job.kind == "pretrain" else (self.h[idx], self.dp[idx])
         idx = idx[:, keep]
-        y = self.table.y[idx]
-        pos, rot, q = self.ddp(inp, dp, keep, y, self.table.H[idx], self.table.B[idx], self.emb.fk, self.lower,
-                               self.upper)
-        x = self.emb.fk(pos, rot, q)
+        y = f.y[idx]
+        pos, rot, q = self.ddp(inp, dp, keep, y, f.H[idx], f.B[idx], self.fk, self.lower, self.upper)
+        x = self.fk(pos, rot, q)
         terms = motion_losses(x, y, q, self.lower, self.upper, self.kp_w)
-        terms["label"] = label_loss(q, rot, self.table.q_label[idx], self.table.rot_label[idx])
+        terms["label"] = label_loss(q, rot, f.q_label[idx], f.rot_label[idx])
         wts = self.job.losses.model_dump()
         total = sum(wts[k] * v for k, v in terms.items())
-        return total, {k: float(v.detach()) for k, v in terms.items()} | {"total": float(total.detach())}
+        return total, {k: v.detach() for k, v in terms.items()} | {"total": total.detach()}
 
     def lr_at(self, step: int, elapsed_s: float = 0.0) -> float:
         """Linear warm-up, then a cosine down to 5 % of ``lr``. With ``time_limit_min`` the cosine's progress is the
@@ -191,7 +220,7 @@ class Trainer:
     def save_checkpoint(self) -> None:
         if self.rank:
             return
-        tensors = {f"net.{k}": v.detach().clone().contiguous() for k, v in self.net.state_dict().items()}
+        tensors = {f"net.{k}": v.detach().cpu().clone().contiguous() for k, v in self.net.state_dict().items()}
         opt_t, groups = _flat_optim(self.opt)
         tensors |= opt_t
         tensors["rng.sampler"] = self.sampler.get_state()
@@ -205,7 +234,7 @@ class Trainer:
         if not p.is_file():
             return False
         raw = p.read_bytes()
-        tensors = st_load(raw)
+        tensors = st_load(raw)  # CPU tensors: load_state_dict copies them onto the parameters' device
         from safetensors import safe_open
 
         with safe_open(str(p), framework="pt") as f:
@@ -241,11 +270,12 @@ class Trainer:
             lr = self.lr_at(self.step, self.elapsed_before + time.perf_counter() - start)
             for g in self.opt.param_groups:
                 g["lr"] = lr
-            loss, parts = self.batch_loss()
+            loss, terms = self.batch_loss()
             self.opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.params, 1.0)
             self.opt.step()
+            parts = dict(zip(terms, torch.stack(list(terms.values())).tolist(), strict=True))  # one device sync
             self.step += 1
             self.history.append({"step": self.step, **parts})
             if bar:
@@ -267,7 +297,8 @@ class Trainer:
         return Decoder(self.cfg, self.shared, self.head, self.emb, {}, keyframe_steps=keyframe_steps)
 
     def finish(self, elapsed: float, stopped_early: bool) -> dict:
-
+        self.net.cpu()  # evaluated and saved as the decoder ships: on the CPU
+        self.shared.cpu()
         held = heldout_motions(self.job.data, self.cfg.fps)
         metrics = evaluate_decoder(self.decoder(), held) if held else {}  # as shipped: with the keyframe stage
         network = evaluate_decoder(self.decoder(keyframe_steps=0), held) if held else {}
@@ -277,7 +308,8 @@ class Trainer:
             "frames": len(self.table), "heldout": metrics, "heldout_network": network, "robot": self.emb.name,
             "spec_sha256": self.emb.spec_sha256, "shared": self.shared_meta or None,
             "versions": {"br_sdk": _version(), "torch": torch.__version__, "python": platform.python_version()},
-            "machine": {"cpu": platform.machine(), "threads": torch.get_num_threads()},
+            "machine": {"cpu": platform.machine(), "threads": torch.get_num_threads(),
+                        "device": describe(self.device), "ranks": self.world},
         }
         bundle = save_bundle(self.out / "decoder.safetensors", self.cfg, self.shared, self.head, self.emb, meta)
         files = {"decoder": str(bundle)}

@@ -83,9 +83,11 @@ def label_loss(q: torch.Tensor, rot: torch.Tensor, q_label: torch.Tensor, rot_la
         q: [B, T, d] predicted joint angles (rad); rot: [B, T, 3, 3] predicted root orientation (world).
         q_label, rot_label: the same shapes, NaN on frames without labels.
     """
-    have = ~torch.isnan(q_label[..., 0])
-    if not bool(have.any()):
-        return q.new_zeros(())
-    dq = F.smooth_l1_loss(q[have], q_label[have], beta=0.05, reduction="none").mean(-1)
-    dr = 0.5 * (rot[have] - rot_label[have]).square().sum((-1, -2))
-    return (dq + dr).mean() * have.float().mean()
+    have = ~torch.isnan(q_label[..., 0])  # [B, T]
+    # masked by weights, not by indexing: no data-dependent shapes and no host sync (a GPU step does not wait)
+    ql = torch.where(have[..., None], q_label, q.detach())
+    rl = torch.where(have[..., None, None], rot_label, rot.detach())
+    dq = F.smooth_l1_loss(q, ql, beta=0.05, reduction="none").mean(-1)
+    dr = 0.5 * (rot - rl).square().sum((-1, -2))
+    w = have.to(q.dtype)
+    return (w * (dq + dr)).sum() / w.numel()  # = the mean over labelled frames × their fraction; 0 without any
