@@ -1,6 +1,7 @@
 """Decoder vs IK oracle, per robot, on the same motions (the issue's Table-2-style comparison).
 
-    python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--refine] [--out FILE.json]
+    python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--refine] [--precision P]
+                                        [--out FILE.json]
 
 Motions: held-out generated motion (seed 1000, never used in training) and every BVH file in ``--bvh``
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
@@ -20,10 +21,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import br_sdk
 from br_sdk.human.generator import generate_motions
-from br_sdk.retargeting.decoder import bundle_path
+from br_sdk.retargeting.decoder import PRECISIONS, bundle_path, cpu_precision
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
 KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_frame2", "rte_mm", "fs_mm_frame",
@@ -42,9 +44,11 @@ def _mean(rows: list[dict], weights: list[int]) -> dict:
     return out
 
 
-def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False) -> dict:
+def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False,
+        precision: str = "auto") -> dict:
     emb = br_sdk.get_robot(robot)
-    methods = {"decoder": Retargeter(emb), "ik": Retargeter(emb, RetargetOptions(method="ik"))}
+    methods = {"decoder": Retargeter(emb, RetargetOptions(precision=precision)),
+               "ik": Retargeter(emb, RetargetOptions(method="ik"))}
     if refine:
         methods["refine"] = Retargeter(emb, RetargetOptions(refine=True))
     if polish:
@@ -95,16 +99,21 @@ def main() -> int:
                     help="with --polish: only on the frames the decoder misses by more than MM")
     ap.add_argument("--refine", action="store_true",
                     help="also measure the decoder followed by contact-aware refinement")
+    ap.add_argument("--precision", default="auto", choices=PRECISIONS,
+                    help="of the decoder's layers (default auto: what this CPU picks, br_sdk.retargeting.decoder)")
     a = ap.parse_args()
 
     sets = {"generated_heldout": generate_motions(a.minutes, seed=1000)}
     if a.bvh.is_dir():
         sets["bvh"] = [br_sdk.load_motion(p) for p in sorted(a.bvh.glob("*.bvh"))]
     robots = a.robots or [n for n in br_sdk.list_robots() if bundle_path(n).is_file()]
-    doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version()},
+    active, why = cpu_precision(a.precision)
+    doc = {"machine": {"cpu": platform.machine(), "python": platform.python_version(),
+                       "cpu_capability": torch.backends.cpu.get_cpu_capability()},
+           "precision": active, "precision_reason": why,
            "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
     for r in robots:
-        doc["robots"][r] = run(r, sets, a.polish, a.polish_above, a.refine)
+        doc["robots"][r] = run(r, sets, a.polish, a.polish_above, a.refine, a.precision)
         for s, v in doc["robots"][r].items():
             print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
                   f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"

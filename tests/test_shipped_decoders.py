@@ -105,16 +105,18 @@ def test_demo_writes_motions_and_a_report(tmp_path, capsys):
 
 def test_bench_reports_the_decoder_ik_ratio(capsys):
     """The bench times the shipped decoder as shipped (its bundle, precision and keyframe stage) on the motion it
-    says, and reports the network alone (and float32 where the default is bfloat16) beside it."""
+    says, and reports the network alone (and float32 where the default is bfloat16 or int8) beside it, with the
+    path that ran and why."""
     from br_sdk.evaluation.demo import concatenate
     from br_sdk.human.generator import generate_motions
-    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, native_bf16
+    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, cpu_precision
 
     assert main(["bench", "--robot", "unitree_g1", "--seconds", "4", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == concatenate(generate_motions(4 / 60, seed=3), name="bench").num_frames
     assert Path(doc["decoder"]) == bundle_path("unitree_g1")
-    assert doc["precision"] == ("bfloat16" if native_bf16() else "float32")
+    active, why = cpu_precision("auto")
+    assert doc["precision"] == active and doc["path"] == f"cpu/{active}" and doc["precision_reason"] == why
     assert doc["keyframe_steps"] == KEYFRAME_STEPS
-    assert ("decoder_ik_ratio_float32" in doc) == native_bf16()
+    assert ("decoder_ik_ratio_float32" in doc) == (active != "float32")
     assert {"decoder_ik_ratio", "decoder_ik_ratio_network", "ik_frames_per_s_median"} <= set(doc)

@@ -1,7 +1,8 @@
 """``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
 
 - ``retarget INPUT --robot NAME [--method decoder|ik] [--targets conformed|paper] [--keyframe-steps N]
-  [--polish N [--polish-above MM]] [--precision P] [--refine] --out OUT.npz [--json]``: human motion file →
+  [--polish N [--polish-above MM]] [--precision P] [--device D] [--refine] --out OUT.npz [--json]``: human motion
+  file →
   robot motion npz (DESIGN §7); prints
   frames, fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps``
   sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.retargeting.polish.keyframe_polish`; 0 = the
@@ -54,12 +55,25 @@ def _options(args: argparse.Namespace):
     if args.method != "decoder" and args.polish:
         raise BrSdkError("--polish starts from the decoder's output", field="--polish",
                          fix="use --method decoder with --polish, or drop --polish")
+    device = _device(args)
+    if args.method != "decoder" and device not in ("auto", "cpu"):
+        raise BrSdkError("the IK runs on the CPU", field="--device", fix="drop --device, or use --method decoder")
     opt = RetargetOptions(method=args.method, refine=args.refine, polish=args.polish,
                           polish_above_mm=args.polish_above, precision=args.precision,
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
-                          targets=getattr(args, "targets", "conformed"))
+                          targets=getattr(args, "targets", "conformed"), device=device)
     opt.check()
     return opt
+
+
+def _device(args: argparse.Namespace) -> str:
+    """``--device`` checked, a CUDA device this machine lacks refused naming the flag (br_sdk.core.device)."""
+    from br_sdk.core.device import check_device, resolve_device
+
+    device = check_device(getattr(args, "device", "auto"), field="--device")
+    if device != "auto":
+        resolve_device(device, field="--device")
+    return device
 
 
 class _BodyModelDir(argparse.Action):
@@ -93,6 +107,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--decoder", metavar="PATH", default=None,
                    help="decoder only: this bundle (or a run directory holding decoder.safetensors) instead of the "
                         "robot's installed or shipped decoder")
+    p.add_argument("--device", default="auto", metavar="{auto,cpu,cuda,cuda:N}",
+                   help="decoder only: where its network runs; auto (default) = the CPU, or a CUDA GPU for long "
+                        "motions (docs/hardware.md); the keyframe stage and the IK run on the CPU")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")

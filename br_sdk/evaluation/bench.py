@@ -3,6 +3,11 @@
 Both go through the retargeting pipeline (:class:`br_sdk.retargeting.pipeline.Retargeter`), as a user's call does.
 This machine's speed drifts over seconds, so the decoder's timed passes are interleaved with IK's and the fastest
 of each is reported (medians beside them).
+
+The report says which CPU path ran and why (``path``, ``precision``, ``precision_reason``, ``cpu_capability``:
+:func:`br_sdk.retargeting.decoder.cpu_precision`). With ``device`` a CUDA GPU, ``cuda`` holds the decoder with its
+network on the GPU (keyframe stage on the CPU) on the bench motion and on :data:`CUDA_LONG_FRAMES` frames, beside
+the CPU's figures on the same long motion, from the same run.
 """
 from __future__ import annotations
 
@@ -12,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from br_sdk.core.device import check_device, describe, resolve_device
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.evaluation.demo import concatenate
 from br_sdk.human.generator import generate_motions
@@ -25,21 +31,32 @@ IK_REPEATS = 3
 :data:`IK_WARMUP_FRAMES` frames (a process's first call is slower), each after a third of the decoder's
 passes (this machine's speed drifts over seconds); the fastest one is reported, like the decoder's."""
 IK_WARMUP_FRAMES = 30
+CUDA_LONG_FRAMES = 100_000
+"""Frames of the long motion of the CUDA figures (the bench motion repeated)."""
+CUDA_REPEATS = 5
+"""Timed passes of each CUDA figure (after a warm-up pass); the fastest is reported."""
 
 
-def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path | None = None) -> dict:
+def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path | None = None,
+          device: str = "cpu") -> dict:
     """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s, both the
     fastest of their timed passes, both warm.
 
     The decoder runs as shipped: its default precision (``auto``: bfloat16 layers where the CPU has bfloat16 matrix
     instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
-    stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``)."""
+    stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``). Where the default
+    precision is not float32 (bfloat16, or int8 on CPUs without bfloat16), float32's figures are reported beside it.
+
+    ``device``: ``cpu`` (default) or a CUDA device (``cuda``, ``cuda:N``, ``auto`` with a GPU) for the ``cuda``
+    figures; the CPU figures are measured either way, with the network on the CPU."""
+    gpu = resolve_device(check_device(device, field="--device"), field="--device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
-    default = Retargeter(robot, RetargetOptions(decoder=decoder))
+    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu"))
     dec = default.decoder
-    decoders = {"default": default, "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0))}
-    if dec.bf16:
-        decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32"))
+    decoders = {"default": default,
+                "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0, device="cpu"))}
+    if dec.active_precision != "float32":
+        decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32", device="cpu"))
     ik = Retargeter(robot, RetargetOptions(method="ik"))
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     for d in decoders.values():
@@ -62,11 +79,40 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
            "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
            "decoder_ik_ratio": dec_fps / ik_fps,
-           "precision": dec.active_precision, "keyframe_steps": dec.keyframe_steps,
+           "precision": dec.active_precision, "path": f"cpu/{dec.active_precision}",
+           "precision_reason": dec.precision_reason, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           "keyframe_steps": dec.keyframe_steps,
            "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
     net_fps = motion.num_frames / min(reps["network"])
     doc |= {"decoder_frames_per_s_network": net_fps, "decoder_ik_ratio_network": net_fps / ik_fps}
     if "float32" in reps:
         fps32 = motion.num_frames / min(reps["float32"])
         doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
+    if gpu.type == "cuda":
+        doc["cuda"] = cuda_figures(robot, motion, decoder, gpu, default)
     return doc
+
+
+def cuda_figures(robot: str, motion: HumanMotion, decoder: str | Path | None, gpu: torch.device,
+                 cpu: Retargeter) -> dict:
+    """Decoder frames/s with its network on ``gpu`` (keyframe stage on the CPU) on ``motion`` (one motion = batch 1)
+    and on :data:`CUDA_LONG_FRAMES` frames of it repeated, the network alone on the long motion, and ``cpu``'s
+    frames/s on the same long motion; each the fastest of :data:`CUDA_REPEATS` passes after a warm-up."""
+    reps = -(-CUDA_LONG_FRAMES // motion.num_frames)
+    long = HumanMotion(np.tile(motion.keypoints, (reps, 1, 1))[:CUDA_LONG_FRAMES], motion.fps)
+    on_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu)))
+    net_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu), keyframe_steps=0))
+
+    def fps(r: Retargeter, m: HumanMotion, n: int = CUDA_REPEATS) -> float:
+        r.run(m)
+        times = []
+        for _ in range(n):
+            t = time.perf_counter()
+            r.run(m)
+            times.append(time.perf_counter() - t)
+        return m.num_frames / min(times)
+
+    return {"device": describe(gpu), "precision": "bfloat16" if on_gpu.decoder.stack(gpu)[5] else "float32",
+            "frames_per_s_batch1": fps(on_gpu, motion), "long_frames": long.num_frames,
+            "frames_per_s_long": fps(on_gpu, long), "frames_per_s_long_network": fps(net_gpu, long),
+            "cpu_frames_per_s_long": fps(cpu, long, 2)}

@@ -23,6 +23,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import platform
 import re
 import warnings
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from safetensors import safe_open
 from safetensors.torch import save as st_save
 
 from br_sdk.core import paths
+from br_sdk.core.device import check_device, decoding_device
 from br_sdk.core.errors import AssetError, BrSdkError, SpecError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
@@ -48,7 +50,7 @@ from br_sdk.core.rotations import (
 from br_sdk.core.timeseries import smooth
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
-from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, decode_robot
+from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
 from br_sdk.retargeting.polish import keyframe_polish
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import discover, get_robot
@@ -70,9 +72,14 @@ class DecoderError(BrSdkError):
     """A decoder bundle is missing, malformed or for another robot."""
 
 
-PRECISIONS = ("auto", "float32", "bfloat16")
+PRECISIONS = ("auto", "float32", "bfloat16", "int8")
 """Inference precision of the networks: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or
-AVX-512 BF16; the shared network ~2× faster there), float32 elsewhere. In bfloat16 the shared network (encoder,
+AVX-512 BF16; the shared network ~2× faster there), else int8 where PyTorch's x86 int8 kernels run (x86-64 with
+AVX2, :func:`int8_available`), float32 elsewhere (:func:`cpu_precision` says which and why). ``int8``: every linear
+layer of the shared network and of the head (the temporal convolutions as the linear layers they compute,
+:class:`LinearTemporalBlock`) is dynamically quantised (int8 weights per output channel, activations quantised per
+call; :func:`int8_layers`), faster than float32 on AVX2-only CPUs (``docs/hardware.md`` has the measurements); its
+outputs are smoothed as bfloat16's are. In bfloat16 the shared network (encoder,
 temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's layer stacks compute in
 bfloat16 (:class:`BF16Block`) while its nominal state, additions, kinematics, targets, features and the keyframe
 stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter (G1,
@@ -104,17 +111,110 @@ def bf16_blocks(module: torch.nn.Module) -> torch.nn.Module:
 
 
 def native_bf16() -> bool:
-    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16)."""
+    """Whether this CPU has bfloat16 matrix instructions (AMX tiles or AVX-512 BF16) that torch uses: an ATen
+    capability capped below AVX-512 (``ATEN_CPU_CAPABILITY=avx2``, as on an AVX2-only CPU) counts as none."""
+    if torch.backends.cpu.get_cpu_capability() in ("DEFAULT", "AVX2"):
+        return False
     cpu = torch.cpu
     checks = [getattr(cpu, n, None) for n in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
     return any(bool(f()) for f in checks if f is not None)
 
 
-def use_bf16(precision: str) -> bool:
-    """Resolve a :data:`PRECISIONS` entry to whether the layers run in bfloat16."""
+INT8_ENGINE = "fbgemm"
+"""PyTorch's quantised engine of the int8 layers (fbgemm: x86 kernels for AVX2 and AVX-512)."""
+
+
+def _quantize_dynamic():
+    """``torch.ao.quantization.quantize_dynamic`` and its per-channel qconfig, or None where this torch lacks them
+    (the eager quantisation API is deprecated upstream)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            from torch.ao.quantization import per_channel_dynamic_qconfig, quantize_dynamic
+    except ImportError:
+        return None
+    return quantize_dynamic, per_channel_dynamic_qconfig
+
+
+def int8_available() -> bool:
+    """Whether the int8 layers can run here: an x86-64 CPU with at least AVX2 (torch's ATen capability) and a torch
+    with the fbgemm engine and the eager dynamic-quantisation API."""
+    return (platform.machine().lower() in ("x86_64", "amd64")
+            and torch.backends.cpu.get_cpu_capability() in ("AVX2", "AVX512")
+            and INT8_ENGINE in torch.backends.quantized.supported_engines and _quantize_dynamic() is not None)
+
+
+def cpu_precision(precision: str) -> tuple[str, str]:
+    """Resolve a :data:`PRECISIONS` entry on this CPU: (``"bfloat16"``, ``"int8"`` or ``"float32"``, why)."""
     if precision not in PRECISIONS:
         raise DecoderError(f"unknown precision {precision!r}", field="precision", fix=f"use one of {PRECISIONS}")
-    return precision == "bfloat16" or (precision == "auto" and native_bf16())
+    if precision == "int8" and not int8_available():
+        raise DecoderError(f"int8 layers need an x86-64 CPU with AVX2 and torch's {INT8_ENGINE} engine (this: "
+                           f"{platform.machine()}, {torch.backends.cpu.get_cpu_capability()})", field="precision",
+                           fix="use precision auto or float32")
+    if precision != "auto":
+        return precision, "asked for"
+    if native_bf16():
+        return "bfloat16", "the CPU multiplies bfloat16 natively (AMX or AVX-512 BF16)"
+    if int8_available():
+        return "int8", (f"no bfloat16 instructions; int8 dynamic quantisation of the linear layers ({INT8_ENGINE}, "
+                        f"{torch.backends.cpu.get_cpu_capability()})")
+    return "float32", (f"no bfloat16 instructions and no int8 kernels on this CPU ({platform.machine()}, "
+                       f"{torch.backends.cpu.get_cpu_capability()})")
+
+
+def use_bf16(precision: str) -> bool:
+    """Resolve a :data:`PRECISIONS` entry to whether the layers run in bfloat16."""
+    return cpu_precision(precision)[0] == "bfloat16"
+
+
+class LinearTemporalBlock(torch.nn.Module):
+    """A :class:`~br_sdk.nets.model.TemporalBlock` whose dilated convolution is an ``nn.Linear`` over the k shifts
+    side by side (the product the block computes; weights [C, k C], tap-major), so that a quantiser that replaces
+    linear layers replaces it too. [B, T, C] → [B, T, C], the same function as the block it copies."""
+
+    def __init__(self, block: TemporalBlock) -> None:
+        super().__init__()
+        w = block.conv.weight.detach()
+        self.linear = torch.nn.Linear(w.shape[1] * w.shape[2], w.shape[0])
+        with torch.no_grad():
+            self.linear.weight.copy_(w.permute(0, 2, 1).reshape(w.shape[0], -1))
+            self.linear.bias.copy_(block.conv.bias.detach())
+        self.norm = copy.deepcopy(block.norm)
+        self.pad = block.pad
+        self.kernel, self.dilation = block.conv.kernel_size[0], block.conv.dilation[0]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        left, right = self.pad
+        T, dil = x.shape[1], self.dilation
+        xp = torch.cat([x[:, :1].expand(-1, left, -1), x, x[:, -1:].expand(-1, right, -1)], 1)
+        shifts = torch.cat([xp[:, i * dil:i * dil + T] for i in range(self.kernel)], -1)
+        return x + torch.nn.functional.gelu(self.norm(self.linear(shifts)))
+
+
+def int8_layers(module: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``module`` (a shared model or a head) whose linear layers, temporal convolutions included
+    (:class:`LinearTemporalBlock`), are int8 dynamically quantised (weights per output channel) with
+    :data:`INT8_ENGINE`; float32 in and out. Parameters outside layers (the head's nominal state) stay float32."""
+    qd = _quantize_dynamic()
+    if qd is None:
+        raise DecoderError("this torch has no torch.ao.quantization.quantize_dynamic", field="precision",
+                           fix="use precision auto or float32")
+    quantize, qconfig = qd
+    out = copy.deepcopy(module)
+    for parent in list(out.modules()):
+        for name, child in parent.named_children():
+            if isinstance(child, TemporalBlock):
+                setattr(parent, name, LinearTemporalBlock(child))
+    spec = {name: qconfig for name, m in out.named_modules() if isinstance(m, torch.nn.Linear)}
+    engine = torch.backends.quantized.engine
+    try:
+        torch.backends.quantized.engine = INT8_ENGINE  # the weights are packed for this engine's kernels
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the eager quantisation API's deprecation notices
+            return quantize(out.eval(), spec)
+    finally:
+        torch.backends.quantized.engine = engine
 
 
 def nominal_state(emb: Embodiment, canonical_body: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -276,16 +376,30 @@ class Decoder:
     network's output alone."""
     keyframe_every: int = KEYFRAME_EVERY
     """Their keyframe spacing (model frames); a causal model solves every frame (it must not see the future)."""
+    device: str = "auto"
+    """Where the network (shared model, head and its correction passes with the torch FK) runs
+    (:func:`br_sdk.core.device.decoding_device`: ``auto`` = the CPU, or a CUDA GPU for motions of at least
+    :data:`br_sdk.core.device.DECODE_CUDA_MIN_FRAMES` model frames). The keyframe stage, the smoothing and the
+    resampling run on the CPU (numba kernels) whatever the device; a motion is decoded in one batch."""
 
     def __post_init__(self) -> None:
         self.shared.eval()
         self.head.eval()
         self._lo, self._hi = self.robot.clamp_bounds()
-        self.bf16 = use_bf16(self.precision)
-        self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
-        self._head = bf16_blocks(self.head) if self.bf16 else self.head
+        self._precision, self.precision_reason = cpu_precision(self.precision)
+        self.bf16 = self._precision == "bfloat16"
+        self.int8 = self._precision == "int8"
+        if self.int8:
+            self._network, self._head = int8_layers(self.shared), int8_layers(self.head)
+        else:
+            self._network = copy.deepcopy(self.shared).to(torch.bfloat16) if self.bf16 else self.shared
+            self._head = bf16_blocks(self.head) if self.bf16 else self.head
         self._weights = Weights.of(self.robot)
         self._fk = CompiledFK(self.robot.fk)
+        self.device = check_device(self.device, field="device")
+        self._stacks: dict[torch.device, tuple] = {}
+        self.last_device = "cpu"
+        """The device the last :meth:`predict` ran its network on."""
         if self.keyframe_steps < 0 or self.keyframe_every < 1:
             raise DecoderError(f"keyframe_steps must be ≥ 0 and keyframe_every ≥ 1, got {self.keyframe_steps} and "
                                f"{self.keyframe_every}", field="keyframe_steps",
@@ -293,8 +407,9 @@ class Decoder:
 
     @property
     def active_precision(self) -> str:
-        """What ``precision`` resolved to on this CPU: ``"bfloat16"`` or ``"float32"``."""
-        return "bfloat16" if self.bf16 else "float32"
+        """What ``precision`` resolved to on this CPU: ``"bfloat16"``, ``"int8"`` or ``"float32"``
+        (:func:`cpu_precision`; why in :attr:`precision_reason`)."""
+        return self._precision
 
     def observations(self, keypoints: np.ndarray, fps: float
                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -316,11 +431,10 @@ class Decoder:
         conformed targets it was trained on); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
         """
         feats, H, B, y = self.observations(keypoints, fps)
-        h, dp = (v.float() for v in self._network(feats[None].to(torch.bfloat16 if self.bf16 else torch.float32)))
-        pos, rot, q = decode_robot(self._head, h, dp, y[None], H[None], B[None], self._fk, self._lo, self._hi)
-        pos, rot = pos[0], rot[0]
-        q = torch.maximum(torch.minimum(q[0], self._hi), self._lo)
-        if self.bf16 and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
+        dev = decoding_device(self.device, len(feats), field="device")
+        pos, rot, q = (v.cpu() for v in self.run_network(self.stack(dev), feats, H, B, y))
+        self.last_device = str(dev)
+        if (self.bf16 or self.int8) and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
             p1, w1, q1 = _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(),
                                  BF16_PRE_SMOOTHING_FRAMES)
             pos, rot, q = torch.from_numpy(p1), quat_to_matrix(torch.from_numpy(w1)), torch.from_numpy(q1)
@@ -330,9 +444,40 @@ class Decoder:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
             pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
                                          self._weights)
-        default = BF16_SMOOTHING_FRAMES if self.bf16 else OUTPUT_SMOOTHING_FRAMES
+        default = BF16_SMOOTHING_FRAMES if self.bf16 or self.int8 else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
+
+    def stack(self, device: torch.device) -> tuple:
+        """The network on ``device``: (shared network, head, FK, lower, upper, bfloat16?). The CPU's is the one
+        built at load (compiled FK for the correction passes); another device's is a copy made on first use, with
+        the robot's torch FK (:class:`~br_sdk.robots.kinematics.KeypointFK`) and bfloat16 layers where
+        :attr:`precision` resolved to bfloat16 and the GPU supports it (else float32; int8 layers are CPU-only)."""
+        device = torch.device(device)
+        if device.type == "cpu":
+            return self._network, self._head, self._fk, self._lo, self._hi, self.bf16
+        if device not in self._stacks:
+            bf16 = self.bf16 and (device.type != "cuda" or torch.cuda.is_bf16_supported())
+            net = copy.deepcopy(self.shared).to(device)
+            head = (bf16_blocks(self.head) if bf16 else copy.deepcopy(self.head)).to(device)
+            self._stacks[device] = (net.to(torch.bfloat16) if bf16 else net, head.eval(),
+                                    copy.deepcopy(self.robot.fk).to(device), self._lo.to(device), self._hi.to(device),
+                                    bf16)
+        return self._stacks[device]
+
+    @staticmethod
+    def run_network(stack: tuple, feats: torch.Tensor, H: torch.Tensor, B: torch.Tensor, y: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The network of a :meth:`stack` on one motion in one batch: features [T, F], frames H, B [T, 3, 3] and
+        targets y [T, 18, 3] m (any device; copied to the stack's) → (root_pos [T, 3] m, root_rot [T, 3, 3], q [T, d]
+        rad clamped to the limits) on the stack's device, in the dtypes of the CPU path (float32 network outputs
+        composed with the targets' dtype)."""
+        network, head, fk, lo, hi, bf16 = stack
+        dev = lo.device
+        feats, H, B, y = (v.to(dev, non_blocking=True) for v in (feats, H, B, y))
+        h, dp = (v.float() for v in network(feats[None].to(torch.bfloat16 if bf16 else torch.float32)))
+        pos, rot, q = decode_robot(head, h, dp, y[None], H[None], B[None], fk, lo, hi)
+        return pos[0], rot[0], torch.maximum(torch.minimum(q[0], hi), lo)
 
     def decode(self, motion: HumanMotion, targets: str = "conformed") -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back);
@@ -517,12 +662,14 @@ def bundle_robot(md: dict[str, str], path: Path) -> Embodiment:
 
 
 def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
-                 keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY) -> Decoder:
+                 keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY,
+                 device: str = "auto") -> Decoder:
     """Load a decoder by robot name or bundle path (:func:`bundle_path`: the user's installed decoder first, then
     the shipped one).
 
     ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`; ``keyframe_steps`` /
-    ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off).
+    ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off);
+    ``device``: where the network runs (:attr:`Decoder.device`).
 
     The bundle's content hash is checked (:func:`read_bundle`), and its spec hash must match the robot's: a
     decoder trained for another version of a robot (or another robot) is refused with the fix. ``robot`` defaults
@@ -552,4 +699,4 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
     head = new_head(cfg, emb)
     head.load_state_dict(_sub(tensors, "head"))
     return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision, keyframe_steps,
-                   keyframe_every)
+                   keyframe_every, device)

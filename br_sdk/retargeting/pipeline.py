@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.alignment import TARGET_CONVENTIONS
@@ -56,6 +57,9 @@ class RetargetOptions:
         targets: the target convention every stage solves for (:data:`br_sdk.human.alignment.TARGET_CONVENTIONS`):
             ``"conformed"`` (default) or ``"paper"`` (eq. 4 on the source joints as they are; the decoder's network
             still sees the conformed targets, its keyframe stage and ``polish`` solve for the paper's).
+        device: decoder only: where its network runs (``auto``, ``cpu``, ``cuda``, ``cuda:N``;
+            :func:`br_sdk.core.device.decoding_device`: ``auto`` = the CPU, a CUDA GPU for long motions); IK, the
+            keyframe stage, polish and refinement run on the CPU.
     """
 
     method: str = "decoder"
@@ -67,6 +71,7 @@ class RetargetOptions:
     decoder: str | Path | None = None
     ik_options: IKOptions | None = None
     targets: str = "conformed"
+    device: str = "auto"
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -91,6 +96,11 @@ class RetargetOptions:
         if self.targets not in TARGET_CONVENTIONS:
             raise BrSdkError(f"unknown targets {self.targets!r}", field="targets",
                              fix=f"use one of: {', '.join(TARGET_CONVENTIONS)}")
+        device = check_device(self.device, field="device")
+        if device not in ("auto", "cpu") and self.method != "decoder":
+            raise DeviceError("the IK runs on the CPU", field="device", fix="use device auto or cpu with the IK")
+        if device != "auto":
+            resolve_device(device, field="device")  # a CUDA device this machine lacks fails here, not mid-folder
 
     @property
     def ik(self) -> IKOptions:
@@ -111,7 +121,7 @@ class Retargeter:
         if opt.method == "decoder":
             steps = KEYFRAME_STEPS if opt.keyframe_steps is None else opt.keyframe_steps
             self.decoder = load_decoder(opt.decoder or self.emb.name, self.emb, precision=opt.precision,
-                                        keyframe_steps=steps)
+                                        keyframe_steps=steps, device=opt.device)
 
     def run(self, motion: HumanMotion | str | Path, progress: Progress | None = None
             ) -> tuple[RobotMotion, dict]:
@@ -136,7 +146,8 @@ class Retargeter:
             summary = {"frames": human.num_frames, "fps": human.fps,
                        "frames_per_s": human.num_frames / max(dt, 1e-9), "decoder": str(self.decoder.path),
                        "precision": self.decoder.active_precision, "keyframe_steps": self.decoder.keyframe_steps,
-                       "keyframe_every": self.decoder.keyframe_every, "polish_iters": opt.polish,
+                       "keyframe_every": self.decoder.keyframe_every, "device": self.decoder.last_device,
+                       "polish_iters": opt.polish,
                        "cap_hit_frames": 0}
             if opt.polish:
                 summary["polished_frames"] = int(out.extras["polish_solved"].sum())
@@ -153,7 +164,7 @@ class Retargeter:
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
-             decoder: str | Path | None = None, targets: str = "conformed") -> RobotMotion:
+             decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto") -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -167,7 +178,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     """
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
-                          ik_options=ik_options, targets=targets)
+                          ik_options=ik_options, targets=targets, device=device)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
