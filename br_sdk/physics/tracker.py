@@ -10,7 +10,8 @@ The simulated robot (:func:`sim_model`) is a copy of the embodiment's compiled m
   limit (where a description has none, the feasibility check's default: a share of m·g·L by joint class,
   :func:`effort_limits`);
 - joint armature (rotor inertia) at least :data:`MIN_ARMATURE` and the implicit-fast integrator at ``sim_hz``;
-- the model's own collision geoms against the ground plane (MuJoCo's soft contacts, the model's friction).
+- the model's own collision geoms against the ground plane and each other (MuJoCo's soft contacts, the model's
+  friction), except pairs of bodies that already interpenetrate at the nominal pose (:func:`nominal_self_contacts`).
 
 The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP solved at every step
 (see its docstring). A clip *fails* at the first reference frame where the simulated robot is farther from the
@@ -27,7 +28,6 @@ forward kinematics), per frame rigidly aligned (Kabsch, as the SDK's MAMPJPE), i
 """
 from __future__ import annotations
 
-import copy
 import time
 import weakref
 from collections.abc import Callable
@@ -64,8 +64,8 @@ END_EFFECTORS = ("left_wrist", "right_wrist", "left_ankle", "right_ankle")
 """Keypoints whose height error is checked."""
 CLIP_FRAMES = 600
 """Frames per clip in :func:`execute_clips` (the paper's protocol)."""
-SMOOTH_FRAMES = 1.0
-"""Standard deviation (frames) of the Gaussian smoothing of the reference's velocities and accelerations."""
+SMOOTH_S = 1.0 / 30.0
+"""s: standard deviation of the Gaussian smoothing of the reference's velocities and accelerations."""
 
 
 class ExecutionError(BrSdkError):
@@ -131,8 +131,28 @@ def sim_model(emb: Embodiment, sim_hz: float = 500.0) -> mujoco.MjModel:
     return cache[key]
 
 
+def nominal_self_contacts(emb: Embodiment) -> list[tuple[str, str]]:
+    """Pairs of the robot's bodies (names) whose collision geoms interpenetrate at the nominal standing pose: a
+    property of the description (e.g. a pelvis mesh inside the torso mesh), excluded from the simulated robot's
+    contacts, since they would push the robot apart from the first step."""
+    m = emb.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = emb.nominal_qpos()
+    mujoco.mj_forward(m, d)
+    pairs = set()
+    for c in d.contact[:d.ncon]:
+        b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
+        if b1 and b2 and c.dist < 0:
+            pairs.add(tuple(sorted(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in (b1, b2))))
+    return sorted(pairs)
+
+
 def _build_sim_model(emb: Embodiment, sim_hz: float) -> mujoco.MjModel:
-    m = copy.deepcopy(emb.model)
+    ms = emb.mjspec.copy()
+    for a, b in nominal_self_contacts(emb):
+        ex = ms.add_exclude()
+        ex.bodyname1, ex.bodyname2 = a, b
+    m = ms.compile()
     m.opt.timestep = 1.0 / float(sim_hz)
     m.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     m.dof_armature[6:] = np.maximum(m.dof_armature[6:], MIN_ARMATURE)
@@ -183,15 +203,16 @@ def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return v
 
 
+def _smooth(x: np.ndarray, fps: float) -> np.ndarray:
+    return gaussian_filter1d(x, SMOOTH_S * fps, axis=0, mode="nearest")
+
+
 def _derivatives(x: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Smoothed first and second time derivatives of [T, ...] samples (central differences, Gaussian σ)."""
     if len(x) < 2:
         return np.zeros_like(x), np.zeros_like(x)
-    v = np.gradient(x, axis=0) * fps
-    v = gaussian_filter1d(v, SMOOTH_FRAMES, axis=0, mode="nearest")
-    a = np.gradient(v, axis=0) * fps
-    a = gaussian_filter1d(a, SMOOTH_FRAMES, axis=0, mode="nearest")
-    return v, a
+    v = _smooth(np.gradient(x, axis=0) * fps, fps)
+    return v, _smooth(np.gradient(v, axis=0) * fps, fps)
 
 
 @dataclass
@@ -300,8 +321,8 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
     qvel = np.empty((t, model.nv))
     qvel[0], qvel[-1] = vel_fwd[0], vel_fwd[-1]
     qvel[1:-1] = 0.5 * (vel_fwd[:-1] + vel_fwd[1:])
-    qvel = gaussian_filter1d(qvel, SMOOTH_FRAMES, axis=0, mode="nearest")
-    qacc = gaussian_filter1d(np.gradient(qvel, axis=0) * fps, SMOOTH_FRAMES, axis=0, mode="nearest")
+    qvel = _smooth(qvel, fps)
+    qacc = _smooth(np.gradient(qvel, axis=0) * fps, fps)
     data = mujoco.MjData(model)
     root = int(model.jnt_bodyid[0])
     foot_bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[s].link) for s in ("left", "right")]
@@ -323,7 +344,7 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
     com_vel, com_acc = _derivatives(com, fps)
     foot_vel, foot_acc = _derivatives(fpos, fps)
     omega = np.einsum("tij,tj->ti", rrot, qvel[:, 3:6])
-    alpha = gaussian_filter1d(np.gradient(omega, axis=0) * fps, SMOOTH_FRAMES, axis=0, mode="nearest")
+    alpha = _smooth(np.gradient(omega, axis=0) * fps, fps)
     if balance:
         soles = emb.soles(robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos).astype(np.float64)
         plan = balanced_com(com, soles, sched, fps)
