@@ -234,6 +234,15 @@ def test_contact_schedule_of_a_robot(mini):
     rm.root_pos[5:, 2] += 0.1
     c = contact_schedule(rm, mini)
     assert c.shape == (10, sum(mini.sole_counts)) and c[:4].all() and not c[6:].any()
+    # a one-frame touch inside the clip is dropped, one at the clip's end is kept (it may go on)
+    x = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.3, 0.2, 0.1, 0.1])  # on the ground, fast but for frames 4 and 8
+    on = schedule_from_points(np.stack([x, np.zeros(9), np.zeros(9)], 1)[:, None], FPS)[:, 0]
+    assert on.tolist() == [False] * 8 + [True]
+
+
+def test_a_single_frame(mini):
+    rep = feasibility(_hold(mini, 1), mini)
+    assert rep.feasible and rep.contacts.all() and rep.residual_force[0] < 1e-3
 
 
 def test_effort_defaults_by_limb(g1):

@@ -7,7 +7,7 @@ the plane z = 0. A point becomes active when it is both near the ground and slow
 - on:  height ``z < CONTACT_HEIGHT_ON`` and speed ``< CONTACT_SPEED_ON``;
 - stays on (hysteresis) while ``z < CONTACT_HEIGHT_OFF`` and speed ``< CONTACT_SPEED_OFF``;
 - runs of activity shorter than :data:`CONTACT_MIN_S` are dropped (a single low, slow frame of a swinging foot is
-  not a step).
+  not a step), except at the clip's first and last frames (the run may go on outside the clip).
 
 Speeds are 3-D, by central difference over about 1/30 s (:func:`br_sdk.human.contacts.point_speed`), so a heel
 that is still coming down fast is not yet a support. Each point has its own state: a foot rolling onto its toes keeps
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from br_sdk.core.motion_types import RobotMotion
-from br_sdk.human.contacts import clean_runs, point_speed
+from br_sdk.human.contacts import point_speed, runs
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
@@ -75,7 +75,9 @@ def schedule_from_points(points: np.ndarray, fps: float, *, height_on: float = C
     min_frames = max(1, round(min_s * fps))
     if min_frames > 1:
         for k in range(p):
-            out[:, k] = clean_runs(out[:, k], min_frames)
+            for s, e in runs(out[:, k]):
+                if e - s < min_frames and s > 0 and e < t:  # a run cut by the clip's ends may be longer
+                    out[s:e, k] = False
     return out
 
 
