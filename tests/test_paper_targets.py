@@ -163,3 +163,23 @@ def test_ik_in_paper_mode_is_as_good_as_a_plain_position_ik_on_the_papers_target
     assert ours["mampjpe_paper_mm"] <= 1.05 * plain, (ours["mampjpe_paper_mm"], plain)
     conformed = br_sdk.evaluate(br_sdk.retarget(human, emb, method="ik"), human, emb)
     assert ours["mampjpe_paper_mm"] < conformed["mampjpe_paper_mm"]  # aiming at the paper's targets pays off
+
+
+def test_training_table_and_ik_labels_follow_the_jobs_targets(mini_spec):
+    """``data.targets: paper`` in a job: the training table's targets are the paper's (with the source root); a
+    decoder bundle whose job does not say is a conformed one."""
+    import br_sdk
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.learn.data import build_table
+    from br_sdk.learn.jobs import DataSpec
+
+    emb = br_sdk.register_robot(mini_spec)
+    g = generate_clip("walk", seed=1, fps=30.0, duration=1.0)
+    m = HumanMotion(g.keypoints, g.fps, root=g.keypoints[:, 0] + [0.0, 0.0, 0.05])
+    paper = build_table(emb, [m], 30.0, targets="paper")
+    np.testing.assert_allclose(paper.y.numpy(), emb.targets(m.keypoints, convention="paper", root=m.root), atol=1e-6)
+    conformed = build_table(emb, [m], 30.0)
+    assert np.abs(paper.y.numpy() - conformed.y.numpy()).max() > 0.01
+    assert DataSpec().targets == "conformed"
+    with pytest.raises(ValueError):
+        DataSpec(targets="smpl")

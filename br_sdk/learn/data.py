@@ -214,10 +214,11 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     return HumanMotion(out.astype(np.float32), m.fps, contacts=m.contacts, name=f"{m.name}_prop", meta=meta)
 
 
-def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonical_body: bool = False
-                ) -> FrameTable:
-    """Features (of :func:`~br_sdk.nets.features.model_input`), frames, robot targets and (robot-space clips of ``emb``
-    only) joint and root-orientation labels of ``motions`` (all at ``fps``)."""
+def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonical_body: bool = False,
+                targets: str = "conformed") -> FrameTable:
+    """Features (of :func:`~br_sdk.nets.features.model_input`), frames, robot targets (of the ``targets``
+    convention) and (robot-space clips of ``emb`` only) joint and root-orientation labels of ``motions`` (all at
+    ``fps``)."""
     feats, Hs, Bs, ys, qs, Rs, bounds = [], [], [], [], [], [], []
     start = 0
     for m in motions:
@@ -227,7 +228,7 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonic
         feats.append(f)
         Hs.append(H)
         Bs.append(Bf)
-        ys.append(torch.as_tensor(emb.targets(m.keypoints)))
+        ys.append(torch.as_tensor(emb.targets(m.keypoints, convention=targets, root=m.root)))
         if m.meta.get("robot") == emb.name and "dof" in m.meta:
             qs.append(torch.as_tensor(m.meta["dof"], dtype=torch.float32))
             Rs.append(quat_to_matrix(torch.as_tensor(m.meta["root_quat"], dtype=torch.float32)))
@@ -245,7 +246,7 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
     if data.ik_labels:
-        motions = [ik_labelled(m, emb) for m in motions]
+        motions = [ik_labelled(m, emb, data.targets) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
                                    tilt_deg=data.robot_space_tilt_deg)
@@ -257,13 +258,14 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
                       for _ in range(data.proportion_copies) for m in motions]
 
 
-def ik_labelled(m: HumanMotion, emb: Embodiment) -> HumanMotion:
-    """``m`` with the IK oracle's solution for ``emb`` as joint and root-orientation labels (``meta["dof"]``,
-    ``meta["root_quat"]``, ``meta["robot"]``), as robot-space clips carry theirs."""
+def ik_labelled(m: HumanMotion, emb: Embodiment, targets: str = "conformed") -> HumanMotion:
+    """``m`` with the IK oracle's solution for ``emb`` (towards the ``targets`` convention) as joint and
+    root-orientation labels (``meta["dof"]``, ``meta["root_quat"]``, ``meta["robot"]``), as robot-space clips carry
+    theirs."""
 
-    r = retarget_ik(m, emb).motion
+    r = retarget_ik(m, emb, targets=targets).motion
     meta = {**m.meta, "robot": emb.name, "dof": r.dof_pos, "root_quat": r.root_quat}
-    return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta)
+    return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta, root=m.root)
 
 
 def heldout_motions(data, fps: float) -> list[HumanMotion]:

@@ -50,6 +50,8 @@ class DataSpec(_M):
                                                                   "(training.data.distal_rotations)")
     ik_labels: bool = Field(False, description="label the generated human clips with the IK oracle's joint angles "
                                                "and root orientation for the robot (the label loss)")
+    targets: Literal["conformed", "paper"] = Field("conformed", description="the target convention the decoder is "
+                                                   "trained for (br_sdk.human.alignment.TARGET_CONVENTIONS)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
 

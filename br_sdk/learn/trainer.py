@@ -166,7 +166,8 @@ class Trainer:
     def prepare(self) -> None:
         t0 = time.perf_counter()
         motions = training_motions(self.emb, self.job.data, self.cfg.fps, self.job.resolve)
-        self.table: FrameTable = build_table(self.emb, motions, self.cfg.fps, self.cfg.canonical_body)
+        self.table: FrameTable = build_table(self.emb, motions, self.cfg.fps, self.cfg.canonical_body,
+                                             self.job.data.targets)
         dev = self.device
         # the frames on the device once (clip bounds stay on the CPU: they index, they are not indexed)
         self.frames = dataclasses.replace(self.table, **{k: getattr(self.table, k).to(dev) for k in (

@@ -411,13 +411,20 @@ class Decoder:
         (:func:`cpu_precision`; why in :attr:`precision_reason`)."""
         return self._precision
 
-    def observations(self, keypoints: np.ndarray, fps: float
+    @property
+    def network_targets(self) -> str:
+        """The target convention the network was trained with (its job's ``data.targets``; ``"conformed"`` for
+        bundles that do not say)."""
+        return str(((self.meta.get("job") or {}).get("data") or {}).get("targets", "conformed"))
+
+    def observations(self, keypoints: np.ndarray, fps: float, root: np.ndarray | None = None
                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """The network's inputs for keypoints [T, 18, 3] at the model's rate: features [T, F]
         (:func:`~br_sdk.nets.features.canonicalise` of :func:`~br_sdk.nets.features.model_input`), heading and body frames
         [T, 3, 3], and the robot targets y [T, 18, 3] (m)."""
         feats, H, B = canonicalise(torch.as_tensor(model_input(keypoints, self.cfg.canonical_body)), fps)
-        return feats, H, B, torch.as_tensor(self.robot.targets(keypoints))
+        y = self.robot.targets(keypoints, convention=self.network_targets, root=root)
+        return feats, H, B, torch.as_tensor(y)
 
     @torch.inference_mode()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None, *, targets: str = "conformed",
@@ -427,10 +434,10 @@ class Decoder:
         ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
         (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers, whose outputs are also smoothed by
         :data:`BF16_PRE_SMOOTHING_FRAMES` before a keyframe stage), and 0 for a causal (streaming) model, which must
-        not see the future. ``targets``: the convention the keyframe stage solves for (the network always sees the
-        conformed targets it was trained on); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
+        not see the future. ``targets``: the convention the keyframe stage solves for (the network sees the targets
+        it was trained with, :attr:`network_targets`); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
         """
-        feats, H, B, y = self.observations(keypoints, fps)
+        feats, H, B, y = self.observations(keypoints, fps, root)
         dev = decoding_device(self.device, len(feats), field="device")
         pos, rot, q = (v.cpu() for v in self.run_network(self.stack(dev), feats, H, B, y))
         self.last_device = str(dev)
@@ -440,7 +447,7 @@ class Decoder:
             pos, rot, q = torch.from_numpy(p1), quat_to_matrix(torch.from_numpy(w1)), torch.from_numpy(q1)
         if self.keyframe_steps > 0:
             every = 1 if self.cfg.causal else self.keyframe_every
-            if targets != "conformed":
+            if targets != self.network_targets:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
             pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
                                          self._weights)
