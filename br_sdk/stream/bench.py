@@ -17,33 +17,37 @@ WARMUP_FRAMES = 30
 
 
 def stream_latency(session: object, keypoints: np.ndarray, warmup: int = WARMUP_FRAMES
-                   ) -> tuple[list, np.ndarray]:
-    """Push every frame; (robot frames incl. the flushed ones, push times in ms of the pushes after ``warmup``
-    that returned a frame)."""
-    frames, times = [], []
+                   ) -> tuple[list, np.ndarray, np.ndarray]:
+    """Push every frame; (robot frames incl. the flushed ones, wall-clock and CPU (this thread) times in ms of the
+    pushes after ``warmup`` that returned a frame). On a busy machine the wall-clock time includes the waits for a
+    core; the thread's CPU time does not."""
+    frames, wall, cpu = [], [], []
     for i, kp in enumerate(keypoints):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         out = session.push(kp)
-        dt = (time.perf_counter() - t0) * 1e3
+        dt, dc = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
         if out and i >= warmup:
-            times.append(dt)
+            wall.append(dt)
+            cpu.append(dc)
         frames += out
-    return frames + session.flush(), np.asarray(times)
+    return frames + session.flush(), np.asarray(wall), np.asarray(cpu)
 
 
 def bench_stream(robot: str = "unitree_g1", lookaheads: tuple[int, ...] = (0, 4), seconds: float = 20.0,
                  seed: int = 3, precision: str = "auto") -> dict:
-    """Latency p50/p99 (ms) per lookahead on one generated clip (``by_lookahead``); ``stream_p50_ms`` /
-    ``stream_p99_ms`` are the largest over ``lookaheads`` (by default L = 0 and 4)."""
+    """Latency p50/p99 (ms, wall clock and this thread's CPU time) per lookahead on one generated clip
+    (``by_lookahead``; ``delay_ms`` = L / fps on top); ``stream_p50_ms`` / ``stream_p99_ms`` are the largest
+    wall-clock ones over ``lookaheads`` (by default L = 0 and 4)."""
     emb = resolve_robot(robot)
     clip: HumanMotion = generate_clip("walk_turn", seed=seed, duration=seconds)
     dec = load_decoder(emb.name, emb, precision=precision)
     doc: dict = {"robot": emb.name, "frames": clip.num_frames, "fps": clip.fps, "precision": dec.active_precision,
                  "warmup_frames": WARMUP_FRAMES, "by_lookahead": {}}
     for L in lookaheads:
-        _, t = stream_latency(open_stream(emb, fps=clip.fps, lookahead=L, decoder=dec), clip.keypoints)
+        _, t, c = stream_latency(open_stream(emb, fps=clip.fps, lookahead=L, decoder=dec), clip.keypoints)
         row = {"p50_ms": float(np.percentile(t, 50)), "p99_ms": float(np.percentile(t, 99)),
-               "max_ms": float(t.max()), "latency_ms_at_fps": 1e3 * L / clip.fps}
+               "max_ms": float(t.max()), "cpu_p50_ms": float(np.percentile(c, 50)),
+               "cpu_p99_ms": float(np.percentile(c, 99)), "delay_ms": 1e3 * L / clip.fps}
         doc["by_lookahead"][str(L)] = row
     doc["stream_p50_ms"] = max(r["p50_ms"] for r in doc["by_lookahead"].values())
     doc["stream_p99_ms"] = max(r["p99_ms"] for r in doc["by_lookahead"].values())

@@ -72,6 +72,9 @@ class StreamOptions:
         ground_tau_s: time constant (s) of that correction's exponential moving average.
         contact_height: a foot keypoint (robot targets) below this height (m) may be in contact.
         contact_speed: ... and slower than this (m/s, backward difference).
+        threads: torch's intra-op threads during a push (restored after it); the per-frame products are small, and
+            on a busy machine several threads waiting on each other made a push 20-30 times slower than one thread.
+            None leaves torch's setting.
     """
 
     stats_frames: int = 300
@@ -79,6 +82,7 @@ class StreamOptions:
     ground_tau_s: float = 0.1
     contact_height: float = 0.05
     contact_speed: float = 0.3
+    threads: int | None = 1
 
 
 @dataclass
@@ -257,6 +261,16 @@ class StreamSession:
         """:meth:`push` of a frame already given as the 18 keypoints [18, 3] (m), whatever the session's skeleton
         (e.g. from :meth:`check_frame`)."""
         kp = self._check_keypoints(np.asarray(keypoints, np.float64))
+        threads, want = torch.get_num_threads(), self.options.threads
+        if want is not None and want != threads:
+            torch.set_num_threads(want)
+        try:
+            return self._push(kp)
+        finally:
+            if want is not None and want != threads:
+                torch.set_num_threads(threads)
+
+    def _push(self, kp: np.ndarray) -> list[RobotFrame]:
         j = self._n_in
         self._inputs[j] = kp
         self._inputs.pop(j - 2, None)
