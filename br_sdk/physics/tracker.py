@@ -423,6 +423,11 @@ class QPGains:
     """A stance sole point higher than ``settle_height`` (m) is pulled down with stiffness ``settle_kp`` (1/s²)."""
     force_height: float = 0.015
     """m: a stance sole point higher than this carries no force in the QP."""
+    sim_contacts: bool | None = None
+    """Contact forces act where the feet's collision geoms touch the ground in the simulation (True) or at the
+    spec's sole corners within ``force_height`` of the ground (False); None: the corners when every corner has a
+    contact of the feet's geoms within 1 cm at the nominal pose (the geoms are where the spec says), else the
+    simulation's contacts."""
     touch_height: float = 0.03
     """m: a scheduled stance foot counts as a contact only when its lowest sole point is below this height."""
 
@@ -489,6 +494,27 @@ class WholeBodyQP:
         r0 = nom.xmat[self.root].reshape(3, 3)
         yaw0 = np.arctan2(r0[1, 0], r0[0, 0])
         self.foot_flat = [_rot_z(-yaw0) @ nom.xmat[b].reshape(3, 3) for b in self.feet_body]  # heading 0, sole flat
+        self._geom_foot = np.full(m.ngeom, -1)
+        for f, b in enumerate(self.feet_body):  # geoms of each foot link and the bodies below it
+            sub = {b}
+            for body in range(m.nbody):
+                a = body
+                while a > 0 and a not in sub:
+                    a = int(m.body_parentid[a])
+                if a in sub:
+                    sub.add(body)
+            self._geom_foot[np.isin(m.geom_bodyid, list(sub))] = f
+        self.sim_contacts = self.gains.sim_contacts
+        if self.sim_contacts is None:
+            nom = mujoco.MjData(m)
+            nom.qpos[:] = emb.nominal_qpos()
+            mujoco.mj_forward(m, nom)
+            corners = nom.xpos[self.sole_body] + np.einsum("kij,kj->ki", nom.xmat[self.sole_body].reshape(-1, 3, 3),
+                                                           self.sole_off)
+            found = np.concatenate([self._foot_contacts(nom, f, 10 ** 6) for f in range(2)] or [np.zeros((0, 3))])
+            found = np.asarray(found).reshape(-1, 3)
+            near = [len(found) and np.linalg.norm(found - c, axis=1).min() < 0.01 for c in corners]
+            self.sim_contacts = not all(near)
         self.tau = np.zeros(m.nu)
         self.anchor = np.zeros(2)
         self.stance = [False, False]
@@ -542,6 +568,27 @@ class WholeBodyQP:
                 i = j
         # a foot ramps only while the other one stands (no double support: no ramp)
         return np.where(feet[:, ::-1], out, feet.astype(float))
+
+    def _foot_contacts(self, d: mujoco.MjData, f: int, k: int) -> list[np.ndarray]:
+        """At most ``k`` world positions [3] of the simulation's contacts between foot ``f`` and the ground: all of
+        them when few, else the extremes along the foot's axes."""
+        if d.ncon == 0:
+            return []
+        geom = d.contact.geom
+        gf, gb = self._geom_foot[geom], self.model.geom_bodyid[geom]
+        sel = ((gf[:, 0] == f) & (gb[:, 1] == 0)) | ((gf[:, 1] == f) & (gb[:, 0] == 0))
+        pts = list(d.contact.pos[sel])
+        if len(pts) <= k:
+            return pts
+        p = np.array(pts)
+        r = d.xmat[self.feet_body[f]].reshape(3, 3)
+        loc = (p - p.mean(0)) @ r
+        pick: list[int] = []
+        for i in (np.argmax(loc[:, 0]), np.argmin(loc[:, 0]), np.argmax(loc[:, 1]), np.argmin(loc[:, 1])):
+            if int(i) not in pick:
+                pick.append(int(i))
+        pick += [i for i in np.argsort(-np.linalg.norm(loc[:, :2], axis=1)) if i not in pick]
+        return [p[i] for i in pick[:k]]
 
     def _flat(self, r: np.ndarray, f: int) -> np.ndarray:
         """[3, 3] foot ``f``'s orientation with the heading of ``r`` and its sole flat on the ground (as standing)."""
@@ -631,15 +678,23 @@ class WholeBodyQP:
             jpf, jrf = np.zeros((3, nv)), np.zeros((3, nv))
             mujoco.mj_jacBody(m, d, jpf, jrf, b)
             if stance[f]:
-                for p in np.flatnonzero(self.sole_foot == f):
+                slots = np.flatnonzero(self.sole_foot == f)
+                w_f = ramp[f] if ref.feet[kn, f] else 1.0
+                for p in slots:
                     rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
                     jpp = jpf - _skew(rel) @ jrf
-                    jsole[p] = jpp
                     a = -g.stance_kd * (jpp @ v)
                     a[2] -= g.settle_kp * max(sole_pos[p, 2] - g.settle_height, 0.0)  # a lifted corner comes down
                     task(jpp, a, g.stance_w)
-                    if sole_pos[p, 2] < g.force_height:  # only corners on the ground push
-                        sole_w[p] = ramp[f] if ref.feet[kn, f] else 1.0
+                    if not self.sim_contacts:
+                        jsole[p] = jpp
+                        if sole_pos[p, 2] < g.force_height:  # only corners on the ground push
+                            sole_w[p] = w_f
+                if self.sim_contacts:  # forces where the foot's geoms touch the ground in the simulation
+                    pts = self._foot_contacts(d, f, len(slots))
+                    for p, pos in zip(slots, pts, strict=False):
+                        jsole[p] = jpf - _skew(pos - d.xpos[b]) @ jrf
+                        sole_w[p] = w_f
             else:
                 a = (foot_acc[f] + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
                      + g.foot_kd * (foot_vel[f] - jpf @ v))
@@ -666,12 +721,6 @@ class WholeBodyQP:
         if flag < 1:
             self.failures += 1
             return self.tau
-        qacc, beta = x[:nv], x[nv:]
-        tau = M[self.act] @ qacc + ha - jce[self.act] @ beta
-        self.tau = np.clip(tau, -self.tau_max, self.tau_max)
-        self.last_forces = (beta.reshape(self.np, 4) @ self.edges)  # [P, 3] world-frame contact forces, N
-        self.last_qacc = qacc
-        return self.tau
         qacc, beta = x[:nv], x[nv:]
         tau = M[self.act] @ qacc + ha - jce[self.act] @ beta
         self.tau = np.clip(tau, -self.tau_max, self.tau_max)
