@@ -210,14 +210,17 @@ def test_linear_temporal_block_computes_the_convolution():
 def test_int8_layers_stay_close_to_float32(mini_decoder):
     """int8 dynamic quantisation: every linear layer replaced, outputs within int8 rounding of float32's."""
     from br_sdk.human.generator import generate_clip
-    from br_sdk.retargeting.decoder import int8_available, int8_layers
+    from br_sdk.retargeting.decoder import INT8_FLOAT_LAYERS, LinearTemporalBlock, int8_available, int8_layers
 
     if not int8_available():
         pytest.skip("no int8 kernels on this CPU (x86-64 with AVX2 and fbgemm needed)")
     f32, i8 = mini_decoder(), mini_decoder(precision="int8")
     assert i8.active_precision == "int8" and i8.precision_reason == "asked for"
     q = int8_layers(f32.shared)
-    assert not any(type(m) is torch.nn.Linear for m in q.modules())  # all replaced, the temporal ones too
+    kept = {n for n, m in q.named_modules() if type(m) is torch.nn.Linear}  # the rest replaced, temporal ones too
+    assert kept == {n for n, m in f32.shared.named_modules() if type(m) is torch.nn.Linear
+                    and n.startswith(INT8_FLOAT_LAYERS)} and len(kept) < 5
+    assert sum(1 for m in q.modules() if isinstance(m, LinearTemporalBlock)) == len(f32.cfg.dilations)
     clip = generate_clip("walk", seed=2, duration=2.0)
     a, b = f32.decode(clip), i8.decode(clip)
     dq = np.abs(a.dof_pos - b.dof_pos)

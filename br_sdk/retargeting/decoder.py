@@ -122,6 +122,11 @@ def native_bf16() -> bool:
 
 INT8_ENGINE = "fbgemm"
 """PyTorch's quantised engine of the int8 layers (fbgemm: x86 kernels for AVX2 and AVX-512)."""
+INT8_FLOAT_LAYERS = ("encoder.0", "trunk.", "correctors.")
+"""Layers (name prefixes in the shared model or the head) that stay float32 in the int8 path: the first encoder
+layer (raw features of mixed scales), the trunk (its output feeds every branch) and the correction passes (their
+inputs are small residuals). With them quantised too the decoder's jitter rose above the IK's on generated motion
+(``docs/hardware.md``)."""
 
 
 def _quantize_dynamic():
@@ -195,7 +200,7 @@ class LinearTemporalBlock(torch.nn.Module):
 def int8_layers(module: torch.nn.Module) -> torch.nn.Module:
     """A copy of ``module`` (a shared model or a head) whose linear layers, temporal convolutions included
     (:class:`LinearTemporalBlock`), are int8 dynamically quantised (weights per output channel) with
-    :data:`INT8_ENGINE`; float32 in and out. Parameters outside layers (the head's nominal state) stay float32."""
+    :data:`INT8_ENGINE`, except :data:`INT8_FLOAT_LAYERS`; float32 in and out. Parameters outside layers (the head's nominal state) stay float32."""
     qd = _quantize_dynamic()
     if qd is None:
         raise DecoderError("this torch has no torch.ao.quantization.quantize_dynamic", field="precision",
@@ -206,7 +211,8 @@ def int8_layers(module: torch.nn.Module) -> torch.nn.Module:
         for name, child in parent.named_children():
             if isinstance(child, TemporalBlock):
                 setattr(parent, name, LinearTemporalBlock(child))
-    spec = {name: qconfig for name, m in out.named_modules() if isinstance(m, torch.nn.Linear)}
+    spec = {name: qconfig for name, m in out.named_modules()
+            if isinstance(m, torch.nn.Linear) and not name.startswith(INT8_FLOAT_LAYERS)}
     engine = torch.backends.quantized.engine
     try:
         torch.backends.quantized.engine = INT8_ENGINE  # the weights are packed for this engine's kernels
