@@ -3,10 +3,11 @@ video → robot frames/s end to end.
 
     python benchmarks/bench_stream.py [--robot unitree_g1] [--json]
 
-Accuracy: MAMPJPE (mm, br_sdk.evaluate against the same clip's targets) of offline decoding (Decoder.decode) and of
-the stream at lookahead L = 0, 1, 2, 4, 7 (30 fps), on the BVH clips in ../shared/motions/bvh (resampled to 30 fps)
-and on generated clips; the stream's clip statistics are running medians (what a live stream has) and, in a
-second column, a calibration from the clip itself. Latency: br_sdk.stream.bench (push → robot frame, warm).
+Accuracy: MAMPJPE (mm, br_sdk.evaluate against the same clip's targets), jitter and the mean joint-angle difference
+to offline decoding (Decoder.decode), for offline decoding and the stream at lookahead L = 0, 1, 2, 4, 7 (30 fps),
+on the BVH clips in ../shared/motions/bvh (resampled to 30 fps) and on generated clips; the stream's clip
+statistics are running medians (what a live stream has) and, for MAMPJPE, a calibration from the clip itself.
+Latency: br_sdk.stream.bench (push → robot frame, warm).
 Video: MediaPipe Pose + mapping (br_sdk.human.video) + stream push per frame on ../shared/videos, frames/s.
 The numbers are noisy on a loaded machine: compare within one run.
 """
@@ -46,11 +47,18 @@ def accuracy(robot: str) -> dict:
         clips[f"gen_{kind}"] = generate_clip(kind, seed=seed, duration=8.0)
     rows = {}
     for name, m in clips.items():
-        row = {"frames": m.num_frames, "offline": br_sdk.evaluate(dec.decode(m), m, emb)["mampjpe_mm"]}
+        off = dec.decode(m)
+        ev = br_sdk.evaluate(off, m, emb)
+        row = {"frames": m.num_frames, "offline": ev["mampjpe_mm"], "offline_jitter": ev["jitter_10m_s3"]}
         for L in LOOKAHEADS:
             for tag, cal in (("running", None), ("calibrated", m.keypoints)):
                 fr = _stream(open_stream(emb, fps=m.fps, lookahead=L, decoder=dec, calibration=cal), m.keypoints)
-                row[f"L{L}_{tag}"] = br_sdk.evaluate(frames_to_motion(fr, emb, m.fps), m, emb)["mampjpe_mm"]
+                rm = frames_to_motion(fr, emb, m.fps)
+                ev = br_sdk.evaluate(rm, m, emb)
+                row[f"L{L}_{tag}"] = ev["mampjpe_mm"]
+                if tag == "running":
+                    row[f"L{L}_jitter"] = ev["jitter_10m_s3"]
+                    row[f"L{L}_dq_deg"] = float(np.degrees(np.abs(rm.dof_pos - off.dof_pos).mean()))
         rows[name] = row
         print(name, {k: round(v, 2) for k, v in row.items()}, file=sys.stderr)
     return rows
@@ -150,6 +158,7 @@ def main() -> int:
     ap.add_argument("--robot", default="unitree_g1")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--skip-accuracy", action="store_true")
+    ap.add_argument("--skip-video", action="store_true")
     ap.add_argument("--picture", type=Path, default=None, help="only write the README picture (PNG) here")
     args = ap.parse_args()
     if args.picture:
@@ -159,7 +168,8 @@ def main() -> int:
     print("latency", json.dumps(doc["latency"]), file=sys.stderr)
     if not args.skip_accuracy:
         doc["accuracy_mampjpe_mm"] = accuracy(args.robot)
-    doc["video"] = video_fps(args.robot)
+    if not args.skip_video:
+        doc["video"] = video_fps(args.robot)
     if args.json:
         json.dump(doc, sys.stdout, indent=2, default=float)
         print()
