@@ -26,6 +26,7 @@ from safetensors.torch import save as st_save
 import br_sdk
 from br_sdk.cli import main
 from br_sdk.core import paths
+from br_sdk.core.errors import AssetError
 from br_sdk.human.generator import generate_clip
 from br_sdk.learn.export import export_bundle
 from br_sdk.nets.model import ModelConfig, SharedModel
@@ -114,6 +115,23 @@ np.savez({str(tmp_path / "got.npz")!r}, root_pos=rm.root_pos, root_quat=rm.root_
     np.testing.assert_allclose(got["root_pos"], want.root_pos, atol=1e-5)
     np.testing.assert_allclose(got["root_quat"], want.root_quat, atol=1e-5)
     assert not list(empty.rglob("*.safetensors"))
+
+
+def test_a_registered_robot_without_its_description_decodes_from_the_bundle(mini_bundle, mini_spec):
+    from br_sdk.robots import registry
+
+    want = load_decoder(mini_bundle, precision="float32")
+    assert not isinstance(want.robot, StandaloneEmbodiment)
+    urdf = Path(yaml.safe_load((paths.user_embodiments() / "mini_humanoid" / "embodiment.yaml").read_text())[
+        "source"]["file"])
+    urdf.unlink()
+    registry._CACHE.clear()
+    with pytest.raises(AssetError):
+        br_sdk.get_robot("mini_humanoid")
+    got = load_decoder(mini_bundle, precision="float32")
+    assert isinstance(got.robot, StandaloneEmbodiment) and got.robot.spec_sha256 == want.robot.spec_sha256
+    clip = generate_clip("reach", seed=3, duration=1.5)
+    np.testing.assert_allclose(got.decode(clip).dof_pos, want.decode(clip).dof_pos, atol=1e-5)
 
 
 def test_an_edited_byte_or_model_is_refused(mini_bundle, tmp_path):
