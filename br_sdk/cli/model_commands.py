@@ -157,6 +157,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}× ({doc['precision']}"
               + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×" if "decoder_ik_ratio_float32" in doc else "")
               + f"; network alone {doc['decoder_ik_ratio_network']:.0f}×)")
+        print(f"path {doc['path']}: {doc['precision_reason']}")
+        if "cuda" in doc:
+            c = doc["cuda"]
+            print(f"{c['device']['device']} ({c['device']['name']}): {c['frames_per_s_batch1']:.0f} frames/s on this "
+                  f"motion, {c['frames_per_s_long']:.0f} on {c['long_frames']} frames (CPU: "
+                  f"{c['cpu_frames_per_s_long']:.0f})")
     return 0
 
 
