@@ -38,6 +38,7 @@ import daqp
 import mujoco
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.spatial import ConvexHull, QhullError
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
@@ -379,6 +380,21 @@ def rotation_error(r_target: np.ndarray, r: np.ndarray) -> np.ndarray:
     return v * (angle / s) if s > 1e-9 else v
 
 
+FOOTPRINT_RATIO = 0.7
+"""The tracker's contact forces act at the simulation's contacts instead of the spec's sole corners when a foot's
+collision geoms cover less than this share of its corners' footprint at the nominal pose."""
+
+
+def _hull_area(pts: np.ndarray) -> float:
+    """m²: area of the convex hull of [N, 2] points (0 when degenerate)."""
+    if len(pts) < 3:
+        return 0.0
+    try:
+        return float(ConvexHull(pts).volume)
+    except QhullError:
+        return 0.0
+
+
 def _skew(r: np.ndarray) -> np.ndarray:
     """[3, 3] the cross-product matrix of r: ``_skew(r) @ x == np.cross(r, x)``."""
     return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
@@ -425,9 +441,8 @@ class QPGains:
     """m: a stance sole point higher than this carries no force in the QP."""
     sim_contacts: bool | None = None
     """Contact forces act where the feet's collision geoms touch the ground in the simulation (True) or at the
-    spec's sole corners within ``force_height`` of the ground (False); None: the corners when every corner has a
-    contact of the feet's geoms within 1 cm at the nominal pose (the geoms are where the spec says), else the
-    simulation's contacts."""
+    spec's sole corners within ``force_height`` of the ground (False); None: the simulation's contacts when the feet's
+    geoms are narrower than their corners (:data:`FOOTPRINT_RATIO`), else the corners."""
     touch_height: float = 0.03
     """m: a scheduled stance foot counts as a contact only when its lowest sole point is below this height."""
 
@@ -506,15 +521,7 @@ class WholeBodyQP:
             self._geom_foot[np.isin(m.geom_bodyid, list(sub))] = f
         self.sim_contacts = self.gains.sim_contacts
         if self.sim_contacts is None:
-            nom = mujoco.MjData(m)
-            nom.qpos[:] = emb.nominal_qpos()
-            mujoco.mj_forward(m, nom)
-            corners = nom.xpos[self.sole_body] + np.einsum("kij,kj->ki", nom.xmat[self.sole_body].reshape(-1, 3, 3),
-                                                           self.sole_off)
-            found = np.concatenate([self._foot_contacts(nom, f, 10 ** 6) for f in range(2)] or [np.zeros((0, 3))])
-            found = np.asarray(found).reshape(-1, 3)
-            near = [len(found) and np.linalg.norm(found - c, axis=1).min() < 0.01 for c in corners]
-            self.sim_contacts = not all(near)
+            self.sim_contacts = self._geoms_narrower_than_soles(emb)
         self.tau = np.zeros(m.nu)
         self.anchor = np.zeros(2)
         self.stance = [False, False]
@@ -568,6 +575,21 @@ class WholeBodyQP:
                 i = j
         # a foot ramps only while the other one stands (no double support: no ramp)
         return np.where(feet[:, ::-1], out, feet.astype(float))
+
+    def _geoms_narrower_than_soles(self, emb: Embodiment) -> bool:
+        """At the nominal pose, does either foot's contact footprint in the simulation (convex hull of its contacts
+        with the ground) cover less than :data:`FOOTPRINT_RATIO` of its sole corners' hull (or touch nothing)?"""
+        m = self.model
+        nom = mujoco.MjData(m)
+        nom.qpos[:] = emb.nominal_qpos()
+        mujoco.mj_forward(m, nom)
+        corners = nom.xpos[self.sole_body] + np.einsum("kij,kj->ki", nom.xmat[self.sole_body].reshape(-1, 3, 3),
+                                                       self.sole_off)
+        for f in range(2):
+            pts = np.asarray(self._foot_contacts(nom, f, 10 ** 6)).reshape(-1, 3)
+            if _hull_area(pts[:, :2]) < FOOTPRINT_RATIO * _hull_area(corners[self.sole_foot == f, :2]):
+                return True
+        return False
 
     def _foot_contacts(self, d: mujoco.MjData, f: int, k: int) -> list[np.ndarray]:
         """At most ``k`` world positions [3] of the simulation's contacts between foot ``f`` and the ground: all of
