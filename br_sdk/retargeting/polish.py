@@ -5,8 +5,8 @@ Frames are independent: per frame and iteration one FK pass gives the keypoints 
 
     (Jᵀ W J + w_post² I_q + λ diag(Jᵀ W J) + ε I) Δ = Jᵀ W (y − x) + w_post² (q_nom − q)
 
-with the IK oracle's weights (:class:`br_sdk.retargeting.ik.IKOptions`: W = w² for keypoints and end effectors, w_post for the
-posture); a joint the step would push through a limit is held there and the step solved again without it.
+with the IK oracle's weights (:class:`br_sdk.retargeting.ik.IKOptions`: W = w² for keypoints and end effectors,
+w_post for the posture); a joint the step would push through a limit is held there and the step solved again without it.
 A frame whose final weighted error is not below its starting error keeps the start.
 
 Two uses: :func:`polish` (``--polish N``) solves every frame (or those over a threshold) of a robot motion at its
