@@ -136,9 +136,14 @@ def meta_trainer(monkeypatch, mini_spec, tmp_path):
     return make
 
 
-def test_training_batch_model_fk_and_losses_live_on_the_device(meta_trainer):
-    tr = meta_trainer(correction_gradient=True)
+@pytest.mark.parametrize("kind", ["pretrain", "adapt"])
+def test_training_batch_model_fk_and_losses_live_on_the_device(meta_trainer, kind):
+    """Pretraining and adaptation (the shipped shared model, frozen, evaluated once over the table on the device)."""
+    over = {"kind": kind, "model": {}} if kind == "adapt" else {}
+    tr = meta_trainer(correction_gradient=True, **over)
     tr.prepare()
+    if kind == "adapt":
+        assert tr.h.device.type == "meta" and not any(p.requires_grad for p in tr.shared.parameters())
     loss, terms = tr.batch_loss()
     loss.backward()
     assert loss.device.type == "meta" and {t.device.type for t in terms.values()} == {"meta"}
