@@ -15,6 +15,7 @@ import yaml
 from safetensors.torch import load_file
 
 import br_sdk
+from br_sdk.core.errors import BrSdkError
 
 TINY = {
     "kind": "pretrain", "robot": "mini_humanoid", "seed": 3, "corrections": 1,
@@ -230,15 +231,21 @@ def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_p
     job = _job(tmp_path, "pub", train=TINY["train"] | {"steps": 4})
     r = _cli("pretrain", "--job", job, "--json", env=env)
     assert r.wait(timeout=300) == 0, r.stderr.read()
-    monkeypatch.setattr(publish_mod, "DECODERS_DIR", tmp_path / "registry")
+    decoders = tmp_path / "checkout" / "registry" / "decoders"
+    monkeypatch.setattr(publish_mod, "DECODERS_DIR", decoders)
+    with pytest.raises(BrSdkError, match="source checkout"):  # not a checkout: no pyproject.toml beside registry/
+        publish(tmp_path / "pub", "mini_humanoid", shared=True)
+    assert not decoders.exists()
+    (tmp_path / "checkout" / "pyproject.toml").parent.mkdir(parents=True)
+    (tmp_path / "checkout" / "pyproject.toml").write_text("")
     dest = publish(tmp_path / "pub", "mini_humanoid", shared=True)
     metrics = json.loads((dest / "metrics.json").read_text())
     assert metrics["files"] == {"decoder": "decoder.safetensors", "shared": "shared.safetensors"}
-    for folder in (dest, tmp_path / "registry" / "shared"):
+    for folder in (dest, decoders / "shared"):
         again = load_job(folder / "job.yaml")
         assert again.out_dir.resolve() == (tmp_path / "pub").resolve()
     card = json.loads((dest / "card.json").read_text())
-    assert card["steps"] == 4 and card["size_bytes"] > 0
+    assert card["steps"] == 4 and card["size_bytes"] == (dest / "decoder.safetensors").stat().st_size
 
 
 def test_learning_rate_reaches_its_floor_by_the_time_limit():

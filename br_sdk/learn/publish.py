@@ -8,11 +8,22 @@ from pathlib import Path
 
 import yaml
 
+from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_text
 from br_sdk.retargeting.decoder import DECODERS_DIR
 
 PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
 """The files of a run directory that a published decoder keeps beside it."""
+
+
+def check_publishable(decoders_dir: Path) -> None:
+    """Refuse to publish unless ``decoders_dir`` lies in a source checkout (a ``registry/`` beside a
+    ``pyproject.toml``): an installed package's data is no place for a user's decoders."""
+    registry = decoders_dir.resolve().parent
+    if not (registry.parent / "pyproject.toml").is_file():
+        raise BrSdkError(f"--publish writes into a source checkout's registry; {registry} is an installed package's",
+                         field="--publish", fix="drop --publish: a finished adapt installs its decoder in "
+                                                "$BR_SDK_HOME/decoders (br-sdk install-decoder for a run)")
 
 
 def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
@@ -21,6 +32,7 @@ def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
     With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
     bundle summarises it for ``registry/index.yaml``.
     """
+    check_publishable(DECODERS_DIR)
     dest = DECODERS_DIR / robot
     dest.mkdir(parents=True, exist_ok=True)
     for f in PUBLISHED:
