@@ -50,19 +50,43 @@ def test_standing_short(g1):
     assert abs(res.qpos[-1, 2] - g1.nominal_qpos()[2]) < 0.03
 
 
-def test_qp_forces_of_standing_robot_carry_its_weight(g1):
+@pytest.mark.parametrize("name", ["unitree_g1", "unitree_h1"])  # forces at the sole corners / at the sim's contacts
+def test_qp_forces_of_standing_robot_carry_its_weight(name):
     """After a second of standing, the QP's contact forces sum to m·g (≤ 1 %), push only up and stay in the
-    friction pyramid; MuJoCo's own contact forces carry the same weight."""
+    friction pyramid."""
+    emb = br_sdk.get_robot(name)
     qp = trk.WholeBodyQP()
-    res = trk.execute(standing(g1, 30), g1, tracker=qp)
+    res = trk.execute(standing(emb, 30), emb, tracker=qp)
     assert res.success
+    assert qp.sim_contacts == (name == "unitree_h1")
     m = qp.model
     weight = float(m.body_subtreemass[qp.root]) * 9.81
     f = qp.last_forces
     assert f[:, 2].sum() == pytest.approx(weight, rel=0.01)
-    assert np.abs(f[:, :2].sum(0)).max() < 0.01 * weight
+    # horizontally, the forces are the CoM's acceleration (Newton, by MuJoCo's CoM Jacobian on the QP's qacc)
+    data = mujoco.MjData(m)
+    data.qpos[:] = res.qpos[-1]
+    mujoco.mj_kinematics(m, data)
+    mujoco.mj_comPos(m, data)
+    jc = np.zeros((3, m.nv))
+    mujoco.mj_jacSubtreeCom(m, data, jc, qp.root)
+    mass = float(m.body_subtreemass[qp.root])
+    np.testing.assert_allclose(f[:, :2].sum(0), mass * (jc @ qp.last_qacc)[:2], atol=0.01 * weight)
+    assert np.abs(f[:, :2].sum(0)).max() < 0.05 * weight
     assert (f[:, 2] >= -1e-9).all()
     assert (np.abs(f[:, :2]) <= trk.FRICTION * f[:, 2:3] + 1e-6).all()
+
+
+def test_exec_mampjpe_is_the_sdks_mampjpe():
+    """The tracker's per-frame aligned keypoint error equals br_sdk.evaluation.metrics' MAMPJPE."""
+    from scipy.spatial.transform import Rotation
+
+    from br_sdk.evaluation.metrics import mampjpe_per_frame
+    rng = np.random.default_rng(3)
+    y = rng.normal(size=(7, 18, 3))
+    r = Rotation.random(7, random_state=4).as_matrix()
+    x = np.einsum("tij,tkj->tki", r, y) + rng.normal(size=(7, 1, 3)) + 0.01 * rng.normal(size=(7, 18, 3))
+    np.testing.assert_allclose(trk._kabsch_error(x, y), mampjpe_per_frame(x, y), rtol=1e-9)
 
 
 def test_root_flying_away_fails_on_root_height(g1):
