@@ -200,7 +200,8 @@ class LinearTemporalBlock(torch.nn.Module):
 def int8_layers(module: torch.nn.Module) -> torch.nn.Module:
     """A copy of ``module`` (a shared model or a head) whose linear layers, temporal convolutions included
     (:class:`LinearTemporalBlock`), are int8 dynamically quantised (weights per output channel) with
-    :data:`INT8_ENGINE`, except :data:`INT8_FLOAT_LAYERS`; float32 in and out. Parameters outside layers (the head's nominal state) stay float32."""
+    :data:`INT8_ENGINE`, except :data:`INT8_FLOAT_LAYERS`; float32 in and out. Parameters outside layers (the
+    head's nominal state) stay float32."""
     qd = _quantize_dynamic()
     if qd is None:
         raise DecoderError("this torch has no torch.ao.quantization.quantize_dynamic", field="precision",
