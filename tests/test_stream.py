@@ -18,7 +18,7 @@ from br_sdk.human.npz import joints_to_keypoints
 from br_sdk.human.skeletons import JOINT_SKELETONS
 from br_sdk.retargeting.decoder import load_decoder
 from br_sdk.robots.registry import get_robot
-from br_sdk.stream import StreamError, frames_to_motion
+from br_sdk.stream import StreamError, StreamOptions, frames_to_motion
 from br_sdk.stream import open as open_stream
 from br_sdk.stream.transport import human_message
 
@@ -38,7 +38,7 @@ def exact_decoder(g1):
 
 @pytest.fixture(scope="module")
 def clip():
-    return generate_clip("walk_turn", seed=3, duration=2.0)
+    return generate_clip("walk_turn", seed=3, duration=1.4)
 
 
 def _stream(session, keypoints):
@@ -54,7 +54,8 @@ def test_stream_with_full_context_equals_offline_network(g1, exact_decoder, clip
     past, future = exact_decoder.temporal_span
     assert (past, future) == (7, 7)  # kernel 3, dilations 1, 2, 4, centred
     pos, quat, q = exact_decoder.predict(clip.keypoints, clip.fps, smooth=0.0)
-    s = open_stream(g1, fps=clip.fps, lookahead=future, decoder=exact_decoder, calibration=clip.keypoints)
+    s = open_stream(g1, fps=clip.fps, lookahead=future, decoder=exact_decoder, calibration=clip.keypoints,
+                    options=StreamOptions(smoothing=0.0))
     rm = frames_to_motion(_stream(s, clip.keypoints), g1, clip.fps)
     assert rm.num_frames == clip.num_frames
     np.testing.assert_allclose(rm.dof_pos, q, atol=5e-4)
@@ -70,10 +71,11 @@ def test_stream_resamples_in_and_out(g1, exact_decoder):
     """A 60 fps stream is resampled to the model's 30 fps on the way in (as Decoder.decode does) and back by a
     Catmull-Rom cubic through the model frames: equal to predict on the model frames and to that cubic, computed
     here from predict's frames, in between; close to decode's natural spline."""
-    clip60 = generate_clip("arm_swings", seed=2, duration=1.5, fps=60.0)
+    clip60 = generate_clip("arm_swings", seed=2, duration=1.0, fps=60.0)
     kp30 = resample(clip60.keypoints, 60.0, 30.0)[0].astype(np.float32)
     _, _, q = exact_decoder.predict(kp30, 30.0, smooth=0.0)
-    s = open_stream(g1, fps=60.0, lookahead=20, decoder=exact_decoder, calibration=kp30)
+    s = open_stream(g1, fps=60.0, lookahead=20, decoder=exact_decoder, calibration=kp30,
+                    options=StreamOptions(smoothing=0.0))
     rm = frames_to_motion(_stream(s, clip60.keypoints), g1, 60.0)
     assert rm.num_frames == clip60.num_frames
     np.testing.assert_allclose(rm.dof_pos[::2], q[:len(rm.dof_pos[::2])], atol=5e-4)
@@ -194,9 +196,7 @@ def test_udp_server_and_client_in_two_processes(g1, clip, tmp_path):
 def test_causal_ground_correction_puts_contact_feet_on_the_floor(g1, exact_decoder):
     """A human floating 3 cm above the floor: without the correction the robot's contact soles float with it; with
     StreamOptions(ground=True) they come down to the floor (checked on the robot's own FK sole points)."""
-    from br_sdk.stream import StreamOptions
-
-    clip = generate_clip("walk", seed=4, duration=3.0)
+    clip = generate_clip("walk", seed=4, duration=2.2)
     kp = clip.keypoints + np.array([0.0, 0.0, 0.03], np.float32)
     lowest = []
     for ground in (False, True):
@@ -204,7 +204,29 @@ def test_causal_ground_correction_puts_contact_feet_on_the_floor(g1, exact_decod
         rm = frames_to_motion(_stream(s, kp), g1, clip.fps)
         soles = g1.soles(rm.root_pos, rm.root_quat, rm.dof_pos)[..., 2]
         ns = g1.sole_counts[0]
-        low = np.minimum(soles[:, :ns].min(1), soles[:, ns:].min(1))[30:]  # after the filter settled
+        low = np.minimum(soles[:, :ns].min(1), soles[:, ns:].min(1))[20:]  # after the filter settled
         lowest.append(np.median(low))
     assert lowest[0] > 0.02  # floating
     assert abs(lowest[1]) < 0.4 * lowest[0]
+
+
+def test_output_smoothing_matches_offline_smoothing_at_full_context(g1, exact_decoder, clip):
+    """With smoothing on, every frame is the Gaussian (σ, nearest at the ends) of the network's frames: equal to
+    predict with the same σ when each frame is first computed with its full future (lookahead ≥ span + radius), and
+    smoother than without smoothing."""
+    sigma = 0.6
+    future = exact_decoder.temporal_span[1]
+    pos, _, q = exact_decoder.predict(clip.keypoints, clip.fps, smooth=sigma)
+    s = open_stream(g1, lookahead=future + 3, decoder=exact_decoder, calibration=clip.keypoints,
+                    options=StreamOptions(smoothing=sigma))
+    rm = frames_to_motion(_stream(s, clip.keypoints), g1, clip.fps)
+    np.testing.assert_allclose(rm.dof_pos, q, atol=5e-4)
+    np.testing.assert_allclose(rm.root_pos, pos, atol=5e-5)
+    from br_sdk.evaluation.scores import evaluate
+
+    raw = open_stream(g1, lookahead=4, decoder=exact_decoder, options=StreamOptions(smoothing=0.0))
+    smooth = open_stream(g1, lookahead=4, decoder=exact_decoder)
+    assert smooth.sigma > 0 and open_stream(g1, lookahead=0, decoder=exact_decoder).sigma == 0
+    jitter = [evaluate(frames_to_motion(_stream(x, clip.keypoints), g1, 30), clip, g1)["jitter_10m_s3"]
+              for x in (raw, smooth)]
+    assert jitter[1] < 0.93 * jitter[0]

@@ -25,8 +25,10 @@ How a frame is decoded (the offline :meth:`br_sdk.retargeting.decoder.Decoder.de
    clip cut at the newest frame sees.
 5. Heads, correction passes and the Gauss-Newton stage
    (:meth:`~br_sdk.retargeting.decoder.Decoder.decode_window`) run on that one frame: the stage solves every frame
-   (offline solves every 4th and interpolates, which needs the future), and the offline output smoothing
-   (a Gaussian of half a frame) is left out (it needs two future frames).
+   (offline solves every 4th and interpolates, which needs the future). The offline output smoothing (a Gaussian
+   of about half a model frame) is applied when the lookahead reaches a model frame
+   (:attr:`StreamOptions.smoothing`); each frame's output is then computed once, when it first enters the
+   Gaussian's reach.
 6. Output frames are resampled back to the input rate by a Catmull-Rom cubic through the four nearest model frames
    (quaternion components sign-aligned, renormalised; offline decoding fits a natural cubic spline through all of
    them), the model frames beyond the newest replaced by the newest (at L = 0 above 30 fps: the newest held).
@@ -52,7 +54,7 @@ from br_sdk.core.rotations import matrix_to_wxyz
 from br_sdk.human.alignment import align_morphology, conform_trunk, leg_scale, link_vectors, robot_lengths_array
 from br_sdk.human.npz import joints_to_keypoints
 from br_sdk.nets.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, canonicalise
-from br_sdk.retargeting.decoder import Decoder, load_decoder
+from br_sdk.retargeting.decoder import BF16_SMOOTHING_FRAMES, OUTPUT_SMOOTHING_FRAMES, Decoder, load_decoder
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
 
@@ -72,6 +74,10 @@ class StreamOptions:
         ground_tau_s: time constant (s) of that correction's exponential moving average.
         contact_height: a foot keypoint (robot targets) below this height (m) may be in contact.
         contact_speed: ... and slower than this (m/s, backward difference).
+        smoothing: σ (model frames) of the Gaussian over the outputs (:meth:`StreamSession._output`); None = the
+            decoder's offline default (:data:`~br_sdk.retargeting.decoder.OUTPUT_SMOOTHING_FRAMES`, or
+            :data:`~br_sdk.retargeting.decoder.BF16_SMOOTHING_FRAMES` in bfloat16) when the lookahead reaches at
+            least one model frame, else 0 (none).
         threads: torch's intra-op threads during a push (restored after it); the per-frame products are small, and
             on a busy machine several threads waiting on each other made a push 20-30 times slower than one thread.
             None leaves torch's setting.
@@ -83,6 +89,7 @@ class StreamOptions:
     contact_height: float = 0.05
     contact_speed: float = 0.3
     threads: int | None = 1
+    smoothing: float | None = None
 
 
 @dataclass
@@ -180,7 +187,8 @@ class _ModelFrame:
     H: torch.Tensor | None = None
     B: torch.Tensor | None = None
     enc: torch.Tensor | None = None
-    out: dict = field(default_factory=dict)  # (window end, end is the newest) → (pos, rot, q)
+    out: dict = field(default_factory=dict)  # (window end, end is the newest) → (pos, quat, q)
+    latest: tuple | None = None  # the last of them computed
 
 
 class StreamSession:
@@ -216,8 +224,15 @@ class StreamSession:
             mi = np.stack([self._model_input_fixed(f) for f in cal]) if self._canonical else cal
             legs = np.sort(_lengths(mi)[:, _LEG_LINKS], axis=0)[(len(mi) - 1) // 2]
         self._legs = _Running(4, limit, legs)
+        sigma = self.options.smoothing
+        if sigma is None:  # without a future frame the Gaussian only lags (L = 0: +1 mm MAMPJPE on the BVH clips)
+            ahead = self.lookahead * self.model_fps / self.fps >= 1
+            sigma = (BF16_SMOOTHING_FRAMES if decoder.bf16 else OUTPUT_SMOOTHING_FRAMES) if ahead else 0.0
+        self.sigma = float(sigma)
+        self._radius = int(4 * self.sigma + 0.5)
+        self._gauss = np.exp(-0.5 * (np.arange(-self._radius, self._radius + 1) / max(self.sigma, 1e-9)) ** 2)
         self._bounds = tuple(b.numpy().astype(np.float64) for b in self.robot.clamp_bounds())
-        self._keep = self.past + self.future + math.ceil(self.lookahead * self.model_fps / self.fps) + 4
+        self._keep = self.past + self.future + math.ceil(self.lookahead * self.model_fps / self.fps) + 4 + self._radius
         self._inputs: dict[int, np.ndarray] = {}
         self._frames: dict[int, _ModelFrame] = {}
         self._n_in = 0  # input frames pushed
@@ -360,32 +375,51 @@ class StreamSession:
             f.H, f.B, f.enc = H[first - lo + i], B[first - lo + i], enc[i]
             f.out.clear()
 
-    def _model_output(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(pos [3], rot [3, 3], q [d]) of model frame k with the frames there are now (cached per window end)."""
-        end = min(self._n_model - 1, k + self.future)
+    def _model_output(self, k: int, once: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(pos [3], quat [4] wxyz, q [d]) of model frame k with the frames there are now (cached per window end);
+        with ``once`` the first one computed for that frame."""
         f = self._frames[k]
+        if once and f.latest is not None:
+            return f.latest
+        end = min(self._n_model - 1, k + self.future)
         key = (end, end == self._n_model - 1)  # the newest frame's encoding changes with the next frame
         if key not in f.out:
             start = max(0, k - self.past)
             enc = torch.stack([self._frames[i].enc for i in range(start, end + 1)])
             pos, rot, q = self.decoder.decode_window(enc, k - start, f.y, f.H, f.B)
-            f.out[key] = (pos.numpy().astype(np.float64), rot.numpy().astype(np.float64), q.numpy().astype(np.float64))
-        return f.out[key]
+            f.out[key] = (pos.numpy().astype(np.float64), matrix_to_wxyz(rot.numpy()[None])[0].astype(np.float64),
+                          q.numpy().astype(np.float64))
+        f.latest = f.out[key]
+        return f.latest
+
+    def _output(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Model frame k's output, smoothed over time like offline decoding's outputs (Gaussian of σ =
+        :attr:`sigma` model frames, radius 4σ, indices clamped to the frames there are): each frame's output is
+        then computed once, when first needed (so one new frame per push), and the smoothing reaches the frames
+        up to the newest."""
+        if self.sigma <= 0:
+            return self._model_output(k)
+        last = self._n_model - 1
+        idx = [min(max(k + j, 0), last) for j in range(-self._radius, self._radius + 1)]
+        vals = [self._model_output(i, once=True) for i in idx]
+        w = self._gauss / self._gauss.sum()
+        centre = vals[self._radius][1]
+        quats = np.stack([v[1] if v[1] @ centre >= 0 else -v[1] for v in vals])
+        quat = w @ quats
+        return w @ np.stack([v[0] for v in vals]), quat / np.linalg.norm(quat), w @ np.stack([v[2] for v in vals])
 
     def _emit(self, i: int) -> RobotFrame:
         u = i * self.model_fps / self.fps
         last = self._n_model - 1
         k0 = min(math.floor(u + 1e-9), last)
         w = u - k0
-        pos, rot, q = self._model_output(k0)
-        quat = matrix_to_wxyz(rot[None])[0].astype(np.float64)
+        pos, quat, q = self._output(k0)
         if w > 1e-9 and k0 < last:  # Catmull-Rom through model frames k0 − 1 … k0 + 2 (indices clamped)
-            pts = [self._model_output(min(max(k, 0), last)) if k != k0 else (pos, rot, q)
+            pts = [self._output(min(max(k, 0), last)) if k != k0 else (pos, quat, q)
                    for k in (k0 - 1, k0, k0 + 1, k0 + 2)]
-            quats = [matrix_to_wxyz(r[None])[0].astype(np.float64) for _, r, _ in pts]
-            quats = [qq if qq @ quat >= 0 else -qq for qq in quats]
-            pos = catmull_rom([p for p, _, _ in pts], w)
-            q = catmull_rom([j for _, _, j in pts], w)
+            quats = [p[1] if p[1] @ quat >= 0 else -p[1] for p in pts]
+            pos = catmull_rom([p[0] for p in pts], w)
+            q = catmull_rom([p[2] for p in pts], w)
             quat = catmull_rom(quats, w)
             quat /= np.linalg.norm(quat)
         lo, hi = self._bounds
