@@ -27,6 +27,10 @@ ZMP_REF_WEIGHT = 0.1
 """Weight of staying near the reference CoM, relative to the ZMP term (both in metres)."""
 SMOOTH_WEIGHT = 0.02
 """Weight of the CoM's acceleration × frame time² (damps the least-squares solution's ripples)."""
+START_WEIGHT = 10.0
+START_FRAMES = 2
+"""The plan keeps to the reference's CoM with weight START_WEIGHT over the first START_FRAMES frames (position and
+velocity at the start, where the execution begins from the reference's state)."""
 ROUNDS = 4
 """Rounds of project-and-solve."""
 
@@ -105,7 +109,9 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
     supported = schedule.any(1)
     A = (identity(t, format="csr") - diags(k) @ d2)
     W = diags(supported.astype(float))
-    reg = (ZMP_REF_WEIGHT ** 2) * identity(t, format="csr")
+    near = np.full(t, ZMP_REF_WEIGHT ** 2)
+    near[:START_FRAMES] = START_WEIGHT ** 2  # the execution starts from the reference's state: so does the plan
+    reg = diags(near)
     smooth = (SMOOTH_WEIGHT / (fps * fps)) ** 2 * (d2.T @ d2)
     lhs = (A.T @ W @ A + reg + smooth).tocsc()
     plan = com.copy()
@@ -118,6 +124,6 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
         if np.allclose(target, p, atol=1e-4):
             break
         for ax in range(2):
-            rhs = A.T @ (W @ target[:, ax]) + ZMP_REF_WEIGHT ** 2 * com[:, ax]
+            rhs = A.T @ (W @ target[:, ax]) + near * com[:, ax]
             plan[:, ax] = spsolve(lhs, rhs)
     return plan
