@@ -7,7 +7,8 @@
   or a video, through :func:`br_sdk.human.video.load_video` with ``--height``) pushed frame by frame, at its own rate
   with ``--realtime``, else as fast as it goes.
 - ``--lookahead L`` (input frames, default 4), ``--view``: a MuJoCo viewer of the robot when a display exists,
-  ``--json``: one summary document (frames, latency p50/p99 in ms, ...).
+  ``--json``: one summary document (frames, push latency p50/p99 in ms — without the first 30 pushes of a file
+  longer than 60 frames —, ...).
 """
 from __future__ import annotations
 
@@ -195,7 +196,7 @@ def _replay(args: argparse.Namespace, emb: object, options: object, frames: list
     wall = time.perf_counter() - start
     if sock is not None:
         sock.close()
-    lat = np.asarray(latency)
+    lat = np.asarray(latency[30:] if len(latency) > 60 else latency)  # warm: the first calls compile and fill caches
     doc = {"robot": emb.name, "input": str(path), "fps": motion.fps, "lookahead": args.lookahead,
            "realtime": bool(args.realtime), "frames_in": motion.num_frames, "frames_out": len(frames),
            "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
