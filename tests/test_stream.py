@@ -113,6 +113,11 @@ def test_bad_frames_are_refused_and_the_session_goes_on(g1, exact_decoder, clip)
     for frame in (bad, np.zeros((17, 3)), "x", [[1, 2]]):
         with pytest.raises(StreamError):
             s.push(frame)
+    for options in (StreamOptions(smoothing=-1.0), StreamOptions(stats_frames=0), StreamOptions(threads=0)):
+        with pytest.raises(StreamError, match="options"):
+            open_stream(g1, decoder=exact_decoder, options=options)
+    with pytest.raises(StreamError, match="lookahead"):
+        open_stream(g1, lookahead=-1, decoder=exact_decoder)
     assert s.frames_in == 1
     a, b = s.push(clip.keypoints[1]), ref.push(clip.keypoints[1])
     assert got == [] and a[0].index == b[0].index == 0

@@ -206,7 +206,11 @@ class StreamSession:
         self.fps = float(fps)
         self.lookahead = int(lookahead)
         self.skeleton = skeleton
-        self.options = options or StreamOptions()
+        self.options = opt = options or StreamOptions()
+        if (opt.stats_frames < 1 or (opt.smoothing is not None and not opt.smoothing >= 0) or opt.ground_tau_s <= 0
+                or (opt.threads is not None and opt.threads < 1)):
+            raise StreamError(f"stream options out of range: {opt}", field="options",
+                              fix="stats_frames ≥ 1, smoothing ≥ 0 (or None), ground_tau_s > 0, threads ≥ 1 (or None)")
         self.model_fps = float(decoder.cfg.fps)
         self.past, self.future = decoder.temporal_span
         cal = None
