@@ -119,6 +119,8 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--body-model", action=_BodyModelDir, default=None, metavar="DIR",
                    help="AMASS input: the folder of the SMPL-H / SMPL-X model .npz files you obtained "
                         "(default: $BR_SDK_BODY_MODELS; docs/formats.md)")
+    p.add_argument("--height", type=float, default=None, metavar="M",
+                   help="video input: the person's height in metres (default 1.70; docs/live.md)")
     p.add_argument("--fps", type=float, default=None, metavar="F",
                    help="the input's frame rate where the file has none (HumanML3D .npy: default 20); other inputs "
                         "are resampled to F")
@@ -145,7 +147,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     retargeter = Retargeter(args.robot, _options(args))
     emb = retargeter.emb
-    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps)
+    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height)
     bar = None
     if not args.json and sys.stderr.isatty() and args.method == "ik":
         from tqdm import tqdm
@@ -280,7 +282,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not path.exists():
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
-        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps)
+        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height)
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:

@@ -23,7 +23,7 @@ from br_sdk.human.contacts import detect_contacts
 from br_sdk.human.humanml3d import HUMANML3D_FPS, read_humanml3d_npy
 from br_sdk.human.npz import RawNpzMotion, read_motion_npz, y_up_to_z_up
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
-from br_sdk.human.video import load_video
+from br_sdk.human.video import DEFAULT_HEIGHT_M, load_video
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "inch": 0.0254, "cmu": 0.056444}
 """Metres per file unit. ``cmu`` is the CMU ASF length unit (1/0.45 inch = 0.056444 m)."""
@@ -420,7 +420,7 @@ def _load_raw(raw: RawNpzMotion, path: Path, fmt: str, *, fps: float | None, uni
 def load_motion(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
                 fill_gaps: bool = False, up: str | None = None, skeleton: str | None = None,
                 ground: bool | None = None, body_model: str | Path | None = None,
-                allow_pickle_model: bool = False) -> HumanMotion:
+                allow_pickle_model: bool = False, height: float | None = None) -> HumanMotion:
     """Load human motion from ``.bvh``, ``.npz`` (keypoints, joints or AMASS parameters), HumanML3D ``.npy`` or video.
 
     Args:
@@ -438,6 +438,7 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
         body_model: AMASS only: the folder (or file) of the SMPL-H / SMPL-X body model; default
             ``$BR_SDK_BODY_MODELS`` (:mod:`br_sdk.human.amass`).
         allow_pickle_model: AMASS only: also read a ``.pkl`` body model (a pickle: only for files you trust).
+        height: video only: the person's height in metres (default 1.70; :func:`br_sdk.human.video.load_video`).
 
     A file without a frame rate (HumanML3D ``.npy``: 20 fps by default) takes ``fps`` as its rate.
 
@@ -459,16 +460,17 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
                         allow_pickle_model=allow_pickle_model)
     if suffix in NPY_EXTENSIONS:
         return load_humanml3d(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
-    if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video]); height 1.70 m (load_video for more)
-        return load_video(path, fps=fps)
+    if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video], br_sdk.human.video)
+        return load_video(path, fps=fps, height=DEFAULT_HEIGHT_M if height is None else height)
     raise MotionError(f"unsupported motion file type {suffix or '(none)'!r}", file=path,
                       fix="use .bvh, .npz (keypoints, joints + skeleton, AMASS), HumanML3D .npy or a video")
 
 
 def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None,
-                      fps: float | None = None) -> HumanMotion:
+                      fps: float | None = None, height: float | None = None) -> HumanMotion:
     """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` and ``fps`` when given: ``fps``
-    is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others)."""
+    is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others; ``height``
+    the person's in a video, m)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion), units=units, fps=fps)
+    return load_motion(Path(motion), units=units, fps=fps, height=height)
