@@ -16,6 +16,7 @@ from br_sdk.human.video import (
     _WORLD_TO_ZUP,
     NUM_LANDMARKS,
     TORSO_FRACTION,
+    LiveKeypoints,
     OneEuro,
     keypoints_from_landmarks,
     landmarks_to_keypoints,
@@ -121,6 +122,22 @@ def test_one_euro_filter():
     lag_fast = [OneEuro(30.0, 1.5, 5.0), OneEuro(30.0, 1.5, 0.0)]
     lags = [abs(np.stack([h(x) for x in ramp])[-1, 0] - 3.0) for h in lag_fast]
     assert lags[0] < 0.5 * lags[1]  # beta opens the cut-off with speed
+
+
+def test_live_keypoints_frame_by_frame_follow_the_clip_version():
+    """LiveKeypoints (causal: running scale and lengths, filters as frames come) ends up where the whole-clip
+    version is; a frame without a person gives None, a jump of the hip in the image restarts the estimate."""
+    n = 45
+    _, _, lm, image, _ = _synthetic(n)
+    clip, _ = keypoints_from_landmarks(lm, image, np.ones(n, bool), 30.0, W, H, height_m=1.8, fov_deg=FOV)
+    live = LiveKeypoints(30.0, W, H, height_m=1.8, fov_deg=FOV, stats_frames=n)
+    out = np.stack([live(lm[i], image[i]) for i in range(n)])
+    assert np.abs(out[-10:] - clip[-10:]).max() < 0.02  # 2 cm, once the running scale has the whole clip
+    assert standing_height(out[-1:]) == pytest.approx(1.8, rel=0.02)
+    np.testing.assert_allclose(out[:, [K["left_foot"], K["right_foot"]], 2].min(1), 0.0, atol=1e-5)
+    assert live(None, None) is None and live.no_person == 1
+    live(lm[0], image[0] + 0.5)
+    assert live.restarts == 1
 
 
 # ---------------------------------------------------------------------------------------- real videos

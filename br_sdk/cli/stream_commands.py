@@ -6,6 +6,8 @@
 - ``stream FILE --robot NAME [--realtime] [--send udp://…] [--out ROBOT.npz]``: a motion file (``.bvh``, ``.npz``,
   or a video, through :func:`br_sdk.human.video.load_video` with ``--height``) pushed frame by frame, at its own rate
   with ``--realtime``, else as fast as it goes.
+- ``stream --camera N --robot NAME`` (or ``stream VIDEO --live``): MediaPipe Pose frame by frame
+  (:class:`br_sdk.human.video.LiveKeypoints`), frames without a person skipped and counted.
 - ``--lookahead L`` (input frames, default 4), ``--view``: a MuJoCo viewer of the robot when a display exists,
   ``--json``: one summary document (frames, push latency p50/p99 in ms — without the first 30 pushes of a file
   longer than 60 frames —, ...).
@@ -34,6 +36,10 @@ def add_stream_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fps", type=float, default=30.0, help="--listen: frame rate of the incoming frames (default 30)")
     p.add_argument("--skeleton", default=None, help="--listen: frames carry 'joints' of this skeleton (smpl24, …)")
     p.add_argument("--realtime", action="store_true", help="FILE: push frames at the file's own rate")
+    p.add_argument("--camera", type=int, default=None, metavar="N",
+                   help="stream from camera N (MediaPipe Pose frame by frame, br_sdk.human.video.LiveKeypoints)")
+    p.add_argument("--live", action="store_true",
+                   help="VIDEO file: read it frame by frame as a camera would be (causal), not the whole clip first")
     p.add_argument("--height", type=float, default=1.70, help="video: the person's height in metres (default 1.70)")
     p.add_argument("--ground", action="store_true", help="causal root-height correction from foot contacts")
     p.add_argument("--out", default=None, help="also save the robot motion (.npz, DESIGN §7)")
@@ -95,8 +101,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
     from br_sdk.stream import StreamOptions, frames_to_motion
     from br_sdk.stream import open as open_stream
 
-    if (args.input is None) == (args.listen is None):
-        raise BrSdkError("give a motion FILE or --listen udp://HOST:PORT (one of them)", field="INPUT",
+    if sum(x is not None for x in (args.input, args.listen, args.camera)) != 1:
+        raise BrSdkError("give a motion FILE, --camera N or --listen udp://HOST:PORT (one of them)", field="INPUT",
                          fix="br-sdk stream FILE --robot NAME, or br-sdk stream --robot NAME --listen udp://…")
     if args.lookahead < 0:
         raise BrSdkError(f"--lookahead must be ≥ 0, got {args.lookahead}", field="--lookahead")
@@ -109,6 +115,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
         if args.listen is not None:
             doc = _serve(args, emb, options, frames, viewer)
             fps = args.fps
+        elif args.camera is not None or args.live:
+            doc, fps = _live(args, emb, options, frames, viewer, open_stream)
         else:
             doc, fps = _replay(args, emb, options, frames, viewer, open_stream)
     finally:
@@ -207,3 +215,49 @@ def _replay(args: argparse.Namespace, emb: object, options: object, frames: list
         doc["video"] = {k: motion.meta[k] for k in ("frames", "first_frame", "filled_frames", "scale")}
         doc["video"]["no_person_frames"] = len(motion.meta["no_person_frames"])
     return doc, motion.fps
+
+
+def _live(args: argparse.Namespace, emb: object, options: object, frames: list, viewer: _Viewer,
+          open_stream: object) -> tuple[dict, float]:
+    """A camera (or a video file read as one): pose, keypoints and the stream, frame by frame."""
+    import numpy as np
+
+    from br_sdk.human.loader import VIDEO_EXTENSIONS
+    from br_sdk.human.video import LiveKeypoints, VideoPose
+
+    source: int | Path = args.camera if args.camera is not None else Path(args.input)
+    if isinstance(source, Path) and (not source.exists() or source.suffix.lower() not in VIDEO_EXTENSIONS):
+        raise BrSdkError("--live reads a video file", file=source, field="INPUT",
+                         fix=f"give a video ({', '.join(VIDEO_EXTENSIONS)}) or --camera N")
+    vp = VideoPose(source)
+    live = LiveKeypoints(vp.fps, vp.width, vp.height, height_m=args.height)
+    session = open_stream(emb, fps=vp.fps, lookahead=args.lookahead, options=options, precision=args.precision)
+    latency, n = [], 0
+    start = time.perf_counter()
+    try:
+        for i, world, image in vp.landmarks(args.max_frames):
+            n += 1
+            if args.realtime and isinstance(source, Path):
+                wait = start + i / vp.fps - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+            kp = live(world, image)
+            if kp is None:
+                continue
+            t0 = time.perf_counter()
+            out = session.push(kp)
+            latency.append((time.perf_counter() - t0) * 1e3)
+            for fr in out:
+                frames.append(fr)
+                viewer.show(fr)
+    finally:
+        vp.close()
+    frames.extend(session.flush())
+    wall = time.perf_counter() - start
+    lat = np.asarray((latency[30:] if len(latency) > 60 else latency) or [0.0])
+    doc = {"robot": emb.name, "input": str(source), "fps": vp.fps, "lookahead": args.lookahead,
+           "video_frames": n, "no_person_frames": live.no_person, "track_restarts": live.restarts,
+           "frames_in": session.frames_in, "frames_out": len(frames),
+           "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
+           "frames_per_s": n / max(wall, 1e-9)}
+    return doc, vp.fps

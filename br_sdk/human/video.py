@@ -29,8 +29,8 @@ z away from the camera) and *image* landmarks (x, y as fractions of the image wi
    interpolation and counted in ``meta["filled_frames"]``. No frame is invented beyond the first and last
    detection.
 
-``br-sdk stream VIDEO`` reads the whole video this way first and then streams its frames (a live camera is not
-supported yet: steps 2, 4 and 5 use the whole clip).
+``br-sdk stream VIDEO`` reads the whole video this way first and then streams its frames; ``br-sdk stream
+--camera N`` (or ``--live`` with a video file) uses :class:`LiveKeypoints`, the same steps one frame at a time.
 """
 from __future__ import annotations
 
@@ -265,6 +265,66 @@ def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.nda
             "filled_frames": int((~f).sum()), "scale": float(scale), "height_m": float(height_m),
             "fov_deg": float(fov_deg), "contact_frames": int(contacts.any(1).sum())}
     return kp.astype(np.float32), meta
+
+
+class LiveKeypoints:
+    """Steps 1–5 one frame at a time, for a live source (camera) or a stream (causal: nothing from later frames).
+
+    Differences from :func:`keypoints_from_landmarks`: the scale and the link lengths are running medians over the
+    first :attr:`stats_frames` frames with a person (then frozen), the One-Euro filters run as the frames come, frames
+    without a person give ``None`` (nothing is interpolated), and a jump of the hip centre by more than
+    :data:`TRACK_JUMP` (another person) restarts the estimate (``restarts`` counts them).
+    """
+
+    def __init__(self, fps: float, width: int, height: int, *, height_m: float = DEFAULT_HEIGHT_M,
+                 fov_deg: float = DEFAULT_FOV_DEG, filter_params: tuple[float, float] | None = (1.5, 0.5),
+                 stats_frames: int = 30) -> None:
+        if not (math.isfinite(height_m) and 1.0 <= height_m <= 2.5):
+            raise MotionError(f"height must be 1.0–2.5 m, got {height_m}", field="--height")
+        self.fps, self.width, self.height = float(fps), int(width), int(height)
+        self.height_m, self.fov_deg, self.filter_params = float(height_m), float(fov_deg), filter_params
+        self.stats_frames = int(stats_frames)
+        self.restarts = 0
+        self.no_person = 0
+        self._reset()
+
+    def _reset(self) -> None:
+        self._bodies: list[np.ndarray] = []
+        self._origin: np.ndarray | None = None
+        self._hip: np.ndarray | None = None
+        self._scale = self._lengths = None
+        fp = self.filter_params
+        self._fb = OneEuro(self.fps, *fp) if fp else None
+        self._fr = OneEuro(self.fps, ROOT_MIN_CUTOFF, fp[1]) if fp else None
+
+    def __call__(self, world: np.ndarray | None, image: np.ndarray | None) -> np.ndarray | None:
+        """World landmarks [33, 3] and image landmarks [33, 2] of one frame (or None) → keypoints [18, 3] float32
+        (m, Z-up, lower foot on z = 0) or None when there is no person."""
+        if world is None or image is None:
+            self.no_person += 1
+            return None
+        w, im = np.asarray(world, np.float64), np.asarray(image, np.float64)
+        hip = 0.5 * (im[23] + im[24])
+        if self._hip is not None and np.linalg.norm(hip - self._hip) > TRACK_JUMP:
+            self.restarts += 1
+            self._reset()
+        self._hip = hip
+        body = landmarks_to_keypoints(w)
+        root = image_root(w, im, self.width, self.height, self.fov_deg) @ _WORLD_TO_ZUP.T
+        root[2] = 0.0
+        if self._scale is None or len(self._bodies) < self.stats_frames:
+            self._bodies.append(body)
+            b = np.stack(self._bodies)
+            self._scale = self.height_m / standing_height(b)
+            self._lengths = np.median(np.linalg.norm(b[:, 1:] - b[:, list(PARENTS[1:])], axis=-1), axis=0)
+        if self._origin is None:
+            self._origin = root.copy()
+        body, root = body * self._scale, (root - self._origin) * self._scale
+        if self._fb is not None:
+            body, root = self._fb(body), self._fr(root)
+        kp = rigid_lengths(body[None], self._lengths * self._scale)[0] + root
+        kp[:, 2] -= kp[[KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]], 2].min()
+        return kp.astype(np.float32)
 
 
 class VideoPose:
