@@ -8,7 +8,7 @@ to offline decoding (Decoder.decode), for offline decoding and the stream at loo
 on the BVH clips in ../shared/motions/bvh (resampled to 30 fps) and on generated clips; the stream's clip
 statistics are running medians (what a live stream has) and, for MAMPJPE, a calibration from the clip itself.
 Latency: br_sdk.stream.bench (push → robot frame, warm).
-Video: MediaPipe Pose + mapping (br_sdk.human.video) + stream push per frame on ../shared/videos, frames/s.
+Video: MediaPipe Pose + br_sdk.human.video.LiveKeypoints + stream push per frame on ../shared/videos, frames/s.
 The numbers are noisy on a loaded machine: compare within one run.
 """
 from __future__ import annotations
@@ -65,32 +65,33 @@ def accuracy(robot: str) -> dict:
 
 
 def video_fps(robot: str, max_frames: int = 90) -> dict:
-    try:
-        from br_sdk.human.video import VideoPose, image_root, landmarks_to_keypoints
-    except ImportError:
+    """MediaPipe Pose + br_sdk.human.video.LiveKeypoints + stream push, frame by frame (as `br-sdk stream --live`)."""
+    import importlib.util
+
+    if importlib.util.find_spec("mediapipe") is None:
         return {}
+    from br_sdk.human.video import LiveKeypoints, VideoPose
+
     emb = br_sdk.get_robot(robot)
     out = {}
     for path in sorted((SHARED / "videos").glob("*.mp4")):
         vp = VideoPose(path)
+        live = LiveKeypoints(vp.fps, vp.width, vp.height)
         s = open_stream(emb, fps=vp.fps, lookahead=4)
-        n = pushed = 0
+        n = 0
         t_pose = 0.0
-        t0 = time.perf_counter()
-        last = time.perf_counter()
+        t0 = last = time.perf_counter()
         for _, w, im in vp.landmarks(max_frames):
             t_pose += time.perf_counter() - last
             n += 1
-            if w is not None:  # the per-frame part of the video loader: mapping, root, ground (no clip filters)
-                kp = landmarks_to_keypoints(w) + (image_root(w, im, vp.width, vp.height) * [1, 0, 1])[[0, 2, 1]]
-                kp[:, 2] -= kp[[13, 17], 2].min()
+            kp = live(w, im)
+            if kp is not None:
                 s.push(kp)
-                pushed += 1
             last = time.perf_counter()
         s.flush()
         wall = time.perf_counter() - t0
         vp.close()
-        out[path.name] = {"frames": n, "pushed": pushed, "frames_per_s": n / wall,
+        out[path.name] = {"frames": n, "pushed": s.frames_in, "frames_per_s": n / wall,
                           "pose_ms_per_frame": 1e3 * t_pose / max(n, 1), "size": [vp.width, vp.height]}
         print(path.name, out[path.name], file=sys.stderr)
     return out
