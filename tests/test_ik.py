@@ -305,10 +305,11 @@ def test_polish_above_a_threshold_works_on_the_missed_frames_only(mini):
 
 def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
     """keyframe_polish: every ``every``-th frame (and the last) is exactly kernels.gauss_newton's result for that
-    frame; between keyframes the joint and root-position corrections are the linear interpolation of their
-    neighbours' (hand-computed here); every=1 equals kernels.gauss_newton on all frames; the keypoints (MuJoCo FK)
-    end closer to the targets than the start."""
+    frame; between keyframes the joint, root-position and root-rotation (rotation vector) corrections follow a natural
+    cubic spline through the keyframes' (scipy's, here); every=1 equals kernels.gauss_newton on all frames; the
+    keypoints (MuJoCo FK) end closer to the targets than the start."""
     import torch
+    from scipy.interpolate import CubicSpline
     from scipy.spatial.transform import Rotation
 
     from br_sdk.core.rotations import quat_to_matrix
@@ -336,15 +337,14 @@ def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
     torch.testing.assert_close(p[keys], pk, atol=1e-6, rtol=0)
     torch.testing.assert_close(r[keys], rk, atol=1e-5, rtol=0)
     lo, hi = w.lo, w.hi
-    dq = (qk - q0[keys]).numpy()
-    for t, (a, b, ka, kb) in {6: (1, 2, 4, 8), 21: (5, 6, 20, 22)}.items():
-        f = (t - ka) / (kb - ka)
-        np.testing.assert_allclose(q[t].numpy(), np.clip(bent[t] + (1 - f) * dq[a] + f * dq[b], lo, hi), atol=1e-5)
-        want_p = pos[t] + 0.01 * slow[t] + (1 - f) * (pk - p0[keys])[a].numpy() + f * (pk - p0[keys])[b].numpy()
-        np.testing.assert_allclose(p[t].numpy(), want_p, atol=1e-5)
-        w_a = Rotation.from_matrix((rk[a] @ r0[ka].T).double().numpy()).as_rotvec()
-        w_b = Rotation.from_matrix((rk[b] @ r0[kb].T).double().numpy()).as_rotvec()
-        want_r = Rotation.from_rotvec((1 - f) * w_a + f * w_b).as_matrix() @ r0[t].double().numpy()
+    dq = CubicSpline(keys, (qk - q0[keys]).numpy(), axis=0, bc_type="natural")
+    dp = CubicSpline(keys, (pk - p0[keys]).numpy(), axis=0, bc_type="natural")
+    dw = CubicSpline(keys, np.stack([Rotation.from_matrix((rk[i] @ r0[k].T).double().numpy()).as_rotvec()
+                                     for i, k in enumerate(keys)]), axis=0, bc_type="natural")
+    for t in (1, 6, 13, 21):
+        np.testing.assert_allclose(q[t].numpy(), np.clip(bent[t] + dq(t), lo, hi), atol=1e-5)
+        np.testing.assert_allclose(p[t].numpy(), pos[t] + 0.01 * slow[t] + dp(t), atol=1e-5)
+        want_r = Rotation.from_rotvec(dw(t)).as_matrix() @ r0[t].double().numpy()
         np.testing.assert_allclose(r[t].double().numpy(), want_r, atol=1e-5)
     every = keyframe_polish(p0, r0, q0, y, mini, 2, 1, w)
     torch.testing.assert_close(every[2], gauss_newton(p0, r0, q0, y, mini, 2, w)[2], atol=1e-6, rtol=0)
