@@ -1,6 +1,6 @@
 """br_sdk: turn human motion into motion for any humanoid robot.
 
-Public API (DESIGN §5)::
+Public API (docs/design.md §5)::
 
     import br_sdk
     br_sdk.KEYPOINTS                       # the 18 shared keypoint names

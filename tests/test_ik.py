@@ -1,4 +1,4 @@
-"""IK retargeting (br_sdk.retargeting.ik / br_sdk.retarget / br_sdk.evaluation.scores): round trips, MuJoCo replay, limits, caps."""
+"""IK retargeting (retargeting.ik, br_sdk.retarget, evaluation.scores): round trips, MuJoCo replay, limits, caps."""
 from __future__ import annotations
 
 from dataclasses import replace
@@ -106,8 +106,8 @@ def test_reachability_detects_unreachable_targets(mini):
 
 # -------------------------------------------------------------------------------------------- replay
 def test_npz_replays_in_mujoco(mini, tmp_path):
-    """Save → load the DESIGN §7 npz, set qpos = concat in the robot's exported MJCF, mj_kinematics: the keypoints
-    are the IK's."""
+    """Save → load the docs/design.md §7 npz, set qpos = concat in the robot's exported MJCF, mj_kinematics: the
+    keypoints are the IK's."""
     pos, quat, dof = smooth_motion(mini, 40, 30.0, seed=3)
     res = ik.solve_keypoints(mini, mini.keypoints(pos, quat, dof), 30.0)
     path = res.motion.save(tmp_path / "m.npz")

@@ -22,7 +22,7 @@ def mini_registered(mini_spec):
 
 @pytest.fixture
 def human_file(mini_registered, tmp_path):
-    """A keypoints .npz (DESIGN §7) of the mini robot's own FK keypoints, 45 frames at 30 fps."""
+    """A keypoints .npz (docs/design.md §7) of the mini robot's own FK keypoints, 45 frames at 30 fps."""
     emb = mini_registered
     pos, quat, dof = smooth_motion(emb, 45, 30.0, seed=4)
     kp = emb.keypoints(pos, quat, dof).astype(np.float32)

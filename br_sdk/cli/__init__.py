@@ -1,4 +1,4 @@
-"""``br-sdk``: the command line (DESIGN §6).
+"""``br-sdk``: the command line (docs/design.md §6).
 
 Each command module defines ``add_*_parser(subparsers)`` functions that register a sub-command with
 ``set_defaults(func=handler)``; ``handler(args) -> int``. Commands that report take ``--json`` and then

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from br_sdk.cli import emit_json
 from br_sdk.core.io import atomic_write_text
+from br_sdk.evaluation.robot_checks import run_checks
 from br_sdk.robots import registry
 from br_sdk.robots.autospec import propose, render_plugin, write_spec
-from br_sdk.evaluation.robot_checks import run_checks
 from br_sdk.robots.embodiment import load_embodiment
 from br_sdk.robots.spec import with_scale_table_text
 

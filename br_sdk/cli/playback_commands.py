@@ -1,4 +1,4 @@
-"""``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (DESIGN §6): replay a robot
+"""``br-sdk playback MOTION --robot NAME [--physics] [--video FILE.mp4] [--json]`` (docs/design.md §6): replay a robot
 motion ``.npz`` in MuJoCo and report its kinematic checks (:func:`br_sdk.evaluation.playback.kinematic_checks`: joint
 limits, joint speed, ground penetration, self-collision); ``--physics`` adds the dynamic-feasibility verdict and the
 closed-loop execution in MuJoCo (:func:`br_sdk.evaluation.playback.physics_check`; ``docs/physics.md``); ``--video``

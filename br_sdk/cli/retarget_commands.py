@@ -1,19 +1,17 @@
-"""``br-sdk retarget`` and ``br-sdk evaluate`` (DESIGN §6).
+"""``br-sdk retarget`` and ``br-sdk evaluate`` (docs/design.md §6).
 
 - ``retarget INPUT --robot NAME [--method decoder|ik] [--targets conformed|paper] [--keyframe-steps N]
   [--polish N [--polish-above MM]] [--precision P] [--device D] [--refine] --out OUT.npz [--json]``: human motion
-  file →
-  robot motion npz (DESIGN §7); prints
-  frames, fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps``
-  sets the decoder's last stage (Gauss-Newton steps on keyframes, :func:`br_sdk.retargeting.polish.keyframe_polish`; 0 = the
-  network alone); ``--polish N`` follows the decoder with N batched Gauss-Newton steps on every frame
-  (:mod:`br_sdk.retargeting.polish`), with ``--polish-above MM`` only on the frames it misses by more than MM; ``--precision``
-  sets the decoder's shared network's (auto, float32, bfloat16); ``--refine`` applies contact-aware refinement
-  (:mod:`br_sdk.retargeting.refinement`) and reports its contact and support frames.
+  file → robot motion npz (docs/design.md §7) through :class:`br_sdk.retargeting.pipeline.Retargeter`; prints frames,
+  fps, frames/s and, for IK, the residual and the frames that hit the iteration cap. ``--keyframe-steps`` sets the
+  decoder's last stage (Gauss-Newton steps on keyframes; 0 = the network alone); ``--polish N`` follows the decoder
+  with N batched Gauss-Newton steps on every frame, with ``--polish-above MM`` only on the frames it misses by more
+  than MM; ``--precision`` sets the decoder's networks' arithmetic; ``--refine`` applies contact-aware refinement
+  and reports its contact and support frames.
 - ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
   newer than their input kept (resume), failures listed and the rest done.
-- ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of DESIGN §8 of the
-  retargeted (or the given) robot motion against the human motion INPUT.
+- ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of
+  docs/design.md §8 of the retargeted (or the given) robot motion against the human motion INPUT.
 """
 from __future__ import annotations
 
@@ -175,7 +173,7 @@ def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("retarget", help="human motion file → robot motion npz (decoder, or --method ik)")
     p.add_argument("input", help="human motion (.bvh or .npz), or a folder of them")
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
-    p.add_argument("--out", required=True, help="robot motion .npz to write (DESIGN §7); a folder for a folder")
+    p.add_argument("--out", required=True, help="robot motion .npz to write (docs/design.md §7); a folder for a folder")
     p.add_argument("--overwrite", action="store_true", help="folder input: redo outputs that are up to date")
     _add_ik_arguments(p)
     p.set_defaults(func=cmd_retarget)

@@ -42,7 +42,7 @@ def add_stream_parser(sub: argparse._SubParsersAction) -> None:
                    help="VIDEO file: read it frame by frame as a camera would be (causal), not the whole clip first")
     p.add_argument("--height", type=float, default=1.70, help="video: the person's height in metres (default 1.70)")
     p.add_argument("--ground", action="store_true", help="causal root-height correction from foot contacts")
-    p.add_argument("--out", default=None, help="also save the robot motion (.npz, DESIGN §7)")
+    p.add_argument("--out", default=None, help="also save the robot motion (.npz, docs/design.md §7)")
     p.add_argument("--view", action="store_true", help="show the robot in a MuJoCo viewer (needs a display)")
     p.add_argument("--max-frames", type=int, default=None, help="--listen: stop after this many human frames")
     p.add_argument("--idle-timeout", type=float, default=None, metavar="S",

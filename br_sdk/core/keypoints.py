@@ -1,4 +1,4 @@
-"""The 18 shared keypoints, their kinematic tree and the directed semantic links (DESIGN §2).
+"""The 18 shared keypoints, their kinematic tree and the directed semantic links (docs/design.md §2).
 
 Everything that talks about human or robot keypoints indexes them in this fixed order.
 """

@@ -1,4 +1,4 @@
-"""The two motion data types that flow through the SDK (DESIGN §1, §7).
+"""The two motion data types that flow through the SDK (docs/design.md §1, §7).
 
 - :class:`HumanMotion`: 18 keypoints [T, 18, 3] in metres, world Z-up, and a frame rate.
 - :class:`RobotMotion`: root position [T, 3] m, root orientation [T, 4] wxyz, joint angles [T, d] rad.
@@ -73,7 +73,7 @@ QUAT_NORM_TOL = 1e-3
 
 @dataclass
 class RobotMotion:
-    """A robot motion (DESIGN §7) that MuJoCo replays as is: qpos = [root_pos, root_quat, dof_pos].
+    """A robot motion (docs/design.md §7) that MuJoCo replays as is: qpos = [root_pos, root_quat, dof_pos].
 
     Attributes:
         root_pos: float32 [T, 3] metres, world frame.
@@ -128,7 +128,7 @@ class RobotMotion:
         return np.concatenate([self.root_pos, self.root_quat, self.dof_pos], axis=1).astype(np.float64)
 
     def save(self, path: str | Path) -> Path:
-        """Write the robot motion ``.npz`` of DESIGN §7 atomically."""
+        """Write the robot motion ``.npz`` of docs/design.md §7 atomically."""
         buf = io.BytesIO()
         np.savez(buf, root_pos=self.root_pos, root_quat=self.root_quat, dof_pos=self.dof_pos,
                  fps=np.float64(self.fps), joint_names=np.array(self.joint_names, dtype=str),

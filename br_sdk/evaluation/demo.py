@@ -1,6 +1,6 @@
 """``br-sdk demo``: generate a motion, decode it for every robot with a shipped decoder, write a report.
 
-The report folder holds one robot motion ``.npz`` per robot (DESIGN §7), the human motion, ``report.json``,
+The report folder holds one robot motion ``.npz`` per robot (docs/design.md §7), the human motion, ``report.json``,
 ``report.md`` (a metrics table) and two plots: per-frame keypoint error (MAMPJPE) and foot height over time.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Evaluation metrics (DESIGN §8, paper "Metrics"), as pure array functions.
+"""Evaluation metrics (docs/design.md §8, paper "Metrics"), as pure array functions.
 
 Inputs are the robot's 18 FK keypoints ``x`` [T, 18, 3] and the robot-proportioned human targets ``y``
 [T, 18, 3] (:func:`br_sdk.human.alignment.align_morphology`), both metres, world Z-up, ground z = 0, at ``fps``.
@@ -206,7 +206,7 @@ def compute_all(robot_keypoints: np.ndarray, target_keypoints: np.ndarray, fps: 
                 contacts: np.ndarray | None = None, root_pos: np.ndarray | None = None,
                 target_root_pos: np.ndarray | None = None, foot_heights: np.ndarray | None = None,
                 support: np.ndarray | None = None) -> dict[str, float]:
-    """All metrics of DESIGN §8 except Exec SR.
+    """All metrics of docs/design.md §8 except Exec SR.
 
     Args:
         robot_keypoints: x [T, 18, 3] metres (robot FK keypoints).

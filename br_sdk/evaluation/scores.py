@@ -1,4 +1,4 @@
-"""``br_sdk.evaluate``: the metrics of DESIGN §8 for a robot motion against the human motion it came from.
+"""``br_sdk.evaluate``: the metrics of docs/design.md §8 for a robot motion against the human motion it came from.
 
 The robot's FK keypoints x [T, 18, 3] are compared with the robot-proportioned targets y of the human motion
 (:func:`br_sdk.retargeting.ik.ik_targets`: the source given the robot's trunk geometry, paper eq. 4, the pelvis
@@ -41,7 +41,7 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     """Metrics of a robot motion against the human motion it was made from.
 
     Args:
-        robot_motion: RobotMotion or path to its ``.npz`` (DESIGN §7).
+        robot_motion: RobotMotion or path to its ``.npz`` (docs/design.md §7).
         motion: HumanMotion or path (``.bvh`` / ``.npz``); same frames and fps as the robot motion.
         robot: robot name or Embodiment.
 

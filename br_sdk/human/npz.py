@@ -1,4 +1,4 @@
-"""Human motion ``.npz`` files (DESIGN §7).
+"""Human motion ``.npz`` files (docs/design.md §7).
 
 Two layouts are read:
 
@@ -147,7 +147,7 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
                 kp = np.asarray(d["keypoints"], dtype=np.float64)
                 if kp.ndim != 3 or kp.shape[1:] != (18, 3):
                     raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(kp.shape)}", file=path,
-                                      field="keypoints", fix="store the 18 shared keypoints in DESIGN order")
+                                      field="keypoints", fix="store the 18 keypoints in br_sdk.KEYPOINTS order")
                 if "root" in files:
                     root = np.asarray(d["root"], dtype=np.float64)
                     if root.shape != (len(kp), 3):

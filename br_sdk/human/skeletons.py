@@ -231,4 +231,4 @@ JOINT_SKELETONS: dict[str, JointSkeleton] = {
                              "SMPL-X: 22 body joints, jaw, left eye, right eye, 15 left + 15 right finger joints; "
                              "hand = index-finger base (25 / 40)"),
 }
-"""Known ``skeleton`` values of a joints ``.npz`` (DESIGN §7)."""
+"""Known ``skeleton`` values of a joints ``.npz`` (docs/design.md §7)."""

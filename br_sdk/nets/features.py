@@ -1,6 +1,6 @@
 """Human observations for the decoder: the 18 keypoints canonicalised per frame (compiled loops; torch in and out).
 
-Per frame t (DESIGN §8 default encoder input), with the heading frame H_t = yaw rotation of the body
+Per frame t (docs/design.md §8 default encoder input), with the heading frame H_t = yaw rotation of the body
 (forward = left × up, left from hips and shoulders, up = +z), the body frame B_t (:func:`trunk_frame`: left
 from the hips, up from pelvis → torso) and the chest frame C_t (left from the shoulders, up from the torso
 point → shoulder midpoint), and L = the subject's leg length (thigh + shank, metres):

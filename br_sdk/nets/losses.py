@@ -1,4 +1,4 @@
-"""Training losses (paper eq. 5–8, DESIGN §8). All inputs are torch tensors; keypoints in metres.
+"""Training losses (paper eq. 5–8, docs/design.md §8). All inputs are torch tensors; keypoints in metres.
 
 - ``geo``: Smooth-L1 between the robot keypoints x, rigidly Procrustes-aligned per frame to the targets y, and y
   (the rotation/translation of the alignment is treated as a constant: at the Procrustes optimum the loss is

@@ -1,4 +1,4 @@
-"""The decoder model (paper §3.1, DESIGN §8): a shared motion representation and per-robot heads.
+"""The decoder model (paper §3.1, docs/design.md §8): a shared motion representation and per-robot heads.
 
     features [B, T, F (+ visual)] ─► encoder (per-frame MLP) ─► temporal module (dilated 1-D convolutions over
     a window; causal or centred) ─► u_t ─► trunk (MLP, shared) ─► h_t

@@ -1,4 +1,4 @@
-"""Decoder bundles: one safetensors file holding the spec, the weights and metadata (DESIGN §7), and inference.
+"""Decoder bundles: one safetensors file holding the spec, the weights and metadata (docs/design.md §7), and inference.
 
 A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
 (the robot's orientation and DoF branches, μ_r and its correction passes ``head.correctors.*``); its metadata
@@ -82,10 +82,9 @@ call; :func:`int8_layers`), faster than float32 on AVX2-only CPUs (``docs/hardwa
 outputs are smoothed as bfloat16's are. In bfloat16 the shared network (encoder,
 temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's layer stacks compute in
 bfloat16 (:class:`BF16Block`) while its nominal state, additions, kinematics, targets, features and the keyframe
-stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter (G1,
-generated held-out: 5.95 → 7.25 m/s³), so its outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`:
-6.05 m/s³; MAMPJPE +0.04–0.1 mm on the shipped decoders); the head's layers in bfloat16 add ~3 % of jitter and
-change MAMPJPE by ≤ 0.01 mm after the keyframe stage."""
+stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter, so its
+outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`, :data:`BF16_PRE_SMOOTHING_FRAMES`); the
+measurements are in ``docs/experiments/`` and ``docs/hardware.md``."""
 
 
 class BF16Block(torch.nn.Module):
@@ -346,24 +345,23 @@ def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
 
 # ---------------------------------------------------------------------------------------------- decoder
 OUTPUT_SMOOTHING_FRAMES = 0.5
-"""σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: jitter −19 % (G1, generated held-out) for
-+0.01 mm MAMPJPE; σ = 1 halves jitter for +0.1 mm."""
+"""σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: it takes the frame-to-frame noise of a
+network's output (jitter) off at a negligible cost in keypoint error; larger σ trades accuracy for smoothness."""
 BF16_SMOOTHING_FRAMES = 0.6
 """The same with bfloat16 layers (:data:`PRECISIONS`)."""
 BF16_PRE_SMOOTHING_FRAMES = 0.6
 """σ (model frames) of a Gaussian over the network's outputs *before* the keyframe stage with bfloat16 layers: their
 rounding noise is independent from frame to frame, and the keyframe stage corrects only every
-:data:`KEYFRAME_EVERY`-th frame, so without it the frames in between keep that noise (on slow motion at 30 fps
-the decoder's jitter was up to 6× the IK's)."""
+:data:`KEYFRAME_EVERY`-th frame, so without it the frames in between keep that noise (``docs/jitter.md``)."""
 SINGLE_POSE_FRAMES = 8
 """A one-frame motion (a single pose) is decoded as this many model frames of that pose held still."""
 KEYFRAME_STEPS = 2
-"""Gauss-Newton steps of the decoder's last stage (:func:`br_sdk.retargeting.polish.keyframe_polish`). On the BVH set they take the
-shipped decoders from 12.4 → 7.5 mm MAMPJPE (G1; IK 6.5), 29.1 → 23.2 (H1; IK 20.5) and 25.0 → 15.7 (GR1-T1; IK
-12.5); one step: 7.9, 24.5, 18.3. A limit-aware step matters: clamping instead gave 7.3, 26.1, 19.5."""
+"""Gauss-Newton steps of the decoder's last stage (:func:`br_sdk.retargeting.polish.keyframe_polish`): limit-aware
+steps on the keypoints that close most of the network's remaining end-effector error (figures per robot in
+``docs/experiments/``)."""
 KEYFRAME_EVERY = 4
-"""Their keyframe spacing in model frames (30 fps: 7.5 solves per second). Every 2nd frame: 7.4, 23.6, 17.6 with
-one step; every 6th with two: 7.9, 24.2, 16.9."""
+"""Their keyframe spacing in model frames (30 fps: 7.5 solves per second): the network's error changes slowly, so
+solving every 4th frame and interpolating keeps nearly all of a per-frame solve's gain at a quarter of its cost."""
 
 
 @dataclass
@@ -379,7 +377,7 @@ class Decoder:
     precision: str = "auto"
     """Of the shared network's layers (:data:`PRECISIONS`)."""
     keyframe_steps: int = KEYFRAME_STEPS
-    """Gauss-Newton steps on the keypoints after the network (:func:`br_sdk.retargeting.polish.keyframe_polish`); 0 = the
+    """Gauss-Newton steps on the keypoints after the network (:func:`~.polish.keyframe_polish`); 0 = the
     network's output alone."""
     keyframe_every: int = KEYFRAME_EVERY
     """Their keyframe spacing (model frames); a causal model solves every frame (it must not see the future)."""
@@ -427,7 +425,8 @@ class Decoder:
     def observations(self, keypoints: np.ndarray, fps: float, root: np.ndarray | None = None
                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """The network's inputs for keypoints [T, 18, 3] at the model's rate: features [T, F]
-        (:func:`~br_sdk.nets.features.canonicalise` of :func:`~br_sdk.nets.features.model_input`), heading and body frames
+        (:func:`~br_sdk.nets.features.canonicalise` of :func:`~br_sdk.nets.features.model_input`), heading and body
+        frames
         [T, 3, 3], and the robot targets y [T, 18, 3] (m)."""
         feats, H, B = canonicalise(torch.as_tensor(model_input(keypoints, self.cfg.canonical_body)), fps)
         y = self.robot.targets(keypoints, convention=self.network_targets, root=root)

@@ -106,8 +106,8 @@ class IKResult:
     """What :func:`solve_keypoints` returns.
 
     Attributes:
-        motion: the RobotMotion (DESIGN §7); its ``extras`` hold ``ik_residual_m`` [T], ``ik_iterations`` [T] and
-            ``ik_hit_cap`` [T] (saved in the npz too).
+        motion: the RobotMotion (docs/design.md §7); its ``extras`` hold ``ik_residual_m`` [T], ``ik_iterations`` [T]
+            and ``ik_hit_cap`` [T] (saved in the npz too).
         keypoints: float64 [T, 18, 3] robot FK keypoints of the solution (MuJoCo), metres.
         targets: float64 [T, 18, 3] the IK targets, metres.
         residual_m: [T] mean over keypoints of ‖p_j − y_j‖ per frame, metres (no alignment).

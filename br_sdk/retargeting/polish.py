@@ -32,8 +32,8 @@ from br_sdk.solve import kernels
 from br_sdk.solve.weights import Weights
 
 SMOOTHING_S = 1 / 60
-"""σ (s) of the Gaussian over the per-frame corrections: on cmu_02_01 (G1, 2 steps) jitter 327 → 119 (the decoder's
-own level), MAMPJPE 38.3 → 38.2 mm."""
+"""σ (s) of the Gaussian over the per-frame corrections: independently polished frames jitter; this brings the
+jitter back to the decoder's own level at a negligible cost in keypoint error."""
 DILATE_S = 1 / 15
 """Seconds added on each side of the frames :func:`frames_above` selects."""
 

@@ -1,4 +1,4 @@
-"""The embodiment spec (DESIGN §4): a pydantic model stored as YAML.
+"""The embodiment spec (docs/design.md §4): a pydantic model stored as YAML.
 
 A robot is data: this module describes *what* a humanoid is (its description source, the 18 keypoints,
 feet, limits, nominal pose and scale table) and validates what can be checked without loading the
@@ -132,7 +132,7 @@ class NominalSpec(_Model):
 
 
 class EmbodimentSpec(_Model):
-    """A humanoid described once (DESIGN §4). Field names may grow, never change meaning."""
+    """A humanoid described once (docs/design.md §4). Field names may grow, never change meaning."""
 
     name: str = Field(description="snake_case id, unique in the registry")
     display_name: str

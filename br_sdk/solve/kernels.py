@@ -7,9 +7,9 @@ Jacobian and 35×35 solves), whose cost is dispatch, not arithmetic. Here the sa
 innermost loop wherever the work is the same for every frame, so that the compiler vectorises across frames:
 
 - :func:`keypoints` — the 18 keypoints [B, 18, 3] of B frames (:class:`CompiledFK` wraps it for torch callers);
-- :func:`gauss_newton` — the polish step's equations (:mod:`br_sdk.retargeting.polish`) (Jᵀ W J + posture + Marquardt, accumulated over each
-  keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a limit held there and those frames
-  solved again; a frame that does not improve keeps its start);
+- :func:`gauss_newton` — the polish step's equations (:mod:`br_sdk.retargeting.polish`: Jᵀ W J + posture +
+  Marquardt, accumulated over each keypoint's non-zero columns only; an envelope Cholesky; joints pushed through a
+  limit held there and those frames solved again; a frame that does not improve keeps its start);
 - :func:`jacobian` — the keypoints and their analytic Jacobian [B, 18, 3, 6 + d] from the same code as the step's
   (for tests and benchmarks).
 

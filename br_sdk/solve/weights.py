@@ -38,7 +38,7 @@ class TaskWeights:
 
 @dataclass(frozen=True)
 class Weights:
-    """The Gauss-Newton step's weights for one robot (the IK oracle's, :class:`br_sdk.retargeting.ik.IKOptions`), float64."""
+    """The Gauss-Newton step's weights for one robot (the IK oracle's task weights, :class:`TaskWeights`), float64."""
 
     w: np.ndarray  # [18] squared keypoint weights
     posture: float  # w_post²

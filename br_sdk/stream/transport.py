@@ -2,7 +2,7 @@
 
 Human frame, client → server (``--listen udp://HOST:PORT``)::
 
-    {"index": 17, "time": 0.5667, "keypoints": [[x, y, z], ... 18 rows]}     # metres, Z-up, DESIGN §2 order
+    {"index": 17, "time": 0.5667, "keypoints": [[x, y, z], ... 18 rows]}     # metres, Z-up, docs/design.md §2 order
     {"index": 17, "time": 0.5667, "joints": [[x, y, z], ...]}               # with the server's --skeleton
 
 ``index`` counts frames from 0 (a frame whose index is lower than the next expected one is refused as late; a jump
