@@ -45,6 +45,7 @@ from br_sdk.core.rotations import (
     matrix_to_6d,
     matrix_to_wxyz,
     quat_to_matrix,
+    rot6d_to_matrix,
     smooth_quaternions,
 )
 from br_sdk.core.timeseries import smooth
@@ -448,9 +449,7 @@ class Decoder:
         pos, rot, q = (v.cpu() for v in self.run_network(self.stack(dev), feats, H, B, y))
         self.last_device = str(dev)
         if (self.bf16 or self.int8) and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
-            p1, w1, q1 = _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(),
-                                 BF16_PRE_SMOOTHING_FRAMES)
-            pos, rot, q = torch.from_numpy(p1), quat_to_matrix(torch.from_numpy(w1)), torch.from_numpy(q1)
+            pos, rot, q = _smooth_network_output(pos, rot, q, BF16_PRE_SMOOTHING_FRAMES)
         if self.keyframe_steps > 0:
             every = 1 if self.cfg.causal else self.keyframe_every
             if targets != self.network_targets:
@@ -555,6 +554,18 @@ class Decoder:
         if self.keyframe_steps > 0:
             pos, rot, q = keyframe_polish(pos, rot, q, y1[0], self.robot, self.keyframe_steps, 1, self._weights)
         return pos[0], rot[0], q[0]
+
+
+def _smooth_network_output(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, sigma: float
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Gaussian smoothing over time (σ frames) of a network's output before the keyframe stage, in one pass over
+    root position [T, 3], the rotations' first two columns [T, 6] (re-orthonormalised, Gram–Schmidt) and joints
+    [T, d]: for neighbouring frames averaging the columns is rotation averaging to first order, as smoothing
+    quaternions is, without the conversions."""
+    T = len(q)
+    flat = torch.cat([pos.reshape(T, 3), matrix_to_6d(rot).reshape(T, 6), q.reshape(T, -1)], dim=1).numpy()
+    out = torch.from_numpy(smooth(flat, sigma).astype(np.float32))
+    return out[:, :3], rot6d_to_matrix(out[:, 3:9]), out[:, 9:]
 
 
 def _smooth(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, sigma: float

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
 from br_sdk.core.errors import MotionError
 from br_sdk.core.motion_types import RobotMotion
@@ -54,9 +56,6 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
     Returns:
         (pos, rot, q), joints within the clamp bounds.
     """
-    from scipy.spatial.transform import Rotation
-
-
     wts = weights or Weights.of(emb)
     P, Rm, Q = (np.asarray(v.numpy(), np.float64) for v in (pos, rot, q))
     n = len(Q)
@@ -74,11 +73,16 @@ def keyframe_polish(pos: torch.Tensor, rot: torch.Tensor, q: torch.Tensor, y: to
 def interpolate_corrections(keys: np.ndarray, n: int, *values: np.ndarray) -> tuple[np.ndarray, ...]:
     """Keyframe corrections [K, ...] at frames ``keys`` (increasing, first 0, last n − 1) → every frame [n, ...]:
     a natural cubic spline through them (C²: unlike linear interpolation the corrections add no kink, i.e. no jerk
-    spike, at a keyframe; a straight line through two keyframes)."""
-    from scipy.interpolate import CubicSpline
-
-    t = np.arange(n)
-    return tuple(CubicSpline(keys, v, axis=0, bc_type="natural")(t) for v in values)
+    spike, at a keyframe; a straight line through two keyframes). One spline for all the arrays' columns at once
+    (scipy's, no BLAS call: a multithreaded matrix product here would compete with torch's threads)."""
+    flat = np.concatenate([v.reshape(len(keys), -1) for v in values], axis=1)
+    out = CubicSpline(keys, flat, axis=0, bc_type="natural")(np.arange(n))
+    parts, start = [], 0
+    for v in values:
+        width = int(np.prod(v.shape[1:], dtype=int))
+        parts.append(out[:, start:start + width].reshape(n, *v.shape[1:]))
+        start += width
+    return tuple(parts)
 
 
 def polish(robot_motion: RobotMotion, targets: np.ndarray, emb: Embodiment, iters: int, *,
