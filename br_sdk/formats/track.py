@@ -27,18 +27,6 @@ from br_sdk.core.rotations import continuous_quaternions
 from br_sdk.robots.embodiment import Embodiment
 
 
-def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    """[..., 4] wxyz → xyzw (scipy's and Isaac Gym's order)."""
-    q = np.asarray(q)
-    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
-
-
-def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
-    """[..., 4] xyzw → wxyz (MuJoCo's order)."""
-    q = np.asarray(q)
-    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
-
-
 def output_times(num_frames: int, fps_in: float, fps_out: float) -> np.ndarray:
     """Seconds of the output frames ``k / fps_out`` for ``k = 0 … floor((T − 1) · fps_out / fps_in)``."""
     if num_frames < 1:

@@ -17,7 +17,8 @@ import numpy as np
 from br_sdk.core.errors import BrSdkError, MotionError
 from br_sdk.core.io import atomic_write_bytes, atomic_write_text
 from br_sdk.core.motion_types import RobotMotion
-from br_sdk.formats.track import ReferenceTrack, reference_track, wxyz_to_xyzw
+from br_sdk.core.rotations import wxyz_to_xyzw
+from br_sdk.formats.track import ReferenceTrack, reference_track
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 from br_sdk.robots.registry import list_robots, resolve_robot
