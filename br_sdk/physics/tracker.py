@@ -37,12 +37,12 @@ from typing import Protocol
 import daqp
 import mujoco
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import ConvexHull, QhullError
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
+from br_sdk.core.timeseries import smooth
 from br_sdk.physics.contacts import contact_schedule, foot_contacts
 from br_sdk.physics.feasibility import effort_limits as feasibility_efforts
 from br_sdk.physics.tracker_balance import balanced_com
@@ -205,7 +205,8 @@ def _diff(model: mujoco.MjModel, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _smooth(x: np.ndarray, fps: float) -> np.ndarray:
-    return gaussian_filter1d(x, SMOOTH_S * fps, axis=0, mode="nearest")
+    """The reference's velocities and accelerations smoothed over :data:`SMOOTH_S` seconds (Gaussian σ)."""
+    return smooth(x, SMOOTH_S * fps)
 
 
 def _derivatives(x: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
