@@ -182,6 +182,26 @@ def test_collision_avoidance_option_runs(mini):
 
 
 # ------------------------------------------------------------------------------------ retarget / evaluate
+
+def test_collision_avoidance_keeps_hands_out_of_the_legs_on_g1():
+    """A generated reach whose hands pass the hips: with collision avoidance G1's IK has fewer frames with limbs
+    interpenetrating > 1 cm, counted independently by MuJoCo's contacts (playback's kinematic checks)."""
+    from dataclasses import replace
+
+    import br_sdk
+    from br_sdk.core.motion_types import HumanMotion
+    from br_sdk.evaluation.playback import kinematic_checks
+    from br_sdk.human.generator import generate_clip
+
+    g1 = br_sdk.get_robot("unitree_g1")
+    clip = generate_clip("reach", seed=0, duration=10.0)
+    part = HumanMotion(clip.keypoints[30:60], clip.fps)  # the hands pass the hips here
+    plain = ik.retarget_ik(part, g1).motion
+    avoid = ik.retarget_ik(part, g1, options=replace(ik.IKOptions(), collision_avoidance=True)).motion
+    before, after = kinematic_checks(plain, g1), kinematic_checks(avoid, g1)
+    assert before["self_collision_frames"] >= 5
+    assert after["self_collision_frames"] <= before["self_collision_frames"] // 3
+
 def human_from_robot(emb, n: int = 60, fps: float = 30.0, seed: int = 0) -> tuple[HumanMotion, np.ndarray]:
     pos, quat, dof = smooth_motion(emb, n, fps, seed)
     kp = emb.keypoints(pos, quat, dof)

@@ -286,9 +286,9 @@ class JointBoxLimit(mink.Limit):
 
 
 def limb_collision_pairs(emb: Embodiment) -> list[tuple[list[int], list[int]]]:
-    """Geom-id pairs (collision geometry only) between non-adjacent limbs: each arm vs the other arm, the legs
-    and the pelvis/torso bodies; left leg vs right leg. Limbs are the subtrees below the shoulder / hip keypoint
-    links; empty when the model has no collision geometry there."""
+    """Geom-id pairs (collision geometry only) between non-adjacent limbs: each forearm and hand (the subtree below
+    the elbow keypoint's link) vs the other's, both whole legs (below the hip keypoint's links) and the pelvis/torso
+    bodies; left vs right shank and foot (below the knees). Empty pairs (no collision geometry there) are dropped."""
     m = emb.model
     spec = emb.spec.keypoints
 
@@ -303,8 +303,9 @@ def limb_collision_pairs(emb: Embodiment) -> list[tuple[list[int], list[int]]]:
 
     la, ra = geoms(spec["left_elbow"].link), geoms(spec["right_elbow"].link)
     ll, rl = geoms(spec["left_knee"].link), geoms(spec["right_knee"].link)
+    lh, rh = geoms(spec["left_hip"].link), geoms(spec["right_hip"].link)  # whole legs: hands reach the hip links
     core = sorted(set(body_geoms(spec["pelvis"].link)) | set(body_geoms(spec["torso"].link)))
-    pairs = [(la, ra), (la, ll + rl), (ra, ll + rl), (la, core), (ra, core), (ll, rl)]
+    pairs = [(la, ra), (la, lh + rh), (ra, lh + rh), (la, core), (ra, core), (ll, rl)]
     return [(a, b) for a, b in pairs if a and b]
 
 
