@@ -20,28 +20,16 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 import br_sdk
+from br_sdk.evaluation.scores import frame_weighted_mean
 from br_sdk.human.generator import generate_motions
 from br_sdk.retargeting.decoder import PRECISIONS, bundle_path, cpu_precision
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
 KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_frame2", "rte_mm", "fs_mm_frame",
         "viol_pct")
-
-
-def _mean(rows: list[dict], weights: list[int]) -> dict:
-    """Frame-weighted mean of each metric over the clips where it is defined (a NaN — e.g. FS on a clip without
-    support frames — leaves that clip out of that metric's mean instead of counting as 0)."""
-    w = np.asarray(weights, float)
-    out = {}
-    for k in rows[0]:
-        v = np.array([r[k] for r in rows], float)
-        ok = np.isfinite(v)
-        out[k] = float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
-    return out
 
 
 def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False,
@@ -67,9 +55,9 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refi
                 capped += summary["cap_hit_frames"] if k == "ik" else 0
                 polished += summary.get("polished_frames", 0)
         frames = [m.num_frames for m in motions]
-        d, i = _mean(res["decoder"], frames), _mean(res["ik"], frames)
-        p = _mean(res["polish"], frames) if polish else {}
-        rf = _mean(res["refine"], frames) if refine else {}
+        d, i = frame_weighted_mean(res["decoder"], frames), frame_weighted_mean(res["ik"], frames)
+        p = frame_weighted_mean(res["polish"], frames) if polish else {}
+        rf = frame_weighted_mean(res["refine"], frames) if refine else {}
         bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
         out[name] = {"frames": int(sum(frames)),
                      "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},

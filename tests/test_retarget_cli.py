@@ -179,3 +179,37 @@ def test_retarget_a_folder_resumes_and_reports_bad_files(capsys, human_file, tmp
     assert "broken.npz" in captured.err
     assert main(["retarget", str(src), "--robot", "mini_humanoid", "--out", str(tmp_path / "x.npz")]) == 2
     assert "--out is a folder" in capsys.readouterr().err
+
+
+def test_frame_weighted_mean_skips_undefined_metrics():
+    """Hand-computed: a NaN leaves its row out of that metric's mean; a metric undefined everywhere is NaN."""
+    from br_sdk.evaluation.scores import frame_weighted_mean
+
+    rows = [{"a": 1.0, "fs": float("nan"), "z": float("nan")}, {"a": 4.0, "fs": 2.0, "z": None}]
+    out = frame_weighted_mean(rows, [100, 300])
+    assert out["a"] == pytest.approx((1 * 100 + 4 * 300) / 400)
+    assert out["fs"] == pytest.approx(2.0)  # not 2 * 300 / 400, which a nansum over all frames would give
+    assert np.isnan(out["z"])
+
+
+def test_evaluate_a_folder_weights_files_by_frames_and_lists_failures(capsys, human_file, mini_registered, tmp_path):
+    """`evaluate DIR --json`: the folder's metrics are the frame-weighted means of the per-file metrics that
+    `evaluate FILE` reports, and a broken file is listed (exit 2) while the others are evaluated."""
+    _, kp = human_file
+    src = tmp_path / "clips"
+    (src / "sub").mkdir(parents=True)
+    np.savez(src / "a.npz", keypoints=kp, fps=np.float64(30.0))
+    np.savez(src / "sub" / "b.npz", keypoints=kp[:30], fps=np.float64(30.0))
+    (src / "broken.npz").write_bytes(b"not a zip")
+    rc = main(["evaluate", str(src), "--robot", "mini_humanoid", "--method", "ik", "--json"])
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert rc == 2 and doc["files"] == 3 and [f["file"] for f in doc["failed"]] == [str(src / "broken.npz")]
+    singles = {}
+    for name in ("a.npz", "sub/b.npz"):
+        one = run_json(capsys, ["evaluate", str(src / name), "--robot", "mini_humanoid", "--method", "ik", "--json"])
+        singles[name] = (one["frames"], one["metrics"])
+    assert {f["file"]: f["frames"] for f in doc["per_file"]} == {k: v[0] for k, v in singles.items()}
+    (fa, ma), (fb, mb) = singles["a.npz"], singles["sub/b.npz"]
+    want = (ma["mampjpe_mm"] * fa + mb["mampjpe_mm"] * fb) / (fa + fb)
+    assert doc["frames"] == fa + fb and doc["metrics"]["mampjpe_mm"] == pytest.approx(want, rel=1e-6)

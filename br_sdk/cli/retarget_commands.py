@@ -251,7 +251,7 @@ def _retarget_folder(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------ evaluate
 def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="metrics (MAMPJPE, RTE, Jitter, Fail65, ...) of retargeting a human motion")
-    p.add_argument("input", help="human motion (.bvh or .npz)")
+    p.add_argument("input", help="human motion file, or a folder of them (frame-weighted means over its files)")
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
     p.add_argument("--motion", default=None, help="evaluate this robot motion .npz instead of retargeting INPUT")
     p.add_argument("--out", default=None, help="also save the retargeted robot motion here (.npz)")
@@ -266,6 +266,53 @@ def _fmt(x: float) -> str:
     return "   n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:8.2f}"
 
 
+def _evaluate_folder(args: argparse.Namespace) -> int:
+    """``evaluate DIR``: :func:`br_sdk.evaluation.scores.evaluate_folder` — the frame-weighted metrics of every file
+    (and with ``--exec`` Exec SR over all the folder's clips); exit status 2 when any file failed."""
+    from br_sdk.cli import emit_json
+    from br_sdk.evaluation.scores import METRIC_UNITS, evaluate_folder
+    from br_sdk.retargeting.pipeline import Retargeter, motion_files
+
+    if args.motion or args.out:
+        raise BrSdkError("--motion and --out take one file; a folder is retargeted and evaluated file by file",
+                         field="--motion/--out", fix="drop them, or evaluate one file")
+    src = Path(args.input)
+    retargeter = Retargeter(args.robot, _options(args))
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(motion_files(src)), unit="file", file=sys.stderr, desc=f"evaluate {retargeter.emb.name}")
+    try:
+        doc = evaluate_folder(src, retargeter, execute=args.exec, units=_units(args), fps=args.fps,
+                              progress=bar.update if bar else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    doc = {"robot": retargeter.emb.name, "input": str(src), "method": args.method, **doc}
+    if args.json:
+        emit_json(_nan_to_none(doc))
+    else:
+        print(f"{doc['robot']} ← {src} ({doc['files'] - len(doc['failed'])} of {doc['files']} files, "
+              f"{doc['frames']} frames, {args.method}; frame-weighted)")
+        for k, v in doc["metrics"].items():
+            print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
+        if args.exec:
+            print(f"  {'exec_sr_pct':<18} {_fmt(doc['exec_sr_pct'])}  %  ({doc['exec_clips']} clip(s) of ≤ 600 frames)")
+            print(f"  {'exec_mampjpe_mm':<18} {_fmt(doc['exec_mampjpe_mm'])}  mm")
+    for item in doc["failed"]:
+        print(f"error: {item['file']}: {item['error']}", file=sys.stderr)
+    return 2 if doc["failed"] else 0
+
+
+def _nan_to_none(v):
+    if isinstance(v, dict):
+        return {k: _nan_to_none(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_nan_to_none(x) for x in v]
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk evaluate``."""
     from br_sdk.cli import emit_json
@@ -274,6 +321,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from br_sdk.human.loader import load_human_motion
     from br_sdk.robots.registry import resolve_robot
 
+    if Path(args.input).is_dir():
+        return _evaluate_folder(args)
     doc: dict = {"robot": args.robot, "input": str(args.input)}
     if args.motion:
         path = Path(args.motion)

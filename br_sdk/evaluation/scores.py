@@ -13,7 +13,7 @@ the numbers to set beside the paper's tables.
 """
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,9 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation import metrics
 from br_sdk.human.loader import load_human_motion
+from br_sdk.physics.tracker import execute_clips
 from br_sdk.retargeting.ik import ik_targets
+from br_sdk.retargeting.pipeline import MOTION_SUFFIXES, Retargeter, motion_files
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_match, foot_heights, robot_keypoints
 from br_sdk.robots.registry import resolve_robot
@@ -61,12 +63,66 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     return out | metrics.pose_errors(x, ik_targets(human, emb, targets="paper"), suffix="_paper")
 
 
+def frame_weighted_mean(rows: list[dict[str, float]], frames: list[int]) -> dict[str, float]:
+    """Each metric's mean over ``rows`` weighted by ``frames``, over the rows where it is defined: a NaN (e.g. FS on
+    a clip without support frames) leaves that row out of that metric's mean instead of counting as 0."""
+    w = np.asarray(frames, float)
+    out = {}
+    for k in (rows[0] if rows else {}):
+        v = np.array([r[k] if r[k] is not None else np.nan for r in rows], float)
+        ok = np.isfinite(v)
+        out[k] = float((v[ok] * w[ok]).sum() / w[ok].sum()) if ok.any() else float("nan")
+    return out
+
+
 def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
-    """Frame-weighted mean of :func:`evaluate` over ``motions``, each decoded by ``decoder`` at its own rate."""
+    """:func:`frame_weighted_mean` of :func:`evaluate` over ``motions``, each decoded by ``decoder`` at its rate."""
     rows = [evaluate(decoder.decode(m), m, decoder.robot) for m in motions]
-    w = np.asarray([m.num_frames for m in motions], float)
-    keys = rows[0].keys() if rows else []
-    return {k: float(np.nansum([r[k] * wi for r, wi in zip(rows, w, strict=True)]) / w.sum()) for k in keys}
+    return frame_weighted_mean(rows, [m.num_frames for m in motions])
+
+
+def evaluate_folder(src: Path, retargeter: Retargeter, *, execute: bool = False, units: str | float | None = None,
+                    fps: float | None = None, progress: Callable[[int], None] | None = None) -> dict:
+    """:func:`evaluate` (and with ``execute`` :func:`exec_scores`) of every human motion file under ``src``,
+    retargeted by ``retargeter``; a file that fails is listed and the others go on.
+
+    Returns:
+        JSON-ready dict: ``files``, ``failed`` [{file, error}], ``frames``, ``metrics`` (:func:`frame_weighted_mean`
+        over the files), ``per_file`` [{file, frames, metrics[, exec_sr_pct, exec_mampjpe_mm, clips]}]; with
+        ``execute`` also ``exec_sr_pct`` (% of all the folder's clips executed to the end), ``exec_mampjpe_mm`` (mean
+        Exec MAMPJPE of those clips, None when none) and ``exec_clips`` (their count).
+    """
+    files = motion_files(src)
+    if not files:
+        raise BrSdkError(f"no {' or '.join(MOTION_SUFFIXES)} motion files in the folder", file=src, field="INPUT",
+                         fix="give a folder of human motions, or one file")
+    rows, frames, per_file, failed, clips = [], [], [], [], []
+    for f in files:
+        try:
+            human = load_human_motion(f, units=units, fps=fps)
+            rm, _ = retargeter.run(human)
+            row = evaluate(rm, human, retargeter.emb)
+            item: dict = {"file": str(f.relative_to(src)), "frames": human.num_frames, "metrics": row}
+            if execute:
+                ex = exec_scores(rm, retargeter.emb)
+                item |= {"exec_sr_pct": ex["exec_sr_pct"], "exec_mampjpe_mm": ex["exec_mampjpe_mm"],
+                         "clips": len(ex["exec_clips"])}
+                clips += ex["exec_clips"]
+        except (BrSdkError, OSError) as e:
+            failed.append({"file": str(f), "error": e.line() if isinstance(e, BrSdkError) else str(e)})
+        else:
+            rows.append(row)
+            frames.append(human.num_frames)
+            per_file.append(item)
+        if progress:
+            progress(1)
+    doc = {"files": len(files), "failed": failed, "frames": int(sum(frames)),
+           "metrics": frame_weighted_mean(rows, frames), "per_file": per_file}
+    if execute:
+        ok = [c["mampjpe_mm"] for c in clips if c["success"] and c["mampjpe_mm"] is not None]
+        doc |= {"exec_sr_pct": 100.0 * len(ok) / len(clips) if clips else None,
+                "exec_mampjpe_mm": float(np.mean(ok)) if ok else None, "exec_clips": len(clips)}
+    return doc
 
 
 EXEC_UNITS: dict[str, str] = {"exec_sr_pct": "%", "exec_mampjpe_mm": "mm"}
@@ -81,22 +137,10 @@ def exec_scores(robot_motion: RobotMotion | str | Path, robot: Embodiment | str,
     Returns:
         ``{"exec_sr_pct": % of clips executed to the end, "exec_mampjpe_mm": mean Exec MAMPJPE of those (NaN when
         none), "exec_clips": [per clip: start, frames, success, executed, mampjpe_mm, failure]}``.
-
-    Raises:
-        BrSdkError: the tracker is not installed.
     """
-    try:
-        tracker = importlib.import_module("br_sdk.physics.tracker")
-    except ModuleNotFoundError as e:
-        if e.name != "br_sdk.physics.tracker":
-            raise
-        tracker = None
-    if tracker is None or not hasattr(tracker, "execute_clips"):
-        raise BrSdkError("closed-loop execution needs br_sdk.physics.tracker", field="--exec",
-                         fix="install a br_sdk with the physics tracker, or evaluate without --exec")
     emb = resolve_robot(robot)
     rm = robot_motion if isinstance(robot_motion, RobotMotion) else RobotMotion.load(robot_motion)
-    res = tracker.execute_clips(rm, emb, clip_frames=clip_frames, **({"progress": progress} if progress else {}))
+    res = execute_clips(rm, emb, clip_frames=clip_frames, **({"progress": progress} if progress else {}))
 
     def clean(v):
         if isinstance(v, dict):
