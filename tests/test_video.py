@@ -12,6 +12,7 @@ import pytest
 from br_sdk.core.keypoints import KEYPOINT_INDEX as K
 from br_sdk.human.alignment import link_vectors
 from br_sdk.human.generator import generate_clip
+from br_sdk.human.measure import estimate_standing_height
 from br_sdk.human.video import (
     _WORLD_TO_ZUP,
     NUM_LANDMARKS,
@@ -21,7 +22,6 @@ from br_sdk.human.video import (
     keypoints_from_landmarks,
     landmarks_to_keypoints,
     longest_track,
-    standing_height,
 )
 
 W, H, FOV = 1280, 720, 60.0
@@ -79,8 +79,8 @@ def test_scale_root_translation_and_gaps():
                                          filter_params=None)
     assert out.shape == (n - 2, 18, 3) and meta["first_frame"] == 2
     assert meta["no_person_frames"] == [0, 1, 20, 21, 22] and meta["filled_frames"] == 3
-    assert standing_height(out) == pytest.approx(1.80, rel=1e-3)
-    scale = 1.80 / standing_height(landmarks_to_keypoints(lm[found]))
+    assert estimate_standing_height(out) == pytest.approx(1.80, rel=1e-3)
+    scale = 1.80 / estimate_standing_height(landmarks_to_keypoints(lm[found]))
     assert meta["scale"] == pytest.approx(scale, rel=1e-6)
     # root: across and depth relative to the first kept frame, scaled like the body (weak perspective: ~1 %)
     true = (hip_cam[2:] - hip_cam[2]) * scale
@@ -133,7 +133,7 @@ def test_live_keypoints_frame_by_frame_follow_the_clip_version():
     live = LiveKeypoints(30.0, W, H, height_m=1.8, fov_deg=FOV, stats_frames=n)
     out = np.stack([live(lm[i], image[i]) for i in range(n)])
     assert np.abs(out[-10:] - clip[-10:]).max() < 0.02  # 2 cm, once the running scale has the whole clip
-    assert standing_height(out[-1:]) == pytest.approx(1.8, rel=0.02)
+    assert estimate_standing_height(out[-1:]) == pytest.approx(1.8, rel=0.02)
     np.testing.assert_allclose(out[:, [K["left_foot"], K["right_foot"]], 2].min(1), 0.0, atol=1e-5)
     assert live(None, None) is None and live.no_person == 1
     live(lm[0], image[0] + 0.5)
@@ -156,7 +156,7 @@ def test_mediapipe_on_a_real_video_clip():
     m = load_video(path, height=1.75, max_frames=24)
     assert m.fps == pytest.approx(60.0) and m.meta["frames"] == 24
     assert m.num_frames == 24 - len(m.meta["no_person_frames"]) + m.meta["filled_frames"]
-    assert standing_height(m.keypoints) == pytest.approx(1.75, rel=0.01)
+    assert estimate_standing_height(m.keypoints) == pytest.approx(1.75, rel=0.01)
     lengths = np.linalg.norm(link_vectors(m.keypoints), axis=-1)
     mad = np.median(np.abs(lengths - np.median(lengths, 0)), 0) / np.median(lengths, 0)
     assert mad.max() < 0.05

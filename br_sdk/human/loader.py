@@ -21,6 +21,7 @@ from br_sdk.human.amass import is_amass_npz, read_amass
 from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.contacts import detect_contacts
 from br_sdk.human.humanml3d import HUMANML3D_FPS, read_humanml3d_npy
+from br_sdk.human.measure import estimate_standing_height
 from br_sdk.human.npz import RawNpzMotion, read_motion_npz, y_up_to_z_up
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
 from br_sdk.human.video import DEFAULT_HEIGHT_M, load_video
@@ -35,10 +36,6 @@ TYPICAL_HEIGHT_M = 1.70
 PLAUSIBLE_HEIGHT_M = (1.0, 2.4)
 """Unit detection picks the unit whose implied standing height is closest (in log scale) to 1.70 m and
 rejects the file when that height is outside 1.0–2.4 m (pass ``units=`` to override)."""
-
-SHOULDER_HEIGHT_RATIO = 0.761
-"""(thigh + shank + hip-centre→shoulder-centre) / standing height: shoulder joint centre at ≈ 0.80 H minus the
-ankle height ≈ 0.039 H (Winter, *Biomechanics and Motor Control of Human Movement*, segment proportions)."""
 
 BVH_EXTENSIONS = (".bvh",)
 NPZ_EXTENSIONS = (".npz",)
@@ -57,30 +54,6 @@ def resolve_units(units: str | float) -> tuple[str, float]:
         raise MotionError(f"unknown units {units!r}", field="units",
                           fix=f"use one of {', '.join(UNITS)} or a number of metres per unit")
     return key, UNITS[key]
-
-
-def link_length_medians(keypoints: np.ndarray) -> dict[str, float]:
-    """Median over frames of the thigh, shank (mean of both sides) and trunk (hip centre → shoulder centre)."""
-    kp = np.asarray(keypoints, dtype=np.float64)
-    k = KEYPOINT_INDEX
-
-    def med(a: str, b: str) -> float:
-        return float(np.median(np.linalg.norm(kp[:, k[a]] - kp[:, k[b]], axis=-1)))
-
-    hips = 0.5 * (kp[:, k["left_hip"]] + kp[:, k["right_hip"]])
-    shoulders = 0.5 * (kp[:, k["left_shoulder"]] + kp[:, k["right_shoulder"]])
-    return {
-        "thigh": 0.5 * (med("left_hip", "left_knee") + med("right_hip", "right_knee")),
-        "shank": 0.5 * (med("left_knee", "left_ankle") + med("right_knee", "right_ankle")),
-        "trunk": float(np.median(np.linalg.norm(shoulders - hips, axis=-1))),
-    }
-
-
-def estimate_standing_height(keypoints: np.ndarray) -> float:
-    """Standing height (same units as ``keypoints`` [T, 18, 3]) from segment lengths, independent of pose:
-    ``(thigh + shank + trunk) / SHOULDER_HEIGHT_RATIO``. About ±5 % for adults."""
-    lengths = link_length_medians(keypoints)
-    return (lengths["thigh"] + lengths["shank"] + lengths["trunk"]) / SHOULDER_HEIGHT_RATIO
 
 
 def detect_units(height_in_units: float, *, file: str | Path | None = None) -> tuple[str, float]:
@@ -361,7 +334,7 @@ def _npz_names(path: Path) -> set[str]:
 
 def load_npz(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
              fill_gaps: bool = False, up: str | None = None, ground: bool | None = None,
-             body_model: str | Path | None = None, allow_pickle_model: bool = False) -> HumanMotion:
+             body_model: str | Path | None = None) -> HumanMotion:
     """Load a motion ``.npz`` (layouts in :mod:`br_sdk.human.npz`; AMASS parameters in :mod:`br_sdk.human.amass`).
 
     ``keypoints`` layout: returned as stored unless ``units``, ``up``, ``ground`` or ``fps`` ask otherwise.
@@ -371,7 +344,7 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
     """
     path = Path(path)
     if is_amass_npz(_npz_names(path)):
-        raw = read_amass(path, body_model_dir=body_model, allow_pickle_model=allow_pickle_model, up=up)
+        raw = read_amass(path, body_model_dir=body_model, up=up)
     else:
         raw = read_motion_npz(path, up=up)
     return _load_raw(raw, path, "npz", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground)
@@ -420,7 +393,7 @@ def _load_raw(raw: RawNpzMotion, path: Path, fmt: str, *, fps: float | None, uni
 def load_motion(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
                 fill_gaps: bool = False, up: str | None = None, skeleton: str | None = None,
                 ground: bool | None = None, body_model: str | Path | None = None,
-                allow_pickle_model: bool = False, height: float | None = None) -> HumanMotion:
+                height: float | None = None) -> HumanMotion:
     """Load human motion from ``.bvh``, ``.npz`` (keypoints, joints or AMASS parameters), HumanML3D ``.npy`` or video.
 
     Args:
@@ -437,7 +410,6 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
         ground: put the lowest foot on z = 0 (default: yes for BVH and joints, no for keypoints).
         body_model: AMASS only: the folder (or file) of the SMPL-H / SMPL-X body model; default
             ``$BR_SDK_BODY_MODELS`` (:mod:`br_sdk.human.amass`).
-        allow_pickle_model: AMASS only: also read a ``.pkl`` body model (a pickle: only for files you trust).
         height: video only: the person's height in metres (default 1.70; :func:`br_sdk.human.video.load_video`).
 
     A file without a frame rate (HumanML3D ``.npy``: 20 fps by default) takes ``fps`` as its rate.
@@ -456,8 +428,7 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
         return load_bvh(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up or "y", skeleton=skeleton,
                         ground=True if ground is None else ground)
     if suffix in NPZ_EXTENSIONS:
-        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground, body_model=body_model,
-                        allow_pickle_model=allow_pickle_model)
+        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground, body_model=body_model)
     if suffix in NPY_EXTENSIONS:
         return load_humanml3d(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
     if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video], br_sdk.human.video)

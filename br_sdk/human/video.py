@@ -7,9 +7,9 @@ z away from the camera) and *image* landmarks (x, y as fractions of the image wi
 
 1. **Mapping** (:data:`MAPPING`) of the world landmarks to the 18 keypoints, then to Z-up: world
    (X, Y, Z) = (x, z, −y), a rotation (the camera looks along +Y, level).
-2. **Scale**: the body is scaled so that its standing height, estimated from segment lengths (median over frames of
-   thigh + shank + hip-centre→shoulder-centre, divided by :data:`SHOULDER_HEIGHT_RATIO`), is ``height`` (default
-   1.70 m); the root translation is scaled with it.
+2. **Scale**: the body is scaled so that its standing height, estimated from segment lengths
+   (:func:`~br_sdk.human.measure.estimate_standing_height`), is ``height`` (default 1.70 m); the root translation is
+   scaled with it.
 3. **Root translation** from the image (weak perspective, fixed camera): per frame the pixels per metre
    ``k`` = least-squares fit of the image offsets of the 12 limb landmarks from the hip centre to their world
    offsets (x, y); the hip centre is then at ``((u − c_u) / k, (v − c_v) / k)`` metres across and down at depth
@@ -44,6 +44,7 @@ from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX, KEYPOINTS, PARENTS
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.contacts import detect_contacts
+from br_sdk.human.measure import estimate_standing_height
 
 MAPPING: dict[str, tuple[tuple[int, ...], str]] = {
     "pelvis": ((23, 24), "midpoint of the hips (23 left_hip, 24 right_hip)"),
@@ -69,9 +70,6 @@ MAPPING: dict[str, tuple[tuple[int, ...], str]] = {
 
 TORSO_FRACTION = 2 / 3
 """Torso keypoint on the hip-centre → shoulder-centre line (robots' chest joint sits at about 2/3)."""
-SHOULDER_HEIGHT_RATIO = 0.761
-"""(thigh + shank + hip-centre → shoulder-centre) / standing height (Winter's segment proportions, as the BVH
-loader's unit detection uses)."""
 NUM_LANDMARKS = 33
 LIMB_LANDMARKS = (11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28)
 """Shoulders, elbows, wrists, hips, knees, ankles: the landmarks that fit the image scale k."""
@@ -99,22 +97,6 @@ def landmarks_to_keypoints(world: np.ndarray) -> np.ndarray:
         else:
             out[..., KEYPOINT_INDEX[name], :] = w[..., list(idx), :].mean(-2)
     return out @ _WORLD_TO_ZUP.T
-
-
-def standing_height(keypoints: np.ndarray) -> float:
-    """Standing height (m) of keypoints [T, 18, 3] from segment lengths (median over frames; module docstring)."""
-    kp = np.asarray(keypoints, np.float64)
-    k = KEYPOINT_INDEX
-
-    def seg(a: str, b: str) -> np.ndarray:
-        return np.linalg.norm(kp[:, k[a]] - kp[:, k[b]], axis=-1)
-
-    hips = 0.5 * (kp[:, k["left_hip"]] + kp[:, k["right_hip"]])
-    shoulders = 0.5 * (kp[:, k["left_shoulder"]] + kp[:, k["right_shoulder"]])
-    thigh = 0.5 * (np.median(seg("left_hip", "left_knee")) + np.median(seg("right_hip", "right_knee")))
-    shank = 0.5 * (np.median(seg("left_knee", "left_ankle")) + np.median(seg("right_knee", "right_ankle")))
-    trunk = np.median(np.linalg.norm(shoulders - hips, axis=-1))
-    return float((thigh + shank + trunk) / SHOULDER_HEIGHT_RATIO)
 
 
 def image_root(world: np.ndarray, image: np.ndarray, width: int, height: int,
@@ -251,7 +233,7 @@ def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.nda
     root = image_root(w, im, width, height, fov_deg) @ _WORLD_TO_ZUP.T
     root[:, 2] = 0.0  # the height comes from the feet (step 3)
     body, root = fill_gaps(body, f), fill_gaps(root, f)
-    scale = height_m / standing_height(body[f])
+    scale = height_m / estimate_standing_height(body[f])
     body, root = body * scale, (root - root[0]) * scale
     if filter_params is not None:
         fb, fr = OneEuro(fps, *filter_params), OneEuro(fps, ROOT_MIN_CUTOFF, filter_params[1])
@@ -315,7 +297,7 @@ class LiveKeypoints:
         if self._scale is None or len(self._bodies) < self.stats_frames:
             self._bodies.append(body)
             b = np.stack(self._bodies)
-            self._scale = self.height_m / standing_height(b)
+            self._scale = self.height_m / estimate_standing_height(b)
             self._lengths = np.median(np.linalg.norm(b[:, 1:] - b[:, list(PARENTS[1:])], axis=-1), axis=0)
         if self._origin is None:
             self._origin = root.copy()
