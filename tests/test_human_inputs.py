@@ -294,22 +294,30 @@ def test_amass_without_a_body_model_says_where_to_get_it(tmp_path, monkeypatch):
         load_motion(tmp_path / "a.npz", body_model=tmp_path / "empty")
 
 
-def test_amass_pickled_model_needs_the_opt_in(body_models, tmp_path):
+def test_amass_pickled_model_is_refused(body_models, tmp_path):
+    """A .pkl body model is never unpickled (it could run code): refused, naming the file, with the .npz files as
+    the fix."""
     import pickle
 
-    _, model = body_models
     pkl_root = tmp_path / "pkl_models"
     (pkl_root / "smplh").mkdir(parents=True)
-    data = dict(model, hands_componentsl=np.eye(45), hands_componentsr=np.eye(45), hands_meanl=np.zeros(45),
-                hands_meanr=np.zeros(45))
+    marker = tmp_path / "ran"
     with open(pkl_root / "smplh" / "SMPLH_MALE.pkl", "wb") as f:
-        pickle.dump(data, f)
-    poses, betas, trans = amass_file(tmp_path / "a.npz")
-    with pytest.raises(MotionError, match="allow_pickle_model=True"):
+        pickle.dump(_Touch(str(marker)), f)  # would create `marker` if it were ever unpickled
+    amass_file(tmp_path / "a.npz")
+    with pytest.raises(MotionError, match=r"SMPLH_MALE\.pkl is a pickle.*fix: use the model's \.npz files"):
         load_motion(tmp_path / "a.npz", body_model=pkl_root)
-    m = load_motion(tmp_path / "a.npz", body_model=pkl_root, allow_pickle_model=True, ground=False)
-    joints = fk_by_hand(model, poses, betas, trans)
-    np.testing.assert_allclose(m.keypoints[:, K["left_knee"]], joints[:, 4], atol=1e-5)
+    assert not marker.exists()
+
+
+class _Touch:
+    """Unpickling this creates a file: the test's proof that nothing was unpickled."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
 
 
 def test_amass_object_arrays_in_a_model_are_refused(body_models, tmp_path):

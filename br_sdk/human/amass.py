@@ -10,8 +10,8 @@ from the model's site (their licence does not allow shipping them):
   layout), ``DIR/<family>/<FAMILY>_<GENDER>.npz`` or ``DIR/<FAMILY>_<GENDER>.npz`` (the ``smplx`` package's),
   ``DIR/<gender>/model.npz``; ``neutral`` when the file's gender has no model; DIR may also be the model file itself.
 
-Model ``.npz`` files are read without pickle. A ``.pkl`` model is a pickle: it is used only with
-``allow_pickle_model=True`` (Python API only, no CLI switch), since unpickling a file can run code.
+Model ``.npz`` files are read without pickle. A ``.pkl`` model is a pickle, which can run code when loaded: it is
+refused, naming the ``.npz`` files to use instead.
 
 The joints are what AMASS's own pipeline computes: the model's skeleton posed by ``poses`` with shape ``betas``,
 plus ``trans``; AMASS hand poses are full axis-angle (no PCA, no mean hand pose added).
@@ -56,26 +56,24 @@ def _scalar(d: np.lib.npyio.NpzFile, key: str) -> str:
     return x.decode() if isinstance(x, bytes) else str(x)
 
 
-def body_model_candidates(root: Path, family: str, gender: str, *, pickle_ok: bool) -> list[Path]:
-    """Where a model file of ``family`` / ``gender`` may sit under ``root`` (module docstring), npz first."""
+def body_model_candidates(root: Path, family: str, gender: str, ext: str = "npz") -> list[Path]:
+    """Where a model file of ``family`` / ``gender`` may sit under ``root`` (module docstring)."""
     if root.is_file():
         return [root]
-    exts = ("npz", "pkl") if pickle_ok else ("npz",)
     out = []
     for g in dict.fromkeys((gender, "neutral")):
-        for ext in exts:
-            out += [root / family / g / f"model.{ext}", root / family / f"{family.upper()}_{g.upper()}.{ext}",
-                    root / f"{family.upper()}_{g.upper()}.{ext}", root / g / f"model.{ext}"]
+        out += [root / family / g / f"model.{ext}", root / family / f"{family.upper()}_{g.upper()}.{ext}",
+                root / f"{family.upper()}_{g.upper()}.{ext}", root / g / f"model.{ext}"]
     return out
 
 
-def find_body_model(family: str, gender: str, body_model: str | Path | None, *, allow_pickle_model: bool = False,
+def find_body_model(family: str, gender: str, body_model: str | Path | None, *,
                     file: str | Path | None = None) -> Path:
-    """The model file for ``family`` (``smplh``/``smplx``) and ``gender``.
+    """The ``.npz`` model file for ``family`` (``smplh``/``smplx``) and ``gender``.
 
     Raises:
-        MotionError: no folder given, nothing found there (names where to get the files), or only a ``.pkl`` model
-            without the opt-in.
+        MotionError: no folder given, nothing found there (names where to get the files), or only a pickled
+            (``.pkl``) model.
     """
     where = WHERE_TO_GET[family]
     given = body_model if body_model is not None else os.environ.get(BODY_MODELS_ENV)
@@ -84,17 +82,13 @@ def find_body_model(family: str, gender: str, body_model: str | Path | None, *, 
                           field="body_model", fix=f"get the model files from {where}, unpack them to DIR and pass "
                                                   f"--body-model DIR or set {BODY_MODELS_ENV}=DIR")
     root = Path(given).expanduser()
-    for p in body_model_candidates(root, family, gender, pickle_ok=allow_pickle_model):
-        if p.is_file():
-            if p.suffix == ".pkl" and not allow_pickle_model:
-                break
-            return p
-    pkl = [p for p in body_model_candidates(root, family, gender, pickle_ok=True) if p.suffix == ".pkl" and p.is_file()]
-    if pkl and not allow_pickle_model:
-        raise MotionError(f"only a pickled model ({pkl[0].name}) was found; pickles are read only when asked",
-                          file=pkl[0], field="body_model",
-                          fix="use the model's .npz files, or, for a file you trust, load it in Python with "
-                              "br_sdk.load_motion(path, allow_pickle_model=True)")
+    found = [p for p in body_model_candidates(root, family, gender) if p.is_file()]
+    if found and found[0].suffix == ".npz":
+        return found[0]
+    pkl = (found if found else [p for p in body_model_candidates(root, family, gender, "pkl") if p.is_file()])
+    if pkl:
+        raise MotionError(f"{pkl[0].name} is a pickle, which br_sdk does not load (it can run code)", file=pkl[0],
+                          field="body_model", fix=f"use the model's .npz files from {where}")
     raise MotionError(f"no {family.upper()} {gender} body model under {root}", file=file, field="body_model",
                       fix=f"get the model files from {where}; expected e.g. {root / family / gender / 'model.npz'}")
 
@@ -109,15 +103,6 @@ def _read_model_npz(path: Path) -> dict[str, np.ndarray]:
                           fix="use the model files as distributed (plain arrays)") from None
     except (OSError, zipfile.BadZipFile, EOFError) as e:
         raise MotionError(f"cannot read the body model ({e})", file=path, field="body_model") from None
-
-
-def _read_model_pickle(path: Path) -> dict[str, np.ndarray]:
-    """A pickled body model (only reached with ``allow_pickle_model=True``: unpickling can run code)."""
-    import pickle
-
-    with open(path, "rb") as f:
-        data = pickle.load(f, encoding="latin1")  # the user opted in for this file
-    return {k: np.asarray(v) if not hasattr(v, "toarray") else v for k, v in dict(data).items()}
 
 
 def _pinned_vertex_ids(family: str) -> dict[str, int]:
@@ -160,7 +145,7 @@ def _construct(smplx, family: str, path: Path, common: dict):
     """The smplx module for a model file: SMPL-H from arrays read here (its npz without pickle), SMPL-X through
     smplx's own loader after the file is proven free of object arrays."""
     if family == "smplh":  # the model's arrays read here (npz without pickle), handed to smplx as a Struct
-        data = _read_model_npz(path) if path.suffix == ".npz" else _read_model_pickle(path)
+        data = _read_model_npz(path)
         for side in "lr":  # AMASS's SMPL-H files carry no hand PCA; unused with full axis-angle hands
             data.setdefault(f"hands_components{side}", np.eye(45))
             data.setdefault(f"hands_mean{side}", np.zeros(45))
@@ -201,7 +186,7 @@ def amass_joints(poses: np.ndarray, betas: np.ndarray, trans: np.ndarray, model,
     return np.concatenate(out, axis=0)
 
 
-def read_amass(path: str | Path, *, body_model_dir: str | Path | None = None, allow_pickle_model: bool = False,
+def read_amass(path: str | Path, *, body_model_dir: str | Path | None = None,
                up: str | None = None) -> RawNpzMotion:
     """Read an AMASS ``.npz`` as 18 keypoints (m, Z-up) through the body model (module docstring).
 
@@ -246,7 +231,7 @@ def read_amass(path: str | Path, *, body_model_dir: str | Path | None = None, al
         raise MotionError("the motion has no frames", file=path, field="poses")
     if gender not in ("male", "female", "neutral"):
         gender = "neutral"
-    model_path = find_body_model(family, gender, body_model_dir, allow_pickle_model=allow_pickle_model, file=path)
+    model_path = find_body_model(family, gender, body_model_dir, file=path)
     model = body_model(family, model_path, num_betas=max(1, min(len(betas), _num_shape_dirs(model_path))),
                        gender=gender)
     joints = amass_joints(poses, betas, trans, model, family)
