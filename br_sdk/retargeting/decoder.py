@@ -34,6 +34,7 @@ import torch
 import yaml
 from safetensors import safe_open
 from safetensors.torch import save as st_save
+from scipy.interpolate import CubicSpline
 
 from br_sdk.core import paths
 from br_sdk.core.device import check_device, decoding_device
@@ -582,22 +583,17 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
     """Resampling by a natural cubic spline through the model frames (root position, joints and sign-continuous
     quaternion components, renormalised): piecewise-linear resampling puts a kink, i.e. a jerk spike, at every model
     frame, which at 60–120 fps made the output several times jerkier than the IK's on smooth motion."""
-    from scipy.interpolate import CubicSpline
-
     n_in = len(pos)
     if abs(fps_in - fps_out) < 1e-9 and n_in == n_out:
         return pos, quat, q
     quat = continuous_quaternions(quat)
-    u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
     if n_in < 2:
         return tuple(np.repeat(a[:1], n_out, axis=0) for a in (pos, quat, q))
-
-    def spline(a: np.ndarray) -> np.ndarray:
-        return CubicSpline(np.arange(n_in), np.asarray(a, np.float64), axis=0, bc_type="natural")(u).astype(np.float32)
-
-    qt = spline(quat)
-    qt /= np.linalg.norm(qt, axis=1, keepdims=True)
-    return spline(pos), qt, spline(q)
+    u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
+    flat = np.concatenate([pos, quat, q], axis=1).astype(np.float64)  # one spline for every column
+    out = CubicSpline(np.arange(n_in), flat, axis=0, bc_type="natural")(u).astype(np.float32)
+    qt = out[:, 3:7] / np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
+    return out[:, :3], qt, out[:, 7:]
 
 
 _ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
