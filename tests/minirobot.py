@@ -86,3 +86,19 @@ def write_robot(folder: Path, *, urdf: str | None = None, spec: dict | None = No
     p = folder / "embodiment.yaml"
     p.write_text(yaml.safe_dump(spec if spec is not None else spec_dict(name=name), sort_keys=False))
     return p
+
+
+def mini_networks(emb):
+    """A small randomly initialised (seed 0) shared model and head for ``emb``: (config, shared, head)."""
+    import torch
+
+    from br_sdk.nets.model import ModelConfig, SharedModel
+    from br_sdk.retargeting.decoder import new_head
+
+    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), corrections=1)
+    torch.manual_seed(0)
+    shared, head = SharedModel(cfg), new_head(cfg, emb)
+    for p in [*shared.parameters(), *head.orientation.parameters(), *head.joints.parameters(),
+              *head.correctors.parameters()]:
+        p.data.normal_(0, 0.05)
+    return cfg, shared, head

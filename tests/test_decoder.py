@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from minirobot import mini_networks
 
 import br_sdk
 from br_sdk.core.motion_types import HumanMotion
@@ -108,12 +109,7 @@ def test_causal_model_ignores_the_future():
 @pytest.fixture
 def mini_decoder(mini_spec, tmp_path):
     emb = br_sdk.register_robot(mini_spec)
-    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), corrections=1)
-    torch.manual_seed(0)
-    shared, head = SharedModel(cfg), new_head(cfg, emb)
-    for p in [*shared.parameters(), *head.orientation.parameters(), *head.joints.parameters(),
-              *head.correctors.parameters()]:
-        p.data.normal_(0, 0.05)
+    cfg, shared, head = mini_networks(emb)
     path = save_bundle(tmp_path / "mini.safetensors", cfg, shared, head, emb, {"note": "test"})
     return Decoder(cfg, shared, head, emb, {}, precision="float32", keyframe_steps=0), path
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from minirobot import mini_networks
 
 import br_sdk
 from br_sdk.cli import main
@@ -168,16 +169,10 @@ def test_a_cpu_checkpoint_resumes_on_another_device(meta_trainer, tmp_path):
 
 @pytest.fixture
 def mini_decoder(mini_spec):
-    from br_sdk.nets.model import ModelConfig, SharedModel
-    from br_sdk.retargeting.decoder import Decoder, new_head
+    from br_sdk.retargeting.decoder import Decoder
 
     emb = br_sdk.register_robot(mini_spec)
-    cfg = ModelConfig(hidden=32, head_hidden=32, dilations=(1, 2), corrections=1)
-    torch.manual_seed(0)
-    shared, head = SharedModel(cfg), new_head(cfg, emb)
-    for p in [*shared.parameters(), *head.orientation.parameters(), *head.joints.parameters(),
-              *head.correctors.parameters()]:
-        p.data.normal_(0, 0.05)
+    cfg, shared, head = mini_networks(emb)
     return lambda **k: Decoder(cfg, shared, head, emb, {}, **({"precision": "float32", "keyframe_steps": 0} | k))
 
 
