@@ -8,7 +8,9 @@ Kinematic replay (:func:`kinematic_checks`), every frame ``qpos = [root_pos, roo
 - ground penetration: frames where a geom of the robot is more than :data:`PENETRATION_TOL` below the ground
   (MuJoCo's contact distance against the ground plane after ``mj_forward``);
 - self-collision: frames where two bodies of the robot that MuJoCo does not filter (not parent and child)
-  interpenetrate by more than :data:`PENETRATION_TOL`.
+  interpenetrate by more than :data:`PENETRATION_TOL`; body pairs that already interpenetrate at the nominal
+  standing pose (the description's own overlap, e.g. Atlas' pelvis inside its torso) are excluded and listed
+  (``self_collision_excluded_pairs``; :mod:`br_sdk.robots.collisions`).
 
 Physics (:func:`physics_check`, ``br-sdk playback --physics``): the dynamic-feasibility verdict of
 :func:`br_sdk.physics.feasibility.feasibility` (can contact forces at the soles, within friction, explain the
@@ -34,13 +36,12 @@ import numpy as np
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.physics.feasibility import MU_DEFAULT, feasibility
+from br_sdk.robots.collisions import PENETRATION_TOL, collision_checker
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
 LIMIT_TOL = 1e-4
 """rad (m for slides): a DoF beyond its limit by more than this is a violation."""
-PENETRATION_TOL = 0.01
-"""m: geoms interpenetrating (with the ground or each other) by more than this are reported."""
 
 
 class PlaybackError(BrSdkError):
@@ -63,7 +64,6 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
     """The kinematic replay's checks (module docstring) as one JSON-ready dict: per check the number of frames,
     the first frames (≤ 20) and what was violated."""
     check_robot(rm, emb)
-    model, data = emb.model, mujoco.MjData(emb.model)
     names = list(emb.joint_names)
     lim = emb.limits
     q = np.asarray(rm.dof_pos, np.float64)
@@ -73,22 +73,8 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
     speed = np.abs(np.gradient(q, axis=0)) * rm.fps if len(q) > 1 else np.zeros_like(q)
     vmax = np.where(np.isfinite(lim.velocity) & (lim.velocity > 0), lim.velocity, np.inf)
     too_fast = speed > 1.01 * vmax
-    pen = np.zeros(len(q))
-    selfpen = np.zeros(len(q))
-    pairs: dict[tuple[str, str], int] = {}
-    for t, qp in enumerate(rm.qpos()):
-        data.qpos[:] = qp
-        mujoco.mj_forward(model, data)
-        for c in data.contact[:data.ncon]:
-            b1, b2 = int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])
-            depth = -float(c.dist)
-            if b1 == 0 or b2 == 0:
-                pen[t] = max(pen[t], depth)
-            else:
-                selfpen[t] = max(selfpen[t], depth)
-                if depth > PENETRATION_TOL:
-                    key = tuple(sorted(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in (b1, b2)))
-                    pairs[key] = pairs.get(key, 0) + 1
+    checker = collision_checker(emb)
+    pen, selfpen, pairs = checker.depths(rm.qpos())
     penetrating, colliding = pen > PENETRATION_TOL, selfpen > PENETRATION_TOL
     return {
         "frames": rm.num_frames, "fps": rm.fps,
@@ -101,6 +87,7 @@ def kinematic_checks(rm: RobotMotion, emb: Embodiment) -> dict:
         "penetration_max_mm": 1000 * float(pen.max(initial=0.0)),
         "self_collision_frames": int(colliding.sum()), "self_collision_first_frames": _frames(colliding),
         "self_collision_pairs": [f"{a} / {b}" for (a, b), _ in sorted(pairs.items(), key=lambda kv: -kv[1])[:5]],
+        "self_collision_excluded_pairs": [f"{a} / {b}" for a, b in checker.excluded],
     }
 
 

@@ -11,7 +11,8 @@ The simulated robot (:func:`sim_model`) is a copy of the embodiment's compiled m
   :func:`effort_limits`);
 - joint armature (rotor inertia) at least :data:`MIN_ARMATURE` and the implicit-fast integrator at ``sim_hz``;
 - the model's own collision geoms against the ground plane and each other (MuJoCo's soft contacts, the model's
-  friction), except pairs of bodies that already interpenetrate at the nominal pose (:func:`nominal_self_contacts`).
+  friction), except pairs of bodies that already interpenetrate at the nominal pose
+  (:func:`br_sdk.robots.collisions.nominal_self_contacts`).
 
 The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP solved at every step
 (see its docstring). A clip *fails* at the first reference frame where the simulated robot is farther from the
@@ -46,6 +47,7 @@ from br_sdk.core.timeseries import smooth
 from br_sdk.physics.contacts import contact_schedule, foot_contacts
 from br_sdk.physics.feasibility import effort_limits as feasibility_efforts
 from br_sdk.physics.tracker_balance import balanced_com
+from br_sdk.robots.collisions import nominal_self_contacts
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
@@ -130,22 +132,6 @@ def sim_model(emb: Embodiment, sim_hz: float = 500.0) -> mujoco.MjModel:
     if key not in cache:
         cache[key] = _build_sim_model(emb, key)
     return cache[key]
-
-
-def nominal_self_contacts(emb: Embodiment) -> list[tuple[str, str]]:
-    """Pairs of the robot's bodies (names) whose collision geoms interpenetrate at the nominal standing pose: a
-    property of the description (e.g. a pelvis mesh inside the torso mesh), excluded from the simulated robot's
-    contacts, since they would push the robot apart from the first step."""
-    m = emb.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_forward(m, d)
-    pairs = set()
-    for c in d.contact[:d.ncon]:
-        b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
-        if b1 and b2 and c.dist < 0:
-            pairs.add(tuple(sorted(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in (b1, b2))))
-    return sorted(pairs)
 
 
 def _build_sim_model(emb: Embodiment, sim_hz: float) -> mujoco.MjModel:
