@@ -42,7 +42,8 @@ def test_retarget_json_and_replay(capsys, human_file, mini_registered, tmp_path)
     path, kp = human_file
     out = tmp_path / "robot.npz"
     doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(out),
-                            "--json"])
+                            "--json", "--no-clearance"])  # the IK's own output (the clearance stage: test_clearance)
+    assert "clearance_s" not in doc
     assert doc["frames"] == 45 and doc["fps"] == 30.0 and doc["robot"] == "mini_humanoid"
     assert doc["frames_per_s"] > 0 and doc["cap_hit_frames"] == 0 and doc["cap_hit_frame_indices"] == []
     assert doc["ik_residual_mm_mean"] < 2.0 and doc["ik_residual_mm_max"] >= doc["ik_residual_mm_mean"]
@@ -59,9 +60,9 @@ def test_retarget_refine_reports_contacts_and_saves(capsys, human_file, tmp_path
     path, _ = human_file
     out, plain = tmp_path / "refined.npz", tmp_path / "plain.npz"
     doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--refine", "--out",
-                            str(out), "--json"])
+                            str(out), "--json", "--no-clearance"])
     run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(plain),
-                      "--json"])
+                      "--json", "--no-clearance"])
     assert doc["refined"] is True and 0 <= doc["support_frames"] <= doc["contact_frames"] <= 45
     a, b = RobotMotion.load(plain), RobotMotion.load(out)
     assert a.num_frames == b.num_frames == 45 and a.joint_names == b.joint_names
@@ -97,7 +98,7 @@ def test_retarget_reports_cap_hits(capsys, human_file, tmp_path):
 def test_evaluate_json_retarget_and_existing_motion(capsys, human_file, tmp_path):
     path, _ = human_file
     doc = run_json(capsys, ["evaluate", str(path), "--robot", "mini_humanoid", "--method", "ik", "--json",
-                            "--out", str(tmp_path / "e.npz")])
+                            "--out", str(tmp_path / "e.npz"), "--no-clearance"])
     m = doc["metrics"]
     assert {"mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fail65_pct", "fail100_pct"} <= set(m)
     assert m["mampjpe_mm"] < 2.0 and m["fail65_pct"] == 0.0

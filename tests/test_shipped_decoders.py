@@ -79,7 +79,7 @@ def test_retarget_cli_keyframe_steps(tmp_path, capsys):
     for steps in (0, KEYFRAME_STEPS):
         out = tmp_path / f"k{steps}.npz"
         assert main(["retarget", str(src), "--robot", "unitree_g1", "--keyframe-steps", str(steps), "--precision",
-                     "float32", "--out", str(out), "--json"]) == 0
+                     "float32", "--out", str(out), "--json", "--no-clearance"]) == 0
         assert json.loads(capsys.readouterr().out)["keyframe_steps"] == steps
         rm = br_sdk.RobotMotion.load(out)
         err[steps] = mampjpe(robot_keypoints(rm, emb), emb.targets(human.keypoints))

@@ -59,7 +59,8 @@ def _options(args: argparse.Namespace):
     opt = RetargetOptions(method=args.method, refine=args.refine, polish=args.polish,
                           polish_above_mm=args.polish_above, precision=args.precision,
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
-                          targets=getattr(args, "targets", "conformed"), device=device)
+                          targets=getattr(args, "targets", "conformed"), device=device,
+                          clearance=not getattr(args, "no_clearance", False))
     opt.check()
     return opt
 
@@ -110,6 +111,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                         "motions (docs/hardware.md); the keyframe stage and the IK run on the CPU")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
+    p.add_argument("--no-clearance", action="store_true",
+                   help="keep the method's raw output: skip the last stage, which separates interpenetrating limbs and "
+                        "lifts the root where a geom is in the ground (docs/physics.md)")
     p.add_argument("--no-velocity-limits", action="store_true", help="ignore joint velocity limits")
     p.add_argument("--units", default=None, metavar="UNIT",
                    help="units of the input (m, cm, mm, inch, cmu or metres per unit); default: detected (BVH) or "

@@ -6,7 +6,9 @@ Methods:
   ``polish`` Gauss-Newton steps on every frame (:func:`br_sdk.retargeting.polish.polish`);
 - ``"ik"``: per-frame mink IK towards the robot-proportioned targets (:mod:`br_sdk.retargeting.ik`) — the oracle.
 
-Either may be followed by contact-aware refinement (``refine``, paper §3.3, :mod:`br_sdk.retargeting.refinement`).
+Either may be followed by contact-aware refinement (``refine``, paper §3.3, :mod:`br_sdk.retargeting.refinement`),
+and then (``clearance``, on by default) by the clearance stage (:mod:`br_sdk.retargeting.clearance`): limbs apart and
+every geom above the floor, on the frames that need it.
 
 :class:`RetargetOptions` holds the choices, :class:`Retargeter` loads what they need once (the decoder) and retargets
 any number of motions for one robot, :func:`retarget_folder` walks a folder with one retargeter (resumable).
@@ -23,6 +25,7 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.human.loader import load_human_motion
+from br_sdk.retargeting.clearance import ClearanceOptions, clear
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
@@ -60,6 +63,10 @@ class RetargetOptions:
         device: decoder only: where its network runs (``auto``, ``cpu``, ``cuda``, ``cuda:N``;
             :func:`br_sdk.core.device.decoding_device`: ``auto`` = the CPU, a CUDA GPU for long motions); IK, the
             keyframe stage, polish and refinement run on the CPU.
+        clearance: the clearance stage last (default on): frames whose limbs interpenetrate are corrected and the
+            root lifted where a geom is in the ground (:func:`br_sdk.retargeting.clearance.clear`); False keeps the
+            method's raw output.
+        clearance_options: its :class:`br_sdk.retargeting.clearance.ClearanceOptions` (None = the defaults).
     """
 
     method: str = "decoder"
@@ -72,6 +79,8 @@ class RetargetOptions:
     ik_options: IKOptions | None = None
     targets: str = "conformed"
     device: str = "auto"
+    clearance: bool = True
+    clearance_options: ClearanceOptions | None = None
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -101,6 +110,11 @@ class RetargetOptions:
             raise DeviceError("the IK runs on the CPU", field="device", fix="use device auto or cpu with the IK")
         if device != "auto":
             resolve_device(device, field="device")  # a CUDA device this machine lacks fails here, not mid-folder
+        if self.clearance_options is not None:
+            if not isinstance(self.clearance_options, ClearanceOptions):
+                raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
+                                 field="clearance_options")
+            self.clearance_options.check()
 
     @property
     def ik(self) -> IKOptions:
@@ -158,13 +172,20 @@ class Retargeter:
             out = refine_motion(out, human, emb, targets=opt.targets)
             summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
                         "support_frames": int(out.extras["support"].any(1).sum())}
+        if opt.clearance:
+            t1 = time.perf_counter()
+            out = clear(out, emb, opt.clearance_options)
+            summary |= {"clearance_fixed_frames": int(out.extras["clearance_fixed"].sum()),
+                        "clearance_lift_max_mm": 1000 * float(out.extras["clearance_lift"].max(initial=0.0)),
+                        "clearance_s": time.perf_counter() - t1}
         return out, summary
 
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
-             decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto") -> RobotMotion:
+             decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
+             clearance: bool = True) -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -178,7 +199,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     """
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
-                          ik_options=ik_options, targets=targets, device=device)
+                          ik_options=ik_options, targets=targets, device=device, clearance=clearance)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 

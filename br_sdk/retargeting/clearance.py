@@ -1,0 +1,226 @@
+"""Clearance: a retargeted motion whose limbs do not pass through each other or through the floor.
+
+A tracker cannot execute a reference whose hands sit inside its hips or whose feet are under the floor, and the
+per-frame targets often ask for exactly that (a human's hands brush their thighs; a BVH's ankle joint sits at the
+floor where a robot's ankle is 5-8 cm above its sole). This stage runs after IK, the decoder and refinement, on the
+frames that need it, with MuJoCo's own collision detection (:mod:`br_sdk.robots.collisions`, the one
+``br-sdk playback`` reports):
+
+1. **Limbs apart.** On the frames whose deepest self-interpenetration exceeds :attr:`ClearanceOptions.fix_depth`
+   (every :attr:`ClearanceOptions.stride`-th frame of each run and its last, corrections interpolated between), a
+   small QP over the joint angles (root fixed; solved with DAQP) moves the keypoints as little as possible
+   (``min Σ_k ‖J_k Δq‖² + λ‖Δq‖²``, keypoint Jacobians from ``mj_jac``) subject to, for each interpenetrating contact
+   i — and each pair closer than :data:`br_sdk.robots.collisions.NEAR_MARGIN`, so that what is apart stays apart —
+   (normal n_i from geom 1 to geom 2, point p_i), the linearised separation
+   ``n_iᵀ (J_2(p_i) − J_1(p_i)) Δq ≥ depth_i + gap`` (:attr:`ClearanceOptions.separation`) and the joint limits;
+   repeated (contacts recomputed) until no contact is deeper than :attr:`ClearanceOptions.allowed_depth` or
+   :attr:`ClearanceOptions.iters` steps. The corrections Δq are then smoothed over time (Gaussian, σ
+   :attr:`ClearanceOptions.smoothing_s`)
+   so the motion gains no jerk at the edges of a corrected run; the frames still too deep go through the same round
+   again (:attr:`ClearanceOptions.rounds`), and any left after the last round are solved frame by frame, unsmoothed.
+2. **Above the floor.** The root is lifted on each frame by the depth of its deepest ground contact beyond
+   :attr:`ClearanceOptions.allowed_depth`, as a smooth envelope over time (a running maximum over ±2σ,
+   Gaussian-smoothed with σ :attr:`ClearanceOptions.lift_smoothing_s`, never below the frame's own need). Lifting
+   the root changes no keypoint relative to the others: MAMPJPE (per-frame Procrustes-aligned) is unchanged by it.
+
+Body pairs that interpenetrate at the nominal pose (the description's own overlap) are not touched
+(:func:`br_sdk.robots.collisions.nominal_self_contacts`). The output's ``extras`` hold ``clearance_lift`` [T] (m)
+and ``clearance_fixed`` [T] (bool, frames whose joints were changed).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import daqp
+import mujoco
+import numpy as np
+from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.robots.collisions import NEAR_MARGIN, CollisionChecker, collision_checker
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.motion_checks import check_robot
+
+
+@dataclass(frozen=True)
+class ClearanceOptions:
+    """Settings of :func:`clear` (units: m, frames).
+
+    Attributes:
+        fix_depth: a frame whose limbs interpenetrate deeper than this is corrected.
+        allowed_depth: what a corrected frame may keep (a contact this deep or shallower is left alone; ground
+            contacts too, so feet standing on the floor stay on it).
+        iters: QP steps per frame and round.
+        regularisation: λ, the weight of ‖Δq‖² (rad²) against the keypoint motion (m²).
+        smoothing_s: σ (s) of the Gaussian over time applied to the joint corrections.
+        lift_smoothing_s: σ (s) of the Gaussian over time of the root lift's envelope (a running maximum over ±2σ).
+        separation: the linearised QP step aims at this gap (m) between the surfaces of each contact, so that
+            smoothing, which shaves the peaks of the corrections, leaves them apart.
+        max_step: trust region of one QP step (rad, m for slides) per joint.
+        max_push: the most separation (m) one QP step asks of a contact (deeper ones take several steps).
+        rounds: detect → solve → interpolate → smooth rounds (each on the frames still deeper than ``fix_depth``).
+        stride: within a run of frames to correct, the QP is solved on every ``stride``-th frame and the run's last,
+            the corrections interpolated linearly between them (the second round catches what that misses).
+    """
+
+    fix_depth: float = 0.003
+    allowed_depth: float = 0.001
+    iters: int = 6
+    regularisation: float = 1e-3
+    smoothing_s: float = 0.05
+    lift_smoothing_s: float = 0.1
+    stride: int = 3
+    separation: float = 0.003
+    max_step: float = 0.15
+    max_push: float = 0.01
+    rounds: int = 3
+
+    def check(self) -> None:
+        """Refuse out-of-range settings, naming the field."""
+        for name in ("fix_depth", "allowed_depth", "regularisation", "smoothing_s", "lift_smoothing_s", "max_step",
+                     "max_push"):
+            if not getattr(self, name) >= 0:
+                raise BrSdkError(f"{name} must be ≥ 0, got {getattr(self, name)}", field=name)
+        if self.allowed_depth > self.fix_depth:
+            raise BrSdkError("allowed_depth must not exceed fix_depth", field="allowed_depth",
+                             fix=f"e.g. allowed_depth={self.fix_depth / 3:g}")
+        if self.stride < 1:
+            raise BrSdkError(f"stride must be ≥ 1, got {self.stride}", field="stride", fix="e.g. stride=3")
+        if self.rounds < 1:
+            raise BrSdkError(f"rounds must be ≥ 1, got {self.rounds}", field="rounds", fix="e.g. rounds=3")
+        if self.iters < 1:
+            raise BrSdkError(f"iters must be ≥ 1, got {self.iters}", field="iters", fix="e.g. iters=6")
+
+
+class _SeparationQP:
+    """The per-frame QP of step 1 for one embodiment."""
+
+    def __init__(self, emb: Embodiment, checker: CollisionChecker, options: ClearanceOptions) -> None:
+        self.checker, self.opt = checker, options
+        m = checker.model
+        self.nv = m.nv
+        lim = emb.limits
+        self.lower = np.where(np.isfinite(lim.lower), lim.lower, -1e6)
+        self.upper = np.where(np.isfinite(lim.upper), lim.upper, 1e6)
+        self.points = [(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link), np.asarray(off, np.float64))
+                       for link, off in emb.keypoint_points()]
+        self._jp = np.zeros((3, m.nv))
+        self._jp2 = np.zeros((3, m.nv))
+
+    def _point_jac(self, body: int, point: np.ndarray, out: np.ndarray) -> np.ndarray:
+        mujoco.mj_jac(self.checker.model, self.checker.data, out, None, point, body)
+        return out[:, 6:]
+
+    @staticmethod
+    def _step(H: np.ndarray, A: np.ndarray, lo: np.ndarray, bl: np.ndarray, bu: np.ndarray,
+              slack_weight: float = 1e4) -> np.ndarray | None:
+        """min ½ xᵀHx + ½ w‖s‖² s.t. A x + s ≥ lo, s ≥ 0, bl ≤ x ≤ bu: the separation rows with slack, so that a row
+        no step can meet within the trust region (a contact next to the joint axis) does not block the others.
+        None when the solver fails."""
+        n, k = len(bl), len(lo)
+        Hs = np.zeros((n + k, n + k))
+        Hs[:n, :n] = H
+        Hs[n:, n:] = slack_weight * np.eye(k)
+        As = np.hstack([A, np.eye(k)])
+        upper = np.concatenate([bu, np.full(k, 1e30), np.full(k, 1e30)])
+        lower = np.concatenate([bl, np.zeros(k), lo])
+        x, _, flag, _ = daqp.solve(Hs, np.zeros(n + k), As, upper, lower, np.zeros(n + 2 * k, dtype=np.int32))
+        return x[:n] if flag >= 1 else None
+
+    def solve(self, qpos: np.ndarray) -> tuple[np.ndarray, bool]:
+        """qpos [7 + d] → (qpos with the joints moved, whether every contact is now within ``allowed_depth``)."""
+        opt, m, d = self.opt, self.checker.model, self.checker.data
+        q = np.array(qpos, np.float64)
+        nd = self.nv - 6
+        for _ in range(opt.iters):
+            contacts = self.checker.self_contacts(q, -NEAR_MARGIN)  # near pairs too: what is apart stays apart
+            if not any(c.depth > opt.allowed_depth for c in contacts):
+                return q, True
+            mujoco.mj_comPos(m, d)  # the Jacobians need cdof
+            H = opt.regularisation * np.eye(nd)
+            for body, off in self.points:
+                p = d.xpos[body] + d.xmat[body].reshape(3, 3) @ off
+                j = self._point_jac(body, p, self._jp)
+                H += j.T @ j
+            A = np.empty((len(contacts), nd))
+            lo = np.empty(len(contacts))
+            for i, c in enumerate(contacts):
+                j1 = self._point_jac(int(m.geom_bodyid[c.geom1]), c.pos, self._jp)
+                j2 = self._point_jac(int(m.geom_bodyid[c.geom2]), c.pos, self._jp2)
+                A[i] = c.normal @ (j2 - j1)
+                # interpenetrating: out to the gap; near: no closer than the gap, or than now if closer already
+                # (at most max_push per step, so that one step within the trust region can do it)
+                lo[i] = (min(c.depth + opt.separation, opt.max_push) if c.depth > 0
+                         else min(0.0, c.depth + opt.separation))
+            qj = q[7:]
+            step = opt.max_step
+            bu = np.minimum(self.upper - qj, step)
+            bl = np.maximum(self.lower - qj, -step)
+            x = self._step(H, A, lo, bl, bu)
+            if x is None:
+                break
+            q[7:] = np.clip(qj + x, self.lower, self.upper)
+        return q, not self.checker.self_contacts(q, opt.allowed_depth)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, end) of each run of True in a bool [T] mask (end exclusive)."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions | None = None) -> RobotMotion:
+    """The motion with its limbs apart and above the floor (module docstring); frames that need nothing are left
+    exactly as they are.
+
+    Args:
+        robot_motion: a motion of ``emb`` (any length, any rate).
+        emb: its embodiment.
+        options: :class:`ClearanceOptions`.
+
+    Returns:
+        A new :class:`RobotMotion` with ``extras["clearance_lift"]`` [T] (m) and ``extras["clearance_fixed"]`` [T]
+        (bool).
+    """
+    opt = options or ClearanceOptions()
+    opt.check()
+    check_robot(robot_motion, emb)
+    checker = collision_checker(emb)
+    qpos = robot_motion.qpos().astype(np.float64)
+    T = len(qpos)
+    ground, selfpen, _ = checker.depths(qpos)
+    fixed = np.zeros(T, bool)
+    bad = selfpen > opt.fix_depth
+    qp = _SeparationQP(emb, checker, opt) if bad.any() else None
+    for _ in range(opt.rounds):
+        if not bad.any():
+            break
+        delta = np.zeros((T, qpos.shape[1] - 7))
+        for a, b in _runs(bad):  # solve every stride-th frame of a run (and its last), interpolate between
+            at = np.unique(np.r_[a:b:opt.stride, b - 1])
+            solved = np.stack([qp.solve(qpos[t])[0][7:] - qpos[t, 7:] for t in at])
+            span = np.arange(a, b)
+            delta[a:b] = np.stack([np.interp(span, at, solved[:, j]) for j in range(delta.shape[1])], axis=1)
+        if opt.smoothing_s > 0 and T > 1:
+            delta = gaussian_filter1d(delta, opt.smoothing_s * robot_motion.fps, axis=0, mode="nearest")
+        touched = np.flatnonzero(np.abs(delta).max(1) > 0)
+        qpos[touched, 7:] = np.clip(qpos[touched, 7:] + delta[touched], qp.lower, qp.upper)
+        fixed[touched] = True
+        ground[touched], selfpen[touched], _ = checker.depths(qpos[touched])
+        bad = selfpen > opt.fix_depth
+    for t in np.flatnonzero(bad):  # what the smoothed rounds left: solved frame by frame
+        qpos[t] = qp.solve(qpos[t])[0]
+        fixed[t] = True
+        ground[t] = checker.depths(qpos[t:t + 1])[0][0]
+    need = np.maximum(ground - opt.allowed_depth, 0.0)
+    lift = need
+    sigma = opt.lift_smoothing_s * robot_motion.fps
+    if need.any() and sigma > 0 and T > 1:
+        w = max(1, round(2 * sigma))
+        envelope = gaussian_filter1d(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma, mode="nearest")
+        lift = np.maximum(envelope, need)
+    qpos[:, 2] += lift
+    extras = dict(robot_motion.extras) | {"clearance_lift": lift.astype(np.float32), "clearance_fixed": fixed}
+    return replace(robot_motion, root_pos=qpos[:, :3].astype(np.float32),
+                   dof_pos=qpos[:, 7:].astype(np.float32), extras=extras)

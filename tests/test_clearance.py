@@ -1,0 +1,155 @@
+"""The clearance stage (br_sdk.retargeting.clearance) and the collision checks it shares with playback
+(br_sdk.robots.collisions), on the mini humanoid: contacts counted by plain MuJoCo (mj_forward on the embodiment's own
+model), keypoints by MuJoCo FK."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import br_sdk
+from br_sdk.core.errors import BrSdkError
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.evaluation.metrics import mampjpe_per_frame
+from br_sdk.evaluation.playback import kinematic_checks
+from br_sdk.retargeting.clearance import ClearanceOptions, clear
+from br_sdk.robots.collisions import collision_checker
+from br_sdk.robots.embodiment import mj_points
+
+FPS = 30.0
+T = 40
+
+
+@pytest.fixture
+def mini(mini_spec):
+    return br_sdk.register_robot(mini_spec)
+
+
+def _motion(emb, dof: np.ndarray, root_z: np.ndarray | None = None) -> RobotMotion:
+    n = len(dof)
+    qpos = emb.nominal_qpos()
+    root = np.repeat(qpos[None, :3], n, 0)
+    if root_z is not None:
+        root[:, 2] = root_z
+    return RobotMotion(root, np.repeat(qpos[None, 3:7], n, 0), dof, FPS, emb.joint_names, emb.name, emb.spec_sha256)
+
+
+def _mj_depths(emb, rm: RobotMotion) -> tuple[np.ndarray, np.ndarray]:
+    """Independent count: the embodiment's own model, mj_forward, deepest ground and self contact per frame."""
+    m, d = emb.model, mujoco.MjData(emb.model)
+    ground, selfpen = np.zeros(rm.num_frames), np.zeros(rm.num_frames)
+    for t, q in enumerate(rm.qpos()):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        for c in d.contact[:d.ncon]:
+            on_ground = m.geom_bodyid[c.geom1] == 0 or m.geom_bodyid[c.geom2] == 0
+            arr = ground if on_ground else selfpen
+            arr[t] = max(arr[t], -c.dist)
+    return ground, selfpen
+
+
+def _keypoints(emb, rm: RobotMotion) -> np.ndarray:
+    return np.stack([mj_points(emb.model, q, emb.keypoint_points()) for q in rm.qpos()])
+
+
+def _legs_crossing(emb) -> RobotMotion:
+    """Still for 10 frames, then both hips roll inwards to 0.09 rad and back over 20 frames, then still: the feet
+    and shanks pass through each other mid-clip."""
+    dof = np.repeat(emb.nominal_dof()[None], T, 0)
+    roll = 0.09 * np.sin(np.linspace(0, np.pi, 20)) ** 2
+    dof[10:30, emb.joint_names.index("left_hip_roll")] = -roll
+    dof[10:30, emb.joint_names.index("right_hip_roll")] = roll
+    return _motion(emb, dof)
+
+
+def test_a_motion_that_needs_nothing_is_returned_unchanged(mini):
+    rm = _motion(mini, np.repeat(mini.nominal_dof()[None], T, 0))
+    out = clear(rm, mini)
+    np.testing.assert_array_equal(out.dof_pos, rm.dof_pos)
+    np.testing.assert_array_equal(out.root_pos, rm.root_pos)
+    assert not out.extras["clearance_fixed"].any() and not out.extras["clearance_lift"].any()
+
+
+def test_limbs_are_pulled_apart_and_untouched_frames_stay_as_they_were(mini):
+    rm = _legs_crossing(mini)
+    _, before = _mj_depths(mini, rm)
+    assert before.max() > 0.015  # the feet are well inside each other mid-clip
+    out = clear(rm, mini)
+    _, after = _mj_depths(mini, out)
+    assert after.max() <= ClearanceOptions().fix_depth + 1e-4
+    assert kinematic_checks(out, mini)["self_collision_frames"] == 0
+    # frames far from any contact keep their joints exactly
+    far = np.convolve(before > 1e-4, np.ones(17), "same") == 0  # ≥ 8 frames away (the smoothing reaches 6)
+    assert far.any()
+    np.testing.assert_array_equal(out.dof_pos[far], rm.dof_pos[far])
+    # a keypoint moves by about the interpenetration removed (plus the 3 mm gap), times the lever of the foot
+    # keypoints below the contact about the hip (< 2): centimetres, not a leg swung away
+    moved = np.linalg.norm(_keypoints(mini, out) - _keypoints(mini, rm), axis=-1).max(-1)
+    assert moved.max() < 2 * (before.max() + ClearanceOptions().separation)
+    assert out.extras["clearance_fixed"].sum() >= (before > ClearanceOptions().fix_depth).sum()
+    # no new limit violation
+    lim = mini.limits
+    assert (out.dof_pos >= lim.lower - 1e-6).all() and (out.dof_pos <= lim.upper + 1e-6).all()
+
+
+def test_a_sunken_stretch_is_lifted_smoothly_by_its_depth(mini):
+    """Frames 35-44 of 80 are 3 cm too low: the root comes up by 3 cm there (± 1 mm allowed), the ends (beyond the
+    envelope's reach, 18 frames at 30 fps) stay, MAMPJPE of the keypoints against the unsunk motion is unchanged
+    (only the root moves), and the lift has no step."""
+    n = 80
+    z = np.full(n, mini.nominal_qpos()[2])
+    sunk = z.copy()
+    sunk[35:45] -= 0.03
+    dof = np.repeat(mini.nominal_dof()[None], n, 0)
+    rm = _motion(mini, dof, sunk)
+    ground, _ = _mj_depths(mini, rm)
+    assert ground[35:45].min() > 0.025
+    out = clear(rm, mini)
+    ground_after, _ = _mj_depths(mini, out)
+    assert ground_after.max() <= ClearanceOptions().allowed_depth + 1e-4
+    lift = out.extras["clearance_lift"]
+    np.testing.assert_allclose(out.root_pos[:, 2] - rm.root_pos[:, 2], lift, atol=1e-6)
+    assert np.all(lift[35:45] >= 0.03 - ClearanceOptions().allowed_depth - 1e-4)
+    assert lift[:15].max() == 0 and lift[-15:].max() == 0
+    assert np.abs(np.diff(lift)).max() < 0.01  # a ramp, not a 3 cm step
+    ref = _motion(mini, dof, z)
+    e = mampjpe_per_frame(_keypoints(mini, out), _keypoints(mini, ref))
+    assert e.max() < 1e-3  # mm: the pose is the same, only higher
+
+
+def test_the_pipeline_applies_it_by_default_and_reports_it(mini):
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+
+    human = generate_clip("walk", seed=0, duration=2.0)
+    out, summary = Retargeter(mini, RetargetOptions(method="ik")).run(human)
+    assert {"clearance_fixed_frames", "clearance_lift_max_mm", "clearance_s"} <= set(summary)
+    checks = kinematic_checks(out, mini)
+    assert checks["penetration_frames"] == 0 and checks["self_collision_frames"] == 0
+    raw, summary_raw = Retargeter(mini, RetargetOptions(method="ik", clearance=False)).run(human)
+    assert "clearance_s" not in summary_raw and "clearance_lift" not in raw.extras
+
+
+def test_nominal_overlaps_are_excluded_and_named():
+    """Atlas' pelvis mesh sits inside its torso mesh at the nominal pose: a description property, excluded."""
+    from conftest import shared_or_skip
+
+    shared_or_skip("robots")
+    emb = br_sdk.get_robot("atlas")
+    checker = collision_checker(emb)
+    assert ("mtorso", "pelvis") in checker.excluded
+    qpos = emb.nominal_qpos()
+    rm = RobotMotion(qpos[None, :3].repeat(3, 0), qpos[None, 3:7].repeat(3, 0), emb.nominal_dof()[None].repeat(3, 0),
+                     FPS, emb.joint_names, emb.name, emb.spec_sha256)
+    doc = kinematic_checks(rm, emb)
+    assert doc["self_collision_frames"] == 0
+    assert "mtorso / pelvis" in doc["self_collision_excluded_pairs"]
+    _, selfpen = _mj_depths(emb, rm)  # the plain model does see the overlap
+    assert selfpen.min() > 0.01
+
+
+@pytest.mark.parametrize("field,value", [("fix_depth", -1.0), ("iters", 0), ("rounds", 0), ("stride", 0),
+                                         ("allowed_depth", 0.01)])
+def test_bad_options_are_refused_by_name(mini, field, value):
+    with pytest.raises(BrSdkError, match=field):
+        clear(_motion(mini, np.repeat(mini.nominal_dof()[None], 3, 0)), mini, ClearanceOptions(**{field: value}))
