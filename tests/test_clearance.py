@@ -153,3 +153,23 @@ def test_nominal_overlaps_are_excluded_and_named():
 def test_bad_options_are_refused_by_name(mini, field, value):
     with pytest.raises(BrSdkError, match=field):
         clear(_motion(mini, np.repeat(mini.nominal_dof()[None], 3, 0)), mini, ClearanceOptions(**{field: value}))
+
+
+def test_the_vectorised_checks_equal_mujoco_on_g1():
+    """G1 (meshes, spheres, cylinders; no excluded pair): the closed-form / hull ground depths and the prefiltered self
+    check equal plain MuJoCo contacts frame by frame (2 s of a generated reach, IK, no clearance)."""
+    from conftest import shared_or_skip
+
+    from br_sdk.human.generator import generate_clip
+
+    shared_or_skip("robots")
+    emb = br_sdk.get_robot("unitree_g1")
+    checker = collision_checker(emb)
+    assert checker.excluded == []
+    rm = br_sdk.retarget(generate_clip("reach", seed=2, duration=2.0), emb, method="ik", clearance=False)
+    rm.root_pos[:, 2] -= 0.02  # some frames in the ground as well
+    ground, selfpen, _ = checker.depths(rm.qpos())
+    want_ground, want_self = _mj_depths(emb, rm)
+    assert want_ground.max() > 0.01 and want_self.max() > 0.005  # both checks have something to find
+    np.testing.assert_allclose(ground, want_ground, atol=1e-6)
+    np.testing.assert_allclose(selfpen, want_self, atol=1e-9)

@@ -22,8 +22,12 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
+from scipy.spatial import ConvexHull, QhullError
 
+from br_sdk.core.rotations import wxyz_to_matrix
 from br_sdk.robots.embodiment import Embodiment
+from br_sdk.robots.kinematics import KeypointFK
 
 PENETRATION_TOL = 0.01
 """m: geoms interpenetrating (with the ground or each other) by more than this are reported."""
@@ -78,23 +82,37 @@ def adjacent_pairs(emb: Embodiment) -> list[tuple[str, str]]:
 
 
 @dataclass(frozen=True)
-class Contact:
-    """One interpenetration: geom ids, depth (m, > 0 = interpenetrating), point (world, m) and the contact normal
-    (unit, from ``geom1`` towards ``geom2``)."""
+class Contacts:
+    """Contacts at one pose: geom ids [n] (``geom1``, ``geom2``), depth [n] (m, > 0 = interpenetrating), point
+    [n, 3] (world, m) and normal [n, 3] (unit, from ``geom1`` towards ``geom2``)."""
 
-    geom1: int
-    geom2: int
-    depth: float
+    geom1: np.ndarray
+    geom2: np.ndarray
+    depth: np.ndarray
     pos: np.ndarray
     normal: np.ndarray
 
+    def __len__(self) -> int:
+        return len(self.depth)
+
 
 class CollisionChecker:
-    """MuJoCo collision detection on an embodiment's model with the nominal-pose overlaps excluded.
+    """Collision checks of an embodiment's motions, vectorised over frames where that is exact.
+
+    - **Ground** (:meth:`depths`): each robot collision geom's lowest point, from its world pose (batched FK,
+      float32: 0.1 µm at a metre) and its shape: sphere, capsule, cylinder, box and ellipsoid in closed form, a mesh
+      as the lowest vertex of its convex hull (MuJoCo collides a mesh as its hull); only on the frames where the
+      geom's bounding sphere (``geom_rbound``) reaches below the floor. Other geom types fall back to the bounding
+      sphere (conservative).
+    - **Self** (:meth:`depths`, :meth:`self_contacts`): MuJoCo's ``mj_collision`` on a checking model without the
+      floor, on the frames where the bounding spheres of at least one candidate pair overlap (a pair MuJoCo would
+      test: different weld bodies, not parent and child, compatible ``contype``/``conaffinity``, not excluded).
 
     Attributes:
-        model: the checking model: the embodiment's, recompiled with ``<exclude>`` for :attr:`excluded` and
-            ``geom_margin`` :data:`NEAR_MARGIN`.
+        model: the checking model: the embodiment's, recompiled with ``<exclude>`` for :attr:`excluded` and the
+            floor's collisions off (``geom_margin`` 0: interpenetration only, what :meth:`depths` counts).
+        near_model: the same with ``geom_margin`` :data:`NEAR_MARGIN`, for :meth:`self_contacts` (twice the cost of
+            a check, so only where a correction needs the pairs that are close).
         excluded: the body-name pairs of :func:`nominal_self_contacts` and :func:`adjacent_pairs`.
     """
 
@@ -104,17 +122,66 @@ class CollisionChecker:
         for a, b in self.excluded:
             ex = ms.add_exclude()
             ex.bodyname1, ex.bodyname2 = a, b
-        self.model = ms.compile()
-        self.model.geom_margin[:] = NEAR_MARGIN
-        self.data = mujoco.MjData(self.model)
-        self._body_names = [mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, b)
-                            for b in range(self.model.nbody)]
+        self.model = m = ms.compile()
+        world = m.geom_bodyid == 0
+        m.geom_contype[world] = 0
+        m.geom_conaffinity[world] = 0
+        m.geom_margin[:] = 0.0
+        self.data = mujoco.MjData(m)
+        self.near_model = ms.compile()
+        self.near_model.geom_contype[world] = 0
+        self.near_model.geom_conaffinity[world] = 0
+        self.near_model.geom_margin[:] = NEAR_MARGIN
+        self.near_data = mujoco.MjData(self.near_model)
+        self._body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
+        self._geoms = g = np.flatnonzero(~world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+        frames = [(self._body_names[m.geom_bodyid[i]], wxyz_to_matrix(m.geom_quat[i]), m.geom_pos[i]) for i in g]
+        self._fk = KeypointFK(m, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float32,
+                              frame_sets={"geoms": frames})
+        self._rbound = m.geom_rbound[g].copy()
+        self._hulls = {k: _hull(m, int(m.geom_dataid[i])) for k, i in enumerate(g)
+                       if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_MESH}
+        self._pairs = _candidate_pairs(m, g, self.excluded)
 
-    def _collide(self, qpos: np.ndarray) -> None:
-        d = self.data
+    def _poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions [T, G, 3] and rotations [T, G, 3, 3] of the robot's collision geoms."""
+        q = torch.as_tensor(qpos, dtype=torch.float32)
+        with torch.no_grad():
+            pos, rot = self._fk.frames(q[:, :3], q[:, 3:7], q[:, 7:], "geoms")
+        return pos.numpy().astype(np.float64), rot.numpy().astype(np.float64)
+
+    def _lowest(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """[T] height (m) of the robot's lowest collision point (+inf where no bounding sphere reaches z = 0)."""
+        m = self.model
+        reach = pos[..., 2] - self._rbound  # [T, G]
+        lowest = np.full(len(pos), np.inf)
+        for k in np.flatnonzero((reach < 0).any(0)):
+            rows = reach[:, k] < 0
+            z, r3, size = pos[rows, k, 2], rot[rows, k, 2, :], m.geom_size[self._geoms[k]]
+            kind = m.geom_type[self._geoms[k]]
+            if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                low = z - size[0]
+            elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                low = z - np.abs(r3[:, 2]) * size[1] - size[0]
+            elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                low = z - np.abs(r3[:, 2]) * size[1] - size[0] * np.sqrt(np.clip(1 - r3[:, 2] ** 2, 0, None))
+            elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+                low = z - np.abs(r3) @ size
+            elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+                low = z - np.linalg.norm(r3 * size, axis=1)
+            elif k in self._hulls:
+                low = z + (r3 @ self._hulls[k].T).min(1)
+            else:
+                low = reach[rows, k]
+            lowest[rows] = np.minimum(lowest[rows], low)
+        return lowest
+
+    def _collide(self, qpos: np.ndarray, near: bool = False) -> mujoco.MjData:
+        m, d = (self.near_model, self.near_data) if near else (self.model, self.data)
         d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        return d
 
     def depths(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
         """Per frame, the deepest ground penetration and the deepest self-interpenetration.
@@ -127,41 +194,73 @@ class CollisionChecker:
             sorted) the number of frames it interpenetrates by more than :data:`PENETRATION_TOL`.
         """
         m, d = self.model, self.data
-        qpos = np.asarray(qpos, np.float64)
-        ground, selfpen = np.zeros(len(qpos)), np.zeros(len(qpos))
+        qpos = np.asarray(qpos, np.float64).reshape(-1, m.nq)
+        pos, rot = self._poses(qpos)
+        ground = np.maximum(-self._lowest(pos, rot), 0.0)
+        selfpen = np.zeros(len(qpos))
         pairs: dict[tuple[str, str], int] = {}
-        for t, qp in enumerate(qpos):
-            self._collide(qp)
+        if len(self._pairs):
+            i, j = self._pairs.T
+            delta = pos[:, i] - pos[:, j]
+            reach = (self._rbound[i] + self._rbound[j]) ** 2
+            near = np.flatnonzero((np.einsum("tpk,tpk->tp", delta, delta) < reach).any(1))
+        else:
+            near = np.zeros(0, int)
+        for t in near:
+            self._collide(qpos[t])
             if not d.ncon:
                 continue
             dist = d.contact.dist[:d.ncon]
+            selfpen[t] = max(0.0, -float(dist.min()))
             b1 = m.geom_bodyid[d.contact.geom1[:d.ncon]]
             b2 = m.geom_bodyid[d.contact.geom2[:d.ncon]]
-            on_ground = (b1 == 0) | (b2 == 0)
-            if on_ground.any():
-                ground[t] = max(0.0, -float(dist[on_ground].min()))
-            if (~on_ground).any():
-                selfpen[t] = max(0.0, -float(dist[~on_ground].min()))
-                seen = set()
-                for i in np.flatnonzero(~on_ground & (dist < -PENETRATION_TOL)):
-                    key = tuple(sorted((self._body_names[b1[i]], self._body_names[b2[i]])))
-                    seen.add(key)
-                for key in seen:
-                    pairs[key] = pairs.get(key, 0) + 1
+            seen = {tuple(sorted((self._body_names[b1[c]], self._body_names[b2[c]])))
+                    for c in np.flatnonzero(dist < -PENETRATION_TOL)}
+            for key in seen:
+                pairs[key] = pairs.get(key, 0) + 1
         return ground, selfpen, pairs
 
-    def self_contacts(self, qpos: np.ndarray, min_depth: float = 0.0) -> list[Contact]:
-        """The self-contacts (no ground contact) deeper than ``min_depth`` (m; negative: pairs apart by less than
-        −min_depth, down to −:data:`NEAR_MARGIN`) at one ``qpos`` [7 + d]; the checker's data is left at that pose
-        (``mj_kinematics`` done), for Jacobians."""
-        self._collide(qpos)
-        m, d = self.model, self.data
-        out = []
-        for c in d.contact[:d.ncon]:
-            if m.geom_bodyid[c.geom1] == 0 or m.geom_bodyid[c.geom2] == 0 or -c.dist <= min_depth:
+    def self_contacts(self, qpos: np.ndarray, min_depth: float = 0.0) -> Contacts:
+        """The self-contacts deeper than ``min_depth`` (m; negative: pairs apart by less than −min_depth, down to
+        −:data:`NEAR_MARGIN`) at one ``qpos`` [7 + d]; :attr:`near_data` (or :attr:`data` for ``min_depth`` ≥ 0) is
+        left at that pose (``mj_kinematics`` done), for Jacobians."""
+        d = self._collide(qpos, near=min_depth < 0)
+        n = d.ncon
+        c = d.contact
+        keep = -c.dist[:n] > min_depth
+        return Contacts(c.geom1[:n][keep].copy(), c.geom2[:n][keep].copy(), -c.dist[:n][keep],
+                        c.pos[:n][keep].copy(), c.frame[:n, :3][keep].copy())
+
+
+def _hull(m: mujoco.MjModel, mesh: int) -> np.ndarray:
+    """[n, 3] vertices (geom frame) of a mesh's convex hull."""
+    v = np.asarray(m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]], np.float64)
+    try:
+        return v[ConvexHull(v).vertices]
+    except QhullError:  # flat or degenerate: every vertex
+        return v
+
+
+def _candidate_pairs(m: mujoco.MjModel, geoms: np.ndarray, excluded: list[tuple[str, str]]) -> np.ndarray:
+    """[P, 2] index pairs into ``geoms`` that MuJoCo's collision filter lets through (a superset is harmless)."""
+    ex = {tuple(sorted((mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, a),
+                        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)))) for a, b in excluded}
+    weld = m.body_weldid
+    parent_filter = not (m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+    out = []
+    for a in range(len(geoms)):
+        for b in range(a + 1, len(geoms)):
+            g1, g2 = geoms[a], geoms[b]
+            b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
+            w1, w2 = weld[b1], weld[b2]
+            if w1 == w2 or tuple(sorted((b1, b2))) in ex:
                 continue
-            out.append(Contact(int(c.geom1), int(c.geom2), -float(c.dist), c.pos.copy(), c.frame[:3].copy()))
-        return out
+            if parent_filter and (w1 == weld[m.body_parentid[w2]] or w2 == weld[m.body_parentid[w1]]):
+                continue
+            if not (m.geom_contype[g1] & m.geom_conaffinity[g2] or m.geom_contype[g2] & m.geom_conaffinity[g1]):
+                continue
+            out.append((a, b))
+    return np.array(out, dtype=int).reshape(-1, 2)
 
 
 def collision_checker(emb: Embodiment) -> CollisionChecker:

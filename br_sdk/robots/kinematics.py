@@ -78,12 +78,15 @@ class KeypointFK(torch.nn.Module):
         dof_names: the d DoF joint names, in the order of ``q``.
         keypoints: ``[(link, offset[3]), ...]`` for the 18 keypoints, in contract order.
         point_sets: extra named sets ``{name: [(link, offset[3]), ...]}``.
+        frame_sets: named sets of frames fixed to links ``{name: [(link, rotation[3, 3], offset[3]), ...]}`` (the
+            frame's pose in the link frame), for :meth:`frames` (e.g. the collision geoms).
     """
 
     def __init__(self, model: mujoco.MjModel, root_body: int, dof_names: Sequence[str],
                  keypoints: Sequence[tuple[str, Sequence[float]]],
                  point_sets: dict[str, Sequence[tuple[str, Sequence[float]]]] | None = None,
-                 dtype: torch.dtype = torch.float32) -> None:
+                 dtype: torch.dtype = torch.float32,
+                 frame_sets: dict[str, Sequence[tuple[str, np.ndarray, Sequence[float]]]] | None = None) -> None:
         super().__init__()
         tree = _Tree(model, root_body)
         jname = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j): n for n, j in enumerate(tree.joint) if j >= 0}
@@ -130,6 +133,19 @@ class KeypointFK(torch.nn.Module):
                 offs.append(R @ np.asarray(off, dtype=np.float64) + t)
             buf(f"_{name}_nodes", nodes, torch.long)
             buf(f"_{name}_offsets", offs)
+        for name, frames in (frame_sets or {}).items():
+            nodes, rots, offs = [], [], []
+            for link, rot, off in frames:
+                b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
+                if b < 0 or b not in tree.body_frame:
+                    raise KeyError(link)
+                node, R, t = tree.body_frame[b]
+                nodes.append(new[node])
+                rots.append(R @ np.asarray(rot, dtype=np.float64))
+                offs.append(R @ np.asarray(off, dtype=np.float64) + t)
+            buf(f"_{name}_frame_nodes", nodes, torch.long)
+            buf(f"_{name}_frame_rot", np.reshape(rots, (-1, 3, 3)))
+            buf(f"_{name}_frame_off", np.reshape(offs, (-1, 3)))
         kp_bodies = [body_id[link] for link, _ in keypoints]
         pairs = [(k, i) for i, n in enumerate(dof_names) for k, kb in enumerate(kp_bodies)
                  if _is_ancestor(model, int(model.jnt_bodyid[tree.joint[jname[n]]]), kb)]
@@ -183,6 +199,23 @@ class KeypointFK(torch.nn.Module):
         local, _, _ = self._local_points(q2, which)
         world = torch.einsum("bij,bnj->bni", rot, local) + pos[:, None, :]
         return world.reshape(*lead, -1, 3)
+
+    def frames(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor, which: str
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+        """World poses of a frame set (``frame_sets``) for ``q`` [B, d] and the root pose [B, 3] / rotation:
+        (positions [B, K, 3], rotation matrices [B, K, 3, 3])."""
+        q2 = q.reshape(-1, q.shape[-1]).to(self._dtype)
+        rot = as_matrix(root_rot.to(self._dtype)).reshape(-1, 3, 3)
+        pos = root_pos.to(self._dtype).reshape(-1, 3)
+        R, t = self.node_poses(q2)
+        nodes = getattr(self, f"_{which}_frame_nodes")
+        B = q2.shape[0]
+        Rn = R[nodes]  # [K, 3, 3, B]
+        local_R = _matmul(Rn, getattr(self, f"_{which}_frame_rot")[..., None].expand(-1, -1, -1, B))
+        local_t = _matvec(Rn, getattr(self, f"_{which}_frame_off")[..., None].expand(-1, -1, B)) + t[nodes]
+        world_R = rot[:, None] @ local_R.permute(3, 0, 1, 2)  # [B, K, 3, 3]
+        world_t = (rot[:, None] @ local_t.permute(2, 0, 1)[..., None])[..., 0] + pos[:, None, :]
+        return world_t, world_R
 
     def forward(self, root_pos: torch.Tensor, root_rot: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """The 18 keypoints [..., 18, 3] (m, world)."""
