@@ -109,14 +109,15 @@ class _SeparationQP:
         self._jp2 = np.zeros((3, m.nv))
 
     def _point_jac(self, body: int, point: np.ndarray, out: np.ndarray) -> np.ndarray:
-        mujoco.mj_jac(self.checker.model, self.checker.data, out, None, point, body)
+        mujoco.mj_jac(self.checker.near_model, self.checker.near_data, out, None, point, body)
         return out[:, 6:]
 
     @staticmethod
-    def _step(H: np.ndarray, A: np.ndarray, lo: np.ndarray, bl: np.ndarray, bu: np.ndarray,
+    def _step(H: np.ndarray, f: np.ndarray, A: np.ndarray, lo: np.ndarray, bl: np.ndarray, bu: np.ndarray,
               slack_weight: float = 1e4) -> np.ndarray | None:
-        """min ½ xᵀHx + ½ w‖s‖² s.t. A x + s ≥ lo, s ≥ 0, bl ≤ x ≤ bu: the separation rows with slack, so that a row
-        no step can meet within the trust region (a contact next to the joint axis) does not block the others.
+        """min ½ xᵀHx + fᵀx + ½ w‖s‖² s.t. A x + s ≥ lo, s ≥ 0, bl ≤ x ≤ bu: the separation rows with slack, so
+        that a row no step can meet within the trust region (a contact next to the joint axis) does not block the
+        others.
         None when the solver fails."""
         n, k = len(bl), len(lo)
         Hs = np.zeros((n + k, n + k))
@@ -125,43 +126,47 @@ class _SeparationQP:
         As = np.hstack([A, np.eye(k)])
         upper = np.concatenate([bu, np.full(k, 1e30), np.full(k, 1e30)])
         lower = np.concatenate([bl, np.zeros(k), lo])
-        x, _, flag, _ = daqp.solve(Hs, np.zeros(n + k), As, upper, lower, np.zeros(n + 2 * k, dtype=np.int32))
+        x, _, flag, _ = daqp.solve(Hs, np.concatenate([f, np.zeros(k)]), As, upper, lower,
+                                   np.zeros(n + 2 * k, dtype=np.int32))
         return x[:n] if flag >= 1 else None
 
-    def solve(self, qpos: np.ndarray) -> tuple[np.ndarray, bool]:
-        """qpos [7 + d] → (qpos with the joints moved, whether every contact is now within ``allowed_depth``)."""
-        opt, m, d = self.opt, self.checker.model, self.checker.data
-        q = np.array(qpos, np.float64)
+    def solve(self, qpos: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """qpos [7 + d] → (qpos with the joints moved, whether every contact is now within ``allowed_depth``).
+
+        The objective is the keypoint motion away from ``qpos`` (not from the last iterate), so ``start`` (a qpos to
+        begin from, e.g. a neighbouring frame's correction applied to this one) changes the work, not the answer."""
+        opt, m, d = self.opt, self.checker.near_model, self.checker.near_data
+        q0 = np.asarray(qpos, np.float64)
+        q = np.array(q0 if start is None else start, np.float64)
         nd = self.nv - 6
         for _ in range(opt.iters):
             contacts = self.checker.self_contacts(q, -NEAR_MARGIN)  # near pairs too: what is apart stays apart
-            if not any(c.depth > opt.allowed_depth for c in contacts):
+            if not (contacts.depth > opt.allowed_depth).any():
                 return q, True
             mujoco.mj_comPos(m, d)  # the Jacobians need cdof
-            H = opt.regularisation * np.eye(nd)
-            for body, off in self.points:
-                p = d.xpos[body] + d.xmat[body].reshape(3, 3) @ off
-                j = self._point_jac(body, p, self._jp)
-                H += j.T @ j
+            J = np.concatenate([self._point_jac(body, d.xpos[body] + d.xmat[body].reshape(3, 3) @ off,
+                                                self._jp).copy() for body, off in self.points])
+            H = J.T @ J + opt.regularisation * np.eye(nd)
+            f = H @ (q[7:] - q0[7:])  # of ½‖J (q + x − q0)‖² + ½λ‖q + x − q0‖²
             A = np.empty((len(contacts), nd))
-            lo = np.empty(len(contacts))
-            for i, c in enumerate(contacts):
-                j1 = self._point_jac(int(m.geom_bodyid[c.geom1]), c.pos, self._jp)
-                j2 = self._point_jac(int(m.geom_bodyid[c.geom2]), c.pos, self._jp2)
-                A[i] = c.normal @ (j2 - j1)
-                # interpenetrating: out to the gap; near: no closer than the gap, or than now if closer already
-                # (at most max_push per step, so that one step within the trust region can do it)
-                lo[i] = (min(c.depth + opt.separation, opt.max_push) if c.depth > 0
-                         else min(0.0, c.depth + opt.separation))
+            for i in range(len(contacts)):
+                j1 = self._point_jac(int(m.geom_bodyid[contacts.geom1[i]]), contacts.pos[i], self._jp)
+                j2 = self._point_jac(int(m.geom_bodyid[contacts.geom2[i]]), contacts.pos[i], self._jp2)
+                A[i] = contacts.normal[i] @ (j2 - j1)
+            # interpenetrating: out to the gap, at most max_push per step (so one step within the trust region can
+            # do it); near: no closer than the gap, or than now if closer already
+            depth = contacts.depth
+            lo = np.where(depth > 0, np.minimum(depth + opt.separation, opt.max_push),
+                          np.minimum(0.0, depth + opt.separation))
             qj = q[7:]
             step = opt.max_step
             bu = np.minimum(self.upper - qj, step)
             bl = np.maximum(self.lower - qj, -step)
-            x = self._step(H, A, lo, bl, bu)
+            x = self._step(H, f, A, lo, bl, bu)
             if x is None:
                 break
             q[7:] = np.clip(qj + x, self.lower, self.upper)
-        return q, not self.checker.self_contacts(q, opt.allowed_depth)
+        return q, not len(self.checker.self_contacts(q, opt.allowed_depth))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -199,7 +204,11 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
         delta = np.zeros((T, qpos.shape[1] - 7))
         for a, b in _runs(bad):  # solve every stride-th frame of a run (and its last), interpolate between
             at = np.unique(np.r_[a:b:opt.stride, b - 1])
-            solved = np.stack([qp.solve(qpos[t])[0][7:] - qpos[t, 7:] for t in at])
+            solved = np.zeros((len(at), delta.shape[1]))
+            for n, t in enumerate(at):  # each frame starts from the previous anchor's correction
+                start = None if n == 0 else np.r_[qpos[t, :7], np.clip(qpos[t, 7:] + solved[n - 1], qp.lower,
+                                                                      qp.upper)]
+                solved[n] = qp.solve(qpos[t], start)[0][7:] - qpos[t, 7:]
             span = np.arange(a, b)
             delta[a:b] = np.stack([np.interp(span, at, solved[:, j]) for j in range(delta.shape[1])], axis=1)
         if opt.smoothing_s > 0 and T > 1:
