@@ -21,6 +21,7 @@ from br_sdk.core.device import check_device, describe, resolve_device
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.evaluation.demo import concatenate
 from br_sdk.human.generator import generate_motions
+from br_sdk.retargeting.clearance import clear
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
 BENCH_REPEATS = 60
@@ -48,16 +49,23 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     precision is not float32 (bfloat16, or int8 on CPUs without bfloat16), float32's figures are reported beside it.
 
     ``device``: ``cpu`` (default) or a CUDA device (``cuda``, ``cuda:N``, ``auto`` with a GPU) for the ``cuda``
-    figures; the CPU figures are measured either way, with the network on the CPU."""
+    figures; the CPU figures are measured either way, with the network on the CPU.
+
+    The ratio compares the methods: both run without the clearance stage, which comes after either method and is
+    the same code for both (:mod:`br_sdk.retargeting.clearance`); its time on the decoder's output of the same
+    motion is reported beside them (``clearance_ms``, ``clearance_fixed_frames``) together with the frames/s of
+    decoder + clearance and IK + clearance (``*_with_clearance``), from the same run."""
     gpu = resolve_device(check_device(device, field="--device"), field="--device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
-    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu"))
+    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False))
     dec = default.decoder
     decoders = {"default": default,
-                "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0, device="cpu"))}
+                "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0, device="cpu",
+                                                             clearance=False))}
     if dec.active_precision != "float32":
-        decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32", device="cpu"))
-    ik = Retargeter(robot, RetargetOptions(method="ik"))
+        decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32", device="cpu",
+                                                                clearance=False))
+    ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     for d in decoders.values():
         d.run(motion)
@@ -88,6 +96,16 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     if "float32" in reps:
         fps32 = motion.num_frames / min(reps["float32"])
         doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
+    out, _ = default.run(motion)
+    clear_times = []
+    for _ in range(3):
+        t = time.perf_counter()
+        cleared = clear(out, default.emb)
+        clear_times.append(time.perf_counter() - t)
+    dt_clear = min(clear_times)
+    doc |= {"clearance_ms": 1e3 * dt_clear, "clearance_fixed_frames": int(cleared.extras["clearance_fixed"].sum()),
+            "decoder_frames_per_s_with_clearance": motion.num_frames / (min(reps["default"]) + dt_clear),
+            "ik_frames_per_s_with_clearance": motion.num_frames / (min(ik_times) + dt_clear)}
     if gpu.type == "cuda":
         doc["cuda"] = cuda_figures(robot, motion, decoder, gpu, default)
     return doc
