@@ -34,14 +34,19 @@ def _motion(emb, dof: np.ndarray, root_z: np.ndarray | None = None) -> RobotMoti
     return RobotMotion(root, np.repeat(qpos[None, 3:7], n, 0), dof, FPS, emb.joint_names, emb.name, emb.spec_sha256)
 
 
-def _mj_depths(emb, rm: RobotMotion) -> tuple[np.ndarray, np.ndarray]:
-    """Independent count: the embodiment's own model, mj_forward, deepest ground and self contact per frame."""
+def _mj_depths(emb, rm: RobotMotion, excluded: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Independent count: the embodiment's own model, mj_forward, deepest ground and self contact per frame (body
+    pairs the checker excludes by definition left out unless ``excluded`` is False)."""
     m, d = emb.model, mujoco.MjData(emb.model)
+    skip = set(collision_checker(emb).excluded) if excluded else set()
+    name = lambda g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, m.geom_bodyid[g])  # noqa: E731
     ground, selfpen = np.zeros(rm.num_frames), np.zeros(rm.num_frames)
     for t, q in enumerate(rm.qpos()):
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
         for c in d.contact[:d.ncon]:
+            if tuple(sorted((name(c.geom1), name(c.geom2)))) in skip:
+                continue
             on_ground = m.geom_bodyid[c.geom1] == 0 or m.geom_bodyid[c.geom2] == 0
             arr = ground if on_ground else selfpen
             arr[t] = max(arr[t], -c.dist)
@@ -117,6 +122,29 @@ def test_a_sunken_stretch_is_lifted_smoothly_by_its_depth(mini):
     assert e.max() < 1e-3  # mm: the pose is the same, only higher
 
 
+def test_one_leg_in_the_floor_is_lifted_by_its_joints_not_the_root(mini):
+    """The left ankle pitches the toe 2-3 cm into the floor while the right foot stands on it: the root stays (the
+    standing foot is not lifted off the floor), the left leg's joints bring the toe up."""
+    n = 30
+    dof = np.repeat(mini.nominal_dof()[None], n, 0)
+    j = mini.joint_names.index("left_ankle")
+    dof[:, j] = 0.25 * np.sin(np.linspace(0, np.pi, n)) ** 2
+    rm = _motion(mini, dof)
+    ground, _ = _mj_depths(mini, rm)
+    assert ground.max() > 0.02
+    out = clear(rm, mini)
+    after, _ = _mj_depths(mini, out)
+    assert after.max() <= ClearanceOptions().fix_depth + 1e-4
+    assert out.extras["clearance_lift"].max() < 1e-3  # the root stays (within the allowed 1 mm)
+    moved = np.abs(out.dof_pos - rm.dof_pos).max(0)
+    left_leg = [i for i, name in enumerate(mini.joint_names) if name.startswith("left_") and
+                any(k in name for k in ("hip", "knee", "ankle"))]
+    assert moved[left_leg].max() > 0.05 and np.delete(moved, left_leg).max() < 0.01
+    right_sole = _keypoints(mini, out)[:, br_sdk.KEYPOINTS.index("right_foot"), 2]
+    np.testing.assert_allclose(right_sole, _keypoints(mini, rm)[:, br_sdk.KEYPOINTS.index("right_foot"), 2],
+                               atol=2e-3)
+
+
 def test_the_pipeline_applies_it_by_default_and_reports_it(mini):
     from br_sdk.human.generator import generate_clip
     from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
@@ -144,7 +172,7 @@ def test_nominal_overlaps_are_excluded_and_named():
     doc = kinematic_checks(rm, emb)
     assert doc["self_collision_frames"] == 0
     assert "mtorso / pelvis" in doc["self_collision_excluded_pairs"]
-    _, selfpen = _mj_depths(emb, rm)  # the plain model does see the overlap
+    _, selfpen = _mj_depths(emb, rm, excluded=False)  # the plain model does see the overlap
     assert selfpen.min() > 0.01
 
 

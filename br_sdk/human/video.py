@@ -35,6 +35,8 @@ z away from the camera) and *image* landmarks (x, y as fractions of the image wi
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -309,14 +311,25 @@ class LiveKeypoints:
         return kp.astype(np.float32)
 
 
+MAX_SIDE = 1280
+"""Pixels: :class:`VideoPose` scales larger frames down to this longest side before the pose model."""
+PREFETCH = 4
+"""Frames :class:`VideoPose`'s reader thread decodes ahead."""
+
+
 class VideoPose:
     """MediaPipe Pose over the frames of one video or camera (``mediapipe`` imported on first use).
 
     ``for index, world, image in VideoPose(path).landmarks()`` yields per frame the world landmarks [33, 3] (m,
     camera axes) and image landmarks [33, 2] (fractions), or ``None, None`` when no person is found.
+
+    Frames are decoded, converted to RGB and scaled down to at most ``max_side`` pixels (longest side; the pose
+    model works on 256-pixel crops, so larger frames only cost time; image landmarks are fractions, unchanged) by a
+    reader thread :data:`PREFETCH` frames ahead of the pose model, which runs in the caller's thread: decoding a
+    1768 × 994 frame takes 5-7 ms, a third of what the pose model needs.
     """
 
-    def __init__(self, source: str | Path | int, model_complexity: int = 1) -> None:
+    def __init__(self, source: str | Path | int, model_complexity: int = 1, max_side: int = MAX_SIDE) -> None:
         try:
             import cv2
             from google.protobuf import message_factory
@@ -348,17 +361,47 @@ class VideoPose:
                          "enable_segmentation": False, "smooth_segmentation": False, "use_prev_landmarks": True},
             outputs=["pose_landmarks", "pose_world_landmarks"])
         self.last_image: np.ndarray | None = None
+        side = max(self.width, self.height)
+        self._scale = min(1.0, max_side / side) if side > 0 else 1.0
+
+    def _read(self, out: queue.Queue, stop: threading.Event, max_frames: int | None) -> None:
+        """Reader thread: (BGR frame, RGB frame for the model) per frame, then None."""
+        cv2, i = self._cv2, 0
+        try:
+            while not stop.is_set() and (max_frames is None or i < max_frames):
+                ok, bgr = self.cap.read()
+                if not ok:
+                    break
+                small = bgr if self._scale >= 1.0 else cv2.resize(bgr, None, fx=self._scale, fy=self._scale,
+                                                                  interpolation=cv2.INTER_AREA)
+                out.put((bgr, cv2.cvtColor(small, cv2.COLOR_BGR2RGB)))
+                i += 1
+        finally:
+            out.put(None)
 
     def landmarks(self, max_frames: int | None = None
                   ) -> Iterator[tuple[int, np.ndarray | None, np.ndarray | None]]:
         """(index, world [33, 3] | None, image [33, 2] | None) per frame; ``last_image`` holds the BGR frame."""
+        frames: queue.Queue = queue.Queue(maxsize=PREFETCH)
+        stop = threading.Event()
+        reader = threading.Thread(target=self._read, args=(frames, stop, max_frames), daemon=True)
+        reader.start()
+        try:
+            yield from self._poses(frames)
+        finally:
+            stop.set()
+            while reader.is_alive():  # unblock a reader waiting on a full queue
+                try:
+                    frames.get_nowait()
+                except queue.Empty:
+                    reader.join(0.01)
+
+    def _poses(self, frames: queue.Queue) -> Iterator[tuple[int, np.ndarray | None, np.ndarray | None]]:
         i = 0
-        while max_frames is None or i < max_frames:
-            ok, bgr = self.cap.read()
-            if not ok:
-                break
+        while (item := frames.get()) is not None:
+            bgr, rgb = item
             self.last_image = bgr
-            res = self.graph.process({"image": self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB)})
+            res = self.graph.process({"image": rgb})
             if res.pose_world_landmarks is None or res.pose_landmarks is None:
                 yield i, None, None
             else:

@@ -3,28 +3,34 @@
 A tracker cannot execute a reference whose hands sit inside its hips or whose feet are under the floor, and the
 per-frame targets often ask for exactly that (a human's hands brush their thighs; a BVH's ankle joint sits at the
 floor where a robot's ankle is 5-8 cm above its sole). This stage runs after IK, the decoder and refinement, on the
-frames that need it, with MuJoCo's own collision detection (:mod:`br_sdk.robots.collisions`, the one
-``br-sdk playback`` reports):
+frames that need it, with the collision checks ``br-sdk playback`` reports (:mod:`br_sdk.robots.collisions`: MuJoCo's
+own, and the exact lowest point of every collision geom):
 
-1. **Limbs apart.** On the frames whose deepest self-interpenetration exceeds :attr:`ClearanceOptions.fix_depth`
-   (every :attr:`ClearanceOptions.stride`-th frame of each run and its last, corrections interpolated between), a
-   small QP over the joint angles (root fixed; solved with DAQP) moves the keypoints as little as possible
-   (``min Σ_k ‖J_k Δq‖² + λ‖Δq‖²``, keypoint Jacobians from ``mj_jac``) subject to, for each interpenetrating contact
-   i — and each pair closer than :data:`br_sdk.robots.collisions.NEAR_MARGIN`, so that what is apart stays apart —
-   (normal n_i from geom 1 to geom 2, point p_i), the linearised separation
-   ``n_iᵀ (J_2(p_i) − J_1(p_i)) Δq ≥ depth_i + gap`` (:attr:`ClearanceOptions.separation`) and the joint limits;
-   repeated (contacts recomputed) until no contact is deeper than :attr:`ClearanceOptions.allowed_depth` or
-   :attr:`ClearanceOptions.iters` steps. The corrections Δq are then smoothed over time (Gaussian, σ
-   :attr:`ClearanceOptions.smoothing_s`)
-   so the motion gains no jerk at the edges of a corrected run; the frames still too deep go through the same round
-   again (:attr:`ClearanceOptions.rounds`), and any left after the last round are solved frame by frame, unsmoothed.
-2. **Above the floor.** The root is lifted on each frame by the depth of its deepest ground contact beyond
+1. **Root up where both legs are down.** Per frame, the depth of each collision geom in the ground; the root is
+   lifted by the depth both legs share (the shallower leg's deepest geom) or that any other limb needs, beyond
    :attr:`ClearanceOptions.allowed_depth`, as a smooth envelope over time (a running maximum over ±2σ,
-   Gaussian-smoothed with σ :attr:`ClearanceOptions.lift_smoothing_s`, never below the frame's own need). Lifting
-   the root changes no keypoint relative to the others: MAMPJPE (per-frame Procrustes-aligned) is unchanged by it.
+   Gaussian-smoothed with σ :attr:`ClearanceOptions.lift_smoothing_s`, never below the frame's own need). Lifting the
+   root changes no keypoint relative to the others: MAMPJPE (per-frame Procrustes-aligned) is unchanged by it. A
+   single leg's extra depth (a swing toe scraping the floor) is left to step 2, so the stance foot is not lifted off
+   the ground with it.
+2. **Limbs apart, the other leg up.** On the frames whose limbs interpenetrate deeper than
+   :attr:`ClearanceOptions.fix_depth`, or with a geom that deep in the ground (every
+   :attr:`ClearanceOptions.stride`-th frame of each run and its last, warm-started from the previous one, corrections
+   interpolated between), a small QP over the joint angles (root fixed; DAQP) moves the keypoints as little as
+   possible from the frame's pose (``min Σ_k ‖J_k Δq‖² + λ‖Δq‖²``, keypoint Jacobians from ``mj_jac``) subject to
+   the joint limits, a trust region and, for each contact i with the robot itself or the floor (normal n_i from geom 1
+   to geom 2, point p_i; the floor does not move), the linearised separation
+   ``n_iᵀ (J_2(p_i) − J_1(p_i)) Δq ≥ depth_i + gap`` — gap :attr:`ClearanceOptions.separation` between limbs, 0 for
+   the floor; pairs closer than :data:`br_sdk.robots.collisions.NEAR_MARGIN` may come no closer — with slack, so a row
+   no step can meet does not block the others; repeated (contacts recomputed) until no contact is deeper than
+   ``allowed_depth`` or :attr:`ClearanceOptions.iters` steps. The corrections are smoothed over time (Gaussian, σ
+   :attr:`ClearanceOptions.smoothing_s`) so the motion gains no jerk at the edges of a corrected run; frames still
+   too deep go through the round again (:attr:`ClearanceOptions.rounds`), and any left after that are solved frame by
+   frame.
+3. **What is left of the floor** (a leg the QP could not lift): the root, as in step 1.
 
-Body pairs that interpenetrate at the nominal pose (the description's own overlap) are not touched
-(:func:`br_sdk.robots.collisions.nominal_self_contacts`). The output's ``extras`` hold ``clearance_lift`` [T] (m)
+Body pairs that interpenetrate at the nominal pose or that meet at a joint through geometry-less links are not
+checked (:class:`br_sdk.robots.collisions.CollisionChecker`). The output's ``extras`` hold ``clearance_lift`` [T] (m)
 and ``clearance_fixed`` [T] (bool, frames whose joints were changed).
 """
 from __future__ import annotations
@@ -38,7 +44,7 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import RobotMotion
-from br_sdk.robots.collisions import NEAR_MARGIN, CollisionChecker, collision_checker
+from br_sdk.robots.collisions import CollisionChecker, collision_checker
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
 
@@ -140,7 +146,7 @@ class _SeparationQP:
         q = np.array(q0 if start is None else start, np.float64)
         nd = self.nv - 6
         for _ in range(opt.iters):
-            contacts = self.checker.self_contacts(q, -NEAR_MARGIN)  # near pairs too: what is apart stays apart
+            contacts = self.checker.near_contacts(q)  # near pairs too: what is apart stays apart
             if not (contacts.depth > opt.allowed_depth).any():
                 return q, True
             mujoco.mj_comPos(m, d)  # the Jacobians need cdof
@@ -149,15 +155,19 @@ class _SeparationQP:
             H = J.T @ J + opt.regularisation * np.eye(nd)
             f = H @ (q[7:] - q0[7:])  # of ½‖J (q + x − q0)‖² + ½λ‖q + x − q0‖²
             A = np.empty((len(contacts), nd))
+            b1, b2 = m.geom_bodyid[contacts.geom1], m.geom_bodyid[contacts.geom2]
             for i in range(len(contacts)):
-                j1 = self._point_jac(int(m.geom_bodyid[contacts.geom1[i]]), contacts.pos[i], self._jp)
-                j2 = self._point_jac(int(m.geom_bodyid[contacts.geom2[i]]), contacts.pos[i], self._jp2)
+                j1 = self._point_jac(int(b1[i]), contacts.pos[i], self._jp)  # zero for the world (floor)
+                j2 = self._point_jac(int(b2[i]), contacts.pos[i], self._jp2)
                 A[i] = contacts.normal[i] @ (j2 - j1)
-            # interpenetrating: out to the gap, at most max_push per step (so one step within the trust region can
-            # do it); near: no closer than the gap, or than now if closer already
+            # deeper than allowed: limbs out to the gap, at most max_push per step (so one step within the trust
+            # region can do it), on the floor up to the surface; the others (touching, near): no closer than the gap,
+            # or than now if closer already
             depth = contacts.depth
-            lo = np.where(depth > 0, np.minimum(depth + opt.separation, opt.max_push),
-                          np.minimum(0.0, depth + opt.separation))
+            floor = (b1 == 0) | (b2 == 0)
+            gap = np.where(floor, 0.0, opt.separation)
+            lo = np.where(depth > opt.allowed_depth, np.minimum(depth + gap, opt.max_push),
+                          np.minimum(0.0, depth + gap))
             qj = q[7:]
             step = opt.max_step
             bu = np.minimum(self.upper - qj, step)
@@ -166,7 +176,31 @@ class _SeparationQP:
             if x is None:
                 break
             q[7:] = np.clip(qj + x, self.lower, self.upper)
-        return q, not len(self.checker.self_contacts(q, opt.allowed_depth))
+        return q, not (self.checker.near_contacts(q).depth > opt.allowed_depth).any()
+
+
+def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
+    """A smooth lift ≥ ``need`` [T]: a running maximum over ±2σ frames, Gaussian-smoothed (σ frames), never below
+    the need itself."""
+    if not need.any() or sigma <= 0 or len(need) < 2:
+        return need
+    w = max(1, round(2 * sigma))
+    return np.maximum(gaussian_filter1d(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma,
+                                        mode="nearest"), need)
+
+
+def _leg_columns(emb: Embodiment, checker: CollisionChecker) -> list[np.ndarray]:
+    """Columns of :meth:`CollisionChecker.ground_depths` of the left and the right leg (geoms on the bodies below
+    each hip keypoint's link)."""
+    m = checker.model
+    out = []
+    for side in ("left", "right"):
+        top = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.keypoints[f"{side}_hip"].link)
+        below = np.zeros(m.nbody, bool)
+        for b in range(m.nbody):  # parents come before children in MuJoCo's body order
+            below[b] = b == top or (b > 0 and below[m.body_parentid[b]])
+        out.append(np.flatnonzero(below[m.geom_bodyid[checker.geoms]]))
+    return out
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -194,9 +228,20 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
     checker = collision_checker(emb)
     qpos = robot_motion.qpos().astype(np.float64)
     T = len(qpos)
+    sigma = opt.lift_smoothing_s * robot_motion.fps
+    # the root comes up by what both legs (or any other limb) need; a single leg's extra depth is the QP's
+    depth = checker.ground_depths(qpos)
+    legs = _leg_columns(emb, checker)
+    per_part = [depth[:, cols].max(1, initial=0.0) for cols in legs]
+    rest = np.ones(depth.shape[1], bool)
+    for cols in legs:
+        rest[cols] = False
+    need = np.maximum(np.maximum(np.minimum(*per_part), depth[:, rest].max(1, initial=0.0)) - opt.allowed_depth, 0)
+    lift = _envelope(need, sigma)
+    qpos[:, 2] += lift
     ground, selfpen, _ = checker.depths(qpos)
     fixed = np.zeros(T, bool)
-    bad = selfpen > opt.fix_depth
+    bad = (selfpen > opt.fix_depth) | (ground > opt.fix_depth)
     qp = _SeparationQP(emb, checker, opt) if bad.any() else None
     for _ in range(opt.rounds):
         if not bad.any():
@@ -217,19 +262,14 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
         qpos[touched, 7:] = np.clip(qpos[touched, 7:] + delta[touched], qp.lower, qp.upper)
         fixed[touched] = True
         ground[touched], selfpen[touched], _ = checker.depths(qpos[touched])
-        bad = selfpen > opt.fix_depth
+        bad = (selfpen > opt.fix_depth) | (ground > opt.fix_depth)
     for t in np.flatnonzero(bad):  # what the smoothed rounds left: solved frame by frame
         qpos[t] = qp.solve(qpos[t])[0]
         fixed[t] = True
         ground[t] = checker.depths(qpos[t:t + 1])[0][0]
-    need = np.maximum(ground - opt.allowed_depth, 0.0)
-    lift = need
-    sigma = opt.lift_smoothing_s * robot_motion.fps
-    if need.any() and sigma > 0 and T > 1:
-        w = max(1, round(2 * sigma))
-        envelope = gaussian_filter1d(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma, mode="nearest")
-        lift = np.maximum(envelope, need)
-    qpos[:, 2] += lift
+    rest_lift = _envelope(np.maximum(ground - opt.allowed_depth, 0.0), sigma)  # whatever is left: the root
+    qpos[:, 2] += rest_lift
+    lift = lift + rest_lift
     extras = dict(robot_motion.extras) | {"clearance_lift": lift.astype(np.float32), "clearance_fixed": fixed}
     return replace(robot_motion, root_pos=qpos[:, :3].astype(np.float32),
                    dof_pos=qpos[:, 7:].astype(np.float32), extras=extras)

@@ -104,16 +104,18 @@ class CollisionChecker:
       as the lowest vertex of its convex hull (MuJoCo collides a mesh as its hull); only on the frames where the
       geom's bounding sphere (``geom_rbound``) reaches below the floor. Other geom types fall back to the bounding
       sphere (conservative).
-    - **Self** (:meth:`depths`, :meth:`self_contacts`): MuJoCo's ``mj_collision`` on a checking model without the
+    - **Self** (:meth:`depths`): MuJoCo's ``mj_collision`` on a checking model without the
       floor, on the frames where the bounding spheres of at least one candidate pair overlap (a pair MuJoCo would
       test: different weld bodies, not parent and child, compatible ``contype``/``conaffinity``, not excluded).
 
     Attributes:
         model: the checking model: the embodiment's, recompiled with ``<exclude>`` for :attr:`excluded` and the
             floor's collisions off (``geom_margin`` 0: interpenetration only, what :meth:`depths` counts).
-        near_model: the same with ``geom_margin`` :data:`NEAR_MARGIN`, for :meth:`self_contacts` (twice the cost of
-            a check, so only where a correction needs the pairs that are close).
+        near_model: the same with ``geom_margin`` :data:`NEAR_MARGIN` and the floor's collisions on, for
+            :meth:`near_contacts` (twice the cost of a check, so only where a correction needs the pairs that are
+            close).
         excluded: the body-name pairs of :func:`nominal_self_contacts` and :func:`adjacent_pairs`.
+        geoms: [G] ids of the robot's collision geoms (the columns of :meth:`ground_depths`).
     """
 
     def __init__(self, emb: Embodiment) -> None:
@@ -129,12 +131,10 @@ class CollisionChecker:
         m.geom_margin[:] = 0.0
         self.data = mujoco.MjData(m)
         self.near_model = ms.compile()
-        self.near_model.geom_contype[world] = 0
-        self.near_model.geom_conaffinity[world] = 0
         self.near_model.geom_margin[:] = NEAR_MARGIN
         self.near_data = mujoco.MjData(self.near_model)
         self._body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
-        self._geoms = g = np.flatnonzero(~world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+        self.geoms = self._geoms = g = np.flatnonzero(~world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
         frames = [(self._body_names[m.geom_bodyid[i]], wxyz_to_matrix(m.geom_quat[i]), m.geom_pos[i]) for i in g]
         self._fk = KeypointFK(m, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float32,
                               frame_sets={"geoms": frames})
@@ -151,10 +151,11 @@ class CollisionChecker:
         return pos.numpy().astype(np.float64), rot.numpy().astype(np.float64)
 
     def _lowest(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """[T] height (m) of the robot's lowest collision point (+inf where no bounding sphere reaches z = 0)."""
+        """[T, G] height (m) of each collision geom's lowest point (+inf where its bounding sphere stays above
+        z = 0)."""
         m = self.model
         reach = pos[..., 2] - self._rbound  # [T, G]
-        lowest = np.full(len(pos), np.inf)
+        lowest = np.full(reach.shape, np.inf)
         for k in np.flatnonzero((reach < 0).any(0)):
             rows = reach[:, k] < 0
             z, r3, size = pos[rows, k, 2], rot[rows, k, 2, :], m.geom_size[self._geoms[k]]
@@ -173,14 +174,19 @@ class CollisionChecker:
                 low = z + (r3 @ self._hulls[k].T).min(1)
             else:
                 low = reach[rows, k]
-            lowest[rows] = np.minimum(lowest[rows], low)
+            lowest[rows, k] = low
         return lowest
 
-    def _collide(self, qpos: np.ndarray, near: bool = False) -> mujoco.MjData:
-        m, d = (self.near_model, self.near_data) if near else (self.model, self.data)
+    def ground_depths(self, qpos: np.ndarray) -> np.ndarray:
+        """[T, G] depth (m, ≥ 0) of each robot collision geom (:attr:`geoms`) in the ground, per frame."""
+        qpos = np.asarray(qpos, np.float64).reshape(-1, self.model.nq)
+        return np.maximum(-self._lowest(*self._poses(qpos)), 0.0)
+
+    def _collide(self, qpos: np.ndarray) -> mujoco.MjData:
+        d = self.data
         d.qpos[:] = qpos
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
         return d
 
     def depths(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
@@ -196,7 +202,7 @@ class CollisionChecker:
         m, d = self.model, self.data
         qpos = np.asarray(qpos, np.float64).reshape(-1, m.nq)
         pos, rot = self._poses(qpos)
-        ground = np.maximum(-self._lowest(pos, rot), 0.0)
+        ground = np.maximum(-self._lowest(pos, rot).min(1, initial=np.inf), 0.0)
         selfpen = np.zeros(len(qpos))
         pairs: dict[tuple[str, str], int] = {}
         if len(self._pairs):
@@ -220,16 +226,17 @@ class CollisionChecker:
                 pairs[key] = pairs.get(key, 0) + 1
         return ground, selfpen, pairs
 
-    def self_contacts(self, qpos: np.ndarray, min_depth: float = 0.0) -> Contacts:
-        """The self-contacts deeper than ``min_depth`` (m; negative: pairs apart by less than −min_depth, down to
-        −:data:`NEAR_MARGIN`) at one ``qpos`` [7 + d]; :attr:`near_data` (or :attr:`data` for ``min_depth`` ≥ 0) is
-        left at that pose (``mj_kinematics`` done), for Jacobians."""
-        d = self._collide(qpos, near=min_depth < 0)
-        n = d.ncon
-        c = d.contact
-        keep = -c.dist[:n] > min_depth
-        return Contacts(c.geom1[:n][keep].copy(), c.geom2[:n][keep].copy(), -c.dist[:n][keep],
-                        c.pos[:n][keep].copy(), c.frame[:n, :3][keep].copy())
+    def near_contacts(self, qpos: np.ndarray) -> Contacts:
+        """Every contact of the robot with itself or the floor closer than :data:`NEAR_MARGIN` (depth ≥
+        −NEAR_MARGIN; floor contacts have ``geom1`` or ``geom2`` on the world body) at one ``qpos`` [7 + d];
+        :attr:`near_data` is left at that pose (``mj_kinematics`` done), for Jacobians."""
+        m, d = self.near_model, self.near_data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        n, c = d.ncon, d.contact
+        return Contacts(c.geom1[:n].copy(), c.geom2[:n].copy(), -c.dist[:n], c.pos[:n].copy(),
+                        c.frame[:n, :3].copy())
 
 
 def _hull(m: mujoco.MjModel, mesh: int) -> np.ndarray:
