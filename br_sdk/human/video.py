@@ -311,8 +311,6 @@ class LiveKeypoints:
         return kp.astype(np.float32)
 
 
-MAX_SIDE = 1280
-"""Pixels: :class:`VideoPose` scales larger frames down to this longest side before the pose model."""
 PREFETCH = 4
 """Frames :class:`VideoPose`'s reader thread decodes ahead."""
 
@@ -323,13 +321,12 @@ class VideoPose:
     ``for index, world, image in VideoPose(path).landmarks()`` yields per frame the world landmarks [33, 3] (m,
     camera axes) and image landmarks [33, 2] (fractions), or ``None, None`` when no person is found.
 
-    Frames are decoded, converted to RGB and scaled down to at most ``max_side`` pixels (longest side; the pose
-    model works on 256-pixel crops, so larger frames only cost time; image landmarks are fractions, unchanged) by a
-    reader thread :data:`PREFETCH` frames ahead of the pose model, which runs in the caller's thread: decoding a
-    1768 × 994 frame takes 5-7 ms, a third of what the pose model needs.
+    Frames are decoded and converted to RGB by a reader thread :data:`PREFETCH` frames ahead of the pose model, which
+    runs in the caller's thread: decoding a 1768 × 994 frame takes 5-7 ms, a fifth of what the pose model needs
+    (video → landmarks 10-15 % faster than one thread doing both).
     """
 
-    def __init__(self, source: str | Path | int, model_complexity: int = 1, max_side: int = MAX_SIDE) -> None:
+    def __init__(self, source: str | Path | int, model_complexity: int = 1) -> None:
         try:
             import cv2
             from google.protobuf import message_factory
@@ -361,8 +358,6 @@ class VideoPose:
                          "enable_segmentation": False, "smooth_segmentation": False, "use_prev_landmarks": True},
             outputs=["pose_landmarks", "pose_world_landmarks"])
         self.last_image: np.ndarray | None = None
-        side = max(self.width, self.height)
-        self._scale = min(1.0, max_side / side) if side > 0 else 1.0
 
     def _read(self, out: queue.Queue, stop: threading.Event, max_frames: int | None) -> None:
         """Reader thread: (BGR frame, RGB frame for the model) per frame, then None."""
@@ -372,9 +367,7 @@ class VideoPose:
                 ok, bgr = self.cap.read()
                 if not ok:
                     break
-                small = bgr if self._scale >= 1.0 else cv2.resize(bgr, None, fx=self._scale, fy=self._scale,
-                                                                  interpolation=cv2.INTER_AREA)
-                out.put((bgr, cv2.cvtColor(small, cv2.COLOR_BGR2RGB)))
+                out.put((bgr, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)))
                 i += 1
         finally:
             out.put(None)
