@@ -60,7 +60,7 @@ def _options(args: argparse.Namespace):
                           polish_above_mm=args.polish_above, precision=args.precision,
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
                           targets=getattr(args, "targets", "conformed"), device=device,
-                          clearance=not getattr(args, "no_clearance", False))
+                          clearance=not getattr(args, "no_clearance", False), balance=getattr(args, "balance", False))
     opt.check()
     return opt
 
@@ -111,6 +111,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                         "motions (docs/hardware.md); the keyframe stage and the IK run on the CPU")
     p.add_argument("--max-iters", type=int, default=None, help="IK iteration cap per frame (default 20)")
     p.add_argument("--collision", action="store_true", help="IK avoids limb-limb collisions (slower)")
+    p.add_argument("--balance", action="store_true",
+                   help="with --refine: also shift the root so the zero-moment point stays over the feet in contact "
+                        "(what the feasibility verdict needs; docs/physics.md)")
     p.add_argument("--no-clearance", action="store_true",
                    help="keep the method's raw output: skip the last stage, which separates interpenetrating limbs and "
                         "lifts the root where a geom is in the ground (docs/physics.md)")

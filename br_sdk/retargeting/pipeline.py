@@ -25,10 +25,12 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.human.loader import load_human_motion
+from br_sdk.retargeting.balance import BalanceOptions
 from br_sdk.retargeting.clearance import ClearanceOptions, clear
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
+from br_sdk.retargeting.refinement import RefineOptions
 from br_sdk.retargeting.refinement import refine as refine_motion
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
@@ -63,6 +65,8 @@ class RetargetOptions:
         device: decoder only: where its network runs (``auto``, ``cpu``, ``cuda``, ``cuda:N``;
             :func:`br_sdk.core.device.decoding_device`: ``auto`` = the CPU, a CUDA GPU for long motions); IK, the
             keyframe stage, polish and refinement run on the CPU.
+        balance: with ``refine``: the root also shifts so the zero-moment point stays over the feet in contact
+            (:mod:`br_sdk.retargeting.balance`), which the feasibility verdict needs.
         clearance: the clearance stage last (default on): frames whose limbs interpenetrate are corrected and the
             root lifted where a geom is in the ground (:func:`br_sdk.retargeting.clearance.clear`); False keeps the
             method's raw output.
@@ -79,6 +83,7 @@ class RetargetOptions:
     ik_options: IKOptions | None = None
     targets: str = "conformed"
     device: str = "auto"
+    balance: bool = False
     clearance: bool = True
     clearance_options: ClearanceOptions | None = None
 
@@ -110,6 +115,9 @@ class RetargetOptions:
             raise DeviceError("the IK runs on the CPU", field="device", fix="use device auto or cpu with the IK")
         if device != "auto":
             resolve_device(device, field="device")  # a CUDA device this machine lacks fails here, not mid-folder
+        if self.balance and not self.refine:
+            raise BrSdkError("balance is a step of the contact-aware refinement", field="balance",
+                             fix="add refine=True (CLI: --refine), or drop balance")
         if self.clearance_options is not None:
             if not isinstance(self.clearance_options, ClearanceOptions):
                 raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
@@ -169,9 +177,12 @@ class Retargeter:
             result = retarget_ik(human, emb, options=opt.ik, progress=progress, targets=opt.targets)
             out, summary = result.motion, result.summary()
         if opt.refine:
-            out = refine_motion(out, human, emb, targets=opt.targets)
+            out = refine_motion(out, human, emb, RefineOptions(balance=BalanceOptions()) if opt.balance else None,
+                                targets=opt.targets)
             summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
                         "support_frames": int(out.extras["support"].any(1).sum())}
+            if opt.balance:
+                summary["balance_zmp_outside_frames"] = int(out.extras.get("balance_zmp_outside_frames", 0))
         if opt.clearance:
             t1 = time.perf_counter()
             out = clear(out, emb, opt.clearance_options)
@@ -185,7 +196,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
              decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
-             clearance: bool = True) -> RobotMotion:
+             clearance: bool = True, balance: bool = False) -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -199,7 +210,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     """
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
-                          ik_options=ik_options, targets=targets, device=device, clearance=clearance)
+                          ik_options=ik_options, targets=targets, device=device, clearance=clearance,
+                          balance=balance)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 

@@ -13,7 +13,9 @@ Given a robot motion and the human motion it came from (same frames and rate):
    each run of support frames of a foot gets one anchor, the median horizontal position over the run of its
    ankle and foot keypoints.
 4. Root horizontal correction: the mean over support feet of (anchor − foot keypoint), interpolated between
-   support frames and smoothed like the height.
+   support frames and smoothed like the height. With :attr:`RefineOptions.balance`, also the offset that keeps the
+   zero-moment point over the feet in contact (:mod:`br_sdk.retargeting.balance`: what the feasibility residual
+   measures, moved into the support polygon).
 5. Lower-body IK: on support frames, batched Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton`, the IK
    oracle's weights) over the leg joints only (the DoF that move an ankle or foot keypoint and not the torso),
    towards the anchored ankle and foot keypoints of the support feet and the current position of every other
@@ -31,6 +33,7 @@ from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOIN
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.timeseries import smooth
 from br_sdk.human.contacts import detect_contacts, point_speed, runs
+from br_sdk.retargeting.balance import BalanceOptions, balance_offsets
 from br_sdk.retargeting.ik import ik_targets
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_match, foot_heights
@@ -46,11 +49,14 @@ class RefineOptions:
         support_speed: τ_v, the horizontal foot speed (m/s) below which a contact foot supports the body.
         smoothing_s: σ (s) of the Gaussian over time applied to the root corrections and to the IK residual.
         ik_iters: Gauss-Newton steps of the lower-body IK per support frame.
+        balance: also shift the root so the zero-moment point stays over the feet in contact
+            (:mod:`br_sdk.retargeting.balance`; None = off), before the leg IK anchors the support feet.
     """
 
     support_speed: float = 0.2
     smoothing_s: float = 1 / 30
     ik_iters: int = 3
+    balance: BalanceOptions | None = None
 
 
 def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
@@ -103,6 +109,16 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
         xy = np.stack([smooth(_fill(xy[:, i]), sigma) for i in range(2)], 1)
         pos[:, :2] += xy
+    report = None
+    if opt.balance is not None and contacts.any():
+        # 4b. the root over the feet: ZMP back into the support polygon (br_sdk.retargeting.balance)
+        soles = emb.soles(pos, quat, q).astype(np.float64)
+        nl, nr = emb.sole_counts
+        qpos = np.concatenate([pos, quat, q], axis=1).astype(np.float64)
+        delta, report = balance_offsets(qpos, soles, np.r_[np.zeros(nl, int), np.ones(nr, int)], contacts, fps,
+                                        emb, opt.balance)
+        pos[:, :2] += delta
+    if any_support.any():
         # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
         targets = emb.keypoints(pos, quat, q).astype(np.float64)
         for f, side in enumerate(SIDES):
@@ -115,6 +131,8 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         lo, hi = (b.numpy() for b in emb.clamp_bounds())
         q = np.clip(q + smooth(dq, sigma), lo, hi).astype(np.float32)
     extras = dict(robot_motion.extras) | {"contacts": contacts, "support": support}
+    if report is not None:
+        extras["balance_zmp_outside_frames"] = np.array(report["zmp_outside_frames"])
     return RobotMotion(pos.astype(np.float32), quat, q, fps, robot_motion.joint_names, robot_motion.robot,
                        robot_motion.spec_sha256, extras=extras)
 
