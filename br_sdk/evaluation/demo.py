@@ -1,7 +1,9 @@
 """``br-sdk demo``: generate a motion, decode it for every robot with a shipped decoder, write a report.
 
-The report folder holds one robot motion ``.npz`` per robot (docs/design.md §7), the human motion, ``report.json``,
-``report.md`` (a metrics table) and two plots: per-frame keypoint error (MAMPJPE) and foot height over time.
+Each robot's motion is what ``br_sdk.retarget`` returns (the decoder, then the clearance stage). The report folder
+holds one robot motion ``.npz`` per robot (docs/design.md §7), the human motion, ``report.json``, ``report.md`` (a
+metrics table with ``br-sdk playback``'s penetration and self-collision frame counts) and two plots: per-frame
+keypoint error (MAMPJPE) and foot height over time.
 """
 from __future__ import annotations
 
@@ -14,11 +16,13 @@ from br_sdk.core.errors import AssetError
 from br_sdk.core.io import atomic_write_text
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.evaluation.metrics import mampjpe_per_frame
+from br_sdk.evaluation.playback import kinematic_checks
 from br_sdk.evaluation.scores import evaluate
 from br_sdk.human.body import Body
 from br_sdk.human.generator import generate_clip
 from br_sdk.human.npz import save_motion_npz
-from br_sdk.retargeting.decoder import bundle_path, load_decoder
+from br_sdk.retargeting.decoder import bundle_path
+from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 from br_sdk.robots.motion_checks import foot_heights, robot_keypoints
 from br_sdk.robots.registry import get_robot, list_robots
 
@@ -71,10 +75,10 @@ def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress
             if progress:
                 progress(f"skipped {n}: {e.line()}")
             continue
-        dec = load_decoder(n, emb)
-        rm = dec.decode(motion)
+        rm, _ = Retargeter(emb, RetargetOptions()).run(motion)  # as br_sdk.retarget: decoder, then clearance
         rm.save(out / f"{n}.npz")
-        rows[n] = evaluate(rm, motion, emb)
+        checks = kinematic_checks(rm, emb)
+        rows[n] = evaluate(rm, motion, emb) | {k: checks[k] for k in ("penetration_frames", "self_collision_frames")}
         x = robot_keypoints(rm, emb)
         curves[n] = {"mampjpe": mampjpe_per_frame(x, emb.targets(motion.keypoints)),
                      "feet": foot_heights(rm, emb)}
@@ -90,11 +94,12 @@ def run_demo(out: Path, robots: list[str] | None = None, seed: int = 0, progress
 
 def _table(rows: dict, motion: HumanMotion) -> str:
     keys = ("mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fs_mm_frame", "viol_pct", "fail65_pct",
-            "fail100_pct")
+            "fail100_pct", "penetration_frames", "self_collision_frames")
     lines = [f"# br-sdk demo: {motion.num_frames} frames at {motion.fps:g} fps ({', '.join(DEMO_KINDS)})", "",
              "| robot | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for n, r in rows.items():
-        lines.append(f"| {n} | " + " | ".join(f"{r[k]:.2f}" for k in keys) + " |")
+        lines.append(f"| {n} | " + " | ".join(f"{r[k]:.2f}" if isinstance(r[k], float) else str(r[k]) for k in keys)
+                     + " |")
     lines += ["", "![keypoint error](keypoint_error.png)", "", "![foot height](foot_height.png)", ""]
     return "\n".join(lines)
 
