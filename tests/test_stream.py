@@ -235,3 +235,22 @@ def test_output_smoothing_matches_offline_smoothing_at_full_context(g1, exact_de
     jitter = [evaluate(frames_to_motion(_stream(x, clip.keypoints), g1, 30), clip, g1)["jitter_10m_s3"]
               for x in (raw, smooth)]
     assert jitter[1] < 0.93 * jitter[0]
+
+
+def test_causal_clearance_keeps_limbs_apart_and_above_the_floor(g1, exact_decoder):
+    """G1's hands sit in its hips on a generated reach and its feet 2 cm under the floor when the human is lowered:
+    with StreamOptions(clearance=True) every streamed frame passes playback's checks, and the frames that needed
+    nothing are the plain stream's."""
+    from br_sdk.evaluation.playback import kinematic_checks
+
+    clip = generate_clip("reach", seed=2, duration=2.0)
+    kp = clip.keypoints - np.array([0.0, 0.0, 0.02], np.float32)
+    out = {}
+    for clearance in (False, True):
+        s = open_stream(g1, lookahead=2, decoder=exact_decoder, options=StreamOptions(clearance=clearance))
+        out[clearance] = frames_to_motion(_stream(s, kp), g1, clip.fps)
+    before, after = kinematic_checks(out[False], g1), kinematic_checks(out[True], g1)
+    assert before["penetration_frames"] + before["self_collision_frames"] > 10
+    assert after["penetration_frames"] == 0 and after["self_collision_frames"] == 0
+    same = np.abs(out[True].dof_pos - out[False].dof_pos).max(1) == 0
+    assert same.any()

@@ -42,6 +42,8 @@ def add_stream_parser(sub: argparse._SubParsersAction) -> None:
                    help="VIDEO file: read it frame by frame as a camera would be (causal), not the whole clip first")
     p.add_argument("--height", type=float, default=1.70, help="video: the person's height in metres (default 1.70)")
     p.add_argument("--ground", action="store_true", help="causal root-height correction from foot contacts")
+    p.add_argument("--clearance", action="store_true",
+                   help="each robot frame with its limbs apart and every geom above the floor (docs/clearance.md)")
     p.add_argument("--out", default=None, help="also save the robot motion (.npz, docs/design.md §7)")
     p.add_argument("--view", action="store_true", help="show the robot in a MuJoCo viewer (needs a display)")
     p.add_argument("--max-frames", type=int, default=None, help="--listen: stop after this many human frames")
@@ -108,7 +110,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         raise BrSdkError(f"--lookahead must be ≥ 0, got {args.lookahead}", field="--lookahead")
     out = _check_out(args.out)
     emb = resolve_robot(args.robot)
-    options = StreamOptions(ground=args.ground)
+    options = StreamOptions(ground=args.ground, clearance=args.clearance)
     frames: list = []
     viewer = _Viewer(emb, args.view)
     try:

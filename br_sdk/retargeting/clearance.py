@@ -179,6 +179,55 @@ class _SeparationQP:
         return q, not (self.checker.near_contacts(q).depth > opt.allowed_depth).any()
 
 
+class CausalClearance:
+    """The clearance stage frame by frame, for a stream: each frame is corrected as it comes, from itself and what
+    the previous frames left, with no look-ahead (so no smoothing over time). The root lift rises at once to the
+    frame's need (step 1) and falls by at most :attr:`lift_decay` m/s; a frame that still has limbs or a leg deeper
+    than ``fix_depth`` gets the QP of step 2, started from the previous frame's correction; what is left of the floor
+    is lifted at once (step 3).
+
+    Args:
+        emb: the robot.
+        fps: the frame rate of the frames given to :meth:`step`.
+        options: :class:`ClearanceOptions` (its smoothing and stride fields do not apply).
+    """
+
+    lift_decay: float = 0.1
+
+    def __init__(self, emb: Embodiment, fps: float, options: ClearanceOptions | None = None) -> None:
+        self.options = opt = options or ClearanceOptions()
+        opt.check()
+        self.checker = collision_checker(emb)
+        self.qp = _SeparationQP(emb, self.checker, opt)
+        self.legs = _leg_columns(emb, self.checker)
+        self.dt = 1.0 / fps
+        self.lift = 0.0
+        self.delta = np.zeros(len(emb.joint_names))
+
+    def step(self, qpos: np.ndarray) -> tuple[np.ndarray, bool]:
+        """One frame's qpos [7 + d] → (its corrected qpos, whether its joints were changed)."""
+        opt, q = self.options, np.array(qpos, np.float64)
+        depth, selfpen, _ = self.checker.check(q)
+        need = float(_root_need(depth, self.legs, opt.allowed_depth)[0])
+        self.lift = max(need, self.lift - self.lift_decay * self.dt)
+        q[2] += self.lift
+        ground = float(np.maximum(depth[0] - self.lift, 0.0).max(initial=0.0))
+        fixed = False
+        if selfpen[0] > opt.fix_depth or ground > opt.fix_depth:
+            start = q.copy()
+            start[7:] = np.clip(q[7:] + self.delta, self.qp.lower, self.qp.upper)
+            solved = self.qp.solve(q, start)[0]
+            self.delta = solved[7:] - q[7:]
+            q, fixed = solved, True
+            ground = float(self.checker.depths(q)[0][0])
+        else:
+            self.delta[:] = 0.0
+        rest = max(ground - opt.allowed_depth, 0.0)
+        q[2] += rest
+        self.lift += rest
+        return q, fixed
+
+
 def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
     """A smooth lift ≥ ``need`` [T]: a running maximum over ±2σ frames, Gaussian-smoothed (σ frames), never below
     the need itself."""
@@ -187,6 +236,16 @@ def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
     w = max(1, round(2 * sigma))
     return np.maximum(gaussian_filter1d(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma,
                                         mode="nearest"), need)
+
+
+def _root_need(depth: np.ndarray, legs: list[np.ndarray], allowed: float) -> np.ndarray:
+    """[T] root lift (m) of step 1 from the per-geom ground depths [T, G]: the depth both legs share (the shallower
+    leg's deepest geom) or any other limb has, beyond ``allowed``."""
+    per_leg = [depth[:, cols].max(1, initial=0.0) for cols in legs]
+    rest = np.ones(depth.shape[1], bool)
+    for cols in legs:
+        rest[cols] = False
+    return np.maximum(np.maximum(np.minimum(*per_leg), depth[:, rest].max(1, initial=0.0)) - allowed, 0.0)
 
 
 def _leg_columns(emb: Embodiment, checker: CollisionChecker) -> list[np.ndarray]:
@@ -230,16 +289,10 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
     T = len(qpos)
     sigma = opt.lift_smoothing_s * robot_motion.fps
     # the root comes up by what both legs (or any other limb) need; a single leg's extra depth is the QP's
-    depth = checker.ground_depths(qpos)
-    legs = _leg_columns(emb, checker)
-    per_part = [depth[:, cols].max(1, initial=0.0) for cols in legs]
-    rest = np.ones(depth.shape[1], bool)
-    for cols in legs:
-        rest[cols] = False
-    need = np.maximum(np.maximum(np.minimum(*per_part), depth[:, rest].max(1, initial=0.0)) - opt.allowed_depth, 0)
-    lift = _envelope(need, sigma)
+    depth, selfpen, _ = checker.check(qpos)
+    lift = _envelope(_root_need(depth, _leg_columns(emb, checker), opt.allowed_depth), sigma)
     qpos[:, 2] += lift
-    ground, selfpen, _ = checker.depths(qpos)
+    ground = np.maximum(depth - lift[:, None], 0.0).max(1, initial=0.0)  # a lift moves every geom up by itself
     fixed = np.zeros(T, bool)
     bad = (selfpen > opt.fix_depth) | (ground > opt.fix_depth)
     qp = _SeparationQP(emb, checker, opt) if bad.any() else None

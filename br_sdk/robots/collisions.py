@@ -177,11 +177,6 @@ class CollisionChecker:
             lowest[rows, k] = low
         return lowest
 
-    def ground_depths(self, qpos: np.ndarray) -> np.ndarray:
-        """[T, G] depth (m, ≥ 0) of each robot collision geom (:attr:`geoms`) in the ground, per frame."""
-        qpos = np.asarray(qpos, np.float64).reshape(-1, self.model.nq)
-        return np.maximum(-self._lowest(*self._poses(qpos)), 0.0)
-
     def _collide(self, qpos: np.ndarray) -> mujoco.MjData:
         d = self.data
         d.qpos[:] = qpos
@@ -199,10 +194,20 @@ class CollisionChecker:
             ``(ground [T], self [T], pairs)``: depths in m (0 where nothing touches), and for each body pair (names,
             sorted) the number of frames it interpenetrates by more than :data:`PENETRATION_TOL`.
         """
+        by_geom, selfpen, pairs = self.check(qpos)
+        return by_geom.max(1, initial=0.0), selfpen, pairs
+
+    def ground_depths(self, qpos: np.ndarray) -> np.ndarray:
+        """[T, G] depth (m, ≥ 0) of each robot collision geom (:attr:`geoms`) in the ground, per frame."""
+        qpos = np.asarray(qpos, np.float64).reshape(-1, self.model.nq)
+        return np.maximum(-self._lowest(*self._poses(qpos)), 0.0)
+
+    def check(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
+        """:meth:`depths` with the ground per geom: ``(ground [T, G], self [T], pairs)`` from one batched FK."""
         m, d = self.model, self.data
         qpos = np.asarray(qpos, np.float64).reshape(-1, m.nq)
         pos, rot = self._poses(qpos)
-        ground = np.maximum(-self._lowest(pos, rot).min(1, initial=np.inf), 0.0)
+        ground = np.maximum(-self._lowest(pos, rot), 0.0)
         selfpen = np.zeros(len(qpos))
         pairs: dict[tuple[str, str], int] = {}
         if len(self._pairs):

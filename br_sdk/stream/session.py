@@ -54,6 +54,7 @@ from br_sdk.core.rotations import matrix_to_wxyz
 from br_sdk.human.alignment import align_morphology, conform_trunk, leg_scale, link_vectors, robot_lengths_array
 from br_sdk.human.npz import joints_to_keypoints
 from br_sdk.nets.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, canonicalise
+from br_sdk.retargeting.clearance import CausalClearance
 from br_sdk.retargeting.decoder import BF16_SMOOTHING_FRAMES, OUTPUT_SMOOTHING_FRAMES, Decoder, load_decoder
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
@@ -78,6 +79,8 @@ class StreamOptions:
             decoder's offline default (:data:`~br_sdk.retargeting.decoder.OUTPUT_SMOOTHING_FRAMES`, or
             :data:`~br_sdk.retargeting.decoder.BF16_SMOOTHING_FRAMES` in bfloat16) when the lookahead reaches at
             least one model frame, else 0 (none).
+        clearance: each robot frame through :class:`br_sdk.retargeting.clearance.CausalClearance` (limbs apart, every
+            geom above the floor, frame by frame); off by default: 0.1-2 ms a frame when limbs are close.
         threads: torch's intra-op threads during a push (restored after it); the per-frame products are small, and
             on a busy machine several threads waiting on each other made a push 20-30 times slower than one thread.
             None leaves torch's setting.
@@ -90,6 +93,7 @@ class StreamOptions:
     contact_speed: float = 0.3
     threads: int | None = 1
     smoothing: float | None = None
+    clearance: bool = False
 
 
 @dataclass
@@ -245,6 +249,7 @@ class StreamSession:
         self._last_quat: np.ndarray | None = None
         self._ground = 0.0
         self._prev_feet: np.ndarray | None = None
+        self._clearance = CausalClearance(self.robot, self.fps) if opt.clearance else None
         self.closed = False
 
     def _model_input_fixed(self, kp: np.ndarray) -> np.ndarray:
@@ -434,6 +439,9 @@ class StreamSession:
         pos = pos.copy()
         if self.options.ground:
             pos[2] += self._ground_correction(pos, quat, q, k0)
+        if self._clearance is not None:
+            qpos, _ = self._clearance.step(np.concatenate([pos, quat, q]))
+            pos, q = qpos[:3], qpos[7:]
         self._next_out = i + 1
         return RobotFrame(i, i / self.fps, pos.astype(np.float32), quat.astype(np.float32), q.astype(np.float32))
 
