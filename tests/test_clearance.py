@@ -201,3 +201,7 @@ def test_the_vectorised_checks_equal_mujoco_on_g1():
     assert want_ground.max() > 0.01 and want_self.max() > 0.005  # both checks have something to find
     np.testing.assert_allclose(ground, want_ground, atol=1e-6)
     np.testing.assert_allclose(selfpen, want_self, atol=1e-9)
+    # a few frames at a time (a stream's case) take MuJoCo's own kinematics instead of the batched FK: same answer
+    few = checker.depths(rm.qpos()[:5])
+    np.testing.assert_allclose(few[0], ground[:5], atol=1e-6)
+    np.testing.assert_allclose(few[1], selfpen[:5], atol=1e-9)

@@ -40,6 +40,9 @@ NEAR_MARGIN = 0.005
 """m: the checking model reports pairs closer than this too (``geom_margin``), so that a correction can keep a
 separated pair separated; depths count only interpenetration."""
 
+FK_BATCH_FROM = 32
+"""Frames from which :class:`CollisionChecker` computes geom poses by batched FK rather than frame by frame."""
+
 _CHECKERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -130,6 +133,7 @@ class CollisionChecker:
         m.geom_conaffinity[world] = 0
         m.geom_margin[:] = 0.0
         self.data = mujoco.MjData(m)
+        self._pose_data = mujoco.MjData(m)
         self.near_model = ms.compile()
         self.near_model.geom_margin[:] = NEAR_MARGIN
         self.near_data = mujoco.MjData(self.near_model)
@@ -144,7 +148,17 @@ class CollisionChecker:
         self._pairs = _candidate_pairs(m, g, self.excluded)
 
     def _poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World positions [T, G, 3] and rotations [T, G, 3, 3] of the robot's collision geoms."""
+        """World positions [T, G, 3] and rotations [T, G, 3, 3] of the robot's collision geoms: MuJoCo's own
+        ``mj_kinematics`` for a few frames (a stream's one), the batched FK for more (its per-call cost is that of
+        ~:data:`FK_BATCH_FROM` MuJoCo calls)."""
+        if len(qpos) < FK_BATCH_FROM:
+            d, g = self._pose_data, self._geoms
+            pos, rot = np.empty((len(qpos), len(g), 3)), np.empty((len(qpos), len(g), 3, 3))
+            for t, qp in enumerate(qpos):
+                d.qpos[:] = qp
+                mujoco.mj_kinematics(self.model, d)
+                pos[t], rot[t] = d.geom_xpos[g], d.geom_xmat[g].reshape(-1, 3, 3)
+            return pos, rot
         q = torch.as_tensor(qpos, dtype=torch.float32)
         with torch.no_grad():
             pos, rot = self._fk.frames(q[:, :3], q[:, 3:7], q[:, 7:], "geoms")
