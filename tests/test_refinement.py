@@ -133,3 +133,33 @@ def test_retarget_with_refine_grounds_the_feet(mini):
     a, b = br_sdk.evaluate(plain, human, mini), br_sdk.evaluate(refined, human, mini)
     assert b["viol_pct"] <= a["viol_pct"] + 1e-9
     assert b["fs_mm_frame"] < a["fs_mm_frame"]
+
+
+def test_level_feet_turns_pitched_support_feet_flat_onto_the_floor(mini):
+    """Both ankles pitched 0.2 rad (toes down) while both feet support: with level_feet the sole links come back to
+    their level nominal orientation (MuJoCo FK, within 1°) and the lowest sole point is on the floor (2 mm); without
+    it they stay pitched."""
+    n = 30
+    start = _standing(mini, n)
+    dof = start.dof_pos.copy()
+    for side in ("left", "right"):
+        dof[:, mini.joint_names.index(f"{side}_ankle")] = 0.2
+    start = RobotMotion(start.root_pos, start.root_quat, dof, FPS, mini.joint_names, mini.name, mini.spec_sha256)
+    human = _human(mini, n, np.ones((n, 2), bool))
+    m, d = mini.model, mujoco.MjData(mini.model)
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, mini.spec.feet[s].link) for s in ("left", "right")]
+
+    def tilt(rm):
+        out = []
+        for qp in np.concatenate([rm.root_pos, rm.root_quat, rm.dof_pos], 1).astype(np.float64):
+            d.qpos[:] = qp
+            mujoco.mj_kinematics(m, d)
+            out.append([np.degrees(np.arccos(np.clip(d.xmat[b].reshape(3, 3)[2, 2], -1, 1))) for b in feet])
+        return np.array(out)
+
+    plain = refine(start, human, mini)
+    level = refine(start, human, mini, RefineOptions(level_feet=True))
+    assert tilt(plain).min() > 8.0
+    assert tilt(level).max() < 1.0
+    soles = _mj(mini, level, mini.sole_points())[..., 2]
+    assert np.abs(soles.min(1)).max() < 2e-3

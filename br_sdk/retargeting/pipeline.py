@@ -67,6 +67,8 @@ class RetargetOptions:
             keyframe stage, polish and refinement run on the CPU.
         balance: with ``refine``: the root also shifts so the zero-moment point stays over the feet in contact
             (:mod:`br_sdk.retargeting.balance`), which the feasibility verdict needs.
+        level_feet: with ``refine``: support feet turned level on the floor
+            (:attr:`br_sdk.retargeting.refinement.RefineOptions.level_feet`).
         clearance: the clearance stage last (default on): frames whose limbs interpenetrate are corrected and the
             root lifted where a geom is in the ground (:func:`br_sdk.retargeting.clearance.clear`); False keeps the
             method's raw output.
@@ -84,6 +86,7 @@ class RetargetOptions:
     targets: str = "conformed"
     device: str = "auto"
     balance: bool = False
+    level_feet: bool = False
     clearance: bool = True
     clearance_options: ClearanceOptions | None = None
 
@@ -115,9 +118,10 @@ class RetargetOptions:
             raise DeviceError("the IK runs on the CPU", field="device", fix="use device auto or cpu with the IK")
         if device != "auto":
             resolve_device(device, field="device")  # a CUDA device this machine lacks fails here, not mid-folder
-        if self.balance and not self.refine:
-            raise BrSdkError("balance is a step of the contact-aware refinement", field="balance",
-                             fix="add refine=True (CLI: --refine), or drop balance")
+        for name in ("balance", "level_feet"):
+            if getattr(self, name) and not self.refine:
+                raise BrSdkError(f"{name} is a step of the contact-aware refinement", field=name,
+                                 fix=f"add refine=True (CLI: --refine), or drop {name}")
         if self.clearance_options is not None:
             if not isinstance(self.clearance_options, ClearanceOptions):
                 raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
@@ -177,8 +181,9 @@ class Retargeter:
             result = retarget_ik(human, emb, options=opt.ik, progress=progress, targets=opt.targets)
             out, summary = result.motion, result.summary()
         if opt.refine:
-            out = refine_motion(out, human, emb, RefineOptions(balance=BalanceOptions()) if opt.balance else None,
-                                targets=opt.targets)
+            refine_options = RefineOptions(balance=BalanceOptions() if opt.balance else None,
+                                           level_feet=opt.level_feet)
+            out = refine_motion(out, human, emb, refine_options, targets=opt.targets)
             summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
                         "support_frames": int(out.extras["support"].any(1).sum())}
             if opt.balance:
@@ -196,7 +201,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
              decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
-             clearance: bool = True, balance: bool = False) -> RobotMotion:
+             clearance: bool = True, balance: bool = False, level_feet: bool = False) -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -211,7 +216,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
                           ik_options=ik_options, targets=targets, device=device, clearance=clearance,
-                          balance=balance)
+                          balance=balance, level_feet=level_feet)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 

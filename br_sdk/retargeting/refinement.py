@@ -15,7 +15,8 @@ Given a robot motion and the human motion it came from (same frames and rate):
 4. Root horizontal correction: the mean over support feet of (anchor − foot keypoint), interpolated between
    support frames and smoothed like the height. With :attr:`RefineOptions.balance`, also the offset that keeps the
    zero-moment point over the feet in contact (:mod:`br_sdk.retargeting.balance`: what the feasibility residual
-   measures, moved into the support polygon).
+   measures, moved into the support polygon); with :attr:`RefineOptions.level_feet`, the support feet are then
+   turned level and the root re-grounded (:func:`_level`).
 5. Lower-body IK: on support frames, batched Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton`, the IK
    oracle's weights) over the leg joints only (the DoF that move an ankle or foot keypoint and not the torso),
    towards the anchored ankle and foot keypoints of the support feet and the current position of every other
@@ -26,7 +27,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOINT_INDEX, SIDES
@@ -51,12 +54,19 @@ class RefineOptions:
         ik_iters: Gauss-Newton steps of the lower-body IK per support frame.
         balance: also shift the root so the zero-moment point stays over the feet in contact
             (:mod:`br_sdk.retargeting.balance`; None = off), before the leg IK anchors the support feet.
+        level_feet: support feet level on the floor (step 4c; off by default): each support foot's sole link turned
+            to its nominal, level orientation (its heading kept) by a pose IK over that leg's joints, then the root
+            lowered or raised so the lowest sole point of the support feet is on the floor again. The targets give a
+            foot the human's ankle→toe slope: 6-20° of tilt on a squat without it, 2-12° with it (docs/execution.md).
+        level_iters: Gauss-Newton steps of that IK per foot and frame.
     """
 
     support_speed: float = 0.2
     smoothing_s: float = 1 / 30
     ik_iters: int = 3
     balance: BalanceOptions | None = None
+    level_feet: bool = False
+    level_iters: int = 5
 
 
 def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
@@ -118,6 +128,17 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         delta, report = balance_offsets(qpos, soles, np.r_[np.zeros(nl, int), np.ones(nr, int)], contacts, fps,
                                         emb, opt.balance)
         pos[:, :2] += delta
+    if opt.level_feet and any_support.any():
+        # 4c. support feet level (their heading kept), then the lowest support sole point back on the floor
+        dl = np.zeros(q.shape)
+        frames = np.flatnonzero(any_support)
+        dl[frames] = _level(pos[frames], quat[frames], q[frames], support[frames], emb, opt.level_iters) - q[frames]
+        lo, hi = (b.numpy() for b in emb.clamp_bounds())
+        q = np.clip(q + smooth(dl, sigma), lo, hi).astype(np.float32)
+        soles = emb.soles(pos, quat, q)[..., 2].astype(np.float64)
+        nl, _ = emb.sole_counts
+        low = np.where(support, np.stack([soles[:, :nl].min(1), soles[:, nl:].min(1)], 1), np.inf).min(1)
+        pos[:, 2] += smooth(_fill(np.where(any_support, -low, np.nan)), sigma)
     if any_support.any():
         # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
         targets = emb.keypoints(pos, quat, q).astype(np.float64)
@@ -149,6 +170,54 @@ def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarra
     free = np.r_[np.zeros(6, bool), legs]
     rot = Rotation.from_quat(np.asarray(quat, np.float64)[:, [1, 2, 3, 0]]).as_matrix()  # scipy is xyzw
     return kernels.gauss_newton(fk, pos, rot, q, targets, iters, Weights.of(emb), free)[2]
+
+
+def _level(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, support: np.ndarray, emb: Embodiment,
+           iters: int) -> np.ndarray:
+    """Joint angles [B, d] with each support foot's sole link in its nominal (level) orientation turned to the foot's
+    current heading, its origin's horizontal position kept and its height free: per frame and foot, damped
+    Gauss-Newton steps of a 5-D pose IK (x, y, rotation) over that leg's joints (the DoF that move its ankle or foot
+    keypoint and not the torso; Jacobians from MuJoCo's ``mj_jacBody``), limits clamped."""
+    m = emb.model
+    d = mujoco.MjData(m)
+    fk = emb.fk
+    torso = fk.dof_moving([KEYPOINT_INDEX["torso"]])
+    nl, _ = emb.sole_counts
+    sole_links = [link for link, _ in emb.sole_points()]
+    lo, hi = (b.numpy().astype(np.float64) for b in emb.clamp_bounds())
+    d.qpos[:] = emb.nominal_qpos()
+    mujoco.mj_kinematics(m, d)
+    sides = []
+    for f, side in enumerate(SIDES):
+        dofs = np.flatnonzero((fk.dof_moving([ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side]]) & ~torso).numpy())
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, sole_links[0 if f == 0 else nl])
+        sides.append((f, dofs, body, d.xmat[body].reshape(3, 3).copy()))
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    out = np.array(q, np.float64)
+    for t in range(len(out)):
+        d.qpos[:] = np.concatenate([pos[t], quat[t], out[t]])
+        mujoco.mj_kinematics(m, d)
+        for f, dofs, body, level in sides:
+            if not support[t, f]:
+                continue
+            turn = d.xmat[body].reshape(3, 3) @ level.T  # from the nominal orientation: keep its heading only
+            yaw = np.arctan2(turn[1, 0], turn[0, 0])
+            c, s_ = np.cos(yaw), np.sin(yaw)
+            target = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ level
+            xy = d.xpos[body][:2].copy()
+            for _ in range(iters):
+                R = d.xmat[body].reshape(3, 3)
+                err = np.concatenate([xy - d.xpos[body][:2], Rotation.from_matrix(target @ R.T).as_rotvec()])
+                if np.abs(err).max() < 1e-5:
+                    break
+                mujoco.mj_comPos(m, d)
+                mujoco.mj_jacBody(m, d, jp, jr, body)
+                J = np.vstack([jp[:2, 6:][:, dofs], jr[:, 6:][:, dofs]])
+                step = np.linalg.solve(J.T @ J + 1e-4 * np.eye(len(dofs)), J.T @ err)
+                out[t, dofs] = np.clip(out[t, dofs] + step, lo[dofs], hi[dofs])
+                d.qpos[7:] = out[t]
+                mujoco.mj_kinematics(m, d)
+    return out
 
 
 def _fill(v: np.ndarray) -> np.ndarray:
