@@ -5,7 +5,7 @@
 
 Motions: generated walk and walk_turn (20 s), squat and reach (12 s) (``generate_clip(kind, seed)``, 30 fps) and
 every BVH file in ``--bvh`` (default ``../shared/motions/bvh``). Each is retargeted by ``br_sdk.retarget`` as a user
-calls it (clearance on; a method is ``ik`` or ``decoder`` with ``+refine`` and ``+balance`` as wanted), then
+calls it (clearance on; a method is ``ik`` or ``decoder`` with ``+refine``, ``+balance``, ``+level`` as wanted), then
 ``br_sdk.physics.feasibility`` (residual force / moment and torque ratio p95) and
 ``br_sdk.physics.tracker.execute_clips`` (600-frame clips; per clip success, frames executed, failure) run on it.
 Prints one Markdown table per robot (motions × methods) and the Exec SR over all clips per robot and method; writes
@@ -45,8 +45,9 @@ def main() -> int:
     for robot in args.robots or br_sdk.list_robots():
         emb = br_sdk.get_robot(robot)
         for method in args.methods:
-            parts = method.split("+")  # e.g. decoder+refine+balance
-            rt = Retargeter(emb, RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts))
+            parts = method.split("+")  # e.g. decoder+refine+balance, decoder+refine+level
+            rt = Retargeter(emb, RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts,
+                                                 level_feet="level" in parts))
             for name, motion in motions.items():
                 rm, _ = rt.run(motion)
                 fz = feasibility(rm, emb).summary()
