@@ -129,7 +129,7 @@ def test_save_load_round_trip(tmp_path: Path, kp: np.ndarray, fps: float, with_c
     contacts = data.draw(arrays(bool, (len(kp), 2))) if with_contacts else None
     m = HumanMotion(keypoints=kp, fps=fps, contacts=contacts, name="clip")
     p = save_motion_npz(m, tmp_path / "rt.npz")
-    back = load_motion(p)
+    back = load_motion(p, units="m")  # arbitrary arrays: the body-size plausibility check is tested on its own
     np.testing.assert_array_equal(back.keypoints, kp)
     assert back.fps == fps
     if with_contacts:
