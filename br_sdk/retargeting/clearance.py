@@ -40,10 +40,12 @@ from dataclasses import dataclass, replace
 import daqp
 import mujoco
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+from scipy.ndimage import maximum_filter1d
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import RobotMotion
+from br_sdk.core.timeseries import smooth
+from br_sdk.human.contacts import runs
 from br_sdk.robots.collisions import CollisionChecker, collision_checker
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
@@ -100,15 +102,13 @@ class ClearanceOptions:
 
 
 class _SeparationQP:
-    """The per-frame QP of step 1 for one embodiment."""
+    """The per-frame QP of step 2 for one embodiment."""
 
     def __init__(self, emb: Embodiment, checker: CollisionChecker, options: ClearanceOptions) -> None:
         self.checker, self.opt = checker, options
         m = checker.model
         self.nv = m.nv
-        lim = emb.limits
-        self.lower = np.where(np.isfinite(lim.lower), lim.lower, -1e6)
-        self.upper = np.where(np.isfinite(lim.upper), lim.upper, 1e6)
+        self.lower, self.upper = (b.numpy().astype(np.float64) for b in emb.clamp_bounds())
         self.points = [(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link), np.asarray(off, np.float64))
                        for link, off in emb.keypoint_points()]
         self._jp = np.zeros((3, m.nv))
@@ -136,8 +136,9 @@ class _SeparationQP:
                                    np.zeros(n + 2 * k, dtype=np.int32))
         return x[:n] if flag >= 1 else None
 
-    def solve(self, qpos: np.ndarray, start: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
-        """qpos [7 + d] → (qpos with the joints moved, whether every contact is now within ``allowed_depth``).
+    def solve(self, qpos: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+        """qpos [7 + d] → qpos with the joints moved until no contact is deeper than ``allowed_depth`` (or
+        ``iters`` steps).
 
         The objective is the keypoint motion away from ``qpos`` (not from the last iterate), so ``start`` (a qpos to
         begin from, e.g. a neighbouring frame's correction applied to this one) changes the work, not the answer."""
@@ -148,7 +149,7 @@ class _SeparationQP:
         for _ in range(opt.iters):
             contacts = self.checker.near_contacts(q)  # near pairs too: what is apart stays apart
             if not (contacts.depth > opt.allowed_depth).any():
-                return q, True
+                break
             mujoco.mj_comPos(m, d)  # the Jacobians need cdof
             J = np.concatenate([self._point_jac(body, d.xpos[body] + d.xmat[body].reshape(3, 3) @ off,
                                                 self._jp).copy() for body, off in self.points])
@@ -176,7 +177,7 @@ class _SeparationQP:
             if x is None:
                 break
             q[7:] = np.clip(qj + x, self.lower, self.upper)
-        return q, not (self.checker.near_contacts(q).depth > opt.allowed_depth).any()
+        return q
 
 
 class CausalClearance:
@@ -204,28 +205,27 @@ class CausalClearance:
         self.lift = 0.0
         self.delta = np.zeros(len(emb.joint_names))
 
-    def step(self, qpos: np.ndarray) -> tuple[np.ndarray, bool]:
-        """One frame's qpos [7 + d] → (its corrected qpos, whether its joints were changed)."""
+    def step(self, qpos: np.ndarray) -> np.ndarray:
+        """One frame's qpos [7 + d] → its corrected qpos."""
         opt, q = self.options, np.array(qpos, np.float64)
         depth, selfpen, _ = self.checker.check(q)
         need = float(_root_need(depth, self.legs, opt.allowed_depth)[0])
         self.lift = max(need, self.lift - self.lift_decay * self.dt)
         q[2] += self.lift
         ground = float(np.maximum(depth[0] - self.lift, 0.0).max(initial=0.0))
-        fixed = False
         if selfpen[0] > opt.fix_depth or ground > opt.fix_depth:
             start = q.copy()
             start[7:] = np.clip(q[7:] + self.delta, self.qp.lower, self.qp.upper)
-            solved = self.qp.solve(q, start)[0]
+            solved = self.qp.solve(q, start)
             self.delta = solved[7:] - q[7:]
-            q, fixed = solved, True
+            q = solved
             ground = float(self.checker.depths(q)[0][0])
         else:
             self.delta[:] = 0.0
         rest = max(ground - opt.allowed_depth, 0.0)
         q[2] += rest
         self.lift += rest
-        return q, fixed
+        return q
 
 
 def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
@@ -234,8 +234,7 @@ def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
     if not need.any() or sigma <= 0 or len(need) < 2:
         return need
     w = max(1, round(2 * sigma))
-    return np.maximum(gaussian_filter1d(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma,
-                                        mode="nearest"), need)
+    return np.maximum(smooth(maximum_filter1d(need, size=2 * w + 1, mode="nearest"), sigma), need)
 
 
 def _root_need(depth: np.ndarray, legs: list[np.ndarray], allowed: float) -> np.ndarray:
@@ -249,8 +248,8 @@ def _root_need(depth: np.ndarray, legs: list[np.ndarray], allowed: float) -> np.
 
 
 def _leg_columns(emb: Embodiment, checker: CollisionChecker) -> list[np.ndarray]:
-    """Columns of :meth:`CollisionChecker.ground_depths` of the left and the right leg (geoms on the bodies below
-    each hip keypoint's link)."""
+    """Columns of :meth:`CollisionChecker.check`'s ground depths of the left and the right leg (geoms on the bodies
+    below each hip keypoint's link)."""
     m = checker.model
     out = []
     for side in ("left", "right"):
@@ -260,12 +259,6 @@ def _leg_columns(emb: Embodiment, checker: CollisionChecker) -> list[np.ndarray]
             below[b] = b == top or (b > 0 and below[m.body_parentid[b]])
         out.append(np.flatnonzero(below[m.geom_bodyid[checker.geoms]]))
     return out
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, end) of each run of True in a bool [T] mask (end exclusive)."""
-    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
 
 
 def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions | None = None) -> RobotMotion:
@@ -300,24 +293,23 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
         if not bad.any():
             break
         delta = np.zeros((T, qpos.shape[1] - 7))
-        for a, b in _runs(bad):  # solve every stride-th frame of a run (and its last), interpolate between
+        for a, b in runs(bad):  # solve every stride-th frame of a run (and its last), interpolate between
             at = np.unique(np.r_[a:b:opt.stride, b - 1])
             solved = np.zeros((len(at), delta.shape[1]))
             for n, t in enumerate(at):  # each frame starts from the previous anchor's correction
                 start = None if n == 0 else np.r_[qpos[t, :7], np.clip(qpos[t, 7:] + solved[n - 1], qp.lower,
                                                                       qp.upper)]
-                solved[n] = qp.solve(qpos[t], start)[0][7:] - qpos[t, 7:]
+                solved[n] = qp.solve(qpos[t], start)[7:] - qpos[t, 7:]
             span = np.arange(a, b)
             delta[a:b] = np.stack([np.interp(span, at, solved[:, j]) for j in range(delta.shape[1])], axis=1)
-        if opt.smoothing_s > 0 and T > 1:
-            delta = gaussian_filter1d(delta, opt.smoothing_s * robot_motion.fps, axis=0, mode="nearest")
+        delta = smooth(delta, opt.smoothing_s * robot_motion.fps)
         touched = np.flatnonzero(np.abs(delta).max(1) > 0)
         qpos[touched, 7:] = np.clip(qpos[touched, 7:] + delta[touched], qp.lower, qp.upper)
         fixed[touched] = True
         ground[touched], selfpen[touched], _ = checker.depths(qpos[touched])
         bad = (selfpen > opt.fix_depth) | (ground > opt.fix_depth)
     for t in np.flatnonzero(bad):  # what the smoothed rounds left: solved frame by frame
-        qpos[t] = qp.solve(qpos[t])[0]
+        qpos[t] = qp.solve(qpos[t])
         fixed[t] = True
         ground[t] = checker.depths(qpos[t:t + 1])[0][0]
     rest_lift = _envelope(np.maximum(ground - opt.allowed_depth, 0.0), sigma)  # whatever is left: the root

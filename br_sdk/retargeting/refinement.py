@@ -128,12 +128,12 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         delta, report = balance_offsets(qpos, soles, np.r_[np.zeros(nl, int), np.ones(nr, int)], contacts, fps,
                                         emb, opt.balance)
         pos[:, :2] += delta
+    frames = np.flatnonzero(any_support)
+    lo, hi = (b.numpy() for b in emb.clamp_bounds())
     if opt.level_feet and any_support.any():
         # 4c. support feet level (their heading kept), then the lowest support sole point back on the floor
         dl = np.zeros(q.shape)
-        frames = np.flatnonzero(any_support)
         dl[frames] = _level(pos[frames], quat[frames], q[frames], support[frames], emb, opt.level_iters) - q[frames]
-        lo, hi = (b.numpy() for b in emb.clamp_bounds())
         q = np.clip(q + smooth(dl, sigma), lo, hi).astype(np.float32)
         soles = emb.soles(pos, quat, q)[..., 2].astype(np.float64)
         nl, _ = emb.sole_counts
@@ -146,10 +146,8 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
             on_f = support[:, f]
             for j, k in enumerate((ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side])):
                 targets[on_f, k, :2] = anchors[on_f, f, j]
-        frames = np.flatnonzero(any_support)
         dq = np.zeros(q.shape)
         dq[frames] = _leg_ik(pos[frames], quat[frames], q[frames], targets[frames], emb, opt.ik_iters) - q[frames]
-        lo, hi = (b.numpy() for b in emb.clamp_bounds())
         q = np.clip(q + smooth(dq, sigma), lo, hi).astype(np.float32)
     extras = dict(robot_motion.extras) | {"contacts": contacts, "support": support}
     if report is not None:

@@ -118,7 +118,7 @@ class CollisionChecker:
             :meth:`near_contacts` (twice the cost of a check, so only where a correction needs the pairs that are
             close).
         excluded: the body-name pairs of :func:`nominal_self_contacts` and :func:`adjacent_pairs`.
-        geoms: [G] ids of the robot's collision geoms (the columns of :meth:`ground_depths`).
+        geoms: [G] ids of the robot's collision geoms (the columns of :meth:`check`'s ground depths).
     """
 
     def __init__(self, emb: Embodiment) -> None:
@@ -133,12 +133,11 @@ class CollisionChecker:
         m.geom_conaffinity[world] = 0
         m.geom_margin[:] = 0.0
         self.data = mujoco.MjData(m)
-        self._pose_data = mujoco.MjData(m)
         self.near_model = ms.compile()
         self.near_model.geom_margin[:] = NEAR_MARGIN
         self.near_data = mujoco.MjData(self.near_model)
         self._body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(m.nbody)]
-        self.geoms = self._geoms = g = np.flatnonzero(~world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+        self.geoms = g = np.flatnonzero(~world & ((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
         frames = [(self._body_names[m.geom_bodyid[i]], wxyz_to_matrix(m.geom_quat[i]), m.geom_pos[i]) for i in g]
         self._fk = KeypointFK(m, emb.root_body, emb.joint_names, emb.keypoint_points(), dtype=torch.float32,
                               frame_sets={"geoms": frames})
@@ -152,7 +151,7 @@ class CollisionChecker:
         ``mj_kinematics`` for a few frames (a stream's one), the batched FK for more (its per-call cost is that of
         ~:data:`FK_BATCH_FROM` MuJoCo calls)."""
         if len(qpos) < FK_BATCH_FROM:
-            d, g = self._pose_data, self._geoms
+            d, g = self.data, self.geoms
             pos, rot = np.empty((len(qpos), len(g), 3)), np.empty((len(qpos), len(g), 3, 3))
             for t, qp in enumerate(qpos):
                 d.qpos[:] = qp
@@ -172,8 +171,8 @@ class CollisionChecker:
         lowest = np.full(reach.shape, np.inf)
         for k in np.flatnonzero((reach < 0).any(0)):
             rows = reach[:, k] < 0
-            z, r3, size = pos[rows, k, 2], rot[rows, k, 2, :], m.geom_size[self._geoms[k]]
-            kind = m.geom_type[self._geoms[k]]
+            z, r3, size = pos[rows, k, 2], rot[rows, k, 2, :], m.geom_size[self.geoms[k]]
+            kind = m.geom_type[self.geoms[k]]
             if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
                 low = z - size[0]
             elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
@@ -191,12 +190,11 @@ class CollisionChecker:
             lowest[rows, k] = low
         return lowest
 
-    def _collide(self, qpos: np.ndarray) -> mujoco.MjData:
-        d = self.data
+    @staticmethod
+    def _collide(m: mujoco.MjModel, d: mujoco.MjData, qpos: np.ndarray) -> None:
         d.qpos[:] = qpos
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
-        return d
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
 
     def depths(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
         """Per frame, the deepest ground penetration and the deepest self-interpenetration.
@@ -211,13 +209,9 @@ class CollisionChecker:
         by_geom, selfpen, pairs = self.check(qpos)
         return by_geom.max(1, initial=0.0), selfpen, pairs
 
-    def ground_depths(self, qpos: np.ndarray) -> np.ndarray:
-        """[T, G] depth (m, ≥ 0) of each robot collision geom (:attr:`geoms`) in the ground, per frame."""
-        qpos = np.asarray(qpos, np.float64).reshape(-1, self.model.nq)
-        return np.maximum(-self._lowest(*self._poses(qpos)), 0.0)
-
     def check(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
-        """:meth:`depths` with the ground per geom: ``(ground [T, G], self [T], pairs)`` from one batched FK."""
+        """:meth:`depths` with the ground per geom (:attr:`geoms`): ``(ground [T, G], self [T], pairs)`` from one
+        pass of geom poses."""
         m, d = self.model, self.data
         qpos = np.asarray(qpos, np.float64).reshape(-1, m.nq)
         pos, rot = self._poses(qpos)
@@ -232,7 +226,7 @@ class CollisionChecker:
         else:
             near = np.zeros(0, int)
         for t in near:
-            self._collide(qpos[t])
+            self._collide(m, d, qpos[t])
             if not d.ncon:
                 continue
             dist = d.contact.dist[:d.ncon]
@@ -249,10 +243,8 @@ class CollisionChecker:
         """Every contact of the robot with itself or the floor closer than :data:`NEAR_MARGIN` (depth ≥
         −NEAR_MARGIN; floor contacts have ``geom1`` or ``geom2`` on the world body) at one ``qpos`` [7 + d];
         :attr:`near_data` is left at that pose (``mj_kinematics`` done), for Jacobians."""
-        m, d = self.near_model, self.near_data
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
+        d = self.near_data
+        self._collide(self.near_model, d, qpos)
         n, c = d.ncon, d.contact
         return Contacts(c.geom1[:n].copy(), c.geom2[:n].copy(), -c.dist[:n], c.pos[:n].copy(),
                         c.frame[:n, :3].copy())

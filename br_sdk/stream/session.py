@@ -440,7 +440,7 @@ class StreamSession:
         if self.options.ground:
             pos[2] += self._ground_correction(pos, quat, q, k0)
         if self._clearance is not None:
-            qpos, _ = self._clearance.step(np.concatenate([pos, quat, q]))
+            qpos = self._clearance.step(np.concatenate([pos, quat, q]))
             pos, q = qpos[:3], qpos[7:]
         self._next_out = i + 1
         return RobotFrame(i, i / self.fps, pos.astype(np.float32), quat.astype(np.float32), q.astype(np.float32))
