@@ -1,6 +1,6 @@
 """The clearance stage per robot and method: collision frames before and after, and what it costs.
 
-    python benchmarks/bench_clearance.py [--robots NAME ...] [--methods ik decoder decoder+refine] [--bvh DIR]
+    python benchmarks/bench_clearance.py [--robots NAME ...] [--methods ik decoder decoder+refine ...] [--bvh DIR]
                                          [--out F.json]
 
 Motions: the demo motion (``br_sdk.evaluation.demo.demo_motion``) and every BVH file in ``--bvh`` (default
@@ -19,26 +19,25 @@ from pathlib import Path
 
 
 def main() -> int:
+    from _motions import SHARED_BVH, bvh_motions, method_options
+
     import br_sdk
     from br_sdk.evaluation.demo import demo_motion
     from br_sdk.evaluation.playback import kinematic_checks
-    from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+    from br_sdk.retargeting.pipeline import Retargeter
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", nargs="*")
     ap.add_argument("--methods", nargs="*", default=["ik", "decoder", "decoder+refine"])
-    ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
+    ap.add_argument("--bvh", type=Path, default=SHARED_BVH)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    motions = {"demo": demo_motion()}
-    for f in sorted(args.bvh.glob("*.bvh")) if args.bvh.is_dir() else []:
-        motions[f.stem] = br_sdk.load_motion(f)
+    motions = {"demo": demo_motion()} | bvh_motions(args.bvh)
     rows = []
     for robot in args.robots or br_sdk.list_robots():
         emb = br_sdk.get_robot(robot)
         for method in args.methods:
-            kw = {"method": method.split("+")[0], "refine": method.endswith("+refine")}
-            raw, cleared = (Retargeter(emb, RetargetOptions(clearance=c, **kw)) for c in (False, True))
+            raw, cleared = (Retargeter(emb, method_options(method, clearance=c)) for c in (False, True))
             for name, motion in motions.items():
                 a, _ = raw.run(motion)
                 b, summary = cleared.run(motion)

@@ -24,30 +24,27 @@ KINDS = {"walk": 20.0, "walk_turn": 20.0, "squat": 12.0, "reach": 12.0}
 
 def main() -> int:
     import numpy as np
+    from _motions import SHARED_BVH, bvh_motions, method_options
 
     import br_sdk
     from br_sdk.human.generator import generate_clip
     from br_sdk.physics.feasibility import feasibility
     from br_sdk.physics.tracker import execute_clips
-    from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+    from br_sdk.retargeting.pipeline import Retargeter
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", nargs="*")
     ap.add_argument("--methods", nargs="*", default=["ik", "decoder", "decoder+refine"])
-    ap.add_argument("--bvh", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh")
+    ap.add_argument("--bvh", type=Path, default=SHARED_BVH)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    motions = {k: generate_clip(k, seed=args.seed, duration=s) for k, s in KINDS.items()}
-    for f in sorted(args.bvh.glob("*.bvh")) if args.bvh.is_dir() else []:
-        motions[f.stem] = br_sdk.load_motion(f)
+    motions = {k: generate_clip(k, seed=args.seed, duration=s) for k, s in KINDS.items()} | bvh_motions(args.bvh)
     rows = []
     for robot in args.robots or br_sdk.list_robots():
         emb = br_sdk.get_robot(robot)
         for method in args.methods:
-            parts = method.split("+")  # e.g. decoder+refine+balance, decoder+refine+level
-            rt = Retargeter(emb, RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts,
-                                                 level_feet="level" in parts))
+            rt = Retargeter(emb, method_options(method))
             for name, motion in motions.items():
                 rm, _ = rt.run(motion)
                 fz = feasibility(rm, emb).summary()

@@ -1,0 +1,27 @@
+"""What the per-robot benchmarks share: the mocap motions beside the checkout and the method names they take.
+
+A method is ``ik`` or ``decoder``, optionally with ``+refine``, ``+balance`` and ``+level`` (refinement, its
+balance and level-feet steps), e.g. ``decoder+refine+level``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+SHARED_BVH = Path(__file__).resolve().parents[2] / "shared" / "motions" / "bvh"
+"""The default ``--bvh`` folder: ``../shared/motions/bvh`` beside the checkout."""
+
+
+def bvh_motions(folder: Path) -> dict:
+    """``{file stem: HumanMotion}`` of every ``.bvh`` in ``folder`` (sorted; none when the folder is absent)."""
+    import br_sdk
+
+    return {f.stem: br_sdk.load_motion(f) for f in sorted(folder.glob("*.bvh"))} if folder.is_dir() else {}
+
+
+def method_options(method: str, **kw) -> object:
+    """The :class:`br_sdk.retargeting.pipeline.RetargetOptions` of a method name (module docstring), with ``kw``."""
+    from br_sdk.retargeting.pipeline import RetargetOptions
+
+    parts = method.split("+")
+    return RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts,
+                           level_feet="level" in parts, **kw)
