@@ -169,11 +169,6 @@ def cpu_precision(precision: str) -> tuple[str, str]:
                        f"{torch.backends.cpu.get_cpu_capability()})")
 
 
-def use_bf16(precision: str) -> bool:
-    """Resolve a :data:`PRECISIONS` entry to whether the layers run in bfloat16."""
-    return cpu_precision(precision)[0] == "bfloat16"
-
-
 class LinearTemporalBlock(torch.nn.Module):
     """A :class:`~br_sdk.nets.model.TemporalBlock` whose dilated convolution is an ``nn.Linear`` over the k shifts
     side by side (the product the block computes; weights [C, k C], tap-major), so that a quantiser that replaces
