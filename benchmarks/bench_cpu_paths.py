@@ -57,10 +57,11 @@ def _cpu_time(fn, n: int) -> list[float]:
 def cpu_paths(robot: str, seconds: float, repeats: int) -> dict:
     motion = concatenate(generate_motions(seconds / 60, seed=3), name="bench")
     paths = ["float32"] + (["int8"] if int8_available() else []) + (["bfloat16"] if native_bf16() else [])
-    rts = {p: Retargeter(robot, RetargetOptions(precision=p, device="cpu")) for p in paths}
-    rts |= {f"{p}_network": Retargeter(robot, RetargetOptions(precision=p, device="cpu", keyframe_steps=0))
+    rts = {p: Retargeter(robot, RetargetOptions(precision=p, device="cpu", clearance=False)) for p in paths}
+    rts |= {f"{p}_network": Retargeter(robot, RetargetOptions(precision=p, device="cpu", keyframe_steps=0,
+                                                               clearance=False))
             for p in paths}
-    ik = Retargeter(robot, RetargetOptions(method="ik"))
+    ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
     for r in rts.values():
         r.run(motion)
     ik.run(HumanMotion(motion.keypoints[:30], motion.fps))
@@ -84,8 +85,8 @@ def cuda_crossover(robot: str, seconds: float, device: torch.device) -> dict:
     """Wall-clock frames/s of the decoder (keyframe stage included) with its network on the CPU and on ``device``
     at motion lengths from the bench motion to 10^5 frames (the bench motion repeated)."""
     base = concatenate(generate_motions(seconds / 60, seed=3), name="bench")
-    rts = {"cpu": Retargeter(robot, RetargetOptions(device="cpu")),
-           "cuda": Retargeter(robot, RetargetOptions(device=str(device)))}
+    rts = {"cpu": Retargeter(robot, RetargetOptions(device="cpu", clearance=False)),
+           "cuda": Retargeter(robot, RetargetOptions(device=str(device), clearance=False))}
     rows = []
     for frames in (base.num_frames, 2_000, 5_000, 10_000, 20_000, 50_000, 100_000):
         reps = -(-frames // base.num_frames)

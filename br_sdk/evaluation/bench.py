@@ -118,8 +118,8 @@ def cuda_figures(robot: str, motion: HumanMotion, decoder: str | Path | None, gp
     frames/s on the same long motion; each the fastest of :data:`CUDA_REPEATS` passes after a warm-up."""
     reps = -(-CUDA_LONG_FRAMES // motion.num_frames)
     long = HumanMotion(np.tile(motion.keypoints, (reps, 1, 1))[:CUDA_LONG_FRAMES], motion.fps)
-    on_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu)))
-    net_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu), keyframe_steps=0))
+    on_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu), clearance=False))
+    net_gpu = Retargeter(robot, RetargetOptions(decoder=decoder, device=str(gpu), keyframe_steps=0, clearance=False))
 
     def fps(r: Retargeter, m: HumanMotion, n: int = CUDA_REPEATS) -> float:
         r.run(m)
