@@ -289,3 +289,34 @@ def test_ik_labels_are_the_oracles_solution_and_feed_the_label_loss(mini_spec, i
     assert table.q_label[:n].isnan().all() and table.q_label[n:].isfinite().all()
     assert "dof" in augment_proportions(lab, np.random.default_rng(0), 0.12).meta
     assert "dof" not in augment_proportions(lab, np.random.default_rng(0), 0.12, distal_sigma_deg=20).meta
+
+
+def test_teacher_labels_are_the_teachers_output_and_exclude_ik_labels(mini_spec, isolated_home):
+    """``data.teacher``: a human clip carries the teacher decoder's joints and root orientation (as decoded, keyframe
+    stage included), which build_table turns into finite labels; a job asking for both labellers is refused."""
+    import numpy as np
+    import pydantic
+    import torch
+
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.learn.data import build_table, teacher_labelled
+    from br_sdk.learn.jobs import DataSpec
+    from br_sdk.nets.model import ModelConfig, SharedModel
+    from br_sdk.retargeting.decoder import Decoder, new_head
+
+    emb = br_sdk.register_robot(mini_spec)
+    cfg = ModelConfig(hidden=16, head_hidden=16)
+    torch.manual_seed(0)
+    head = new_head(cfg, emb)
+    torch.nn.init.normal_(head.joints[-1].weight, std=0.1)  # a teacher whose output is not the nominal pose
+    teacher = Decoder(cfg, SharedModel(cfg), head, emb, {}, precision="float32")
+    m = generate_clip("wave", seed=3, duration=1.0)
+    lab = teacher_labelled(m, teacher)
+    out = teacher.decode(m)
+    np.testing.assert_array_equal(lab.meta["dof"], out.dof_pos)
+    np.testing.assert_array_equal(lab.meta["root_quat"], out.root_quat)
+    assert np.abs(out.dof_pos - emb.nominal_dof()).max() > 1e-3
+    table = build_table(emb, [lab], 30.0)
+    assert table.q_label.isfinite().all()
+    with pytest.raises(pydantic.ValidationError, match="keep one"):
+        DataSpec(ik_labels=True, teacher="unitree_g1")

@@ -22,6 +22,7 @@ from br_sdk.human import load_motion
 from br_sdk.human.alignment import Trunk, conform_trunk, link_vectors
 from br_sdk.human.generator import generate_motions
 from br_sdk.nets.features import canonicalise, model_input
+from br_sdk.retargeting.decoder import ROBOT_NAME, Decoder, load_decoder
 from br_sdk.retargeting.ik import retarget_ik
 from br_sdk.robots.embodiment import Embodiment
 
@@ -242,15 +243,21 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonic
 
 
 def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMotion]:
-    """The job's training motions: generated + robot-space + user files (all at ``fps``)."""
+    """The job's training motions: generated + robot-space + user files (all at ``fps``); the human clips labelled
+    by the IK oracle (``ik_labels``: the generated clips) or a teacher decoder (``teacher``: generated and user
+    clips) when the job asks."""
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
-    if data.ik_labels:
+    if data.ik_labels:  # the generated clips only
         motions = [ik_labelled(m, emb, data.targets) for m in motions]
+    motions += user_motions([resolve(p) for p in data.paths], fps)
+    if data.teacher:  # generated and user clips
+        teacher = load_decoder(data.teacher if ROBOT_NAME.match(data.teacher) else resolve(data.teacher), emb,
+                               precision="float32", device="cpu")
+        motions = [teacher_labelled(m, teacher, data.targets) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
                                    tilt_deg=data.robot_space_tilt_deg)
-    motions += user_motions([resolve(p) for p in data.paths], fps)
     rng = np.random.default_rng(data.generated_seed + 11)
     return motions + [augment_proportions(m, rng, data.proportion_sigma, data.direction_sigma_deg,
                                           data.trunk_fraction_range, data.shoulder_elevation_deg,
@@ -265,6 +272,14 @@ def ik_labelled(m: HumanMotion, emb: Embodiment, targets: str = "conformed") -> 
 
     r = retarget_ik(m, emb, targets=targets).motion
     meta = {**m.meta, "robot": emb.name, "dof": r.dof_pos, "root_quat": r.root_quat}
+    return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta, root=m.root)
+
+
+def teacher_labelled(m: HumanMotion, teacher: Decoder, targets: str = "conformed") -> HumanMotion:
+    """``m`` with a teacher decoder's output (float32, keyframe stage included, no clearance stage) as joint and
+    root-orientation labels, as :func:`ik_labelled` gives the IK oracle's: distillation into a smaller model."""
+    r = teacher.decode(m, targets=targets)
+    meta = {**m.meta, "robot": teacher.robot.name, "dof": r.dof_pos, "root_quat": r.root_quat}
     return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta, root=m.root)
 
 

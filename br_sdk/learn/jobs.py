@@ -5,7 +5,7 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from br_sdk.core.device import DeviceError, check_device
 from br_sdk.core.errors import BrSdkError
@@ -50,10 +50,21 @@ class DataSpec(_M):
                                                                   "(training.data.distal_rotations)")
     ik_labels: bool = Field(False, description="label the generated human clips with the IK oracle's joint angles "
                                                "and root orientation for the robot (the label loss)")
+    teacher: str | None = Field(None, description="label the human clips with this decoder's output (joint angles "
+                                                  "and root orientation, its keyframe stage included) for the "
+                                                  "label loss: a robot name (its installed or shipped decoder) "
+                                                  "or a bundle path relative to the job file; distils a larger "
+                                                  "decoder into this job's model. Excludes ik_labels")
     targets: Literal["conformed", "paper"] = Field("conformed", description="the target convention the decoder is "
                                                    "trained for (br_sdk.human.alignment.TARGET_CONVENTIONS)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
     heldout_seed: int = 1000
+
+    @model_validator(mode="after")
+    def _one_labeller(self) -> DataSpec:
+        if self.ik_labels and self.teacher:
+            raise ValueError("ik_labels and teacher both label the human clips: keep one")
+        return self
 
 
 class TrainSpec(_M):

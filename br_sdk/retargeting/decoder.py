@@ -591,7 +591,7 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
     return out[:, :3], qt, out[:, 7:]
 
 
-_ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
 def bundle_path(name_or_path: str | Path) -> Path:
@@ -603,7 +603,7 @@ def bundle_path(name_or_path: str | Path) -> Path:
     ``./NAME`` for it). When neither holds one, the user-registry path is returned (it does not exist). Anything
     else is a path: a bundle file, or a folder holding ``decoder.safetensors`` (a run directory).
     """
-    if isinstance(name_or_path, str) and _ROBOT_NAME.match(name_or_path):
+    if isinstance(name_or_path, str) and ROBOT_NAME.match(name_or_path):
         found = [d / name_or_path / "decoder.safetensors" for d in (paths.user_decoders(), DECODERS_DIR)]
         return next((f for f in found if f.is_file()), found[0])
     p = Path(name_or_path)
@@ -693,7 +693,7 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
 
     path = bundle_path(name_or_path)
     if not path.is_file():
-        if isinstance(name_or_path, str) and _ROBOT_NAME.match(name_or_path):
+        if isinstance(name_or_path, str) and ROBOT_NAME.match(name_or_path):
             raise no_decoder_error(name_or_path)
         raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
     tensors, md = read_bundle(path)
