@@ -320,3 +320,51 @@ def test_teacher_labels_are_the_teachers_output_and_exclude_ik_labels(mini_spec,
     assert table.q_label.isfinite().all()
     with pytest.raises(pydantic.ValidationError, match="keep one"):
         DataSpec(ik_labels=True, teacher="unitree_g1")
+
+
+def test_distill_trains_a_smaller_model_on_the_teacher_and_auto_loads_it_without_bf16(tmp_path, env, monkeypatch):
+    """``br-sdk distill NAME --teacher BUNDLE``: a narrower model of its own (its config's widths) trained on the
+    teacher's labels, installed as NAME's distilled decoder; ``load_decoder(NAME)`` picks it where the CPU has no
+    bfloat16 (float32, saying why) and the full decoder where it has; a distill job without a teacher is refused."""
+    from br_sdk.retargeting import decoder as dec_mod
+
+    teach = _cli("pretrain", "--job", _job(tmp_path, "teacher"), "--json", env=env)
+    assert teach.wait(timeout=300) == 0, teach.stderr.read()
+    teacher = tmp_path / "teacher" / "decoder.safetensors"
+    dec_mod.install_decoder(teacher, "mini_humanoid")
+    job = _job(tmp_path, "student", kind="distill", model={"hidden": 16, "head_hidden": 16, "dilations": [1]},
+               data=TINY["data"] | {"teacher": "mini_humanoid"})
+    p = _cli("distill", "mini_humanoid", "--job", job, "--teacher", teacher, "--json", env=env)
+    assert p.wait(timeout=300) == 0, p.stderr.read()
+    doc = json.loads(p.stdout.read())
+    assert doc["kind"] == "distill" and "shared" not in doc["files"]
+    assert Path(doc["installed"]) == dec_mod.installed_decoder("mini_humanoid", "distilled")
+    saved = yaml.safe_load((tmp_path / "student" / "job.yaml").read_text())
+    assert saved["data"]["teacher"] == str(teacher)
+
+    monkeypatch.setattr(dec_mod, "native_bf16", lambda: False)
+    d = dec_mod.load_decoder("mini_humanoid")
+    assert (d.variant, d.cfg.hidden, d.active_precision) == ("distilled", 16, "float32")
+    assert "bfloat16" in d.variant_reason and "distilled" in d.precision_reason
+    assert dec_mod.load_decoder("mini_humanoid", variant="full").cfg.hidden == 32
+    assert dec_mod.load_decoder("mini_humanoid", precision="int8" if dec_mod.int8_available() else "float32",
+                                variant="auto").variant == ("full" if dec_mod.int8_available() else "distilled")
+    monkeypatch.setattr(dec_mod, "native_bf16", lambda: True)
+    assert dec_mod.load_decoder("mini_humanoid").variant == "full"
+    with pytest.raises(BrSdkError, match="by robot name"):
+        dec_mod.load_decoder(teacher, variant="distilled")
+    bad = _job(tmp_path, "no_teacher", kind="distill")
+    p = _cli("distill", "mini_humanoid", "--job", bad, env=env)
+    assert p.wait(timeout=60) == 2 and "data.teacher" in p.stderr.read()
+
+
+def test_a_robot_without_a_distilled_decoder_says_how_to_make_one(mini_spec, isolated_home):
+    from br_sdk.retargeting.decoder import choose_variant, load_decoder
+
+    br_sdk.register_robot(mini_spec)
+    with pytest.raises(BrSdkError) as e:
+        load_decoder("mini_humanoid", variant="distilled")
+    assert "br-sdk distill mini_humanoid" in e.value.fix
+    assert choose_variant("mini_humanoid", "auto", "bfloat16")[0] == "full"
+    with pytest.raises(BrSdkError, match="unknown decoder variant"):
+        choose_variant("mini_humanoid", "small")

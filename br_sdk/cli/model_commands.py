@@ -1,4 +1,4 @@
-"""Decoder commands: ``pretrain``, ``adapt``, ``install-decoder``, ``bench``, ``export``, ``demo``."""
+"""Decoder commands: ``pretrain``, ``adapt``, ``distill``, ``install-decoder``, ``bench``, ``export``, ``demo``."""
 from __future__ import annotations
 
 import argparse
@@ -49,6 +49,26 @@ def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_train)
 
 
+def add_distill_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("distill", help="train a robot's distilled decoder: a narrower model of its own, on its full "
+                                       "decoder's output (the default on CPUs without bfloat16)")
+    p.add_argument("name")
+    p.add_argument("--job", type=Path, help="job YAML (default templates/jobs/distill.yaml)")
+    p.add_argument("--teacher", metavar="NAME_OR_PATH",
+                   help="the decoder to learn from (default the job's, or NAME's full decoder)")
+    p.add_argument("--out", type=Path, help="run directory (default ./runs/distill_NAME)")
+    p.add_argument("--steps", type=int, help="override train.steps")
+    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
+    p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/NAME/distilled")
+    p.add_argument("--no-install", action="store_true",
+                   help="leave the user registry as it is (by default the result is installed there as NAME's "
+                        "distilled decoder, $BR_SDK_HOME/decoders/NAME/distilled)")
+    p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
+                   help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+
 def add_install_decoder_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("install-decoder", help="install a decoder bundle for its robot in the user registry")
     p.add_argument("bundle", type=Path, help="a decoder.safetensors (e.g. runs/adapt_NAME/decoder.safetensors)")
@@ -72,24 +92,30 @@ def cmd_train(args: argparse.Namespace) -> int:
     from br_sdk.learn.jobs import JobError, load_job
     from br_sdk.learn.trainer import Trainer
 
+    commands = {"pretrain": "br-sdk pretrain --job FILE", "adapt": "br-sdk adapt NAME --job FILE",
+                "distill": "br-sdk distill NAME --job FILE"}
     if args.command == "pretrain":
         job = load_job(args.job)
         if job.kind != "pretrain":
-            raise JobError("this is an adapt job", file=args.job, field="kind", fix="use br-sdk adapt NAME --job FILE")
+            raise JobError(f"this is a {job.kind} job", file=args.job, field="kind", fix=f"use {commands[job.kind]}")
     else:
         from br_sdk.robots.registry import get_robot
 
         get_robot(args.name)  # unknown robots fail here, with the list of known ones
-        job = load_job(args.job or paths.TEMPLATES_DIR / "jobs" / "adapt.yaml")
-        if job.kind != "adapt":
-            raise JobError("this is a pretrain job", file=args.job, field="kind", fix="use br-sdk pretrain --job FILE")
+        job = load_job(args.job or paths.TEMPLATES_DIR / "jobs" / f"{args.command}.yaml")
+        if job.kind != args.command:
+            raise JobError(f"this is a {job.kind} job", file=args.job, field="kind", fix=f"use {commands[job.kind]}")
         if args.job is None or job.robot != args.name:
+            if job.kind == "distill" and job.data.teacher == job.robot:
+                job.data.teacher = args.name  # the template's teacher is its robot's own decoder
             job.robot = args.name
-            job.out = str((args.out or Path.cwd() / "runs" / f"adapt_{args.name}").resolve())
+            job.out = str((args.out or Path.cwd() / "runs" / f"{args.command}_{args.name}").resolve())
         if args.out:
             job.out = str(args.out.resolve())
         if args.steps:
             job.train.steps = args.steps
+        if getattr(args, "teacher", None):
+            job.data.teacher = args.teacher
     if args.device is not None:  # checked here so that an error names the flag, not the job file's field
         from br_sdk.core.device import check_device, training_device
 
@@ -98,14 +124,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     doc = Trainer(job, progress=_progress(args), log=_log(args)).run(resume=args.resume)
     if not doc:  # not rank 0 under torchrun
         return 0
-    if job.kind == "adapt" and not args.no_install:
+    variant = "distilled" if job.kind == "distill" else "full"
+    if job.kind != "pretrain" and not args.no_install:
         from br_sdk.retargeting.decoder import install_decoder
 
-        doc["installed"] = str(install_decoder(job.out_dir / "decoder.safetensors", job.robot))
+        doc["installed"] = str(install_decoder(job.out_dir / "decoder.safetensors", job.robot, variant))
     if args.publish:
         from br_sdk.learn.publish import publish
 
-        doc["published"] = str(publish(job.out_dir, job.robot, shared=job.kind == "pretrain"))
+        doc["published"] = str(publish(job.out_dir, job.robot, shared=job.kind == "pretrain", variant=variant))
     if args.json:
         emit_json(doc)
     else:
@@ -129,6 +156,10 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu", metavar="{auto,cpu,cuda,cuda:N}",
                    help="cpu (default): the CPU figures; cuda (or auto with a GPU): the decoder's network on the GPU "
                         "too, beside the CPU figures of the same run")
+    p.add_argument("--variant", choices=("auto", "full", "distilled"), default="auto",
+                   help="which of the robot's decoders runs as the default (auto: its distilled decoder on CPUs "
+                        "without bfloat16 where it has one); the full decoder's figures are reported beside a "
+                        "distilled one's")
     p.add_argument("--stream", action="store_true",
                    help="instead: br_sdk.stream's per-frame latency (push → robot frame) at lookahead 0 and 4")
     p.add_argument("--json", action="store_true")
@@ -149,7 +180,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0
     from br_sdk.evaluation.bench import bench
 
-    doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder, device=args.device)
+    doc = bench(args.robot, args.seconds, args.seed, decoder=args.decoder, device=args.device, variant=args.variant)
     if args.json:
         emit_json(doc)
     else:
@@ -157,7 +188,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
               f"IK {doc['ik_frames_per_s']:.1f} frames/s, ratio {doc['decoder_ik_ratio']:.0f}× ({doc['precision']}"
               + (f"; float32 {doc['decoder_ik_ratio_float32']:.0f}×" if "decoder_ik_ratio_float32" in doc else "")
               + f"; network alone {doc['decoder_ik_ratio_network']:.0f}×)")
-        print(f"path {doc['path']}: {doc['precision_reason']}")
+        print(f"path {doc['path']}: {doc['variant']} decoder ({doc['variant_reason']}), {doc['precision_reason']}")
+        if "decoder_ik_ratio_full" in doc:
+            print(f"full decoder ({doc['full_precision']}): {doc['decoder_frames_per_s_full']:.0f} frames/s, "
+                  f"ratio {doc['decoder_ik_ratio_full']:.0f}×")
         if "cuda" in doc:
             c = doc["cuda"]
             print(f"{c['device']['device']} ({c['device']['name']}): {c['frames_per_s_batch1']:.0f} frames/s on this "
@@ -175,6 +209,8 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
                                                  "registered")
     p.add_argument("--out", type=Path, required=True, help="FILE.safetensors (bundle) or, with --onnx, FILE.onnx")
     p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
+    p.add_argument("--variant", choices=("full", "distilled"), default="full",
+                   help="for a robot name: its full decoder (default) or its distilled one")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
 
@@ -183,11 +219,12 @@ def cmd_export(args: argparse.Namespace) -> int:
     import warnings
 
     from br_sdk.learn.export import export_bundle, export_onnx
-    from br_sdk.retargeting.decoder import load_decoder
+    from br_sdk.retargeting.decoder import ROBOT_NAME, load_decoder
 
     with warnings.catch_warnings():  # a first-format bundle's warning says to export it: what this does
         warnings.filterwarnings("ignore", message=".*has no content hash")
-        dec = load_decoder(args.robot, precision="float32")
+        dec = load_decoder(args.robot, precision="float32",
+                           variant=args.variant if ROBOT_NAME.match(args.robot) else "auto")
     if args.onnx:
         from br_sdk.human.generator import generate_clip
 

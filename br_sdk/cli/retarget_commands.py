@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
-from br_sdk.retargeting.decoder import KEYFRAME_EVERY, KEYFRAME_STEPS, PRECISIONS
+from br_sdk.retargeting.decoder import KEYFRAME_EVERY, KEYFRAME_STEPS, PRECISIONS, VARIANTS
 from br_sdk.retargeting.pipeline import METHODS
 
 # Imports of numpy / MuJoCo / torch stay inside the handlers so `br-sdk --help` stays fast.
@@ -61,7 +61,7 @@ def _options(args: argparse.Namespace):
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
                           targets=getattr(args, "targets", "conformed"), device=device,
                           clearance=not getattr(args, "no_clearance", False), balance=getattr(args, "balance", False),
-                          level_feet=getattr(args, "level_feet", False))
+                          level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"))
     opt.check()
     return opt
 
@@ -107,6 +107,9 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--decoder", metavar="PATH", default=None,
                    help="decoder only: this bundle (or a run directory holding decoder.safetensors) instead of the "
                         "robot's installed or shipped decoder")
+    p.add_argument("--variant", choices=VARIANTS, default="auto",
+                   help="decoder only: which of the robot's decoders; auto (default) = its distilled decoder on CPUs "
+                        "without bfloat16 where it has one (faster there), else the full one (docs/hardware.md)")
     p.add_argument("--device", default="auto", metavar="{auto,cpu,cuda,cuda:N}",
                    help="decoder only: where its network runs; auto (default) = the CPU, or a CUDA GPU for long "
                         "motions (docs/hardware.md); the keyframe stage and the IK run on the CPU")

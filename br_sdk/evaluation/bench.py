@@ -39,7 +39,7 @@ CUDA_REPEATS = 5
 
 
 def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path | None = None,
-          device: str = "cpu") -> dict:
+          device: str = "cpu", variant: str = "auto") -> dict:
     """Decoder and IK throughput on one generated motion; ``decoder_ik_ratio`` = decoder / IK frames/s, both the
     fastest of their timed passes, both warm.
 
@@ -47,6 +47,9 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     instructions; where that is bfloat16, the float32 figures are reported beside it) and its Gauss-Newton keyframe
     stage (the network alone, ``keyframe_steps`` = 0, is reported beside it as ``*_network``). Where the default
     precision is not float32 (bfloat16, or int8 on CPUs without bfloat16), float32's figures are reported beside it.
+    ``variant``: which of the robot's decoders is the default (:data:`br_sdk.retargeting.decoder.VARIANTS`;
+    ``auto`` = its distilled decoder on a CPU without bfloat16 where it has one); where that is the distilled one,
+    the full decoder's figures (at its own default precision) are reported beside it (``*_full``).
 
     ``device``: ``cpu`` (default) or a CUDA device (``cuda``, ``cuda:N``, ``auto`` with a GPU) for the ``cuda``
     figures; the CPU figures are measured either way, with the network on the CPU.
@@ -57,14 +60,17 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     decoder + clearance and IK + clearance (``*_with_clearance``), from the same run."""
     gpu = resolve_device(check_device(device, field="--device"), field="--device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
-    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False))
+    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False, variant=variant))
     dec = default.decoder
     decoders = {"default": default,
                 "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0, device="cpu",
-                                                             clearance=False))}
+                                                             clearance=False, variant=dec.variant))}
     if dec.active_precision != "float32":
         decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32", device="cpu",
-                                                                clearance=False))
+                                                                clearance=False, variant=dec.variant))
+    if dec.variant == "distilled":
+        decoders["full"] = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False,
+                                                             variant="full"))
     ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     for d in decoders.values():
@@ -87,8 +93,10 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
            "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
            "decoder_ik_ratio": dec_fps / ik_fps,
-           "precision": dec.active_precision, "path": f"cpu/{dec.active_precision}",
-           "precision_reason": dec.precision_reason, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+           "precision": dec.active_precision,
+           "path": f"cpu/{dec.active_precision}" + ("/distilled" if dec.variant == "distilled" else ""),
+           "variant": dec.variant, "variant_reason": dec.variant_reason, "precision_reason": dec.precision_reason,
+           "cpu_capability": torch.backends.cpu.get_cpu_capability(),
            "keyframe_steps": dec.keyframe_steps,
            "keyframe_every": dec.keyframe_every, "torch_threads": torch.get_num_threads()}
     net_fps = motion.num_frames / min(reps["network"])
@@ -96,6 +104,10 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     if "float32" in reps:
         fps32 = motion.num_frames / min(reps["float32"])
         doc |= {"decoder_frames_per_s_float32": fps32, "decoder_ik_ratio_float32": fps32 / ik_fps}
+    if "full" in reps:
+        fps_full = motion.num_frames / min(reps["full"])
+        doc |= {"decoder_frames_per_s_full": fps_full, "decoder_ik_ratio_full": fps_full / ik_fps,
+                "full_precision": decoders["full"].decoder.active_precision}
     out, _ = default.run(motion)
     clear_times = []
     for _ in range(3):

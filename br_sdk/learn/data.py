@@ -253,7 +253,7 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     motions += user_motions([resolve(p) for p in data.paths], fps)
     if data.teacher:  # generated and user clips
         teacher = load_decoder(data.teacher if ROBOT_NAME.match(data.teacher) else resolve(data.teacher), emb,
-                               precision="float32", device="cpu")
+                               precision="float32", device="cpu", variant="full")
         motions = [teacher_labelled(m, teacher, data.targets) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),

@@ -100,9 +100,12 @@ class ModelSpec(_M):
 
 
 class Job(_M):
-    """One job: pretrain the shared model on a robot, or adapt a new robot's branches on the frozen shared model."""
+    """One job: pretrain the shared model on a robot, adapt a new robot's branches on the frozen shared model, or
+    distil a robot's decoder into a smaller model of its own (``distill``: every layer trains from scratch, as in
+    pretraining, on the human clips labelled by ``data.teacher``; the result is the robot's *distilled* decoder,
+    :data:`br_sdk.retargeting.decoder.VARIANTS`)."""
 
-    kind: Literal["pretrain", "adapt"]
+    kind: Literal["pretrain", "adapt", "distill"]
     robot: str
     seed: int = 0
     out: str = Field(description="run directory (relative to the job file)")
@@ -127,6 +130,12 @@ class Job(_M):
                                  "left_wrist": 1.5, "right_wrist": 1.5, "left_ankle": 1.5, "right_ankle": 1.5})
 
     _file: Path | None = None
+
+    @model_validator(mode="after")
+    def _distill_has_teacher(self) -> Job:
+        if self.kind == "distill" and not self.data.teacher:
+            raise ValueError("a distill job learns from data.teacher: give it (e.g. the robot's name)")
+        return self
 
     @field_validator("device")
     @classmethod

@@ -10,7 +10,7 @@ import yaml
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_text
-from br_sdk.retargeting.decoder import DECODERS_DIR
+from br_sdk.retargeting.decoder import DECODERS_DIR, DISTILLED_DIR
 
 PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
 """The files of a run directory that a published decoder keeps beside it."""
@@ -26,21 +26,23 @@ def check_publishable(decoders_dir: Path) -> None:
                                                 "$BR_SDK_HOME/decoders (br-sdk install-decoder for a run)")
 
 
-def publish(run_dir: Path, robot: str, shared: bool = False) -> Path:
-    """Copy a finished run's decoder, metrics, curves and job into ``registry/decoders/<robot>/``.
+def publish(run_dir: Path, robot: str, shared: bool = False, variant: str = "full") -> Path:
+    """Copy a finished run's decoder, metrics, curves and job into ``registry/decoders/<robot>/`` (a distilled
+    decoder, ``variant="distilled"``: into ``registry/decoders/<robot>/distilled/``).
 
     With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
     bundle summarises it for ``registry/index.yaml``.
     """
     check_publishable(DECODERS_DIR)
-    dest = DECODERS_DIR / robot
+    rel = f"{robot}/{DISTILLED_DIR}" if variant == "distilled" else robot
+    dest = DECODERS_DIR / rel
     dest.mkdir(parents=True, exist_ok=True)
     for f in PUBLISHED:
         if (run_dir / f).is_file():
             shutil.copyfile(run_dir / f, dest / f)
     _relocate_job(dest / "job.yaml", run_dir)
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    card = {"file": f"decoders/{robot}/decoder.safetensors", "kind": metrics["kind"],
+    card = {"file": f"decoders/{rel}/decoder.safetensors", "kind": metrics["kind"],
             "size_bytes": (dest / "decoder.safetensors").stat().st_size, "steps": metrics["steps"],
             "train_seconds": metrics["train_seconds"],
             "heldout_mampjpe_mm": round(metrics["heldout"].get("mampjpe_mm", float("nan")), 2)}

@@ -1,6 +1,8 @@
 """The training loop of ``br-sdk pretrain`` and ``br-sdk adapt``.
 
 - **pretrain**: encoder, temporal module, trunk, root-translation branch and the robot's head all train.
+- **distill**: as pretraining (every layer trains, from scratch, at the job's model sizes) on clips labelled by
+  the job's teacher decoder (``data.teacher``); the result is one decoder bundle, whose shared model is its own.
 - **adapt**: the shared model is frozen (and, being frozen, evaluated once over every training clip); only the
   new robot's orientation and DoF branches and μ_r train.
 
@@ -54,6 +56,8 @@ from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import get_robot
 
 CHECKPOINT = "checkpoint.safetensors"
+TRAINS_SHARED = ("pretrain", "distill")
+"""Job kinds whose shared model trains (from scratch) with the head."""
 
 
 class TrainNet(nn.Module):
@@ -117,7 +121,7 @@ class Trainer:
         torch.manual_seed(job.seed)
         self.emb: Embodiment = get_robot(job.robot)
         self.out = job.out_dir
-        if job.kind == "pretrain":
+        if job.kind in TRAINS_SHARED:
             m = job.model
             self.cfg = ModelConfig(hidden=m.hidden, head_hidden=m.head_hidden, dilations=tuple(m.dilations),
                                    kernel=m.kernel, causal=m.causal, visual_features=m.visual_features)
@@ -136,7 +140,7 @@ class Trainer:
         if job.canonical_body is not None:  # an input setting: the frozen shared model sees the retargeted input
             self.cfg = replace(self.cfg, canonical_body=job.canonical_body)
         self.head = new_head(self.cfg, self.emb)
-        self.net = TrainNet(self.shared if job.kind == "pretrain" else None, self.head, job.correction_gradient)
+        self.net = TrainNet(self.shared if job.kind in TRAINS_SHARED else None, self.head, job.correction_gradient)
         dev = self.device
         self.net.to(dev)
         self.shared.to(dev)  # adapt: frozen, outside the net
@@ -193,7 +197,7 @@ class Trainer:
         idx = (pick[:, None] + torch.arange(self.win)[None]).to(self.device)
         keep = slice(self.ctx[0], self.win - self.ctx[1])
         f = self.frames
-        inp, dp = (f.feats[idx], None) if self.job.kind == "pretrain" else (self.h[idx], self.dp[idx])
+        inp, dp = (f.feats[idx], None) if self.job.kind in TRAINS_SHARED else (self.h[idx], self.dp[idx])
         idx = idx[:, keep]
         y = f.y[idx]
         pos, rot, q = self.ddp(inp, dp, keep, y, f.H[idx], f.B[idx], self.fk, self.lower, self.upper)

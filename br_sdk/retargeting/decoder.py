@@ -384,6 +384,11 @@ class Decoder:
     :data:`br_sdk.core.device.DECODE_CUDA_MIN_FRAMES` model frames). The keyframe stage, the smoothing and the
     resampling run on the CPU (numba kernels) whatever the device; a motion is decoded in one batch."""
 
+    variant: str = "full"
+    """Which of the robot's decoders this is (:data:`VARIANTS`; set by :func:`load_decoder`)."""
+    variant_reason: str = ""
+    """Why :func:`load_decoder` chose it (:func:`choose_variant`)."""
+
     def __post_init__(self) -> None:
         self.shared.eval()
         self.head.eval()
@@ -594,34 +599,81 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
 ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
-def bundle_path(name_or_path: str | Path) -> Path:
+VARIANTS = ("auto", "full", "distilled")
+"""Which of a robot's decoders its name loads (:func:`choose_variant`): ``full`` (``NAME/decoder.safetensors``, the
+shared model + the robot's head), ``distilled`` (``NAME/distilled/decoder.safetensors``: a narrower model of its own
+trained on the full decoder's output, ``br-sdk distill NAME``; ~3× fewer multiply-adds, a little less accurate),
+``auto`` = the distilled one where the CPU has no bfloat16 instructions and the robot has one (there float32's
+matrix products dominate the full decoder's time), else the full one."""
+DISTILLED_DIR = "distilled"
+"""The folder of a robot's distilled decoder, beside its full decoder (shipped and user registries alike)."""
+
+
+def _is_name(name_or_path: str | Path) -> bool:
+    return isinstance(name_or_path, str) and bool(ROBOT_NAME.match(name_or_path))
+
+
+def bundle_path(name_or_path: str | Path, variant: str = "full") -> Path:
     """The bundle a robot name or a path stands for.
 
     A ``str`` that is a robot name (snake_case, no suffix) is looked up in the user registry
     (``$BR_SDK_HOME/decoders/NAME/decoder.safetensors``, where ``br-sdk adapt`` installs), then among the shipped
-    decoders (``registry/decoders/NAME/``); a folder in the working directory of that name is not looked at (give
-    ``./NAME`` for it). When neither holds one, the user-registry path is returned (it does not exist). Anything
-    else is a path: a bundle file, or a folder holding ``decoder.safetensors`` (a run directory).
+    decoders (``registry/decoders/NAME/``); with ``variant="distilled"`` in their ``distilled/`` folders. A folder
+    in the working directory of that name is not looked at (give ``./NAME`` for it). When neither holds one, the
+    user-registry path is returned (it does not exist). Anything else is a path: a bundle file, or a folder holding
+    ``decoder.safetensors`` (a run directory).
     """
-    if isinstance(name_or_path, str) and ROBOT_NAME.match(name_or_path):
-        found = [d / name_or_path / "decoder.safetensors" for d in (paths.user_decoders(), DECODERS_DIR)]
+    if _is_name(name_or_path):
+        found = [installed_decoder(name_or_path, variant), _shipped(name_or_path, variant)]
         return next((f for f in found if f.is_file()), found[0])
     p = Path(name_or_path)
     return p / "decoder.safetensors" if p.is_dir() else p
 
 
-def installed_decoder(name: str) -> Path:
-    """Where the user registry keeps the decoder of robot ``name`` (:func:`br_sdk.core.paths.user_decoders`)."""
-    return paths.user_decoders() / name / "decoder.safetensors"
+def _shipped(name: str, variant: str) -> Path:
+    return DECODERS_DIR.joinpath(name, *([DISTILLED_DIR] if variant == "distilled" else []), "decoder.safetensors")
+
+
+def installed_decoder(name: str, variant: str = "full") -> Path:
+    """Where the user registry keeps the decoder of robot ``name`` (:func:`br_sdk.core.paths.user_decoders`; a
+    distilled one in its ``distilled/`` folder)."""
+    return paths.user_decoders().joinpath(name, *([DISTILLED_DIR] if variant == "distilled" else []),
+                                          "decoder.safetensors")
+
+
+def choose_variant(name_or_path: str | Path, variant: str = "auto", precision: str = "auto") -> tuple[str, str]:
+    """Resolve a :data:`VARIANTS` entry for a robot name or bundle path: (``"full"`` or ``"distilled"``, why).
+
+    ``auto`` picks the distilled decoder for a robot name where the CPU has no bfloat16 instructions
+    (:func:`native_bf16`), ``precision`` is ``auto`` or ``float32`` and the robot has a distilled decoder; a bundle
+    path is what it is (``full``)."""
+    if variant not in VARIANTS:
+        raise DecoderError(f"unknown decoder variant {variant!r}", field="variant", fix=f"use one of {VARIANTS}")
+    if not _is_name(name_or_path):
+        if variant == "distilled":
+            raise DecoderError("the distilled variant is looked up by robot name", field="variant",
+                               fix="give the robot's name, or the bundle path with variant auto or full")
+        return "full", "a bundle path"
+    if variant != "auto":
+        return variant, "asked for"
+    if native_bf16():
+        return "full", "the CPU multiplies bfloat16 natively: the full decoder in bfloat16"
+    if precision not in ("auto", "float32"):
+        return "full", f"precision {precision} asked for"
+    if not bundle_path(name_or_path, "distilled").is_file():
+        return "full", f"no distilled decoder of {name_or_path} (br-sdk distill {name_or_path} makes one)"
+    return "distilled", ("no bfloat16 instructions: the distilled decoder in float32, its ~3× fewer "
+                         "multiply-adds faster here than the full one in float32 or int8 (docs/hardware.md)")
 
 
 INSTALLED_BESIDE = ("metrics.json", "job.yaml", "curves.png")
 """A run directory's files that :func:`install_decoder` copies beside the bundle, when present."""
 
 
-def install_decoder(bundle: str | Path, name: str) -> Path:
-    """Install a decoder bundle as robot ``name``'s in the user registry (:func:`installed_decoder`), atomically,
-    with the run's :data:`INSTALLED_BESIDE` files found beside it; ``load_decoder(name)`` then finds it first.
+def install_decoder(bundle: str | Path, name: str, variant: str = "full") -> Path:
+    """Install a decoder bundle as robot ``name``'s in the user registry (:func:`installed_decoder`; ``variant``
+    ``"distilled"``: as its distilled decoder), atomically, with the run's :data:`INSTALLED_BESIDE` files found
+    beside it; ``load_decoder(name)`` then finds it first.
 
     The bundle must be a valid decoder (:func:`read_bundle`) for that robot."""
     bundle = Path(bundle)
@@ -629,7 +681,7 @@ def install_decoder(bundle: str | Path, name: str) -> Path:
     if md.get("format") not in (FORMAT, "br_sdk.decoder/1") or md.get("robot") != name:
         raise DecoderError(f"not a decoder of {name!r} (robot {md.get('robot')!r})", file=bundle, field="robot",
                            fix=f"install the decoder.safetensors of a br-sdk adapt {name} run")
-    dest = installed_decoder(name)
+    dest = installed_decoder(name, variant)
     dest.parent.mkdir(parents=True, exist_ok=True)
     for f in INSTALLED_BESIDE:
         if (bundle.parent / f).is_file():
@@ -637,9 +689,13 @@ def install_decoder(bundle: str | Path, name: str) -> Path:
     return atomic_write_bytes(dest, bundle.read_bytes())
 
 
-def no_decoder_error(name: str) -> DecoderError:
+def no_decoder_error(name: str, variant: str = "full") -> DecoderError:
     """The error for a robot without a decoder, naming the run directory of ``br-sdk adapt NAME`` when there is
     one in the working directory."""
+    if variant == "distilled":
+        return DecoderError(f"no distilled decoder for {name!r} (neither installed in {paths.user_decoders()} nor "
+                            "shipped)", file=installed_decoder(name, variant), field="variant",
+                            fix=f"distil one: br-sdk distill {name}, or use variant auto or full")
     run = Path("runs") / f"adapt_{name}"
     where = f"./{run.as_posix()}/"
     if (run / "decoder.safetensors").is_file():
@@ -678,23 +734,27 @@ def bundle_robot(md: dict[str, str], path: Path) -> Embodiment:
 
 def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
                  keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY,
-                 device: str = "auto") -> Decoder:
+                 device: str = "auto", variant: str = "auto") -> Decoder:
     """Load a decoder by robot name or bundle path (:func:`bundle_path`: the user's installed decoder first, then
     the shipped one).
 
     ``precision`` of the shared network's layers at inference: :data:`PRECISIONS`; ``keyframe_steps`` /
     ``keyframe_every``: the Gauss-Newton stage after the network (:attr:`Decoder.keyframe_steps`; 0 = off);
-    ``device``: where the network runs (:attr:`Decoder.device`).
+    ``device``: where the network runs (:attr:`Decoder.device`); ``variant``: which of a robot's decoders a name
+    loads (:data:`VARIANTS`, :func:`choose_variant`; the choice and why in :attr:`Decoder.variant` /
+    :attr:`Decoder.variant_reason`). A distilled decoder chosen by ``auto`` runs in float32 where ``precision`` is
+    ``auto``: at its width int8's per-call quantisation costs more than it saves.
 
     The bundle's content hash is checked (:func:`read_bundle`), and its spec hash must match the robot's: a
     decoder trained for another version of a robot (or another robot) is refused with the fix. ``robot`` defaults
     to :func:`bundle_robot` (the registered robot, else the bundle's own model).
     """
 
-    path = bundle_path(name_or_path)
+    variant, why = choose_variant(name_or_path, variant, precision)
+    path = bundle_path(name_or_path, variant)
     if not path.is_file():
-        if isinstance(name_or_path, str) and ROBOT_NAME.match(name_or_path):
-            raise no_decoder_error(name_or_path)
+        if _is_name(name_or_path):
+            raise no_decoder_error(name_or_path, variant)
         raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
     tensors, md = read_bundle(path)
     if md.get("format") not in (FORMAT, "br_sdk.decoder/1"):
@@ -713,5 +773,9 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
     shared.load_state_dict(_sub(tensors, "shared"))
     head = new_head(cfg, emb)
     head.load_state_dict(_sub(tensors, "head"))
-    return Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path, precision, keyframe_steps,
-                   keyframe_every, device)
+    float32_default = variant == "distilled" and precision == "auto"
+    dec = Decoder(cfg, shared, head, emb, json.loads(md.get("meta", "{}")), path,
+                  "float32" if float32_default else precision, keyframe_steps, keyframe_every, device, variant, why)
+    if float32_default:
+        dec.precision_reason = "the distilled decoder's default: at its width int8's per-call quantisation costs more"
+    return dec

@@ -27,7 +27,7 @@ from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.human.loader import load_human_motion
 from br_sdk.retargeting.balance import BalanceOptions
 from br_sdk.retargeting.clearance import ClearanceOptions, clear
-from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, Decoder, load_decoder
+from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, VARIANTS, Decoder, load_decoder
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import RefineOptions
@@ -73,6 +73,8 @@ class RetargetOptions:
             root lifted where a geom is in the ground (:func:`br_sdk.retargeting.clearance.clear`); False keeps the
             method's raw output.
         clearance_options: its :class:`br_sdk.retargeting.clearance.ClearanceOptions` (None = the defaults).
+        variant: decoder only: which of the robot's decoders (:data:`br_sdk.retargeting.decoder.VARIANTS`:
+            ``auto`` = the distilled one on CPUs without bfloat16 where the robot has one, ``full``, ``distilled``).
     """
 
     method: str = "decoder"
@@ -89,6 +91,7 @@ class RetargetOptions:
     level_feet: bool = False
     clearance: bool = True
     clearance_options: ClearanceOptions | None = None
+    variant: str = "auto"
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -108,6 +111,9 @@ class RetargetOptions:
         if self.precision not in PRECISIONS:
             raise BrSdkError(f"unknown precision {self.precision!r}", field="precision",
                              fix=f"use one of: {', '.join(PRECISIONS)}")
+        if self.variant not in VARIANTS:
+            raise BrSdkError(f"unknown decoder variant {self.variant!r}", field="variant",
+                             fix=f"use one of: {', '.join(VARIANTS)}")
         if self.ik_options is not None and not isinstance(self.ik_options, IKOptions):
             raise BrSdkError("ik_options must be a br_sdk.retargeting.ik.IKOptions", field="ik_options")
         if self.targets not in TARGET_CONVENTIONS:
@@ -147,7 +153,7 @@ class Retargeter:
         if opt.method == "decoder":
             steps = KEYFRAME_STEPS if opt.keyframe_steps is None else opt.keyframe_steps
             self.decoder = load_decoder(opt.decoder or self.emb.name, self.emb, precision=opt.precision,
-                                        keyframe_steps=steps, device=opt.device)
+                                        keyframe_steps=steps, device=opt.device, variant=opt.variant)
 
     def run(self, motion: HumanMotion | str | Path, progress: Progress | None = None
             ) -> tuple[RobotMotion, dict]:
@@ -171,6 +177,7 @@ class Retargeter:
                 progress(human.num_frames)
             summary = {"frames": human.num_frames, "fps": human.fps,
                        "frames_per_s": human.num_frames / max(dt, 1e-9), "decoder": str(self.decoder.path),
+                       "variant": self.decoder.variant,
                        "precision": self.decoder.active_precision, "keyframe_steps": self.decoder.keyframe_steps,
                        "keyframe_every": self.decoder.keyframe_every, "device": self.decoder.last_device,
                        "polish_iters": opt.polish,

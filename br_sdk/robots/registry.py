@@ -187,9 +187,11 @@ def _dof_of(f: Path) -> int | None:
 
 
 def _decoders_of(name: str) -> list[dict]:
-    """The shipped decoder of a robot, summarised by its ``registry/decoders/<name>/card.json``."""
-    card = paths.REGISTRY_DIR / "decoders" / name / "card.json"
-    return [json.loads(card.read_text())] if card.is_file() else []
+    """The shipped decoders of a robot (full, then distilled), summarised by their ``card.json`` in
+    ``registry/decoders/<name>/`` and ``registry/decoders/<name>/distilled/``."""
+    folder = paths.REGISTRY_DIR / "decoders" / name
+    cards = [folder / "card.json", folder / "distilled" / "card.json"]
+    return [json.loads(c.read_text()) for c in cards if c.is_file()]
 
 
 def index_text() -> str:
