@@ -1,4 +1,5 @@
-"""The decoder's CPU paths (float32, int8, bfloat16 where the CPU has it) against the IK, in one run, in CPU time.
+"""The decoder's CPU paths (float32, int8, bfloat16 where the CPU has it, and the robot's distilled decoder in
+float32 where it has one) against the IK, in one run, in CPU time.
 
     python benchmarks/bench_cpu_paths.py [--robot unitree_g1] [--seconds 20] [--repeats 15] [--threads 1]
                                          [--emulate-avx2] [--device cuda] [--json FILE]
@@ -34,15 +35,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from br_sdk.core.device import describe, resolve_device
+from br_sdk.core.device import AVX2_EMULATION_ENV, describe, resolve_device
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.evaluation.demo import concatenate
 from br_sdk.human.generator import generate_motions
-from br_sdk.retargeting.decoder import cpu_precision, int8_available, native_bf16
+from br_sdk.retargeting.decoder import bundle_path, cpu_precision, int8_available, native_bf16
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
-AVX2_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
-            "FBGEMM_ENABLE_INSTRUCTIONS": "AVX2", "NUMBA_CPU_NAME": "haswell"}
+AVX2_ENV = AVX2_EMULATION_ENV
 
 
 def _cpu_time(fn, n: int) -> list[float]:
@@ -57,10 +57,16 @@ def _cpu_time(fn, n: int) -> list[float]:
 def cpu_paths(robot: str, seconds: float, repeats: int) -> dict:
     motion = concatenate(generate_motions(seconds / 60, seed=3), name="bench")
     paths = ["float32"] + (["int8"] if int8_available() else []) + (["bfloat16"] if native_bf16() else [])
-    rts = {p: Retargeter(robot, RetargetOptions(precision=p, device="cpu", clearance=False)) for p in paths}
+    rts = {p: Retargeter(robot, RetargetOptions(precision=p, device="cpu", clearance=False, variant="full"))
+           for p in paths}
     rts |= {f"{p}_network": Retargeter(robot, RetargetOptions(precision=p, device="cpu", keyframe_steps=0,
-                                                               clearance=False))
+                                                               clearance=False, variant="full"))
             for p in paths}
+    if bundle_path(robot, "distilled").is_file():
+        rts |= {"distilled_float32": Retargeter(robot, RetargetOptions(precision="float32", variant="distilled",
+                                                                       device="cpu", clearance=False)),
+                "distilled_float32_network": Retargeter(robot, RetargetOptions(
+                    precision="float32", variant="distilled", device="cpu", keyframe_steps=0, clearance=False))}
     ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
     for r in rts.values():
         r.run(motion)

@@ -1,7 +1,7 @@
 """Decoder vs IK oracle, per robot, on the same motions (the issue's Table-2-style comparison).
 
     python benchmarks/bench_decoders.py [--robots NAME ...] [--minutes 2] [--bvh DIR] [--refine] [--precision P]
-                                        [--out FILE.json]
+                                        [--variant auto|full|distilled] [--decoder BUNDLE] [--out FILE.json]
 
 Motions: held-out generated motion (seed 1000, never used in training) and every BVH file in ``--bvh``
 (default ``../shared/motions/bvh`` when present). For each robot and motion set: MAMPJPE, Fail65/Fail100,
@@ -25,7 +25,7 @@ import torch
 import br_sdk
 from br_sdk.evaluation.scores import frame_weighted_mean
 from br_sdk.human.generator import generate_motions
-from br_sdk.retargeting.decoder import PRECISIONS, bundle_path, cpu_precision
+from br_sdk.retargeting.decoder import PRECISIONS, VARIANTS, bundle_path, cpu_precision
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
 KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_frame2", "rte_mm", "fs_mm_frame",
@@ -33,9 +33,9 @@ KEYS = ("mampjpe_mm", "fail65_pct", "fail100_pct", "jitter_10m_s3", "accel_mm_fr
 
 
 def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refine: bool = False,
-        precision: str = "auto") -> dict:
+        precision: str = "auto", variant: str = "auto", decoder: Path | None = None) -> dict:
     emb = br_sdk.get_robot(robot)
-    methods = {"decoder": Retargeter(emb, RetargetOptions(precision=precision)),
+    methods = {"decoder": Retargeter(emb, RetargetOptions(precision=precision, variant=variant, decoder=decoder)),
                "ik": Retargeter(emb, RetargetOptions(method="ik"))}
     if refine:
         methods["refine"] = Retargeter(emb, RetargetOptions(refine=True))
@@ -59,7 +59,8 @@ def run(robot: str, sets: dict, polish: int = 0, polish_above: float = 0.0, refi
         p = frame_weighted_mean(res["polish"], frames) if polish else {}
         rf = frame_weighted_mean(res["refine"], frames) if refine else {}
         bound = max(1.15 * i["mampjpe_mm"], i["mampjpe_mm"] + 5.0)
-        out[name] = {"frames": int(sum(frames)),
+        out[name] = {"frames": int(sum(frames)), "variant": methods["decoder"].decoder.variant,
+                     "decoder_file": str(methods["decoder"].decoder.path),
                      "decoder": {k: d[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["decoder"]},
                      "ik": {k: i[k] for k in KEYS} | {"frames_per_s": sum(frames) / secs["ik"],
                                                       "cap_hit_frames": capped},
@@ -89,6 +90,10 @@ def main() -> int:
                     help="also measure the decoder followed by contact-aware refinement")
     ap.add_argument("--precision", default="auto", choices=PRECISIONS,
                     help="of the decoder's layers (default auto: what this CPU picks, br_sdk.retargeting.decoder)")
+    ap.add_argument("--variant", default="auto", choices=VARIANTS,
+                    help="which of each robot's decoders (default auto: the distilled one on CPUs without bfloat16 "
+                         "where the robot has one)")
+    ap.add_argument("--decoder", type=Path, help="this bundle instead (with one robot in --robots)")
     a = ap.parse_args()
 
     sets = {"generated_heldout": generate_motions(a.minutes, seed=1000)}
@@ -101,7 +106,7 @@ def main() -> int:
            "precision": active, "precision_reason": why,
            "motions": {k: sum(m.num_frames for m in v) for k, v in sets.items()}, "robots": {}}
     for r in robots:
-        doc["robots"][r] = run(r, sets, a.polish, a.polish_above, a.refine, a.precision)
+        doc["robots"][r] = run(r, sets, a.polish, a.polish_above, a.refine, a.precision, a.variant, a.decoder)
         for s, v in doc["robots"][r].items():
             print(f"{r:<15} {s:<18} decoder {v['decoder']['mampjpe_mm']:6.1f} mm  IK {v['ik']['mampjpe_mm']:6.1f} mm"
                   f"  ratio {v['mampjpe_ratio']:.2f}  jitter {v['decoder']['jitter_10m_s3']:.2f}/"

@@ -28,6 +28,12 @@ documented constant, not a measured crossover: per motion the GPU pays a fixed c
 inputs and outputs, kernel launches of ~30 small layers, synchronisation before the CPU keyframe stage) that the CPU
 does not, and the CPU decodes tens of thousands of frames per second, so only long motions (or many motions
 concatenated) gain; ``benchmarks/bench_cpu_paths.py --device cuda`` measures both on a machine with a GPU."""
+AVX2_EMULATION_ENV = {"ATEN_CPU_CAPABILITY": "avx2", "ONEDNN_MAX_CPU_ISA": "AVX2", "MKL_ENABLE_INSTRUCTIONS": "AVX2",
+                      "FBGEMM_ENABLE_INSTRUCTIONS": "AVX2", "NUMBA_CPU_NAME": "haswell"}
+"""Environment under which a process on an x86 CPU with AVX-512 / AMX behaves as on an AVX2-only one for every
+library the decoder uses: ATen's kernels (then ``torch.backends.cpu.get_cpu_capability()`` reads ``AVX2`` and no
+bfloat16 is reported native), oneDNN, MKL's GEMMs, fbgemm's int8 kernels and numba's code generation
+(``docs/hardware.md``). Set before the process starts; caches, clocks and core counts stay the machine's."""
 _PATTERN = re.compile(r"^(auto|cpu|cuda)(?::(\d+))?$")
 
 
