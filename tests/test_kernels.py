@@ -138,29 +138,3 @@ def test_elimination_order_keeps_the_normal_matrix_inside_its_envelope(mini):
     for i in range(n):
         assert not P[i, :tree.first[i]].any(), f"row {i} has entries left of column {tree.first[i]}"
     assert tree.first[:-6].max() > 0  # the envelope is narrower than the full matrix
-
-
-def test_a_long_batch_split_over_threads_equals_one_call(mini, monkeypatch):
-    """gauss_newton splits a long batch over torch's thread count (independent frames, GIL released): the result is
-    the same, bit for bit, as one call over all frames, including frames that keep their start."""
-    _, wts = _weights(mini)
-    rng = np.random.default_rng(4)
-    n = 3 * kernels.PARALLEL_MIN_FRAMES + 5
-    q = mini.nominal_dof() + rng.uniform(-0.4, 0.4, (n, mini.dof))
-    pos = np.array([0.0, 0.0, 0.9]) + rng.normal(scale=0.02, size=(n, 3))
-    rot = Rotation.random(n, random_state=5).as_matrix()
-    y = kernels.keypoints(mini.fk, pos, rot, mini.nominal_dof() + rng.uniform(-0.4, 0.4, (n, mini.dof)))
-    y[:7] = kernels.keypoints(mini.fk, pos[:7], rot[:7], q[:7])  # already solved: kept
-    threads = torch.get_num_threads()
-    try:
-        torch.set_num_threads(1)
-        assert len(kernels._chunks(n)) == 1
-        one = kernels.gauss_newton(mini.fk, pos, rot, q, y, 2, wts)
-        torch.set_num_threads(3)
-        assert len(kernels._chunks(n)) == 3
-        split = kernels.gauss_newton(mini.fk, pos, rot, q, y, 2, wts)
-    finally:
-        torch.set_num_threads(threads)
-    for a, b in zip(one, split, strict=True):
-        np.testing.assert_array_equal(a, b)
-    assert one[3][:7].all() and not one[3].all()

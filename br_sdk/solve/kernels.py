@@ -18,9 +18,7 @@ directory where the package folder is read-only), so only a fresh install pays t
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from itertools import pairwise
 from typing import TYPE_CHECKING
 
 import numba as nb
@@ -326,7 +324,7 @@ def _jacobian(P, Rr, Q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, 
     return x, J
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@nb.njit(cache=True, error_model="numpy")
 def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
                   hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols, perm, first
                   ):  # pragma: no cover - compiled
@@ -497,43 +495,12 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
     tree = Tree.of(fk)
     d = len(tree.dof_node)
     f = np.ones(6 + d, np.uint8) if free is None else np.asarray(free, np.uint8)
-    root_pos, root_rot, q, y = _f64(root_pos, (3,)), _f64(root_rot, (3, 3)), _f64(q, (d,)), _f64(y, (18, 3))
+    P, Rr, Q = _frames_last(root_pos, root_rot, q, d)
+    Y = np.ascontiguousarray(_f64(y, (18, 3)).transpose(1, 2, 0))
     w = weights
-
-    def solve(sl: slice) -> tuple[np.ndarray, ...]:
-        P, Rr, Q = _frames_last(root_pos[sl], root_rot[sl], q[sl], d)
-        Y = np.ascontiguousarray(y[sl].transpose(1, 2, 0))
-        kept = _gauss_newton(P, Rr, Q, Y, w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps,
-                             *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
-        return P.T, Rr.transpose(2, 0, 1), Q.T, kept
-
-    parts = [solve(sl) for sl in _chunks(len(q))] if _workers(len(q)) == 1 else \
-        list(_pool().map(solve, _chunks(len(q))))
-    return tuple(np.ascontiguousarray(np.concatenate([p[i] for p in parts])) for i in range(4))
-
-
-PARALLEL_MIN_FRAMES = 64
-"""Frames per thread below which :func:`gauss_newton` solves in the calling thread: its frames are independent, so
-longer batches are split over up to ``torch.get_num_threads()`` threads (the kernel releases the GIL)."""
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _workers(n: int) -> int:
-    return max(1, min(torch.get_num_threads(), n // PARALLEL_MIN_FRAMES))
-
-
-def _chunks(n: int) -> list[slice]:
-    k = _workers(n)
-    edges = np.linspace(0, n, k + 1).round().astype(int)
-    return [slice(int(a), int(b)) for a, b in pairwise(edges)]
-
-
-def _pool() -> ThreadPoolExecutor:
-    """One process-wide pool (threads are cheap to keep; creating them per call is not)."""
-    global _POOL
-    if _POOL is None or _POOL._max_workers < torch.get_num_threads():
-        _POOL = ThreadPoolExecutor(max_workers=torch.get_num_threads(), thread_name_prefix="br_sdk-gn")
-    return _POOL
+    kept = _gauss_newton(P, Rr, Q, Y, w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps,
+                         *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
+    return np.ascontiguousarray(P.T), np.ascontiguousarray(Rr.transpose(2, 0, 1)), np.ascontiguousarray(Q.T), kept
 
 
 class CompiledFK:
