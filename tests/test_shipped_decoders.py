@@ -109,14 +109,41 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     path that ran and why."""
     from br_sdk.evaluation.demo import concatenate
     from br_sdk.human.generator import generate_motions
-    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, cpu_precision
+    from br_sdk.retargeting.decoder import KEYFRAME_STEPS, load_decoder
 
     assert main(["bench", "--robot", "unitree_g1", "--seconds", "4", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == concatenate(generate_motions(4 / 60, seed=3), name="bench").num_frames
-    assert Path(doc["decoder"]) == bundle_path("unitree_g1")
-    active, why = cpu_precision("auto")
-    assert doc["precision"] == active and doc["path"] == f"cpu/{active}" and doc["precision_reason"] == why
+    d = load_decoder("unitree_g1")  # as the bench loads it: variant and precision auto
+    assert Path(doc["decoder"]) == d.path
+    active = d.active_precision
+    assert doc["precision"] == active and doc["precision_reason"] == d.precision_reason
+    assert doc["path"] == f"cpu/{active}" + ("/distilled" if d.variant == "distilled" else "")
+    assert (doc["variant"], doc["variant_reason"]) == (d.variant, d.variant_reason)
     assert doc["keyframe_steps"] == KEYFRAME_STEPS
     assert ("decoder_ik_ratio_float32" in doc) == (active != "float32")
+    assert ("decoder_ik_ratio_full" in doc) == (d.variant == "distilled")
     assert {"decoder_ik_ratio", "decoder_ik_ratio_network", "ik_frames_per_s_median"} <= set(doc)
+
+
+def test_without_bfloat16_auto_runs_the_distilled_decoder_and_the_bench_says_so():
+    """In a process that behaves as an AVX2-only CPU (``AVX2_EMULATION_ENV``), ``br-sdk bench`` runs G1's shipped
+    distilled decoder in float32, says why, and reports the full decoder (int8 there) beside it."""
+    import os
+    import subprocess
+    import sys
+
+    from br_sdk.core.device import AVX2_EMULATION_ENV
+    from br_sdk.retargeting.decoder import DECODERS_DIR
+
+    assert (DECODERS_DIR / "unitree_g1" / "distilled" / "decoder.safetensors").is_file()
+    r = subprocess.run([sys.executable, "-m", "br_sdk.cli", "bench", "--robot", "unitree_g1", "--seconds", "2",
+                        "--json"], env={**os.environ, **AVX2_EMULATION_ENV}, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["cpu_capability"] == "AVX2"
+    assert (doc["variant"], doc["precision"], doc["path"]) == ("distilled", "float32", "cpu/float32/distilled")
+    assert "no bfloat16" in doc["variant_reason"]
+    assert Path(doc["decoder"]) == DECODERS_DIR / "unitree_g1" / "distilled" / "decoder.safetensors"
+    assert doc["full_precision"] in ("int8", "float32") and doc["decoder_ik_ratio_full"] > 0
