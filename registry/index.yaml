@@ -82,6 +82,12 @@ robots:
       steps: 5733
       train_seconds: 750.1
       heldout_mampjpe_mm: 2.18
+    - file: decoders/unitree_g1/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1312756
+      steps: 7945
+      train_seconds: 1080.2
+      heldout_mampjpe_mm: 2.27
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -95,6 +101,12 @@ robots:
       steps: 4916
       train_seconds: 750.2
       heldout_mampjpe_mm: 5.82
+    - file: decoders/unitree_h1/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1286340
+      steps: 9209
+      train_seconds: 1080.2
+      heldout_mampjpe_mm: 5.94
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
