@@ -28,6 +28,12 @@ robots:
       steps: 6430
       train_seconds: 840.1
       heldout_mampjpe_mm: 4.75
+    - file: decoders/booster_t1/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1288396
+      steps: 9293
+      train_seconds: 1080.2
+      heldout_mampjpe_mm: 3.25
   fourier_gr1t1:
     display_name: Fourier GR1-T1
     spec: embodiments/fourier_gr1t1/embodiment.yaml
@@ -69,6 +75,12 @@ robots:
       steps: 4865
       train_seconds: 840.3
       heldout_mampjpe_mm: 5.99
+    - file: decoders/tienkung/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1287088
+      steps: 9498
+      train_seconds: 1080.1
+      heldout_mampjpe_mm: 4.63
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
