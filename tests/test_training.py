@@ -246,6 +246,11 @@ def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_p
         assert again.out_dir.resolve() == (tmp_path / "pub").resolve()
     card = json.loads((dest / "card.json").read_text())
     assert card["steps"] == 4 and card["size_bytes"] == (dest / "decoder.safetensors").stat().st_size
+    distilled = publish(tmp_path / "pub", "mini_humanoid", variant="distilled")  # its own folder, beside the full one
+    assert distilled == dest / "distilled" and (distilled / "decoder.safetensors").is_file()
+    card = json.loads((distilled / "card.json").read_text())
+    assert card["file"] == "decoders/mini_humanoid/distilled/decoder.safetensors"
+    assert load_job(distilled / "job.yaml").out_dir.resolve() == (tmp_path / "pub").resolve()
 
 
 def test_learning_rate_reaches_its_floor_by_the_time_limit():
