@@ -14,6 +14,33 @@ from br_sdk.retargeting.decoder import DECODERS_DIR, SHARED_BUNDLE, bundle_path,
 SHIPPED = sorted(p.parent.name for p in DECODERS_DIR.glob("*/decoder.safetensors"))
 
 
+DISTILLED = sorted(p.parent.parent.name for p in DECODERS_DIR.glob("*/distilled/decoder.safetensors"))
+
+
+@pytest.mark.parametrize("name", DISTILLED)
+def test_a_distilled_decoder_is_smaller_and_about_as_accurate_as_its_full_one(name):
+    """A shipped distilled decoder: a narrower bundle for the same robot, documented like a full one, whose
+    keypoints (MuJoCo FK of its output) on a generated clip miss the robot targets by at most 3 mm more than the
+    full decoder's, both in float32."""
+    from br_sdk.evaluation.metrics import mampjpe
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.retargeting.decoder import load_decoder
+    from br_sdk.robots.motion_checks import robot_keypoints
+
+    emb = br_sdk.get_robot(name)
+    full, small = (load_decoder(name, precision="float32", variant=v) for v in ("full", "distilled"))
+    assert small.variant == "distilled" and small.path.parent.name == "distilled"
+    assert small.cfg.hidden < full.cfg.hidden and small.path.stat().st_size < full.path.stat().st_size / 2
+    metrics = json.loads((small.path.parent / "metrics.json").read_text())
+    card = json.loads((small.path.parent / "card.json").read_text())
+    assert metrics["kind"] == card["kind"] == "distill" and metrics["robot"] == name
+    assert (small.path.parent / "job.yaml").is_file()
+    human = generate_clip("reach", seed=5, duration=4.0)
+    y = emb.targets(human.keypoints)
+    err = {d.variant: mampjpe(robot_keypoints(d.decode(human), emb), y) for d in (full, small)}
+    assert err["distilled"] <= err["full"] + 3.0, err
+
+
 def test_a_shared_model_and_decoders_are_shipped():
     assert SHARED_BUNDLE.is_file()
     assert "unitree_g1" in SHIPPED
