@@ -15,6 +15,12 @@ robots:
       steps: 5091
       train_seconds: 840.2
       heldout_mampjpe_mm: 13.42
+    - file: decoders/atlas/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1310644
+      steps: 9345
+      train_seconds: 1080.1
+      heldout_mampjpe_mm: 11.87
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -47,6 +53,12 @@ robots:
       steps: 3871
       train_seconds: 750.2
       heldout_mampjpe_mm: 3.93
+    - file: decoders/fourier_gr1t1/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1313348
+      steps: 9081
+      train_seconds: 1080.1
+      heldout_mampjpe_mm: 4.01
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
     spec: embodiments/fourier_gr2v3/embodiment.yaml
