@@ -73,6 +73,12 @@ robots:
       steps: 5320
       train_seconds: 840.2
       heldout_mampjpe_mm: 6.06
+    - file: decoders/fourier_gr2v3/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1308204
+      steps: 8601
+      train_seconds: 1080.2
+      heldout_mampjpe_mm: 4.04
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -145,3 +151,9 @@ robots:
       steps: 6823
       train_seconds: 840.1
       heldout_mampjpe_mm: 6.93
+    - file: decoders/unitree_r1/distilled/decoder.safetensors
+      kind: distill
+      size_bytes: 1302048
+      steps: 9010
+      train_seconds: 1080.1
+      heldout_mampjpe_mm: 5.42
