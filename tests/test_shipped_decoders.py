@@ -153,6 +153,8 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     assert {"decoder_ik_ratio", "decoder_ik_ratio_network", "ik_frames_per_s_median"} <= set(doc)
 
 
+@pytest.mark.skipif(__import__("platform").machine().lower() not in ("x86_64", "amd64"),
+                    reason="the AVX2 emulation caps x86 instruction sets")
 def test_without_bfloat16_auto_runs_the_distilled_decoder_and_the_bench_says_so():
     """In a process that behaves as an AVX2-only CPU (``AVX2_EMULATION_ENV``), ``br-sdk bench`` runs G1's shipped
     distilled decoder in float32, says why, and reports the full decoder (int8 there) beside it."""
