@@ -373,3 +373,19 @@ def test_a_robot_without_a_distilled_decoder_says_how_to_make_one(mini_spec, iso
     assert choose_variant("mini_humanoid", "auto", "bfloat16")[0] == "full"
     with pytest.raises(BrSdkError, match="unknown decoder variant"):
         choose_variant("mini_humanoid", "small")
+
+
+def test_auto_never_pairs_a_users_own_full_decoder_with_a_shipped_distilled_one(isolated_home, monkeypatch):
+    """A user who installed their own full decoder of a shipped robot (re-adapted) keeps it under ``auto`` on a CPU
+    without bfloat16 unless they distilled it too: the shipped distilled decoder learnt from the shipped teacher."""
+    from br_sdk.retargeting import decoder as dec_mod
+
+    monkeypatch.setattr(dec_mod, "native_bf16", lambda: False)
+    assert dec_mod.load_decoder("unitree_g1").variant == "distilled"  # nothing installed: the shipped pair
+    dec_mod.install_decoder(dec_mod.bundle_path("unitree_g1"), "unitree_g1")  # "their own" full decoder
+    d = dec_mod.load_decoder("unitree_g1")
+    assert d.variant == "full" and d.path == dec_mod.installed_decoder("unitree_g1")
+    assert "br-sdk distill unitree_g1" in d.variant_reason
+    dec_mod.install_decoder(dec_mod._shipped("unitree_g1", "distilled"), "unitree_g1", "distilled")
+    d = dec_mod.load_decoder("unitree_g1")
+    assert d.variant == "distilled" and d.path == dec_mod.installed_decoder("unitree_g1", "distilled")
