@@ -618,14 +618,18 @@ def bundle_path(name_or_path: str | Path, variant: str = "full") -> Path:
 
     A ``str`` that is a robot name (snake_case, no suffix) is looked up in the user registry
     (``$BR_SDK_HOME/decoders/NAME/decoder.safetensors``, where ``br-sdk adapt`` installs), then among the shipped
-    decoders (``registry/decoders/NAME/``); with ``variant="distilled"`` in their ``distilled/`` folders. A folder
-    in the working directory of that name is not looked at (give ``./NAME`` for it). When neither holds one, the
-    user-registry path is returned (it does not exist). Anything else is a path: a bundle file, or a folder holding
+    decoders (``registry/decoders/NAME/``); with ``variant="distilled"`` in their ``distilled/`` folders, and from
+    the registry that holds the full decoder: a user who installed their own full decoder (a re-adapted robot) gets
+    only their own distilled one, never the shipped distillation of another teacher. A folder in the working
+    directory of that name is not looked at (give ``./NAME`` for it). When neither holds one, the user-registry path
+    is returned (it does not exist). Anything else is a path: a bundle file, or a folder holding
     ``decoder.safetensors`` (a run directory).
     """
     if _is_name(name_or_path):
-        found = [installed_decoder(name_or_path, variant), _shipped(name_or_path, variant)]
-        return next((f for f in found if f.is_file()), found[0])
+        mine, shipped = installed_decoder(name_or_path, variant), _shipped(name_or_path, variant)
+        if variant == "distilled" and installed_decoder(name_or_path).is_file():
+            return mine
+        return shipped if shipped.is_file() and not mine.is_file() else mine
     p = Path(name_or_path)
     return p / "decoder.safetensors" if p.is_dir() else p
 
@@ -641,22 +645,12 @@ def installed_decoder(name: str, variant: str = "full") -> Path:
                                           "decoder.safetensors")
 
 
-def _distilled_beside_full(name: str) -> Path:
-    """The distilled decoder that stands for the full decoder a name loads: from the same registry (a user who
-    installed their own full decoder — a re-adapted robot — gets a distilled one only from their own registry, never
-    the shipped copy of an older teacher)."""
-    mine = installed_decoder(name, "distilled")
-    if mine.is_file() or installed_decoder(name).is_file():
-        return mine
-    return _shipped(name, "distilled")
-
-
 def choose_variant(name_or_path: str | Path, variant: str = "auto", precision: str = "auto") -> tuple[str, str]:
     """Resolve a :data:`VARIANTS` entry for a robot name or bundle path: (``"full"`` or ``"distilled"``, why).
 
     ``auto`` picks the distilled decoder for a robot name where the CPU has no bfloat16 instructions
-    (:func:`native_bf16`), ``precision`` is ``auto`` or ``float32`` and the registry that holds the robot's full
-    decoder (the user's, else the shipped one) holds a distilled one too; a bundle path is what it is (``full``)."""
+    (:func:`native_bf16`), ``precision`` is ``auto`` or ``float32`` and the robot has a distilled decoder
+    (:func:`bundle_path`: beside the full one, in the same registry); a bundle path is what it is (``full``)."""
     if variant not in VARIANTS:
         raise DecoderError(f"unknown decoder variant {variant!r}", field="variant", fix=f"use one of {VARIANTS}")
     if not _is_name(name_or_path):
@@ -670,7 +664,7 @@ def choose_variant(name_or_path: str | Path, variant: str = "auto", precision: s
         return "full", "the CPU multiplies bfloat16 natively: the full decoder in bfloat16"
     if precision not in ("auto", "float32"):
         return "full", f"precision {precision} asked for"
-    if not _distilled_beside_full(name_or_path).is_file():
+    if not bundle_path(name_or_path, "distilled").is_file():
         return "full", f"no distilled decoder of {name_or_path} (br-sdk distill {name_or_path} makes one)"
     return "distilled", ("no bfloat16 instructions: the distilled decoder in float32, its ~3× fewer "
                          "multiply-adds faster here than the full one in float32 or int8 (docs/hardware.md)")
@@ -760,10 +754,8 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
     to :func:`bundle_robot` (the registered robot, else the bundle's own model).
     """
 
-    asked = variant
     variant, why = choose_variant(name_or_path, variant, precision)
-    path = _distilled_beside_full(name_or_path) if asked == "auto" and variant == "distilled" else \
-        bundle_path(name_or_path, variant)
+    path = bundle_path(name_or_path, variant)
     if not path.is_file():
         if _is_name(name_or_path):
             raise no_decoder_error(name_or_path, variant)
