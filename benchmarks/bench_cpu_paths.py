@@ -42,8 +42,6 @@ from br_sdk.human.generator import generate_motions
 from br_sdk.retargeting.decoder import bundle_path, cpu_precision, int8_available, native_bf16
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
 
-AVX2_ENV = AVX2_EMULATION_ENV
-
 
 def _cpu_time(fn, n: int) -> list[float]:
     out = []
@@ -122,12 +120,12 @@ def main() -> int:
     a = ap.parse_args()
     if a.emulate_avx2:
         argv = [x for x in sys.argv[1:] if x != "--emulate-avx2"]
-        r = subprocess.run([sys.executable, __file__, *argv], env={**os.environ, **AVX2_ENV}, capture_output=True,
-                           text=True)
+        r = subprocess.run([sys.executable, __file__, *argv], env={**os.environ, **AVX2_EMULATION_ENV},
+                           capture_output=True, text=True)
         sys.stderr.write(r.stderr)
         if r.returncode:
             return r.returncode
-        doc = json.loads(r.stdout) | {"emulated": AVX2_ENV}
+        doc = json.loads(r.stdout) | {"emulated": AVX2_EMULATION_ENV}
     else:
         torch.set_num_threads(a.threads)
         warnings.filterwarnings("ignore", message=".*no content hash")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from br_sdk.cli import emit_json
 from br_sdk.core import paths
+from br_sdk.retargeting.decoder import VARIANTS
 
 
 def _progress(args: argparse.Namespace) -> bool:
@@ -31,42 +32,38 @@ def add_pretrain_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_train)
 
 
-def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("adapt", help="train a robot's branches on the frozen shared model")
+def _add_robot_job_parser(sub: argparse._SubParsersAction, command: str, help: str, folder: str
+                          ) -> argparse.ArgumentParser:
+    """``adapt`` / ``distill``: a job on one robot NAME; its decoder goes to ``decoders/NAME/<folder>`` of the user
+    registry (installed) or of a source checkout (``--publish``)."""
+    p = sub.add_parser(command, help=help)
     p.add_argument("name")
-    p.add_argument("--job", type=Path, help="job YAML (default templates/jobs/adapt.yaml)")
-    p.add_argument("--out", type=Path, help="run directory (default ./runs/adapt_NAME)")
+    p.add_argument("--job", type=Path, help=f"job YAML (default templates/jobs/{command}.yaml)")
+    p.add_argument("--out", type=Path, help=f"run directory (default ./runs/{command}_NAME)")
     p.add_argument("--steps", type=int, help="override train.steps")
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
-    p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/NAME")
+    p.add_argument("--publish", action="store_true", help=f"copy the result into registry/decoders/NAME{folder}")
     p.add_argument("--no-install", action="store_true",
-                   help="leave the user registry as it is (by default the new decoder is installed there, "
-                        "$BR_SDK_HOME/decoders/NAME, and used for NAME from then on)")
+                   help=f"leave the user registry as it is (by default the new decoder is installed there, "
+                        f"$BR_SDK_HOME/decoders/NAME{folder}, and used for NAME from then on)")
     p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
                    help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
                         "torchrun each rank takes the GPU LOCAL_RANK")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
+    return p
+
+
+def add_adapt_parser(sub: argparse._SubParsersAction) -> None:
+    _add_robot_job_parser(sub, "adapt", "train a robot's branches on the frozen shared model", "")
 
 
 def add_distill_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("distill", help="train a robot's distilled decoder: a narrower model of its own, on its full "
-                                       "decoder's output (the default on CPUs without bfloat16)")
-    p.add_argument("name")
-    p.add_argument("--job", type=Path, help="job YAML (default templates/jobs/distill.yaml)")
+    p = _add_robot_job_parser(sub, "distill", "train a robot's distilled decoder: a narrower model of its own, on its "
+                                              "full decoder's output (the default on CPUs without bfloat16)",
+                              "/distilled")
     p.add_argument("--teacher", metavar="NAME_OR_PATH",
                    help="the decoder to learn from (default the job's, or NAME's full decoder)")
-    p.add_argument("--out", type=Path, help="run directory (default ./runs/distill_NAME)")
-    p.add_argument("--steps", type=int, help="override train.steps")
-    p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
-    p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/NAME/distilled")
-    p.add_argument("--no-install", action="store_true",
-                   help="leave the user registry as it is (by default the result is installed there as NAME's "
-                        "distilled decoder, $BR_SDK_HOME/decoders/NAME/distilled)")
-    p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
-                   help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present)")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_train)
 
 
 def add_install_decoder_parser(sub: argparse._SubParsersAction) -> None:
@@ -156,7 +153,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu", metavar="{auto,cpu,cuda,cuda:N}",
                    help="cpu (default): the CPU figures; cuda (or auto with a GPU): the decoder's network on the GPU "
                         "too, beside the CPU figures of the same run")
-    p.add_argument("--variant", choices=("auto", "full", "distilled"), default="auto",
+    p.add_argument("--variant", choices=VARIANTS, default="auto",
                    help="which of the robot's decoders runs as the default (auto: its distilled decoder on CPUs "
                         "without bfloat16 where it has one); the full decoder's figures are reported beside a "
                         "distilled one's")
@@ -209,7 +206,7 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
                                                  "registered")
     p.add_argument("--out", type=Path, required=True, help="FILE.safetensors (bundle) or, with --onnx, FILE.onnx")
     p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
-    p.add_argument("--variant", choices=("full", "distilled"), default="full",
+    p.add_argument("--variant", choices=VARIANTS[1:], default="full",
                    help="for a robot name: its full decoder (default) or its distilled one")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
@@ -219,12 +216,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     import warnings
 
     from br_sdk.learn.export import export_bundle, export_onnx
-    from br_sdk.retargeting.decoder import ROBOT_NAME, load_decoder
+    from br_sdk.retargeting.decoder import load_decoder
 
     with warnings.catch_warnings():  # a first-format bundle's warning says to export it: what this does
         warnings.filterwarnings("ignore", message=".*has no content hash")
-        dec = load_decoder(args.robot, precision="float32",
-                           variant=args.variant if ROBOT_NAME.match(args.robot) else "auto")
+        dec = load_decoder(args.robot, precision="float32", variant=args.variant)
     if args.onnx:
         from br_sdk.human.generator import generate_clip
 
