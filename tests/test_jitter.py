@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.interpolate import CubicSpline
 
+from br_sdk.core.timeseries import natural_cubic_spline
 from br_sdk.evaluation.metrics import jitter
 from br_sdk.retargeting.decoder import _resample_back
 from br_sdk.retargeting.polish import interpolate_corrections
@@ -13,6 +15,28 @@ from br_sdk.retargeting.polish import interpolate_corrections
 def _smooth_signal(t: np.ndarray) -> np.ndarray:
     """[T, 3] a smooth (1 Hz-ish) trajectory in metres."""
     return np.stack([0.3 * np.sin(2.0 * np.pi * 0.8 * t), 0.2 * np.cos(2.0 * np.pi * 1.1 * t), 0.05 * t], axis=1)
+
+
+@pytest.mark.parametrize("knots", [2, 3, 4, 9, 158])
+def test_natural_cubic_spline_is_scipys(knots):
+    """The compiled spline against scipy's natural CubicSpline: uneven knots, [K, 4, 3] values, evaluation points
+    sorted and shuffled (the kernel's scan and its bisection), the ends included."""
+    rng = np.random.default_rng(knots)
+    x = np.cumsum(rng.uniform(0.2, 2.0, knots))
+    y = rng.normal(size=(knots, 4, 3))
+    u = np.r_[x[0], np.sort(rng.uniform(x[0], x[-1], 200)), x[-1]]
+    ref = CubicSpline(x, y, axis=0, bc_type="natural")(u)
+    np.testing.assert_allclose(natural_cubic_spline(x, y, u), ref, rtol=0, atol=1e-10)
+    shuffled = rng.permutation(len(u))
+    np.testing.assert_allclose(natural_cubic_spline(x, y, u[shuffled]), ref[shuffled], rtol=0, atol=1e-10)
+
+
+def test_natural_cubic_spline_edge_cases():
+    """One knot holds its value; knots out of order are refused."""
+    np.testing.assert_array_equal(natural_cubic_spline(np.array([2.0]), np.array([[1.5, -1.0]]), np.arange(3.0)),
+                                  [[1.5, -1.0]] * 3)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        natural_cubic_spline(np.array([0.0, 2.0, 1.0]), np.zeros((3, 2)), np.arange(2.0))
 
 
 def test_resampling_back_to_120_fps_adds_no_jerk():

@@ -34,7 +34,6 @@ import torch
 import yaml
 from safetensors import safe_open
 from safetensors.torch import save as st_save
-from scipy.interpolate import CubicSpline
 
 from br_sdk.core import paths
 from br_sdk.core.device import check_device, decoding_device
@@ -49,7 +48,7 @@ from br_sdk.core.rotations import (
     rot6d_to_matrix,
     smooth_quaternions,
 )
-from br_sdk.core.timeseries import smooth
+from br_sdk.core.timeseries import natural_cubic_spline, smooth
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
@@ -591,7 +590,7 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
         return tuple(np.repeat(a[:1], n_out, axis=0) for a in (pos, quat, q))
     u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
     flat = np.concatenate([pos, quat, q], axis=1).astype(np.float64)  # one spline for every column
-    out = CubicSpline(np.arange(n_in), flat, axis=0, bc_type="natural")(u).astype(np.float32)
+    out = natural_cubic_spline(np.arange(n_in), flat, u).astype(np.float32)
     qt = out[:, 3:7] / np.linalg.norm(out[:, 3:7], axis=1, keepdims=True)
     return out[:, :3], qt, out[:, 7:]
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from br_sdk.core.errors import MotionError
@@ -28,7 +27,7 @@ from br_sdk.core.rotations import (
     quat_to_matrix,
     smooth_quaternions,
 )
-from br_sdk.core.timeseries import smooth
+from br_sdk.core.timeseries import natural_cubic_spline, smooth
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.solve import kernels
 from br_sdk.solve.weights import Weights
@@ -74,9 +73,10 @@ def interpolate_corrections(keys: np.ndarray, n: int, *values: np.ndarray) -> tu
     """Keyframe corrections [K, ...] at frames ``keys`` (increasing, first 0, last n − 1) → every frame [n, ...]:
     a natural cubic spline through them (C²: unlike linear interpolation the corrections add no kink, i.e. no jerk
     spike, at a keyframe; a straight line through two keyframes). One spline for all the arrays' columns at once
-    (scipy's, no BLAS call: a multithreaded matrix product here would compete with torch's threads)."""
+    (:func:`~br_sdk.core.timeseries.natural_cubic_spline`, compiled, no BLAS call: a multithreaded matrix product here
+    would compete with torch's threads)."""
     flat = np.concatenate([v.reshape(len(keys), -1) for v in values], axis=1)
-    out = CubicSpline(keys, flat, axis=0, bc_type="natural")(np.arange(n))
+    out = natural_cubic_spline(keys, flat, np.arange(n))
     parts, start = [], 0
     for v in values:
         width = int(np.prod(v.shape[1:], dtype=int))
