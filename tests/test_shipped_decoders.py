@@ -133,14 +133,23 @@ def test_demo_writes_motions_and_a_report(tmp_path, capsys):
 def test_bench_reports_the_decoder_ik_ratio(capsys):
     """The bench times the shipped decoder as shipped (its bundle, precision and keyframe stage) on the motion it
     says, and reports the network alone (and float32 where the default is bfloat16 or int8) beside it, with the
-    path that ran and why."""
+    path that ran and why, and the accuracy of what it timed on that motion."""
     from br_sdk.evaluation.demo import concatenate
     from br_sdk.human.generator import generate_motions
     from br_sdk.retargeting.decoder import KEYFRAME_STEPS, load_decoder
 
     assert main(["bench", "--robot", "unitree_g1", "--seconds", "4", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["frames"] == concatenate(generate_motions(4 / 60, seed=3), name="bench").num_frames
+    motion = concatenate(generate_motions(4 / 60, seed=3), name="bench")
+    assert doc["frames"] == motion.num_frames
+    acc = doc["accuracy"]
+    for method in ("decoder", "ik"):  # the same outputs retargeted and scored again here
+        out = br_sdk.retarget(motion, "unitree_g1", method=method, clearance=False)
+        assert acc[method]["mampjpe_mm"] == pytest.approx(br_sdk.evaluate(out, motion, "unitree_g1")["mampjpe_mm"],
+                                                          rel=1e-6)
+    ik = acc["ik"]["mampjpe_mm"]
+    assert acc["bound_mm"] == pytest.approx(max(1.15 * ik, ik + 5.0))
+    assert acc["within_bound"] == (acc["decoder"]["mampjpe_mm"] <= acc["bound_mm"])
     d = load_decoder("unitree_g1")  # as the bench loads it: variant and precision auto
     assert Path(doc["decoder"]) == d.path
     active = d.active_precision
@@ -176,3 +185,4 @@ def test_without_bfloat16_auto_runs_the_distilled_decoder_and_the_bench_says_so(
     assert "no bfloat16" in doc["variant_reason"]
     assert Path(doc["decoder"]) == DECODERS_DIR / "unitree_g1" / "distilled" / "decoder.safetensors"
     assert doc["full_precision"] in ("int8", "float32") and doc["decoder_ik_ratio_full"] > 0
+    assert doc["accuracy"]["within_bound"] and doc["accuracy"]["full"]["mampjpe_mm"] > 0

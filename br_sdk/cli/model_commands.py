@@ -189,6 +189,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if "decoder_ik_ratio_full" in doc:
             print(f"full decoder ({doc['full_precision']}): {doc['decoder_frames_per_s_full']:.0f} frames/s, "
                   f"ratio {doc['decoder_ik_ratio_full']:.0f}×")
+        acc = doc["accuracy"]
+        print("MAMPJPE on this motion: " + ", ".join(f"{k} {v['mampjpe_mm']:.1f} mm" for k, v in acc.items()
+                                                     if isinstance(v, dict))
+              + f" (bound {acc['bound_mm']:.1f} mm: {'within' if acc['within_bound'] else 'OUTSIDE'})")
         if "cuda" in doc:
             c = doc["cuda"]
             print(f"{c['device']['device']} ({c['device']['name']}): {c['frames_per_s_batch1']:.0f} frames/s on this "

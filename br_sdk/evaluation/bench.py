@@ -7,7 +7,8 @@ of each is reported (medians beside them).
 The report says which CPU path ran and why (``path``, ``precision``, ``precision_reason``, ``cpu_capability``:
 :func:`br_sdk.retargeting.decoder.cpu_precision`). With ``device`` a CUDA GPU, ``cuda`` holds the decoder with its
 network on the GPU (keyframe stage on the CPU) on the bench motion and on :data:`CUDA_LONG_FRAMES` frames, beside
-the CPU's figures on the same long motion, from the same run.
+the CPU's figures on the same long motion, from the same run. ``accuracy`` holds the errors of the outputs that
+were timed (the decoder path that ran, IK, and the full decoder beside a distilled one) on the same motion.
 """
 from __future__ import annotations
 
@@ -20,9 +21,11 @@ import torch
 from br_sdk.core.device import check_device, describe, resolve_device
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.evaluation.demo import concatenate
+from br_sdk.evaluation.scores import evaluate
 from br_sdk.human.generator import generate_motions
 from br_sdk.retargeting.clearance import clear
 from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+from br_sdk.robots.embodiment import Embodiment
 
 BENCH_REPEATS = 60
 """Timed decoder passes over the motion ; the fastest one is reported, and the
@@ -36,6 +39,8 @@ CUDA_LONG_FRAMES = 100_000
 """Frames of the long motion of the CUDA figures (the bench motion repeated)."""
 CUDA_REPEATS = 5
 """Timed passes of each CUDA figure (after a warm-up pass); the fastest is reported."""
+ACCURACY_KEYS = ("mampjpe_mm", "mampjpe_paper_mm", "jitter_10m_s3", "fail65_pct", "viol_pct")
+"""The :func:`br_sdk.evaluation.scores.evaluate` metrics ``accuracy`` reports for each timed method."""
 
 
 def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path | None = None,
@@ -84,7 +89,7 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
                 d.run(motion)
                 reps[k].append(time.perf_counter() - t)
         t = time.perf_counter()
-        ik.run(motion)
+        ik_out, _ = ik.run(motion)
         ik_times.append(time.perf_counter() - t)
     ik_fps = motion.num_frames / min(ik_times)
     dec_fps = motion.num_frames / min(reps["default"])
@@ -109,6 +114,8 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
         doc |= {"decoder_frames_per_s_full": fps_full, "decoder_ik_ratio_full": fps_full / ik_fps,
                 "full_precision": decoders["full"].decoder.active_precision}
     out, _ = default.run(motion)
+    doc["accuracy"] = accuracy(motion, default.emb, {"decoder": out, "ik": ik_out}
+                               | ({"full": decoders["full"].run(motion)[0]} if "full" in decoders else {}))
     clear_times = []
     for _ in range(3):
         t = time.perf_counter()
@@ -120,6 +127,20 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
             "ik_frames_per_s_with_clearance": motion.num_frames / (min(ik_times) + dt_clear)}
     if gpu.type == "cuda":
         doc["cuda"] = cuda_figures(robot, motion, decoder, gpu, default)
+    return doc
+
+
+def accuracy(motion: HumanMotion, emb: Embodiment, outputs: dict) -> dict:
+    """Errors (:data:`ACCURACY_KEYS`, :func:`~br_sdk.evaluation.scores.evaluate`) of each timed method's output on
+    the bench motion, without the clearance stage as timed, and the decoder's bound ``max(1.15 × IK, IK + 5 mm)``
+    on MAMPJPE (conformed targets)."""
+    doc: dict = {"motion": f"the bench motion ({motion.num_frames} frames), no clearance stage"}
+    for name, out in outputs.items():
+        m = evaluate(out, motion, emb)
+        doc[name] = {k: float(m[k]) for k in ACCURACY_KEYS}
+    ik = doc["ik"]["mampjpe_mm"]
+    doc["bound_mm"] = max(1.15 * ik, ik + 5.0)
+    doc["within_bound"] = doc["decoder"]["mampjpe_mm"] <= doc["bound_mm"]
     return doc
 
 
