@@ -17,10 +17,10 @@ robots:
       heldout_mampjpe_mm: 13.42
     - file: decoders/atlas/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1310644
-      steps: 9345
-      train_seconds: 1080.1
-      heldout_mampjpe_mm: 11.87
+      size_bytes: 784500
+      steps: 10575
+      train_seconds: 1080.2
+      heldout_mampjpe_mm: 11.82
   booster_t1:
     display_name: Booster T1
     spec: embodiments/booster_t1/embodiment.yaml
@@ -36,9 +36,9 @@ robots:
       heldout_mampjpe_mm: 4.75
     - file: decoders/booster_t1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1288396
-      steps: 9293
-      train_seconds: 1080.2
+      size_bytes: 764548
+      steps: 11689
+      train_seconds: 1080.1
       heldout_mampjpe_mm: 3.25
   fourier_gr1t1:
     display_name: Fourier GR1-T1
@@ -55,9 +55,9 @@ robots:
       heldout_mampjpe_mm: 3.93
     - file: decoders/fourier_gr1t1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1313348
-      steps: 9081
-      train_seconds: 1080.1
+      size_bytes: 786428
+      steps: 9971
+      train_seconds: 1080.2
       heldout_mampjpe_mm: 4.01
   fourier_gr2v3:
     display_name: Fourier GR2 (v3.0.1)
@@ -75,10 +75,10 @@ robots:
       heldout_mampjpe_mm: 6.06
     - file: decoders/fourier_gr2v3/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1308204
-      steps: 8601
+      size_bytes: 782060
+      steps: 11041
       train_seconds: 1080.2
-      heldout_mampjpe_mm: 4.04
+      heldout_mampjpe_mm: 4.1
   tienkung:
     display_name: X-Humanoid TienKung 2 Lite
     spec: embodiments/tienkung/embodiment.yaml
@@ -95,10 +95,10 @@ robots:
       heldout_mampjpe_mm: 5.99
     - file: decoders/tienkung/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1287088
-      steps: 9498
+      size_bytes: 763624
+      steps: 12396
       train_seconds: 1080.1
-      heldout_mampjpe_mm: 4.63
+      heldout_mampjpe_mm: 4.61
   unitree_g1:
     display_name: Unitree G1 (29 DoF)
     spec: embodiments/unitree_g1/embodiment.yaml
@@ -114,10 +114,10 @@ robots:
       heldout_mampjpe_mm: 2.18
     - file: decoders/unitree_g1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1312756
-      steps: 7945
+      size_bytes: 785828
+      steps: 9293
       train_seconds: 1080.2
-      heldout_mampjpe_mm: 2.27
+      heldout_mampjpe_mm: 2.26
   unitree_h1:
     display_name: Unitree H1
     spec: embodiments/unitree_h1/embodiment.yaml
@@ -133,10 +133,10 @@ robots:
       heldout_mampjpe_mm: 5.82
     - file: decoders/unitree_h1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1286340
-      steps: 9209
-      train_seconds: 1080.2
-      heldout_mampjpe_mm: 5.94
+      size_bytes: 763260
+      steps: 10816
+      train_seconds: 1080.1
+      heldout_mampjpe_mm: 5.98
   unitree_r1:
     display_name: Unitree R1
     spec: embodiments/unitree_r1/embodiment.yaml
@@ -153,7 +153,7 @@ robots:
       heldout_mampjpe_mm: 6.93
     - file: decoders/unitree_r1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 1302048
-      steps: 9010
+      size_bytes: 777048
+      steps: 11875
       train_seconds: 1080.1
-      heldout_mampjpe_mm: 5.42
+      heldout_mampjpe_mm: 5.47

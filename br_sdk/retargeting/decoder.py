@@ -601,7 +601,8 @@ ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 VARIANTS = ("auto", "full", "distilled")
 """Which of a robot's decoders its name loads (:func:`choose_variant`): ``full`` (``NAME/decoder.safetensors``, the
 shared model + the robot's head), ``distilled`` (``NAME/distilled/decoder.safetensors``: a narrower model of its own
-trained on the full decoder's output, ``br-sdk distill NAME``; ~3× fewer multiply-adds, a little less accurate),
+trained on the full decoder's output, ``br-sdk distill NAME``; the shipped ones 96 wide, ~6× fewer multiply-adds,
+about as accurate),
 ``auto`` = the distilled one where the CPU has no bfloat16 instructions and the robot has one (there float32's
 matrix products dominate the full decoder's time), else the full one."""
 DISTILLED_DIR = "distilled"
@@ -665,8 +666,8 @@ def choose_variant(name_or_path: str | Path, variant: str = "auto", precision: s
         return "full", f"precision {precision} asked for"
     if not bundle_path(name_or_path, "distilled").is_file():
         return "full", f"no distilled decoder of {name_or_path} (br-sdk distill {name_or_path} makes one)"
-    return "distilled", ("no bfloat16 instructions: the distilled decoder in float32, its ~3× fewer "
-                         "multiply-adds faster here than the full one in float32 or int8 (docs/hardware.md)")
+    return "distilled", ("no bfloat16 instructions: the distilled decoder in float32, its narrower layers faster "
+                         "here than the full one in float32 or int8 (docs/hardware.md)")
 
 
 INSTALLED_BESIDE = ("metrics.json", "job.yaml", "curves.png")

@@ -13,8 +13,8 @@ canonical_body: true
 corrections: 1
 correction_gradient: true
 model:
-  hidden: 128                # the full decoders' 256 → 128: ~1/4 of the multiply-adds per frame
-  head_hidden: 128
+  hidden: 96                 # the full decoders' 256 → 96: ~1/6 of the multiply-adds per frame (docs/hardware.md)
+  head_hidden: 96
   dilations: [1, 2, 4]
   kernel: 3
 data:

@@ -8,8 +8,8 @@ correction_gradient: true
 canonical_body: true
 device: auto
 model:
-  hidden: 128
-  head_hidden: 128
+  hidden: 96
+  head_hidden: 96
   dilations:
   - 1
   - 2
