@@ -84,3 +84,31 @@ def test_g1_decoder_is_not_jerkier_than_ik_on_a_walk(fps):
         return jitter(emb.keypoints(rm.root_pos, rm.root_quat, rm.dof_pos), fps)
 
     assert jit(dec.decode(m)) <= jit(br_sdk.retarget(m, emb, method="ik"))
+
+
+def test_distilled_decoder_is_smoothed_as_bfloat16_layers_are():
+    """A distilled decoder's outputs are smoothed before and after its keyframe stage (``smoothed_more``): on a
+    walk its keypoint jitter is well below what the same decoder gives with only the float32 output smoothing, and
+    its keypoints stay as close to the targets (within 0.5 mm MAMPJPE)."""
+    import br_sdk
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.human.generator import generate_clip
+
+    try:
+        emb = br_sdk.get_robot("unitree_g1")
+        dec = br_sdk.load_decoder("unitree_g1", emb, precision="float32", variant="distilled")
+    except BrSdkError as e:
+        pytest.skip(f"unitree_g1 or its distilled decoder unavailable ({e.line()})")
+    assert dec.smoothed_more and not br_sdk.load_decoder("unitree_g1", emb, precision="float32",
+                                                         variant="full").smoothed_more
+    m = generate_clip("walk", seed=1003, duration=6.0)
+    smoothed = dec.decode(m)
+    dec.variant = "full"  # the same network with the float32 path's smoothing only
+    plain = dec.decode(m)
+
+    def jit(rm):
+        return jitter(emb.keypoints(rm.root_pos, rm.root_quat, rm.dof_pos), m.fps)
+
+    assert jit(smoothed) < 0.85 * jit(plain), (jit(smoothed), jit(plain))
+    err = [br_sdk.evaluate(rm, m, emb)["mampjpe_mm"] for rm in (smoothed, plain)]
+    assert err[0] <= err[1] + 0.5, err

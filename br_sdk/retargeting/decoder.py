@@ -84,8 +84,9 @@ outputs are smoothed as bfloat16's are. In bfloat16 the shared network (encoder,
 temporal module, trunk) runs on a bfloat16 copy of its weights, and the robot head's layer stacks compute in
 bfloat16 (:class:`BF16Block`) while its nominal state, additions, kinematics, targets, features and the keyframe
 stage stay float32 or float64. bfloat16's rounding is independent from frame to frame and shows as jitter, so its
-outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`, :data:`BF16_PRE_SMOOTHING_FRAMES`); the
-measurements are in ``docs/experiments/`` and ``docs/hardware.md``."""
+outputs are smoothed a little more (:data:`BF16_SMOOTHING_FRAMES`, :data:`BF16_PRE_SMOOTHING_FRAMES`), as a distilled
+decoder's are (:attr:`Decoder.smoothed_more`); the measurements are in ``docs/experiments/``, ``docs/jitter.md``
+and ``docs/hardware.md``."""
 
 
 class BF16Block(torch.nn.Module):
@@ -344,10 +345,12 @@ OUTPUT_SMOOTHING_FRAMES = 0.5
 """σ (model frames, 30 fps) of the Gaussian over the decoder's outputs: it takes the frame-to-frame noise of a
 network's output (jitter) off at a negligible cost in keypoint error; larger σ trades accuracy for smoothness."""
 BF16_SMOOTHING_FRAMES = 0.6
-"""The same with bfloat16 layers (:data:`PRECISIONS`)."""
+"""The same with bfloat16 or int8 layers (:data:`PRECISIONS`) and for a distilled decoder
+(:attr:`Decoder.smoothed_more`)."""
 BF16_PRE_SMOOTHING_FRAMES = 0.6
-"""σ (model frames) of a Gaussian over the network's outputs *before* the keyframe stage with bfloat16 layers: their
-rounding noise is independent from frame to frame, and the keyframe stage corrects only every
+"""σ (model frames) of a Gaussian over the network's outputs *before* the keyframe stage with bfloat16 or int8 layers
+and for a distilled decoder (:attr:`Decoder.smoothed_more`): their rounding noise (a distilled network's own
+frame-to-frame noise) is independent from frame to frame, and the keyframe stage corrects only every
 :data:`KEYFRAME_EVERY`-th frame, so without it the frames in between keep that noise (``docs/jitter.md``)."""
 SINGLE_POSE_FRAMES = 8
 """A one-frame motion (a single pose) is decoded as this many model frames of that pose held still."""
@@ -418,6 +421,14 @@ class Decoder:
         return self._precision
 
     @property
+    def smoothed_more(self) -> bool:
+        """Whether the outputs are smoothed by :data:`BF16_PRE_SMOOTHING_FRAMES` before the keyframe stage and by
+        :data:`BF16_SMOOTHING_FRAMES` (not :data:`OUTPUT_SMOOTHING_FRAMES`) after it: with bfloat16 or int8 layers
+        (rounding noise) and for a distilled decoder (a narrower network's noise; halves its mocap jitter for
+        +0.1–0.2 mm MAMPJPE, ``docs/jitter.md``)."""
+        return self.bf16 or self.int8 or self.variant == "distilled"
+
+    @property
     def network_targets(self) -> str:
         """The target convention the network was trained with (its job's ``data.targets``; ``"conformed"`` for
         bundles that do not say)."""
@@ -439,7 +450,7 @@ class Decoder:
         """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
 
         ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
-        (:data:`BF16_SMOOTHING_FRAMES` with bfloat16 layers, whose outputs are also smoothed by
+        (:data:`BF16_SMOOTHING_FRAMES` where :attr:`smoothed_more`, whose outputs are also smoothed by
         :data:`BF16_PRE_SMOOTHING_FRAMES` before a keyframe stage), and 0 for a causal (streaming) model, which must
         not see the future. ``targets``: the convention the keyframe stage solves for (the network sees the targets
         it was trained with, :attr:`network_targets`); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
@@ -448,7 +459,7 @@ class Decoder:
         dev = decoding_device(self.device, len(feats), field="device")
         pos, rot, q = (v.cpu() for v in self.run_network(self.stack(dev), feats, H, B, y))
         self.last_device = str(dev)
-        if (self.bf16 or self.int8) and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
+        if self.smoothed_more and self.keyframe_steps > 0 and not self.cfg.causal and len(q) > 1:
             pos, rot, q = _smooth_network_output(pos, rot, q, BF16_PRE_SMOOTHING_FRAMES)
         if self.keyframe_steps > 0:
             every = 1 if self.cfg.causal else self.keyframe_every
@@ -456,7 +467,7 @@ class Decoder:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
             pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
                                          self._weights)
-        default = BF16_SMOOTHING_FRAMES if self.bf16 or self.int8 else OUTPUT_SMOOTHING_FRAMES
+        default = BF16_SMOOTHING_FRAMES if self.smoothed_more else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
 

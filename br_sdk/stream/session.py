@@ -77,8 +77,8 @@ class StreamOptions:
         contact_speed: ... and slower than this (m/s, backward difference).
         smoothing: σ (model frames) of the Gaussian over the outputs (:meth:`StreamSession._output`); None = the
             decoder's offline default (:data:`~br_sdk.retargeting.decoder.OUTPUT_SMOOTHING_FRAMES`, or
-            :data:`~br_sdk.retargeting.decoder.BF16_SMOOTHING_FRAMES` in bfloat16) when the lookahead reaches at
-            least one model frame, else 0 (none).
+            :data:`~br_sdk.retargeting.decoder.BF16_SMOOTHING_FRAMES` where the decoder is ``smoothed_more``) when
+            the lookahead reaches at least one model frame, else 0 (none).
         clearance: each robot frame through :class:`br_sdk.retargeting.clearance.CausalClearance` (limbs apart, every
             geom above the floor, frame by frame); off by default: 0.1-2 ms a frame when limbs are close.
         threads: torch's intra-op threads during a push (restored after it); the per-frame products are small, and
@@ -235,7 +235,7 @@ class StreamSession:
         sigma = self.options.smoothing
         if sigma is None:  # without a future frame the Gaussian only lags (L = 0: +1 mm MAMPJPE on the BVH clips)
             ahead = self.lookahead * self.model_fps / self.fps >= 1
-            sigma = (BF16_SMOOTHING_FRAMES if decoder.bf16 else OUTPUT_SMOOTHING_FRAMES) if ahead else 0.0
+            sigma = (BF16_SMOOTHING_FRAMES if decoder.smoothed_more else OUTPUT_SMOOTHING_FRAMES) if ahead else 0.0
         self.sigma = float(sigma)
         self._radius = int(4 * self.sigma + 0.5)
         self._gauss = np.exp(-0.5 * (np.arange(-self._radius, self._radius + 1) / max(self.sigma, 1e-9)) ** 2)
