@@ -86,10 +86,10 @@ def test_g1_decoder_is_not_jerkier_than_ik_on_a_walk(fps):
     assert jit(dec.decode(m)) <= jit(br_sdk.retarget(m, emb, method="ik"))
 
 
-def test_distilled_decoder_is_smoothed_as_bfloat16_layers_are():
-    """A distilled decoder's outputs are smoothed before and after its keyframe stage (``smoothed_more``): on a
-    walk its keypoint jitter is well below what the same decoder gives with only the float32 output smoothing, and
-    its keypoints stay as close to the targets (within 0.5 mm MAMPJPE)."""
+def test_distilled_decoder_is_smoothed_as_bfloat16_layers_are(monkeypatch):
+    """A distilled decoder's outputs are smoothed before and after its keyframe stage (``smoothed_more``, by name
+    or by path): on a walk its keypoint jitter is well below what the same decoder gives with only the float32
+    output smoothing, and its keypoints stay as close to the targets (within 0.5 mm MAMPJPE)."""
     import br_sdk
     from br_sdk.core.errors import BrSdkError
     from br_sdk.human.generator import generate_clip
@@ -99,11 +99,11 @@ def test_distilled_decoder_is_smoothed_as_bfloat16_layers_are():
         dec = br_sdk.load_decoder("unitree_g1", emb, precision="float32", variant="distilled")
     except BrSdkError as e:
         pytest.skip(f"unitree_g1 or its distilled decoder unavailable ({e.line()})")
-    assert dec.smoothed_more and not br_sdk.load_decoder("unitree_g1", emb, precision="float32",
-                                                         variant="full").smoothed_more
+    assert dec.smoothed_more and br_sdk.load_decoder(dec.path, emb, precision="float32").smoothed_more
+    assert not br_sdk.load_decoder("unitree_g1", emb, precision="float32", variant="full").smoothed_more
     m = generate_clip("walk", seed=1003, duration=6.0)
     smoothed = dec.decode(m)
-    dec.variant = "full"  # the same network with the float32 path's smoothing only
+    monkeypatch.setattr(type(dec), "smoothed_more", property(lambda self: False))  # float32's smoothing only
     plain = dec.decode(m)
 
     def jit(rm):

@@ -424,9 +424,9 @@ class Decoder:
     def smoothed_more(self) -> bool:
         """Whether the outputs are smoothed by :data:`BF16_PRE_SMOOTHING_FRAMES` before the keyframe stage and by
         :data:`BF16_SMOOTHING_FRAMES` (not :data:`OUTPUT_SMOOTHING_FRAMES`) after it: with bfloat16 or int8 layers
-        (rounding noise) and for a distilled decoder (a narrower network's noise; halves its mocap jitter for
-        +0.1–0.2 mm MAMPJPE, ``docs/jitter.md``)."""
-        return self.bf16 or self.int8 or self.variant == "distilled"
+        (rounding noise) and for a distilled decoder, by name or by path (its bundle's job is ``kind: distill``: a
+        narrower network's noise; halves its mocap jitter for +0.1–0.3 mm MAMPJPE, ``docs/jitter.md``)."""
+        return self.bf16 or self.int8 or ((self.meta.get("job") or {}).get("kind") == "distill")
 
     @property
     def network_targets(self) -> str:
