@@ -78,8 +78,7 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
                                                              variant="full"))
     ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
     reps: dict[str, list[float]] = {k: [] for k in decoders}
-    for d in decoders.values():
-        d.run(motion)
+    outs = {k: d.run(motion)[0] for k, d in decoders.items()}  # warm; the outputs the timed passes repeat
     ik.run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))  # warm, as above
     ik_times = []
     for _ in range(IK_REPEATS):  # rounds of decoder passes and one IK pass: both see the machine in the same state
@@ -113,9 +112,9 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
         fps_full = motion.num_frames / min(reps["full"])
         doc |= {"decoder_frames_per_s_full": fps_full, "decoder_ik_ratio_full": fps_full / ik_fps,
                 "full_precision": decoders["full"].decoder.active_precision}
-    out, _ = default.run(motion)
+    out = outs["default"]
     doc["accuracy"] = accuracy(motion, default.emb, {"decoder": out, "ik": ik_out}
-                               | ({"full": decoders["full"].run(motion)[0]} if "full" in decoders else {}))
+                               | ({"full": outs["full"]} if "full" in outs else {}))
     clear_times = []
     for _ in range(3):
         t = time.perf_counter()
