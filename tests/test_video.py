@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 
 import numpy as np
 import pytest
@@ -145,6 +146,8 @@ def _video_or_skip(name: str):
     from conftest import shared_or_skip
 
     if importlib.util.find_spec("mediapipe") is None or importlib.util.find_spec("cv2") is None:
+        if os.environ.get("CI") == "true":  # .ci/run installs MediaPipe: there a missing extra is a failure
+            pytest.fail("mediapipe is not installed in CI (.ci/run installs it without its pins, docs/live.md)")
         pytest.skip('mediapipe is not installed (pip install "br-sdk[video]")')
     return shared_or_skip("videos", name)
 
