@@ -42,3 +42,15 @@ def shared_or_skip(*parts: str) -> Path:
     if not p.exists():
         pytest.skip(f"{p} is absent (test data lives in ../shared beside the checkout)")
     return p
+
+
+def robot_or_skip(name: str):
+    """The registered robot ``name``, or a skip naming why its description is unavailable here (a git-sourced robot
+    offline without ``BR_SDK_ASSET_PATH``)."""
+    import br_sdk
+    from br_sdk.core.errors import AssetError
+
+    try:
+        return br_sdk.get_robot(name)
+    except AssetError as e:
+        pytest.skip(f"{name}: assets unavailable here ({e.line()})")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import robot_or_skip
 
 import br_sdk
 from br_sdk.cli import main
@@ -27,7 +28,7 @@ def test_a_distilled_decoder_is_smaller_and_about_as_accurate_as_its_full_one(na
     from br_sdk.retargeting.decoder import load_decoder
     from br_sdk.robots.motion_checks import robot_keypoints
 
-    emb = br_sdk.get_robot(name)
+    emb = robot_or_skip(name)
     full, small = (load_decoder(name, precision="float32", variant=v) for v in ("full", "distilled"))
     assert small.variant == "distilled" and small.path.parent.name == "distilled"
     assert small.cfg.hidden < full.cfg.hidden and small.path.stat().st_size < full.path.stat().st_size / 2
@@ -74,10 +75,17 @@ def test_retarget_uses_the_shipped_decoder_by_default():
 
 
 def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
-    """``--precision float32`` gives exactly the float32 decoder's motion; bfloat16 differs from it slightly."""
+    """``--precision float32`` gives exactly the float32 decoder's motion; bfloat16 differs from it slightly.
+
+    What "slightly" is depends on the path that ran: with native bfloat16 instructions (AMX / AVX-512 BF16) the joints
+    stay within 0.05 rad of float32; where torch emulates bfloat16 (AVX2-only CPUs) the rounding differs and a
+    redundant joint (the wrist's) moves up to ~0.13 rad while the keypoints barely move. So the test bounds the
+    keypoints (MuJoCo FK) on both paths and the joints by the path's own bound."""
+    from br_sdk.evaluation.metrics import mampjpe
     from br_sdk.human.generator import generate_clip
     from br_sdk.human.npz import save_motion_npz
-    from br_sdk.retargeting.decoder import load_decoder
+    from br_sdk.retargeting.decoder import load_decoder, native_bf16
+    from br_sdk.robots.motion_checks import robot_keypoints
 
     src = save_motion_npz(generate_clip("wave", seed=2, duration=2.0), tmp_path / "wave.npz")
     runs = {}
@@ -88,7 +96,13 @@ def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
         runs[p] = br_sdk.RobotMotion.load(out).dof_pos
     want = load_decoder("unitree_g1", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
     np.testing.assert_array_equal(runs["float32"], want)
-    assert 0 < np.abs(runs["bfloat16"] - want).max() < 0.05
+    joint_bound = 0.05 if native_bf16() else 0.25
+    assert 0 < np.abs(runs["bfloat16"] - want).max() < joint_bound
+    emb, human = br_sdk.get_robot("unitree_g1"), br_sdk.load_motion(src)
+    kp = {p: robot_keypoints(br_sdk.RobotMotion.load(tmp_path / f"{p}.npz"), emb) for p in runs}
+    assert np.linalg.norm(kp["bfloat16"] - kp["float32"], axis=-1).max() < 0.008  # metres, every keypoint and frame
+    y = emb.targets(human.keypoints)
+    assert abs(mampjpe(kp["bfloat16"], y) - mampjpe(kp["float32"], y)) < 0.5  # mm
 
 
 def test_retarget_cli_keyframe_steps(tmp_path, capsys):
