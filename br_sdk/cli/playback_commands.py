@@ -137,8 +137,7 @@ def _print_physics(doc: dict) -> None:
     print(f"  bad frames {f['bad_frames']} of {f['frames']}, longest run {f['longest_bad_run_frames']} from frame "
           f"{f['longest_bad_run_start']}")
     if doc.get("exec_success") is None:
-        why = doc.get("exec_unavailable") or "skipped (--no-exec)"
-        print(f"execution: {why}")
+        print("execution: skipped (--no-exec)")
         return
     ex = doc.get("exec") or {}
     rtf = ex.get("realtime_factor")

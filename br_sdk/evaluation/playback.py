@@ -26,7 +26,6 @@ translucent ghost (:data:`GHOST_RGBA`); after a failure the simulated robot stay
 """
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -36,6 +35,7 @@ import numpy as np
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.physics.feasibility import MU_DEFAULT, feasibility
+from br_sdk.physics.tracker import execute as tracker_execute
 from br_sdk.robots.collisions import PENETRATION_TOL, collision_checker
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
@@ -95,20 +95,9 @@ GHOST_RGBA = (0.3, 0.6, 1.0, 0.35)
 """Colour and opacity of the reference drawn as a ghost over the simulated robot."""
 
 
-def _tracker_execute() -> Callable | None:
-    """:func:`br_sdk.physics.tracker.execute` when the tracker is installed, else None."""
-    try:
-        mod = importlib.import_module("br_sdk.physics.tracker")
-    except ModuleNotFoundError as e:
-        if e.name != "br_sdk.physics.tracker":
-            raise
-        return None
-    return getattr(mod, "execute", None)
-
-
 def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, execute: bool = True,
                   progress: Callable[[int], None] | None = None) -> tuple[dict, np.ndarray | None]:
-    """Feasibility and (``execute`` and the tracker installed) closed-loop execution of a robot motion.
+    """Feasibility and (with ``execute``) closed-loop execution of a robot motion.
 
     Returns:
         ``(doc, executed qpos [frames, 7 + d] or None)``; ``doc`` has ``feasible`` (bool), ``feasibility``
@@ -120,13 +109,10 @@ def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, e
     rep = feasibility(rm, emb, mu=mu)
     doc: dict = {"feasible": rep.feasible, "feasibility": rep.summary(), "exec_success": None, "exec_frames": None,
                  "exec_mampjpe_mm": None, "failure": None}
-    run = _tracker_execute() if execute else None
-    if run is None:
-        doc["exec"] = None if execute else "skipped"
-        if execute:
-            doc["exec_unavailable"] = "br_sdk.physics.tracker is not installed"
+    if not execute:
+        doc["exec"] = "skipped"
         return doc, None
-    res = run(rm, emb, contacts=rep.contacts, progress=progress)
+    res = tracker_execute(rm, emb, contacts=rep.contacts, progress=progress)
     summary = res.to_dict() if hasattr(res, "to_dict") else {}
     mpj = float(res.mampjpe_mm)
     doc |= {"exec_success": bool(res.success), "exec_frames": int(res.frames),
