@@ -125,7 +125,7 @@ def _plain_position_ik(emb, y: np.ndarray) -> np.ndarray:
     from scipy.optimize import least_squares
     from scipy.spatial.transform import Rotation
 
-    from br_sdk.human.alignment import kabsch
+    from br_sdk.core.geometry import kabsch
     from br_sdk.robots.embodiment import mj_points
 
     m, d, pts = emb.model, mujoco.MjData(emb.model), emb.keypoint_points()

@@ -173,21 +173,22 @@ def test_standing_20s_all_robots(name):
 
 
 def test_project_to_polygon_by_hand():
-    from br_sdk.physics.tracker_balance import project_to_polygon
+    from br_sdk.core.geometry import project_to_polygon
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    np.testing.assert_allclose(project_to_polygon(np.array([0.3, 0.6]), square, 0.0), [0.3, 0.6])
-    np.testing.assert_allclose(project_to_polygon(np.array([2.0, 0.5]), square, 0.0), [1.0, 0.5])
-    np.testing.assert_allclose(project_to_polygon(np.array([-1.0, -2.0]), square, 0.0), [0.0, 0.0])
+    np.testing.assert_allclose(project_to_polygon(np.array([0.3, 0.6]), square, shrink=0.0), [0.3, 0.6])
+    np.testing.assert_allclose(project_to_polygon(np.array([2.0, 0.5]), square, shrink=0.0), [1.0, 0.5])
+    np.testing.assert_allclose(project_to_polygon(np.array([-1.0, -2.0]), square, shrink=0.0), [0.0, 0.0])
     # shrunk by half around the centre: [0.25, 0.75]²
-    np.testing.assert_allclose(project_to_polygon(np.array([0.0, 0.5]), square, 0.5), [0.25, 0.5])
+    np.testing.assert_allclose(project_to_polygon(np.array([0.0, 0.5]), square, shrink=0.5), [0.25, 0.5])
     # two points: the segment
-    np.testing.assert_allclose(project_to_polygon(np.array([0.5, 1.0]), square[:2], 0.0), [0.5, 0.0])
+    np.testing.assert_allclose(project_to_polygon(np.array([0.5, 1.0]), square[:2], shrink=0.0), [0.5, 0.0])
 
 
 def test_balanced_com_moves_a_static_com_over_its_foot():
     """A CoM held still beside the only stance foot has its ZMP (= the CoM, static) outside the foot; the plan moves
     it over the foot, and the plan's ZMP, by an independent finite difference, lies inside the foot."""
-    from br_sdk.physics.tracker_balance import balanced_com, project_to_polygon
+    from br_sdk.core.geometry import project_to_polygon
+    from br_sdk.physics.tracker_balance import balanced_com
     t, fps = 90, 30.0
     foot = np.array([[-0.1, 0.05, 0.0], [0.1, 0.05, 0.0], [0.1, 0.15, 0.0], [-0.1, 0.15, 0.0]])
     soles = np.tile(foot, (t, 1, 1))
@@ -197,5 +198,5 @@ def test_balanced_com_moves_a_static_com_over_its_foot():
     acc = np.gradient(np.gradient(plan[:, :2], axis=0), axis=0) * fps * fps
     zmp = plan[:, :2] - 0.7 / 9.81 * acc
     for p in zmp[5:-5]:
-        assert np.linalg.norm(project_to_polygon(p, foot[:, :2], 0.0) - p) < 2e-3
+        assert np.linalg.norm(project_to_polygon(p, foot[:, :2], shrink=0.0) - p) < 2e-3
     assert 0.05 < plan[t // 2, 1] < 0.15

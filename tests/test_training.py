@@ -159,7 +159,7 @@ def test_direction_augmentation_turns_links_rigidly():
     v0, v1 = link_vectors(m.keypoints), link_vectors(turned.keypoints)
     cos = (v0 * v1).sum(-1) / np.linalg.norm(v0, axis=-1) / np.linalg.norm(v1, axis=-1)
     assert cos.min() < np.cos(np.radians(1.0))  # directions did turn
-    from br_sdk.human.alignment import kabsch
+    from br_sdk.core.geometry import kabsch
 
     for i in range(v0.shape[1]):  # ... by one constant rotation per link: v1 = f R v0 for every frame
         x = np.concatenate([v0[:, i], -v0[:, i]]).astype(np.float64)  # ± copies: centroid 0, a pure rotation
@@ -201,7 +201,8 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
     and the robot targets of a proportion-augmented copy are the same keypoints again (so its labels hold)."""
     import numpy as np
 
-    from br_sdk.human.alignment import kabsch, robot_targets
+    from br_sdk.core.geometry import kabsch
+    from br_sdk.human.alignment import robot_targets
     from br_sdk.learn.data import augment_proportions, robot_space_motions
     from br_sdk.robots.embodiment import mj_points
 

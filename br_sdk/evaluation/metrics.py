@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
+from br_sdk.core.geometry import kabsch
 from br_sdk.core.keypoints import FEET, KEYPOINT_INDEX
-from br_sdk.human.alignment import kabsch
 from br_sdk.human.contacts import detect_contacts
 
 K = KEYPOINT_INDEX

@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 
 from br_sdk.core.errors import MotionError
+from br_sdk.core.geometry import kabsch, kabsch_torch
 from br_sdk.core.keypoints import KEYPOINTS, LINK_NAMES, PARENTS
 
 if TYPE_CHECKING:
@@ -135,32 +136,6 @@ def _scaled_chain(root, a, ratio, parent):  # pragma: no cover - compiled
     return y
 
 
-def kabsch(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Best rigid transform of point sets: ``R x + t ≈ y`` in least squares, det R = +1, no scale.
-
-    Args:
-        x, y: [..., N, 3].
-
-    Returns:
-        (R [..., 3, 3], t [..., 3]) float64.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    cx = x.mean(axis=-2, keepdims=True)
-    cy = y.mean(axis=-2, keepdims=True)
-    h = np.swapaxes(x - cx, -1, -2) @ (y - cy)  # [..., 3, 3] = Σ x_c y_cᵀ
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
-    d = np.where(d == 0, 1.0, d)
-    corr = np.zeros(h.shape)
-    corr[..., 0, 0] = 1.0
-    corr[..., 1, 1] = 1.0
-    corr[..., 2, 2] = d
-    r = np.swapaxes(vt, -1, -2) @ corr @ np.swapaxes(u, -1, -2)
-    t = cy[..., 0, :] - np.einsum("...ij,...j->...i", r, cx[..., 0, :])
-    return r, t
-
-
 def procrustes_align(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Per-frame rigid alignment of x onto y (Kabsch: rotation + translation, no scale, proper rotation).
 
@@ -206,19 +181,8 @@ def align_morphology_torch(keypoints: torch.Tensor, robot_lengths: torch.Tensor,
 def procrustes_align_torch(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Torch version of :func:`procrustes_align`: [..., N, 3] x aligned onto y (differentiable through the SVD;
     gradients are ill-defined only for degenerate, e.g. collinear, point sets)."""
-    import torch
-
-    cx = x.mean(dim=-2, keepdim=True)
-    cy = y.mean(dim=-2, keepdim=True)
-    h = (x - cx).transpose(-1, -2) @ (y - cy)
-    u, _, vh = torch.linalg.svd(h)
-    v = vh.transpose(-1, -2)
-    d = torch.sign(torch.linalg.det(v @ u.transpose(-1, -2)))
-    d = torch.where(d == 0, torch.ones_like(d), d)
-    ones = torch.ones_like(d)
-    corr = torch.diag_embed(torch.stack([ones, ones, d], dim=-1))
-    r = v @ corr @ u.transpose(-1, -2)
-    return (x - cx) @ r.transpose(-1, -2) + cy
+    r = kabsch_torch(x, y)
+    return (x - x.mean(dim=-2, keepdim=True)) @ r.transpose(-1, -2) + y.mean(dim=-2, keepdim=True)
 
 
 LEG_LINKS = tuple(LINK_NAMES.index(n) for n in ("left_knee", "left_ankle", "right_knee", "right_ankle"))

@@ -22,6 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from br_sdk.core.geometry import GRAVITY
 from br_sdk.core.keypoints import FOOT_KEYPOINTS
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.body import (
@@ -37,7 +38,6 @@ from br_sdk.human.body import (
 )
 from br_sdk.human.contacts import clean_runs
 
-G = 9.81
 _LEG_DOFS = [i for i, n in enumerate(DOF_NAMES) if any(k in n for k in ("hip", "knee", "ankle"))]
 CONTACT_HEIGHT = 0.02
 CONTACT_SPEED = 0.2
@@ -384,7 +384,7 @@ def _jump(c: _Clip, rng: np.random.Generator, body: Body) -> None:
         tau = t[m] - t_take
         dur = t_land - t_take
         c.flight[m] = True
-        c.flight_z[m] = 0.5 * G * tau * (dur - tau)
+        c.flight_z[m] = 0.5 * GRAVITY * tau * (dur - tau)
         c.flight_v[m] = v
 
 

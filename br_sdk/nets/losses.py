@@ -18,6 +18,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from br_sdk.core.geometry import kabsch_torch
 from br_sdk.core.keypoints import DIRECTED_LINKS
 from br_sdk.nets.features import trunk_frame
 
@@ -28,15 +29,8 @@ SMOOTH_L1_BETA = 0.02
 def procrustes_fixed(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """x [..., N, 3] aligned onto y by the per-frame optimal rotation + translation, which are not differentiated."""
     with torch.no_grad():
-        cx, cy = x.mean(-2, keepdim=True), y.mean(-2, keepdim=True)
-        h = (x - cx).transpose(-1, -2) @ (y - cy)
-        u, _, vh = torch.linalg.svd(h)
-        v = vh.transpose(-1, -2)
-        d = torch.sign(torch.linalg.det(v @ u.transpose(-1, -2)))
-        d = torch.where(d == 0, torch.ones_like(d), d)
-        corr = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
-        r = v @ corr @ u.transpose(-1, -2)
-    return (x - x.mean(-2, keepdim=True)) @ r.transpose(-1, -2) + cy
+        r = kabsch_torch(x, y)
+    return (x - x.mean(-2, keepdim=True)) @ r.transpose(-1, -2) + y.mean(-2, keepdim=True)
 
 
 def motion_losses(x: torch.Tensor, y: torch.Tensor, q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor,

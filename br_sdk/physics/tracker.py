@@ -41,6 +41,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from br_sdk.core.errors import BrSdkError
+from br_sdk.core.geometry import GRAVITY, kabsch, skew
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.timeseries import smooth
@@ -382,11 +383,6 @@ def _hull_area(pts: np.ndarray) -> float:
         return 0.0
 
 
-def _skew(r: np.ndarray) -> np.ndarray:
-    """[3, 3] the cross-product matrix of r: ``_skew(r) @ x == np.cross(r, x)``."""
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
 def _rot_z(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -674,7 +670,7 @@ class WholeBodyQP:
         a = r["plan_acc"] + g.com_kp * (com_t - com) + g.com_kd * (com_v - vcom)
         task(jc, a, g.com_w)
         # capture-point error (xy): where a swing foot lands in addition to the reference's step
-        omega0 = np.sqrt(9.81 / max(com_t[2], 0.1))
+        omega0 = np.sqrt(GRAVITY / max(com_t[2], 0.1))
         cp_err = g.step_gain * ((com - com_t) + (vcom - com_v) / omega0)
         cp_err[2] = 0.0
         # feet
@@ -691,7 +687,7 @@ class WholeBodyQP:
                 w_f = ramp[f] if ref.feet[kn, f] else 1.0
                 for p in slots:
                     rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
-                    jpp = jpf - _skew(rel) @ jrf
+                    jpp = jpf - skew(rel) @ jrf
                     a = -g.stance_kd * (jpp @ v)
                     a[2] -= g.settle_kp * max(sole_pos[p, 2] - g.settle_height, 0.0)  # a lifted corner comes down
                     task(jpp, a, g.stance_w)
@@ -702,7 +698,7 @@ class WholeBodyQP:
                 if self.sim_contacts:  # forces where the foot's geoms touch the ground in the simulation
                     pts = self._foot_contacts(d, f, len(slots))
                     for p, pos in zip(slots, pts, strict=False):
-                        jsole[p] = jpf - _skew(pos - d.xpos[b]) @ jrf
+                        jsole[p] = jpf - skew(pos - d.xpos[b]) @ jrf
                         sole_w[p] = w_f
             else:
                 a = (foot_acc[f] + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
@@ -775,15 +771,9 @@ def check_termination(root_z: float, root_z_ref: float, root_quat: np.ndarray, r
 
 def _kabsch_error(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """[T] mm: per-frame mean distance after the rigid (rotation + translation) alignment of x [T, K, 3] onto y."""
-    xc = x - x.mean(1, keepdims=True)
-    yc = y - y.mean(1, keepdims=True)
-    u, _, vt = np.linalg.svd(np.einsum("tki,tkj->tij", xc, yc))
-    s = np.sign(np.linalg.det(np.einsum("tij,tjk->tik", u, vt)))
-    dmat = np.tile(np.eye(3), (len(x), 1, 1))
-    dmat[:, 2, 2] = s
-    r = np.einsum("tji,tjk,tlk->til", vt, dmat, u)  # r = V D Uᵀ maps x onto y
-    xa = np.einsum("tij,tkj->tki", r, xc)
-    return 1000.0 * np.linalg.norm(xa - yc, axis=-1).mean(-1)
+    r, t = kabsch(x, y)
+    xa = np.einsum("tij,tkj->tki", r, np.asarray(x, np.float64)) + t[:, None, :]
+    return 1000.0 * np.linalg.norm(xa - y, axis=-1).mean(-1)
 
 
 def _initial_state(model: mujoco.MjModel, data: mujoco.MjData, qpos: np.ndarray, qvel: np.ndarray) -> None:

@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import diags, identity
 from scipy.sparse.linalg import spsolve
-from scipy.spatial import ConvexHull, QhullError
 
-G = 9.81
+from br_sdk.core.geometry import cart_table_zmp, project_to_polygon
+
 SUPPORT_SHRINK = 0.85
 """Fraction by which the support polygon shrinks towards its centroid (a margin for the tracker's errors)."""
 ZMP_REF_WEIGHT = 0.1
@@ -33,38 +33,6 @@ START_FRAMES = 2
 velocity at the start, where the execution begins from the reference's state)."""
 ROUNDS = 4
 """Rounds of project-and-solve."""
-
-
-def project_to_polygon(p: np.ndarray, pts: np.ndarray, shrink: float = SUPPORT_SHRINK) -> np.ndarray:
-    """The point of the convex hull of ``pts`` [N, 2] (shrunk by ``shrink`` towards its centroid) nearest to ``p``
-    [2] (``p`` itself when inside). A degenerate hull (one point, or points on a line) projects onto the points'
-    segment."""
-    pts = np.asarray(pts, float)
-    c = pts.mean(0)
-    pts = c + (1.0 - shrink) * (pts - c)
-    try:
-        hull = pts[ConvexHull(pts).vertices] if len(pts) >= 3 else pts
-    except QhullError:
-        hull = pts
-    if len(hull) >= 3:
-        edges = np.roll(hull, -1, axis=0) - hull
-        cross = edges[:, 0] * (p[1] - hull[:, 1]) - edges[:, 1] * (p[0] - hull[:, 0])
-        if (cross >= 0).all():  # ConvexHull orders 2-D vertices counter-clockwise
-            return p.copy()
-        segs = list(zip(hull, np.roll(hull, -1, axis=0), strict=True))
-    elif len(hull) == 2:
-        segs = [(hull[0], hull[1])]
-    else:
-        return hull[0].copy()
-    best, dist = p, np.inf
-    for a, b in segs:
-        ab = b - a
-        u = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
-        q = a + u * ab
-        e = np.linalg.norm(p - q)
-        if e < dist:
-            best, dist = q, e
-    return best
 
 
 def _second_difference(t: int, fps: float):
@@ -80,9 +48,7 @@ def _second_difference(t: int, fps: float):
 def zmp(com: np.ndarray, fps: float) -> np.ndarray:
     """[T, 2] ZMP (m) of a CoM trajectory ``com`` [T, 3] under the linear inverted pendulum with its own height."""
     d2 = _second_difference(len(com), fps)
-    acc = d2 @ com
-    k = com[:, 2] / np.maximum(G + acc[:, 2], 0.1 * G)
-    return com[:, :2] - k[:, None] * acc[:, :2]
+    return cart_table_zmp(com, d2 @ com)[0]
 
 
 def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: float, *,
@@ -104,8 +70,7 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
     if t < 3:
         return com.copy()
     d2 = _second_difference(t, fps)
-    acc_z = d2 @ com[:, 2]
-    k = com[:, 2] / np.maximum(G + acc_z, 0.1 * G)
+    _, k = cart_table_zmp(com, d2 @ com)
     supported = schedule.any(1)
     A = (identity(t, format="csr") - diags(k) @ d2)
     W = diags(supported.astype(float))
@@ -120,7 +85,7 @@ def balanced_com(com: np.ndarray, soles: np.ndarray, schedule: np.ndarray, fps: 
         p = plan[:, :2] - k[:, None] * (d2 @ plan[:, :2])
         target = p.copy()
         for i in np.flatnonzero(supported):
-            target[i] = project_to_polygon(p[i], soles[i, schedule[i], :2], shrink)
+            target[i] = project_to_polygon(p[i], soles[i, schedule[i], :2], shrink=shrink)
         if np.allclose(target, p, atol=1e-4):
             break
         for ax in range(2):

@@ -28,12 +28,11 @@ import numpy as np
 from scipy import sparse
 from scipy.signal import savgol_filter
 from scipy.sparse.linalg import spsolve
-from scipy.spatial import ConvexHull, QhullError
 
 from br_sdk.core.errors import MotionError
+from br_sdk.core.geometry import cart_table_zmp, project_to_polygon
 from br_sdk.robots.embodiment import Embodiment
 
-G = 9.81
 DERIVATIVE_WINDOW_S = 0.15
 """s: the Savitzky-Golay window of the CoM acceleration (the feasibility stage's own)."""
 
@@ -78,39 +77,7 @@ def zmp(com: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     else:
         win = min(win, T - (1 - T % 2))
         acc = savgol_filter(com, win, 3, deriv=2, delta=1.0 / fps, axis=0, mode="interp")
-    k = com[:, 2] / np.maximum(G + acc[:, 2], 0.1 * G)
-    return com[:, :2] - k[:, None] * acc[:, :2], k
-
-
-def _closest_in_polygon(p: np.ndarray, pts: np.ndarray, margin: float) -> np.ndarray:
-    """The point of the convex hull of ``pts`` [n, 2], shrunk by ``margin``, closest to ``p`` [2]."""
-    try:
-        hull = ConvexHull(pts)
-    except (QhullError, ValueError):  # a segment or a point: its centre
-        return pts.mean(0)
-    eq = hull.equations.copy()  # n·x + b ≤ 0 inside
-    eq[:, 2] += margin
-    if (eq[:, :2] @ p + eq[:, 2] <= 0).all():
-        return p
-    # the closest point of the shrunk polygon (a handful of edges): the feasible projections onto the edge lines and
-    # the feasible vertices, the nearest of them
-    cands = []
-    for n, b in zip(eq[:, :2], eq[:, 2], strict=True):
-        x = p - (n @ p + b) * n
-        if (eq[:, :2] @ x + eq[:, 2] <= 1e-9).all():
-            cands.append(x)
-    for i in range(len(eq)):
-        for j in range(i + 1, len(eq)):
-            M = eq[[i, j], :2]
-            if abs(np.linalg.det(M)) < 1e-12:
-                continue
-            x = np.linalg.solve(M, -eq[[i, j], 2])
-            if (eq[:, :2] @ x + eq[:, 2] <= 1e-9).all():
-                cands.append(x)
-    if not cands:  # the margin swallowed the polygon
-        return pts.mean(0)
-    cands = np.array(cands)
-    return cands[np.argmin(np.linalg.norm(cands - p, axis=1))]
+    return cart_table_zmp(com, acc)
 
 
 def balance_offsets(qpos: np.ndarray, soles: np.ndarray, sole_foot: np.ndarray, contacts: np.ndarray, fps: float,
@@ -136,7 +103,7 @@ def balance_offsets(qpos: np.ndarray, soles: np.ndarray, sole_foot: np.ndarray, 
     for t in np.flatnonzero(contacts.any(1)):
         pts = soles[t, contacts[t][sole_foot], :2]
         if len(pts):
-            err[t] = _closest_in_polygon(p[t], pts, opt.margin) - p[t]
+            err[t] = project_to_polygon(p[t], pts, margin=opt.margin) - p[t]
     outside = np.linalg.norm(err, axis=1) > 1e-9
     if not outside.any() or T < 3:
         return np.zeros((T, 2)), {"zmp_outside_frames": 0, "zmp_error_p95_m": 0.0, "zmp_error_p95_after_m": 0.0}

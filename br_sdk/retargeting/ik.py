@@ -37,10 +37,10 @@ import numpy as np
 import qpsolvers
 
 from br_sdk.core.errors import BrSdkError, MotionError
+from br_sdk.core.geometry import kabsch
 from br_sdk.core.keypoints import DIRECTED_LINKS, KEYPOINT_INDEX
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import matrix_to_wxyz
-from br_sdk.human.alignment import kabsch
 from br_sdk.robots.embodiment import Embodiment, mj_points, random_configurations
 from br_sdk.solve.weights import TaskWeights
 

@@ -21,11 +21,8 @@ import mujoco
 import numpy as np
 import torch
 
+from br_sdk.core.geometry import skew
 from br_sdk.core.rotations import as_matrix, wxyz_to_matrix
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 class _Tree:
@@ -111,7 +108,7 @@ class KeypointFK(torch.nn.Module):
         buf("_node_dof", [dof_of[n] for n in order], torch.long)
         buf("_parent", [new[tree.parent[n]] - first[tree.level[n] - 1] for n in order], torch.long)  # in its level
         buf("_ref", [tree.ref[n] for n in order])
-        K = [_skew(tree.axis[n]) for n in order]
+        K = [skew(tree.axis[n]) for n in order]
         buf("_A0", [tree.C_R[n] for n in order])  # R_local = A0 + sin θ A1 + (1 − cos θ) A2 for a hinge
         buf("_A1", [tree.C_R[n] @ k for n, k in zip(order, K, strict=True)])
         buf("_A2", [tree.C_R[n] @ k @ k for n, k in zip(order, K, strict=True)])
