@@ -183,3 +183,30 @@ def test_training_table_and_ik_labels_follow_the_jobs_targets(mini_spec):
     assert DataSpec().targets == "conformed"
     with pytest.raises(ValueError):
         DataSpec(targets="smpl")
+
+
+def test_a_single_pose_is_decoded_for_the_targets_asked(tmp_path, capsys):
+    """`br-sdk retarget ONE_FRAME.npz --targets paper` decodes the pose held still with the paper's targets (the
+    held pose keeps the source root, which the paper's targets use): the same joints as decoding that held motion
+    with ``targets="paper"``, and not the conformed targets' joints."""
+    import br_sdk
+    from br_sdk.cli import main
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.human.npz import save_motion_npz
+    from br_sdk.retargeting.decoder import SINGLE_POSE_FRAMES, load_decoder
+
+    clip = generate_clip("reach", seed=4, duration=1.0)
+    pose = HumanMotion(clip.keypoints[10:11], clip.fps, root=clip.keypoints[10:11, K["pelvis"]] + [0.0, 0.03, 0.05])
+    src = save_motion_npz(pose, tmp_path / "pose.npz")
+    out = {}
+    for t in ("paper", "conformed"):
+        assert main(["retarget", str(src), "--robot", "unitree_g1", "--targets", t, "--precision", "float32",
+                     "--no-clearance", "--out", str(tmp_path / f"{t}.npz")]) == 0
+        out[t] = br_sdk.RobotMotion.load(tmp_path / f"{t}.npz").dof_pos
+    capsys.readouterr()
+    dec = load_decoder("unitree_g1", precision="float32")
+    loaded = br_sdk.load_motion(src)
+    held = HumanMotion(np.repeat(loaded.keypoints, SINGLE_POSE_FRAMES, 0), dec.cfg.fps,
+                       root=None if loaded.root is None else np.repeat(loaded.root, SINGLE_POSE_FRAMES, 0))
+    np.testing.assert_allclose(out["paper"], dec.decode(held, targets="paper").dof_pos[:1], atol=1e-6)
+    assert np.abs(out["paper"] - out["conformed"]).max() > 1e-3

@@ -26,7 +26,7 @@ import json
 import platform
 import re
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -509,8 +509,11 @@ class Decoder:
         if motion.num_frames == 0:
             raise DecoderError("the motion has no frames", field="keypoints", fix="give at least one frame")
         if motion.num_frames == 1:  # a single pose: decoded as that pose held still, at the model's rate
-            held = HumanMotion(np.repeat(motion.keypoints, SINGLE_POSE_FRAMES, axis=0), self.cfg.fps)
-            out = self.decode(held)
+            held = replace(
+                motion, keypoints=np.repeat(motion.keypoints, SINGLE_POSE_FRAMES, axis=0), fps=self.cfg.fps,
+                contacts=None if motion.contacts is None else np.repeat(motion.contacts, SINGLE_POSE_FRAMES, axis=0),
+                root=None if motion.root is None else np.repeat(motion.root, SINGLE_POSE_FRAMES, axis=0))
+            out = self.decode(held, targets=targets)
             return RobotMotion(out.root_pos[:1], out.root_quat[:1], out.dof_pos[:1], motion.fps, out.joint_names,
                                out.robot, out.spec_sha256)
         kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
