@@ -16,6 +16,7 @@ from br_sdk.core.keypoints import KEYPOINTS
 from br_sdk.core.paths import BUILTIN_EMBODIMENTS
 from br_sdk.robots.autospec import PartialHumanoidError, propose
 from br_sdk.robots.embodiment import load_embodiment, mj_points
+from br_sdk.robots.spec import EmbodimentSpec
 
 ARMS = ("shoulder", "elbow", "wrist", "hand")
 LEGS = ("hip", "knee", "ankle", "foot")
@@ -108,7 +109,9 @@ def test_bad_source_is_one_line(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------ the eight built-ins
 BUILTINS = tuple(sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodiment.yaml")))
-GIT_SOURCED = {"unitree_r1", "fourier_gr2v3", "tienkung", "atlas"}
+GIT_SOURCED = {n for n in BUILTINS
+               if EmbodimentSpec.from_yaml(BUILTIN_EMBODIMENTS / n / "embodiment.yaml").source.kind == "git"}
+"""The built-ins whose description is fetched from a pinned git repository (offline: ../shared/robots)."""
 
 
 def compare_with_builtin(name: str) -> dict:

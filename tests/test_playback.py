@@ -54,17 +54,16 @@ def test_limits_speed_and_penetration_are_found_where_they_are(mini):
 
 
 def test_physics_check_standing_and_floating(mini):
-    """``--physics``: standing at the nominal pose is feasible (the feet carry the weight) and, when the tracker is
-    installed, executed to the end; the same pose 10 cm above the ground is infeasible (the whole weight is
+    """``--physics``: standing at the nominal pose is feasible (the feet carry the weight) and executed to
+    the end; the same pose 10 cm above the ground is infeasible (the whole weight is
     residual)."""
     from br_sdk.evaluation.playback import physics_check
 
     doc, sim = physics_check(_standing(mini, 15), mini)
     assert doc["feasible"] and doc["feasibility"]["residual_force_p95"] < 1e-3
     assert doc["feasibility"]["torque_ratio_p95"] < 1.0
-    if doc["exec_success"] is not None:
-        assert doc["exec_success"] and doc["exec_frames"] == 15 and doc["failure"] is None
-        assert sim.shape == (15, mini.model.nq) and doc["exec_mampjpe_mm"] < 20
+    assert doc["exec_success"] and doc["exec_frames"] == 15 and doc["failure"] is None
+    assert sim.shape == (15, mini.model.nq) and doc["exec_mampjpe_mm"] < 20
     lifted = _standing(mini, 15)
     lifted.root_pos[:, 2] += 0.1
     doc, sim = physics_check(lifted, mini, execute=False)

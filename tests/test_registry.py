@@ -19,7 +19,7 @@ BUILTIN = tuple(sorted(p.parent.name for p in BUILTIN_EMBODIMENTS.glob("*/embodi
 
 
 def test_the_eight_builtins_are_listed():
-    assert set(BUILTIN) <= set(br_sdk.list_robots())
+    assert len(BUILTIN) == 8 and set(BUILTIN) <= set(br_sdk.list_robots())  # an empty folder glob cannot pass
 
 
 def test_g1_has_29_dof():
