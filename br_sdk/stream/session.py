@@ -51,7 +51,14 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.keypoints import FEET, KEYPOINTS, LINK_NAMES
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.rotations import matrix_to_wxyz
-from br_sdk.human.alignment import align_morphology, conform_trunk, leg_scale, link_vectors, robot_lengths_array
+from br_sdk.human.alignment import (
+    MIN_LINK_LENGTH,
+    align_morphology,
+    conform_trunk,
+    leg_scale,
+    link_vectors,
+    robot_lengths_array,
+)
 from br_sdk.human.npz import joints_to_keypoints
 from br_sdk.nets.features import CANONICAL_LENGTHS, CANONICAL_TRUNK, canonicalise
 from br_sdk.retargeting.clearance import CausalClearance
@@ -59,9 +66,28 @@ from br_sdk.retargeting.decoder import BF16_SMOOTHING_FRAMES, OUTPUT_SMOOTHING_F
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import resolve_robot
 
+MAX_COORDINATE_M = 1000.0
+"""Metres: the largest coordinate a frame may have (a larger one is not a body in metres; far below float32's
+range, so nothing downstream overflows)."""
+
 
 class StreamError(BrSdkError):
-    """A frame or a setting a stream cannot use; the session's state is unchanged."""
+    """A frame or a setting a stream cannot use; the session's state is unchanged (but for a failure inside the
+    pipeline, after the frame was checked: the session is then closed, :meth:`StreamSession.push_keypoints`)."""
+
+
+def check_coordinates(a: np.ndarray, field: str = "frame") -> np.ndarray:
+    """``a`` [..., 3] (m) as float64 if it is finite in float32 (the dtype the pipeline computes in) and every
+    coordinate is within ±:data:`MAX_COORDINATE_M`; else StreamError."""
+    a = np.asarray(a, np.float64)
+    if not np.isfinite(a.astype(np.float32)).all():
+        raise StreamError("the frame contains NaN or inf (in float32)", field=field,
+                          fix="send only frames with every keypoint (fill gaps before)")
+    big = float(np.abs(a).max(initial=0.0))
+    if big > MAX_COORDINATE_M:
+        raise StreamError(f"a coordinate is {big:.3g} m from the origin (more than {MAX_COORDINATE_M:g} m)",
+                          field=field, fix="send metres, Z-up, near the origin")
+    return a
 
 
 @dataclass(frozen=True)
@@ -277,19 +303,31 @@ class StreamSession:
             frame: [18, 3] keypoints (m, Z-up), or [J, 3] joints of the session's ``skeleton``.
 
         Raises:
-            StreamError: wrong shape, NaN/inf, or a closed session (the session is unchanged).
+            StreamError: wrong shape, NaN/inf in float32, a coordinate beyond ±:data:`MAX_COORDINATE_M`, a link of
+                zero length, or a closed session (the session is unchanged).
         """
         return self.push_keypoints(self.check_frame(frame))
 
     def push_keypoints(self, keypoints: np.ndarray) -> list[RobotFrame]:
         """:meth:`push` of a frame already given as the 18 keypoints [18, 3] (m), whatever the session's skeleton
-        (e.g. from :meth:`check_frame`)."""
+        (e.g. from :meth:`check_frame`).
+
+        A frame that passes the checks but fails inside the pipeline (not expected; the checks are there so that it
+        does not happen) closes the session: its state may be half-changed, so :meth:`flush` then returns nothing.
+        """
         kp = self._check_keypoints(np.asarray(keypoints, np.float64))
         threads, want = torch.get_num_threads(), self.options.threads
         if want is not None and want != threads:
             torch.set_num_threads(want)
         try:
             return self._push(kp)
+        except BrSdkError as e:  # past the checks the state may be half-changed: nothing more comes from it
+            self.closed = True
+            raise StreamError(f"the session failed on this frame and was closed ({e.line()})", field="push",
+                              fix="open a new session") from e
+        except Exception:
+            self.closed = True
+            raise
         finally:
             if want is not None and want != threads:
                 torch.set_num_threads(threads)
@@ -331,6 +369,7 @@ class StreamSession:
             if a.ndim != 2 or a.shape[1] != 3:
                 raise StreamError(f"a {self.skeleton} frame must have shape [J, 3], got {list(a.shape)}",
                                   field="frame")
+            a = check_coordinates(a)
             try:
                 a = joints_to_keypoints(a[None], self.skeleton)[0]
             except BrSdkError as e:
@@ -343,9 +382,14 @@ class StreamSession:
         if a.shape != (len(KEYPOINTS), 3):
             raise StreamError(f"a frame must have shape [18, 3] (the 18 keypoints, m), got {list(a.shape)}",
                               field="frame", fix="send the 18 keypoints, or open the session with skeleton=")
-        if not np.isfinite(a).all():
-            raise StreamError("the frame contains NaN or inf", field="frame",
-                              fix="send only frames with every keypoint (fill gaps before)")
+        a = check_coordinates(a)
+        f = a.astype(np.float32).astype(np.float64)  # as the model frames see it
+        trunks = [self.robot.trunk] + ([CANONICAL_TRUNK] if self._canonical is not None else [])
+        for trunk in trunks:
+            short = np.flatnonzero(~(_lengths(conform_trunk(f[None], trunk)[0]) > MIN_LINK_LENGTH))
+            if len(short):
+                raise StreamError(f"link(s) {', '.join(LINK_NAMES[i] for i in short)} have zero length (their "
+                                  "keypoints coincide)", field="frame", fix="send a body with every keypoint placed")
         return a
 
     def _form_model_frames(self, j: int) -> None:
