@@ -4,69 +4,333 @@ Human frame, client → server (``--listen udp://HOST:PORT``)::
 
     {"index": 17, "time": 0.5667, "keypoints": [[x, y, z], ... 18 rows]}     # metres, Z-up, docs/design.md §2 order
     {"index": 17, "time": 0.5667, "joints": [[x, y, z], ...]}               # with the server's --skeleton
+    ... optional on every message: "stream": "ID" (default ""), "token": "SECRET" (required with --token)
 
 ``index`` counts frames from 0 (a frame whose index is lower than the next expected one is refused as late; a jump
-forward holds the last frame for each missing index and is counted in ``held_frames``); ``time`` is the sender's
-timestamp in seconds (any clock), echoed back. ``{"type": "end"}`` ends the stream: the frames still held back
-are sent, and the next frame starts a new session at index 0.
+forward holds the last frame for each missing index and is counted in ``held_frames``, up to ``max_gap`` missing
+frames: a larger jump is refused, the stream unchanged); ``time`` is the sender's timestamp in seconds (any clock),
+echoed back. ``{"type": "end"}`` ends the sender's stream: the frames still held back are sent, and the next frame
+starts a new stream at index 0.
+
+Streams are per sender: keyed by the sender's (host, port) and the message's ``stream`` id, so one sender's ``end``
+never ends another's. At most ``max_sessions`` streams at once (a frame that would open one more is refused); a
+stream without a message for ``session_timeout`` seconds is ended as by ``end`` (its held-back frames sent).
 
 Robot frame, server → ``--send udp://HOST:PORT`` (else back to the sender of the human frame)::
 
     {"type": "robot_frame", "robot": "unitree_g1", "index": 13, "time": 0.4333, "input_time": 0.4333,
-     "root_pos": [x, y, z], "root_quat": [w, x, y, z], "dof_pos": [...], "latency_ms": 2.1}
+     "root_pos": [x, y, z], "root_quat": [w, x, y, z], "dof_pos": [...], "latency_ms": 2.1, "stream": ""}
 
 ``index`` is the human frame it belongs to (``lookahead`` frames before the newest), ``time`` = ``index / fps``,
 ``input_time`` the ``time`` the client sent with that frame, ``latency_ms`` the server's time from receiving the
 newest frame to sending this one. A message the server cannot use gets
-``{"type": "error", "index": 17 | null, "error": "one line"}`` back to its sender, and the session continues.
+``{"type": "error", "index": 17 | null, "error": "one line"}`` back to its sender, and its stream is unchanged
+(but for a failure inside the decoding pipeline, which is not expected: that stream is then ended without its
+held-back frames and the error says so; the sender starts again at index 0).
 ``{"type": "hello"}`` is answered (to the sender) with ``{"type": "hello", "robot", "fps", "lookahead",
-"joint_names"}``.
+"joint_names", "max_gap", "max_sessions", "session_timeout"}``.
+
+Each datagram is checked before anything else happens: at most :data:`MAX_MESSAGE_BYTES` bytes, UTF-8, JSON nested at
+most :data:`MAX_JSON_DEPTH` deep, integers of at most :data:`MAX_INT_DIGITS` digits, finite numbers, and frame
+coordinates finite in float32 and within ±:data:`br_sdk.stream.session.MAX_COORDINATE_M` (:func:`parse_message`).
 """
 from __future__ import annotations
 
+import hmac
+import ipaddress
 import json
+import math
+import os
 import socket
+import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from urllib.parse import urlparse
 
 import numpy as np
 
 from br_sdk.core.errors import BrSdkError
-from br_sdk.stream.session import RobotFrame, StreamError, StreamSession
+from br_sdk.core.motion_types import RobotMotion
+from br_sdk.robots.embodiment import Embodiment
+from br_sdk.stream.session import RobotFrame, StreamError, StreamSession, check_coordinates
 
 MAX_DATAGRAM = 65507
 """Bytes: the largest UDP payload over IPv4."""
+MAX_MESSAGE_BYTES = 32768
+"""Bytes: the largest message the server reads (a frame of 55 joints with 6 decimals is about 3 kB)."""
+MAX_JSON_DEPTH = 8
+"""Nesting of ``[`` and ``{`` a message may have (a frame has 3)."""
+MAX_INT_DIGITS = 18
+"""Digits of the largest integer a message may hold (an index, a time)."""
+MAX_NUMBER_CHARS = 40
+"""Characters of the longest number a message may hold."""
+MAX_ROWS = 256
+"""Rows (keypoints or joints) a frame may have."""
+MAX_STREAM_ID = 64
+"""Characters of a ``stream`` id."""
+MAX_GAP_S = 1.0
+"""Seconds: the default largest index jump, ``max_gap = ceil(MAX_GAP_S × fps)`` missing frames."""
+MAX_SESSIONS = 8
+"""Default number of streams the server keeps at once."""
+SESSION_TIMEOUT_S = 10.0
+"""Seconds without a message after which a stream is ended (default)."""
+LATENCY_WINDOW = 10_000
+"""Frames: the latency percentiles of :class:`ServerStats` are over the newest this many robot frames."""
+TOKEN_ENV = "BR_SDK_STREAM_TOKEN"
+"""Environment variable with the shared token (``--token`` wins)."""
+_ERROR_CHARS = 300  # an error reply is never longer than this, whatever the message held
 
 
 def parse_udp(url: str, field_name: str = "--listen") -> tuple[str, int]:
     """``udp://HOST:PORT`` → (host, port)."""
     u = urlparse(url)
-    if u.scheme != "udp" or not u.hostname or u.port is None:
+    try:
+        port = u.port
+    except ValueError:
+        port = None
+    if u.scheme != "udp" or not u.hostname or port is None:
         raise BrSdkError(f"not a UDP address: {url!r}", field=field_name, fix="write udp://HOST:PORT, e.g. "
                          "udp://127.0.0.1:9870")
-    return u.hostname, int(u.port)
+    return u.hostname, int(port)
 
 
 def frame_message(frame: RobotFrame, robot: str, input_time: float | None = None,
-                  latency_ms: float | None = None) -> bytes:
-    """A robot frame as one JSON datagram (module docstring)."""
+                  latency_ms: float | None = None, stream: str | None = None) -> bytes:
+    """A robot frame as one JSON datagram (module docstring); ``stream`` is added when given."""
     doc = {"type": "robot_frame", "robot": robot, **frame.to_dict(), "input_time": input_time,
            "latency_ms": latency_ms}
-    return json.dumps(doc, separators=(",", ":")).encode()
+    if stream is not None:
+        doc["stream"] = stream
+    return json.dumps(doc, separators=(",", ":"), allow_nan=False).encode()
 
 
-def human_message(index: int, keypoints: np.ndarray, t: float | None = None, key: str = "keypoints") -> bytes:
+def human_message(index: int, keypoints: np.ndarray, t: float | None = None, key: str = "keypoints", *,
+                  stream: str | None = None, token: str | None = None) -> bytes:
     """A human frame as one JSON datagram (module docstring); ``key="joints"`` for source joints."""
     doc = {"index": int(index), "time": float(index if t is None else t),
            key: np.asarray(keypoints, np.float64).round(6).tolist()}
+    if stream is not None:
+        doc["stream"] = stream
+    if token is not None:
+        doc["token"] = token
     return json.dumps(doc, separators=(",", ":")).encode()
 
 
+# ------------------------------------------------------------------------------------------------ parsing
+@dataclass(frozen=True)
+class Message:
+    """A checked client message.
+
+    Attributes:
+        kind: ``frame``, ``end`` or ``hello``.
+        stream: the stream id ("" by default).
+        index: the frame's index (frames only).
+        time: the sender's timestamp (s), None when not sent.
+        rows: float64 [N, 3] m, the frame's keypoints or joints (frames only).
+    """
+
+    kind: str
+    stream: str = ""
+    index: int | None = None
+    time: float | None = None
+    rows: np.ndarray | None = None
+
+
+def _short(value: object) -> str:
+    r = repr(value)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def _parse_int(s: str) -> int:
+    if len(s.lstrip("-")) > MAX_INT_DIGITS:
+        raise StreamError(f"an integer of {len(s.lstrip('-'))} digits (at most {MAX_INT_DIGITS})", field="message")
+    return int(s)
+
+
+def _parse_float(s: str) -> float:
+    if len(s) > MAX_NUMBER_CHARS:
+        raise StreamError(f"a number of {len(s)} characters (at most {MAX_NUMBER_CHARS})", field="message")
+    v = float(s)
+    if not math.isfinite(v):
+        raise StreamError(f"the number {_short(s)} overflows", field="message")
+    return v
+
+
+def _parse_constant(s: str) -> float:
+    raise StreamError(f"{s} is not a number JSON allows", field="message", fix="send finite numbers")
+
+
+def _depth(data: bytes) -> int:
+    """The deepest nesting of ``[``/``{`` in ``data`` (brackets inside strings counted too: an upper bound)."""
+    b = np.frombuffer(data, np.uint8)
+    step = ((b == 91) | (b == 123)).astype(np.int32) - ((b == 93) | (b == 125))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def parse_message(data: bytes, token: str | None = None) -> Message:
+    """One datagram → a checked :class:`Message`, or StreamError (nothing else) naming what is wrong.
+
+    Checks, in order: size (:data:`MAX_MESSAGE_BYTES`), nesting (:data:`MAX_JSON_DEPTH`), UTF-8, JSON with bounded
+    numbers (:data:`MAX_INT_DIGITS`, :data:`MAX_NUMBER_CHARS`, no NaN/Infinity, no overflow), a JSON object, the
+    ``token`` (when the server has one; compared in constant time), ``type``, ``stream`` and, for a frame, an
+    integer ``index`` ≥ 0, a numeric or null ``time`` and ``keypoints`` (or ``joints``): 1 to :data:`MAX_ROWS` rows
+    of 3 numbers, finite in float32 and within ±:data:`~br_sdk.stream.session.MAX_COORDINATE_M` m.
+    """
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise StreamError(f"a message of {len(data)} bytes (at most {MAX_MESSAGE_BYTES})", field="message")
+    if _depth(data) > MAX_JSON_DEPTH:
+        raise StreamError(f"JSON nested deeper than {MAX_JSON_DEPTH}", field="message")
+    try:
+        msg = json.loads(data.decode("utf-8"), parse_int=_parse_int, parse_float=_parse_float,
+                         parse_constant=_parse_constant)
+    except UnicodeDecodeError:
+        raise StreamError("not UTF-8", field="message") from None
+    except (ValueError, RecursionError, OverflowError) as e:  # JSONDecodeError is a ValueError
+        raise StreamError(f"not JSON ({e.__class__.__name__})", field="message") from None
+    if not isinstance(msg, dict):
+        raise StreamError("a message must be a JSON object", field="message")
+    if token is not None:
+        got = msg.get("token")
+        if not isinstance(got, str) or not hmac.compare_digest(got.encode(), token.encode()):
+            raise StreamError("missing or wrong token", field="token", fix="send the server's token in 'token'")
+    kind = msg.get("type", "frame")
+    if kind not in ("frame", "end", "hello"):
+        raise StreamError(f"unknown message type {_short(kind)}", field="type", fix="frame, end or hello")
+    stream = msg.get("stream", "")
+    if isinstance(stream, int) and not isinstance(stream, bool):
+        stream = str(stream)
+    if not isinstance(stream, str) or len(stream) > MAX_STREAM_ID:
+        raise StreamError(f"a stream id must be a string of at most {MAX_STREAM_ID} characters", field="stream")
+    if kind != "frame":
+        return Message(kind, stream)
+    index = msg.get("index")
+    if not isinstance(index, int) or isinstance(index, bool) or index < 0:
+        raise StreamError("a frame needs an integer index ≥ 0", field="index")
+    t = msg.get("time")
+    if t is not None and not _number(t):
+        raise StreamError("time must be a number (s) or null", field="time")
+    if "joints" in msg and "keypoints" in msg:
+        raise StreamError("a frame has 'keypoints' or 'joints', not both", field="keypoints")
+    key = "joints" if "joints" in msg else "keypoints"
+    rows = msg.get(key)
+    if rows is None:
+        raise StreamError("a frame needs 'keypoints' (or 'joints')", field="keypoints")
+    if (not isinstance(rows, list) or not 1 <= len(rows) <= MAX_ROWS
+            or not all(isinstance(r, list) and len(r) == 3 and all(_number(v) for v in r) for r in rows)):
+        raise StreamError(f"{key} must be 1 to {MAX_ROWS} rows of 3 numbers (m)", field=key)
+    a = check_coordinates(np.array(rows, np.float64), key)
+    return Message("frame", stream, index, None if t is None else float(t), a)
+
+
+# ------------------------------------------------------------------------------------------------ output
+class MotionRecorder:
+    """The robot frames of one stream, kept on disk as they are sent: ``OUT.jsonl`` (beside ``OUT.npz``), one JSON
+    line a frame, flushed after each (synced to the disk at most a second apart), and at :meth:`close` the robot
+    motion ``OUT.npz`` (docs/design.md §7) written atomically from it, the journal then removed.
+
+    Journal format: a first line ``{"type": "header", "robot", "fps", "joint_names", "spec_sha256"}``, then one line
+    per robot frame ``{"index", "time", "root_pos", "root_quat", "dof_pos"}`` (:meth:`RobotFrame.to_dict`). After a
+    crash it holds every frame sent (a last, partial line is skipped): :func:`load_journal` reads it.
+    """
+
+    def __init__(self, npz: str | Path, robot: Embodiment, fps: float) -> None:
+        self.npz = Path(npz)
+        self.journal = self.npz.with_suffix(".jsonl")
+        self.robot, self.fps = robot, float(fps)
+        try:
+            self._f = open(self.journal, "x", encoding="utf-8")  # noqa: SIM115 (kept open for the stream's life)
+        except FileExistsError:
+            raise StreamError("a journal of an earlier stream is there", file=self.journal, field="--out",
+                              fix="turn it into a motion with br_sdk.stream.load_journal, or delete it") from None
+        except OSError as e:
+            raise StreamError(f"cannot write the journal ({e.strerror})", file=self.journal, field="--out") from None
+        header = {"type": "header", "robot": robot.name, "fps": self.fps, "joint_names": list(robot.joint_names),
+                  "spec_sha256": robot.spec_sha256}
+        self.frames = 0
+        self._synced = time.monotonic()
+        self._write(json.dumps(header, separators=(",", ":")))
+
+    def _write(self, line: str) -> None:
+        self._f.write(line + "\n")
+        self._f.flush()
+        if time.monotonic() - self._synced >= 1.0:
+            os.fsync(self._f.fileno())
+            self._synced = time.monotonic()
+
+    def add(self, frame: RobotFrame) -> None:
+        """Append one robot frame (flushed)."""
+        self._write(json.dumps(frame.to_dict(), separators=(",", ":"), allow_nan=False))
+        self.frames += 1
+
+    def close(self) -> Path | None:
+        """Write ``OUT.npz`` from the journal and remove the journal; None (and no file) without frames."""
+        if self._f.closed:
+            return None
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        if self.frames == 0:
+            self.journal.unlink(missing_ok=True)
+            return None
+        load_journal(self.journal).save(self.npz)
+        self.journal.unlink(missing_ok=True)
+        return self.npz
+
+
+def load_journal(path: str | Path) -> RobotMotion:
+    """A stream journal (:class:`MotionRecorder`) → :class:`~br_sdk.core.motion_types.RobotMotion`; a last line cut
+    short by a crash is skipped. StreamError for a file that is not a journal."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise StreamError(f"cannot read the journal ({e.__class__.__name__})", file=path, field="journal") from None
+    try:
+        head = json.loads(lines[0]) if lines else {}
+    except ValueError:
+        head = {}
+    if not isinstance(head, dict) or head.get("type") != "header":
+        raise StreamError("not a stream journal (no header line)", file=path, field="journal",
+                          fix="give the OUT.jsonl a br-sdk stream --out wrote")
+    d = len(head["joint_names"])
+    pos, quat, q = [], [], []
+    for n, line in enumerate(lines[1:], start=2):
+        try:
+            fr = json.loads(line)
+            row = (np.asarray(fr["root_pos"], np.float32), np.asarray(fr["root_quat"], np.float32),
+                   np.asarray(fr["dof_pos"], np.float32))
+        except (ValueError, KeyError, TypeError):
+            if n == len(lines):  # cut short by a crash
+                break
+            raise StreamError(f"line {n} is not a robot frame", file=path, field="journal") from None
+        if row[0].shape != (3,) or row[1].shape != (4,) or row[2].shape != (d,):
+            raise StreamError(f"line {n} has the wrong shapes", file=path, field="journal")
+        pos.append(row[0])
+        quat.append(row[1])
+        q.append(row[2])
+    if not pos:
+        raise StreamError("the journal holds no robot frame", file=path, field="journal")
+    return RobotMotion(np.stack(pos), np.stack(quat), np.stack(q), float(head["fps"]), head["joint_names"],
+                       head["robot"], head.get("spec_sha256", ""))
+
+
+def stream_out_path(out: Path, number: int) -> Path:
+    """``--out`` of the server's ``number``-th stream (0-based): ``OUT.npz``, then ``OUT.1.npz``, ``OUT.2.npz``…"""
+    return out if number == 0 else out.with_name(f"{out.stem}.{number}{out.suffix}")
+
+
+# ------------------------------------------------------------------------------------------------ server
 @dataclass
 class ServerStats:
-    """What :func:`serve` did: message counts and the per-frame processing time (push → sent, ms)."""
+    """What :func:`serve` did: message counts and the per-frame processing time (push → sent, ms) of the newest
+    :data:`LATENCY_WINDOW` robot frames."""
 
     received: int = 0
     frames_in: int = 0
@@ -74,118 +338,207 @@ class ServerStats:
     errors: int = 0
     held_frames: int = 0
     streams: int = 0
-    latency_ms: list[float] = field(default_factory=list)
+    expired: int = 0
+    send_errors: int = 0
+    outputs: list[str] = field(default_factory=list)
+    latency_ms: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
 
     def summary(self) -> dict:
         lat = np.asarray(self.latency_ms) if self.latency_ms else np.zeros(1)
         return {"received": self.received, "frames_in": self.frames_in, "frames_out": self.frames_out,
                 "errors": self.errors, "held_frames": self.held_frames, "streams": self.streams,
+                "expired": self.expired, "send_errors": self.send_errors, "outputs": self.outputs,
                 "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99))}
+
+
+@dataclass
+class _Stream:
+    session: StreamSession
+    number: int
+    sid: str
+    addr: tuple[str, int]
+    last_seen: float
+    expected: int = 0
+    times: dict = field(default_factory=dict)  # index → the sender's time, until its robot frame is sent
+    recorder: MotionRecorder | None = None
+
+
+def bind_udp(listen: str, token: str | None = None) -> socket.socket:
+    """A UDP socket bound to ``listen`` (``udp://HOST:PORT``); one warning line on stderr when the address is not a
+    loopback one (other machines can then send to it)."""
+    host, port = parse_udp(listen, "--listen")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, port))
+    except (OSError, OverflowError) as e:
+        sock.close()
+        raise BrSdkError(f"cannot listen on {listen} ({getattr(e, 'strerror', None) or e})", field="--listen",
+                         fix="pick a free port or an address of this machine") from None
+    addr = sock.getsockname()[0]
+    if not ipaddress.ip_address(addr).is_loopback:
+        print(f"warning: listening on {addr}:{sock.getsockname()[1]}, outside loopback: other machines can send "
+              "frames" + ("" if token else f" (set --token or {TOKEN_ENV})"), file=sys.stderr)
+    return sock
 
 
 def serve(new_session: Callable[[], StreamSession], listen: str, send: str | None = None, *,
           max_frames: int | None = None, idle_timeout: float | None = None,
-          on_frame: Callable[[RobotFrame], None] | None = None) -> ServerStats:
-    """Receive human frames on ``listen``, push them into a session, send robot frames to ``send``.
+          on_frame: Callable[[RobotFrame], None] | None = None, token: str | None = None,
+          max_sessions: int = MAX_SESSIONS, session_timeout: float = SESSION_TIMEOUT_S, max_gap_s: float = MAX_GAP_S,
+          out: str | Path | None = None) -> ServerStats:
+    """Receive human frames on ``listen``, push them into the sender's session, send robot frames to ``send``
+    (module docstring for the messages, the per-sender streams and the limits).
 
-    Stops after ``max_frames`` human frames (their remaining robot frames flushed and sent), after ``idle_timeout``
-    seconds without a message, or on KeyboardInterrupt.
+    Args:
+        new_session: makes a session (called once at the start for the settings ``hello`` reports, then once per
+            stream).
+        max_frames: stop after this many human frames (all streams; their remaining robot frames flushed, sent).
+        idle_timeout: stop after this many seconds without a message.
+        on_frame: called with each robot frame sent.
+        token: a shared secret every message must carry in ``token``.
+        max_sessions: streams kept at once.
+        session_timeout: seconds without a message after which a stream is ended.
+        max_gap_s: the largest index jump, in seconds of frames (``ceil(max_gap_s × fps)`` missing frames held).
+        out: ``OUT.npz``: each stream's robot frames recorded (:class:`MotionRecorder`; stream n > 0 in
+            :func:`stream_out_path`). Without it no robot frame is kept.
+
+    Stops on those, or on KeyboardInterrupt.
     """
-    host, port = parse_udp(listen, "--listen")
+    if max_sessions < 1 or not session_timeout > 0 or not max_gap_s >= 0:
+        raise BrSdkError("max_sessions ≥ 1, session_timeout > 0 and max_gap_s ≥ 0 are needed", field="serve")
+    proto = new_session()
+    max_gap = math.ceil(max_gap_s * proto.fps - 1e-9)
     dest = parse_udp(send, "--send") if send else None
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        sock.bind((host, port))
-    except OSError as e:
-        raise BrSdkError(f"cannot listen on {listen} ({e.strerror})", field="--listen",
-                         fix="pick a free port or an address of this machine") from None
+    out = Path(out) if out is not None else None
+    sock = bind_udp(listen, token)
     sock.settimeout(0.2)
     stats = ServerStats()
-    session: StreamSession | None = None
-    times: dict[int, float] = {}
-    expected = 0
+    streams: dict[tuple, _Stream] = {}
     last_message = time.monotonic()
-    last_addr = (host, port)
+
+    def sendto(payload: bytes, addr: tuple[str, int]) -> None:
+        try:
+            sock.sendto(payload, addr)
+        except OSError:
+            stats.send_errors += 1
 
     def reply(doc: dict, addr: tuple[str, int]) -> None:
-        sock.sendto(json.dumps(doc, separators=(",", ":")).encode(), addr)
+        sendto(json.dumps(doc, separators=(",", ":")).encode(), addr)
 
-    def out(frames: list[RobotFrame], t_recv: float, addr: tuple[str, int]) -> None:
+    def emit(st: _Stream, frames: list[RobotFrame], t_recv: float) -> None:
         for fr in frames:
             lat = (time.perf_counter() - t_recv) * 1e3
-            sock.sendto(frame_message(fr, session.robot.name, times.pop(fr.index, None), round(lat, 3)),
-                        dest or addr)
+            payload = frame_message(fr, st.session.robot.name, st.times.pop(fr.index, None), round(lat, 3), st.sid)
+            if st.recorder is not None:
+                st.recorder.add(fr)
+            sendto(payload, dest or st.addr)
             stats.frames_out += 1
             stats.latency_ms.append(lat)
             if on_frame:
                 on_frame(fr)
 
+    def end(key: tuple, t: float, send_rest: bool = True) -> None:
+        st = streams.pop(key)
+        try:
+            if send_rest and not st.session.closed:
+                emit(st, st.session.flush(), t)
+        finally:
+            if st.recorder is not None and (path := st.recorder.close()) is not None:
+                stats.outputs.append(str(path))
+
+    def expire(now: float) -> None:
+        for key in [k for k, s in streams.items() if now - s.last_seen > session_timeout]:
+            stats.expired += 1
+            end(key, time.perf_counter())
+
     try:
         while max_frames is None or stats.frames_in < max_frames:
             try:
-                data, addr = sock.recvfrom(MAX_DATAGRAM)
+                data, addr = sock.recvfrom(MAX_MESSAGE_BYTES + 1)
             except TimeoutError:
-                if idle_timeout is not None and time.monotonic() - last_message > idle_timeout:
+                now = time.monotonic()
+                expire(now)
+                if idle_timeout is not None and now - last_message > idle_timeout:
                     break
                 continue
+            except OSError:  # e.g. an ICMP error reported on the socket
+                continue
             t_recv = time.perf_counter()
-            last_message = time.monotonic()
-            last_addr = addr
+            last_message = now = time.monotonic()
+            expire(now)
             stats.received += 1
             index = None
+            st = None
             try:
-                try:
-                    msg = json.loads(data)
-                except (UnicodeDecodeError, json.JSONDecodeError) as e:
-                    raise StreamError(f"not JSON ({e.__class__.__name__})", field="message") from None
-                if not isinstance(msg, dict):
-                    raise StreamError("a message must be a JSON object", field="message")
-                kind = msg.get("type", "frame")
-                if kind == "hello":
-                    s = session or new_session()
-                    session = s
-                    reply({"type": "hello", "robot": s.robot.name, "fps": s.fps, "lookahead": s.lookahead,
-                           "joint_names": list(s.robot.joint_names)}, addr)
+                msg = parse_message(data, token)
+                index = msg.index
+                key = (addr[0], addr[1], msg.stream)
+                if msg.kind == "hello":
+                    reply({"type": "hello", "robot": proto.robot.name, "fps": proto.fps, "lookahead": proto.lookahead,
+                           "joint_names": list(proto.robot.joint_names), "max_gap": max_gap,
+                           "max_sessions": max_sessions, "session_timeout": session_timeout}, addr)
                     continue
-                if kind == "end":
-                    if session is not None:
-                        out(session.flush(), t_recv, addr)
-                    session, expected = None, 0
+                st = streams.get(key)
+                if msg.kind == "end":
+                    if st is None:
+                        raise StreamError(f"no open stream {msg.stream!r} from this address", field="stream",
+                                          fix="end only a stream this address sent frames to")
+                    end(key, t_recv)
                     continue
-                if kind != "frame":
-                    raise StreamError(f"unknown message type {kind!r}", field="type", fix="frame, end or hello")
-                index = msg.get("index")
-                if not isinstance(index, int) or isinstance(index, bool) or index < 0:
-                    raise StreamError("a frame needs an integer index ≥ 0", field="index")
-                key = "joints" if "joints" in msg else "keypoints"
-                if key not in msg:
-                    raise StreamError("a frame needs 'keypoints' (or 'joints')", field="keypoints")
-                if session is None:
-                    session = new_session()
-                    stats.streams += 1
-                    expected = 0
+                expected = st.expected if st is not None else 0
                 if index < expected:
                     raise StreamError(f"late frame {index} (expected {expected})", field="index",
                                       fix="send frames in order; a late frame is dropped")
-                frame = session.check_frame(msg[key])  # checked before anything is held for missing frames
+                if index - expected > max_gap:
+                    raise StreamError(f"frame {index} jumps {index - expected} frames ahead (at most {max_gap}: "
+                                      f"{max_gap_s:g} s)", field="index",
+                                      fix="send {\"type\": \"end\"} and start again at index 0")
+                frame = proto.check_frame(msg.rows)  # before anything is held for missing frames or opened
+                if st is None:
+                    if len(streams) >= max_sessions:
+                        raise StreamError(f"{max_sessions} streams are open", field="stream",
+                                          fix=f"end one, or wait {session_timeout:g} s for an idle one to expire")
+                    number = stats.streams
+                    rec = (MotionRecorder(stream_out_path(out, number), proto.robot, proto.fps)
+                           if out is not None else None)
+                    st = _Stream(new_session(), number, msg.stream, addr, now, recorder=rec)
+                    streams[key] = st
+                    stats.streams += 1
+                st.last_seen = now
+                session = st.session
                 for missing in range(expected, index):  # lost datagrams: hold the last frame
                     held = session.last_frame
-                    out(session.push_keypoints(frame if held is None else held), t_recv, addr)
+                    st.times[missing] = None
+                    emit(st, session.push_keypoints(frame if held is None else held), t_recv)
                     stats.held_frames += 1
-                    times[missing] = None
-                t = msg.get("time")
-                times[index] = float(t) if isinstance(t, int | float) else None
+                st.times[index] = msg.time
                 frames = session.push_keypoints(frame)
-                expected = index + 1
+                st.expected = index + 1
                 stats.frames_in += 1
-                out(frames, t_recv, addr)
+                emit(st, frames, t_recv)
             except BrSdkError as e:
                 stats.errors += 1
-                reply({"type": "error", "index": index, "error": e.line()}, addr)
-        if session is not None and not session.closed:
-            out(session.flush(), time.perf_counter(), last_addr)
+                line = e.line()
+                if st is not None and st.session.closed and key in streams:  # failed inside the pipeline
+                    end(key, t_recv, send_rest=False)
+                    line += "; the stream was ended: start again at index 0"
+                reply({"type": "error", "index": index, "error": line[:_ERROR_CHARS]}, addr)
+            except Exception as e:  # a defect, not the sender's fault: that stream ends, the server goes on
+                stats.errors += 1
+                print(f"error: stream from {addr[0]}:{addr[1]}: {e.__class__.__name__}: {e}"[:_ERROR_CHARS],
+                      file=sys.stderr)
+                if st is not None and key in streams:
+                    end(key, t_recv, send_rest=False)
+                reply({"type": "error", "index": index, "error": f"internal error ({e.__class__.__name__}); the "
+                       "stream was ended: start again at index 0"}, addr)
+        for key in list(streams):
+            end(key, time.perf_counter())
     except KeyboardInterrupt:
         pass
     finally:
+        for key in list(streams):  # what was sent is on disk; nothing more is sent
+            st = streams.pop(key)
+            if st.recorder is not None and (path := st.recorder.close()) is not None:
+                stats.outputs.append(str(path))
         sock.close()
     return stats
