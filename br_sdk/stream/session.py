@@ -80,7 +80,9 @@ def check_coordinates(a: np.ndarray, field: str = "frame") -> np.ndarray:
     """``a`` [..., 3] (m) as float64 if it is finite in float32 (the dtype the pipeline computes in) and every
     coordinate is within ±:data:`MAX_COORDINATE_M`; else StreamError."""
     a = np.asarray(a, np.float64)
-    if not np.isfinite(a.astype(np.float32)).all():
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(a.astype(np.float32)).all()
+    if not finite:
         raise StreamError("the frame contains NaN or inf (in float32)", field=field,
                           fix="send only frames with every keypoint (fill gaps before)")
     big = float(np.abs(a).max(initial=0.0))

@@ -213,6 +213,14 @@ def parse_message(data: bytes, token: str | None = None) -> Message:
     index = msg.get("index")
     if not isinstance(index, int) or isinstance(index, bool) or index < 0:
         raise StreamError("a frame needs an integer index ≥ 0", field="index")
+    try:
+        return _frame(msg, stream, index)
+    except StreamError as e:
+        e.index = index  # the error reply names the frame
+        raise
+
+
+def _frame(msg: dict, stream: str, index: int) -> Message:
     t = msg.get("time")
     if t is not None and not _number(t):
         raise StreamError("time must be a number (s) or null", field="time")
@@ -518,6 +526,7 @@ def serve(new_session: Callable[[], StreamSession], listen: str, send: str | Non
                 emit(st, frames, t_recv)
             except BrSdkError as e:
                 stats.errors += 1
+                index = getattr(e, "index", index)
                 line = e.line()
                 if st is not None and st.session.closed and key in streams:  # failed inside the pipeline
                     end(key, t_recv, send_rest=False)
