@@ -96,6 +96,8 @@ def test_a_valid_message_parses_to_its_numbers_and_the_token_is_checked():
         with pytest.raises(StreamError, match="token"):
             parse_message(bad, token=TOKEN)
     assert parse_message(b'{"type": "hello", "token": "s3cret-token"}', token=TOKEN).kind == "hello"
+    with pytest.raises(StreamError, match="token"):
+        parse_message(b'{"type": "hello", "token": "\\ud800"}', token=TOKEN)  # a lone surrogate
     assert parse_message(b'{"type": "end", "stream": 3}').stream == "3"
     big = _frame(0, np.full((18, 3), MAX_COORDINATE_M * 1.001))
     with pytest.raises(StreamError, match="from the origin"):

@@ -110,7 +110,7 @@ def _check_out(out: str | None) -> Path | None:
     for journal in [p.with_suffix(".jsonl"), *p.parent.glob(f"{p.stem}.*.jsonl")]:
         if journal.exists():
             raise BrSdkError("a journal of an earlier stream is there", file=journal, field="--out",
-                             fix="turn it into a motion with br_sdk.stream.load_journal, or delete it")
+                             fix="turn it into a motion with br_sdk.stream.transport.load_journal, or delete it")
     return p
 
 

@@ -198,7 +198,7 @@ def parse_message(data: bytes, token: str | None = None) -> Message:
         raise StreamError("a message must be a JSON object", field="message")
     if token is not None:
         got = msg.get("token")
-        if not isinstance(got, str) or not hmac.compare_digest(got.encode(), token.encode()):
+        if not isinstance(got, str) or not hmac.compare_digest(got.encode("utf-8", "surrogatepass"), token.encode()):
             raise StreamError("missing or wrong token", field="token", fix="send the server's token in 'token'")
     kind = msg.get("type", "frame")
     if kind not in ("frame", "end", "hello"):
@@ -256,7 +256,8 @@ class MotionRecorder:
             self._f = open(self.journal, "x", encoding="utf-8")  # noqa: SIM115 (kept open for the stream's life)
         except FileExistsError:
             raise StreamError("a journal of an earlier stream is there", file=self.journal, field="--out",
-                              fix="turn it into a motion with br_sdk.stream.load_journal, or delete it") from None
+                              fix="turn it into a motion with br_sdk.stream.transport.load_journal, or delete "
+                              "it") from None
         except OSError as e:
             raise StreamError(f"cannot write the journal ({e.strerror})", file=self.journal, field="--out") from None
         header = {"type": "header", "robot": robot.name, "fps": self.fps, "joint_names": list(robot.joint_names),
@@ -297,36 +298,40 @@ def load_journal(path: str | Path) -> RobotMotion:
     short by a crash is skipped. StreamError for a file that is not a journal."""
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        with open(path, encoding="utf-8") as f:
+            count = sum(1 for _ in f) - 1  # frames, read into arrays made once (a journal can be long)
+            f.seek(0)
+            try:
+                head = json.loads(f.readline())
+            except ValueError:
+                head = None
+            if not isinstance(head, dict) or head.get("type") != "header" or not isinstance(
+                    head.get("joint_names"), list):
+                raise StreamError("not a stream journal (no header line)", file=path, field="journal",
+                                  fix="give the OUT.jsonl a br-sdk stream --out wrote")
+            d = len(head["joint_names"])
+            qpos = np.zeros((max(count, 0), 7 + d), np.float32)
+            n = 0
+            for number, line in enumerate(f, start=2):
+                try:
+                    fr = json.loads(line)
+                    row = np.concatenate([np.asarray(fr[k], np.float32).reshape(-1)
+                                          for k in ("root_pos", "root_quat", "dof_pos")])
+                    if row.shape != (7 + d,):
+                        raise ValueError
+                except (ValueError, KeyError, TypeError):
+                    if number == count + 1:  # the last line, cut short by a crash
+                        break
+                    raise StreamError(f"line {number} is not a robot frame", file=path, field="journal") from None
+                qpos[n] = row
+                n += 1
     except (OSError, UnicodeDecodeError) as e:
         raise StreamError(f"cannot read the journal ({e.__class__.__name__})", file=path, field="journal") from None
-    try:
-        head = json.loads(lines[0]) if lines else {}
-    except ValueError:
-        head = {}
-    if not isinstance(head, dict) or head.get("type") != "header":
-        raise StreamError("not a stream journal (no header line)", file=path, field="journal",
-                          fix="give the OUT.jsonl a br-sdk stream --out wrote")
-    d = len(head["joint_names"])
-    pos, quat, q = [], [], []
-    for n, line in enumerate(lines[1:], start=2):
-        try:
-            fr = json.loads(line)
-            row = (np.asarray(fr["root_pos"], np.float32), np.asarray(fr["root_quat"], np.float32),
-                   np.asarray(fr["dof_pos"], np.float32))
-        except (ValueError, KeyError, TypeError):
-            if n == len(lines):  # cut short by a crash
-                break
-            raise StreamError(f"line {n} is not a robot frame", file=path, field="journal") from None
-        if row[0].shape != (3,) or row[1].shape != (4,) or row[2].shape != (d,):
-            raise StreamError(f"line {n} has the wrong shapes", file=path, field="journal")
-        pos.append(row[0])
-        quat.append(row[1])
-        q.append(row[2])
-    if not pos:
+    if n == 0:
         raise StreamError("the journal holds no robot frame", file=path, field="journal")
-    return RobotMotion(np.stack(pos), np.stack(quat), np.stack(q), float(head["fps"]), head["joint_names"],
-                       head["robot"], head.get("spec_sha256", ""))
+    qpos = qpos[:n]
+    return RobotMotion(qpos[:, :3], qpos[:, 3:7], qpos[:, 7:], float(head["fps"]), head["joint_names"],
+                       head["robot"], str(head.get("spec_sha256", "")))
 
 
 def stream_out_path(out: Path, number: int) -> Path:
@@ -454,10 +459,16 @@ def serve(new_session: Callable[[], StreamSession], listen: str, send: str | Non
             if st.recorder is not None and (path := st.recorder.close()) is not None:
                 stats.outputs.append(str(path))
 
+    def log(line: str) -> None:
+        print(line[:_ERROR_CHARS].encode("ascii", "backslashreplace").decode(), file=sys.stderr)
+
     def expire(now: float) -> None:
         for key in [k for k, s in streams.items() if now - s.last_seen > session_timeout]:
             stats.expired += 1
-            end(key, time.perf_counter())
+            try:
+                end(key, time.perf_counter())
+            except Exception as e:  # a defect: that stream's rest is lost, the server goes on
+                log(f"error: ending stream {key!r}: {e.__class__.__name__}: {e}")
 
     try:
         while max_frames is None or stats.frames_in < max_frames:
@@ -507,9 +518,10 @@ def serve(new_session: Callable[[], StreamSession], listen: str, send: str | Non
                         raise StreamError(f"{max_sessions} streams are open", field="stream",
                                           fix=f"end one, or wait {session_timeout:g} s for an idle one to expire")
                     number = stats.streams
+                    session = new_session()
                     rec = (MotionRecorder(stream_out_path(out, number), proto.robot, proto.fps)
                            if out is not None else None)
-                    st = _Stream(new_session(), number, msg.stream, addr, now, recorder=rec)
+                    st = _Stream(session, number, msg.stream, addr, now, recorder=rec)
                     streams[key] = st
                     stats.streams += 1
                 st.last_seen = now
@@ -534,8 +546,7 @@ def serve(new_session: Callable[[], StreamSession], listen: str, send: str | Non
                 reply({"type": "error", "index": index, "error": line[:_ERROR_CHARS]}, addr)
             except Exception as e:  # a defect, not the sender's fault: that stream ends, the server goes on
                 stats.errors += 1
-                print(f"error: stream from {addr[0]}:{addr[1]}: {e.__class__.__name__}: {e}"[:_ERROR_CHARS],
-                      file=sys.stderr)
+                log(f"error: stream from {addr[0]}:{addr[1]}: {e.__class__.__name__}: {e}")
                 if st is not None and key in streams:
                     end(key, t_recv, send_rest=False)
                 reply({"type": "error", "index": index, "error": f"internal error ({e.__class__.__name__}); the "
