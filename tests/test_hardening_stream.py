@@ -55,7 +55,8 @@ CASES = {
     "5001-digit integer": (b'{"index": ' + b"9" * 5001 + b"}", "5001 digits"),
     "60000 [": (b"[" * 60000, "bytes"),
     "1000 [": (b"[" * 1000, "nested"),
-    "float overflow": (b'{"index": 0, "time": 1e400, "keypoints": []}', "overflows"),
+    "float overflow": (b'{"index": 0, "time": 1e400, "keypoints": [[1, 2, 3]]}', "finite"),
+    "overflow in a row": (b'{"index": 0, "keypoints": [[1e400, 2, 3]]}', "float32"),
     "NaN": (b'{"index": 0, "time": NaN, "keypoints": []}', "NaN"),
     "frame x1e300": (_frame(0, KP[0] * 1e300), "float32"),
     "frame x1e4": (_frame(0, KP[0] * 1e4), "from the origin"),
@@ -530,12 +531,20 @@ def test_real_server_bad_first_frame_then_end_and_float32_overflow(server, g1):
 
 
 def test_real_server_survives_a_malformed_mix_and_its_memory_stays(server):
-    """10 000 datagrams, every 50th a valid frame, the rest the listed cases (huge numbers, deep nesting, ×1e300 and
-    ×1e39 frames, an index jump of 10⁷, another sender's end, no token, ...) and random bytes: each bad one gets one
-    error reply, every valid frame comes back once as a finite robot frame, and the server's RSS grows by less than
-    20 MB after the first 100."""
+    """2000 datagrams (10 000 in the slow test below), every 50th a valid frame, the rest the listed cases (huge
+    numbers, deep nesting, ×1e300 and ×1e39 frames, an index jump of 10⁷, another sender's end, no token, ...) and
+    random bytes: each bad one gets one error reply, every valid frame comes back once as a finite robot frame, and
+    the server's RSS grows by less than 20 MB after the first 100."""
     proc, c, _ = server
-    rss_100, rss_end = _survive(proc, c, 10_000)
+    rss_100, rss_end = _survive(proc, c, 2000)
+    print(f"server RSS after 100 datagrams {rss_100} kB, after 2000 {rss_end} kB")
+    assert rss_end - rss_100 < 20 * 1024, (rss_100, rss_end)
+
+
+@pytest.mark.slow
+def test_real_server_survives_10000_datagrams(tmp_path):
+    with _real_server(tmp_path) as (proc, c):
+        rss_100, rss_end = _survive(proc, c, 10_000)
     print(f"server RSS after 100 datagrams {rss_100} kB, after 10 000 {rss_end} kB")
     assert rss_end - rss_100 < 20 * 1024, (rss_100, rss_end)
 

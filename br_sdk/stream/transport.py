@@ -31,7 +31,7 @@ held-back frames and the error says so; the sender starts again at index 0).
 "joint_names", "max_gap", "max_sessions", "session_timeout"}``.
 
 Each datagram is checked before anything else happens: at most :data:`MAX_MESSAGE_BYTES` bytes, UTF-8, JSON nested at
-most :data:`MAX_JSON_DEPTH` deep, integers of at most :data:`MAX_INT_DIGITS` digits, finite numbers, and frame
+most :data:`MAX_JSON_DEPTH` deep, integers of at most :data:`MAX_INT_DIGITS` digits, no NaN/Infinity, and frame
 coordinates finite in float32 and within ±:data:`br_sdk.stream.session.MAX_COORDINATE_M` (:func:`parse_message`).
 """
 from __future__ import annotations
@@ -65,8 +65,6 @@ MAX_JSON_DEPTH = 8
 """Nesting of ``[`` and ``{`` a message may have (a frame has 3)."""
 MAX_INT_DIGITS = 18
 """Digits of the largest integer a message may hold (an index, a time)."""
-MAX_NUMBER_CHARS = 40
-"""Characters of the longest number a message may hold."""
 MAX_ROWS = 256
 """Rows (keypoints or joints) a frame may have."""
 MAX_STREAM_ID = 64
@@ -150,46 +148,50 @@ def _parse_int(s: str) -> int:
     return int(s)
 
 
-def _parse_float(s: str) -> float:
-    if len(s) > MAX_NUMBER_CHARS:
-        raise StreamError(f"a number of {len(s)} characters (at most {MAX_NUMBER_CHARS})", field="message")
-    v = float(s)
-    if not math.isfinite(v):
-        raise StreamError(f"the number {_short(s)} overflows", field="message")
-    return v
-
-
 def _parse_constant(s: str) -> float:
     raise StreamError(f"{s} is not a number JSON allows", field="message", fix="send finite numbers")
 
 
+_NOT_BRACKETS = bytes(c for c in range(256) if c not in b"[]{}")
+
+
 def _depth(data: bytes) -> int:
     """The deepest nesting of ``[``/``{`` in ``data`` (brackets inside strings counted too: an upper bound)."""
-    b = np.frombuffer(data, np.uint8)
-    step = ((b == 91) | (b == 123)).astype(np.int32) - ((b == 93) | (b == 125))
-    return int(np.cumsum(step).max(initial=0))
+    brackets = data.translate(None, _NOT_BRACKETS)
+    if len(brackets) > 512:
+        b = np.frombuffer(brackets, np.uint8)
+        return int(np.cumsum(np.where((b == 91) | (b == 123), 1, -1)).max(initial=0))
+    depth = deepest = 0
+    for c in brackets:
+        depth += 1 if c in (91, 123) else -1
+        deepest = max(deepest, depth)
+    return deepest
 
 
 def _number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    return type(value) is float or type(value) is int  # not bool
+
+
+def _row(r: object) -> bool:
+    return type(r) is list and len(r) == 3 and _number(r[0]) and _number(r[1]) and _number(r[2])
 
 
 def parse_message(data: bytes, token: str | None = None) -> Message:
     """One datagram → a checked :class:`Message`, or StreamError (nothing else) naming what is wrong.
 
-    Checks, in order: size (:data:`MAX_MESSAGE_BYTES`), nesting (:data:`MAX_JSON_DEPTH`), UTF-8, JSON with bounded
-    numbers (:data:`MAX_INT_DIGITS`, :data:`MAX_NUMBER_CHARS`, no NaN/Infinity, no overflow), a JSON object, the
-    ``token`` (when the server has one; compared in constant time), ``type``, ``stream`` and, for a frame, an
-    integer ``index`` ≥ 0, a numeric or null ``time`` and ``keypoints`` (or ``joints``): 1 to :data:`MAX_ROWS` rows
-    of 3 numbers, finite in float32 and within ±:data:`~br_sdk.stream.session.MAX_COORDINATE_M` m.
+    Checks, in order: size (:data:`MAX_MESSAGE_BYTES`), nesting (:data:`MAX_JSON_DEPTH`), UTF-8, JSON with integers
+    of at most :data:`MAX_INT_DIGITS` digits and no NaN/Infinity, a JSON object, the ``token`` (when the server has
+    one; compared in constant time), ``type``, ``stream`` and, for a frame, an integer ``index`` ≥ 0, a finite or
+    null ``time`` and ``keypoints`` (or ``joints``): 1 to :data:`MAX_ROWS` rows of 3 numbers, finite in float32 and
+    within ±:data:`~br_sdk.stream.session.MAX_COORDINATE_M` m. (A float that overflows, ``1e400``, is inf: refused
+    where it is used, ignored elsewhere.)
     """
     if len(data) > MAX_MESSAGE_BYTES:
         raise StreamError(f"a message of {len(data)} bytes (at most {MAX_MESSAGE_BYTES})", field="message")
     if _depth(data) > MAX_JSON_DEPTH:
         raise StreamError(f"JSON nested deeper than {MAX_JSON_DEPTH}", field="message")
     try:
-        msg = json.loads(data.decode("utf-8"), parse_int=_parse_int, parse_float=_parse_float,
-                         parse_constant=_parse_constant)
+        msg = json.loads(data.decode("utf-8"), parse_int=_parse_int, parse_constant=_parse_constant)
     except UnicodeDecodeError:
         raise StreamError("not UTF-8", field="message") from None
     except (ValueError, RecursionError, OverflowError) as e:  # JSONDecodeError is a ValueError
@@ -222,8 +224,8 @@ def parse_message(data: bytes, token: str | None = None) -> Message:
 
 def _frame(msg: dict, stream: str, index: int) -> Message:
     t = msg.get("time")
-    if t is not None and not _number(t):
-        raise StreamError("time must be a number (s) or null", field="time")
+    if t is not None and not (_number(t) and math.isfinite(t)):
+        raise StreamError("time must be a finite number (s) or null", field="time")
     if "joints" in msg and "keypoints" in msg:
         raise StreamError("a frame has 'keypoints' or 'joints', not both", field="keypoints")
     key = "joints" if "joints" in msg else "keypoints"
@@ -231,7 +233,7 @@ def _frame(msg: dict, stream: str, index: int) -> Message:
     if rows is None:
         raise StreamError("a frame needs 'keypoints' (or 'joints')", field="keypoints")
     if (not isinstance(rows, list) or not 1 <= len(rows) <= MAX_ROWS
-            or not all(isinstance(r, list) and len(r) == 3 and all(_number(v) for v in r) for r in rows)):
+            or not all(_row(r) for r in rows)):
         raise StreamError(f"{key} must be 1 to {MAX_ROWS} rows of 3 numbers (m)", field=key)
     a = check_coordinates(np.array(rows, np.float64), key)
     return Message("frame", stream, index, None if t is None else float(t), a)
