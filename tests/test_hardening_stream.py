@@ -469,6 +469,10 @@ def _survive(proc: subprocess.Popen, c: _Client, n: int, every: int = 50) -> tup
     nothing is dropped for a full buffer), another sender's `end` every 50; (RSS after the first 100, RSS at the
     end) in kB."""
     other = _Client(c.addr[1], TOKEN)
+    for i in range(12):  # warm up (the first pushes allocate ~10 MB of caches once), then the mix
+        c.frame(i, KP[i], stream="warm")
+    c.send({"type": "end", "stream": "warm"})
+    assert len(c.sync()) == 12
     rss, frames, expected_frames, ends = [], 0, 0, 0
     for i, (what, data) in enumerate(_mix(n, every)):
         c.sock.sendto(data, c.addr)
