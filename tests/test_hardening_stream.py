@@ -571,3 +571,17 @@ def test_real_server_killed_leaves_the_frames_it_sent(server, g1):
     np.testing.assert_array_equal(motion.root_quat, np.array([m["root_quat"] for m in sent], np.float32))
     done = sorted(tmp.glob("g1*.npz"))
     assert done and all(np.load(p)["dof_pos"].shape[1] == g1.dof for p in done)
+
+
+def test_cli_help_states_the_server_defaults():
+    """--help names the defaults without importing the stream package; they are transport's."""
+    import argparse
+
+    from br_sdk.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    helps = {a.dest: a.help for a in sub.choices["stream"]._actions}
+    assert f"(default {transport.MAX_SESSIONS})" in helps["max_sessions"]
+    assert f"(default {transport.SESSION_TIMEOUT_S:g})" in helps["session_timeout"]
+    assert f"(default {transport.MAX_GAP_S:g})" in helps["max_gap"]
+    assert transport.TOKEN_ENV in helps["token"]
