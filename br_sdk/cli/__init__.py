@@ -38,8 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def emit_json(doc: object) -> None:
-    """Print one JSON document on stdout."""
-    json.dump(doc, sys.stdout, indent=2, default=_jsonable)
+    """Print one JSON document on stdout (a non-finite float, which JSON cannot carry, as null)."""
+    from br_sdk.core.io import finite_or_none
+
+    json.dump(finite_or_none(doc), sys.stdout, indent=2, default=_jsonable)
     sys.stdout.write("\n")
 
 

@@ -305,7 +305,7 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
             bar.close()
     doc = {"robot": retargeter.emb.name, "input": str(src), "method": args.method, **doc}
     if args.json:
-        emit_json(_nan_to_none(doc))
+        emit_json(doc)
     else:
         print(f"{doc['robot']} ← {src} ({doc['files'] - len(doc['failed'])} of {doc['files']} files, "
               f"{doc['frames']} frames, {args.method}; frame-weighted)")
@@ -317,14 +317,6 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
     for item in doc["failed"]:
         print(f"error: {item['file']}: {item['error']}", file=sys.stderr)
     return 2 if doc["failed"] else 0
-
-
-def _nan_to_none(v):
-    if isinstance(v, dict):
-        return {k: _nan_to_none(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_nan_to_none(x) for x in v]
-    return None if isinstance(v, float) and math.isnan(v) else v
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -360,8 +352,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
         doc |= exec_scores(robot_motion, emb)
     if args.json:
-        emit_json({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in doc.items()}
-                  | {"metrics": {k: (None if math.isnan(v) else v) for k, v in metrics.items()}})
+        emit_json(doc)
         return 0
     print(f"{emb.name} ← {args.input} ({human.num_frames} frames at {human.fps:g} fps, {doc['method']})")
     for k, v in metrics.items():

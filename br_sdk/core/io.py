@@ -1,6 +1,7 @@
 """Small file helpers: atomic writes, so an interrupted job never leaves a half-written file."""
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -28,3 +29,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode())
+
+
+def finite_or_none(v: object) -> object:
+    """A JSON-ready copy of ``v``: every non-finite float (NaN, ±inf), numpy's included, becomes None, through dicts,
+    lists and tuples (JSON has no NaN; a metric that could not be computed is null)."""
+    if isinstance(v, dict):
+        return {k: finite_or_none(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [finite_or_none(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):  # np.float64 is a float
+        return None
+    if hasattr(v, "dtype") and getattr(v, "ndim", None) == 0 and v.dtype.kind == "f" and not math.isfinite(float(v)):
+        return None
+    return v

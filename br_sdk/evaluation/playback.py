@@ -33,6 +33,7 @@ import mujoco
 import numpy as np
 
 from br_sdk.core.errors import BrSdkError
+from br_sdk.core.io import finite_or_none
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.physics.feasibility import MU_DEFAULT, feasibility
 from br_sdk.physics.tracker import execute as tracker_execute
@@ -116,8 +117,7 @@ def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, e
     summary = res.to_dict() if hasattr(res, "to_dict") else {}
     mpj = float(res.mampjpe_mm)
     doc |= {"exec_success": bool(res.success), "exec_frames": int(res.frames),
-            "exec_mampjpe_mm": mpj if np.isfinite(mpj) else None, "failure": res.failure,
-            "exec": {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in summary.items()}}
+            "exec_mampjpe_mm": finite_or_none(mpj), "failure": res.failure, "exec": finite_or_none(summary)}
     return doc, np.asarray(res.qpos)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from br_sdk.core.errors import BrSdkError
+from br_sdk.core.io import finite_or_none
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation import metrics
 from br_sdk.human.loader import load_human_motion
@@ -142,10 +143,5 @@ def exec_scores(robot_motion: RobotMotion | str | Path, robot: Embodiment | str,
     rm = robot_motion if isinstance(robot_motion, RobotMotion) else RobotMotion.load(robot_motion)
     res = execute_clips(rm, emb, clip_frames=clip_frames, **({"progress": progress} if progress else {}))
 
-    def clean(v):
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        return None if isinstance(v, float) and not np.isfinite(v) else v
-
     return {"exec_sr_pct": float(res["exec_sr_pct"]), "exec_mampjpe_mm": float(res["exec_mampjpe_mm"]),
-            "exec_clips": [clean(c) for c in res["clips"]]}
+            "exec_clips": [finite_or_none(c) for c in res["clips"]]}

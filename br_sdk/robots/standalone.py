@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from br_sdk.core.errors import AssetError
+from br_sdk.core.io import finite_or_none
 from br_sdk.robots.assets import PreparedDescription
 from br_sdk.robots.embodiment import Embodiment, JointLimits
 from br_sdk.robots.spec import EmbodimentSpec
@@ -102,7 +103,7 @@ def _exact_numbers(root: ET.Element, m: mujoco.MjModel) -> None:
 def limits_doc(emb: Embodiment) -> dict[str, list[float | None]]:
     """The velocity and effort limits [d] (``None`` where unknown), which the MJCF text does not hold."""
     lim = emb.limits
-    return {k: [None if not np.isfinite(v) else float(v) for v in getattr(lim, k)] for k in ("velocity", "effort")}
+    return {k: finite_or_none([float(v) for v in getattr(lim, k)]) for k in ("velocity", "effort")}
 
 
 class StandaloneEmbodiment(Embodiment):
