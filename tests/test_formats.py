@@ -128,15 +128,19 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
     n = round(DURATION * 50) + 1
     assert d["joint_pos"].shape == (n, emb.dof)
     assert tuple(d["joint_names"].tolist()) == emb.joint_names
-    assert d["body_names"].tolist() == body_names(emb.model)[1:]  # robot bodies in model order, root first
-    assert d["body_names"][0] == "pelvis"
+    names = d["body_names"].tolist()
+    moving = [b for b in range(1, emb.model.nbody) if emb.model.body_jntnum[b] > 0]  # G1: every joint a DoF
+    assert sorted(names) == sorted(body_names(emb.model)[b] for b in moving)  # the articulated bodies only
+    assert names[0] == "pelvis" and "imu_in_torso" not in names and "left_rubber_hand" not in names
+    rows = [body_names(emb.model).index(n) for n in names]  # model body of each file row
 
     qpos = by_hand_qpos(motion, 50.0)
     np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:], atol=1e-6)
     xpos, xquat = mj_fk(emb.model, qpos)
-    np.testing.assert_allclose(d["body_pos_w"], xpos[:, 1:], atol=1e-6)
-    sign = np.sign(np.sum(d["body_quat_w"] * xquat[:, 1:], axis=-1, keepdims=True))
-    np.testing.assert_allclose(d["body_quat_w"] * sign, xquat[:, 1:], atol=1e-6)
+    xpos, xquat = xpos[:, rows], xquat[:, rows]
+    np.testing.assert_allclose(d["body_pos_w"], xpos, atol=1e-6)
+    sign = np.sign(np.sum(d["body_quat_w"] * xquat, axis=-1, keepdims=True))
+    np.testing.assert_allclose(d["body_quat_w"] * sign, xquat, atol=1e-6)
     t = np.arange(n) / 50.0
     np.testing.assert_allclose(d["body_quat_w"][:, 0],  # wxyz: the root's yaw about z in the last component
                                np.stack([np.cos(YAW_RATE * t / 2), 0 * t, 0 * t, np.sin(YAW_RATE * t / 2)], 1),
@@ -144,13 +148,13 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
 
     dt = 1 / 50.0
     np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:], dt), atol=1e-4)
-    np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos[:, 1:], dt), atol=1e-4)
+    np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos, dt), atol=1e-4)
     np.testing.assert_allclose(d["body_lin_vel_w"][:, 0], np.tile([SPEED, 0, 0], (n, 1)), atol=1e-4)
     np.testing.assert_allclose(d["body_ang_vel_w"][:, 0], np.tile([0, 0, YAW_RATE], (n, 1)), atol=1e-4)
     # every body: world-frame SO(3) central difference of the independent FK orientations, by hand with scipy
     from scipy.spatial.transform import Rotation
 
-    r = Rotation.from_quat(xquat[:, 1:].reshape(-1, 4), scalar_first=True)
+    r = Rotation.from_quat(xquat.reshape(-1, 4), scalar_first=True)
     r = r.as_matrix().reshape(n, -1, 3, 3)
     rel = np.einsum("tbij,tbkj->tbik", r[2:], r[:-2])
     w = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n - 2, -1, 3) / (2 * dt)
@@ -194,15 +198,17 @@ def test_protomotions_is_wxyz(emb, tmp_path, suffix):
     np.testing.assert_allclose(got_dof, dof, atol=1e-6)
 
 
-def test_gmr_is_xyzw_at_the_source_rate(emb, tmp_path):
+def test_gmr_npz_is_xyzw_at_the_source_rate(emb, tmp_path):
     motion = make_motion(emb, 120.0)
-    d = load_plain(export_motion(motion, emb, "gmr", tmp_path / "m.npz"))
+    d = load_plain(export_motion(motion, emb, "gmr-npz", tmp_path / "m.npz"))
     assert float(d["fps"]) == 120.0 and d["root_pos"].shape == (motion.num_frames, 3)
     t = np.arange(motion.num_frames) / 120.0
     yaw = YAW_RATE * t
     np.testing.assert_allclose(d["root_rot"], np.stack([0 * t, 0 * t, np.sin(yaw / 2), np.cos(yaw / 2)], 1), atol=1e-6)
     np.testing.assert_allclose(d["dof_pos"][:, 5], joint_value(t, 5), atol=1e-6)
     assert tuple(d["joint_names"].tolist()) == emb.joint_names
+    assert d["link_body_list"].tolist() == body_names(emb.model)[1:]
+    assert d["local_body_pos"].shape == (motion.num_frames, emb.model.nbody - 1, 3)
 
 
 def test_quaternions_stay_continuous_through_full_turns(emb):
@@ -243,6 +249,8 @@ def test_cli_convert_json(emb, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == 101 and doc["fps"] == 50 and doc["quaternion"] == "wxyz"
     assert doc["joint_names"] == list(emb.joint_names)
+    assert doc["body_names"] == np.load(tmp_path / "o.npz")["body_names"].tolist() and len(doc["body_names"]) == 30
+    assert doc["body_order"] == "depth-first"
 
 
 @pytest.mark.parametrize("extra, needle", [
@@ -251,6 +259,11 @@ def test_cli_convert_json(emb, tmp_path, capsys):
     (["--to", "csv", "--out", "o.csv", "--robot", "mini_humanoid"], "is for 'unitree_g1', not 'mini_humanoid'"),
     (["--to", "csv", "--out", "o.csv", "--robot", "no_such_robot"], "unknown robot 'no_such_robot'"),
     (["--to", "csv", "--out", "o.csv", "--fps", "0"], "fps must be positive"),
+    (["--to", "mjlab-npz", "--out", "o.npz", "--bodies", "pelvis,no_link,torso_link"], "has no body 'no_link'"),
+    (["--to", "mjlab-npz", "--out", "o.npz", "--bodies", "pelvis,pelvis"], "'pelvis' is listed twice"),
+    (["--to", "holosoma-npz", "--out", "o.npz", "--bodies", "pelvis"], "matches bodies by name"),
+    (["--to", "csv", "--out", "o.csv", "--exact-velocities"], "applies to holosoma-npz only"),
+    (["--to", "gmr", "--out", "o.npz"], "gmr is written as .pkl"),
 ])
 def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, mini_spec, extra, needle):
     import br_sdk

@@ -187,3 +187,40 @@ def reference_track(motion: RobotMotion, emb: Embodiment, fps: float | None = No
         root_lin_vel=finite_difference(pos, dt), root_ang_vel=so3_derivative(quat, dt),
         dof_vel=finite_difference(dof, dt), body_pos=bpos, body_quat=bquat,
         body_lin_vel=finite_difference(bpos, dt), body_ang_vel=so3_derivative(bquat, dt))
+
+
+def converter_velocities(model: mujoco.MjModel, track: ReferenceTrack) -> tuple[np.ndarray, np.ndarray]:
+    """Body velocities as holosoma's converter makes them (``convert_data_format_mj.py``), world orientation.
+
+    The converter sets ``qvel`` to (root linear velocity, root angular velocity, joint velocities) with the root's
+    angular velocity in the **world** frame, in the slot MuJoCo reads as the body frame, and reads each body's
+    velocity with ``mj_objectVelocity`` (``flg_local = 0``): at the body's centre of mass. So the angular velocity of
+    every body carries ``R(q) ω`` for the root's ω (exact for a root that turns about its own axis only, such as yaw
+    while upright) and the linear one is the centre-of-mass velocity that follows from it.
+
+    Returns:
+        (linear [T, nbody, 3] m/s, angular [T, nbody, 3] rad/s), body 0 = the world (zeros).
+    """
+    data = mujoco.MjData(model)
+    qpos = track.qpos()
+    qvel = np.concatenate([track.root_lin_vel, track.root_ang_vel, track.dof_vel], axis=1)
+    lin = np.empty((track.num_frames, model.nbody, 3))
+    ang = np.empty_like(lin)
+    res = np.zeros(6)
+    for t in range(track.num_frames):
+        data.qpos[:] = qpos[t]
+        data.qvel[:] = qvel[t]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_comVel(model, data)
+        for b in range(model.nbody):
+            mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+            ang[t, b], lin[t, b] = res[:3], res[3:]
+    return lin, ang
+
+
+def mujoco_qvel(track: ReferenceTrack) -> np.ndarray:
+    """[T, 6 + d]: MuJoCo's ``qvel`` of the motion: root linear velocity (world frame), root angular velocity in the
+    **root's own frame** (``Rᵀ ω``, what MuJoCo's free joint means), joint velocities."""
+    rot = Rotation.from_quat(track.root_quat, scalar_first=True)
+    return np.concatenate([track.root_lin_vel, rot.inv().apply(track.root_ang_vel), track.dof_vel], axis=1)
