@@ -98,7 +98,11 @@ def parse_body_list(value: str | Sequence[str]) -> tuple[list[str], str | None]:
     if not isinstance(value, str):
         return [str(v) for v in value], None
     path = Path(value)
-    if not path.is_file():
+    try:
+        is_file = path.is_file()
+    except OSError:  # a long list is no file name
+        is_file = False
+    if not is_file:
         return [v for v in re.split(r"[,\s]+", value) if v], None
     text = path.read_text(errors="replace")
     if path.suffix.lower() in (".yaml", ".yml", ".json"):
