@@ -277,3 +277,93 @@ def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, min
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
     assert not list(tmp_path.glob("o.*"))
+
+
+# --------------------------------------------------------------------------------- bodies of positional trackers
+def urdf_tree(path) -> tuple[str, dict[str, list[str]], set[str]]:
+    """(root link, children per link with fixed-joint links merged into their parent, links a joint moves) of a URDF,
+    read with ElementTree."""
+    import xml.etree.ElementTree as ET
+
+    joints = [(j.find("parent").get("link"), j.find("child").get("link"), j.get("type"))
+              for j in ET.parse(path).getroot().findall("joint")]
+    parent = {c: (p, t) for p, c, t in joints}
+    links = {p for p, _, _ in joints} | {c for _, c, _ in joints}
+    root = next(iter(links - set(parent)))
+    moving = {c for _, c, t in joints if t != "fixed"} | {root}
+
+    def articulated_parent(link: str) -> str:
+        p = parent[link][0]
+        while p not in moving:
+            p = parent[p][0]
+        return p
+
+    children: dict[str, list[str]] = {b: [] for b in moving}
+    for b in moving - {root}:
+        children[articulated_parent(b)].append(b)
+    return root, children, moving
+
+
+@pytest.fixture
+def mini_welded(tmp_path):
+    """The mini humanoid with its left wrist welded by the spec (joints.exclude): the description still moves it."""
+    from minirobot import spec_dict, write_robot
+
+    import br_sdk
+
+    spec = spec_dict()
+    spec["joints"] = {"exclude": ["left_wrist"]}
+    path = write_robot(tmp_path / "mini", spec=spec)
+    br_sdk.register_robot(path)
+    return br_sdk.get_robot("mini_humanoid"), tmp_path / "mini" / "mini.urdf"
+
+
+def test_articulated_bodies_breadth_first_by_name_from_the_urdf(mini_welded):
+    from br_sdk.formats import bodies as B
+
+    emb, urdf = mini_welded
+    root, children, moving = urdf_tree(urdf)
+    assert "left_wrist_link" in moving and "left_hand" not in moving  # welded by us, moved by the description
+    got = B.body_names(emb, B.articulated_order(emb, "breadth-first"))
+    want, queue = [], [root]
+    while queue:
+        b = queue.pop(0)
+        want.append(b)
+        queue.extend(sorted(children[b]))
+    assert got == want
+    depth = B.body_names(emb, B.articulated_order(emb, "depth-first"))
+    assert sorted(depth) == sorted(moving) and depth[0] == root
+    for b in depth[1:]:  # depth-first: every body comes after its articulated parent
+        parent = next(p for p, c in children.items() if b in c)
+        assert depth.index(parent) < depth.index(b)
+
+
+def test_positional_formats_refuse_a_robot_the_framework_lacks_unless_given_bodies(mini_welded, tmp_path):
+    from br_sdk.core.errors import BrSdkError
+
+    emb, _ = mini_welded
+    motion = make_motion(emb, 30.0)
+    with pytest.raises(BrSdkError, match="ships no mini_humanoid robot"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()
+    d = load_plain(export_motion(motion, emb, "beyondmimic-npz", tmp_path / "a.npz", bodies="articulated"))
+    from br_sdk.formats import bodies as B
+
+    assert d["body_names"].tolist() == B.body_names(emb, B.articulated_order(emb, "breadth-first"))
+
+    # a framework's own list from a file (text with comments, or YAML), in its order; fixed links allowed
+    order = ["torso", "left_hand", "pelvis", "right_foot"]
+    (tmp_path / "bodies.txt").write_text("# my robot config\ntorso, left_hand\npelvis\n  right_foot  # foot\n")
+    (tmp_path / "bodies.yaml").write_text("[" + ", ".join(order) + "]\n")
+    qpos = by_hand_qpos(motion, 50.0)
+    xpos, _ = mj_fk(emb.model, qpos)
+    rows = [body_names(emb.model).index(n) for n in order]
+    for f in ("bodies.txt", "bodies.yaml"):
+        d = load_plain(export_motion(motion, emb, "mjlab-npz", tmp_path / "b.npz", bodies=str(tmp_path / f)))
+        assert d["body_names"].tolist() == order
+        np.testing.assert_allclose(d["body_pos_w"], xpos[:, rows], atol=1e-6)
+    (tmp_path / "bad.yaml").write_text("pelvis: 1\n")
+    with pytest.raises(BrSdkError, match="not a list of body names"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies=str(tmp_path / "bad.yaml"))
+    with pytest.raises(BrSdkError, match="has no body 'world'"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies="world,pelvis")
