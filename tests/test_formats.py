@@ -127,7 +127,9 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
     assert d["fps"].shape == (1,) and d["fps"][0] == 50
     n = round(DURATION * 50) + 1
     assert d["joint_pos"].shape == (n, emb.dof)
-    assert tuple(d["joint_names"].tolist()) == emb.joint_names
+    cols = [emb.joint_names.index(n) for n in d["joint_names"].tolist()]  # file column -> description column
+    assert sorted(cols) == list(range(emb.dof))
+    assert (cols == sorted(cols)) == (fmt == "mjlab-npz")  # BeyondMimic: Isaac Lab's joint order, not ours
     names = d["body_names"].tolist()
     moving = [b for b in range(1, emb.model.nbody) if emb.model.body_jntnum[b] > 0]  # G1: every joint a DoF
     assert sorted(names) == sorted(body_names(emb.model)[b] for b in moving)  # the articulated bodies only
@@ -135,7 +137,7 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
     rows = [body_names(emb.model).index(n) for n in names]  # model body of each file row
 
     qpos = by_hand_qpos(motion, 50.0)
-    np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:], atol=1e-6)
+    np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:][:, cols], atol=1e-6)
     xpos, xquat = mj_fk(emb.model, qpos)
     xpos, xquat = xpos[:, rows], xquat[:, rows]
     np.testing.assert_allclose(d["body_pos_w"], xpos, atol=1e-6)
@@ -147,7 +149,7 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
                                atol=1e-6)
 
     dt = 1 / 50.0
-    np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:], dt), atol=1e-4)
+    np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:][:, cols], dt), atol=1e-4)
     np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos, dt), atol=1e-4)
     np.testing.assert_allclose(d["body_lin_vel_w"][:, 0], np.tile([SPEED, 0, 0], (n, 1)), atol=1e-4)
     np.testing.assert_allclose(d["body_ang_vel_w"][:, 0], np.tile([0, 0, YAW_RATE], (n, 1)), atol=1e-4)

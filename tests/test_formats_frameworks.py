@@ -28,6 +28,7 @@ from trackerdata import (
     ANCHOR,
     G1_TRACKED,
     ISAACLAB_G1_BODIES,
+    ISAACLAB_G1_JOINTS,
     MJLAB_G1_BODIES,
     POS_TOL,
     TURN_DEG,
@@ -53,9 +54,10 @@ def test_the_turn_turns_170_degrees(g1_motions):
 
 
 @pytest.mark.parametrize("name", ["squat", "turn"])
-@pytest.mark.parametrize("fmt, framework_bodies", [("mjlab-npz", MJLAB_G1_BODIES),
-                                                   ("beyondmimic-npz", ISAACLAB_G1_BODIES)])
-def test_positional_trackers_read_the_tracked_bodies(g1_motions, tmp_path, name, fmt, framework_bodies):
+@pytest.mark.parametrize("fmt, framework_bodies, framework_joints", [
+    ("mjlab-npz", MJLAB_G1_BODIES, None), ("beyondmimic-npz", ISAACLAB_G1_BODIES, ISAACLAB_G1_JOINTS)])
+def test_positional_trackers_read_the_tracked_bodies(g1_motions, tmp_path, name, fmt, framework_bodies,
+                                                     framework_joints):
     """The framework's reading: indexes of its tracked names in its own robot's body list, into the file's rows;
     the file's body_names are never looked at (only checked afterwards, for the user's sake)."""
     motions, emb = g1_motions
@@ -71,7 +73,10 @@ def test_positional_trackers_read_the_tracked_bodies(g1_motions, tmp_path, name,
                  ref_quat[src][:, anchor:anchor + 1], [ANCHOR], f"{fmt} {name} anchor")
     assert data["body_pos_w"].shape[1] == len(framework_bodies)
     assert tuple(data["body_names"].tolist()) == framework_bodies
-    np.testing.assert_allclose(data["joint_pos"][rows], motion.dof_pos[src], atol=1e-6)
+    joints = framework_joints or emb.joint_names  # mjlab's G1 joint order is ours (tests/test_formats_mjlab.py)
+    assert tuple(data["joint_names"].tolist()) == tuple(joints)
+    cols = [emb.joint_names.index(j) for j in joints]  # the framework's joint columns, by position
+    np.testing.assert_allclose(data["joint_pos"][rows], motion.dof_pos[src][:, cols], atol=1e-6)
 
 
 @pytest.mark.parametrize("exact", [False, True])

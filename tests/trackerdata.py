@@ -27,6 +27,15 @@ ISAACLAB_G1_BODIES = (
     "left_ankle_roll_link", "right_ankle_roll_link", "left_shoulder_yaw_link", "right_shoulder_yaw_link",
     "left_elbow_link", "right_elbow_link", "left_wrist_roll_link", "right_wrist_roll_link", "left_wrist_pitch_link",
     "right_wrist_pitch_link", "left_wrist_yaw_link", "right_wrist_yaw_link")
+# Isaac Lab's joint order of G1 (each joint with the link it moves, in the body order above)
+ISAACLAB_G1_JOINTS = (
+    "left_hip_pitch_joint", "right_hip_pitch_joint", "waist_yaw_joint", "left_hip_roll_joint", "right_hip_roll_joint",
+    "waist_roll_joint", "left_hip_yaw_joint", "right_hip_yaw_joint", "waist_pitch_joint", "left_knee_joint",
+    "right_knee_joint", "left_shoulder_pitch_joint", "right_shoulder_pitch_joint", "left_ankle_pitch_joint",
+    "right_ankle_pitch_joint", "left_shoulder_roll_joint", "right_shoulder_roll_joint", "left_ankle_roll_joint",
+    "right_ankle_roll_joint", "left_shoulder_yaw_joint", "right_shoulder_yaw_joint", "left_elbow_joint",
+    "right_elbow_joint", "left_wrist_roll_joint", "right_wrist_roll_joint", "left_wrist_pitch_joint",
+    "right_wrist_pitch_joint", "left_wrist_yaw_joint", "right_wrist_yaw_joint")
 # the tracked bodies of both G1 tracking configs (mjlab tasks/tracking/config/g1/env_cfgs.py, BeyondMimic
 # tasks/tracking/config/g1/flat_env_cfg.py), anchor torso_link
 G1_TRACKED = (

@@ -39,10 +39,11 @@ def cmd_convert(args: argparse.Namespace) -> int:
     done = export_track(args.motion, args.robot, args.to, args.out, fps=args.fps, bodies=args.bodies,
                         exact_velocities=args.exact_velocities)
     fmt, track, plan = done.format, done.track, done.plan
+    cols = plan.joint_columns if plan.joint_columns is not None else range(len(track.joint_names))
     doc = {"motion": str(args.motion), "format": fmt.name, "out": str(done.path), "frames": track.num_frames,
            "fps": track.fps, "quaternion": fmt.quaternion, "joints": len(track.joint_names),
-           "joint_names": list(track.joint_names), "bodies": len(plan.body_names), "body_order": plan.body_order,
-           "body_names": list(plan.body_names)}
+           "joint_order": fmt.joints, "joint_names": [track.joint_names[c] for c in cols],
+           "bodies": len(plan.body_names), "body_order": plan.body_order, "body_names": list(plan.body_names)}
     if fmt.name == "holosoma-npz":
         doc["velocities"] = "exact" if plan.exact_velocities else "holosoma-converter"
     if args.json:

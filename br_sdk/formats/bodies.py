@@ -89,6 +89,16 @@ def articulated_order(emb: Embodiment, order: str) -> list[int]:
     return out
 
 
+def joint_order(emb: Embodiment, order: str) -> list[int]:
+    """Columns of ``emb.joint_names`` in the order a framework's articulation lists its joints: each DoF joint at its
+    body's place in :func:`articulated_order` (Isaac Lab lists a joint with the link it moves; ``depth-first`` is
+    the description's own order). Joints of one body keep the model's order."""
+    m = emb.model
+    rank = {b: i for i, b in enumerate(articulated_order(emb, order))}
+    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in emb.joint_names]
+    return sorted(range(len(jid)), key=lambda c: (rank[int(m.jnt_bodyid[jid[c]])], c))
+
+
 def parse_body_list(value: str | Sequence[str]) -> tuple[list[str], str | None]:
     """Body names from ``--bodies``: a sequence of names, a comma/space separated list, or a file.
 

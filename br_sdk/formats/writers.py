@@ -50,6 +50,7 @@ class Plan:
     body_names: tuple[str, ...] = ()
     body_order: str = ""
     exact_velocities: bool = False
+    joint_columns: tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,8 @@ class Format:
             arrays).
         robots: for a positional tracker, the SDK robots whose framework robot the default body list is (the
             framework ships that robot); others need ``--bodies``. None: any robot.
+        joints: ``"description"`` (the robot description's joint order) or an order of
+            :data:`br_sdk.formats.bodies.ORDERS` (the framework's articulation lists joints with their links).
     """
 
     name: str
@@ -78,6 +81,7 @@ class Format:
     write: Callable[[ReferenceTrack, Path, Plan], None]
     bodies: str | None = None
     robots: tuple[str, ...] | None = None
+    joints: str = "description"
 
 
 def _names(names: tuple[str, ...] | list[str]) -> np.ndarray:
@@ -111,18 +115,20 @@ def write_csv(track: ReferenceTrack, path: Path, plan: Plan) -> None:
 
 
 def write_tracking_npz(track: ReferenceTrack, path: Path, plan: Plan) -> None:
-    """mjlab / BeyondMimic npz: ``fps`` [1]; ``joint_pos``, ``joint_vel`` [T, d]; ``body_pos_w``, ``body_quat_w``
-    (wxyz), ``body_lin_vel_w`` (of the body frame origin), ``body_ang_vel_w`` [T, B, ·] of the plan's B bodies (the
-    framework robot's bodies in its order), world frame; ``joint_names`` [d], ``body_names`` [B]; float32."""
+    """mjlab / BeyondMimic npz: ``fps`` [1]; ``joint_pos``, ``joint_vel`` [T, d] (the plan's joint order: the
+    framework robot's); ``body_pos_w``, ``body_quat_w`` (wxyz), ``body_lin_vel_w`` (of the body frame origin),
+    ``body_ang_vel_w`` [T, B, ·] of the plan's B bodies (the framework robot's bodies in its order), world frame;
+    ``joint_names`` [d], ``body_names`` [B]; float32."""
     f = np.float32
     ids = plan.body_ids
+    cols = list(plan.joint_columns) if plan.joint_columns is not None else list(range(len(track.joint_names)))
     _save_npz(path, {
         "fps": _fps_array(track.fps),
-        "joint_pos": track.dof_pos.astype(f), "joint_vel": track.dof_vel.astype(f),
+        "joint_pos": track.dof_pos[:, cols].astype(f), "joint_vel": track.dof_vel[:, cols].astype(f),
         "body_pos_w": B.select(track.body_pos, ids).astype(f), "body_quat_w": B.select(track.body_quat, ids).astype(f),
         "body_lin_vel_w": B.select(track.body_lin_vel, ids).astype(f),
         "body_ang_vel_w": B.select(track.body_ang_vel, ids).astype(f),
-        "joint_names": _names(track.joint_names), "body_names": _names(plan.body_names),
+        "joint_names": _names([track.joint_names[c] for c in cols]), "body_names": _names(plan.body_names),
     })
 
 
@@ -204,7 +210,7 @@ FORMATS: dict[str, Format] = {f.name: f for f in (
     Format("mjlab-npz", "mjlab motion tracking", (".npz",), CONTROL_RATE_HZ, "wxyz", write_tracking_npz,
            bodies="depth-first", robots=("unitree_g1",)),
     Format("beyondmimic-npz", "BeyondMimic (whole_body_tracking)", (".npz",), CONTROL_RATE_HZ, "wxyz",
-           write_tracking_npz, bodies="breadth-first", robots=("unitree_g1",)),
+           write_tracking_npz, bodies="breadth-first", robots=("unitree_g1",), joints="breadth-first"),
     Format("holosoma-npz", "holosoma whole-body tracking", (".npz",), CONTROL_RATE_HZ, "wxyz", write_holosoma_npz,
            bodies="all"),
     Format("protomotions", "ProtoMotions converters (npz or csv in)", (".npz", ".csv"), None, "wxyz",
@@ -256,7 +262,8 @@ def plan_export(spec: Format, emb: Embodiment, bodies: str | Sequence[str] | Non
         ids, order = tuple(B.articulated_order(emb, spec.bodies)), spec.bodies
     else:
         ids, order = tuple(B.requested_bodies(emb, bodies)), "given"
-    return Plan(m, ids, tuple(B.body_names(emb, ids)), order, exact_velocities)
+    cols = None if spec.joints == "description" else tuple(B.joint_order(emb, spec.joints))
+    return Plan(m, ids, tuple(B.body_names(emb, ids)), order, exact_velocities, cols)
 
 
 @dataclass(frozen=True)
