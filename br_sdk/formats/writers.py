@@ -1,6 +1,7 @@
 """Robot motion → the files the motion-tracking frameworks read (``br_sdk.export_motion``, ``br-sdk convert``).
 
-Every format puts the joints in the robot description's order (``Embodiment.joint_names``, MuJoCo's ``qpos[7:]``).
+Every format puts the joints in the robot description's order (``Embodiment.joint_names``, MuJoCo's ``qpos[7:]``)
+but beyondmimic-npz (Isaac Lab's articulation order, as its tracker reads the columns by position).
 The body rows follow the framework: the positional trackers (mjlab, BeyondMimic) get exactly their robot's bodies
 in its order (:mod:`br_sdk.formats.bodies`), holosoma (which matches names) every body of the model. The conventions
 of each format are in :data:`FORMATS` and ``docs/formats.md``. ``.npz`` files hold plain numeric arrays and
