@@ -66,8 +66,8 @@ class Format:
         quaternion: ``"xyzw"`` or ``"wxyz"``.
         write: ``write(track, path, plan) -> None``.
         bodies: the body rows: an order of :data:`br_sdk.formats.bodies.ORDERS` (a positional tracker: its robot's
-            articulated bodies), ``"all"`` (every model body, the world first: matched by name), or None (no body
-            arrays).
+            articulated bodies), ``"all"`` (every model body, the world first) or ``"robot"`` (every body but the
+            world, root first), both matched by name, or None (no body arrays).
         robots: for a positional tracker, the SDK robots whose framework robot the default body list is (the
             framework ships that robot); others need ``--bodies``. None: any robot.
         joints: ``"description"`` (the robot description's joint order) or an order of
@@ -216,8 +216,9 @@ FORMATS: dict[str, Format] = {f.name: f for f in (
            bodies="all"),
     Format("protomotions", "ProtoMotions converters (npz or csv in)", (".npz", ".csv"), None, "wxyz",
            write_protomotions),
-    Format("gmr", "GMR robot motion (its pickle)", (".pkl",), None, "xyzw", write_gmr),
-    Format("gmr-npz", "GMR robot motion fields, pickle-free", (".npz",), None, "xyzw", write_gmr_npz),
+    Format("gmr", "GMR robot motion (its pickle)", (".pkl",), None, "xyzw", write_gmr, bodies="robot"),
+    Format("gmr-npz", "GMR robot motion fields, pickle-free", (".npz",), None, "xyzw", write_gmr_npz,
+           bodies="robot"),
 )}
 """The ``--to`` formats, in the order the docs list them."""
 
@@ -247,12 +248,12 @@ def plan_export(spec: Format, emb: Embodiment, bodies: str | Sequence[str] | Non
     m = emb.model
     if spec.bodies not in B.ORDERS:
         if bodies is not None:
-            what = "matches bodies by name and gets every body" if spec.bodies == "all" else "has no body rows"
+            what = "has no body rows" if spec.bodies is None else "matches bodies by name and gets every body"
             raise BrSdkError(f"{spec.name} {what}; --bodies is for mjlab-npz and beyondmimic-npz", field="--bodies",
                              fix="drop --bodies")
-        if spec.bodies == "all":
-            ids = tuple(range(m.nbody))
-            return Plan(m, ids, tuple(B.body_names(emb, ids)), "all", exact_velocities)
+        if spec.bodies in ("all", "robot"):  # every body, with or without the world
+            ids = tuple(range(0 if spec.bodies == "all" else 1, m.nbody))
+            return Plan(m, ids, tuple(B.body_names(emb, ids)), spec.bodies, exact_velocities)
         return Plan(m, exact_velocities=exact_velocities)
     if bodies is None and spec.robots is not None and emb.name not in spec.robots:
         raise BrSdkError(f"{spec.framework.split(' ')[0]} ships no {emb.name} robot (it has "
