@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import br_sdk
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.formats import FORMATS, export_motion
 from br_sdk.formats.track import so3_derivative
@@ -369,3 +370,35 @@ def test_positional_formats_refuse_a_robot_the_framework_lacks_unless_given_bodi
         export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies=str(tmp_path / "bad.yaml"))
     with pytest.raises(BrSdkError, match="has no body 'world'"):
         export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies="world,pelvis")
+    d = load_plain(export_motion(motion, emb, "mjlab-npz", tmp_path / "l.npz", bodies=order))  # a Python list
+    assert d["body_names"].tolist() == order
+
+
+@pytest.mark.parametrize("robot", br_sdk.list_robots())
+def test_every_builtin_robot_exports_to_every_format(robot, tmp_path):
+    """Name-matched and generic formats for any robot; the positional ones for the robots their framework ships,
+    and for the others with --bodies articulated (then every row is its body's FK pose) or refused."""
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.formats import bodies as B
+
+    emb = br_sdk.get_robot(robot)
+    motion = make_motion(emb, 30.0)
+    for name, spec in FORMATS.items():
+        out = tmp_path / f"{name}{spec.suffixes[0]}"
+        if spec.robots is not None and robot not in spec.robots:
+            with pytest.raises(BrSdkError, match=f"ships no {robot} robot"):
+                export_motion(motion, emb, name, out)
+            d = load_plain(export_motion(motion, emb, name, out, bodies="articulated"))
+        elif spec.suffixes[0] == ".pkl":
+            export_motion(motion, emb, name, out)
+            continue
+        else:
+            export_motion(motion, emb, name, out)
+            if spec.bodies not in B.ORDERS:
+                continue
+            d = load_plain(out)
+        names = d["body_names"].tolist()
+        assert len(names) == len(B.moving_bodies(emb))
+        xpos, _ = mj_fk(emb.model, by_hand_qpos(motion, 50.0))
+        np.testing.assert_allclose(d["body_pos_w"], xpos[:, [body_names(emb.model).index(n) for n in names]],
+                                   atol=1e-5)
