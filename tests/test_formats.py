@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import br_sdk
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.formats import FORMATS, export_motion
 from br_sdk.formats.track import so3_derivative
@@ -127,30 +128,36 @@ def test_tracking_npz_round_trip(emb, tmp_path, fmt, fps):
     assert d["fps"].shape == (1,) and d["fps"][0] == 50
     n = round(DURATION * 50) + 1
     assert d["joint_pos"].shape == (n, emb.dof)
-    assert tuple(d["joint_names"].tolist()) == emb.joint_names
-    assert d["body_names"].tolist() == body_names(emb.model)[1:]  # robot bodies in model order, root first
-    assert d["body_names"][0] == "pelvis"
+    cols = [emb.joint_names.index(n) for n in d["joint_names"].tolist()]  # file column -> description column
+    assert sorted(cols) == list(range(emb.dof))
+    assert (cols == sorted(cols)) == (fmt == "mjlab-npz")  # BeyondMimic: Isaac Lab's joint order, not ours
+    names = d["body_names"].tolist()
+    moving = [b for b in range(1, emb.model.nbody) if emb.model.body_jntnum[b] > 0]  # G1: every joint a DoF
+    assert sorted(names) == sorted(body_names(emb.model)[b] for b in moving)  # the articulated bodies only
+    assert names[0] == "pelvis" and "imu_in_torso" not in names and "left_rubber_hand" not in names
+    rows = [body_names(emb.model).index(n) for n in names]  # model body of each file row
 
     qpos = by_hand_qpos(motion, 50.0)
-    np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:], atol=1e-6)
+    np.testing.assert_allclose(d["joint_pos"], qpos[:, 7:][:, cols], atol=1e-6)
     xpos, xquat = mj_fk(emb.model, qpos)
-    np.testing.assert_allclose(d["body_pos_w"], xpos[:, 1:], atol=1e-6)
-    sign = np.sign(np.sum(d["body_quat_w"] * xquat[:, 1:], axis=-1, keepdims=True))
-    np.testing.assert_allclose(d["body_quat_w"] * sign, xquat[:, 1:], atol=1e-6)
+    xpos, xquat = xpos[:, rows], xquat[:, rows]
+    np.testing.assert_allclose(d["body_pos_w"], xpos, atol=1e-6)
+    sign = np.sign(np.sum(d["body_quat_w"] * xquat, axis=-1, keepdims=True))
+    np.testing.assert_allclose(d["body_quat_w"] * sign, xquat, atol=1e-6)
     t = np.arange(n) / 50.0
     np.testing.assert_allclose(d["body_quat_w"][:, 0],  # wxyz: the root's yaw about z in the last component
                                np.stack([np.cos(YAW_RATE * t / 2), 0 * t, 0 * t, np.sin(YAW_RATE * t / 2)], 1),
                                atol=1e-6)
 
     dt = 1 / 50.0
-    np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:], dt), atol=1e-4)
-    np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos[:, 1:], dt), atol=1e-4)
+    np.testing.assert_allclose(d["joint_vel"][1:-1], central(qpos[:, 7:][:, cols], dt), atol=1e-4)
+    np.testing.assert_allclose(d["body_lin_vel_w"][1:-1], central(xpos, dt), atol=1e-4)
     np.testing.assert_allclose(d["body_lin_vel_w"][:, 0], np.tile([SPEED, 0, 0], (n, 1)), atol=1e-4)
     np.testing.assert_allclose(d["body_ang_vel_w"][:, 0], np.tile([0, 0, YAW_RATE], (n, 1)), atol=1e-4)
     # every body: world-frame SO(3) central difference of the independent FK orientations, by hand with scipy
     from scipy.spatial.transform import Rotation
 
-    r = Rotation.from_quat(xquat[:, 1:].reshape(-1, 4), scalar_first=True)
+    r = Rotation.from_quat(xquat.reshape(-1, 4), scalar_first=True)
     r = r.as_matrix().reshape(n, -1, 3, 3)
     rel = np.einsum("tbij,tbkj->tbik", r[2:], r[:-2])
     w = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n - 2, -1, 3) / (2 * dt)
@@ -194,15 +201,17 @@ def test_protomotions_is_wxyz(emb, tmp_path, suffix):
     np.testing.assert_allclose(got_dof, dof, atol=1e-6)
 
 
-def test_gmr_is_xyzw_at_the_source_rate(emb, tmp_path):
+def test_gmr_npz_is_xyzw_at_the_source_rate(emb, tmp_path):
     motion = make_motion(emb, 120.0)
-    d = load_plain(export_motion(motion, emb, "gmr", tmp_path / "m.npz"))
+    d = load_plain(export_motion(motion, emb, "gmr-npz", tmp_path / "m.npz"))
     assert float(d["fps"]) == 120.0 and d["root_pos"].shape == (motion.num_frames, 3)
     t = np.arange(motion.num_frames) / 120.0
     yaw = YAW_RATE * t
     np.testing.assert_allclose(d["root_rot"], np.stack([0 * t, 0 * t, np.sin(yaw / 2), np.cos(yaw / 2)], 1), atol=1e-6)
     np.testing.assert_allclose(d["dof_pos"][:, 5], joint_value(t, 5), atol=1e-6)
     assert tuple(d["joint_names"].tolist()) == emb.joint_names
+    assert d["link_body_list"].tolist() == body_names(emb.model)[1:]
+    assert d["local_body_pos"].shape == (motion.num_frames, emb.model.nbody - 1, 3)
 
 
 def test_quaternions_stay_continuous_through_full_turns(emb):
@@ -243,6 +252,8 @@ def test_cli_convert_json(emb, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == 101 and doc["fps"] == 50 and doc["quaternion"] == "wxyz"
     assert doc["joint_names"] == list(emb.joint_names)
+    assert doc["body_names"] == np.load(tmp_path / "o.npz")["body_names"].tolist() and len(doc["body_names"]) == 30
+    assert doc["body_order"] == "depth-first"
 
 
 @pytest.mark.parametrize("extra, needle", [
@@ -251,6 +262,11 @@ def test_cli_convert_json(emb, tmp_path, capsys):
     (["--to", "csv", "--out", "o.csv", "--robot", "mini_humanoid"], "is for 'unitree_g1', not 'mini_humanoid'"),
     (["--to", "csv", "--out", "o.csv", "--robot", "no_such_robot"], "unknown robot 'no_such_robot'"),
     (["--to", "csv", "--out", "o.csv", "--fps", "0"], "fps must be positive"),
+    (["--to", "mjlab-npz", "--out", "o.npz", "--bodies", "pelvis,no_link,torso_link"], "has no body 'no_link'"),
+    (["--to", "mjlab-npz", "--out", "o.npz", "--bodies", "pelvis,pelvis"], "'pelvis' is listed twice"),
+    (["--to", "holosoma-npz", "--out", "o.npz", "--bodies", "pelvis"], "matches bodies by name"),
+    (["--to", "csv", "--out", "o.csv", "--exact-velocities"], "applies to holosoma-npz only"),
+    (["--to", "gmr", "--out", "o.npz"], "gmr is written as .pkl"),
 ])
 def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, mini_spec, extra, needle):
     import br_sdk
@@ -264,3 +280,125 @@ def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, min
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
     assert not list(tmp_path.glob("o.*"))
+
+
+# --------------------------------------------------------------------------------- bodies of positional trackers
+def urdf_tree(path) -> tuple[str, dict[str, list[str]], set[str]]:
+    """(root link, children per link with fixed-joint links merged into their parent, links a joint moves) of a URDF,
+    read with ElementTree."""
+    import xml.etree.ElementTree as ET
+
+    joints = [(j.find("parent").get("link"), j.find("child").get("link"), j.get("type"))
+              for j in ET.parse(path).getroot().findall("joint")]
+    parent = {c: (p, t) for p, c, t in joints}
+    links = {p for p, _, _ in joints} | {c for _, c, _ in joints}
+    root = next(iter(links - set(parent)))
+    moving = {c for _, c, t in joints if t != "fixed"} | {root}
+
+    def articulated_parent(link: str) -> str:
+        p = parent[link][0]
+        while p not in moving:
+            p = parent[p][0]
+        return p
+
+    children: dict[str, list[str]] = {b: [] for b in moving}
+    for b in moving - {root}:
+        children[articulated_parent(b)].append(b)
+    return root, children, moving
+
+
+@pytest.fixture
+def mini_welded(tmp_path):
+    """The mini humanoid with its left wrist welded by the spec (joints.exclude): the description still moves it."""
+    from minirobot import spec_dict, write_robot
+
+    import br_sdk
+
+    spec = spec_dict()
+    spec["joints"] = {"exclude": ["left_wrist"]}
+    path = write_robot(tmp_path / "mini", spec=spec)
+    br_sdk.register_robot(path)
+    return br_sdk.get_robot("mini_humanoid"), tmp_path / "mini" / "mini.urdf"
+
+
+def test_articulated_bodies_breadth_first_by_name_from_the_urdf(mini_welded):
+    from br_sdk.formats import bodies as B
+
+    emb, urdf = mini_welded
+    root, children, moving = urdf_tree(urdf)
+    assert "left_wrist_link" in moving and "left_hand" not in moving  # welded by us, moved by the description
+    got = B.body_names(emb, B.articulated_order(emb, "breadth-first"))
+    want, queue = [], [root]
+    while queue:
+        b = queue.pop(0)
+        want.append(b)
+        queue.extend(sorted(children[b]))
+    assert got == want
+    depth = B.body_names(emb, B.articulated_order(emb, "depth-first"))
+    assert sorted(depth) == sorted(moving) and depth[0] == root
+    for b in depth[1:]:  # depth-first: every body comes after its articulated parent
+        parent = next(p for p, c in children.items() if b in c)
+        assert depth.index(parent) < depth.index(b)
+
+
+def test_positional_formats_refuse_a_robot_the_framework_lacks_unless_given_bodies(mini_welded, tmp_path):
+    from br_sdk.core.errors import BrSdkError
+
+    emb, _ = mini_welded
+    motion = make_motion(emb, 30.0)
+    with pytest.raises(BrSdkError, match="ships no mini_humanoid robot"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()
+    d = load_plain(export_motion(motion, emb, "beyondmimic-npz", tmp_path / "a.npz", bodies="articulated"))
+    from br_sdk.formats import bodies as B
+
+    assert d["body_names"].tolist() == B.body_names(emb, B.articulated_order(emb, "breadth-first"))
+
+    # a framework's own list from a file (text with comments, or YAML), in its order; fixed links allowed
+    order = ["torso", "left_hand", "pelvis", "right_foot"]
+    (tmp_path / "bodies.txt").write_text("# my robot config\ntorso, left_hand\npelvis\n  right_foot  # foot\n")
+    (tmp_path / "bodies.yaml").write_text("[" + ", ".join(order) + "]\n")
+    qpos = by_hand_qpos(motion, 50.0)
+    xpos, _ = mj_fk(emb.model, qpos)
+    rows = [body_names(emb.model).index(n) for n in order]
+    for f in ("bodies.txt", "bodies.yaml"):
+        d = load_plain(export_motion(motion, emb, "mjlab-npz", tmp_path / "b.npz", bodies=str(tmp_path / f)))
+        assert d["body_names"].tolist() == order
+        np.testing.assert_allclose(d["body_pos_w"], xpos[:, rows], atol=1e-6)
+    (tmp_path / "bad.yaml").write_text("pelvis: 1\n")
+    with pytest.raises(BrSdkError, match="not a list of body names"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies=str(tmp_path / "bad.yaml"))
+    with pytest.raises(BrSdkError, match="has no body 'world'"):
+        export_motion(motion, emb, "mjlab-npz", tmp_path / "c.npz", bodies="world,pelvis")
+    d = load_plain(export_motion(motion, emb, "mjlab-npz", tmp_path / "l.npz", bodies=order))  # a Python list
+    assert d["body_names"].tolist() == order
+
+
+@pytest.mark.parametrize("robot", br_sdk.list_robots())
+def test_every_builtin_robot_exports_to_every_format(robot, tmp_path):
+    """Name-matched and generic formats for any robot; the positional ones for the robots their framework ships,
+    and for the others with --bodies articulated (then every row is its body's FK pose) or refused."""
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.formats import bodies as B
+
+    emb = br_sdk.get_robot(robot)
+    motion = make_motion(emb, 30.0)
+    for name, spec in FORMATS.items():
+        out = tmp_path / f"{name}{spec.suffixes[0]}"
+        if spec.robots is not None and robot not in spec.robots:
+            with pytest.raises(BrSdkError, match=f"ships no {robot} robot"):
+                export_motion(motion, emb, name, out)
+            d = load_plain(export_motion(motion, emb, name, out, bodies="articulated"))
+        elif spec.suffixes[0] == ".pkl":
+            export_motion(motion, emb, name, out)
+            continue
+        else:
+            export_motion(motion, emb, name, out)
+            if spec.bodies not in B.ORDERS:
+                continue
+            d = load_plain(out)
+        names = d["body_names"].tolist()
+        assert len(names) == len(B.moving_bodies(emb))
+        xpos, _ = mj_fk(emb.model, by_hand_qpos(motion, 50.0))
+        np.testing.assert_allclose(d["body_pos_w"], xpos[:, [body_names(emb.model).index(n) for n in names]],
+                                   atol=1e-5)
