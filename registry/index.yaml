@@ -11,13 +11,13 @@ robots:
     decoders:
     - file: decoders/atlas/decoder.safetensors
       kind: adapt
-      size_bytes: 5450792
+      size_bytes: 5451544
       steps: 5091
       train_seconds: 840.2
       heldout_mampjpe_mm: 13.42
     - file: decoders/atlas/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 784500
+      size_bytes: 785252
       steps: 10575
       train_seconds: 1080.2
       heldout_mampjpe_mm: 11.82
@@ -30,13 +30,13 @@ robots:
     decoders:
     - file: decoders/booster_t1/decoder.safetensors
       kind: adapt
-      size_bytes: 4775540
+      size_bytes: 4776292
       steps: 6430
       train_seconds: 840.1
       heldout_mampjpe_mm: 4.75
     - file: decoders/booster_t1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 764548
+      size_bytes: 765300
       steps: 11689
       train_seconds: 1080.1
       heldout_mampjpe_mm: 3.25
@@ -49,13 +49,13 @@ robots:
     decoders:
     - file: decoders/fourier_gr1t1/decoder.safetensors
       kind: adapt
-      size_bytes: 5461032
+      size_bytes: 5461776
       steps: 3871
       train_seconds: 750.2
       heldout_mampjpe_mm: 3.93
     - file: decoders/fourier_gr1t1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 786428
+      size_bytes: 787172
       steps: 9971
       train_seconds: 1080.2
       heldout_mampjpe_mm: 4.01
@@ -69,13 +69,13 @@ robots:
     decoders:
     - file: decoders/fourier_gr2v3/decoder.safetensors
       kind: adapt
-      size_bytes: 4804564
+      size_bytes: 4805316
       steps: 5320
       train_seconds: 840.2
       heldout_mampjpe_mm: 6.06
     - file: decoders/fourier_gr2v3/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 782060
+      size_bytes: 782812
       steps: 11041
       train_seconds: 1080.2
       heldout_mampjpe_mm: 4.1
@@ -89,13 +89,13 @@ robots:
     decoders:
     - file: decoders/tienkung/decoder.safetensors
       kind: adapt
-      size_bytes: 5402120
+      size_bytes: 5402864
       steps: 4865
       train_seconds: 840.3
       heldout_mampjpe_mm: 5.99
     - file: decoders/tienkung/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 763624
+      size_bytes: 764376
       steps: 12396
       train_seconds: 1080.1
       heldout_mampjpe_mm: 4.61
@@ -108,13 +108,13 @@ robots:
     decoders:
     - file: decoders/unitree_g1/decoder.safetensors
       kind: adapt
-      size_bytes: 4812556
+      size_bytes: 4813308
       steps: 5733
       train_seconds: 750.1
       heldout_mampjpe_mm: 2.18
     - file: decoders/unitree_g1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 785828
+      size_bytes: 786572
       steps: 9293
       train_seconds: 1080.2
       heldout_mampjpe_mm: 2.26
@@ -127,13 +127,13 @@ robots:
     decoders:
     - file: decoders/unitree_h1/decoder.safetensors
       kind: adapt
-      size_bytes: 5398144
+      size_bytes: 5398888
       steps: 4916
       train_seconds: 750.2
       heldout_mampjpe_mm: 5.82
     - file: decoders/unitree_h1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 763260
+      size_bytes: 764012
       steps: 10816
       train_seconds: 1080.1
       heldout_mampjpe_mm: 5.98
@@ -147,13 +147,13 @@ robots:
     decoders:
     - file: decoders/unitree_r1/decoder.safetensors
       kind: adapt
-      size_bytes: 4793800
+      size_bytes: 4794544
       steps: 6823
       train_seconds: 840.1
       heldout_mampjpe_mm: 6.93
     - file: decoders/unitree_r1/distilled/decoder.safetensors
       kind: distill
-      size_bytes: 777048
+      size_bytes: 777800
       steps: 11875
       train_seconds: 1080.1
       heldout_mampjpe_mm: 5.47

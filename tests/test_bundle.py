@@ -56,9 +56,10 @@ def mini_bundle(mini_spec, tmp_path):
     return save_bundle(tmp_path / "made" / "mini.safetensors", CFG, shared, head, emb, {"note": "test"})
 
 
-def _raw_tensors_sha256(path: Path) -> str:
-    """The documented content hash, computed from the file's bytes alone (safetensors layout: 8-byte little-endian
-    header length, JSON header, data)."""
+def _raw_integrity_sha256(path: Path) -> str:
+    """The documented integrity hash, computed from the file's bytes alone (safetensors layout: 8-byte
+    little-endian header length, JSON header, data): sha256 of the sorted, space-free JSON of {"metadata": {key:
+    sha256 of its value} for every key but contents and sha256, "tensors": sha256 over name, dtype, shape, bytes}."""
     raw = path.read_bytes()
     (n,) = struct.unpack("<Q", raw[:8])
     header = json.loads(raw[8:8 + n])
@@ -68,7 +69,12 @@ def _raw_tensors_sha256(path: Path) -> str:
         e = header[name]
         h.update(f"{name}\0{e['dtype']}\0{','.join(map(str, e['shape']))}\0".encode())
         h.update(data[e["data_offsets"][0]:e["data_offsets"][1]])
-    return h.hexdigest()
+    md = header["__metadata__"]
+    table = {"metadata": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in md.items()
+                          if k not in ("contents", "sha256")}, "tensors": h.hexdigest()}
+    text = json.dumps(table, sort_keys=True, separators=(",", ":"))
+    assert json.loads(md["contents"]) == table
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _tensor_byte_offset(path: Path) -> int:
@@ -80,8 +86,9 @@ def _tensor_byte_offset(path: Path) -> int:
 def test_content_hash_is_the_documented_one_and_the_model_is_embedded(mini_bundle):
     _, md = read_bundle(mini_bundle)
     assert md["format"] == FORMAT
-    assert md["tensors_sha256"] == _raw_tensors_sha256(mini_bundle)
-    assert hashlib.sha256(md["model_xml"].encode()).hexdigest() == md["model_xml_sha256"]
+    assert md["sha256"] == _raw_integrity_sha256(mini_bundle)
+    assert {"format", "robot", "config", "limits", "joint_names", "model_xml", "spec_yaml", "meta"} <= set(
+        json.loads(md["contents"])["metadata"])
     assert "<mesh" not in md["model_xml"] and 'type="mesh"' not in md["model_xml"]
     assert len(json.loads(md["limits"])["velocity"]) == len(json.loads(md["joint_names"]))
 
@@ -139,32 +146,36 @@ def test_an_edited_byte_or_model_is_refused(mini_bundle, tmp_path):
     raw[_tensor_byte_offset(mini_bundle)] ^= 0x01
     bad = tmp_path / "edited.safetensors"
     bad.write_bytes(bytes(raw))
-    with pytest.raises(DecoderError, match="content hash") as e:
+    with pytest.raises(DecoderError, match="integrity hash mismatch") as e:
         load_decoder(bad)
-    assert str(bad) in e.value.line() and "export it again" in e.value.line()
+    assert str(bad) in e.value.line() and e.value.field == "tensors" and "export it again" in e.value.line()
     tensors = load_file(mini_bundle)
     with safe_open(str(mini_bundle), framework="pt") as f:
         md = f.metadata()
     (tmp_path / "model.safetensors").write_bytes(st_save(tensors, metadata=md | {
         "model_xml": md["model_xml"].replace('name="left_knee"', 'name="left_knee" damping="1"', 1)}))
-    with pytest.raises(DecoderError, match="kinematic model does not match"):
+    with pytest.raises(DecoderError, match="integrity hash mismatch") as e:
         load_decoder(tmp_path / "model.safetensors")
+    assert e.value.field == "model_xml"
     (tmp_path / "nohash.safetensors").write_bytes(st_save(tensors, metadata={
-        k: v for k, v in md.items() if k != "tensors_sha256"}))
-    with pytest.raises(DecoderError, match="without its content hash"):
+        k: v for k, v in md.items() if k != "sha256"}))
+    with pytest.raises(DecoderError, match="without its integrity hash"):
         load_decoder(tmp_path / "nohash.safetensors")
 
 
-def test_first_format_bundle_loads_with_a_warning_and_export_upgrades_it(mini_bundle, tmp_path):
+def test_first_format_bundle_loads_only_when_allowed_and_export_upgrades_it(mini_bundle, tmp_path):
     tensors = load_file(mini_bundle)
     with safe_open(str(mini_bundle), framework="pt") as f:
         md = f.metadata()
-    old_md = {k: v for k, v in md.items() if k not in ("tensors_sha256", "model_xml", "model_xml_sha256", "limits")}
+    old_md = {k: v for k, v in md.items() if k not in ("contents", "sha256", "model_xml", "limits")}
     old = tmp_path / "old.safetensors"
     old.write_bytes(st_save(tensors, metadata=old_md | {"format": "br_sdk.decoder/1"}))
-    with pytest.warns(UserWarning, match="no content hash"):
-        dec = load_decoder(old, precision="float32")
-    assert main(["export", str(old), "--out", str(tmp_path / "new.safetensors"), "--json"]) == 0
+    with pytest.raises(DecoderError, match="older format") as e:
+        load_decoder(old, precision="float32")
+    assert e.value.field == "format" and "--allow-legacy" in e.value.line()
+    with pytest.warns(UserWarning, match="legacy formats were allowed"):
+        dec = load_decoder(old, precision="float32", allow_legacy=True)
+    assert main(["export", str(old), "--allow-legacy", "--out", str(tmp_path / "new.safetensors"), "--json"]) == 0
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         new = load_decoder(tmp_path / "new.safetensors", precision="float32")

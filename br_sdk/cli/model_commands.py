@@ -69,15 +69,26 @@ def add_distill_parser(sub: argparse._SubParsersAction) -> None:
 def add_install_decoder_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("install-decoder", help="install a decoder bundle for its robot in the user registry")
     p.add_argument("bundle", type=Path, help="a decoder.safetensors (e.g. runs/adapt_NAME/decoder.safetensors)")
+    _add_allow_legacy(p, "install it re-written in the current format")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_install_decoder)
 
 
+def _add_allow_legacy(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--allow-legacy", action="store_true",
+                   help=f"accept a bundle of an older format, whose hash does not cover all it holds, and {what}; "
+                        "only for a file whose source you trust")
+
+
 def cmd_install_decoder(args: argparse.Namespace) -> int:
+    import warnings
+
     from br_sdk.retargeting.decoder import install_decoder, read_bundle
 
-    _, md = read_bundle(args.bundle)
-    dest = install_decoder(args.bundle, md.get("robot", ""))
+    with warnings.catch_warnings():  # install_decoder reads it again and warns once
+        warnings.simplefilter("ignore")
+        _, md = read_bundle(args.bundle, args.allow_legacy)
+    dest = install_decoder(args.bundle, md.get("robot", ""), allow_legacy=args.allow_legacy)
     if args.json:
         emit_json({"robot": md["robot"], "installed": str(dest)})
     else:
@@ -212,6 +223,7 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
     p.add_argument("--variant", choices=VARIANTS[1:], default="full",
                    help="for a robot name: its full decoder (default) or its distilled one")
+    _add_allow_legacy(p, "write it in the current format (a file that fails its check is never re-written)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_export)
 
@@ -222,16 +234,19 @@ def cmd_export(args: argparse.Namespace) -> int:
     from br_sdk.learn.export import export_bundle, export_onnx
     from br_sdk.retargeting.decoder import load_decoder
 
-    with warnings.catch_warnings():  # a first-format bundle's warning says to export it: what this does
-        warnings.filterwarnings("ignore", message=".*has no content hash")
-        dec = load_decoder(args.robot, precision="float32", variant=args.variant)
+    with warnings.catch_warnings():  # a legacy bundle's warning says to export it: what this does
+        warnings.filterwarnings("ignore", message=".*read because legacy formats were allowed")
+        dec = load_decoder(args.robot, precision="float32", variant=args.variant, allow_legacy=args.allow_legacy)
     if args.onnx:
         from br_sdk.human.generator import generate_clip
 
         sample = generate_clip("walk", seed=0, fps=dec.cfg.fps, duration=3.0).keypoints
         doc = {"robot": dec.robot.name, "kind": "onnx"} | export_onnx(dec, args.out, sample)
     else:
-        doc = {"robot": dec.robot.name, "kind": "bundle", "bundle": str(export_bundle(dec, args.out))}
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*read because legacy formats were allowed")
+            doc = {"robot": dec.robot.name, "kind": "bundle",
+                   "bundle": str(export_bundle(dec, args.out, allow_legacy=args.allow_legacy))}
     doc["bytes"] = args.out.stat().st_size
     if args.json:
         emit_json(doc)

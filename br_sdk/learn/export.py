@@ -1,9 +1,10 @@
 """Decoders for other projects (``br-sdk export``): the bundle itself, or its network as ONNX.
 
 - :func:`export_bundle`: the robot's decoder bundle as one self-contained safetensors file (spec and its hash,
-  weights and their content hash, the mesh-free kinematic model, metadata): it loads anywhere with
+  weights, the mesh-free kinematic model, metadata, and the integrity hash over all of them): it loads anywhere with
   ``br_sdk.load_decoder(path)``, where the robot is not registered or its description files are absent, and a
-  corrupted or edited file is refused (:func:`br_sdk.retargeting.decoder.read_bundle`).
+  corrupted or edited file is refused (:func:`br_sdk.retargeting.bundle.read_bundle`). A file that fails its check
+  is never re-hashed: export refuses it as loading does.
 - :func:`export_onnx`: the network of the decoder (shared model, the robot's head and its learned correction passes,
   which evaluate the robot's FK) as one ONNX file, for runtimes without torch. Its inputs are the model-rate
   (30 fps) preprocessed observations that :meth:`br_sdk.retargeting.decoder.Decoder.predict` computes —
@@ -22,24 +23,26 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors import safe_open
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.nets.model import decode_robot
-from br_sdk.retargeting.decoder import FORMAT, Decoder, save_bundle
+from br_sdk.retargeting.bundle import FORMAT, read_bundle, save_bundle
+from br_sdk.retargeting.decoder import Decoder
 
 
 class ExportError(BrSdkError):
     """A decoder cannot be exported (missing optional packages, wrong file name, ...)."""
 
 
-def export_bundle(decoder: Decoder, out: str | Path) -> Path:
+def export_bundle(decoder: Decoder, out: str | Path, allow_legacy: bool = False) -> Path:
     """Write the decoder's bundle to ``out`` (``.safetensors``), atomically, in the current format.
 
-    A bundle already in the current format (content hash and kinematic model) is copied byte for byte; one of the
-    first format is written anew from the loaded decoder (same tensors and metadata, plus the hash and the model of
-    the robot it was loaded with).
+    The decoder's file is checked again first (:func:`~br_sdk.retargeting.bundle.read_bundle`): one that fails its
+    check (edited or corrupted since, or edited to a legacy format) raises and nothing is written, so export never
+    re-hashes a tampered file. A bundle in the current format is copied byte for byte; one of a legacy format,
+    only with ``allow_legacy``, is written anew from the loaded decoder (same tensors and metadata, plus the model
+    of the robot it was loaded with and the integrity hash).
     """
     out = Path(out)
     if out.suffix != ".safetensors":
@@ -48,9 +51,8 @@ def export_bundle(decoder: Decoder, out: str | Path) -> Path:
     if decoder.path is None:
         raise ExportError("this decoder was not loaded from a bundle", field="decoder",
                           fix="load it with br_sdk.load_decoder")
-    with safe_open(str(decoder.path), framework="pt") as f:  # the decoder's loading checked the file's hashes
-        md = f.metadata() or {}
-    if md.get("format") == FORMAT and "model_xml" in md:
+    _, md = read_bundle(decoder.path, allow_legacy)
+    if md["format"] == FORMAT:
         return atomic_write_bytes(out, Path(decoder.path).read_bytes())
     return save_bundle(out, decoder.cfg, decoder.shared, decoder.head, decoder.robot, decoder.meta)
 

@@ -1,17 +1,9 @@
-"""Decoder bundles: one safetensors file holding the spec, the weights and metadata (docs/design.md §7), and inference.
+"""Decoders: loading a robot's decoder bundle (by name or path), installing one, and inference.
 
-A bundle's tensors are ``shared.*`` (encoder, temporal module, trunk, root-translation branch) and ``head.*``
-(the robot's orientation and DoF branches, μ_r and its correction passes ``head.correctors.*``); its metadata
-holds ``format``, ``config`` (model sizes and ``corrections``, JSON), ``robot``, ``spec_sha256``, ``spec_yaml``,
-``joint_names``, ``meta`` (training data, metrics, versions, JSON), ``tensors_sha256`` (:func:`tensors_sha256`, checked
-on load), and what decoding needs beyond the weights: ``model_xml`` (the mesh-free MJCF of the compiled model,
-:func:`br_sdk.robots.standalone.kinematic_mjcf`; its sha256 in ``model_xml_sha256``) and ``limits`` (velocity and
-effort, JSON), so a bundle decodes where its robot is not registered or its description files are absent. A
-*shared* bundle (``shared.safetensors``) has only ``shared.*``: it is what adaptation starts from.
-
-Bundles of the first format (``br_sdk.decoder/1``, ``br_sdk.shared/1``) have no content hash and no model: they
-load with a warning (``br-sdk export`` re-writes one in the current format); a current-format bundle without a
-valid hash is refused. ``docs/packaging.md`` describes the file.
+The bundle file — its format, integrity hash, reading and writing — is :mod:`br_sdk.retargeting.bundle`
+(docs/packaging.md); its names are re-exported here. A bundle carries, beside the weights, what decoding needs:
+the robot's spec, a mesh-free kinematic model and its limits, so it decodes where its robot is not registered or its
+description files are absent. Legacy-format bundles load only with ``allow_legacy=True``.
 
 :meth:`Decoder.decode` accepts motion at any frame rate and of any length: it resamples to the model's rate,
 decodes all frames in one batched pass (each correction pass evaluates the robot's compiled FK once), takes
@@ -21,10 +13,9 @@ decodes all frames in one batched pass (each correction pass evaluates the robot
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import platform
-import re
+import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,12 +23,10 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
-from safetensors import safe_open
-from safetensors.torch import save as st_save
 
 from br_sdk.core import paths
 from br_sdk.core.device import check_device, decoding_device
-from br_sdk.core.errors import AssetError, BrSdkError, SpecError
+from br_sdk.core.errors import AssetError, SpecError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import (
@@ -52,25 +41,25 @@ from br_sdk.core.timeseries import natural_cubic_spline, smooth
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
+from br_sdk.retargeting.bundle import DECODER_FORMATS, DecoderError, inside, is_robot_name, read_bundle
+from br_sdk.retargeting.bundle import FORMAT as FORMAT
+from br_sdk.retargeting.bundle import LEGACY_FORMATS as LEGACY_FORMATS
+from br_sdk.retargeting.bundle import SHARED_FORMAT as SHARED_FORMAT
+from br_sdk.retargeting.bundle import check_robot_name as check_robot_name
+from br_sdk.retargeting.bundle import save_bundle as save_bundle
+from br_sdk.retargeting.bundle import tensors_sha256 as tensors_sha256
 from br_sdk.retargeting.polish import keyframe_polish
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import discover, get_robot
+from br_sdk.robots.spec import ROBOT_NAME as ROBOT_NAME
 from br_sdk.robots.spec import EmbodimentSpec
-from br_sdk.robots.standalone import StandaloneEmbodiment, kinematic_mjcf, limits_doc
+from br_sdk.robots.standalone import StandaloneEmbodiment
 from br_sdk.solve.kernels import CompiledFK
 from br_sdk.solve.weights import Weights
 
-FORMAT = "br_sdk.decoder/2"
-SHARED_FORMAT = "br_sdk.shared/2"
-LEGACY_FORMATS = {"br_sdk.decoder/1": FORMAT, "br_sdk.shared/1": SHARED_FORMAT}
-"""Formats without a content hash or a model, read with a warning: {old format: the current one of that kind}."""
 DECODERS_DIR = paths.REGISTRY_DIR / "decoders"
 """The shipped decoders (package data); the user's installed ones are under :func:`br_sdk.core.paths.user_decoders`."""
 SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
-
-
-class DecoderError(BrSdkError):
-    """A decoder bundle is missing, malformed or for another robot."""
 
 
 PRECISIONS = ("auto", "float32", "bfloat16", "int8")
@@ -241,82 +230,6 @@ def new_head(cfg: ModelConfig, emb: Embodiment) -> RobotHead:
 
 
 # ------------------------------------------------------------------------------------------------ files
-def _prefixed(module: torch.nn.Module, prefix: str) -> dict[str, torch.Tensor]:
-    return {f"{prefix}.{k}": v.detach().contiguous().clone() for k, v in module.state_dict().items()}
-
-
-_DTYPES = {torch.float64: "F64", torch.float32: "F32", torch.float16: "F16", torch.bfloat16: "BF16",
-           torch.int64: "I64", torch.int32: "I32", torch.int16: "I16", torch.int8: "I8", torch.uint8: "U8",
-           torch.bool: "BOOL"}
-
-
-def tensors_sha256(tensors: dict[str, torch.Tensor]) -> str:
-    """The content hash of a bundle's tensors: sha256 over, for each tensor in name order, ``name``, NUL, its
-    safetensors dtype (``F32``, ...), NUL, its shape (comma-separated), NUL, then its bytes (little-endian, row-major,
-    as the file stores them)."""
-    h = hashlib.sha256()
-    for name in sorted(tensors):
-        t = tensors[name].detach().cpu().contiguous()
-        h.update(f"{name}\0{_DTYPES[t.dtype]}\0{','.join(map(str, t.shape))}\0".encode())
-        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-    return h.hexdigest()
-
-
-def save_bundle(path: str | Path, cfg: ModelConfig, shared: SharedModel, head: RobotHead | None,
-                emb: Embodiment | None, meta: dict) -> Path:
-    """Write a decoder bundle (or, with ``head=None``, a shared bundle) atomically, in the current format: with its
-    content hash and, for a decoder, the robot's spec and mesh-free kinematic model."""
-    tensors = _prefixed(shared, "shared")
-    md = {"format": SHARED_FORMAT if head is None else FORMAT, "config": json.dumps(cfg.to_dict()),
-          "meta": json.dumps(meta, default=str)}
-    if head is not None:
-        tensors |= _prefixed(head, "head")
-        xml = kinematic_mjcf(emb)
-        md |= {"robot": emb.name, "spec_sha256": emb.spec_sha256, "spec_yaml": emb.spec.to_yaml(),
-               "joint_names": json.dumps(list(emb.joint_names)), "model_xml": xml,
-               "model_xml_sha256": hashlib.sha256(xml.encode()).hexdigest(), "limits": json.dumps(limits_doc(emb))}
-    md["tensors_sha256"] = tensors_sha256(tensors)
-    return atomic_write_bytes(path, st_save(tensors, metadata=md))
-
-
-def read_bundle(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
-    """A bundle's tensors and metadata, its content hash checked (:func:`tensors_sha256`).
-
-    Raises :class:`DecoderError` for a file that is not a bundle, of an unknown format, or whose tensors (or
-    embedded model) do not match their hash — a corrupted or edited file. A first-format bundle (no hash) loads with
-    a warning.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            md = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open has no iterator
-    except Exception as e:
-        raise DecoderError(f"not a safetensors decoder bundle ({e})", file=path,
-                           fix="re-export the decoder (br-sdk adapt) or download it again") from None
-    fmt = md.get("format")
-    if fmt in LEGACY_FORMATS:
-        warnings.warn(f"{path}: a {fmt} bundle has no content hash, so corruption cannot be detected; write it in the "
-                      f"current format with `br-sdk export {path} --out NEW.safetensors`", stacklevel=2)
-        return tensors, md
-    if fmt not in (FORMAT, SHARED_FORMAT):
-        raise DecoderError(f"unknown bundle format {fmt!r}", file=path, field="format",
-                           fix=f"expected {FORMAT} (a newer br_sdk may read it: pip install -U br-sdk)")
-    fix = "the file is corrupted or was edited: download or export it again (br-sdk export NAME --out FILE)"
-    if "tensors_sha256" not in md:
-        raise DecoderError(f"a {fmt} bundle without its content hash", file=path, field="tensors_sha256", fix=fix)
-    got = tensors_sha256(tensors)
-    if got != md["tensors_sha256"]:
-        raise DecoderError(f"the tensors do not match the bundle's content hash (sha256 {got[:12]}, recorded "
-                           f"{md['tensors_sha256'][:12]})", file=path, field="tensors_sha256", fix=fix)
-    if "model_xml" in md and hashlib.sha256(md["model_xml"].encode()).hexdigest() != md.get("model_xml_sha256"):
-        raise DecoderError("the embedded kinematic model does not match its hash", file=path,
-                           field="model_xml_sha256", fix=fix)
-    return tensors, md
-
-
 def _sub(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
     return {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + ".")}
 
@@ -331,9 +244,10 @@ def _config(md: dict[str, str], path: Path) -> ModelConfig:
     return cfg
 
 
-def load_shared(path: str | Path) -> tuple[ModelConfig, SharedModel, dict]:
-    """The shared model of any bundle: (config, model in eval mode, meta)."""
-    tensors, md = read_bundle(path)
+def load_shared(path: str | Path, allow_legacy: bool = False) -> tuple[ModelConfig, SharedModel, dict]:
+    """The shared model of any bundle, checked (:func:`~br_sdk.retargeting.bundle.read_bundle`; a legacy format
+    only with ``allow_legacy``): (config, model in eval mode, meta)."""
+    tensors, md = read_bundle(path, allow_legacy)
     cfg = _config(md, Path(path))
     shared = SharedModel(cfg)
     shared.load_state_dict(_sub(tensors, "shared"))
@@ -606,9 +520,6 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
     return out[:, :3], qt, out[:, 7:]
 
 
-ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
-
-
 VARIANTS = ("auto", "full", "distilled")
 """Which of a robot's decoders its name loads (:func:`choose_variant`): ``full`` (``NAME/decoder.safetensors``, the
 shared model + the robot's head), ``distilled`` (``NAME/distilled/decoder.safetensors``: a narrower model of its own
@@ -621,7 +532,7 @@ DISTILLED_DIR = "distilled"
 
 
 def _is_name(name_or_path: str | Path) -> bool:
-    return isinstance(name_or_path, str) and bool(ROBOT_NAME.match(name_or_path))
+    return is_robot_name(name_or_path)
 
 
 def bundle_path(name_or_path: str | Path, variant: str = "full") -> Path:
@@ -651,9 +562,13 @@ def _shipped(name: str, variant: str) -> Path:
 
 def installed_decoder(name: str, variant: str = "full") -> Path:
     """Where the user registry keeps the decoder of robot ``name`` (:func:`br_sdk.core.paths.user_decoders`; a
-    distilled one in its ``distilled/`` folder)."""
-    return paths.user_decoders().joinpath(name, *([DISTILLED_DIR] if variant == "distilled" else []),
+    distilled one in its ``distilled/`` folder). ``name`` must be a robot name and the path, links followed, must
+    stay in the registry (:func:`~br_sdk.retargeting.bundle.inside`), else :class:`DecoderError`."""
+    check_robot_name(name, field="name")
+    path = paths.user_decoders().joinpath(name, *([DISTILLED_DIR] if variant == "distilled" else []),
                                           "decoder.safetensors")
+    inside(paths.user_decoders(), path, field="name")
+    return path
 
 
 def choose_variant(name_or_path: str | Path, variant: str = "auto", precision: str = "auto") -> tuple[str, str]:
@@ -685,23 +600,33 @@ INSTALLED_BESIDE = ("metrics.json", "job.yaml", "curves.png")
 """A run directory's files that :func:`install_decoder` copies beside the bundle, when present."""
 
 
-def install_decoder(bundle: str | Path, name: str, variant: str = "full") -> Path:
+def install_decoder(bundle: str | Path, name: str, variant: str = "full", allow_legacy: bool = False) -> Path:
     """Install a decoder bundle as robot ``name``'s in the user registry (:func:`installed_decoder`; ``variant``
     ``"distilled"``: as its distilled decoder), atomically, with the run's :data:`INSTALLED_BESIDE` files found
     beside it; ``load_decoder(name)`` then finds it first.
 
-    The bundle must be a valid decoder (:func:`read_bundle`) for that robot."""
+    The bundle must be a valid decoder (:func:`read_bundle`: its robot a registry name, its integrity hash intact)
+    for that robot; every path written is checked to stay in the user registry, and nothing is written when a
+    check fails. A legacy-format bundle is refused unless ``allow_legacy``; allowed, it is installed re-written in
+    the current format (as ``br-sdk export`` does), so that loading it by name needs no ``allow_legacy``."""
     bundle = Path(bundle)
-    _, md = read_bundle(bundle)
-    if md.get("format") not in (FORMAT, "br_sdk.decoder/1") or md.get("robot") != name:
+    _, md = read_bundle(bundle, allow_legacy)
+    if md.get("format") not in DECODER_FORMATS or md.get("robot") != name:
         raise DecoderError(f"not a decoder of {name!r} (robot {md.get('robot')!r})", file=bundle, field="robot",
                            fix=f"install the decoder.safetensors of a br-sdk adapt {name} run")
     dest = installed_decoder(name, variant)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    for f in INSTALLED_BESIDE:
-        if (bundle.parent / f).is_file():
-            atomic_write_bytes(dest.parent / f, (bundle.parent / f).read_bytes())
-    return atomic_write_bytes(dest, bundle.read_bytes())
+    beside = [f for f in INSTALLED_BESIDE if (bundle.parent / f).is_file()]
+    for f in beside:
+        inside(paths.user_decoders(), dest.parent / f, file=bundle)
+    data = bundle.read_bytes()
+    if md["format"] != FORMAT:
+        dec = load_decoder(bundle, precision="float32", allow_legacy=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            data = save_bundle(Path(tmp) / "upgraded.safetensors", dec.cfg, dec.shared, dec.head, dec.robot,
+                               dec.meta).read_bytes()
+    for f in beside:
+        atomic_write_bytes(dest.parent / f, (bundle.parent / f).read_bytes())
+    return atomic_write_bytes(dest, data)
 
 
 def no_decoder_error(name: str, variant: str = "full") -> DecoderError:
@@ -749,7 +674,7 @@ def bundle_robot(md: dict[str, str], path: Path) -> Embodiment:
 
 def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, precision: str = "auto",
                  keyframe_steps: int = KEYFRAME_STEPS, keyframe_every: int = KEYFRAME_EVERY,
-                 device: str = "auto", variant: str = "auto") -> Decoder:
+                 device: str = "auto", variant: str = "auto", allow_legacy: bool = False) -> Decoder:
     """Load a decoder by robot name or bundle path (:func:`bundle_path`: the user's installed decoder first, then
     the shipped one).
 
@@ -760,7 +685,8 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
     :attr:`Decoder.variant_reason`). A distilled decoder chosen by ``auto`` runs in float32 where ``precision`` is
     ``auto``: at its width int8's per-call quantisation costs more than it saves.
 
-    The bundle's content hash is checked (:func:`read_bundle`), and its spec hash must match the robot's: a
+    The bundle's integrity hash and robot name are checked (:func:`read_bundle`; a legacy format is refused unless
+    ``allow_legacy``), and its spec hash must match the robot's: a
     decoder trained for another version of a robot (or another robot) is refused with the fix. ``robot`` defaults
     to :func:`bundle_robot` (the registered robot, else the bundle's own model).
     """
@@ -771,8 +697,8 @@ def load_decoder(name_or_path: str | Path, robot: Embodiment | None = None, prec
         if _is_name(name_or_path):
             raise no_decoder_error(name_or_path, variant)
         raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
-    tensors, md = read_bundle(path)
-    if md.get("format") not in (FORMAT, "br_sdk.decoder/1"):
+    tensors, md = read_bundle(path, allow_legacy)
+    if md.get("format") not in DECODER_FORMATS:
         raise DecoderError("this is a shared-model bundle, not a robot decoder", file=path, field="format",
                            fix="use a robot's decoder.safetensors")
     emb = robot or bundle_robot(md, path)

@@ -22,7 +22,9 @@ from br_sdk.core.keypoints import KEYPOINTS, LINK_NAMES, SIDES
 
 Vec3 = tuple[float, float, float]
 DescriptionFormat = Literal["urdf", "mjcf", "xacro"]
-_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+ROBOT_NAME = re.compile(r"^[a-z][a-z0-9_]*\Z")
+"""The rule for robot names (the registry's keys and the folder names in the registries): snake_case, the whole
+string, a trailing newline refused too."""
 _FORMATS = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf", ".xacro": "xacro"}
 
 
@@ -153,7 +155,7 @@ class EmbodimentSpec(_Model):
     @field_validator("name")
     @classmethod
     def _snake(cls, v: str) -> str:
-        if not _NAME.match(v):
+        if not ROBOT_NAME.match(v):
             raise ValueError(f"{v!r} is not snake_case (lowercase letters, digits, underscores)")
         return v
 
