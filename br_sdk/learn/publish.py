@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
 
 import yaml
 
 from br_sdk.core.errors import BrSdkError
-from br_sdk.core.io import atomic_write_text
+from br_sdk.core.io import atomic_write_bytes, atomic_write_text
+from br_sdk.retargeting.bundle import check_robot_name, inside, read_bundle
 from br_sdk.retargeting.decoder import DECODERS_DIR, DISTILLED_DIR
 
 PUBLISHED = ("decoder.safetensors", "metrics.json", "curves.png", "job.yaml")
@@ -31,15 +31,21 @@ def publish(run_dir: Path, robot: str, shared: bool = False, variant: str = "ful
     decoder, ``variant="distilled"``: into ``registry/decoders/<robot>/distilled/``).
 
     With ``shared`` the shared model goes to ``registry/decoders/shared/`` as well. A ``card.json`` beside the
-    bundle summarises it for ``registry/index.yaml``.
+    bundle summarises it for ``registry/index.yaml``. The bundle is checked first (its robot is ``robot``, its
+    integrity hash intact), every destination must stay in the registry, and each file is written atomically (a
+    temporary file in the same folder, then ``os.replace``).
     """
     check_publishable(DECODERS_DIR)
+    check_robot_name(robot, field="robot")
+    _, md = read_bundle(run_dir / "decoder.safetensors")
+    if md.get("robot") != robot:
+        raise BrSdkError(f"the run's decoder is for robot {md.get('robot')!r}, not {robot!r}",
+                         file=run_dir / "decoder.safetensors", field="robot", fix=f"publish a run of {robot}")
     rel = f"{robot}/{DISTILLED_DIR}" if variant == "distilled" else robot
-    dest = DECODERS_DIR / rel
-    dest.mkdir(parents=True, exist_ok=True)
+    dest = inside(DECODERS_DIR, DECODERS_DIR / rel)
     for f in PUBLISHED:
         if (run_dir / f).is_file():
-            shutil.copyfile(run_dir / f, dest / f)
+            _copy(run_dir / f, dest / f)
     _relocate_job(dest / "job.yaml", run_dir)
     metrics = json.loads((run_dir / "metrics.json").read_text())
     card = {"file": f"decoders/{rel}/decoder.safetensors", "kind": metrics["kind"],
@@ -48,13 +54,18 @@ def publish(run_dir: Path, robot: str, shared: bool = False, variant: str = "ful
             "heldout_mampjpe_mm": round(metrics["heldout"].get("mampjpe_mm", float("nan")), 2)}
     atomic_write_text(dest / "card.json", json.dumps(card, indent=2) + "\n")
     if shared:
-        sdest = DECODERS_DIR / "shared"
-        sdest.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(run_dir / "shared.safetensors", sdest / "shared.safetensors")
-        for f in ("metrics.json", "curves.png", "job.yaml"):
-            shutil.copyfile(run_dir / f, sdest / f)
+        read_bundle(run_dir / "shared.safetensors")
+        sdest = inside(DECODERS_DIR, DECODERS_DIR / "shared")
+        for f in ("shared.safetensors", "metrics.json", "curves.png", "job.yaml"):
+            _copy(run_dir / f, sdest / f)
         _relocate_job(sdest / "job.yaml", run_dir)
     return dest
+
+
+def _copy(src: Path, dest: Path) -> None:
+    """``src``'s bytes to ``dest``, atomically (:func:`br_sdk.core.io.atomic_write_bytes`: readers of the registry
+    never see a half-written file, and an interrupted publish leaves the previous one)."""
+    atomic_write_bytes(dest, src.read_bytes())
 
 
 def _relocate_job(job_file: Path, run_dir: Path) -> None:
