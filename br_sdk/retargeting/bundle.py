@@ -216,7 +216,7 @@ def read_bundle(path: str | Path, allow_legacy: bool = False) -> tuple[dict[str,
                            fix="re-export the decoder (br-sdk adapt) or download it again") from None
     fmt = md.get("format")
     if fmt in LEGACY_FORMATS and not allow_legacy:
-        raise DecoderError(f"a {fmt} bundle: an older format whose hash does not cover all it holds", file=path,
+        raise DecoderError(f"a {fmt} bundle: an older format, whose contents a hash does not all cover", file=path,
                            field="format", fix="if you trust its source, allow it (--allow-legacy, "
                                                "allow_legacy=True) and re-write it: br-sdk export FILE "
                                                "--allow-legacy --out NEW.safetensors")
