@@ -217,7 +217,7 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a robot's decoder for another project: the bundle, or --onnx its network")
     p.add_argument("robot", metavar="NAME", help="robot name (its installed or shipped decoder) or a decoder bundle "
                                                  "path; the bundle written carries the spec, the mesh-free kinematic "
-                                                 "model and a content hash, so it loads where the robot is not "
+                                                 "model and an integrity hash, so it loads where the robot is not "
                                                  "registered")
     p.add_argument("--out", type=Path, required=True, help="FILE.safetensors (bundle) or, with --onnx, FILE.onnx")
     p.add_argument("--onnx", action="store_true", help="the network as ONNX (needs pip install 'br-sdk[onnx]')")
