@@ -27,7 +27,7 @@ import torch
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.nets.model import decode_robot
-from br_sdk.retargeting.bundle import FORMAT, read_bundle, save_bundle
+from br_sdk.retargeting.bundle import FORMAT, check_bundle_bytes, save_bundle
 from br_sdk.retargeting.decoder import Decoder
 
 
@@ -51,9 +51,13 @@ def export_bundle(decoder: Decoder, out: str | Path, allow_legacy: bool = False)
     if decoder.path is None:
         raise ExportError("this decoder was not loaded from a bundle", field="decoder",
                           fix="load it with br_sdk.load_decoder")
-    _, md = read_bundle(decoder.path, allow_legacy)
+    path = Path(decoder.path)
+    if not path.is_file():
+        raise ExportError("the decoder's bundle is gone", file=path, fix="load the decoder again")
+    raw = path.read_bytes()
+    _, md = check_bundle_bytes(raw, path, allow_legacy)
     if md["format"] == FORMAT:
-        return atomic_write_bytes(out, Path(decoder.path).read_bytes())
+        return atomic_write_bytes(out, raw)
     return save_bundle(out, decoder.cfg, decoder.shared, decoder.head, decoder.robot, decoder.meta)
 
 

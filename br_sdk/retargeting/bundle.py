@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import struct
 import warnings
 from pathlib import Path
 
 import torch
-from safetensors import safe_open
+from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from br_sdk.core.errors import BrSdkError
@@ -207,13 +208,29 @@ def read_bundle(path: str | Path, allow_legacy: bool = False) -> tuple[dict[str,
     path = Path(path)
     if not path.is_file():
         raise DecoderError("no such decoder bundle", file=path, fix="give a .safetensors bundle or a robot name")
+    return check_bundle_bytes(path.read_bytes(), path, allow_legacy)
+
+
+def _parse(raw: bytes, path: Path) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """Tensors and metadata of a safetensors file's bytes (8-byte little-endian header length, JSON header with
+    ``__metadata__``, data)."""
     try:
-        with safe_open(str(path), framework="pt") as f:
-            md = f.metadata() or {}
-            tensors = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open has no iterator
+        (n,) = struct.unpack("<Q", raw[:8])
+        md = json.loads(raw[8:8 + n]).get("__metadata__") or {}
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in md.items()):
+            raise ValueError("metadata values must be strings")
+        return st_load(raw), md
     except Exception as e:
         raise DecoderError(f"not a safetensors decoder bundle ({e})", file=path,
                            fix="re-export the decoder (br-sdk adapt) or download it again") from None
+
+
+def check_bundle_bytes(raw: bytes, path: str | Path, allow_legacy: bool = False
+                       ) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """:func:`read_bundle` on a file's bytes already read (``path`` names it in errors): what is then installed or
+    exported is exactly what was checked."""
+    path = Path(path)
+    tensors, md = _parse(raw, path)
     fmt = md.get("format")
     if fmt in LEGACY_FORMATS and not allow_legacy:
         raise DecoderError(f"a {fmt} bundle: an older format, whose contents a hash does not all cover", file=path,

@@ -41,7 +41,14 @@ from br_sdk.core.timeseries import natural_cubic_spline, smooth
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
-from br_sdk.retargeting.bundle import DECODER_FORMATS, DecoderError, inside, is_robot_name, read_bundle
+from br_sdk.retargeting.bundle import (
+    DECODER_FORMATS,
+    DecoderError,
+    check_bundle_bytes,
+    inside,
+    is_robot_name,
+    read_bundle,
+)
 from br_sdk.retargeting.bundle import FORMAT as FORMAT
 from br_sdk.retargeting.bundle import LEGACY_FORMATS as LEGACY_FORMATS
 from br_sdk.retargeting.bundle import SHARED_FORMAT as SHARED_FORMAT
@@ -610,7 +617,10 @@ def install_decoder(bundle: str | Path, name: str, variant: str = "full", allow_
     check fails. A legacy-format bundle is refused unless ``allow_legacy``; allowed, it is installed re-written in
     the current format (as ``br-sdk export`` does), so that loading it by name needs no ``allow_legacy``."""
     bundle = Path(bundle)
-    _, md = read_bundle(bundle, allow_legacy)
+    if not bundle.is_file():
+        raise DecoderError("no such decoder bundle", file=bundle, fix="give a decoder.safetensors")
+    data = bundle.read_bytes()
+    _, md = check_bundle_bytes(data, bundle, allow_legacy)
     if md.get("format") not in DECODER_FORMATS or md.get("robot") != name:
         raise DecoderError(f"not a decoder of {name!r} (robot {md.get('robot')!r})", file=bundle, field="robot",
                            fix=f"install the decoder.safetensors of a br-sdk adapt {name} run")
@@ -618,7 +628,6 @@ def install_decoder(bundle: str | Path, name: str, variant: str = "full", allow_
     beside = [f for f in INSTALLED_BESIDE if (bundle.parent / f).is_file()]
     for f in beside:
         inside(paths.user_decoders(), dest.parent / f, file=bundle)
-    data = bundle.read_bytes()
     if md["format"] != FORMAT:
         dec = load_decoder(bundle, precision="float32", allow_legacy=True)
         with tempfile.TemporaryDirectory() as tmp:
