@@ -233,10 +233,12 @@ def check_bundle_bytes(raw: bytes, path: str | Path, allow_legacy: bool = False
     tensors, md = _parse(raw, path)
     fmt = md.get("format")
     if fmt in LEGACY_FORMATS and not allow_legacy:
+        fix = ("if you trust its source, allow it (--allow-legacy, allow_legacy=True) and re-write it: br-sdk export "
+               "FILE --allow-legacy --out NEW.safetensors") if fmt in DECODER_FORMATS else (
+               "use a shared model of this version (the shipped one, or br-sdk pretrain); if you trust this one's "
+               "source, load_shared(FILE, allow_legacy=True) reads it")
         raise DecoderError(f"a {fmt} bundle: an older format, whose contents a hash does not all cover", file=path,
-                           field="format", fix="if you trust its source, allow it (--allow-legacy, "
-                                               "allow_legacy=True) and re-write it: br-sdk export FILE "
-                                               "--allow-legacy --out NEW.safetensors")
+                           field="format", fix=fix)
     if fmt not in LEGACY_FORMATS and fmt not in (FORMAT, SHARED_FORMAT):
         raise DecoderError(f"unknown bundle format {fmt!r}", file=path, field="format",
                            fix=f"expected {FORMAT} (a newer br_sdk may read it: pip install -U br-sdk)")
