@@ -35,3 +35,32 @@ def test_every_public_name_resolves_where_type_checkers_look():
 def test_retargeter_and_its_options_are_public():
     opt = br_sdk.RetargetOptions(method="ik")
     assert isinstance(br_sdk.Retargeter("unitree_g1", opt), br_sdk.Retargeter)
+
+
+def test_retarget_takes_every_retarget_option_and_refuses_others(monkeypatch):
+    """``br_sdk.retarget``'s keywords are RetargetOptions' fields by construction: each field given by name reaches
+    the options the Retargeter runs with, and a name that is not a field is refused naming it."""
+    import dataclasses
+
+    import pytest
+
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.retargeting import pipeline
+
+    seen = {}
+
+    def fake_run(self, motion, progress=None):
+        seen["opt"] = self.opt
+        return ["out"]
+
+    monkeypatch.setattr(pipeline.Retargeter, "__init__", lambda self, robot, opt: setattr(self, "opt", opt))
+    monkeypatch.setattr(pipeline.Retargeter, "run", fake_run)
+    defaults = pipeline.RetargetOptions()
+    for f in dataclasses.fields(pipeline.RetargetOptions):
+        marker = object()
+        assert br_sdk.retarget("m.npz", "r", **{f.name: marker}) == "out"
+        assert getattr(seen["opt"], f.name) is marker, f.name
+        others = [g.name for g in dataclasses.fields(defaults) if g.name != f.name]
+        assert all(getattr(seen["opt"], g) == getattr(defaults, g) for g in others), f.name
+    with pytest.raises(BrSdkError, match="level_foot"):
+        br_sdk.retarget("m.npz", "r", level_foot=True)

@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
@@ -205,25 +206,26 @@ class Retargeter:
 
 
 def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: str = "decoder", refine: bool = False,
-             *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
-             polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
-             decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
-             clearance: bool = True, balance: bool = False, level_feet: bool = False) -> RobotMotion:
-    """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
+             *, progress: Progress | None = None, **options: Any) -> RobotMotion:
+    """Retarget a human motion onto a robot.
 
     Args:
         motion: HumanMotion (keypoints [T, 18, 3] m, Z-up) or a path to a human motion file.
         robot: robot name or Embodiment.
+        method, refine, **options: the fields of :class:`RetargetOptions` (each explained there), by name; an unknown
+            name is refused with the list of fields.
         progress: called with the number of frames done.
 
     Returns:
         RobotMotion [T frames, at the motion's fps] that MuJoCo replays as ``qpos = [root_pos, root_quat, dof_pos]``;
         for ``"ik"`` its ``extras`` hold the per-frame IK residual (m), iterations and iteration-cap flags.
     """
-    opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
-                          precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
-                          ik_options=ik_options, targets=targets, device=device, clearance=clearance,
-                          balance=balance, level_feet=level_feet)
+    known = {f.name for f in fields(RetargetOptions)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise BrSdkError(f"unknown option(s) {', '.join(unknown)}", field=unknown[0],
+                         fix=f"br_sdk.retarget takes the fields of RetargetOptions: {', '.join(sorted(known))}")
+    opt = RetargetOptions(method=method, refine=refine, **options)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
