@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 from pathlib import Path
 from typing import Literal
@@ -23,11 +24,20 @@ from br_sdk.core.keypoints import KEYPOINTS, LINK_NAMES, SIDES
 Vec3 = tuple[float, float, float]
 DescriptionFormat = Literal["urdf", "mjcf", "xacro"]
 _NAME = re.compile(r"^[a-z][a-z0-9_]*$")
+_COMMIT = re.compile(r"^[0-9a-fA-F]{40}$")
 _FORMATS = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf", ".xacro": "xacro"}
 
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+def _relative_inside(key: str, v: str | None) -> str | None:
+    """``v`` unless it is absolute, climbs with '..' or starts with '-' (it would read as an option)."""
+    if v is not None and (Path(v).is_absolute() or ".." in Path(v).parts or v.startswith("-")):
+        raise ValueError(f"`{key}` must be a relative path inside the package, repository or asset folder "
+                         f"(no '..', not absolute, not starting with '-'), got {v!r}")
+    return v
 
 
 class SourceSpec(_Model):
@@ -50,6 +60,46 @@ class SourceSpec(_Model):
     format: DescriptionFormat | None = Field(None, description="urdf, mjcf or xacro; inferred from the extension")
     xacro_args: dict[str, str] = Field(default_factory=dict, description="arguments for xacro expansion")
 
+    @field_validator("commit")
+    @classmethod
+    def _commit_id(cls, v: str | None) -> str | None:
+        if v is not None and not _COMMIT.match(v):
+            raise ValueError(f"{v!r} is not a commit id: give the full 40-hex-digit SHA of the pinned commit "
+                             "(git rev-parse HEAD), not a branch, tag or abbreviation")
+        return v
+
+    @field_validator("git")
+    @classmethod
+    def _git_url(cls, v: str | None) -> str | None:
+        if v is None:
+            return v
+        if not v.strip() or v.startswith("-") or any(ord(c) < 32 for c in v):
+            raise ValueError(f"{v!r} is not a repository URL or path (it must not start with '-' or hold "
+                             "control characters)")
+        if "::" in v.split("/", 1)[0] or v.startswith("ext:"):
+            raise ValueError(f"{v!r} names a git remote helper (TRANSPORT::ADDRESS); give an https://, ssh://, "
+                             "git:// or file:// URL or a local path")
+        return v
+
+    @field_validator("file")
+    @classmethod
+    def _file_inside(cls, v: str | None) -> str | None:
+        if v is not None and not Path(v).expanduser().is_absolute() and \
+                os.path.normpath(v).split(os.sep)[0] == "..":
+            raise ValueError(f"{v!r} leaves the spec's folder: a relative `file` must stay inside the folder of "
+                             "embodiment.yaml (or give an absolute path)")
+        return v
+
+    @field_validator("path")
+    @classmethod
+    def _path_inside(cls, v: str | None) -> str | None:
+        return _relative_inside("path", v)
+
+    @field_validator("mirror")
+    @classmethod
+    def _mirror_inside(cls, v: str | None) -> str | None:
+        return _relative_inside("mirror", v)
+
     @model_validator(mode="after")
     def _one_kind(self) -> SourceSpec:
         kinds = [k for k in ("file", "package", "git") if getattr(self, k)]
@@ -59,11 +109,6 @@ class SourceSpec(_Model):
             raise ValueError("a package source needs `path` (the file inside the distribution)")
         if self.git and not (self.commit and self.path):
             raise ValueError("a git source needs `commit` (a pinned SHA) and `path` (the file in the repository)")
-        for key in ("path", "mirror"):
-            value = getattr(self, key)
-            if value is not None and (Path(value).is_absolute() or ".." in Path(value).parts):
-                raise ValueError(f"`{key}` must be a relative path inside the package, repository or asset folder "
-                                 f"(no '..', not absolute), got {value!r}")
         if self.format is None:
             suffix = Path(self.file or self.path or "").suffix.lower()
             if suffix not in _FORMATS:
