@@ -10,14 +10,19 @@ Nothing is ever written next to the description: its folder may be read-only.
 """
 from __future__ import annotations
 
+import ast
+import contextlib
+import contextvars
 import hashlib
 import importlib.metadata
 import os
 import re
 import shutil
 import subprocess
+import threading
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,71 +45,124 @@ class AssetWarning(UserWarning):
 
 
 # --------------------------------------------------------------------------------------------- sources
+def is_inside(path: Path, root: Path) -> bool:
+    """Whether ``path`` lies in ``root`` once both are resolved (links followed, '..' removed)."""
+    try:
+        Path(path).resolve().relative_to(Path(root).resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def _confined(path: Path, root: Path, *, what: str, file: str | Path, field: str) -> Path:
+    """``path`` resolved, or :class:`AssetError` when it leaves ``root`` (by '..', an absolute path or a link)."""
+    if not is_inside(path, root):
+        raise AssetError(f"{what} resolves to {Path(path).resolve()}, outside {Path(root).resolve()}", file=file,
+                         field=field, fix=f"keep it inside {Path(root).resolve()} (no '..' or links leading out)")
+    return Path(path).resolve()
+
+
+def _rmtree_in_cache(path: Path) -> None:
+    """``shutil.rmtree`` for a folder of the git cache only: anything else is a bug, never a deletion."""
+    cache = paths.cache_dir("git")
+    if Path(path).resolve().parent != cache.resolve():
+        raise AssetError(f"refusing to delete {path}: it is not a folder of the git cache {cache}", field="source",
+                         fix="report this: a checkout path left the cache")
+    shutil.rmtree(path, ignore_errors=True)
+
+
 def resolve_source(source: SourceSpec, *, base_dir: Path | None = None, spec_file: str | None = None) -> Path:
     """Local path of the robot description file named by ``source``.
 
     Raises :class:`AssetError` naming the source and how to make it available.
     """
+    return locate_source(source, base_dir=base_dir, spec_file=spec_file)[0]
+
+
+def locate_source(source: SourceSpec, *, base_dir: Path | None = None,
+                  spec_file: str | None = None) -> tuple[Path, Path]:
+    """``(description, root)``: the description file and the folder it and its meshes/includes must stay in.
+
+    The root is the spec's folder for a relative ``file`` (the folder above the description's for an absolute
+    one, the usual ``urdf/`` beside ``meshes/``), the distribution's install root for a ``package``, the
+    ``BR_SDK_ASSET_PATH`` folder holding the ``mirror``, or the checkout in the git cache.
+    """
     where = spec_file or "spec"
     if source.kind == "file":
         p = Path(source.file).expanduser()
         if not p.is_absolute():
-            p = (base_dir or Path.cwd()) / p
+            root = (base_dir or Path.cwd()).resolve()
+            p = root / p
+        else:
+            root = p.resolve().parent.parent
         if not p.is_file():
             raise AssetError(f"description file {p} does not exist", file=where, field="source.file",
                              fix="give a path relative to the spec's folder or an absolute path")
-        return p.resolve()
+        return _confined(p, root, what=f"description file {source.file}", file=where, field="source.file"), root
     if source.kind == "package":
         try:
             dist = importlib.metadata.distribution(source.package)
         except importlib.metadata.PackageNotFoundError:
             raise AssetError(f"package {source.package!r} is not installed", file=where, field="source.package",
                              fix=f"pip install {source.package}") from None
+        root = Path(str(dist.locate_file(""))).resolve()
         p = Path(str(dist.locate_file(source.path)))
         if not p.is_file():
             raise AssetError(f"{source.path} is not in the installed package {source.package} {dist.version}",
                              file=where, field="source.path",
                              fix="check the path against the package's files (pip show -f " + source.package + ")")
-        return p.resolve()
+        return _confined(p, root, what=f"{source.path}", file=where, field="source.path"), root
     return _resolve_git(source, where)
 
 
-def _resolve_git(source: SourceSpec, where: str) -> Path:
+GIT_PROTOCOLS = "https:http:ssh:git:file"
+"""Transports a ``git`` source may use (``GIT_ALLOW_PROTOCOL``): no ``ext::`` or other remote helpers."""
+
+
+def _resolve_git(source: SourceSpec, where: str) -> tuple[Path, Path]:
     if source.mirror:
         for root in paths.asset_path():
             p = root / source.mirror
             if p.is_file():
-                return p.resolve()
+                return _confined(p, root, what=f"mirror {source.mirror}", file=where,
+                                 field="source.mirror"), root.resolve()
+    cache = paths.cache_dir("git").resolve()
     slug = re.sub(r"[^A-Za-z0-9]+", "_", source.git.removesuffix(".git").split("://")[-1]).strip("_")
-    checkout = paths.cache_dir("git") / f"{slug}-{source.commit[:12]}"
+    commit = source.commit.lower()
+    checkout = cache / f"{slug}-{commit[:12]}"
+    if not re.fullmatch(r"[0-9a-f]{40}", commit) or checkout.parent != cache:
+        raise AssetError(f"commit {source.commit!r} is not a 40-hex-digit commit id", file=where,
+                         field="source.commit", fix="give the full SHA of the pinned commit (git rev-parse HEAD)")
     target = checkout / source.path
     if target.is_file():
-        return target.resolve()
+        return _confined(target, checkout, what=f"{source.path}", file=where, field="source.path"), checkout
     hint = (f"set BR_SDK_ASSET_PATH to a folder that holds {source.mirror}, or " if source.mirror else "") + \
         f"clone {source.git} at {source.commit} into {checkout}"
     if shutil.which("git") is None:
         raise AssetError(f"cannot fetch {source.git}: git is not installed", file=where, field="source.git", fix=hint)
     tmp = checkout.with_name(checkout.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    cmds = [["git", "init", "-q", str(tmp)],
-            ["git", "-C", str(tmp), "remote", "add", "origin", source.git],
-            ["git", "-C", str(tmp), "fetch", "-q", "--depth", "1", "origin", source.commit],
-            ["git", "-C", str(tmp), "checkout", "-q", "FETCH_HEAD"]]
+    _rmtree_in_cache(tmp)
+    # `--` ends the options: the URL and the commit can never be read as options (--upload-pack=...).
+    safe = ["-c", "protocol.ext.allow=never", "-c", "core.hooksPath=/dev/null"]
+    cmds = [["git", *safe, "init", "-q", "--", str(tmp)],
+            ["git", *safe, "-C", str(tmp), "fetch", "-q", "--depth", "1", "--", source.git, commit],
+            ["git", *safe, "-C", str(tmp), "-c", "advice.detachedHead=false", "checkout", "-q", "FETCH_HEAD"]]
+    env = {**os.environ, "GIT_TERMINAL_PROMPT": "0", "GIT_ALLOW_PROTOCOL": GIT_PROTOCOLS,
+           "GIT_PROTOCOL_FROM_USER": "0"}
     try:
         for cmd in cmds:
-            subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=600,
-                           env={**os.environ, "GIT_TERMINAL_PROMPT": "0"})
+            subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=600, env=env)
     except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as e:
-        shutil.rmtree(tmp, ignore_errors=True)
+        _rmtree_in_cache(tmp)
         said = (getattr(e, "stderr", "") or "").strip().splitlines()
         raise AssetError(f"cannot fetch {source.git} at {source.commit}" + (f" ({said[-1]})" if said else ""),
                          file=where, field="source.git", fix=hint) from None
-    shutil.rmtree(checkout, ignore_errors=True)
+    _rmtree_in_cache(checkout)
     tmp.rename(checkout)
     if not target.is_file():
         raise AssetError(f"{source.path} is not in {source.git} at {source.commit}", file=where,
                          field="source.path", fix="correct the path inside the repository")
-    return target.resolve()
+    return _confined(target, checkout, what=f"{source.path}", file=where, field="source.path"), checkout
 
 
 # ------------------------------------------------------------------------------------------ normalising
@@ -148,14 +206,20 @@ def _convert_mesh(src: Path) -> Path:
     return out
 
 
-def _resolve_mesh_uri(uri: str, urdf_dir: Path) -> Path:
-    """Absolute path of a URDF mesh ``filename`` (``package://``, ``file://``, relative or absolute)."""
+def _resolve_mesh_uri(uri: str, urdf_dir: Path, root: Path | None = None) -> Path:
+    """Absolute path of a URDF mesh ``filename`` (``package://``, ``file://``, relative or absolute).
+
+    A ``package://`` folder is looked for among the URDF's ancestors, up to ``root`` when one is given.
+    """
     if uri.startswith("file://"):
         return Path(uri[len("file://"):])
     if uri.startswith("package://"):
         pkg, _, rel = uri[len("package://"):].partition("/")
         # A ROS package folder is an ancestor of the URDF named like the package, or holds `rel` itself.
-        for anc in [urdf_dir, *urdf_dir.parents]:
+        ancestors = [urdf_dir, *urdf_dir.parents]
+        if root is not None:
+            ancestors = [a for a in ancestors if is_inside(a, root)]
+        for anc in ancestors:
             for cand in (anc / pkg / rel, anc / rel) if anc.name != pkg else (anc / rel,):
                 if cand.exists():
                     return cand
@@ -164,10 +228,11 @@ def _resolve_mesh_uri(uri: str, urdf_dir: Path) -> Path:
     return p if p.is_absolute() else urdf_dir / p
 
 
-def normalise_urdf(text: str, urdf_path: Path) -> str:
+def normalise_urdf(text: str, urdf_path: Path, within: Path | None = None) -> str:
     """URDF text that MuJoCo compiles: absolute mesh paths, converted meshes, and a ``<mujoco>`` compiler block.
 
-    Missing visual meshes are dropped (warning); a missing collision mesh raises :class:`AssetError`.
+    Missing visual meshes are dropped (warning); a missing collision mesh raises :class:`AssetError`, and so
+    does a mesh path that leaves ``within`` (the description's root, :func:`locate_source`) when one is given.
     """
     try:
         root = ET.fromstring(text)
@@ -185,7 +250,10 @@ def normalise_urdf(text: str, urdf_path: Path) -> str:
                 if mesh is None:
                     continue
                 uri = mesh.get("filename", "")
-                p = _resolve_mesh_uri(uri, urdf_dir)
+                p = _resolve_mesh_uri(uri, urdf_dir, within)
+                if within is not None:
+                    _confined(p, within, what=f"link {link.get('name')!r}: {kind} mesh {uri}", file=urdf_path,
+                              field=f"link[{link.get('name')}].{kind}.mesh")
                 if not p.is_file():
                     if kind == "visual":
                         warnings.warn(f"{urdf_path}: link {link.get('name')}: visual mesh {uri} not found; "
@@ -207,13 +275,142 @@ def normalise_urdf(text: str, urdf_path: Path) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def expand_xacro(path: Path, args: dict[str, str]) -> str:
-    """URDF text of a xacro file (no ROS needed unless the file uses ``$(find ...)``)."""
-    import xacro
+_TRUST: contextvars.ContextVar[bool] = contextvars.ContextVar("br_sdk_trust_code", default=False)
+_XACRO_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def trusting_code(trust: bool = True) -> Iterator[None]:
+    """Within the block, descriptions are expanded with ``trust`` (as if each call passed ``trust=trust``).
+
+    For callers that reach :func:`prepare_description` through code that has no ``trust`` keyword
+    (``br-sdk new-robot --trust`` around :func:`br_sdk.robots.autospec.propose`).
+    """
+    token = _TRUST.set(bool(trust))
+    try:
+        yield
+    finally:
+        _TRUST.reset(token)
+
+
+class _Refused(Exception):
+    """Raised inside xacro's evaluation to stop it; carries the user-facing :class:`AssetError`."""
+
+    def __init__(self, error: AssetError) -> None:
+        super().__init__(error.line())
+        self.error = error
+
+
+_XACRO_NODES = (ast.Expression, ast.Constant, ast.Name, ast.Attribute, ast.Load, ast.BinOp, ast.UnaryOp, ast.BoolOp,
+                ast.Compare, ast.IfExp, ast.Call, ast.keyword, ast.Subscript, ast.Slice, ast.Tuple, ast.List,
+                ast.Dict, ast.Set, ast.JoinedStr, ast.FormattedValue, ast.operator, ast.unaryop, ast.boolop,
+                ast.cmpop)
+"""Syntax an untrusted ``${...}`` may use: arithmetic, comparisons, calls, indexing, literals. No lambdas,
+comprehensions or generators (a generator's frame leads to globals)."""
+_XACRO_DENIED = frozenset({"vars", "type", "getattr", "setattr", "delattr", "eval", "exec", "compile", "open",
+                           "globals", "locals", "breakpoint", "input", "help", "format", "format_map", "mro",
+                           "import", "exit", "quit", "memoryview", "object", "super", "classmethod",
+                           "staticmethod", "property", "dir", "id", "print"})
+"""Names an untrusted ``${...}`` may not use. xacro's ``${...}`` has no builtins, but it exposes ``python.type``
+and ``python.vars``, from which a string such as ``'__subclasses__'`` reaches every class, modules and ``os``."""
+
+
+def _check_xacro_expression(expr: str, path: Path) -> None:
+    """Raise :class:`_Refused` unless ``expr`` (the text of a ``${...}``) only computes with what it is given."""
+    def refuse(what: str) -> None:
+        shown = " ".join(expr.split())
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise _Refused(AssetError(
+            f"xacro expression ${{{shown}}} {what}; xacro is code and untrusted xacro may only compute "
+            "with numbers, strings, properties and math", file=path, field="xacro",
+            fix="rewrite the expression, or pass --trust (API: trust=True) if you trust this file to run code"))
 
     try:
-        doc = xacro.process_file(str(path), mappings=dict(args))
+        tree = ast.parse(expr.strip(), mode="eval")
+    except SyntaxError:
+        return  # xacro itself reports the syntax error
+    for node in ast.walk(tree):
+        if not isinstance(node, _XACRO_NODES):
+            refuse(f"uses {type(node).__name__}")
+        name = node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else None
+        if name is not None and (name.startswith("_") or name in _XACRO_DENIED or (
+                isinstance(node, ast.Attribute) and name.startswith(("gi_", "f_", "tb_", "cr_", "ag_")))):
+            refuse(f"uses {name!r}")
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and "__" in node.value:
+            refuse("holds a double-underscore string")
+
+
+@contextlib.contextmanager
+def _restricted_xacro(xacro_mod: object, path: Path, root: Path) -> Iterator[None]:
+    """Run xacro with ``$(eval ...)`` refused, ``${...}`` checked by :func:`_check_xacro_expression` and includes
+    and ``xacro.load_yaml`` files kept inside ``root``. Patches the module's hooks (xacro looks them up at call
+    time) and restores them; the caller holds ``_XACRO_LOCK``."""
+    orig_eval, orig_ext, orig_abs = xacro_mod.safe_eval, xacro_mod.eval_extension, xacro_mod.abs_filename_spec
+
+    def safe_eval(expr: str, globals: dict, locals: dict | None = None) -> object:
+        _check_xacro_expression(str(expr), path)
+        return orig_eval(expr, globals, locals)
+
+    def eval_extension(s: str) -> object:
+        if re.match(r"\$\(\s*eval\b", s) or re.search(r"\$\(\s*eval\s", s):
+            raise _Refused(AssetError(
+                f"{' '.join(s.split())[:60]}: $(eval ...) runs Python with all of its builtins (imports, files, "
+                "commands)",
+                file=path, field="xacro", fix="replace it with ${...} arithmetic, or pass --trust (API: "
+                                               "trust=True) if you trust this file to run code"))
+        return orig_ext(s)
+
+    def abs_filename_spec(spec: str) -> str:
+        p = orig_abs(spec)
+        if not is_inside(Path(p), root):
+            raise _Refused(AssetError(f"xacro include or yaml file {spec} resolves to {Path(p).resolve()}, outside "
+                                      f"{root}", file=path, field="xacro.include",
+                                      fix=f"keep included files inside {root}, or pass --trust (API: trust=True)"))
+        return p
+
+    xacro_mod.safe_eval, xacro_mod.eval_extension = safe_eval, eval_extension
+    xacro_mod.abs_filename_spec = abs_filename_spec
+    try:
+        yield
+    finally:
+        xacro_mod.safe_eval, xacro_mod.eval_extension = orig_eval, orig_ext
+        xacro_mod.abs_filename_spec = orig_abs
+
+
+def _refusal_in(e: BaseException) -> AssetError | None:
+    """The :class:`AssetError` of a :class:`_Refused` somewhere in xacro's wrapping of ``e``."""
+    seen: set[int] = set()
+    todo: list[BaseException | None] = [e]
+    while todo:
+        x = todo.pop()
+        if x is None or id(x) in seen:
+            continue
+        seen.add(id(x))
+        if isinstance(x, _Refused):
+            return x.error
+        todo += [getattr(x, "exc", None), x.__cause__, x.__context__]
+    return None
+
+
+def expand_xacro(path: Path, args: dict[str, str], *, trust: bool | None = None, root: Path | None = None) -> str:
+    """URDF text of a xacro file (no ROS needed unless the file uses ``$(find ...)``).
+
+    xacro is code: ``$(eval ...)`` runs Python with its builtins, and ``${...}`` reaches them through what xacro
+    exposes. Unless ``trust`` (default: :func:`trusting_code`'s setting), ``$(eval ...)`` is refused, each
+    ``${...}`` may only compute (:func:`_check_xacro_expression`) and included files stay inside ``root``
+    (default: the xacro's folder); a refusal is an :class:`AssetError` naming the construct.
+    """
+    import xacro
+
+    trust = _TRUST.get() if trust is None else trust
+    guard = contextlib.nullcontext() if trust else _restricted_xacro(xacro, path, Path(root or path.parent).resolve())
+    try:
+        with _XACRO_LOCK, guard:  # xacro keeps its state in module globals: one expansion at a time
+            doc = xacro.process_file(str(path), mappings=dict(args))
     except Exception as e:
+        refused = _refusal_in(e)
+        if refused is not None:
+            raise refused from None
         raise AssetError(f"xacro expansion failed ({str(e).splitlines()[0] if str(e) else type(e).__name__})",
                          file=path, field="source", fix="check the xacro file and source.xacro_args") from None
     return doc.toxml()
@@ -226,23 +423,74 @@ class PreparedDescription:
     path: Path
     format: str
     original: Path
+    root: Path | None = None
+    """The folder the description's files must stay in (:func:`locate_source`); None: not checked."""
 
 
-def prepare_description(spec: EmbodimentSpec, *, spec_file: str | None = None) -> PreparedDescription:
-    """Resolve and normalise the spec's description; URDF/xacro results are cached under ``$BR_SDK_HOME``."""
-    src = resolve_source(spec.source, base_dir=spec.base_dir, spec_file=spec_file)
+def prepare_description(spec: EmbodimentSpec, *, spec_file: str | None = None,
+                        trust: bool | None = None) -> PreparedDescription:
+    """Resolve and normalise the spec's description; URDF/xacro results are cached under ``$BR_SDK_HOME``.
+
+    ``trust`` lets a xacro run code (:func:`expand_xacro`; default: :func:`trusting_code`'s setting). Every
+    file the description names (meshes, MJCF includes and assets, xacro includes) must stay inside its root.
+    """
+    src, root = locate_source(spec.source, base_dir=spec.base_dir, spec_file=spec_file)
     fmt = spec.source.format
     if fmt == "mjcf":
-        return PreparedDescription(src, "mjcf", src)
-    text = expand_xacro(src, spec.source.xacro_args) if fmt == "xacro" else src.read_text(errors="replace")
-    out_text = normalise_urdf(text, src)
+        check_mjcf_files(src, root)
+        return PreparedDescription(src, "mjcf", src, root)
+    text = expand_xacro(src, spec.source.xacro_args, trust=trust, root=root) if fmt == "xacro" else \
+        src.read_text(errors="replace")
+    out_text = normalise_urdf(text, src, root)
     out = paths.cache_dir("descriptions") / f"{spec.name}-{_digest(src, out_text)}.urdf"
     if not out.is_file():
         atomic_write_text(out, out_text)
-    return PreparedDescription(out, "urdf", src)
+    return PreparedDescription(out, "urdf", src, root)
 
 
-# ------------------------------------------------------------------------------------------- compiling
+_MJCF_FILE_TAGS = ("include", "model")
+"""MJCF elements whose ``file`` MuJoCo reads while parsing (before any asset check on the parsed spec)."""
+
+
+def check_mjcf_files(path: Path, root: Path) -> None:
+    """Raise :class:`AssetError` when an MJCF ``<include file>`` / ``<model file>`` (followed recursively) leaves
+    ``root``. Include paths are relative to the main file's folder, as MuJoCo reads them."""
+    base = path.parent
+    todo, seen = [path], set()
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        try:
+            tree = ET.parse(f)
+        except (ET.ParseError, OSError):
+            continue  # MuJoCo reports what it cannot read
+        for el in tree.iter():
+            if el.tag in _MJCF_FILE_TAGS and el.get("file"):
+                p = Path(el.get("file"))
+                p = p if p.is_absolute() else base / p
+                _confined(p, root, what=f"<{el.tag} file={el.get('file')!r}>", file=f, field=f"{el.tag}.file")
+                if el.tag == "include":
+                    todo.append(p.resolve())
+
+
+def _check_mjcf_assets(ms: mujoco.MjSpec, desc: PreparedDescription) -> None:
+    """Mesh, texture, height-field and skin files of a parsed MJCF, and its asset folders, stay in the root."""
+    root = desc.root
+    meshdir, texturedir = Path(ms.meshdir), Path(ms.texturedir)
+    for d, name in ((meshdir, "compiler.meshdir"), (texturedir, "compiler.texturedir")):
+        _confined(d, root, what=f"{name} {d}", file=desc.original, field=name)
+    # MuJoCo reads mesh, height-field and skin files from meshdir, textures from texturedir
+    for kind, items, d in (("mesh", ms.meshes, meshdir), ("hfield", ms.hfields, meshdir),
+                           ("skin", ms.skins, meshdir), ("texture", ms.textures, texturedir)):
+        for el in items:
+            files = [el.file] + (list(el.cubefiles) if kind == "texture" else [])
+            for f in (f for f in files if f):
+                _confined(d / f, root, what=f"{kind} {el.name or ''} file {f}", file=desc.original,
+                          field=f"{kind}.file")
+
+
 def _load_mjspec(desc: PreparedDescription) -> mujoco.MjSpec:
     try:
         ms = mujoco.MjSpec.from_file(str(desc.path))
@@ -255,6 +503,8 @@ def _load_mjspec(desc: PreparedDescription) -> mujoco.MjSpec:
         base = desc.path.parent
         ms.meshdir = str((base / (ms.meshdir or "")).resolve())
         ms.texturedir = str((base / (ms.texturedir or "")).resolve())
+        if desc.root is not None:
+            _check_mjcf_assets(ms, desc)
     return ms
 
 
