@@ -10,6 +10,7 @@ from br_sdk.cli import emit_json
 from br_sdk.core.io import atomic_write_text
 from br_sdk.evaluation.robot_checks import run_checks
 from br_sdk.robots import registry
+from br_sdk.robots.assets import trusting_code
 from br_sdk.robots.autospec import propose, render_plugin, write_spec
 from br_sdk.robots.embodiment import load_embodiment
 from br_sdk.robots.spec import with_scale_table_text
@@ -23,26 +24,28 @@ def add_new_robot_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="folder for embodiment.yaml (default: ./NAME)")
     p.add_argument("--register", action="store_true", help="register it in the user registry when checks pass")
     p.add_argument("--overwrite", action="store_true", help="with --register: replace a robot of the same name")
+    p.add_argument("--trust", action="store_true",
+                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
     p.add_argument("--json", action="store_true", help="one JSON document: guesses, review list, checks")
     p.set_defaults(func=cmd_new_robot)
 
 
 def cmd_new_robot(args: argparse.Namespace) -> int:
     out = args.out or Path.cwd() / args.name
-    with warnings.catch_warnings(record=True) as caught:
+    with warnings.catch_warnings(record=True) as caught, trusting_code(args.trust):
         warnings.simplefilter("always")
         prop = propose(args.source, args.name, display_name=args.display_name)
         path = write_spec(prop, out)
-        emb = load_embodiment(path)
+        emb = load_embodiment(path, trust=args.trust)
         atomic_write_text(path, with_scale_table_text(path.read_text(), emb.derived_scale_table()))
-        emb = load_embodiment(path)
+        emb = load_embodiment(path, trust=args.trust)
         results = run_checks(emb)
     ok = all(r.ok for r in results)
     doc = {"ok": ok, "spec": str(path), "dof": emb.dof, **prop.to_dict(),
            "checks": [r.to_dict() for r in results], "registered": False,
            "warnings": sorted({str(w.message) for w in caught})}
     if ok and args.register:
-        reg = registry.register_robot(path, overwrite=args.overwrite)
+        reg = registry.register_robot(path, overwrite=args.overwrite, trust=args.trust)
         doc["registered"] = True
         doc["registered_spec"] = reg.spec_file
     if args.json:

@@ -114,12 +114,14 @@ def add_register_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("register", help="validate an embodiment.yaml and add it to the user registry")
     p.add_argument("path", type=Path)
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--trust", action="store_true",
+                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_register)
 
 
 def cmd_register(args: argparse.Namespace) -> int:
-    emb = registry.register_robot(args.path, overwrite=args.overwrite)
+    emb = registry.register_robot(args.path, overwrite=args.overwrite, trust=args.trust)
     doc = {"name": emb.name, "dof": emb.dof, "spec": emb.spec_file, "spec_sha256": emb.spec_sha256}
     if args.json:
         emit_json(doc)

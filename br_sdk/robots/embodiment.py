@@ -47,11 +47,12 @@ class Embodiment:
         fk: :class:`~br_sdk.robots.kinematics.KeypointFK` (float32): keypoints and sole contact points.
     """
 
-    def __init__(self, spec: EmbodimentSpec, *, spec_file: str | Path | None = None) -> None:
+    def __init__(self, spec: EmbodimentSpec, *, spec_file: str | Path | None = None,
+                 trust: bool | None = None) -> None:
         self.spec = spec
         self.spec_file = str(spec_file) if spec_file else None
         where = self.spec_file or spec.name
-        self.description = assets.prepare_description(spec, spec_file=where)
+        self.description = assets.prepare_description(spec, spec_file=where, trust=trust)
         self.mjspec = assets.build_mjspec(spec, self.description, where=where)
         assets.add_position_actuators(self.mjspec, self._efforts())
         self._compile(where)
@@ -288,11 +289,15 @@ def random_configurations(emb: Embodiment, n: int, seed: int = 0) -> np.ndarray:
     return np.concatenate([pos, quat, q], axis=1)
 
 
-def load_embodiment(spec_or_path: EmbodimentSpec | str | Path) -> Embodiment:
-    """Load and validate an embodiment from a spec object or an ``embodiment.yaml`` path (or its folder)."""
+def load_embodiment(spec_or_path: EmbodimentSpec | str | Path, *, trust: bool | None = None) -> Embodiment:
+    """Load and validate an embodiment from a spec object or an ``embodiment.yaml`` path (or its folder).
+
+    ``trust=True`` lets a xacro description run code (``$(eval ...)``, builtins from ``${...}``); by default
+    such constructs are refused (:func:`br_sdk.robots.assets.expand_xacro`).
+    """
     if isinstance(spec_or_path, EmbodimentSpec):
-        return Embodiment(spec_or_path)
+        return Embodiment(spec_or_path, trust=trust)
     p = Path(spec_or_path)
     if p.is_dir():
         p = p / "embodiment.yaml"
-    return Embodiment(EmbodimentSpec.from_yaml(p), spec_file=p)
+    return Embodiment(EmbodimentSpec.from_yaml(p), spec_file=p, trust=trust)

@@ -27,6 +27,8 @@ from br_sdk.robots.spec import EmbodimentSpec
 
 ENTRY_POINT_GROUP = "br_sdk.embodiments"
 INDEX_FILE = paths.REGISTRY_DIR / "index.yaml"
+TRUST_FILE = "trusted"
+"""Written beside a user-registered spec by ``register_robot(..., trust=True)``: its xacro may run code."""
 
 
 @dataclass(frozen=True)
@@ -36,6 +38,12 @@ class RegistryEntry:
     name: str
     path: Path
     origin: str
+
+    @property
+    def trusted(self) -> bool:
+        """Whether its description may run code (xacro): built-ins and plugins (installed code) may; a user
+        registration only when it was registered with ``trust=True``."""
+        return self.origin != "user" or (self.path.parent / TRUST_FILE).is_file()
 
 
 def _spec_files(folder: Path) -> list[Path]:
@@ -119,19 +127,20 @@ def get_robot(name: str) -> Embodiment:
         raise RegistryError(f"unknown robot {name!r}", field="name",
                             fix=f"use one of: {known}; or register it with `br-sdk register PATH`")
     e = entries[name]
-    key = (name, str(e.path), e.path.stat().st_mtime)
+    key = (name, str(e.path), e.path.stat().st_mtime, e.trusted)
     if key not in _CACHE:
-        _CACHE[key] = load_embodiment(e.path)
+        _CACHE[key] = load_embodiment(e.path, trust=e.trusted)
     return _CACHE[key]
 
 
-def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False) -> Embodiment:
+def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False, trust: bool = False) -> Embodiment:
     """Validate a spec fully (compile, links, sides, limits) and add it to ``$BR_SDK_HOME/embodiments``.
 
     A spec that does not validate is never written; a name already registered is an error unless
-    ``overwrite=True``. A relative ``source.file`` is rewritten as an absolute path.
+    ``overwrite=True``. A relative ``source.file`` is rewritten as an absolute path. ``trust=True`` lets a
+    xacro description run code (xacro is code), now and whenever the registered robot is loaded.
     """
-    emb = load_embodiment(spec)
+    emb = load_embodiment(spec, trust=trust)
     spec_obj = emb.spec
     existing = discover().get(spec_obj.name)
     if existing and not overwrite:
@@ -147,6 +156,8 @@ def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False
     staging = Path(tempfile.mkdtemp(prefix=f".{clean.name}.", dir=dest.parent))
     try:
         atomic_write_text(staging / "embodiment.yaml", clean.to_yaml())
+        if trust:
+            atomic_write_text(staging / TRUST_FILE, "registered with trust=True: its xacro may run code\n")
         backup = None
         if dest.exists():
             backup = dest.with_name(f".{clean.name}.old")
@@ -158,7 +169,7 @@ def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     _CACHE.clear()
-    return load_embodiment(dest / "embodiment.yaml")
+    return load_embodiment(dest / "embodiment.yaml", trust=trust)
 
 
 # ------------------------------------------------------------------------------------------------ index
@@ -181,7 +192,7 @@ def build_index() -> dict:
 def _dof_of(f: Path) -> int | None:
     """DoF of a built-in robot, or None when its description cannot be resolved on this machine."""
     try:
-        return load_embodiment(f).dof
+        return load_embodiment(f, trust=True).dof
     except (SpecError, AssetError):
         return None
 
