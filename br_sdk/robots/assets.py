@@ -83,9 +83,9 @@ def locate_source(source: SourceSpec, *, base_dir: Path | None = None,
                   spec_file: str | None = None) -> tuple[Path, Path]:
     """``(description, root)``: the description file and the folder it and its meshes/includes must stay in.
 
-    The root is the spec's folder for a relative ``file`` (the folder above the description's for an absolute
-    one, the usual ``urdf/`` beside ``meshes/``), the distribution's install root for a ``package``, the
-    ``BR_SDK_ASSET_PATH`` folder holding the ``mirror``, or the checkout in the git cache.
+    The root is the spec's folder for a relative ``file`` (for an absolute one, :func:`_absolute_file_root`),
+    the distribution's install root for a ``package``, the ``BR_SDK_ASSET_PATH`` folder holding the ``mirror``,
+    or the checkout in the git cache.
     """
     where = spec_file or "spec"
     if source.kind == "file":
@@ -94,7 +94,7 @@ def locate_source(source: SourceSpec, *, base_dir: Path | None = None,
             root = (base_dir or Path.cwd()).resolve()
             p = root / p
         else:
-            root = p.resolve().parent.parent
+            root = _absolute_file_root(p.resolve())
         if not p.is_file():
             raise AssetError(f"description file {p} does not exist", file=where, field="source.file",
                              fix="give a path relative to the spec's folder or an absolute path")
@@ -113,6 +113,16 @@ def locate_source(source: SourceSpec, *, base_dir: Path | None = None,
                              fix="check the path against the package's files (pip show -f " + source.package + ")")
         return _confined(p, root, what=f"{source.path}", file=where, field="source.path"), root
     return _resolve_git(source, where)
+
+
+def _absolute_file_root(description: Path) -> Path:
+    """Root of a description named by an absolute path (what ``register`` and ``new-robot`` write): the folder
+    above the ROS package holding it (nearest ancestor with a ``package.xml``; sibling packages are often
+    named in ``package://`` URIs), else the folder above the description's (``urdf/`` beside ``meshes/``)."""
+    for anc in description.parents:
+        if (anc / "package.xml").is_file():
+            return anc.parent
+    return description.parent.parent
 
 
 GIT_PROTOCOLS = "https:http:ssh:git:file"
