@@ -5,6 +5,11 @@ writes, so ``overwrite=True`` can shadow anything), installed plugins, then the 
 A plugin is a distribution declaring an entry point in the group ``br_sdk.embodiments`` whose object is
 a folder path (str / Path) or a callable returning folder or file paths; each folder holds
 ``<name>/embodiment.yaml`` sub-folders or is one itself.
+
+Plugins are code: :func:`discover` imports each entry point and calls it when it is a callable, and reads
+only the ``name:`` line of the specs it returns. Descriptions are resolved, expanded (xacro) and compiled only
+when a robot is loaded; built-ins and plugins load trusted (their xacro may run code), user registrations
+only when registered with ``trust=True``.
 """
 from __future__ import annotations
 
