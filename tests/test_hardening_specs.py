@@ -239,10 +239,13 @@ def test_harmless_xacro_eval_needs_trust_and_arithmetic_does_not(tmp_path, home)
     assert (spec_dir / "trusted").is_file()
     # plain ${...} arithmetic needs no trust
     q = _xacro_robot(tmp_path / "q", '<xacro:property name="w" value="${0.1 * 2}"/>'
-                                     '<material name="m"><color rgba="${w} ${radians(0)} 0 1"/></material>')
+                                     '<xacro:property name="y" value="${xacro.load_yaml(\'c.yaml\')}"/>'
+                                     '<material name="m"><color rgba="${w} ${radians(0)} ${y[\'b\']} '
+                                     '${\'%.1f\' % 1}"/></material>')
+    (tmp_path / "q" / "c.yaml").write_text("b: 0.5\n")
     spec = EmbodimentSpec.from_yaml(q)
     urdf = assets.prepare_description(spec).path.read_text()
-    assert 'rgba="0.2 0.0 0 1"' in urdf
+    assert 'rgba="0.2 0.0 0.5 1.0"' in urdf
 
 
 def test_xacro_include_outside_the_spec_folder_needs_trust(tmp_path):

@@ -318,7 +318,7 @@ _XACRO_NODES = (ast.Expression, ast.Constant, ast.Name, ast.Attribute, ast.Load,
 """Syntax an untrusted ``${...}`` may use: arithmetic, comparisons, calls, indexing, literals. No lambdas,
 comprehensions or generators (a generator's frame leads to globals)."""
 _XACRO_DENIED = frozenset({"vars", "type", "getattr", "setattr", "delattr", "eval", "exec", "compile", "open",
-                           "globals", "locals", "breakpoint", "input", "help", "format", "format_map", "mro",
+                           "globals", "locals", "breakpoint", "input", "help", "format_map", "mro",
                            "import", "exit", "quit", "memoryview", "object", "super", "classmethod",
                            "staticmethod", "property", "dir", "id", "print"})
 """Names an untrusted ``${...}`` may not use. xacro's ``${...}`` has no builtins, but it exposes ``python.type``
