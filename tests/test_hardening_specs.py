@@ -197,6 +197,31 @@ def _builtins_payload(owned: Path) -> str:
     return f'<material name="m${{{expr}}}"/>'
 
 
+def _subscript_payload(owned: Path) -> str:
+    # the same without a denied name in the source: names built from strings, subscripts, properties
+    v, t = "python['va' + 'rs']", "python['ty' + 'pe']"
+    subs = f"{v}({t})['_' + '_subclasses_' + '_']({v}({t})['mro']({t}(0))[-1])"
+    cw = ("subs[python.list(python.map(python.repr, subs)).index("
+          "&quot;&lt;class 'warnings.catch_warnings'&gt;&quot;)]()")
+    run = f"{v}({v}(cw)['_module'])['sys'].modules['os'].system('touch {owned}')"
+    return (f'<xacro:property name="subs" value="${{{subs}}}"/><xacro:property name="cw" value="${{{cw}}}"/>'
+            f'<material name="m${{{run}}}"/>')
+
+
+@pytest.mark.parametrize("payload", [_builtins_payload, _subscript_payload])
+def test_xacro_expressions_reaching_builtins_run_in_plain_xacro_only(tmp_path, payload):
+    import xacro
+
+    owned = tmp_path / "owned"
+    desc = _xacro_robot(tmp_path / "r", payload(owned)).with_name("mini.xacro")
+    with pytest.raises(AssetError, match=r": xacro: .*(vars|python\.vars)"):
+        assets.expand_xacro(desc, {})
+    assert not owned.exists()
+    with assets._XACRO_LOCK:
+        xacro.process_file(str(desc))  # plain xacro runs it: the payload is live
+    assert owned.exists()
+
+
 def test_xacro_eval_refused_without_trust_and_run_with_it(tmp_path, home):
     owned = tmp_path / "owned"
     p = _xacro_robot(tmp_path / "r", _eval_payload(owned))
@@ -221,11 +246,6 @@ def test_xacro_expression_reaching_builtins_refused_by_new_robot(tmp_path, home)
                     "xacro", owned)
     assert "vars" in line
     assert not out.exists()
-    import xacro
-
-    with assets._XACRO_LOCK:
-        xacro.process_file(str(desc))  # plain xacro runs it
-    assert owned.exists()
 
 
 def test_harmless_xacro_eval_needs_trust_and_arithmetic_does_not(tmp_path, home):

@@ -325,6 +325,26 @@ _XACRO_DENIED = frozenset({"vars", "type", "getattr", "setattr", "delattr", "eva
 and ``python.vars``, from which a string such as ``'__subclasses__'`` reaches every class, modules and ``os``."""
 
 
+class _Removed:
+    """Stands in for ``type``/``vars`` in an untrusted xacro's namespace: calling it is a refusal."""
+
+    __slots__ = ("_name", "_path")
+
+    def __init__(self, name: str, path: Path) -> None:
+        self._name, self._path = name, path
+
+    def __call__(self, *args: object, **kwargs: object) -> None:
+        raise _Refused(AssetError(
+            f"xacro expression calls python.{self._name}, which reaches Python's internals (classes, modules, os); "
+            "xacro is code", file=self._path, field="xacro",
+            fix="rewrite the expression, or pass --trust (API: trust=True) if you trust this file to run code"))
+
+
+_XACRO_UNSAFE_SYMBOLS = ("type", "vars")
+"""Replaced by :class:`_Removed` in xacro's namespace and its ``python`` namespace for an untrusted file (the
+AST check alone does not see ``python['ty' + 'pe']``)."""
+
+
 def _check_xacro_expression(expr: str, path: Path) -> None:
     """Raise :class:`_Refused` unless ``expr`` (the text of a ``${...}``) only computes with what it is given."""
     def refuse(what: str) -> None:
@@ -352,10 +372,18 @@ def _check_xacro_expression(expr: str, path: Path) -> None:
 
 @contextlib.contextmanager
 def _restricted_xacro(xacro_mod: object, path: Path, root: Path) -> Iterator[None]:
-    """Run xacro with ``$(eval ...)`` refused, ``${...}`` checked by :func:`_check_xacro_expression` and includes
-    and ``xacro.load_yaml`` files kept inside ``root``. Patches the module's hooks (xacro looks them up at call
-    time) and restores them; the caller holds ``_XACRO_LOCK``."""
+    """Run xacro with ``$(eval ...)`` refused, ``type``/``vars`` replaced (:class:`_Removed`), ``${...}`` checked
+    by :func:`_check_xacro_expression` and includes and ``xacro.load_yaml`` files kept inside ``root``. Patches
+    the module's hooks (xacro looks them up at call time) and restores them; the caller holds ``_XACRO_LOCK``."""
     orig_eval, orig_ext, orig_abs = xacro_mod.safe_eval, xacro_mod.eval_extension, xacro_mod.abs_filename_spec
+    orig_symbols = xacro_mod._global_symbols
+    # Without type and vars (reachable by subscript too: python['ty' + 'pe']) nothing in xacro's namespace
+    # leads from a value to its class's subclasses, a module or a function's globals.
+    symbols = xacro_mod.create_global_symbols()
+    for ns in (symbols, symbols.get("python", {})):
+        for name in _XACRO_UNSAFE_SYMBOLS:
+            if name in ns:
+                dict.__setitem__(ns, name, _Removed(name, path))
 
     def safe_eval(expr: str, globals: dict, locals: dict | None = None) -> object:
         _check_xacro_expression(str(expr), path)
@@ -379,12 +407,12 @@ def _restricted_xacro(xacro_mod: object, path: Path, root: Path) -> Iterator[Non
         return p
 
     xacro_mod.safe_eval, xacro_mod.eval_extension = safe_eval, eval_extension
-    xacro_mod.abs_filename_spec = abs_filename_spec
+    xacro_mod.abs_filename_spec, xacro_mod._global_symbols = abs_filename_spec, symbols
     try:
         yield
     finally:
         xacro_mod.safe_eval, xacro_mod.eval_extension = orig_eval, orig_ext
-        xacro_mod.abs_filename_spec = orig_abs
+        xacro_mod.abs_filename_spec, xacro_mod._global_symbols = orig_abs, orig_symbols
 
 
 def _refusal_in(e: BaseException) -> AssetError | None:
