@@ -492,11 +492,12 @@ _MJCF_FILE_TAGS = ("include", "model")
 
 def check_mjcf_files(path: Path, root: Path) -> None:
     """Raise :class:`AssetError` when an MJCF ``<include file>`` / ``<model file>`` (followed recursively) leaves
-    ``root``. Include paths are relative to the main file's folder, as MuJoCo reads them."""
-    base = path.parent
-    todo, seen = [path], set()
+    ``root``. Include paths are relative to the main file's folder, as MuJoCo reads them. The mesh and texture
+    files of an attached ``<model>`` are not checked here (those of the main model are, after parsing)."""
+    todo: list[tuple[Path, Path]] = [(path, path.parent)]  # (file, the folder its includes are relative to)
+    seen: set[Path] = set()
     while todo:
-        f = todo.pop()
+        f, base = todo.pop()
         if f in seen:
             continue
         seen.add(f)
@@ -507,10 +508,10 @@ def check_mjcf_files(path: Path, root: Path) -> None:
         for el in tree.iter():
             if el.tag in _MJCF_FILE_TAGS and el.get("file"):
                 p = Path(el.get("file"))
-                p = p if p.is_absolute() else base / p
-                _confined(p, root, what=f"<{el.tag} file={el.get('file')!r}>", file=f, field=f"{el.tag}.file")
-                if el.tag == "include":
-                    todo.append(p.resolve())
+                p = _confined(p if p.is_absolute() else base / p, root, what=f"<{el.tag} file={el.get('file')!r}>",
+                              file=f, field=f"{el.tag}.file")
+                # an attached <model> is a model of its own: its includes are relative to its folder
+                todo.append((p, base if el.tag == "include" else p.parent))
 
 
 def _check_mjcf_assets(ms: mujoco.MjSpec, desc: PreparedDescription) -> None:
