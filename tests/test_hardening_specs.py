@@ -82,6 +82,9 @@ def test_commit_climbing_out_of_the_cache_deletes_nothing(tmp_path, home):
     before = _home_files(home)
     _refused(_cli(home, tmp_path, "register", str(p)), home, before, "source.commit")
     assert (home / "decoders" / "keep" / "decoder.safetensors").read_bytes() == b"weights"
+    with pytest.raises(AssetError, match="refusing to delete"):  # and the fetch's deletions stay in the cache
+        assets._rmtree_in_cache(home / "decoders")
+    assert (home / "decoders" / "keep" / "decoder.safetensors").is_file()
 
 
 def test_commit_of_the_wrong_length(tmp_path, home):
@@ -257,6 +260,12 @@ def test_harmless_xacro_eval_needs_trust_and_arithmetic_does_not(tmp_path, home)
     assert r.returncode == 0, r.stderr
     spec_dir = home / "embodiments" / "mini_humanoid"
     assert (spec_dir / "trusted").is_file()
+    from br_sdk.robots import registry
+
+    assert registry.get_robot("mini_humanoid").dof == 15  # the registration is remembered as trusted
+    (spec_dir / "trusted").unlink()
+    with pytest.raises(AssetError, match=re.escape("$(eval")):
+        registry.get_robot("mini_humanoid")
     # plain ${...} arithmetic needs no trust
     q = _xacro_robot(tmp_path / "q", '<xacro:property name="w" value="${0.1 * 2}"/>'
                                      '<xacro:property name="y" value="${xacro.load_yaml(\'c.yaml\')}"/>'
