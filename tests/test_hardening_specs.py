@@ -235,8 +235,9 @@ def test_xacro_eval_refused_without_trust_and_run_with_it(tmp_path, home):
     assert "$(eval" in line and "--trust" in line
     with pytest.raises(AssetError, match="eval"):  # the literal `$(eval __import__(...))` (xacro refuses '__' too)
         assets.prepare_description(EmbodimentSpec.from_yaml(literal))
-    r = _cli(home, tmp_path, "register", str(p), "--trust")
-    assert r.returncode == 0, r.stderr
+    from br_sdk.robots import registry
+
+    assert registry.register_robot(p, trust=True).dof == 15  # (the CLI's --trust: the next test)
     assert owned.exists(), "the payload is inert: this test would pass without the refusal"
 
 
