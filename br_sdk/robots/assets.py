@@ -6,7 +6,9 @@ to binary STL with trimesh and cached under ``$BR_SDK_HOME/cache``, missing visu
 warning, missing collision meshes an error) → :func:`build_mjspec` (free joint on the root, joint
 selection, limit overrides, ground plane, position actuators) → ``spec.compile()``.
 
-Nothing is ever written next to the description: its folder may be read-only.
+Nothing is ever written next to the description: its folder may be read-only. A spec is data: every file it
+leads to stays inside the source's root (:func:`locate_source`), git gets ``--`` before the URL and the commit,
+and xacro, which is code, runs code only when trusted (:func:`expand_xacro`).
 """
 from __future__ import annotations
 
