@@ -285,3 +285,32 @@ def test_xacro_include_outside_the_spec_folder_needs_trust(tmp_path):
     with pytest.raises(AssetError, match=re.escape("xacro.include")):
         assets.prepare_description(spec)
     assert assets.prepare_description(spec, trust=True).format == "urdf"
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
+def test_listing_robots_expands_no_xacro_and_fetches_nothing(tmp_path, home):
+    """`list` reads the `name:` line of each spec: a trusted xacro payload and a git source stay idle until loaded."""
+    from br_sdk.robots import registry
+
+    owned = tmp_path / "owned"
+    user = home / "embodiments"
+    p = _xacro_robot(user / "mini_humanoid", _eval_payload(owned))
+    (p.parent / registry.TRUST_FILE).write_text("trusted\n")
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    (repo / "mini.urdf").write_text(urdf_text())
+    _git("init", "-q", cwd=repo)
+    _git("add", "-A", cwd=repo)
+    _git("commit", "-qm", "robot", cwd=repo)
+    sha = _git("rev-parse", "HEAD", cwd=repo)
+    d = spec_dict(name="far_away")
+    d["source"] = {"git": str(repo), "commit": sha, "path": "mini.urdf"}
+    (user / "far_away").mkdir()
+    (user / "far_away" / "embodiment.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+    checkouts = home / "cache" / "git"
+    assert {"mini_humanoid", "far_away"} <= set(registry.list_robots())
+    assert not owned.exists()
+    assert not list(checkouts.glob(f"*repo-{sha[:12]}"))
+    registry.get_robot("mini_humanoid")  # loading is what runs the xacro and fetches the repository
+    registry.get_robot("far_away")
+    assert owned.exists() and list(checkouts.glob(f"*repo-{sha[:12]}"))
