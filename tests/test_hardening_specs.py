@@ -314,3 +314,22 @@ def test_listing_robots_expands_no_xacro_and_fetches_nothing(tmp_path, home):
     registry.get_robot("mini_humanoid")  # loading is what runs the xacro and fetches the repository
     registry.get_robot("far_away")
     assert owned.exists() and list(checkouts.glob(f"*repo-{sha[:12]}"))
+
+
+def test_a_registration_that_would_not_load_again_is_refused(tmp_path, home):
+    """The registered copy names the description by its absolute path (root: the folder above the description's
+    folder); meshes two folders up are inside the spec's folder but outside that root: refused, nothing written."""
+    from br_sdk.core.errors import RegistryError
+    from br_sdk.robots import registry
+
+    spec_dir = tmp_path / "spec"
+    _binary_stl(spec_dir / "meshes" / "foot.stl")
+    (spec_dir / "urdf" / "v2").mkdir(parents=True)
+    (spec_dir / "urdf" / "v2" / "mini.urdf").write_text(urdf_text(foot_mesh="../../meshes/foot.stl"))
+    (spec_dir / "embodiment.yaml").write_text(yaml.safe_dump(spec_dict("urdf/v2/mini.urdf"), sort_keys=False))
+    before = _home_files(home)
+    with pytest.raises(RegistryError, match=re.escape("package.xml")):
+        registry.register_robot(spec_dir / "embodiment.yaml")
+    assert _home_files(home) == before
+    (spec_dir / "package.xml").write_text("<package/>")  # a ROS package root widens it to the package
+    assert registry.register_robot(spec_dir / "embodiment.yaml").dof == 15

@@ -27,6 +27,7 @@ import yaml
 from br_sdk.core import paths
 from br_sdk.core.errors import AssetError, RegistryError, SpecError
 from br_sdk.core.io import atomic_write_text
+from br_sdk.robots import assets
 from br_sdk.robots.embodiment import Embodiment, load_embodiment
 from br_sdk.robots.spec import EmbodimentSpec
 
@@ -156,6 +157,16 @@ def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False
     if spec_obj.source.kind == "file":
         data["source"]["file"] = str(emb.description.original)
     clean = EmbodimentSpec.from_dict(data)
+    if spec_obj.source.kind == "file" and not Path(spec_obj.source.file).expanduser().is_absolute():
+        # the copy names the description by its absolute path, whose root (assets.locate_source) may be narrower
+        # than the spec's folder: its files must still be inside it, or the registered robot would not load
+        try:
+            assets.prepare_description(clean, spec_file=emb.spec_file, trust=trust)
+        except AssetError as e:
+            raise RegistryError(f"registered by its absolute path, the description leaves its root: {e.problem}",
+                                file=e.file, field=e.field,
+                                fix="keep the description's files within the folder above its own folder, or "
+                                    "put a package.xml at the robot's root") from None
     dest = paths.user_embodiments() / clean.name
     dest.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{clean.name}.", dir=dest.parent))
