@@ -9,7 +9,7 @@ import pytest
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX as K
 from br_sdk.human.bvh import bvh_positions, parse_bvh
-from br_sdk.human.loader import UNITS, estimate_standing_height, load_motion, resample
+from br_sdk.human.loader import estimate_standing_height, load_motion, resample
 from br_sdk.human.skeletons import detect_bvh_skeleton, normalize_joint_name
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
@@ -156,8 +156,10 @@ def test_mixamo_loads_in_cm_z_up_left_on_left(tmp_path: Path) -> None:
     m10 = load_motion(f, fps=10)
     assert m10.fps == 10 and m10.num_frames == 14
     np.testing.assert_allclose(m10.keypoints[1], kp[3], atol=1e-5)
-    big = load_motion(f, units="inch")
-    assert big.meta["unit_scale"] == UNITS["inch"]
+    big = load_motion(f, units=0.012)  # 175 units × 0.012 m: a 2.1 m person
+    assert big.meta["unit_scale"] == 0.012
+    with pytest.raises(MotionError, match="--units cm"):  # 175 inches is no person's height
+        load_motion(f, units="inch")
 
 
 def test_resample_linear_exact() -> None:

@@ -12,6 +12,7 @@ from hypothesis.extra.numpy import arrays
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX as K
 from br_sdk.core.motion_types import HumanMotion
+from br_sdk.human.generator import generate_clip
 from br_sdk.human.loader import load_motion
 from br_sdk.human.npz import joints_to_keypoints, save_motion_npz
 from br_sdk.human.skeletons import JOINT_SKELETONS
@@ -32,9 +33,13 @@ def smpl_like(t: int = 20) -> np.ndarray:
     return j
 
 
+POSE = generate_clip("walk", seed=0, duration=0.2).keypoints[0]
+"""One standing-height body [18, 3] m: keypoint files must imply a plausible body size (loader.BODY_HEIGHT_M)."""
+
+
 def test_keypoints_npz_returned_unchanged(tmp_path: Path) -> None:
     rng = np.random.default_rng(0)
-    kp = rng.normal(size=(40, 18, 3)).astype(np.float32)
+    kp = (POSE + 0.02 * rng.normal(size=(40, 18, 3))).astype(np.float32)
     p = tmp_path / "kp.npz"
     np.savez(p, keypoints=kp, fps=np.float64(30.0))
     m = load_motion(p)
@@ -43,8 +48,8 @@ def test_keypoints_npz_returned_unchanged(tmp_path: Path) -> None:
 
 
 def test_nan_frames_rejected_then_filled(tmp_path: Path) -> None:
-    kp = np.zeros((10, 18, 3), dtype=np.float32)
-    kp[:, :, 0] = np.arange(10)[:, None]
+    kp = np.repeat(POSE[None], 10, axis=0)
+    kp[:, :, 0] += np.arange(10)[:, None]
     kp[3, 4, 0] = np.nan
     kp[4, 2, 1] = np.inf
     p = tmp_path / "bad.npz"
@@ -54,7 +59,8 @@ def test_nan_frames_rejected_then_filled(tmp_path: Path) -> None:
     assert "2 of 10 frames" in str(e.value) and str(p) in str(e.value)
     m = load_motion(p, fill_gaps=True)
     assert m.meta["filled_frames"] == 2
-    assert m.keypoints[3, 4, 0] == pytest.approx(3.0) and m.keypoints[4, 2, 1] == pytest.approx(0.0)
+    assert m.keypoints[3, 4, 0] == pytest.approx(POSE[4, 0] + 3.0)
+    assert m.keypoints[4, 2, 1] == pytest.approx(POSE[2, 1])
 
 
 @pytest.mark.parametrize("skeleton", list(JOINT_SKELETONS))
@@ -121,15 +127,16 @@ def test_bad_npz_inputs(tmp_path: Path) -> None:
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(kp=arrays(np.float32, st.tuples(st.integers(1, 30), st.just(18), st.just(3)),
-                 elements=st.floats(-5, 5, width=32)),
+@given(noise=arrays(np.float32, st.tuples(st.integers(1, 30), st.just(18), st.just(3)),
+                    elements=st.floats(-0.0625, 0.0625, width=32)),
        fps=st.floats(1.0, 240.0), with_contacts=st.booleans(), data=st.data())
-def test_save_load_round_trip(tmp_path: Path, kp: np.ndarray, fps: float, with_contacts: bool,
+def test_save_load_round_trip(tmp_path: Path, noise: np.ndarray, fps: float, with_contacts: bool,
                               data: st.DataObject) -> None:
+    kp = (POSE + noise).astype(np.float32)
     contacts = data.draw(arrays(bool, (len(kp), 2))) if with_contacts else None
     m = HumanMotion(keypoints=kp, fps=fps, contacts=contacts, name="clip")
     p = save_motion_npz(m, tmp_path / "rt.npz")
-    back = load_motion(p, units="m")  # arbitrary arrays: the body-size plausibility check is tested on its own
+    back = load_motion(p, units="m")
     np.testing.assert_array_equal(back.keypoints, kp)
     assert back.fps == fps
     if with_contacts:

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +14,76 @@ import numpy as np
 
 from br_sdk.core.errors import MotionError
 from br_sdk.core.io import atomic_write_bytes
+
+FPS_RANGE = (1.0, 1000.0)
+"""Frame rates (frames per second) a human motion may have, as stored and as asked for: outside it a file is refused
+before its frames are read (a rate of 1e-5 or 1e12 fps is a broken header, not a motion)."""
+
+LIMIT_FPS = 30.0
+"""The rate at which :data:`MAX_FRAMES` is counted as a duration."""
+
+MAX_FRAMES = 216_000
+"""Default upper bound on the frames of a human motion: 2 h at 30 fps. It bounds the frames a file holds, the frames
+after resampling and (as ``max_frames / LIMIT_FPS`` seconds) the duration, and is checked from the file's header
+before anything is allocated. ``max_frames=`` (CLI ``--max-frames``) raises it for longer takes."""
+
+
+def check_motion_size(frames: int, fps: float, *, out_fps: float | None = None, max_frames: int | None = None,
+                      file: str | Path | None = None, field: str = "frames", fps_field: str = "fps") -> int:
+    """Refuse a motion of ``frames`` frames at ``fps`` before it is read or resampled.
+
+    Checks ``fps`` (and ``out_fps`` when given) finite and within :data:`FPS_RANGE`, ``0 <= frames <= max_frames``,
+    duration ``frames / fps <= max_frames / LIMIT_FPS`` seconds and the frames after resampling to ``out_fps``
+    ``<= max_frames``.
+
+    Args:
+        frames: frame count the source declares (or holds).
+        fps: its rate, frames per second.
+        out_fps: the rate it will be resampled to, or None.
+        max_frames: the bound (default :data:`MAX_FRAMES`).
+        file, field, fps_field: named in the error.
+
+    Returns:
+        The number of frames after resampling.
+
+    Raises:
+        MotionError: naming the file, the field and the fix (``--max-frames N`` when the size is the problem).
+    """
+    limit = MAX_FRAMES if max_frames is None else max_frames
+    if isinstance(limit, bool) or not isinstance(limit, int | np.integer) or limit < 1:
+        raise MotionError(f"max_frames must be a positive integer, got {max_frames!r}", field="max_frames",
+                          fix=f"e.g. max_frames={MAX_FRAMES} (CLI --max-frames {MAX_FRAMES})")
+    lo, hi = FPS_RANGE
+    for name, rate in ((fps_field, fps), ("fps", out_fps)):
+        if rate is None:
+            continue
+        real = isinstance(rate, int | float | np.integer | np.floating) and not isinstance(rate, bool)
+        if not (real and math.isfinite(rate) and lo <= rate <= hi):
+            shown = f"{rate:g}" if real else repr(rate)
+            raise MotionError(f"frame rate {shown} fps is outside {lo:g}-{hi:g} fps", file=file, field=name,
+                              fix=f"give {lo:g}-{hi:g} frames per second (a BVH Frame Time of {1 / hi:g}-{1 / lo:g} s)")
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 0:
+        raise MotionError(f"frame count {frames!r} is not a non-negative integer", file=file, field=field,
+                          fix="check the file is a complete export")
+    frames = int(frames)
+    if frames > limit:
+        raise MotionError(f"{frames} frames exceed the limit of {limit}", file=file, field=field,
+                          fix=f"pass --max-frames {frames} (max_frames={frames}) if the file is meant to be that "
+                              "long, or trim it")
+    duration = frames / fps
+    if duration > limit / LIMIT_FPS:
+        n = math.ceil(duration * LIMIT_FPS)
+        raise MotionError(f"{duration / 3600:.3g} h of motion exceeds the limit of {limit / LIMIT_FPS / 3600:.3g} h "
+                          f"({limit} frames at {LIMIT_FPS:g} fps)", file=file, field=fps_field,
+                          fix=f"pass --max-frames {n} (max_frames={n}), or check the frame rate")
+    n_out = frames
+    if out_fps is not None and frames:
+        n_out = math.floor((frames - 1) * out_fps / fps + 1e-9) + 1
+        if n_out > limit:
+            raise MotionError(f"resampling to {out_fps:g} fps makes {n_out} frames, over the limit of {limit}",
+                              file=file, field="fps", fix=f"pass --max-frames {n_out} (max_frames={n_out}), or a "
+                                                          "lower --fps")
+    return n_out
 
 
 @dataclass
@@ -39,13 +110,22 @@ class HumanMotion:
     root: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        kind = np.asarray(self.keypoints).dtype.kind
+        if kind not in "fiu":
+            raise MotionError(f"keypoints must be real numbers, got dtype {np.asarray(self.keypoints).dtype}",
+                              field="keypoints", fix="give float32 metres")
         self.keypoints = np.asarray(self.keypoints, dtype=np.float32)
         if self.keypoints.ndim != 3 or self.keypoints.shape[1:] != (18, 3):
             raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(self.keypoints.shape)}",
                               field="keypoints", fix="map the skeleton to the 18 shared keypoints first")
-        self.fps = float(self.fps)
-        if not self.fps > 0:
-            raise MotionError(f"fps must be positive, got {self.fps}", field="fps")
+        try:
+            self.fps = float(self.fps)
+        except (TypeError, ValueError):
+            raise MotionError(f"fps must be a number, got {self.fps!r}", field="fps") from None
+        lo, hi = FPS_RANGE
+        if not lo <= self.fps <= hi:
+            raise MotionError(f"fps must be within {lo:g}-{hi:g}, got {self.fps}", field="fps",
+                              fix="frames per second, e.g. 30")
         if self.contacts is not None:
             self.contacts = np.asarray(self.contacts, dtype=bool)
             if self.contacts.shape != (len(self.keypoints), 2):

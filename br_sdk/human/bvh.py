@@ -17,12 +17,14 @@ Conventions handled:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from br_sdk.core.errors import MotionError
+from br_sdk.core.motion_types import check_motion_size
 
 _ROT_AXES = {"xrotation": 0, "yrotation": 1, "zrotation": 2}
 _POS_AXES = {"xposition": 0, "yposition": 1, "zposition": 2}
@@ -80,6 +82,16 @@ class BvhData:
         return len(self.motion)
 
 
+MAX_DEPTH = 64
+"""Deepest joint nesting a BVH hierarchy may have (a body with fingers is about 10 deep)."""
+MAX_JOINTS = 256
+"""Most joints (end sites included) a BVH hierarchy may have."""
+MAX_CHANNELS_PER_JOINT = 6
+"""At most three position and three rotation channels a joint."""
+MAX_ABS_VALUE = 1e7
+"""Largest magnitude an OFFSET or MOTION value may have (file units: 10 km in mm, or 10 million degrees)."""
+
+
 class _Tokens:
     """Whitespace tokens with their line numbers, for error messages."""
 
@@ -90,10 +102,10 @@ class _Tokens:
         self.pos = 0
         self.source = source
 
-    def error(self, problem: str) -> MotionError:
+    def error(self, problem: str, field: str = "HIERARCHY",
+              fix: str = "check the file is a complete BVH export") -> MotionError:
         line = self.items[min(self.pos, len(self.items) - 1)][1] if self.items else 1
-        return MotionError(f"line {line}: {problem}", file=self.source, field="HIERARCHY",
-                           fix="check the file is a complete BVH export")
+        return MotionError(f"line {line}: {problem}", file=self.source, field=field, fix=fix)
 
     def peek(self) -> str | None:
         return self.items[self.pos][0] if self.pos < len(self.items) else None
@@ -111,55 +123,126 @@ class _Tokens:
             self.pos -= 1
             raise self.error(f"expected {word!r}, found {tok!r}")
 
-    def number(self) -> float:
+    def number(self, field: str) -> float:
+        """The next token as a finite float of magnitude at most :data:`MAX_ABS_VALUE`."""
         tok = self.next()
         try:
-            return float(tok)
+            value = float(tok)
         except ValueError:
+            value = None
+        if value is None or not math.isfinite(value) or abs(value) > MAX_ABS_VALUE:
             self.pos -= 1
-            raise self.error(f"expected a number, found {tok!r}") from None
+            raise self.error(f"expected a finite number (|x| <= {MAX_ABS_VALUE:g}), found {tok!r}", field=field)
+        return value
+
+    def count(self, field: str, most: int) -> int:
+        """The next token as an integer in ``0..most``."""
+        tok = self.next()
+        try:
+            value = float(tok)
+        except ValueError:
+            value = float("nan")
+        if not (math.isfinite(value) and value == int(value) and 0 <= value <= most):
+            self.pos -= 1
+            raise self.error(f"expected a whole number from 0 to {most}, found {tok!r}", field=field,
+                             fix=f"a joint has at most {most} channels: CHANNELS N followed by N channel names")
+        return int(value)
 
 
-def _parse_joint(tok: _Tokens, name: str, parent: int, joints: list[BvhJoint], nchan: list[int]) -> None:
-    tok.expect("{")
-    index = len(joints)
-    joint = BvhJoint(name=name, parent=parent, offset=np.zeros(3))
-    joints.append(joint)
-    while True:
+def _parse_hierarchy(tok: _Tokens) -> tuple[list[BvhJoint], int]:
+    """The joints of ``ROOT name { ... }`` (iterative: depth bounded by :data:`MAX_DEPTH`, no recursion) and the
+    total number of channels."""
+    joints: list[BvhJoint] = []
+    nchan = 0
+    stack: list[int] = []
+
+    def open_joint(name: str, parent: int) -> None:
+        if len(stack) >= MAX_DEPTH:
+            raise tok.error(f"joints nested deeper than {MAX_DEPTH}", fix="a BVH body is a few joints deep; check "
+                                                                         "the file is a BVH export")
+        if len(joints) >= MAX_JOINTS:
+            raise tok.error(f"more than {MAX_JOINTS} joints", fix="check the file is a BVH export of one body")
+        tok.expect("{")
+        joints.append(BvhJoint(name=name, parent=parent, offset=np.zeros(3)))
+        stack.append(len(joints) - 1)
+
+    open_joint(tok.next(), -1)
+    while stack:
+        index = stack[-1]
+        joint = joints[index]
         word = tok.next()
         key = word.upper()
         if key == "OFFSET":
-            joint.offset = np.array([tok.number() for _ in range(3)])
+            joint.offset = np.array([tok.number("OFFSET") for _ in range(3)])
         elif key == "CHANNELS":
-            count = int(tok.number())
+            if joint.channels:
+                raise tok.error(f"joint {joint.name!r} has a second CHANNELS line", field="CHANNELS")
+            count = tok.count("CHANNELS", MAX_CHANNELS_PER_JOINT)
             chans = [tok.next() for _ in range(count)]
             bad = [c for c in chans if c.lower() not in _ROT_AXES and c.lower() not in _POS_AXES]
             if bad:
-                raise tok.error(f"unknown channel {bad[0]!r} in joint {name!r}")
+                raise tok.error(f"unknown channel {bad[0]!r} in joint {joint.name!r}", field="CHANNELS")
             joint.channels = chans
-            joint.channel_start = nchan[0]
-            nchan[0] += count
+            joint.channel_start = nchan
+            nchan += count
         elif key == "JOINT":
-            _parse_joint(tok, tok.next(), index, joints, nchan)
+            open_joint(tok.next(), index)
         elif key == "END":
             tok.expect("Site")
             tok.expect("{")
             tok.expect("OFFSET")
-            off = np.array([tok.number() for _ in range(3)])
+            off = np.array([tok.number("OFFSET") for _ in range(3)])
             tok.expect("}")
-            joints.append(BvhJoint(name=f"{name}/end", parent=index, offset=off))
+            if len(joints) >= MAX_JOINTS:
+                raise tok.error(f"more than {MAX_JOINTS} joints", fix="check the file is a BVH export of one body")
+            joints.append(BvhJoint(name=f"{joint.name}/end", parent=index, offset=off))
         elif key == "}":
-            return
+            stack.pop()
         else:
             tok.pos -= 1
-            raise tok.error(f"unexpected {word!r} in joint {name!r}")
+            raise tok.error(f"unexpected {word!r} in joint {joint.name!r}")
+    return joints, nchan
 
 
-def parse_bvh(source: str | Path, *, text: str | None = None) -> BvhData:
+_HEADER_FIX = "the MOTION section starts with 'Frames: N' and 'Frame Time: SECONDS'"
+
+
+def _motion_header(lines: list[str], src: str) -> tuple[int, float]:
+    """``Frames:`` and ``Frame Time:`` from the first two lines of the MOTION section, checked."""
+    frames = frame_time = None
+    for line in lines:
+        low = line.strip().lower()
+        if low.startswith("frames:"):
+            text = low.split(":", 1)[1].strip()
+            if not text.isdigit():
+                raise MotionError(f"'Frames:' must be a whole number, found {text!r}", file=src, field="Frames",
+                                  fix=_HEADER_FIX)
+            frames = int(text)
+        elif low.startswith("frame time:"):
+            text = low.split(":", 1)[1].strip()
+            try:
+                frame_time = float(text)
+            except ValueError:
+                frame_time = float("nan")
+            if not (math.isfinite(frame_time) and frame_time > 0):
+                raise MotionError(f"'Frame Time:' must be a positive number of seconds, found {text!r}", file=src,
+                                  field="Frame Time", fix=_HEADER_FIX)
+    if frames is None or frame_time is None:
+        raise MotionError("missing 'Frames:' / 'Frame Time:' lines", file=src, field="MOTION", fix=_HEADER_FIX)
+    return frames, frame_time
+
+
+def parse_bvh(source: str | Path, *, text: str | None = None, max_frames: int | None = None) -> BvhData:
     """Parse a BVH file (or ``text`` when given, with ``source`` used only in messages).
 
+    The declared frame count and frame time are checked (:func:`~br_sdk.core.motion_types.check_motion_size`:
+    rate within :data:`~br_sdk.core.motion_types.FPS_RANGE`, at most ``max_frames`` frames, default
+    :data:`~br_sdk.core.motion_types.MAX_FRAMES`) before any frame row is read; the hierarchy is bounded by
+    :data:`MAX_DEPTH`, :data:`MAX_JOINTS` and :data:`MAX_CHANNELS_PER_JOINT`, values by :data:`MAX_ABS_VALUE`.
+
     Raises:
-        MotionError: malformed hierarchy, missing MOTION section, or a frame row with the wrong number of values.
+        MotionError: malformed hierarchy, missing or invalid MOTION header, a frame row with the wrong number of
+            values or a value out of range, a size over the limits.
     """
     src = str(source)
     if text is None:
@@ -173,27 +256,16 @@ def parse_bvh(source: str | Path, *, text: str | None = None) -> BvhData:
     tok = _Tokens(head, src)
     tok.expect("HIERARCHY")
     tok.expect("ROOT")
-    joints: list[BvhJoint] = []
-    nchan = [0]
-    _parse_joint(tok, tok.next(), -1, joints, nchan)
+    joints, nchan = _parse_hierarchy(tok)
     if tok.peek() is not None:
         raise tok.error(f"unexpected {tok.peek()!r} after the root joint (only one ROOT is supported)")
 
-    lines = tail.strip().splitlines()
-    frames = frame_time = None
-    body_start = 0
-    for i, line in enumerate(lines[:4]):
-        low = line.strip().lower()
-        if low.startswith("frames:"):
-            frames = int(float(low.split(":", 1)[1]))
-            body_start = i + 1
-        elif low.startswith("frame time:"):
-            frame_time = float(low.split(":", 1)[1])
-            body_start = i + 1
-    if frames is None or frame_time is None or not frame_time > 0:
-        raise MotionError("missing or invalid 'Frames:' / 'Frame Time:' lines", file=src, field="MOTION",
-                          fix="the MOTION section starts with 'Frames: N' and 'Frame Time: SECONDS'")
-    rows = [r for r in lines[body_start:] if r.strip()]
+    parts = tail.lstrip().split("\n", 2)
+    frames, frame_time = _motion_header(parts[:2], src)
+    check_motion_size(frames, 1.0 / frame_time, max_frames=max_frames, file=src, field="Frames",
+                      fps_field="Frame Time")
+    body = parts[2] if len(parts) > 2 else ""
+    rows = [r for r in body.splitlines()[:2 * frames + 1] if r.strip()]
     if len(rows) < frames:
         raise MotionError(f"header says {frames} frames but the file has {len(rows)}", file=src, field="MOTION",
                           fix="the file may be truncated; re-export it")
@@ -201,12 +273,18 @@ def parse_bvh(source: str | Path, *, text: str | None = None) -> BvhData:
     try:
         values = [np.array(r.split(), dtype=np.float64) for r in rows]
     except ValueError as e:
-        raise MotionError(f"non-numeric value in the MOTION section ({e})", file=src, field="MOTION") from None
-    bad = [i for i, r in enumerate(values) if len(r) != nchan[0]]
+        raise MotionError(f"non-numeric value in the MOTION section ({e})", file=src, field="MOTION",
+                          fix="each frame row holds one number per channel") from None
+    bad = [i for i, r in enumerate(values) if len(r) != nchan]
     if bad:
         raise MotionError(f"frame {bad[0]} has {len(values[bad[0]])} values, the hierarchy declares "
-                          f"{nchan[0]} channels", file=src, field="MOTION")
-    data = np.stack(values) if values else np.zeros((0, nchan[0]))
+                          f"{nchan} channels", file=src, field="MOTION", fix="the file may be damaged; re-export it")
+    data = np.stack(values) if values else np.zeros((0, nchan))
+    with np.errstate(invalid="ignore"):  # NaN/inf are gaps, handled by the loader (fill_gaps)
+        big = np.flatnonzero((np.isfinite(data) & (np.abs(data) > MAX_ABS_VALUE)).any(axis=1))
+    if len(big):
+        raise MotionError(f"frame {big[0]} has a value beyond {MAX_ABS_VALUE:g} ({len(big)} such frames)", file=src,
+                          field="MOTION", fix="the file may be damaged; re-export it")
     return BvhData(joints=joints, frame_time=frame_time, motion=data, source=src)
 
 
@@ -232,14 +310,27 @@ def bvh_positions(data: BvhData, *, rest: bool = False) -> np.ndarray:
             as one frame.
 
     Returns:
-        float64 [F, J, 3] in file units and axes, J = ``len(data.joints)`` (file order).
+        float64 [F, J, 3] in file units and axes, J = ``len(data.joints)`` (file order). Computed in blocks of
+        :data:`FK_BLOCK_FRAMES` frames, so the rotations held at once stay small whatever F is.
     """
-    nf = 1 if rest else data.num_frames
     motion = np.zeros((1, data.motion.shape[1])) if rest else data.motion
-    nj = len(data.joints)
+    pos = np.zeros((len(motion), len(data.joints), 3))
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf rows stay NaN/inf: the loader's gap policy
+        for s in range(0, len(motion), FK_BLOCK_FRAMES):
+            pos[s:s + FK_BLOCK_FRAMES] = _block_positions(data.joints, motion[s:s + FK_BLOCK_FRAMES], rest)
+    return pos
+
+
+FK_BLOCK_FRAMES = 4096
+"""Frames per block of :func:`bvh_positions`."""
+
+
+def _block_positions(joints: list[BvhJoint], motion: np.ndarray, rest: bool) -> np.ndarray:
+    """[F, C] channel values → [F, J, 3] positions (file units)."""
+    nf, nj = len(motion), len(joints)
     pos = np.zeros((nf, nj, 3))
     rot = np.zeros((nf, nj, 3, 3))
-    for k, j in enumerate(data.joints):
+    for k, j in enumerate(joints):
         local_t = np.broadcast_to(j.offset, (nf, 3)).copy()
         local_r = np.broadcast_to(np.eye(3), (nf, 3, 3)).copy()
         for c, name in enumerate(j.channels):

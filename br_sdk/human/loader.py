@@ -16,13 +16,20 @@ import numpy as np
 
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX
-from br_sdk.core.motion_types import HumanMotion
+from br_sdk.core.motion_types import HumanMotion, check_motion_size
 from br_sdk.human.amass import is_amass_npz, read_amass
 from br_sdk.human.bvh import bvh_positions, parse_bvh
 from br_sdk.human.contacts import detect_contacts
 from br_sdk.human.humanml3d import HUMANML3D_FPS, read_humanml3d_npy
 from br_sdk.human.measure import estimate_standing_height
-from br_sdk.human.npz import RawNpzMotion, read_motion_npz, y_up_to_z_up
+from br_sdk.human.npz import (
+    MAX_VALUES_PER_FRAME,
+    RawNpzMotion,
+    npy_header,
+    read_motion_npz,
+    read_npz_header,
+    y_up_to_z_up,
+)
 from br_sdk.human.skeletons import BVH_SKELETONS, apply_bvh_map, detect_bvh_skeleton, resolve_bvh_map
 from br_sdk.human.video import DEFAULT_HEIGHT_M, load_video
 
@@ -70,28 +77,54 @@ def detect_units(height_in_units: float, *, file: str | Path | None = None) -> t
     return name, UNITS[name]
 
 
-KEYPOINT_HEIGHT_M = (0.5, 2.5)
-"""A keypoints file in metres implies a standing height in this range (a small humanoid to a tall adult). Outside it,
-when another unit of :data:`UNITS` makes it a person's height (:data:`PLAUSIBLE_HEIGHT_M`), the file is refused
-naming that unit, since a keypoints file carries no unit of its own."""
+BODY_HEIGHT_M = (0.5, 2.5)
+"""After unit conversion, every BVH / ``.npz`` / ``.npy`` motion must imply a standing height in this range (a small
+humanoid to a tall adult), whatever the units were (detected, given or metres by default): otherwise it is refused,
+naming the ``--units`` that makes it a body of that size when one of :data:`UNITS` does."""
+KEYPOINT_HEIGHT_M = BODY_HEIGHT_M
+
+MAX_COORD_M = 1e5
+"""Largest magnitude (metres, after unit conversion) a keypoint coordinate may have (100 km from the origin)."""
+
+
+def check_body_size(keypoints: np.ndarray, scale: float = 1.0, *, file: str | Path | None = None,
+                    field: str = "keypoints", units: str = "m") -> float:
+    """Refuse keypoints [T, 18, 3] (metres, after conversion by ``scale`` metres per file unit) whose implied standing
+    height (:func:`~br_sdk.human.measure.estimate_standing_height` over the finite frames) is outside
+    :data:`BODY_HEIGHT_M`; the error names the unit of :data:`UNITS` that would make it plausible, if any.
+
+    Returns:
+        The standing height, metres (NaN when no frame is finite: the NaN policy reports those).
+    """
+    kp = np.asarray(keypoints)
+    finite = kp[np.isfinite(kp).all(axis=(1, 2))]
+    if not len(finite):
+        return float("nan")
+    with np.errstate(over="ignore", invalid="ignore"):
+        height = estimate_standing_height(finite)
+    lo, hi = BODY_HEIGHT_M
+    if math.isfinite(height) and lo <= height <= hi:
+        return height
+    if not (math.isfinite(height) and height > 0):
+        raise MotionError("cannot estimate the body size (zero-length legs or trunk)", file=file, field=field,
+                          fix="check the file holds one person's motion with the 18 keypoints apart")
+    in_file_units = height / scale
+    fits = [u for u in UNITS if lo <= in_file_units * UNITS[u] <= hi]
+    shown = f"{height:.3g} m"
+    if fits:
+        best = min(fits, key=lambda u: abs(math.log(in_file_units * UNITS[u] / TYPICAL_HEIGHT_M)))
+        fix = f"pass --units {best} (units='{best}'): it makes a {in_file_units * UNITS[best]:.2f} m tall body"
+        raise MotionError(f"read as {units}, the motion implies a {shown} tall body (expected {lo:g}-{hi:g} m)",
+                          file=file, field=field, fix=fix)
+    raise MotionError(f"read as {units}, the motion implies a {shown} tall body (expected {lo:g}-{hi:g} m) and no "
+                      f"unit of {', '.join(UNITS)} makes it one", file=file, field=field,
+                      fix="check the file holds one person's motion, or pass --units as metres per file unit")
 
 
 def check_keypoint_units(keypoints: np.ndarray, *, file: str | Path | None = None) -> None:
-    """Refuse 18-keypoint frames [T, 18, 3] whose implied standing height is not that of a body in metres, naming
-    the unit it likely is in and the ``--units`` fix."""
-    finite = keypoints[np.isfinite(keypoints).all(axis=(1, 2))]
-    if not len(finite):
-        return
-    height = estimate_standing_height(finite)
-    lo, hi = KEYPOINT_HEIGHT_M
-    if lo <= height <= hi or not math.isfinite(height) or height <= 0:
-        return
-    likely = min(UNITS, key=lambda u: abs(math.log(height * UNITS[u] / TYPICAL_HEIGHT_M)))
-    plo, phi = PLAUSIBLE_HEIGHT_M
-    if likely == "m" or not plo <= height * UNITS[likely] <= phi:
-        return  # no unit makes it a person: not a unit mistake we can name (a small robot, a toy, synthetic data)
-    raise MotionError(f"keypoints imply a {height:.3g} m tall body; they look like {likely}, not metres", file=file,
-                      field="keypoints", fix=f"pass --units {likely} (units='{likely}'), or store metres")
+    """Refuse 18-keypoint frames [T, 18, 3] in metres whose implied standing height is not a body's
+    (:func:`check_body_size` with metres)."""
+    check_body_size(keypoints, file=file, field="keypoints")
 
 
 def nonfinite_frames(keypoints: np.ndarray) -> np.ndarray:
@@ -233,9 +266,15 @@ def resample(keypoints: np.ndarray, fps_in: float, fps_out: float,
 
 
 def _finish(kp: np.ndarray, src_fps: float, *, path: Path, fps: float | None, fill_gaps: bool, ground: bool,
-            contacts: np.ndarray | None, meta: dict, field: str, root: np.ndarray | None = None) -> HumanMotion:
+            contacts: np.ndarray | None, meta: dict, field: str, root: np.ndarray | None = None,
+            max_frames: int | None = None) -> HumanMotion:
     if root is not None:  # the source root joint rides along as a 19th point through every transform below
         kp = np.concatenate([kp, np.asarray(root, dtype=kp.dtype)[:, None]], axis=1)
+    with np.errstate(invalid="ignore"):
+        far = np.flatnonzero((np.isfinite(kp) & (np.abs(kp) > MAX_COORD_M)).any(axis=(1, 2)))
+    if len(far):
+        raise MotionError(f"{len(far)} frames have coordinates beyond {MAX_COORD_M:g} m (first: frame {far[0]})",
+                          file=path, field=field, fix="check the units and the file")
     kp, filled = check_finite(kp, fill_gaps, file=path, field=field)
     if fill_gaps:
         meta["filled_frames"] = int(filled)
@@ -252,8 +291,7 @@ def _finish(kp: np.ndarray, src_fps: float, *, path: Path, fps: float | None, fi
         meta["ground_tilt_deg"] = tilt
     out_fps = src_fps
     if fps is not None:
-        if not (math.isfinite(fps) and fps > 0):
-            raise MotionError(f"fps must be positive, got {fps}", file=path, field="fps")
+        check_motion_size(len(kp), src_fps, out_fps=fps, max_frames=max_frames, file=path, field=field)
         kp, contacts = resample(kp, src_fps, float(fps), contacts)
         out_fps = float(fps)
     meta["source_fps"] = float(src_fps)
@@ -270,7 +308,7 @@ def _finish(kp: np.ndarray, src_fps: float, *, path: Path, fps: float | None, fi
 
 def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
              fill_gaps: bool = False, up: str = "y", skeleton: str | None = None,
-             ground: bool = True) -> HumanMotion:
+             ground: bool = True, max_frames: int | None = None) -> HumanMotion:
     """Load a BVH file as 18 keypoints (metres, Z-up, grounded).
 
     Args:
@@ -281,14 +319,19 @@ def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float |
         up: the file's up axis, ``"y"`` (BVH convention) or ``"z"``.
         skeleton: a :data:`~br_sdk.human.skeletons.BVH_SKELETONS` name; default: detected from joint names.
         ground: shift z so the lowest foot keypoint is on z = 0.
+        max_frames: the most frames the file may hold and the motion may have after resampling (default
+            :data:`~br_sdk.core.motion_types.MAX_FRAMES`), checked from the header before the rows are read.
 
+    The implied standing height must be within :data:`BODY_HEIGHT_M` whatever ``units`` is.
     ``motion.meta`` records source, skeleton, units, unit_scale, standing_height_m, ground_offset_m,
     source_fps and where the contacts came from.
     """
     path = Path(path)
-    data = parse_bvh(path)
+    data = parse_bvh(path, max_frames=max_frames)
     if data.num_frames == 0:
-        raise MotionError("the file has no frames", file=path, field="MOTION")
+        raise MotionError("the file has no frames", file=path, field="MOTION", fix="export at least one frame")
+    check_motion_size(data.num_frames, data.fps, out_fps=fps, max_frames=max_frames, file=path, field="Frames",
+                      fps_field="Frame Time")
     names = data.names
     if skeleton is None:
         sk = detect_bvh_skeleton(names)
@@ -314,54 +357,66 @@ def load_bvh(path: str | Path, *, fps: float | None = None, units: str | float |
         unit_name, scale = resolve_units(units)
     kp = kp * scale
     root = root * scale
+    check_body_size(kp, scale, file=path, field="units", units=unit_name)
     kp, dropped = drop_rest_frame(kp)
     root = root[1:] if dropped else root
     meta = {"source": str(path), "format": "bvh", "dropped_rest_frame": dropped, "skeleton": sk.name,
             "units": unit_name, "unit_scale": scale,
             "standing_height_m": float(height_units * scale), "up": up}
     return _finish(kp, data.fps, path=path, fps=fps, fill_gaps=fill_gaps, ground=ground, contacts=None,
-                   meta=meta, field="MOTION", root=root)
-
-
-def _npz_names(path: Path) -> set[str]:
-    """The array names of an ``.npz`` (empty when it cannot be read: the reader reports why)."""
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            return set(d.files)
-    except Exception:  # any unreadable file is reported by read_motion_npz
-        return set()
+                   meta=meta, field="MOTION", root=root, max_frames=max_frames)
 
 
 def load_npz(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
              fill_gaps: bool = False, up: str | None = None, ground: bool | None = None,
-             body_model: str | Path | None = None) -> HumanMotion:
+             body_model: str | Path | None = None, max_frames: int | None = None) -> HumanMotion:
     """Load a motion ``.npz`` (layouts in :mod:`br_sdk.human.npz`; AMASS parameters in :mod:`br_sdk.human.amass`).
 
     ``keypoints`` layout: returned as stored unless ``units``, ``up``, ``ground`` or ``fps`` ask otherwise.
     ``joints`` layout: metres unless ``units`` says otherwise (checked: the implied standing height must be
     1.0–2.4 m), Z-up unless ``up``/the file say ``"y"``, grounded by default. An AMASS file (``poses``, ``trans``,
     ...) becomes joints through the body model in ``body_model`` (or ``$BR_SDK_BODY_MODELS``).
+
+    Sizes and the rate are checked from the arrays' headers before any is read
+    (:func:`~br_sdk.human.npz.read_npz_header`, ``max_frames``); every layout's implied standing height must be
+    within :data:`BODY_HEIGHT_M` after ``units``.
     """
     path = Path(path)
-    if is_amass_npz(_npz_names(path)):
+    header = read_npz_header(path, max_frames=max_frames)
+    src_fps = header.fps if header.fps is not None else fps
+    if header.frames is not None and src_fps is not None:
+        check_motion_size(header.frames, src_fps, out_fps=fps, max_frames=max_frames, file=path,
+                          field=next(k for k in ("keypoints", "joints", "poses") if k in header.shapes),
+                          fps_field=header.fps_key or "fps")
+    if is_amass_npz(header.names):
         raw = read_amass(path, body_model_dir=body_model, up=up)
     else:
-        raw = read_motion_npz(path, up=up)
-    return _load_raw(raw, path, "npz", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground)
+        raw = read_motion_npz(path, up=up, max_frames=max_frames)
+    return _load_raw(raw, path, "npz", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground,
+                     max_frames=max_frames)
 
 
 def load_humanml3d(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
-                   fill_gaps: bool = False, up: str | None = None, ground: bool | None = None) -> HumanMotion:
+                   fill_gaps: bool = False, up: str | None = None, ground: bool | None = None,
+                   max_frames: int | None = None) -> HumanMotion:
     """Load a HumanML3D-layout joints ``.npy`` (:mod:`br_sdk.human.humanml3d`): metres, HumanML3D's frame unless
     ``up`` says otherwise, grounded by default. The file has no rate: ``fps`` is its rate, default 20."""
     path = Path(path)
+    shape, _ = npy_header(path)
+    if shape:  # the reader refuses scalars, naming the shape
+        check_motion_size(shape[0], HUMANML3D_FPS if fps is None else fps, max_frames=max_frames, file=path,
+                          field="shape")
+        if math.prod(shape[1:]) > MAX_VALUES_PER_FRAME:
+            raise MotionError(f"expected joints [T, 22, 3], got {list(shape)}", file=path, field="shape",
+                              fix="a HumanML3D joints .npy holds SMPL's 22 body joints per frame")
     raw = read_humanml3d_npy(path, up=up)
     return _load_raw(raw, path, "humanml3d", fps=fps, units=units, fill_gaps=fill_gaps, ground=ground,
-                     default_fps=HUMANML3D_FPS)
+                     default_fps=HUMANML3D_FPS, max_frames=max_frames)
 
 
 def _load_raw(raw: RawNpzMotion, path: Path, fmt: str, *, fps: float | None, units: str | float | None,
-              fill_gaps: bool, ground: bool | None, default_fps: float | None = None) -> HumanMotion:
+              fill_gaps: bool, ground: bool | None, default_fps: float | None = None,
+              max_frames: int | None = None) -> HumanMotion:
     """The shared part of :func:`load_npz` and :func:`load_humanml3d`: units, body-size check, grounding, rate."""
     meta = {"source": str(path), "format": fmt, "layout": raw.layout, **raw.meta}
     kp = raw.keypoints
@@ -370,30 +425,25 @@ def _load_raw(raw: RawNpzMotion, path: Path, fmt: str, *, fps: float | None, uni
     src_fps = raw.fps if raw.fps is not None else fps if fps is not None else default_fps
     if src_fps is None:
         raise MotionError("no frame rate", file=path, field="fps", fix="add an 'fps' entry or pass fps=")
+    check_motion_size(len(kp), float(src_fps), out_fps=fps, max_frames=max_frames, file=path, field=raw.layout)
     root = raw.root
+    unit_name, scale = resolve_units(units) if units is not None else ("m", 1.0)
     if units is not None:
-        meta["units"], scale = resolve_units(units)
+        meta["units"] = unit_name
         kp = kp * scale
         root = None if root is None else root * scale
-    if raw.layout == "keypoints" and units is None:
-        check_keypoint_units(kp, file=path)
+    height = check_body_size(kp, scale, file=path, field=raw.layout, units=unit_name)
     if raw.layout == "joints":
-        finite = kp[np.isfinite(kp).all(axis=(1, 2))]
-        height = estimate_standing_height(finite) if len(finite) else float("nan")
-        lo, hi = PLAUSIBLE_HEIGHT_M
-        if not lo <= height <= hi:
-            raise MotionError(f"joints imply a {height:.2f} m tall person; expected metres", file=path,
-                              field="joints", fix="pass units= (m, cm, mm, inch or metres per unit)")
         meta["standing_height_m"] = float(height)
     do_ground = (raw.layout == "joints") if ground is None else ground
     return _finish(kp, float(src_fps), path=path, fps=fps, fill_gaps=fill_gaps, ground=do_ground,
-                   contacts=raw.contacts, meta=meta, field=raw.layout, root=root)
+                   contacts=raw.contacts, meta=meta, field=raw.layout, root=root, max_frames=max_frames)
 
 
 def load_motion(path: str | Path, *, fps: float | None = None, units: str | float | None = None,
                 fill_gaps: bool = False, up: str | None = None, skeleton: str | None = None,
                 ground: bool | None = None, body_model: str | Path | None = None,
-                height: float | None = None) -> HumanMotion:
+                height: float | None = None, max_frames: int | None = None) -> HumanMotion:
     """Load human motion from ``.bvh``, ``.npz`` (keypoints, joints or AMASS parameters), HumanML3D ``.npy`` or video.
 
     Args:
@@ -411,6 +461,10 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
         body_model: AMASS only: the folder (or file) of the SMPL-H / SMPL-X body model; default
             ``$BR_SDK_BODY_MODELS`` (:mod:`br_sdk.human.amass`).
         height: video only: the person's height in metres (default 1.70; :func:`br_sdk.human.video.load_video`).
+        max_frames: the most frames the file may hold and the motion may have after resampling; also bounds the
+            duration to ``max_frames / 30`` s (default :data:`~br_sdk.core.motion_types.MAX_FRAMES`, 2 h at
+            30 fps). Checked from the file's header before its frames are read; rates must be within
+            :data:`~br_sdk.core.motion_types.FPS_RANGE`.
 
     A file without a frame rate (HumanML3D ``.npy``: 20 fps by default) takes ``fps`` as its rate.
 
@@ -424,24 +478,30 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
     suffix = path.suffix.lower()
     if not path.exists():
         raise MotionError("no such file", file=path, fix="check the path")
+    check_motion_size(0, 30.0, out_fps=fps, max_frames=max_frames, file=path)  # the arguments themselves
     if suffix in BVH_EXTENSIONS:
         return load_bvh(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up or "y", skeleton=skeleton,
-                        ground=True if ground is None else ground)
+                        ground=True if ground is None else ground, max_frames=max_frames)
     if suffix in NPZ_EXTENSIONS:
-        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground, body_model=body_model)
+        return load_npz(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground, body_model=body_model,
+                        max_frames=max_frames)
     if suffix in NPY_EXTENSIONS:
-        return load_humanml3d(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground)
+        return load_humanml3d(path, fps=fps, units=units, fill_gaps=fill_gaps, up=up, ground=ground,
+                              max_frames=max_frames)
     if suffix in VIDEO_EXTENSIONS:  # one person, MediaPipe Pose (br-sdk[video], br_sdk.human.video)
-        return load_video(path, fps=fps, height=DEFAULT_HEIGHT_M if height is None else height)
+        motion = load_video(path, fps=fps, height=DEFAULT_HEIGHT_M if height is None else height)
+        check_motion_size(motion.num_frames, motion.fps, max_frames=max_frames, file=path)
+        return motion
     raise MotionError(f"unsupported motion file type {suffix or '(none)'!r}", file=path,
                       fix="use .bvh, .npz (keypoints, joints + skeleton, AMASS), HumanML3D .npy or a video")
 
 
 def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None,
-                      fps: float | None = None, height: float | None = None) -> HumanMotion:
+                      fps: float | None = None, height: float | None = None,
+                      max_frames: int | None = None) -> HumanMotion:
     """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` and ``fps`` when given: ``fps``
     is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others; ``height``
-    the person's in a video, m)."""
+    the person's in a video, m; ``max_frames`` the size limit, :data:`~br_sdk.core.motion_types.MAX_FRAMES`)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion), units=units, fps=fps, height=height)
+    return load_motion(Path(motion), units=units, fps=fps, height=height, max_frames=max_frames)

@@ -16,6 +16,7 @@ Writing (:func:`save_motion_npz`) produces the ``keypoints`` layout atomically.
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy as np
 from br_sdk.core.errors import MotionError
 from br_sdk.core.io import atomic_write_bytes
 from br_sdk.core.keypoints import KEYPOINTS
-from br_sdk.core.motion_types import HumanMotion
+from br_sdk.core.motion_types import MAX_FRAMES, HumanMotion
 from br_sdk.human.skeletons import HAND_FROM_FOREARM, JOINT_SKELETONS, extrapolate_hand, pelvis_at_hip_centre
 
 UP_AXES = ("z", "y", "humanml3d")
@@ -110,22 +111,173 @@ def joints_to_keypoints(joints: np.ndarray, skeleton: str, *, file: str | Path |
     return pelvis_at_hip_centre(kp)
 
 
+TIME_ARRAYS = ("keypoints", "joints", "root", "contacts", "poses", "trans")
+"""Arrays with one row per frame that the readers load (checked from their headers first)."""
+SMALL_ARRAYS = ("fps", "mocap_framerate", "mocap_frame_rate", "up", "skeleton", "name", "gender",
+                "surface_model_type", "betas")
+"""Small entries the readers load (at most :data:`MAX_SMALL_VALUES` values of at most :data:`MAX_ITEM_BYTES`)."""
+FPS_KEYS = ("fps", "mocap_framerate", "mocap_frame_rate")
+MAX_VALUES_PER_FRAME = 512
+"""Most values one frame of a time array may hold (SMPL-X ``poses`` hold 165)."""
+MAX_SMALL_VALUES = 1024
+MAX_ITEM_BYTES = 4096
+REAL_KINDS = "fiu"
+
+
+@dataclass
+class NpzHeader:
+    """What an ``.npz`` holds, read from the archive's directory and each loaded array's ``.npy`` header only.
+
+    Attributes:
+        names: the array names.
+        shapes: name → shape, for the entries of :data:`TIME_ARRAYS` and :data:`SMALL_ARRAYS` present.
+        dtypes: name → dtype, for the same entries.
+        frames: the first axis of the layout's main array (``keypoints``, ``joints`` or ``poses``), or None.
+        fps: the file's rate (first of :data:`FPS_KEYS`), checked to be one positive finite real number, or None.
+    """
+
+    names: set[str]
+    shapes: dict[str, tuple[int, ...]]
+    dtypes: dict[str, np.dtype]
+    frames: int | None
+    fps: float | None
+    fps_key: str | None = None
+
+
+def _read_header(f) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) from an open ``.npy`` stream positioned at its start; ValueError when it is not one."""
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+    else:
+        raise ValueError(f"unsupported .npy format version {version}")
+    return tuple(int(n) for n in shape), dtype
+
+
+def _member_header(zf: zipfile.ZipFile, member: str, path: Path) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype from the ``.npy`` header of one archive member, without reading its data."""
+    try:
+        with zf.open(member) as f:
+            return _read_header(f)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, RuntimeError, NotImplementedError) as e:
+        raise MotionError(f"cannot read the array header ({e})", file=path, field=member.removesuffix(".npy"),
+                          fix="save the arrays with numpy.savez") from None
+
+
+def npy_header(path: str | Path) -> tuple[tuple[int, ...], np.dtype]:
+    """Shape and dtype of a ``.npy`` file from its header alone.
+
+    Raises:
+        MotionError: unreadable file or header.
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return _read_header(f)
+    except (ValueError, OSError, EOFError) as e:
+        raise MotionError(f"cannot read the .npy header ({e})", file=path, fix="save the array with numpy.save"
+                          ) from None
+
+
+def read_npz_header(path: str | Path, *, max_frames: int | None = None) -> NpzHeader:
+    """Check an ``.npz``'s loaded entries from their headers, before any array is read.
+
+    The time arrays (:data:`TIME_ARRAYS`) must be real numbers with at most ``max_frames`` rows (default
+    :data:`~br_sdk.core.motion_types.MAX_FRAMES`) of at most :data:`MAX_VALUES_PER_FRAME` values; ``keypoints``,
+    ``joints``, ``root``, ``poses`` and ``trans`` floats; the small entries bounded; the rate one positive finite
+    real number (read last, a few bytes).
+
+    Raises:
+        MotionError: not an npz, an entry of the wrong kind or size, a bad rate.
+    """
+    path = Path(path)
+    limit = MAX_FRAMES if max_frames is None else max_frames
+    try:
+        zf = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile, ValueError) as e:
+        raise MotionError(f"not an npz archive ({e})", file=path,
+                          fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps' "
+                              "(numpy.savez)") from None
+    shapes: dict[str, tuple[int, ...]] = {}
+    dtypes: dict[str, np.dtype] = {}
+    with zf:
+        members = {m.removesuffix(".npy"): m for m in zf.namelist() if m.endswith(".npy")}
+        for name in (*TIME_ARRAYS, *SMALL_ARRAYS):
+            if name not in members:
+                continue
+            shape, dtype = _member_header(zf, members[name], path)
+            shapes[name], dtypes[name] = shape, dtype
+            if any(n < 0 for n in shape):
+                raise MotionError(f"negative array shape {list(shape)}", file=path, field=name,
+                                  fix="save the arrays with numpy.savez")
+            values = math.prod(shape)
+            if dtype.hasobject:
+                raise MotionError("holds Python objects, which are never unpickled", file=path, field=name,
+                                  fix="save plain numeric or string arrays")
+            if name in TIME_ARRAYS:
+                if not shape:
+                    raise MotionError("must have one row per frame, got a scalar", file=path, field=name,
+                                      fix="an array [T, ...] with time first")
+                per_frame = math.prod(shape[1:])
+                if shape[0] > limit:
+                    raise MotionError(f"{shape[0]} frames exceed the limit of {limit}", file=path, field=name,
+                                      fix=f"pass --max-frames {shape[0]} (max_frames={shape[0]}) if the file is "
+                                          "meant to be that long, or trim it")
+                if per_frame > MAX_VALUES_PER_FRAME:
+                    raise MotionError(f"{per_frame} values a frame (shape {list(shape)}) is not a motion array",
+                                      file=path, field=name, fix="store [T, 18, 3] keypoints or [T, J, 3] joints")
+                kinds = "biuf" if name == "contacts" else "f"
+                if dtype.kind not in kinds:
+                    what = "booleans or numbers" if name == "contacts" else "floating-point numbers (real)"
+                    raise MotionError(f"must hold {what}, got dtype {dtype}", file=path, field=name,
+                                      fix="save float32 (or float64) values" if name != "contacts"
+                                      else "save bool [T, 2]")
+            elif values > MAX_SMALL_VALUES or dtype.itemsize > MAX_ITEM_BYTES:
+                raise MotionError(f"too large for a {name!r} entry (shape {list(shape)}, dtype {dtype})", file=path,
+                                  field=name, fix="a scalar or a short array")
+        fps = fps_key = None
+        for key in FPS_KEYS:
+            if key not in shapes:
+                continue
+            fps_key = key
+            if dtypes[key].kind not in REAL_KINDS or dtypes[key].kind == "b" or math.prod(shapes[key]) != 1:
+                raise MotionError(f"must be one positive number (frames per second), got shape "
+                                  f"{list(shapes[key])} of {dtypes[key]}", file=path, field=key,
+                                  fix=f"save {key}=30.0 (a scalar)")
+            with zf.open(members[key]) as f:
+                try:
+                    fps = float(np.lib.format.read_array(f, allow_pickle=False).reshape(-1)[0])
+                except (ValueError, OSError, EOFError) as e:
+                    raise MotionError(f"cannot read ({e})", file=path, field=key) from None
+            if not (math.isfinite(fps) and fps > 0):
+                raise MotionError(f"must be a positive finite number of frames per second, got {fps}", file=path,
+                                  field=key, fix=f"save {key}=30.0 (a scalar)")
+            break
+    main = next((k for k in ("keypoints", "joints", "poses") if k in shapes), None)
+    return NpzHeader(names=set(members), shapes=shapes, dtypes=dtypes,
+                     frames=shapes[main][0] if main is not None else None, fps=fps, fps_key=fps_key)
+
+
 def _scalar_str(d: np.lib.npyio.NpzFile, key: str) -> str:
     return str(np.asarray(d[key]).reshape(-1)[0]) if np.asarray(d[key]).size else ""
 
 
-def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
+def read_motion_npz(path: str | Path, *, up: str | None = None, max_frames: int | None = None) -> RawNpzMotion:
     """Read and map a motion ``.npz`` (layouts in the module docstring).
 
     Args:
         path: the file.
         up: ``"z"`` or ``"y"``; overrides the file's ``up`` entry. For the ``keypoints`` layout the default is
             no conversion (``keypoints`` are Z-up by contract).
+        max_frames: the most frames the file may hold (:func:`read_npz_header`, checked before reading).
 
     Raises:
         MotionError: unreadable file, missing/ill-shaped arrays, unknown skeleton, bad fps or contacts.
     """
     path = Path(path)
+    header = read_npz_header(path, max_frames=max_frames)
     try:
         d = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
@@ -168,16 +320,7 @@ def read_motion_npz(path: str | Path, *, up: str | None = None) -> RawNpzMotion:
             else:
                 raise MotionError("no 'keypoints' or 'joints' array", file=path, field="keypoints",
                                   fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps'")
-            fps = None
-            for key in ("fps", "mocap_framerate", "mocap_frame_rate"):
-                if key in files:
-                    try:
-                        fps = float(np.asarray(d[key]).reshape(-1)[0])
-                    except (ValueError, IndexError, TypeError):
-                        fps = float("nan")
-                    if not np.isfinite(fps) or fps <= 0:
-                        raise MotionError(f"{key} must be a positive number, got {d[key]!r}", file=path, field=key)
-                    break
+            fps = header.fps
             contacts = None
             if "contacts" in files:
                 contacts = np.asarray(d["contacts"])
