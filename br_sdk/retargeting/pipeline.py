@@ -15,10 +15,13 @@ any number of motions for one robot, :func:`retarget_folder` walks a folder with
 """
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import numpy as np
 
 from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
@@ -246,28 +249,75 @@ def check_folder(src: Path, out: Path) -> list[Path]:
     return files
 
 
+RUN_RECORD = "retarget_run"
+"""The extras entry of a folder job's output: a JSON string of what made it (:func:`run_record`), checked on resume."""
+
+
+def run_record(retargeter: Retargeter, *, units: str | float | None = None, fps: float | None = None) -> str:
+    """What a folder job's outputs depend on besides the input file, as one JSON string: the robot and its spec
+    hash, every :class:`RetargetOptions` field, the decoder actually loaded (path, variant, tensor hash) and the
+    loading options ``units`` and ``fps``."""
+    opt, dec = retargeter.options, retargeter.decoder
+    doc = {"robot": retargeter.emb.name, "spec_sha256": retargeter.emb.spec_sha256, "options": asdict(opt),
+           "units": units, "fps": fps,
+           "decoder": None if dec is None else {"path": str(dec.path), "variant": dec.variant,
+                                                "tensors_sha256": dec.meta.get("tensors_sha256", "")}}
+    return json.dumps(doc, sort_keys=True, default=str)
+
+
+def stale_reason(dest: Path, src: Path, record: str) -> str | None:
+    """Why the existing output ``dest`` of input ``src`` must be redone, or None when it is up to date: it must be
+    at least as new as ``src``, readable as a robot motion, and record this run's :func:`run_record` (robot, spec
+    hash, options, decoder); an output written otherwise (another robot, spec, method or decoder, or by hand)
+    is redone."""
+    if dest.stat().st_mtime < src.stat().st_mtime:
+        return "older than its input"
+    try:
+        done = RobotMotion.load(dest)
+    except BrSdkError as e:
+        return f"unreadable ({e.problem})"
+    mine = json.loads(record)
+    if done.robot != mine["robot"]:
+        return f"made for robot {done.robot}"
+    if done.spec_sha256 != mine["spec_sha256"]:
+        return "made for another spec of the robot"
+    theirs = done.extras.get(RUN_RECORD)
+    if theirs is None or theirs.ndim != 0 or str(theirs) != record:
+        return "made with other options" if theirs is not None else "records no options"
+    return None
+
+
 def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: bool = False,
                     progress: Progress | None = None, units: str | float | None = None,
-                    fps: float | None = None) -> dict:
-    """Every human motion file under ``src`` → ``out/<same relative path>.npz``. An output newer than its input is
-    kept (an interrupted run resumes; ``overwrite`` redoes it); a file that fails is listed and the others go on.
+                    fps: float | None = None, max_frames: int | None = None) -> dict:
+    """Every human motion file under ``src`` → ``out/<same relative path>.npz``. An existing output is kept only when
+    it is up to date (:func:`stale_reason`: as new as its input and made by this robot, spec, method, decoder and
+    options), so an interrupted run resumes and a run with other choices redoes; ``overwrite`` redoes everything.
+    A file that fails is listed and the others go on.
     ``units``: of every input file (:func:`br_sdk.human.loader.load_motion`); default: detected or metres.
     ``fps``: the rate of files that have none (HumanML3D ``.npy``), the output rate of the others; default: theirs.
+    ``max_frames``: the size limit of each input (:data:`br_sdk.core.motion_types.MAX_FRAMES`).
 
     Returns:
-        JSON-ready dict: files, written, skipped, failed (file and one-line error each), frames, seconds, frames/s.
+        JSON-ready dict: files, written, skipped, redone (output and why), failed (file and one-line error each),
+        frames, seconds, frames/s.
     """
     files = check_folder(src, out)
-    written, skipped, failed, frames = [], [], [], 0
+    written, skipped, redone, failed, frames = [], [], [], [], 0
+    record = run_record(retargeter, units=units, fps=fps)
     t0 = time.perf_counter()
     for f in files:
         dest = out / f.relative_to(src).with_suffix(".npz")
-        if dest.exists() and not overwrite and dest.stat().st_mtime >= f.stat().st_mtime:
+        why = stale_reason(dest, f, record) if dest.exists() and not overwrite else None
+        if dest.exists() and not overwrite and why is None:
             skipped.append(str(dest))
         else:
+            if why is not None:
+                redone.append({"file": str(dest), "reason": why})
             try:
-                human = load_human_motion(f, units=units, fps=fps)
+                human = load_human_motion(f, units=units, fps=fps, max_frames=max_frames)
                 motion, _ = retargeter.run(human)
+                motion.extras[RUN_RECORD] = np.array(record)
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 motion.save(dest)
                 written.append(str(dest))
@@ -277,5 +327,5 @@ def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: 
         if progress:
             progress(1)
     dt = time.perf_counter() - t0
-    return {"files": len(files), "written": len(written), "skipped": len(skipped), "failed": failed,
+    return {"files": len(files), "written": len(written), "skipped": len(skipped), "redone": redone, "failed": failed,
             "frames": frames, "seconds": round(dt, 2), "frames_per_s": frames / dt if dt > 0 else 0.0}
