@@ -9,7 +9,9 @@
   than MM; ``--precision`` sets the decoder's networks' arithmetic; ``--refine`` applies contact-aware refinement
   and reports its contact and support frames.
 - ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
-  newer than their input kept (resume), failures listed and the rest done.
+  that are up to date kept (resume: newer than their input and recording this robot, spec hash, method, decoder and
+  options; any other is redone), failures listed and the rest done.
+- ``--max-frames N`` (both): the input size limit (default 2 h at 30 fps, checked before the frames are read).
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of
   docs/design.md §8 of the retargeted (or the given) robot motion against the human motion INPUT.
 """
@@ -136,7 +138,15 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=None, metavar="F",
                    help="the input's frame rate where the file has none (HumanML3D .npy: default 20); other inputs "
                         "are resampled to F")
+    _add_max_frames_argument(p)
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+
+def _add_max_frames_argument(p: argparse.ArgumentParser) -> None:
+    """``--max-frames N``: the size limit of the input motion (br_sdk.core.motion_types.MAX_FRAMES)."""
+    p.add_argument("--max-frames", type=int, default=None, metavar="N",
+                   help="the most frames an input may hold or be resampled to; also bounds its duration to N/30 s "
+                        "(default 216000: 2 h at 30 fps; docs/design.md §7)")
 
 
 def _units(args: argparse.Namespace) -> str | float | None:
@@ -157,9 +167,11 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
     from br_sdk.human.loader import load_human_motion
     from br_sdk.retargeting.pipeline import Retargeter
 
-    retargeter = Retargeter(args.robot, _options(args))
+    options = _options(args)
+    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
+                              max_frames=args.max_frames)  # bad input fails before the robot and decoder load
+    retargeter = Retargeter(args.robot, options)
     emb = retargeter.emb
-    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height)
     bar = None
     if not args.json and sys.stderr.isatty() and args.method == "ik":
         from tqdm import tqdm
@@ -247,7 +259,7 @@ def _retarget_folder(args: argparse.Namespace) -> int:
                    desc=f"retarget {emb.name}")
     try:
         doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None,
-                              units=_units(args), fps=args.fps)
+                              units=_units(args), fps=args.fps, max_frames=args.max_frames)
     finally:
         if bar is not None:
             bar.close()
@@ -257,6 +269,9 @@ def _retarget_folder(args: argparse.Namespace) -> int:
     else:
         print(f"{emb.name}: {doc['written']} written, {doc['skipped']} up to date, {len(doc['failed'])} failed of "
               f"{doc['files']} files → {out} ({doc['frames']} frames, {doc['frames_per_s']:.0f} frames/s)")
+        if doc["redone"]:
+            reasons = sorted({r["reason"] for r in doc["redone"]})
+            print(f"redone {len(doc['redone'])} existing outputs: {'; '.join(reasons)}")
     for item in doc["failed"]:
         print(f"error: {item['file']}: {item['error']}", file=sys.stderr)
     return 2 if doc["failed"] else 0
@@ -299,7 +314,7 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
         bar = tqdm(total=len(motion_files(src)), unit="file", file=sys.stderr, desc=f"evaluate {retargeter.emb.name}")
     try:
         doc = evaluate_folder(src, retargeter, execute=args.exec, units=_units(args), fps=args.fps,
-                              progress=bar.update if bar else None)
+                              progress=bar.update if bar else None, max_frames=args.max_frames)
     finally:
         if bar is not None:
             bar.close()
@@ -343,7 +358,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not path.exists():
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
-        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height)
+        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
+                                  max_frames=args.max_frames)
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:

@@ -46,7 +46,9 @@ def add_stream_parser(sub: argparse._SubParsersAction) -> None:
                    help="each robot frame with its limbs apart and every geom above the floor (docs/clearance.md)")
     p.add_argument("--out", default=None, help="also save the robot motion (.npz, docs/design.md §7)")
     p.add_argument("--view", action="store_true", help="show the robot in a MuJoCo viewer (needs a display)")
-    p.add_argument("--max-frames", type=int, default=None, help="--listen: stop after this many human frames")
+    p.add_argument("--max-frames", type=int, default=None,
+                   help="--listen: stop after this many human frames; FILE: the most frames it may hold or be "
+                        "resampled to (default 216000: 2 h at 30 fps)")
     p.add_argument("--idle-timeout", type=float, default=None, metavar="S",
                    help="--listen: stop after S seconds without a message")
     p.add_argument("--precision", choices=("auto", "float32", "bfloat16"), default="auto",
@@ -174,7 +176,7 @@ def _replay(args: argparse.Namespace, emb: object, options: object, frames: list
     if path.suffix.lower() in VIDEO_EXTENSIONS:
         motion = load_video(path, height=args.height)
     else:
-        motion = load_human_motion(path)
+        motion = load_human_motion(path, max_frames=args.max_frames)
     load_s = time.perf_counter() - t_load
     session = open_stream(emb, fps=motion.fps, lookahead=args.lookahead, options=options, precision=args.precision)
     sock = dest = None
