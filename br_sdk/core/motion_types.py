@@ -73,9 +73,10 @@ def check_motion_size(frames: int, fps: float, *, out_fps: float | None = None, 
     duration = frames / fps
     if duration > limit / LIMIT_FPS:
         n = math.ceil(duration * LIMIT_FPS)
-        raise MotionError(f"{duration / 3600:.3g} h of motion exceeds the limit of {limit / LIMIT_FPS / 3600:.3g} h "
-                          f"({limit} frames at {LIMIT_FPS:g} fps)", file=file, field=fps_field,
-                          fix=f"pass --max-frames {n} (max_frames={n}), or check the frame rate")
+        raise MotionError(f"{_span(duration)} of motion exceed the limit of {_span(limit / LIMIT_FPS)} ({limit} frames "
+                          f"at {LIMIT_FPS:g} fps)", file=file, field=fps_field,
+                          fix=f"pass --max-frames {n} (max_frames={n}) if the file is meant to be that long, or check "
+                              "its frame rate")
     n_out = frames
     if out_fps is not None and frames:
         n_out = math.floor((frames - 1) * out_fps / fps + 1e-9) + 1
@@ -84,6 +85,11 @@ def check_motion_size(frames: int, fps: float, *, out_fps: float | None = None, 
                               file=file, field="fps", fix=f"pass --max-frames {n_out} (max_frames={n_out}), or a "
                                                           "lower --fps")
     return n_out
+
+
+def _span(seconds: float) -> str:
+    """``5400.0`` → ``"1.5 h"``, ``2.0`` → ``"2 s"``."""
+    return f"{seconds / 3600:.3g} h" if seconds >= 3600 else f"{seconds:.3g} s"
 
 
 @dataclass
