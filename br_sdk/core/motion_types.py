@@ -97,8 +97,9 @@ class HumanMotion:
     """Human motion as the 18 shared keypoints.
 
     Attributes:
-        keypoints: float32 [T, 18, 3], metres, world frame Z-up, ground at z = 0.
-        fps: frames per second.
+        keypoints: float32 [T, 18, 3], metres, world frame Z-up, ground at z = 0 (real numbers: complex, boolean,
+            text or object arrays are refused).
+        fps: frames per second, within :data:`FPS_RANGE`.
         contacts: optional bool [T, 2] foot contact (left, right).
         name: a label (file stem, generator clip name, ...).
         meta: free-form provenance (source file, skeleton, units, filled frames, ...).

@@ -42,7 +42,8 @@ _UNIT_ALIASES = {"meter": "m", "metre": "m", "meters": "m", "metres": "m", "in":
 TYPICAL_HEIGHT_M = 1.70
 PLAUSIBLE_HEIGHT_M = (1.0, 2.4)
 """Unit detection picks the unit whose implied standing height is closest (in log scale) to 1.70 m and
-rejects the file when that height is outside 1.0–2.4 m (pass ``units=`` to override)."""
+rejects the file when that height is outside 1.0–2.4 m (pass ``units=`` to override); whatever the units, the height
+must then be within :data:`BODY_HEIGHT_M`."""
 
 BVH_EXTENSIONS = (".bvh",)
 NPZ_EXTENSIONS = (".npz",)
@@ -81,7 +82,6 @@ BODY_HEIGHT_M = (0.5, 2.5)
 """After unit conversion, every BVH / ``.npz`` / ``.npy`` motion must imply a standing height in this range (a small
 humanoid to a tall adult), whatever the units were (detected, given or metres by default): otherwise it is refused,
 naming the ``--units`` that makes it a body of that size when one of :data:`UNITS` does."""
-KEYPOINT_HEIGHT_M = BODY_HEIGHT_M
 
 MAX_COORD_M = 1e5
 """Largest magnitude (metres, after unit conversion) a keypoint coordinate may have (100 km from the origin)."""
@@ -119,12 +119,6 @@ def check_body_size(keypoints: np.ndarray, scale: float = 1.0, *, file: str | Pa
     raise MotionError(f"read as {units}, the motion implies a {shown} tall body (expected {lo:g}-{hi:g} m) and no "
                       f"unit of {', '.join(UNITS)} makes it one", file=file, field=field,
                       fix="check the file holds one person's motion, or pass --units as metres per file unit")
-
-
-def check_keypoint_units(keypoints: np.ndarray, *, file: str | Path | None = None) -> None:
-    """Refuse 18-keypoint frames [T, 18, 3] in metres whose implied standing height is not a body's
-    (:func:`check_body_size` with metres)."""
-    check_body_size(keypoints, file=file, field="keypoints")
 
 
 def nonfinite_frames(keypoints: np.ndarray) -> np.ndarray:
@@ -373,9 +367,10 @@ def load_npz(path: str | Path, *, fps: float | None = None, units: str | float |
     """Load a motion ``.npz`` (layouts in :mod:`br_sdk.human.npz`; AMASS parameters in :mod:`br_sdk.human.amass`).
 
     ``keypoints`` layout: returned as stored unless ``units``, ``up``, ``ground`` or ``fps`` ask otherwise.
-    ``joints`` layout: metres unless ``units`` says otherwise (checked: the implied standing height must be
-    1.0–2.4 m), Z-up unless ``up``/the file say ``"y"``, grounded by default. An AMASS file (``poses``, ``trans``,
-    ...) becomes joints through the body model in ``body_model`` (or ``$BR_SDK_BODY_MODELS``).
+    ``joints`` layout: metres unless ``units`` says otherwise (checked: the implied standing height must be within
+    :data:`BODY_HEIGHT_M`, as for every layout), Z-up unless ``up``/the file say ``"y"``, grounded by default. An
+    AMASS file (``poses``, ``trans``, ...) becomes joints through the body model in ``body_model`` (or
+    ``$BR_SDK_BODY_MODELS``).
 
     Sizes and the rate are checked from the arrays' headers before any is read
     (:func:`~br_sdk.human.npz.read_npz_header`, ``max_frames``); every layout's implied standing height must be
