@@ -18,6 +18,7 @@ Conventions handled:
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -260,12 +261,12 @@ def parse_bvh(source: str | Path, *, text: str | None = None, max_frames: int | 
     if tok.peek() is not None:
         raise tok.error(f"unexpected {tok.peek()!r} after the root joint (only one ROOT is supported)")
 
-    parts = tail.lstrip().split("\n", 2)
+    parts = re.split(r"\r\n|\r|\n", tail.lstrip(), maxsplit=2)
     frames, frame_time = _motion_header(parts[:2], src)
     check_motion_size(frames, 1.0 / frame_time, max_frames=max_frames, file=src, field="Frames",
                       fps_field="Frame Time")
     body = parts[2] if len(parts) > 2 else ""
-    rows = [r for r in body.splitlines()[:2 * frames + 1] if r.strip()]
+    rows = [r for r in body.splitlines() if r.strip()]
     if len(rows) < frames:
         raise MotionError(f"header says {frames} frames but the file has {len(rows)}", file=src, field="MOTION",
                           fix="the file may be truncated; re-export it")
