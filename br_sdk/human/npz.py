@@ -134,6 +134,7 @@ class NpzHeader:
         dtypes: name → dtype, for the same entries.
         frames: the first axis of the layout's main array (``keypoints``, ``joints`` or ``poses``), or None.
         fps: the file's rate (first of :data:`FPS_KEYS`), checked to be one positive finite real number, or None.
+        fps_key: which entry it came from, or None.
     """
 
     names: set[str]
