@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import io
 import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -225,21 +227,31 @@ class RobotMotion:
 
     @classmethod
     def load(cls, path: str | Path) -> RobotMotion:
+        """Read a robot motion ``.npz`` (:meth:`save`); a damaged or foreign file is a MotionError, never another
+        exception."""
         path = Path(path)
+        damaged = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
         try:
             d = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise MotionError(f"cannot read robot motion ({e})", file=path) from None
-        need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
-        missing = [k for k in need if k not in d.files]
-        if missing:
-            raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
-                              fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
-        core = set(need) | {"spec_sha256"}
-        try:
-            return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
-                       joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
-                       spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
-                       extras={k: d[k] for k in d.files if k not in core})
-        except MotionError as e:
-            raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
+        except damaged as e:
+            raise MotionError(f"cannot read robot motion ({e})", file=path,
+                              fix="a robot motion .npz as br-sdk retarget writes it; retarget again") from None
+        if not hasattr(d, "files"):
+            raise MotionError("not an npz archive", file=path, fix="a robot motion .npz as br-sdk retarget writes it")
+        with d:
+            need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
+            missing = [k for k in need if k not in d.files]
+            if missing:
+                raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
+                                  fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
+            core = set(need) | {"spec_sha256"}
+            try:
+                return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"],
+                           fps=float(d["fps"]), joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
+                           spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
+                           extras={k: d[k] for k in d.files if k not in core})
+            except MotionError as e:
+                raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
+            except (*damaged, TypeError) as e:
+                raise MotionError(f"damaged or malformed robot motion ({e})", file=path,
+                                  fix="a robot motion .npz as br-sdk retarget writes it; retarget again") from None
