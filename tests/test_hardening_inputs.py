@@ -457,6 +457,14 @@ def test_folder_resume_redoes_outputs_made_for_another_robot_or_options(two_mini
     last = retarget_folder(src, out, Retargeter(b, RetargetOptions(method="ik", clearance=True)))
     assert last["written"] == 1 and last["skipped"] == 1
     assert [r["reason"] for r in last["redone"]] == ["records no options"]
+    # a damaged output (half a zip) is an SDK error when read, and redone by the folder job
+    data = (out / "sub" / "two.npz").read_bytes()
+    (out / "sub" / "two.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(MotionError, match="cannot read robot motion"):
+        RobotMotion.load(out / "sub" / "two.npz")
+    fixed = retarget_folder(src, out, Retargeter(b, RetargetOptions(method="ik", clearance=True)))
+    assert fixed["written"] == 1 and [r["reason"].split(" ")[0] for r in fixed["redone"]] == ["unreadable"]
+    assert RobotMotion.load(out / "sub" / "two.npz").robot == "mini_b"
 
 
 def test_cli_folder_resume_with_another_robot(two_minis, tmp_path, capsys):
