@@ -22,6 +22,7 @@ import contextlib
 import os
 import sys
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -202,24 +203,28 @@ def read_amass(path: str | Path, *, body_model_dir: str | Path | None = None,
         d = np.load(path, allow_pickle=False)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
         raise MotionError(f"cannot read AMASS npz ({e})", file=path) from None
-    with d:
-        files = set(d.files)
-        for key in ("poses", "trans"):
-            if key not in files:
-                raise MotionError(f"no {key!r} array", file=path, field=key, fix="an AMASS npz holds poses, betas, "
-                                                                           "trans, mocap_framerate, gender")
-        poses = np.asarray(d["poses"], dtype=np.float64)
-        trans = np.asarray(d["trans"], dtype=np.float64)
-        betas = np.asarray(d["betas"], dtype=np.float64).reshape(-1) if "betas" in files else np.zeros(10)
-        gender = _scalar(d, "gender").lower() if "gender" in files else "neutral"
-        fps = None
-        for key in ("mocap_framerate", "mocap_frame_rate", "fps"):
-            if key in files:
-                fps = float(np.asarray(d[key]).reshape(-1)[0])
-                if not (np.isfinite(fps) and fps > 0):
-                    raise MotionError(f"{key} must be positive, got {fps}", file=path, field=key)
-                break
-        family = _scalar(d, "surface_model_type").lower() if "surface_model_type" in files else ""
+    try:
+        with d:
+            files = set(d.files)
+            for key in ("poses", "trans"):
+                if key not in files:
+                    raise MotionError(f"no {key!r} array", file=path, field=key, fix="an AMASS npz holds poses, betas, "
+                                                                               "trans, mocap_framerate, gender")
+            poses = np.asarray(d["poses"], dtype=np.float64)
+            trans = np.asarray(d["trans"], dtype=np.float64)
+            betas = np.asarray(d["betas"], dtype=np.float64).reshape(-1) if "betas" in files else np.zeros(10)
+            gender = _scalar(d, "gender").lower() if "gender" in files else "neutral"
+            fps = None
+            for key in ("mocap_framerate", "mocap_frame_rate", "fps"):
+                if key in files:
+                    fps = float(np.asarray(d[key]).reshape(-1)[0])
+                    if not (np.isfinite(fps) and fps > 0):
+                        raise MotionError(f"{key} must be positive, got {fps}", file=path, field=key)
+                    break
+            family = _scalar(d, "surface_model_type").lower() if "surface_model_type" in files else ""
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:  # a damaged member
+        raise MotionError(f"cannot read an array ({e})", file=path, fix="the file is damaged; save it again"
+                          ) from None
     if poses.ndim != 2 or poses.shape[1] not in FAMILIES:
         raise MotionError(f"poses must be [T, 156] (SMPL-H) or [T, 165] (SMPL-X), got {list(poses.shape)}", file=path,
                           field="poses", fix="an AMASS SMPL-H or SMPL-X file")

@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import io
 import math
+import tokenize
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,6 +124,8 @@ MAX_VALUES_PER_FRAME = 512
 MAX_SMALL_VALUES = 1024
 MAX_ITEM_BYTES = 4096
 REAL_KINDS = "fiu"
+DAMAGED = (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+"""What reading a damaged or foreign archive raises (bad CRC, truncated or corrupt compressed data, ...)."""
 
 
 @dataclass
@@ -148,12 +152,15 @@ class NpzHeader:
 def _read_header(f) -> tuple[tuple[int, ...], np.dtype]:
     """(shape, dtype) from an open ``.npy`` stream positioned at its start; ValueError when it is not one."""
     version = np.lib.format.read_magic(f)
-    if version == (1, 0):
-        shape, _, dtype = np.lib.format.read_array_header_1_0(f)
-    elif version == (2, 0):
-        shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-    else:
-        raise ValueError(f"unsupported .npy format version {version}")
+    try:
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"unsupported .npy format version {version}")
+    except (SyntaxError, TypeError, KeyError, tokenize.TokenError) as e:  # numpy parses the header as a literal
+        raise ValueError(f"broken .npy header ({type(e).__name__})") from None
     return tuple(int(n) for n in shape), dtype
 
 
@@ -162,7 +169,7 @@ def _member_header(zf: zipfile.ZipFile, member: str, path: Path) -> tuple[tuple[
     try:
         with zf.open(member) as f:
             return _read_header(f)
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, RuntimeError, NotImplementedError) as e:
+    except (*DAMAGED, RuntimeError, NotImplementedError) as e:
         raise MotionError(f"cannot read the array header ({e})", file=path, field=member.removesuffix(".npy"),
                           fix="save the arrays with numpy.savez") from None
 
@@ -250,8 +257,9 @@ def read_npz_header(path: str | Path, *, max_frames: int | None = None) -> NpzHe
             with zf.open(members[key]) as f:
                 try:
                     fps = float(np.lib.format.read_array(f, allow_pickle=False).reshape(-1)[0])
-                except (ValueError, OSError, EOFError) as e:
-                    raise MotionError(f"cannot read ({e})", file=path, field=key) from None
+                except DAMAGED as e:
+                    raise MotionError(f"cannot read ({e})", file=path, field=key,
+                                      fix="the file is damaged; save it again") from None
             if not (math.isfinite(fps) and fps > 0):
                 raise MotionError(f"must be a positive finite number of frames per second, got {fps}", file=path,
                                   field=key, fix=f"save {key}=30.0 (a scalar)")
@@ -332,6 +340,9 @@ def read_motion_npz(path: str | Path, *, up: str | None = None, max_frames: int 
                 contacts = contacts.astype(bool)
         except ValueError as e:  # e.g. a string where numbers are expected
             raise MotionError(f"bad array ({e})", file=path) from None
+        except DAMAGED as e:  # a damaged member (bad CRC, truncated or corrupt compressed data)
+            raise MotionError(f"cannot read an array ({e})", file=path, fix="the file is damaged; save it again"
+                              ) from None
     kp = to_z_up(kp, up)
     root = None if root is None else to_z_up(root, up)
     meta["up"] = up or "z"
