@@ -413,6 +413,48 @@ def test_fuzzed_bvh_raises_only_sdk_errors(text):
                 assert "\n" not in str(e) and str(f) in str(e)
 
 
+def _file_bytes(kind: str) -> bytes:
+    walk = generate_clip("walk", seed=2, duration=0.3)
+    buf = io.BytesIO()
+    if kind == "npz":
+        np.savez(buf, keypoints=walk.keypoints, fps=30.0, contacts=walk.contacts)
+    elif kind == "npz_compressed":
+        np.savez_compressed(buf, keypoints=walk.keypoints, fps=30.0, contacts=walk.contacts)
+    else:  # a HumanML3D-layout .npy: SMPL's 22 joints placed at the keypoints they map to (the others at the pelvis)
+        from br_sdk.human.skeletons import JOINT_SKELETONS
+
+        joints = np.repeat(walk.keypoints[:, :1], 22, axis=1)
+        for k, i in enumerate(JOINT_SKELETONS["smpl22"].indices):
+            if i >= 0:
+                joints[:, i] = walk.keypoints[:, k]
+        np.save(buf, joints.astype(np.float32))
+    return buf.getvalue()
+
+
+_ORIGINALS = {k: _file_bytes(k) for k in ("npz", "npz_compressed", "npy")}
+
+
+@settings(max_examples=100, deadline=None)
+@given(kind=st.sampled_from(sorted(_ORIGINALS)), flips=st.lists(st.tuples(st.integers(0, 2**20), st.integers(0, 255)),
+                                                                  min_size=1, max_size=4),
+       cut=st.none() | st.integers(0, 2**20))
+def test_damaged_npz_and_npy_raise_only_sdk_errors(kind, flips, cut):
+    """Bytes of a valid ``.npz`` (stored and compressed) or ``.npy`` overwritten and the file maybe truncated: the
+    loader succeeds or raises a one-line BrSdkError (a bad CRC, corrupt compressed data, a broken header, ...)."""
+    data = bytearray(_ORIGINALS[kind])
+    for pos, value in flips:
+        data[pos % len(data)] = value
+    if cut is not None:
+        data = data[: cut % len(data)]
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / f"m.{kind[:3]}"
+        f.write_bytes(bytes(data))
+        try:
+            load_motion(f)
+        except BrSdkError as e:
+            assert "\n" not in str(e) and str(f) in str(e)
+
+
 # ----------------------------------------------------------------------------------------------- folder resume
 @pytest.fixture
 def two_minis(tmp_path):
