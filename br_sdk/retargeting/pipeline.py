@@ -15,6 +15,7 @@ any number of motions for one robot, :func:`retarget_folder` walks a folder with
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Callable
@@ -255,13 +256,15 @@ RUN_RECORD = "retarget_run"
 
 def run_record(retargeter: Retargeter, *, units: str | float | None = None, fps: float | None = None) -> str:
     """What a folder job's outputs depend on besides the input file, as one JSON string: the robot and its spec
-    hash, every :class:`RetargetOptions` field, the decoder actually loaded (path, variant, tensor hash) and the
-    loading options ``units`` and ``fps``."""
+    hash, every :class:`RetargetOptions` field, the decoder actually loaded (path, variant, the bundle file's sha256)
+    and the loading options ``units`` and ``fps``."""
     opt, dec = retargeter.options, retargeter.decoder
+    bundle = Path(dec.path) if dec is not None and dec.path is not None else None
     doc = {"robot": retargeter.emb.name, "spec_sha256": retargeter.emb.spec_sha256, "options": asdict(opt),
            "units": units, "fps": fps,
-           "decoder": None if dec is None else {"path": str(dec.path), "variant": dec.variant,
-                                                "tensors_sha256": dec.meta.get("tensors_sha256", "")}}
+           "decoder": None if dec is None else {
+               "path": str(dec.path), "variant": dec.variant,
+               "sha256": hashlib.sha256(bundle.read_bytes()).hexdigest() if bundle and bundle.is_file() else ""}}
     return json.dumps(doc, sort_keys=True, default=str)
 
 
