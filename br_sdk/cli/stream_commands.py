@@ -50,7 +50,9 @@ def add_stream_parser(sub: argparse._SubParsersAction) -> None:
                    help="also save the robot motion (.npz, docs/design.md §7; OUT.jsonl holds the frames sent until "
                         "the end; --listen: stream n > 0 in OUT.n.npz)")
     p.add_argument("--view", action="store_true", help="show the robot in a MuJoCo viewer (needs a display)")
-    p.add_argument("--max-frames", type=int, default=None, help="--listen: stop after this many human frames")
+    p.add_argument("--max-frames", type=int, default=None,
+                   help="--listen: stop after this many human frames; FILE: the most frames it may hold or be "
+                        "resampled to (default 216000: 2 h at 30 fps)")
     p.add_argument("--idle-timeout", type=float, default=None, metavar="S",
                    help="--listen: stop after S seconds without a message")
     # defaults: br_sdk.stream.transport (imported by the handler only, so that --help stays fast)
@@ -213,7 +215,7 @@ def _replay(args: argparse.Namespace, emb: object, options: object, out_path: Pa
     if path.suffix.lower() in VIDEO_EXTENSIONS:
         motion = load_video(path, height=args.height)
     else:
-        motion = load_human_motion(path)
+        motion = load_human_motion(path, max_frames=args.max_frames)
     load_s = time.perf_counter() - t_load
     session = open_stream(emb, fps=motion.fps, lookahead=args.lookahead, options=options, precision=args.precision)
     sock = dest = None

@@ -6,6 +6,9 @@
 from __future__ import annotations
 
 import io
+import math
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,14 +17,91 @@ import numpy as np
 from br_sdk.core.errors import MotionError
 from br_sdk.core.io import atomic_write_bytes
 
+FPS_RANGE = (1.0, 1000.0)
+"""Frame rates (frames per second) a human motion may have, as stored and as asked for: outside it a file is refused
+before its frames are read (a rate of 1e-5 or 1e12 fps is a broken header, not a motion)."""
+
+LIMIT_FPS = 30.0
+"""The rate at which :data:`MAX_FRAMES` is counted as a duration."""
+
+MAX_FRAMES = 216_000
+"""Default upper bound on the frames of a human motion: 2 h at 30 fps. It bounds the frames a file holds, the frames
+after resampling and (as ``max_frames / LIMIT_FPS`` seconds) the duration, and is checked from the file's header
+before anything is allocated. ``max_frames=`` (CLI ``--max-frames``) raises it for longer takes."""
+
+
+def check_motion_size(frames: int, fps: float, *, out_fps: float | None = None, max_frames: int | None = None,
+                      file: str | Path | None = None, field: str = "frames", fps_field: str = "fps") -> int:
+    """Refuse a motion of ``frames`` frames at ``fps`` before it is read or resampled.
+
+    Checks ``fps`` (and ``out_fps`` when given) finite and within :data:`FPS_RANGE`, ``0 <= frames <= max_frames``,
+    duration ``frames / fps <= max_frames / LIMIT_FPS`` seconds and the frames after resampling to ``out_fps``
+    ``<= max_frames``.
+
+    Args:
+        frames: frame count the source declares (or holds).
+        fps: its rate, frames per second.
+        out_fps: the rate it will be resampled to, or None.
+        max_frames: the bound (default :data:`MAX_FRAMES`).
+        file, field, fps_field: named in the error.
+
+    Returns:
+        The number of frames after resampling.
+
+    Raises:
+        MotionError: naming the file, the field and the fix (``--max-frames N`` when the size is the problem).
+    """
+    limit = MAX_FRAMES if max_frames is None else max_frames
+    if isinstance(limit, bool) or not isinstance(limit, int | np.integer) or limit < 1:
+        raise MotionError(f"max_frames must be a positive integer, got {max_frames!r}", field="max_frames",
+                          fix=f"e.g. max_frames={MAX_FRAMES} (CLI --max-frames {MAX_FRAMES})")
+    lo, hi = FPS_RANGE
+    for name, rate in ((fps_field, fps), ("fps", out_fps)):
+        if rate is None:
+            continue
+        real = isinstance(rate, int | float | np.integer | np.floating) and not isinstance(rate, bool)
+        if not (real and math.isfinite(rate) and lo <= rate <= hi):
+            shown = f"{rate:g}" if real else repr(rate)
+            raise MotionError(f"frame rate {shown} fps is outside {lo:g}-{hi:g} fps", file=file, field=name,
+                              fix=f"give {lo:g}-{hi:g} frames per second (a BVH Frame Time of {1 / hi:g}-{1 / lo:g} s)")
+    if isinstance(frames, bool) or not isinstance(frames, int | np.integer) or frames < 0:
+        raise MotionError(f"frame count {frames!r} is not a non-negative integer", file=file, field=field,
+                          fix="check the file is a complete export")
+    frames = int(frames)
+    if frames > limit:
+        raise MotionError(f"{frames} frames exceed the limit of {limit}", file=file, field=field,
+                          fix=f"pass --max-frames {frames} (max_frames={frames}) if the file is meant to be that "
+                              "long, or trim it")
+    duration = frames / fps
+    if duration > limit / LIMIT_FPS:
+        n = math.ceil(duration * LIMIT_FPS)
+        raise MotionError(f"{_span(duration)} of motion exceed the limit of {_span(limit / LIMIT_FPS)} ({limit} frames "
+                          f"at {LIMIT_FPS:g} fps)", file=file, field=fps_field,
+                          fix=f"pass --max-frames {n} (max_frames={n}) if the file is meant to be that long, or check "
+                              "its frame rate")
+    n_out = frames
+    if out_fps is not None and frames:
+        n_out = math.floor((frames - 1) * out_fps / fps + 1e-9) + 1
+        if n_out > limit:
+            raise MotionError(f"resampling to {out_fps:g} fps makes {n_out} frames, over the limit of {limit}",
+                              file=file, field="fps", fix=f"pass --max-frames {n_out} (max_frames={n_out}), or a "
+                                                          "lower --fps")
+    return n_out
+
+
+def _span(seconds: float) -> str:
+    """``5400.0`` → ``"1.5 h"``, ``2.0`` → ``"2 s"``."""
+    return f"{seconds / 3600:.3g} h" if seconds >= 3600 else f"{seconds:.3g} s"
+
 
 @dataclass
 class HumanMotion:
     """Human motion as the 18 shared keypoints.
 
     Attributes:
-        keypoints: float32 [T, 18, 3], metres, world frame Z-up, ground at z = 0.
-        fps: frames per second.
+        keypoints: float32 [T, 18, 3], metres, world frame Z-up, ground at z = 0 (real numbers: complex, boolean,
+            text or object arrays are refused).
+        fps: frames per second, within :data:`FPS_RANGE`.
         contacts: optional bool [T, 2] foot contact (left, right).
         name: a label (file stem, generator clip name, ...).
         meta: free-form provenance (source file, skeleton, units, filled frames, ...).
@@ -39,13 +119,22 @@ class HumanMotion:
     root: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        kind = np.asarray(self.keypoints).dtype.kind
+        if kind not in "fiu":
+            raise MotionError(f"keypoints must be real numbers, got dtype {np.asarray(self.keypoints).dtype}",
+                              field="keypoints", fix="give float32 metres")
         self.keypoints = np.asarray(self.keypoints, dtype=np.float32)
         if self.keypoints.ndim != 3 or self.keypoints.shape[1:] != (18, 3):
             raise MotionError(f"keypoints must have shape [T, 18, 3], got {list(self.keypoints.shape)}",
                               field="keypoints", fix="map the skeleton to the 18 shared keypoints first")
-        self.fps = float(self.fps)
-        if not self.fps > 0:
-            raise MotionError(f"fps must be positive, got {self.fps}", field="fps")
+        try:
+            self.fps = float(self.fps)
+        except (TypeError, ValueError):
+            raise MotionError(f"fps must be a number, got {self.fps!r}", field="fps") from None
+        lo, hi = FPS_RANGE
+        if not lo <= self.fps <= hi:
+            raise MotionError(f"fps must be within {lo:g}-{hi:g}, got {self.fps}", field="fps",
+                              fix="frames per second, e.g. 30")
         if self.contacts is not None:
             self.contacts = np.asarray(self.contacts, dtype=bool)
             if self.contacts.shape != (len(self.keypoints), 2):
@@ -138,21 +227,31 @@ class RobotMotion:
 
     @classmethod
     def load(cls, path: str | Path) -> RobotMotion:
+        """Read a robot motion ``.npz`` (:meth:`save`); a damaged or foreign file is a MotionError, never another
+        exception."""
         path = Path(path)
+        damaged = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
         try:
             d = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise MotionError(f"cannot read robot motion ({e})", file=path) from None
-        need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
-        missing = [k for k in need if k not in d.files]
-        if missing:
-            raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
-                              fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
-        core = set(need) | {"spec_sha256"}
-        try:
-            return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
-                       joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
-                       spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
-                       extras={k: d[k] for k in d.files if k not in core})
-        except MotionError as e:
-            raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
+        except damaged as e:
+            raise MotionError(f"cannot read robot motion ({e})", file=path,
+                              fix="a robot motion .npz as br-sdk retarget writes it; retarget again") from None
+        if not hasattr(d, "files"):
+            raise MotionError("not an npz archive", file=path, fix="a robot motion .npz as br-sdk retarget writes it")
+        with d:
+            need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
+            missing = [k for k in need if k not in d.files]
+            if missing:
+                raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
+                                  fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
+            core = set(need) | {"spec_sha256"}
+            try:
+                return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"],
+                           fps=float(d["fps"]), joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
+                           spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
+                           extras={k: d[k] for k in d.files if k not in core})
+            except MotionError as e:
+                raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
+            except (*damaged, TypeError) as e:
+                raise MotionError(f"damaged or malformed robot motion ({e})", file=path,
+                                  fix="a robot motion .npz as br-sdk retarget writes it; retarget again") from None
