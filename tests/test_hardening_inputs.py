@@ -520,3 +520,25 @@ def test_cli_folder_resume_with_another_robot(two_minis, tmp_path, capsys):
         doc = json.loads(capsys.readouterr().out)
         assert rc == 0 and doc["written"] == written, doc
     assert RobotMotion.load(out / "sub" / "two.npz").robot == "mini_b"
+
+
+def test_fill_gaps_is_the_flag_the_nan_error_names(tmp_path, capsys):
+    """A keypoints file with a NaN frame is refused naming ``--fill-gaps``; with the flag it retargets, and the gap
+    frame lies between its neighbours (linear interpolation)."""
+    import br_sdk
+    from br_sdk.cli import main
+    from br_sdk.human.generator import generate_clip
+
+    clip = generate_clip("walk", seed=1, duration=1.0)
+    kp = clip.keypoints.copy()
+    kp[10] = np.nan
+    src = tmp_path / "gap.npz"
+    np.savez(src, keypoints=kp, fps=clip.fps)
+    out = tmp_path / "g1.npz"
+    assert main(["retarget", str(src), "--robot", "unitree_g1", "--out", str(out)]) == 2
+    assert "--fill-gaps" in capsys.readouterr().err and not out.exists()
+    assert main(["retarget", str(src), "--robot", "unitree_g1", "--fill-gaps", "--no-clearance",
+                 "--out", str(out)]) == 0
+    filled = br_sdk.load_motion(src, fill_gaps=True).keypoints
+    np.testing.assert_allclose(filled[10], (kp[9] + kp[11]) / 2, atol=2e-3)
+    assert br_sdk.RobotMotion.load(out).num_frames == len(kp)

@@ -139,6 +139,8 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="the input's frame rate where the file has none (HumanML3D .npy: default 20); other inputs "
                         "are resampled to F")
     _add_max_frames_argument(p)
+    p.add_argument("--fill-gaps", action="store_true",
+                   help="interpolate frames with NaN/inf keypoints (mocap gaps) instead of refusing the file")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
 
@@ -169,7 +171,8 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     options = _options(args)
     human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                              max_frames=args.max_frames)  # bad input fails before the robot and decoder load
+                              max_frames=args.max_frames,  # bad input fails before the robot and decoder load
+                              fill_gaps=args.fill_gaps)
     retargeter = Retargeter(args.robot, options)
     emb = retargeter.emb
     bar = None
@@ -259,7 +262,7 @@ def _retarget_folder(args: argparse.Namespace) -> int:
                    desc=f"retarget {emb.name}")
     try:
         doc = retarget_folder(src, out, retargeter, overwrite=args.overwrite, progress=bar.update if bar else None,
-                              units=_units(args), fps=args.fps, max_frames=args.max_frames)
+                              units=_units(args), fps=args.fps, max_frames=args.max_frames, fill_gaps=args.fill_gaps)
     finally:
         if bar is not None:
             bar.close()
@@ -314,7 +317,8 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
         bar = tqdm(total=len(motion_files(src)), unit="file", file=sys.stderr, desc=f"evaluate {retargeter.emb.name}")
     try:
         doc = evaluate_folder(src, retargeter, execute=args.exec, units=_units(args), fps=args.fps,
-                              progress=bar.update if bar else None, max_frames=args.max_frames)
+                              progress=bar.update if bar else None, max_frames=args.max_frames,
+                              fill_gaps=args.fill_gaps)
     finally:
         if bar is not None:
             bar.close()
@@ -351,7 +355,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
         human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                                  max_frames=args.max_frames)
+                                  max_frames=args.max_frames, fill_gaps=args.fill_gaps)
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:

@@ -84,10 +84,10 @@ def evaluate_decoder(decoder, motions: list[HumanMotion]) -> dict[str, float]:
 
 def evaluate_folder(src: Path, retargeter: Retargeter, *, execute: bool = False, units: str | float | None = None,
                     fps: float | None = None, progress: Callable[[int], None] | None = None,
-                    max_frames: int | None = None) -> dict:
+                    max_frames: int | None = None, fill_gaps: bool = False) -> dict:
     """:func:`evaluate` (and with ``execute`` :func:`exec_scores`) of every human motion file under ``src``,
     retargeted by ``retargeter``; a file that fails is listed and the others go on. ``max_frames``: the size limit
-    of each input (:data:`br_sdk.core.motion_types.MAX_FRAMES`).
+    of each input (:data:`br_sdk.core.motion_types.MAX_FRAMES`); ``fill_gaps``: interpolate NaN/inf frames.
 
     Returns:
         JSON-ready dict: ``files``, ``failed`` [{file, error}], ``frames``, ``metrics`` (:func:`frame_weighted_mean`
@@ -102,7 +102,7 @@ def evaluate_folder(src: Path, retargeter: Retargeter, *, execute: bool = False,
     rows, frames, per_file, failed, clips = [], [], [], [], []
     for f in files:
         try:
-            human = load_human_motion(f, units=units, fps=fps, max_frames=max_frames)
+            human = load_human_motion(f, units=units, fps=fps, max_frames=max_frames, fill_gaps=fill_gaps)
             rm, _ = retargeter.run(human)
             row = evaluate(rm, human, retargeter.emb)
             item: dict = {"file": str(f.relative_to(src)), "frames": human.num_frames, "metrics": row}

@@ -158,7 +158,7 @@ def check_finite(keypoints: np.ndarray, fill_gaps: bool, *, file: str | Path | N
     bad = nonfinite_frames(keypoints)
     if len(bad) and not fill_gaps:
         raise MotionError(f"{len(bad)} of {len(keypoints)} frames contain NaN or inf (first: frame {bad[0]})",
-                          file=file, field=field, fix="pass fill_gaps=True (CLI --fill-gaps) to interpolate them")
+                          file=file, field=field, fix="pass --fill-gaps (API: fill_gaps=True) to interpolate them")
     if len(bad):
         return fill_nonfinite(keypoints, file=file)
     return np.asarray(keypoints, dtype=np.float64), 0
@@ -493,10 +493,11 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
 
 def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None,
                       fps: float | None = None, height: float | None = None,
-                      max_frames: int | None = None) -> HumanMotion:
+                      max_frames: int | None = None, fill_gaps: bool = False) -> HumanMotion:
     """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` and ``fps`` when given: ``fps``
     is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others; ``height``
-    the person's in a video, m; ``max_frames`` the size limit, :data:`~br_sdk.core.motion_types.MAX_FRAMES`)."""
+    the person's in a video, m; ``max_frames`` the size limit, :data:`~br_sdk.core.motion_types.MAX_FRAMES`;
+    ``fill_gaps`` interpolates NaN/inf frames instead of refusing them)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion), units=units, fps=fps, height=height, max_frames=max_frames)
+    return load_motion(Path(motion), units=units, fps=fps, height=height, max_frames=max_frames, fill_gaps=fill_gaps)

@@ -256,14 +256,15 @@ RUN_RECORD = "retarget_run"
 """The extras entry of a folder job's output: a JSON string of what made it (:func:`run_record`), checked on resume."""
 
 
-def run_record(retargeter: Retargeter, *, units: str | float | None = None, fps: float | None = None) -> str:
+def run_record(retargeter: Retargeter, *, units: str | float | None = None, fps: float | None = None,
+               fill_gaps: bool = False) -> str:
     """What a folder job's outputs depend on besides the input file, as one JSON string: the robot and its spec
     hash, every :class:`RetargetOptions` field, the decoder actually loaded (path, variant, the bundle file's sha256)
-    and the loading options ``units`` and ``fps``."""
+    and the loading options ``units``, ``fps`` and ``fill_gaps``."""
     opt, dec = retargeter.options, retargeter.decoder
     bundle = Path(dec.path) if dec is not None and dec.path is not None else None
     doc = {"robot": retargeter.emb.name, "spec_sha256": retargeter.emb.spec_sha256, "options": asdict(opt),
-           "units": units, "fps": fps,
+           "units": units, "fps": fps, "fill_gaps": fill_gaps,
            "decoder": None if dec is None else {
                "path": str(dec.path), "variant": dec.variant,
                "sha256": hashlib.sha256(bundle.read_bytes()).hexdigest() if bundle and bundle.is_file() else ""}}
@@ -294,14 +295,15 @@ def stale_reason(dest: Path, src: Path, record: str) -> str | None:
 
 def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: bool = False,
                     progress: Progress | None = None, units: str | float | None = None,
-                    fps: float | None = None, max_frames: int | None = None) -> dict:
+                    fps: float | None = None, max_frames: int | None = None, fill_gaps: bool = False) -> dict:
     """Every human motion file under ``src`` → ``out/<same relative path>.npz``. An existing output is kept only when
     it is up to date (:func:`stale_reason`: as new as its input and made by this robot, spec, method, decoder and
     options), so an interrupted run resumes and a run with other choices redoes; ``overwrite`` redoes everything.
     A file that fails is listed and the others go on.
     ``units``: of every input file (:func:`br_sdk.human.loader.load_motion`); default: detected or metres.
     ``fps``: the rate of files that have none (HumanML3D ``.npy``), the output rate of the others; default: theirs.
-    ``max_frames``: the size limit of each input (:data:`br_sdk.core.motion_types.MAX_FRAMES`).
+    ``max_frames``: the size limit of each input (:data:`br_sdk.core.motion_types.MAX_FRAMES`); ``fill_gaps``:
+    interpolate NaN/inf frames instead of failing the file.
 
     Returns:
         JSON-ready dict: files, written, skipped, redone (output and why), failed (file and one-line error each),
@@ -309,7 +311,7 @@ def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: 
     """
     files = check_folder(src, out)
     written, skipped, redone, failed, frames = [], [], [], [], 0
-    record = run_record(retargeter, units=units, fps=fps)
+    record = run_record(retargeter, units=units, fps=fps, fill_gaps=fill_gaps)
     t0 = time.perf_counter()
     for f in files:
         dest = out / f.relative_to(src).with_suffix(".npz")
@@ -320,7 +322,7 @@ def retarget_folder(src: Path, out: Path, retargeter: Retargeter, *, overwrite: 
             if why is not None:
                 redone.append({"file": str(dest), "reason": why})
             try:
-                human = load_human_motion(f, units=units, fps=fps, max_frames=max_frames)
+                human = load_human_motion(f, units=units, fps=fps, max_frames=max_frames, fill_gaps=fill_gaps)
                 motion, _ = retargeter.run(human)
                 motion.extras[RUN_RECORD] = np.array(record)
                 dest.parent.mkdir(parents=True, exist_ok=True)
