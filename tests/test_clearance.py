@@ -160,10 +160,9 @@ def test_the_pipeline_applies_it_by_default_and_reports_it(mini):
 
 def test_nominal_overlaps_are_excluded_and_named():
     """Atlas' pelvis mesh sits inside its torso mesh at the nominal pose: a description property, excluded."""
-    from conftest import shared_or_skip
+    from conftest import robot_or_skip
 
-    shared_or_skip("robots")
-    emb = br_sdk.get_robot("atlas")
+    emb = robot_or_skip("atlas")
     checker = collision_checker(emb)
     assert ("mtorso", "pelvis") in checker.excluded
     qpos = emb.nominal_qpos()
