@@ -185,12 +185,9 @@ def test_bad_options_are_refused_by_name(mini, field, value):
 def test_the_vectorised_checks_equal_mujoco_on_g1():
     """G1 (meshes, spheres, cylinders; no excluded pair): the closed-form / hull ground depths and the prefiltered self
     check equal plain MuJoCo contacts frame by frame (2 s of a generated reach, IK, no clearance)."""
-    from conftest import shared_or_skip
-
     from br_sdk.human.generator import generate_clip
 
-    shared_or_skip("robots")
-    emb = br_sdk.get_robot("unitree_g1")
+    emb = br_sdk.get_robot("unitree_g1")  # from a PyPI package: needs nothing beside the checkout
     checker = collision_checker(emb)
     assert checker.excluded == []
     rm = br_sdk.retarget(generate_clip("reach", seed=2, duration=2.0), emb, method="ik", clearance=False)
