@@ -91,7 +91,8 @@ class Embodiment:
 
     def sole_points(self) -> list[tuple[str, tuple[float, float, float]]]:
         """Sole contact points, left foot's first: ``[(link, offset), ...]``."""
-        return [(self.spec.feet[s].link, p) for s in ("left", "right") for p in self.spec.feet[s].contact_points]
+        feet = [self.spec.feet["left"], self.spec.feet["right"]]
+        return [(foot.link, p) for foot in feet for p in foot.contact_points]
 
     @property
     def sole_counts(self) -> tuple[int, int]:
