@@ -67,6 +67,8 @@ class HumanMotion:
         return self.num_frames / self.fps
 
 
+OPTIONAL_ARRAYS = ("joint_torque", "contact_force")
+"""The optional arrays of a robot motion file (docs/design.md §7), absent from kinematic motions."""
 QUAT_NORM_TOL = 1e-3
 """A stored root quaternion whose norm differs from 1 by more than this is refused (float32 round-off is ~1e-7)."""
 
@@ -83,6 +85,12 @@ class RobotMotion:
         joint_names: the d joint names (the spec's DoF order).
         robot: the embodiment name.
         spec_sha256: hash of the spec the motion was made for.
+        extras: further per-motion arrays saved with it (stage outputs: contacts, qvel, ...).
+        joint_torque: optional float32 [T, d] N·m (N for slides): the joint torques that produce the motion (the
+            dynamics stage, ``br-sdk retarget --physics``); None for a kinematic motion.
+        contact_force: optional float32 [T, 2, 6]: per foot (left, right) the ground's wrench on the sole, world
+            frame: force (N), then moment (N·m) about the sole frame's origin (the centre of the foot's contact
+            points); zeros for a foot in the air; None for a kinematic motion.
     """
 
     root_pos: np.ndarray
@@ -93,6 +101,8 @@ class RobotMotion:
     robot: str
     spec_sha256: str = ""
     extras: dict[str, np.ndarray] = field(default_factory=dict)
+    joint_torque: np.ndarray | None = None
+    contact_force: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.root_pos = np.asarray(self.root_pos, dtype=np.float32)
@@ -118,6 +128,17 @@ class RobotMotion:
             raise MotionError(f"{len(bad)} root quaternions are not unit length (frame {bad[0]}: norm "
                               f"{norm[bad[0]]:.3g})", field="root_quat",
                               fix="store unit quaternions, w x y z (normalise them; a zero quaternion is no rotation)")
+        for name, shape in (("joint_torque", (t, len(self.joint_names))), ("contact_force", (t, 2, 6))):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = np.asarray(value, dtype=np.float32)
+            if value.shape != shape:
+                raise MotionError(f"{name} has shape {list(value.shape)}, not {list(shape)}", field=name,
+                                  fix="one row per frame (or drop the array: it is optional)")
+            if not np.isfinite(value).all():
+                raise MotionError(f"{name} has NaN or inf values", field=name, fix="run the dynamics stage again")
+            setattr(self, name, value)
 
     @property
     def num_frames(self) -> int:
@@ -133,7 +154,8 @@ class RobotMotion:
         np.savez(buf, root_pos=self.root_pos, root_quat=self.root_quat, dof_pos=self.dof_pos,
                  fps=np.float64(self.fps), joint_names=np.array(self.joint_names, dtype=str),
                  robot=np.array(self.robot), spec_sha256=np.array(self.spec_sha256),
-                 **{k: np.asarray(v) for k, v in self.extras.items()})
+                 **{k: np.asarray(v) for k, v in self.extras.items()},
+                 **{k: v for k in OPTIONAL_ARRAYS if (v := getattr(self, k)) is not None})
         return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod
@@ -148,11 +170,12 @@ class RobotMotion:
         if missing:
             raise MotionError("missing " + ", ".join(missing), file=path, field=missing[0],
                               fix="a robot motion npz has root_pos, root_quat, dof_pos, fps, joint_names, robot")
-        core = set(need) | {"spec_sha256"}
+        core = set(need) | {"spec_sha256", *OPTIONAL_ARRAYS}
         try:
             return cls(root_pos=d["root_pos"], root_quat=d["root_quat"], dof_pos=d["dof_pos"], fps=float(d["fps"]),
                        joint_names=tuple(d["joint_names"].tolist()), robot=str(d["robot"]),
                        spec_sha256=str(d["spec_sha256"]) if "spec_sha256" in d.files else "",
-                       extras={k: d[k] for k in d.files if k not in core})
+                       extras={k: d[k] for k in d.files if k not in core},
+                       **{k: d[k] for k in OPTIONAL_ARRAYS if k in d.files})
         except MotionError as e:
             raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
