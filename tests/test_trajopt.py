@@ -88,3 +88,141 @@ def test_sole_frames_sit_on_the_contact_points(name):
             np.testing.assert_allclose((pts - pts.mean(axis=0)) @ frame.rotation[:, 2], 0.0, atol=2e-3)
         world = frame.translation + sole.points @ frame.rotation.T
         np.testing.assert_allclose(world, pts, atol=2e-4)
+
+
+# ------------------------------------------------------------------------------------------------ the stage
+from br_sdk.core.motion_types import RobotMotion  # noqa: E402
+from br_sdk.physics import trajopt  # noqa: E402
+
+G1 = "unitree_g1"
+
+
+def _standing(emb, seconds: float = 1.0, lift: float = 0.0, fps: float = 30.0) -> RobotMotion:
+    q = emb.nominal_qpos()
+    t = round(seconds * fps) + 1
+    root = np.tile(q[:3], (t, 1))
+    root[:, 2] += lift
+    return RobotMotion(root, np.tile(q[3:7], (t, 1)), np.tile(q[7:], (t, 1)), fps, emb.joint_names, emb.name,
+                       emb.spec_sha256)
+
+
+@pytest.fixture(scope="module")
+def g1():
+    try:
+        return br_sdk.get_robot(G1)
+    except AssetError as e:
+        pytest.skip(f"{G1}: description not available here ({e.problem})")
+
+
+@pytest.fixture(scope="module")
+def standing(g1):
+    ref = _standing(g1)
+    return ref, trajopt.optimise(ref, g1)
+
+
+def test_standing_pose_stays_put_and_carries_its_weight(g1, standing):
+    """A statically balanced pose comes back within 1 mm / 0.5°, both soles carrying the weight between them."""
+    ref, res = standing
+    assert res.ok, res.reason
+    assert res.support.all()
+    np.testing.assert_allclose(res.motion.root_pos, ref.root_pos, atol=1e-3)
+    assert np.degrees(np.abs(res.motion.dof_pos - ref.dof_pos).max()) <= 0.5
+    assert np.degrees(2 * np.arccos(np.clip(np.abs((res.motion.root_quat * ref.root_quat).sum(1)), 0, 1)).max()) <= 0.5
+    weight = float(g1.model.body_subtreemass[0]) * 9.81
+    np.testing.assert_allclose(res.wrench[..., 2].sum(1), weight, rtol=0.02)
+    assert res.motion.joint_torque.shape == (ref.num_frames, g1.dof)
+    assert res.motion.contact_force.shape == (ref.num_frames, 2, 6)
+    assert res.limits.ok and res.limits.torque_ratio_max < 1
+
+
+def test_floating_reference_comes_back_to_the_floor(g1):
+    """A reference 10 cm above the floor: the output's soles stand on z = 0 (MuJoCo FK of the spec's points) and
+    the ground carries the weight."""
+    ref = _standing(g1, seconds=0.5, lift=0.10)
+    res = trajopt.optimise(ref, g1)
+    assert res.ok, res.reason
+    assert res.floor == pytest.approx(0.10, abs=2e-3)
+    m = res.motion
+    soles = g1.soles(m.root_pos, m.root_quat, m.dof_pos)  # [T, P, 3]
+    np.testing.assert_allclose(soles[..., 2], 0.0, atol=3e-3)
+    weight = float(g1.model.body_subtreemass[0]) * 9.81
+    np.testing.assert_allclose(res.wrench[..., 2].sum(1), weight, rtol=0.05)
+
+
+def test_inverse_dynamics_of_the_output_closes_without_help(g1, standing):
+    """MuJoCo's inverse dynamics of the stored motion, torques and contact wrenches (contacts disabled) leaves no
+    force or moment on the free joint, and the torques stay within the effort limits."""
+    res = standing[1]
+    check = trajopt.inverse_dynamics_check(g1, res).summary()
+    assert check["residual_force_p95"] <= 0.05
+    assert check["residual_moment_p95"] <= 0.05
+    assert check["torque_ratio_max"] <= 1.0
+    assert check["joint_residual_max"] <= 1e-3
+
+
+def test_the_check_sees_a_wrong_wrench(g1, standing):
+    """The check is not vacuous: half the vertical contact force missing shows as ~half the weight of residual."""
+    res = standing[1]
+    bad = trajopt.TrajoptResult(**{**res.__dict__, "wrench": res.wrench * np.array([1, 1, 0.5, 1, 1, 1])})
+    check = trajopt.inverse_dynamics_check(g1, bad).summary()
+    assert check["residual_force_p95"] == pytest.approx(0.5, abs=0.05)
+
+
+def test_short_walk_is_dynamically_consistent(g1):
+    """A generated 1.5 s walk retargeted by IK: every window solved, MuJoCo's inverse dynamics of the output within
+    the stage's bounds (root force p95 ≤ 0.05 m·g, moment p95 ≤ 0.05 m·g·L, torque ÷ limit ≤ 1), feet alternating."""
+    from br_sdk.human.generator import generate_clip
+
+    ref = br_sdk.retarget(generate_clip("walk", seed=0, duration=1.5), g1, method="ik")
+    res = trajopt.optimise(ref, g1)
+    assert res.ok, res.reason
+    assert (~res.support).any(axis=0).any(), "the walk has swing phases"
+    check = trajopt.inverse_dynamics_check(g1, res).summary()
+    assert check["residual_force_p95"] <= 0.05 and check["residual_moment_p95"] <= 0.05
+    assert check["torque_ratio_max"] <= 1.0 + 1e-6
+    assert res.limits.torque_ratio_max <= 1.0 + 1e-6
+    assert res.motion.extras["physics_ok"]
+
+
+def test_failed_window_keeps_the_kinematic_reference(g1):
+    """A solve that cannot close its gaps (one iteration, no rollout drift allowed) leaves the motion as it was,
+    flagged."""
+    ref = _standing(g1, seconds=0.3)
+    ref.dof_pos[:, :] += 0.2 * np.sin(2 * np.pi * 3 * np.arange(ref.num_frames) / ref.fps)[:, None]
+    opt = trajopt.TrajoptOptions(max_iters=1, gap_tol=1e-12, drift_tol=1e-12)
+    res = trajopt.optimise(ref, g1, opt)
+    assert not res.ok and "window at 0.00 s" in res.reason
+    np.testing.assert_array_equal(res.motion.root_pos, ref.root_pos)
+    np.testing.assert_array_equal(res.motion.dof_pos, ref.dof_pos)
+    assert res.motion.joint_torque is None and not res.motion.extras["physics_ok"]
+    assert res.summary()["ok"] is False
+
+
+def test_robot_motion_file_keeps_torques_and_forces(tmp_path, g1):
+    """joint_torque [T, d] and contact_force [T, 2, 6] are saved and loaded as fields (not extras); wrong shapes are
+    refused naming the field."""
+    from br_sdk.core.errors import MotionError
+
+    ref = _standing(g1, seconds=0.1)
+    t = ref.num_frames
+    tau = np.arange(t * g1.dof, dtype=np.float32).reshape(t, g1.dof)
+    force = np.ones((t, 2, 6), dtype=np.float32)
+    m = RobotMotion(ref.root_pos, ref.root_quat, ref.dof_pos, ref.fps, ref.joint_names, ref.robot,
+                    joint_torque=tau, contact_force=force)
+    back = RobotMotion.load(m.save(tmp_path / "m.npz"))
+    np.testing.assert_array_equal(back.joint_torque, tau)
+    np.testing.assert_array_equal(back.contact_force, force)
+    assert "joint_torque" not in back.extras
+    assert RobotMotion.load(ref.save(tmp_path / "k.npz")).joint_torque is None
+    with pytest.raises(MotionError, match="contact_force"):
+        RobotMotion(ref.root_pos, ref.root_quat, ref.dof_pos, ref.fps, ref.joint_names, ref.robot,
+                    contact_force=np.ones((t, 6)))
+
+
+def test_retarget_physics_option_runs_the_stage_last(g1):
+    """``br_sdk.retarget(..., physics=True)`` ends with the dynamics stage: torques and forces in the output."""
+    from br_sdk.human.generator import generate_clip
+
+    out = br_sdk.retarget(generate_clip("walk", seed=0, duration=0.5), g1, method="ik", physics=True)
+    assert out.joint_torque is not None or not out.extras["physics_ok"]
+    assert "physics_ok" in out.extras

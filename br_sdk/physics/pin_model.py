@@ -19,6 +19,7 @@ need it.
 from __future__ import annotations
 
 import tempfile
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,14 +74,14 @@ class PinRobot:
 
     Attributes:
         model: ``pinocchio.Model`` (nq = 7 + d, nv = 6 + d; joints in the embodiment's DoF order).
-        emb: the embodiment.
+        gravity: m/s², the MuJoCo model's |g|.
         soles: (left, right) :class:`Sole`.
         mass: total mass, kg.
         leg_length: m, the nominal root height (the length scale of costs and residual moments).
     """
 
     model: Any
-    emb: Embodiment
+    gravity: float
     soles: tuple[Sole, Sole]
     mass: float
     leg_length: float
@@ -88,7 +89,7 @@ class PinRobot:
     @property
     def weight(self) -> float:
         """m·g, N."""
-        return self.mass * float(np.linalg.norm(self.emb.model.opt.gravity))
+        return self.mass * self.gravity
 
 
 def _sole_placement(emb: Embodiment, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -117,13 +118,18 @@ def _sole_placement(emb: Embodiment, side: str) -> tuple[np.ndarray, np.ndarray,
     return rot, centre, local
 
 
+_CACHE: weakref.WeakKeyDictionary[Embodiment, PinRobot] = weakref.WeakKeyDictionary()
+
+
 def build_pin_robot(emb: Embodiment) -> PinRobot:
-    """The :class:`PinRobot` of ``emb`` (module docstring).
+    """The :class:`PinRobot` of ``emb`` (module docstring), built once per embodiment object.
 
     Raises:
         PhysicsExtraError: pinocchio is not installed.
         BrSdkError: the parsed model does not have the embodiment's joints in its order.
     """
+    if emb in _CACHE:
+        return _CACHE[emb]
     pin = import_pinocchio()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{emb.name}.xml"
@@ -151,8 +157,10 @@ def build_pin_robot(emb: Embodiment) -> PinRobot:
         half = 0.5 * (local[:, :2].max(axis=0) - local[:, :2].min(axis=0))
         soles.append(Sole(frame=int(fid), link=link, half_extent=half, points=local))
     mass = float(pin.computeTotalMass(model))
-    return PinRobot(model=model, emb=emb, soles=(soles[0], soles[1]), mass=mass,
-                    leg_length=float(emb.nominal_qpos()[2]))
+    rob = PinRobot(model=model, gravity=float(np.linalg.norm(m.opt.gravity)), soles=(soles[0], soles[1]), mass=mass,
+                   leg_length=float(emb.nominal_qpos()[2]))
+    _CACHE[emb] = rob
+    return rob
 
 
 # --------------------------------------------------------------------------------------------- conversions
