@@ -44,7 +44,10 @@ __all__ = ["KEYPOINTS", *_LAZY]
 
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
-        return getattr(importlib.import_module(_LAZY[name]), name)
+        module = importlib.import_module(_LAZY[name])
+        if _LAZY[name] == "br_sdk.retargeting.pipeline":  # registers the dynamics stage (retarget physics=True)
+            importlib.import_module("br_sdk.physics.trajopt")
+        return getattr(module, name)
     raise AttributeError(f"module 'br_sdk' has no attribute {name!r}")
 
 

@@ -53,6 +53,8 @@ def _options(args: argparse.Namespace):
     if args.method != "decoder" and args.polish:
         raise BrSdkError("--polish starts from the decoder's output", field="--polish",
                          fix="use --method decoder with --polish, or drop --polish")
+    if getattr(args, "physics", False):
+        import br_sdk.physics.trajopt  # noqa: F401  (registers the dynamics stage)
     device = _device(args)
     if args.method != "decoder" and device not in ("auto", "cpu"):
         raise BrSdkError("the IK runs on the CPU", field="--device", fix="drop --device, or use --method decoder")
@@ -61,7 +63,8 @@ def _options(args: argparse.Namespace):
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
                           targets=getattr(args, "targets", "conformed"), device=device,
                           clearance=not getattr(args, "no_clearance", False), balance=getattr(args, "balance", False),
-                          level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"))
+                          level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"),
+                          physics=getattr(args, "physics", False))
     opt.check()
     return opt
 
@@ -189,6 +192,9 @@ def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
     p.add_argument("--out", required=True, help="robot motion .npz to write (docs/design.md §7); a folder for a folder")
     p.add_argument("--overwrite", action="store_true", help="folder input: redo outputs that are up to date")
+    p.add_argument("--physics", action="store_true",
+                   help="last, the dynamics stage: joint torques and contact forces that produce the motion, the "
+                        "motion made consistent with them (extra physics; docs/physics.md)")
     _add_ik_arguments(p)
     p.set_defaults(func=cmd_retarget)
 
@@ -226,6 +232,11 @@ def cmd_retarget(args: argparse.Namespace) -> int:
               f"max {summary['ik_residual_mm_max']:.1f} mm, {summary['iterations_mean']:.1f} iterations/frame "
               f"({summary['solver']})")
         print(_capped_line(summary))
+    if "physics" in summary and not args.json:
+        ph = summary["physics"]
+        state = "ok" if ph["ok"] else f"FAILED, the kinematic motion kept ({ph['reason']})"
+        print(f"physics: {state}; {ph['seconds']:.1f} s ({ph['seconds_per_motion_s']:.2f} s per s of motion), "
+              f"{len(ph['windows'])} windows")
     return 0
 
 

@@ -40,6 +40,9 @@ MOTION_SUFFIXES = (".bvh", ".npz", ".npy")
 """Human motion files :func:`retarget_folder` picks up."""
 
 Progress = Callable[[int], None]
+STAGES: dict[str, Callable[[RobotMotion, Embodiment], tuple[RobotMotion, dict]]] = {}
+"""Stages of higher layers that finish a motion, by option name (``"physics"``: :mod:`br_sdk.physics.trajopt`
+registers itself on import, which ``import br_sdk`` and ``br-sdk retarget --physics`` do)."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +78,8 @@ class RetargetOptions:
         clearance_options: its :class:`br_sdk.retargeting.clearance.ClearanceOptions` (None = the defaults).
         variant: decoder only: which of the robot's decoders (:data:`br_sdk.retargeting.decoder.VARIANTS`:
             ``auto`` = the distilled one on CPUs without bfloat16 where the robot has one, ``full``, ``distilled``).
+        physics: last, the dynamics stage (:func:`br_sdk.physics.trajopt.optimise`, extra ``physics``): joint torques
+            and contact forces that produce the motion, the motion made consistent with them (docs/physics.md).
     """
 
     method: str = "decoder"
@@ -92,6 +97,7 @@ class RetargetOptions:
     clearance: bool = True
     clearance_options: ClearanceOptions | None = None
     variant: str = "auto"
+    physics: bool = False
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -133,6 +139,9 @@ class RetargetOptions:
                 raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
                                  field="clearance_options")
             self.clearance_options.check()
+        if self.physics and "physics" not in STAGES:
+            raise BrSdkError("the dynamics stage is not loaded", field="physics",
+                             fix="import br_sdk.physics.trajopt first (pip install 'br-sdk[physics]')")
 
     @property
     def ik(self) -> IKOptions:
@@ -201,6 +210,9 @@ class Retargeter:
             summary |= {"clearance_fixed_frames": int(out.extras["clearance_fixed"].sum()),
                         "clearance_lift_max_mm": 1000 * float(out.extras["clearance_lift"].max(initial=0.0)),
                         "clearance_s": time.perf_counter() - t1}
+        if opt.physics:
+            out, done = STAGES["physics"](out, emb)
+            summary |= done
         return out, summary
 
 
@@ -208,7 +220,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
              decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
-             clearance: bool = True, balance: bool = False, level_feet: bool = False) -> RobotMotion:
+             clearance: bool = True, balance: bool = False, level_feet: bool = False,
+             physics: bool = False) -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -223,7 +236,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
                           ik_options=ik_options, targets=targets, device=device, clearance=clearance,
-                          balance=balance, level_feet=level_feet)
+                          balance=balance, level_feet=level_feet, physics=physics)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
