@@ -226,3 +226,25 @@ def test_retarget_physics_option_runs_the_stage_last(g1):
     out = br_sdk.retarget(generate_clip("walk", seed=0, duration=0.5), g1, method="ik", physics=True)
     assert out.joint_torque is not None or not out.extras["physics_ok"]
     assert "physics_ok" in out.extras
+
+
+def test_cli_retarget_physics_json(capsys, g1, tmp_path):
+    """``br-sdk retarget --physics --json``: one JSON document with the stage's summary; the file has the torques
+    and contact forces when it solved, and says whether it did."""
+    import json
+
+    from br_sdk.cli import main
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.human.npz import save_motion_npz
+
+    src = save_motion_npz(generate_clip("walk", seed=0, duration=0.5), tmp_path / "walk.npz")
+    out = tmp_path / "x.npz"
+    rc = main(["retarget", str(src), "--robot", G1, "--method", "ik", "--physics", "--out", str(out), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    doc = json.loads(captured.out)
+    ph = doc["physics"]
+    assert {"ok", "reason", "windows", "limits", "seconds_per_motion_s", "threads", "max_iters"} <= set(ph)
+    motion = RobotMotion.load(out)
+    assert bool(motion.extras["physics_ok"]) == ph["ok"]
+    assert (motion.joint_torque is not None) == ph["ok"]

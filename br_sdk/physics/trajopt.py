@@ -79,7 +79,9 @@ class TrajoptOptions:
     """The dynamics stage's choices (SI units; weights are dimensionless, see the module docstring).
 
     Attributes:
-        knot_dt: s, the target knot spacing (the actual one divides the frame period).
+        knot_dt: s, the target knot spacing (the actual one divides the frame period; 1/60 s: 2 knots per 30 fps
+            frame, where the solver closes every window's gaps within the default iterations; 0.01 s: 3 per frame,
+            more compute for the same iterations).
         window_s: s, the length of one optimal-control problem.
         overlap_s: s, how far a window reaches into the next (its last part is re-solved there).
         max_iters: box-FDDP iterations per window (the cap).
@@ -87,11 +89,17 @@ class TrajoptOptions:
         mu_fraction: the friction coefficient of the wrench cone as a fraction of the simulator's
             (:data:`br_sdk.physics.feasibility.MU_DEFAULT`).
         sole_margin: m, the centre-of-pressure box is the sole's contact-point extent shrunk by this on each edge.
+        max_normal_force: the wrench cone's upper bound on one sole's normal force, in m·g (touch-downs without
+            force spikes).
         touchdown_s: s before a touch-down in which the swing foot is held at its contact placement, at rest.
         gap_tol: the largest dynamics gap (state-space norm) a window's solution may keep.
         drift_tol: where the capped solve leaves gaps, its local policy is rolled out through the dynamics (gap-free
             by construction); the rollout is kept when its root stays within this many L of the solver's.
         contact_gains: (kp, kd) of the contacts' Baumgarte stabilisation, in units of g / L and sqrt(g / L).
+        contact_damping: damping of J M⁻¹ Jᵀ in the contact dynamics, times 1 / m, on robots with fewer than six
+            joints between the root and a foot (e.g. no ankle roll: two flat feet make J M⁻¹ Jᵀ singular and squeeze
+            each other with tens of kN); the equations of motion still hold exactly with the forces it gives, but the
+            feet creep where it acts, so robots with six-joint legs get none.
         sigma_root_pos: root position tracking tolerance, in L.
         sigma_root_rot: rad.
         sigma_joint: rad.
@@ -104,17 +112,19 @@ class TrajoptOptions:
         terminal_factor: the terminal state cost's weight relative to one running knot's (× window knots).
     """
 
-    knot_dt: float = 0.01
+    knot_dt: float = 1.0 / 60.0
     window_s: float = 1.5
     overlap_s: float = 0.3
     max_iters: int = 20
     threads: int = 1
     mu_fraction: float = 0.7
     sole_margin: float = 0.01
+    max_normal_force: float = 1.5
     touchdown_s: float = 0.04
     gap_tol: float = 1e-3
     drift_tol: float = 0.05
     contact_gains: tuple[float, float] = (4.0, 4.0)
+    contact_damping: float = 0.5
     sigma_root_pos: float = 0.1
     sigma_root_rot: float = 0.2
     sigma_joint: float = 0.1
@@ -128,7 +138,8 @@ class TrajoptOptions:
 
     def check(self) -> None:
         """Refuse values the stage cannot use, naming the option."""
-        for name in ("knot_dt", "window_s", "mu_fraction", "gap_tol", "sigma_root_pos", "sigma_root_rot",
+        for name in ("knot_dt", "window_s", "mu_fraction", "gap_tol", "max_normal_force", "sigma_root_pos",
+                     "sigma_root_rot",
                      "sigma_joint", "sigma_vel", "sigma_torque", "sigma_wrench", "sigma_swing", "sigma_touchdown",
                      "sigma_limit"):
             if not getattr(self, name) > 0:
@@ -152,7 +163,8 @@ class LimitReport:
         speed_ratio_max: the worst |joint speed| ÷ velocity limit (joints with a known limit).
         torque_ratio_max: the worst |torque| ÷ effort limit.
         normal_force_min: the smallest normal force of a supporting sole ÷ m·g (< 0: the ground pulls).
-        friction_ratio_max: the worst tangential ÷ (μ × normal) force of a supporting sole (μ of the wrench cone).
+        friction_ratio_max: the worst tangential ÷ (μ × normal) force of a supporting sole carrying more than 1 % of
+            the weight (μ of the wrench cone).
     """
 
     range_excess_max: float
@@ -189,6 +201,8 @@ class TrajoptResult:
         windows: per window: start and end knot, iterations, converged, cost, dynamics gap, seconds.
         limits: :class:`LimitReport` of the knots.
         seconds: wall-clock seconds of the whole stage.
+        cpu_seconds: CPU seconds of this process over the stage (all its threads; the figure that does not grow
+            with other processes' load).
         floor: m, the reference's floor height that was moved to z = 0.
         options: the options used.
     """
@@ -207,12 +221,14 @@ class TrajoptResult:
     seconds: float
     floor: float
     options: TrajoptOptions = field(default_factory=TrajoptOptions)
+    cpu_seconds: float = 0.0
 
     def summary(self) -> dict:
         """JSON-ready: ok, reason, seconds, seconds per second of motion, knots, windows, limits, options."""
         duration = max(self.motion.num_frames - 1, 1) / self.motion.fps
         return {"ok": self.ok, "reason": self.reason, "seconds": round(self.seconds, 3),
-                "seconds_per_motion_s": round(self.seconds / duration, 3), "knot_dt": self.dt,
+                "seconds_per_motion_s": round(self.seconds / duration, 3),
+                "cpu_seconds_per_motion_s": round(self.cpu_seconds / duration, 3), "knot_dt": self.dt,
                 "knots": int(len(self.qpos) - 1), "floor_m": round(self.floor, 4),
                 "threads": self.options.threads, "max_iters": self.options.max_iters,
                 "support_frames": self.motion.extras["support"].sum(0).tolist(),
@@ -302,6 +318,7 @@ class _Problem:
     mu: float
     x_lb: np.ndarray
     x_ub: np.ndarray
+    contact_damping: float
 
 
 def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str, np.ndarray]:
@@ -319,6 +336,18 @@ def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str
             "touchdown_vel": 1.0 / np.concatenate([np.full(3, 0.1 * lin_v), np.full(3, 0.1 * ang_v)]) ** 2,
             "limit": 1.0 / np.concatenate([np.full(6, 1.0), np.full(d, opt.sigma_limit), np.full(6, 1.0),
                                            np.full(d, opt.sigma_limit * math.sqrt(g / length))]) ** 2}
+
+
+def _chain_joints(emb: Embodiment, link: str) -> int:
+    """The number of DoF joints between the root and ``link`` (MuJoCo's tree)."""
+    m = emb.model
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)
+    n = 0
+    while body > 0:
+        n += sum(1 for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body])
+                 if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE)
+        body = int(m.body_parentid[body])
+    return n
 
 
 def _prepare(robot_motion: RobotMotion, emb: Embodiment, rob: PinRobot, opt: TrajoptOptions, floor: float,
@@ -356,10 +385,10 @@ def _prepare(robot_motion: RobotMotion, emb: Embodiment, rob: PinRobot, opt: Tra
     td = max(1, round(opt.touchdown_s / dt))
     for s in range(2):
         for a, b in runs(support[:, s]):
-            pos = np.mean([sole_ref[s][j].translation for j in range(a, b)], axis=0)
+            first = sole_ref[s][a]  # where the reference puts the foot down, flat on the floor
+            pos = first.translation.copy()
             pos[2] = 0.0
-            mid = sole_ref[s][(a + b) // 2]
-            placement = pin.SE3(_yaw_only(mid.rotation), pos)
+            placement = pin.SE3(_yaw_only(first.rotation), pos)
             prev_end = max([e for _, e in runs(support[:a, s])], default=0)
             for j in range(prev_end, b):
                 contact_ref[s][j] = placement
@@ -379,10 +408,12 @@ def _prepare(robot_motion: RobotMotion, emb: Embodiment, rob: PinRobot, opt: Tra
     g = float(np.linalg.norm(emb.model.opt.gravity))
     gains = np.array([opt.contact_gains[0] * g / rob.leg_length, opt.contact_gains[1] * math.sqrt(g / rob.leg_length)])
     assert d == actuation.nu
+    chains = [_chain_joints(emb, emb.spec.feet[side].link) for side in ("left", "right")]
+    damping = opt.contact_damping / rob.mass if min(chains) < 6 else 0.0
     return _Problem(rob=rob, state=state, actuation=actuation, effort=effort, x_ref=x_ref, support=support,
                     sole_ref=sole_ref, contact_ref=contact_ref, touchdown=touchdown, dt=dt,
                     weights=_weights(rob, opt, effort), gains=gains, mu=opt.mu_fraction * MU_DEFAULT,
-                    x_lb=x_lb, x_ub=x_ub)
+                    x_lb=x_lb, x_ub=x_ub, contact_damping=damping)
 
 
 def _knot_model(p: _Problem, j: int, opt: TrajoptOptions, terminal: bool, window_knots: int) -> Any:
@@ -408,7 +439,7 @@ def _knot_model(p: _Problem, j: int, opt: TrajoptOptions, terminal: bool, window
                                                           p.gains))
             if not terminal:
                 box = np.maximum(2.0 * sole.half_extent - 2.0 * opt.sole_margin, 0.25 * 2.0 * sole.half_extent)
-                cone = croc.WrenchCone(np.eye(3), p.mu, box, 4, True)
+                cone = croc.WrenchCone(np.eye(3), p.mu, box, 4, True, 0.0, opt.max_normal_force * p.rob.weight)
                 costs.addCost(f"cone_{name}", croc.CostModelResidual(
                     state, croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(cone.lb, cone.ub)),
                     croc.ResidualModelContactWrenchCone(state, sole.frame, cone, nu, True)), float(w["wrench"][0]))
@@ -425,7 +456,8 @@ def _knot_model(p: _Problem, j: int, opt: TrajoptOptions, terminal: bool, window
                 state, croc.ActivationModelWeightedQuad(w["swing"]),
                 croc.ResidualModelFramePlacement(state, sole.frame, p.sole_ref[s][j], nu)), 1.0)
     if p.support[j].any():
-        dmodel = croc.DifferentialActionModelContactFwdDynamics(state, p.actuation, contacts, costs, 0.0, True)
+        dmodel = croc.DifferentialActionModelContactFwdDynamics(state, p.actuation, contacts, costs,
+                                                                p.contact_damping, True)
     else:
         dmodel = croc.DifferentialActionModelFreeFwdDynamics(state, p.actuation, costs)
     iam = croc.IntegratedActionModelEuler(dmodel, 0.0 if terminal else p.dt)
@@ -485,6 +517,7 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
     excess = np.maximum(excess, 0.0)
     vel = np.where(np.isfinite(lim.velocity) & (lim.velocity > 0), lim.velocity, np.inf)
     speed = np.abs(qvel[:, 6:]) / vel
+    loaded = support & (wrench[..., 2] > 0.01 * p.rob.weight)
     return LimitReport(range_excess_max=float(excess.max(initial=0.0)),
                        range_frames=int((excess > 1e-3).any(axis=1).sum()),
                        speed_ratio_max=float(speed.max(initial=0.0)),
@@ -492,7 +525,7 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
                        normal_force_min=float(wrench[..., 2][support].min(initial=np.inf)) / p.rob.weight
                        if support.any() else 0.0,
                        friction_ratio_max=float((np.linalg.norm(wrench[..., :2], axis=-1) / (p.mu * np.maximum(
-                           wrench[..., 2], 1e-9)))[support].max(initial=0.0)))
+                           wrench[..., 2], 1e-9)))[loaded].max(initial=0.0)))
 
 
 # ------------------------------------------------------------------------------------------------ the stage
@@ -521,7 +554,7 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
         raise BrSdkError("the dynamics stage needs at least 2 frames", field="physics",
                          fix="give a longer motion, or drop --physics")
     croc = import_crocoddyl()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rob = build_pin_robot(emb)
     floor = floor_offset(sole_trajectories(robot_motion, emb))
     if support is None:
@@ -602,7 +635,8 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
         return TrajoptResult(motion=out, ok=False, reason=reason, dt=p.dt, qpos=q_to_mujoco(ref[:, :rob.model.nq]),
                              qvel=v_to_mujoco(q_to_mujoco(ref[:, :rob.model.nq]), ref[:, rob.model.nq:]),
                              torque=None, wrench=None, support=p.support, windows=windows, limits=None,
-                             seconds=time.perf_counter() - t0, floor=floor, options=opt)
+                             seconds=time.perf_counter() - t0, floor=floor, options=opt,
+                             cpu_seconds=time.process_time() - c0)
     x = np.array(xs_all)
     nq = rob.model.nq
     qpos = q_to_mujoco(x[:, :nq])
@@ -625,7 +659,8 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
     return TrajoptResult(motion=out, ok=True, reason="", dt=p.dt, qpos=qpos, qvel=qvel, torque=torque,
                          wrench=wrench, support=p.support, windows=windows,
                          limits=_limit_report(qpos, qvel, torque, wrench, p.support[:-1], emb, p),
-                         seconds=time.perf_counter() - t0, floor=floor, options=opt)
+                         seconds=time.perf_counter() - t0, floor=floor, options=opt,
+                         cpu_seconds=time.process_time() - c0)
 
 
 # ------------------------------------------------------------------------------------------------ check
