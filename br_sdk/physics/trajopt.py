@@ -13,17 +13,20 @@ wrenches that produce it (docs/physics.md, "Dynamics-consistent references"):
    finite differences of :func:`br_sdk.physics.feasibility.derivatives`).
 3. **One optimal-control problem per window** of :attr:`TrajoptOptions.window_s` overlapping the next by
    :attr:`TrajoptOptions.overlap_s`, solved by box-FDDP (control bounds = the effort limits of
-   :func:`br_sdk.physics.feasibility.effort_limits`) from the reference and the previous window's solution (the
-   window starts at the previous solution's state on its first knot: the stitched trajectory is continuous).
-   Per knot: forward dynamics with a 6-D flat-foot contact per supporting foot; costs: tracking of the reference
-   state, torque regularisation, the contact wrench inside a friction pyramid and a centre-of-pressure box (a
-   quadratic barrier on :class:`crocoddyl.WrenchCone`, μ = :attr:`TrajoptOptions.mu_fraction` of the simulator's,
-   the sole shrunk by :attr:`TrajoptOptions.sole_margin`), the swing foot's placement, and in the last
-   :attr:`TrajoptOptions.touchdown_s` before a touch-down the foot's placement at its contact and zero velocity (no
-   impact); joint range and speed limits as quadratic barriers; a terminal state cost per window. No CoM cost: the
-   state tracking holds the root, and the contacts carry the balance. Every weight is made dimensionless with the
-   robot's mass ``m``, leg length ``L`` (nominal root height) and time scale ``sqrt(L / g)``, so one set fits every
-   robot.
+   :func:`br_sdk.physics.feasibility.effort_limits`) from the reference with quasi-static torques (clipped to the
+   bounds) and the previous window's solution over the overlap (the window starts at the previous solution's state
+   on its first knot: the stitched trajectory is continuous). Per knot: forward dynamics with a 6-D flat-foot contact
+   per supporting foot, placed where the reference puts the foot down (on z = 0, heading only); costs: tracking of
+   the reference state, torque regularisation, the contact wrench inside a friction pyramid, a centre-of-pressure box
+   and a normal-force range (a quadratic barrier on :class:`crocoddyl.WrenchCone`, μ =
+   :attr:`TrajoptOptions.mu_fraction` of the simulator's, the sole shrunk by :attr:`TrajoptOptions.sole_margin`,
+   normal force ≤ :attr:`TrajoptOptions.max_normal_force`), the swing foot's placement, and in the last
+   :attr:`TrajoptOptions.touchdown_s` before a touch-down the foot at its contact placement, at rest (no impact);
+   joint range and speed limits as quadratic barriers; a terminal state cost per window. No CoM cost: the state
+   tracking holds the root, and the contacts carry the balance. Every weight is made dimensionless with the robot's
+   mass ``m``, leg length ``L`` (nominal root height) and time scale ``sqrt(L / g)``, so one set fits every robot.
+   A capped solve that leaves dynamics gaps has its last local policy rolled out through the dynamics (gap-free by
+   construction), kept when it stays near the solver's trajectory.
 4. **Verification** after the solve: joint range, joint speed and torque ÷ effort limit on every knot
    (:class:`LimitReport`); a window whose solution is not finite or keeps a dynamics gap above
    :attr:`TrajoptOptions.gap_tol` fails the clip, which then keeps its kinematic reference and says so
@@ -528,6 +531,62 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
                            wrench[..., 2], 1e-9)))[loaded].max(initial=0.0)))
 
 
+def _solve_window(p: _Problem, opt: TrajoptOptions, x0: np.ndarray, start: int, end: int,
+                  prev_xs: list[np.ndarray] | None, prev_us: list[np.ndarray] | None,
+                  clip: bool) -> tuple[Any, list[np.ndarray], list[np.ndarray], dict, str]:
+    """One window, knots ``start..end``, from ``x0``: (problem, xs, us, its log entry, "" or why it failed).
+
+    The initial guess: the reference with quasi-static torques (``clip``: clipped to the torque bounds; box-FDDP
+    finds no feasible first step from some guesses outside them, and converges more slowly from clipped ones on
+    others), the previous window's solution over the overlap.
+    """
+    croc = import_crocoddyl()
+    running = [_knot_model(p, j, opt, False, end - start) for j in range(start, end)]
+    terminal = _knot_model(p, end, opt, True, end - start)
+    problem = croc.ShootingProblem(x0.copy(), running, terminal)
+    problem.nthreads = opt.threads
+    xs_init = [x0.copy()] + [p.x_ref[j].copy() for j in range(start + 1, end + 1)]
+    us_init = list(problem.quasiStatic(xs_init[:-1]))
+    if clip:
+        us_init = [np.clip(u, -p.effort, p.effort) for u in us_init]
+    for i, x in enumerate(prev_xs or []):
+        if i < len(xs_init):
+            xs_init[i] = x
+    for i, u in enumerate(prev_us or []):
+        if i < len(us_init):
+            us_init[i] = u
+    solver = croc.SolverBoxFDDP(problem)
+    where = f"window at {start * p.dt:.2f} s: "
+    reason = ""
+    try:
+        converged = bool(solver.solve(xs_init, us_init, opt.max_iters, False))
+    except Exception as e:  # crocoddyl raises on numerical breakdown
+        converged, reason = False, where + f"solver error ({str(e).strip()[:80]})"
+    xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
+    problem.calc(xs, us)
+    gap = solved_gap = _gap(p, problem, xs)
+    rolled_out, drift = False, 0.0
+    if gap > opt.gap_tol and len(solver.K) == len(us):  # the capped solve left gaps: roll its policy out
+        rolled, us = _rollout(p, problem, xs, us, [np.array(k) for k in solver.K])
+        drift = float(np.nan_to_num(max(np.linalg.norm(a[:3] - b[:3]) for a, b in zip(rolled, xs, strict=True)),
+                                    nan=np.inf))
+        xs = rolled
+        problem.calc(xs, us)
+        gap, rolled_out = _gap(p, problem, xs), True
+    finite = all(np.isfinite(x).all() for x in xs) and all(np.isfinite(u).all() for u in us)
+    if not reason:
+        if not finite:
+            reason = where + "non-finite solution"
+        elif not gap <= opt.gap_tol:
+            reason = where + f"dynamics gap {gap:.2g} > {opt.gap_tol:g}"
+        elif drift > opt.drift_tol * p.rob.leg_length:
+            reason = where + f"the solver left gaps and its policy drifts {drift:.2f} m"
+    info = {"start_s": round(start * p.dt, 3), "end_s": round(end * p.dt, 3), "iterations": int(solver.iter),
+            "converged": converged, "cost": float(solver.cost), "gap": gap, "solver_gap": solved_gap,
+            "rolled_out": rolled_out, "clipped_guess": clip}
+    return problem, xs, us, info, reason
+
+
 # ------------------------------------------------------------------------------------------------ the stage
 def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions | None = None,
              support: np.ndarray | None = None) -> TrajoptResult:
@@ -553,7 +612,7 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
     if robot_motion.num_frames < 2:
         raise BrSdkError("the dynamics stage needs at least 2 frames", field="physics",
                          fix="give a longer motion, or drop --physics")
-    croc = import_crocoddyl()
+    import_crocoddyl()  # the missing extra fails here, before any work
     t0, c0 = time.perf_counter(), time.process_time()
     rob = build_pin_robot(emb)
     floor = floor_offset(sole_trajectories(robot_motion, emb))
@@ -580,45 +639,11 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
             last = end == n
             commit = end if last else min(end, start + step)
             tw = time.perf_counter()
-            running = [_knot_model(p, j, opt, False, end - start) for j in range(start, end)]
-            terminal = _knot_model(p, end, opt, True, end - start)
-            problem = croc.ShootingProblem(xs_all[-1].copy(), running, terminal)
-            problem.nthreads = opt.threads
-            xs_init = [xs_all[-1].copy()] + [p.x_ref[j].copy() for j in range(start + 1, end + 1)]
-            us_init = list(problem.quasiStatic(xs_init[:-1]))  # not clipped: box-FDDP projects them itself
-            if prev_xs is not None:  # the previous window's solution over the overlap
-                for i, x in enumerate(prev_xs):
-                    if i < len(xs_init):
-                        xs_init[i] = x
-                for i, u in enumerate(prev_us):
-                    if i < len(us_init):
-                        us_init[i] = u
-            solver = croc.SolverBoxFDDP(problem)
-            try:
-                converged = bool(solver.solve(xs_init, us_init, opt.max_iters, False))
-            except Exception as e:  # crocoddyl raises on numerical breakdown
-                converged, reason = False, f"window at {start * p.dt:.2f} s: solver error ({str(e).strip()[:80]})"
-            xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
-            problem.calc(xs, us)
-            gap = solved_gap = _gap(p, problem, xs)
-            closed = False
-            drift = 0.0
-            if gap > opt.gap_tol and len(solver.K) == len(us):  # the capped solve left gaps: roll its policy out
-                rolled, us = _rollout(p, problem, xs, us, [np.array(k) for k in solver.K])
-                drift = float(np.nan_to_num(max(np.linalg.norm(a[:3] - b[:3]) for a, b in zip(rolled, xs, strict=True)),
-                                            nan=np.inf))
-                xs = rolled
-                problem.calc(xs, us)
-                gap, closed = _gap(p, problem, xs), True
-            finite = all(np.isfinite(x).all() for x in xs) and all(np.isfinite(u).all() for u in us)
-            windows.append({"start_s": round(start * p.dt, 3), "end_s": round(end * p.dt, 3),
-                            "iterations": int(solver.iter), "converged": converged,
-                            "cost": float(solver.cost), "gap": gap, "solver_gap": solved_gap, "rolled_out": closed,
-                            "seconds": round(time.perf_counter() - tw, 3)})
-            if not reason and (not finite or not gap <= opt.gap_tol or drift > opt.drift_tol * rob.leg_length):
-                reason = f"window at {start * p.dt:.2f} s: " + (
-                    "non-finite solution" if not finite else f"dynamics gap {gap:.2g} > {opt.gap_tol:g}"
-                    if not gap <= opt.gap_tol else f"the solver left gaps and its policy drifts {drift:.2f} m")
+            for clip in (False, True):  # the second guess only where the first fails
+                problem, xs, us, info, reason = _solve_window(p, opt, xs_all[-1], start, end, prev_xs, prev_us, clip)
+                if not reason:
+                    break
+            windows.append(info | {"seconds": round(time.perf_counter() - tw, 3)})
             if reason:
                 break
             keep = commit - start
@@ -627,7 +652,6 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
             datas_all += [problem.runningDatas[i] for i in range(keep)]
             prev_xs, prev_us = xs[keep:], us[keep:]
             start = commit
-    qpos_ref = robot_motion.qpos()
     if reason:
         out = replace(robot_motion, extras=dict(robot_motion.extras) | {
             "support": support, "physics_ok": np.array(False)})
@@ -655,7 +679,6 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
                       extras=dict(robot_motion.extras) | {"qvel": qvel[frames].astype(np.float32),
                                                           "support": support, "physics_ok": np.array(True)},
                       joint_torque=tau_f, contact_force=wr_f)
-    del qpos_ref
     return TrajoptResult(motion=out, ok=True, reason="", dt=p.dt, qpos=qpos, qvel=qvel, torque=torque,
                          wrench=wrench, support=p.support, windows=windows,
                          limits=_limit_report(qpos, qvel, torque, wrench, p.support[:-1], emb, p),
