@@ -235,8 +235,8 @@ def cmd_retarget(args: argparse.Namespace) -> int:
     if "physics" in summary and not args.json:
         ph = summary["physics"]
         state = "ok" if ph["ok"] else f"FAILED, the kinematic motion kept ({ph['reason']})"
-        print(f"physics: {state}; {ph['seconds']:.1f} s ({ph['seconds_per_motion_s']:.2f} s per s of motion), "
-              f"{len(ph['windows'])} windows")
+        print(f"physics: {state}; {ph['seconds']:.1f} s ({ph['seconds_per_motion_s']:.2f} s, CPU "
+              f"{ph['cpu_seconds_per_motion_s']:.2f} s per s of motion), {len(ph['windows'])} windows")
     return 0
 
 

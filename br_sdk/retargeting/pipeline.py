@@ -42,7 +42,7 @@ MOTION_SUFFIXES = (".bvh", ".npz", ".npy")
 Progress = Callable[[int], None]
 STAGES: dict[str, Callable[[RobotMotion, Embodiment], tuple[RobotMotion, dict]]] = {}
 """Stages of higher layers that finish a motion, by option name (``"physics"``: :mod:`br_sdk.physics.trajopt`
-registers itself on import, which ``import br_sdk`` and ``br-sdk retarget --physics`` do)."""
+registers itself on import, which the first use of ``br_sdk.retarget`` and ``br-sdk retarget --physics`` do)."""
 
 
 @dataclass(frozen=True)
