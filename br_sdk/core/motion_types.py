@@ -11,6 +11,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -240,11 +241,13 @@ class RobotMotion:
     def save(self, path: str | Path) -> Path:
         """Write the robot motion ``.npz`` of docs/design.md §7 atomically."""
         buf = io.BytesIO()
-        np.savez(buf, root_pos=self.root_pos, root_quat=self.root_quat, dof_pos=self.dof_pos,
-                 fps=np.float64(self.fps), joint_names=np.array(self.joint_names, dtype=str),
-                 robot=np.array(self.robot), spec_sha256=np.array(self.spec_sha256),
-                 **{k: np.asarray(v) for k, v in self.extras.items()},
-                 **{k: v for k in OPTIONAL_ARRAYS if (v := getattr(self, k)) is not None})
+        arrays: dict[str, Any] = {  # every value an array (never an object array: no pickle)
+            "root_pos": self.root_pos, "root_quat": self.root_quat, "dof_pos": self.dof_pos,
+            "fps": np.float64(self.fps), "joint_names": np.array(self.joint_names, dtype=str),
+            "robot": np.array(self.robot), "spec_sha256": np.array(self.spec_sha256),
+            **{k: np.asarray(v) for k, v in self.extras.items()},
+            **{k: v for k in OPTIONAL_ARRAYS if (v := getattr(self, k)) is not None}}
+        np.savez(buf, **arrays)
         return atomic_write_bytes(path, buf.getvalue())
 
     @classmethod

@@ -189,7 +189,7 @@ class Retargeter:
             dt = time.perf_counter() - t0
             if progress:
                 progress(human.num_frames)
-            summary = {"frames": human.num_frames, "fps": human.fps,
+            summary: dict[str, Any] = {"frames": human.num_frames, "fps": human.fps,
                        "frames_per_s": human.num_frames / max(dt, 1e-9), "decoder": str(self.decoder.path),
                        "variant": self.decoder.variant,
                        "precision": self.decoder.active_precision, "keyframe_steps": self.decoder.keyframe_steps,

@@ -120,7 +120,7 @@ def list_robots() -> list[str]:
     return sorted(discover())
 
 
-_CACHE: dict[tuple[str, str, float], Embodiment] = {}
+_CACHE: dict[tuple[str, str, float, bool], Embodiment] = {}
 
 
 def get_robot(name: str) -> Embodiment:
@@ -157,7 +157,7 @@ def register_robot(spec: EmbodimentSpec | str | Path, *, overwrite: bool = False
     if spec_obj.source.kind == "file":
         data["source"]["file"] = str(emb.description.original)
     clean = EmbodimentSpec.from_dict(data)
-    if spec_obj.source.kind == "file" and not Path(spec_obj.source.file).expanduser().is_absolute():
+    if spec_obj.source.file is not None and not Path(spec_obj.source.file).expanduser().is_absolute():
         # the copy names the description by its absolute path, whose root (assets.locate_source) may be narrower
         # than the spec's folder: its files must still be inside it, or the registered robot would not load
         try:
