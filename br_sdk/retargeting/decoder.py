@@ -19,6 +19,7 @@ import tempfile
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TypeGuard, TypeVar, cast
 
 import numpy as np
 import torch
@@ -96,7 +97,11 @@ class BF16Block(torch.nn.Module):
         return self.block(x.to(torch.bfloat16)).float()
 
 
-def bf16_blocks(module: torch.nn.Module) -> torch.nn.Module:
+ModuleT = TypeVar("ModuleT", bound=torch.nn.Module)
+"""A module type kept by the precision copies (they modify a deep copy of the module they are given)."""
+
+
+def bf16_blocks(module: ModuleT) -> ModuleT:
     """A copy of ``module`` whose ``nn.Sequential`` layer stacks are :class:`BF16Block` (the activations between
     their layers stay bfloat16; parameters outside them, e.g. the head's nominal state, stay float32)."""
     out = copy.deepcopy(module)
@@ -176,7 +181,9 @@ class LinearTemporalBlock(torch.nn.Module):
         self.linear = torch.nn.Linear(w.shape[1] * w.shape[2], w.shape[0])
         with torch.no_grad():
             self.linear.weight.copy_(w.permute(0, 2, 1).reshape(w.shape[0], -1))
-            self.linear.bias.copy_(block.conv.bias.detach())
+            bias = block.conv.bias
+            assert bias is not None  # TemporalBlock's convolution has a bias
+            self.linear.bias.copy_(bias.detach())
         self.norm = copy.deepcopy(block.norm)
         self.pad = block.pad
         self.kernel, self.dilation = block.conv.kernel_size[0], block.conv.dilation[0]
@@ -189,7 +196,7 @@ class LinearTemporalBlock(torch.nn.Module):
         return x + torch.nn.functional.gelu(self.norm(self.linear(shifts)))
 
 
-def int8_layers(module: torch.nn.Module) -> torch.nn.Module:
+def int8_layers(module: ModuleT) -> ModuleT:
     """A copy of ``module`` (a shared model or a head) whose linear layers, temporal convolutions included
     (:class:`LinearTemporalBlock`), are int8 dynamically quantised (weights per output channel) with
     :data:`INT8_ENGINE`, except :data:`INT8_FLOAT_LAYERS`; float32 in and out. Parameters outside layers (the
@@ -319,6 +326,10 @@ class Decoder:
         self._precision, self.precision_reason = cpu_precision(self.precision)
         self.bf16 = self._precision == "bfloat16"
         self.int8 = self._precision == "int8"
+        # the networks that run: the float32 modules themselves, or copies in bfloat16 / with int8 layers (the same
+        # attributes and calls, typed as the modules they copy)
+        self._network: SharedModel
+        self._head: RobotHead
         if self.int8:
             self._network, self._head = int8_layers(self.shared), int8_layers(self.head)
         else:
@@ -449,7 +460,7 @@ class Decoder:
     def temporal_span(self) -> tuple[int, int]:
         """(past, future): how many model frames before and after a frame the temporal module's output at that frame
         depends on (the sum of its blocks' left and right paddings; future = 0 for a causal model)."""
-        blocks = list(self.shared.temporal)
+        blocks = cast(list[TemporalBlock], list(self.shared.temporal))
         return sum(b.pad[0] for b in blocks), sum(b.pad[1] for b in blocks)
 
     @torch.inference_mode()
@@ -522,7 +533,7 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
         return pos, quat, q
     quat = continuous_quaternions(quat)
     if n_in < 2:
-        return tuple(np.repeat(a[:1], n_out, axis=0) for a in (pos, quat, q))
+        return np.repeat(pos[:1], n_out, axis=0), np.repeat(quat[:1], n_out, axis=0), np.repeat(q[:1], n_out, axis=0)
     u = np.clip(np.arange(n_out) * (fps_in / fps_out), 0, n_in - 1)
     flat = np.concatenate([pos, quat, q], axis=1).astype(np.float64)  # one spline for every column
     out = natural_cubic_spline(np.arange(n_in), flat, u).astype(np.float32)
@@ -541,7 +552,7 @@ DISTILLED_DIR = "distilled"
 """The folder of a robot's distilled decoder, beside its full decoder (shipped and user registries alike)."""
 
 
-def _is_name(name_or_path: str | Path) -> bool:
+def _is_name(name_or_path: str | Path) -> TypeGuard[str]:
     return is_robot_name(name_or_path)
 
 
