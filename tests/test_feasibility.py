@@ -8,6 +8,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
+from conftest import robot_or_skip
 
 import br_sdk
 from br_sdk.core.motion_types import RobotMotion
@@ -69,7 +70,7 @@ def test_standing_still_is_carried_by_the_feet(mini, g1):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", br_sdk.list_robots())
 def test_every_robot_stands(name):
-    _check_standing(br_sdk.get_robot(name))
+    _check_standing(robot_or_skip(name))
 
 
 def test_floating_is_infeasible(mini):

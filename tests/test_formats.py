@@ -9,6 +9,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import robot_or_skip
 
 import br_sdk
 from br_sdk.core.motion_types import RobotMotion
@@ -381,7 +382,7 @@ def test_every_builtin_robot_exports_to_every_format(robot, tmp_path):
     from br_sdk.core.errors import BrSdkError
     from br_sdk.formats import bodies as B
 
-    emb = br_sdk.get_robot(robot)
+    emb = robot_or_skip(robot)
     motion = make_motion(emb, 30.0)
     for name, spec in FORMATS.items():
         out = tmp_path / f"{name}{spec.suffixes[0]}"

@@ -55,3 +55,23 @@ def test_project_to_polygon_by_hand():
     np.testing.assert_allclose(project_to_polygon([0.5, 1.0], square[:2]), [0.5, 0.0])  # a segment
     np.testing.assert_allclose(project_to_polygon([3.0, 1.0], square[:1]), [0.0, 0.0])  # a point
     np.testing.assert_allclose(project_to_polygon([9.0, 9.0], square, margin=0.6), [0.5, 0.5])  # swallowed
+
+
+def test_quaternion_continuity_per_series_by_loop():
+    """core.rotations.continuous_quaternions on [T, 4] and [T, B, 4] equals a frame-by-frame loop, the rotations
+    unchanged (q and −q)."""
+    from br_sdk.core.rotations import continuous_quaternions
+
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(40, 3, 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    want = q.copy()
+    want[0] *= np.where(want[0, :, :1] < 0, -1.0, 1.0)
+    for t in range(1, len(want)):
+        for b in range(3):
+            if want[t, b] @ want[t - 1, b] < 0:
+                want[t, b] *= -1.0
+    np.testing.assert_array_equal(continuous_quaternions(q, first_w_positive=True), want)
+    one = continuous_quaternions(q[:, 1])
+    assert (np.einsum("ti,ti->t", one[1:], one[:-1]) >= 0).all() and np.array_equal(one[0], q[0, 1])
+    np.testing.assert_allclose(np.abs(np.einsum("ti,ti->t", one, q[:, 1])), 1.0, atol=1e-12)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from conftest import robot_or_skip
 
 import br_sdk
 from br_sdk.core.motion_types import RobotMotion
@@ -167,7 +168,7 @@ def test_rotation_error_matches_mujoco():
 @pytest.mark.slow
 @pytest.mark.parametrize("name", br_sdk.list_robots())
 def test_standing_20s_all_robots(name):
-    emb = br_sdk.get_robot(name)
+    emb = robot_or_skip(name)
     res = trk.execute(standing(emb, 600), emb)
     assert res.success, res.failure
 

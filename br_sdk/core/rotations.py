@@ -82,12 +82,18 @@ def as_matrix(rot: torch.Tensor) -> torch.Tensor:
     raise ValueError(f"root orientation must be [...,4] wxyz, [...,6] 6D or [...,3,3], got {list(rot.shape)}")
 
 
-def continuous_quaternions(quat: np.ndarray) -> np.ndarray:
-    """[T, 4] → a copy with signs flipped so that consecutive quaternions have a non-negative dot product (the same
-    rotations). Frame t's sign is the product of the signs of the dot products up to t."""
+def continuous_quaternions(quat: np.ndarray, *, first_w_positive: bool = False) -> np.ndarray:
+    """[T, ..., 4] → a copy with signs flipped so that consecutive quaternions (per trailing series: [T, 4] one
+    rotation, [T, B, 4] one per body) have a non-negative dot product (the same rotations). Frame t's sign is the
+    product of the signs of the dot products up to t; ``first_w_positive`` first makes the first frame's w ≥ 0."""
     q = np.array(quat)
-    flips = np.cumprod(np.where(np.einsum("ti,ti->t", q[1:], q[:-1]) < 0, -1.0, 1.0))
-    q[1:] *= flips[:, None]
+    if len(q) == 0:
+        return q
+    if first_w_positive:
+        q[0] *= np.where(q[0, ..., :1] < 0, -1.0, 1.0)
+    if len(q) > 1:
+        dots = np.einsum("t...i,t...i->t...", q[1:], q[:-1])
+        q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)[..., None]
     return q
 
 

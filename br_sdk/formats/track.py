@@ -94,19 +94,6 @@ def so3_derivative(quat_wxyz: np.ndarray, dt: float) -> np.ndarray:
     return out
 
 
-def continuous_in_time(quat: np.ndarray) -> np.ndarray:
-    """[T, B, 4] quaternions with signs flipped so that each body's consecutive quaternions have a non-negative dot
-    product and its first has w ≥ 0 (the same rotations)."""
-    q = np.array(quat)
-    if len(q) == 0:
-        return q
-    q[0] *= np.where(q[0, :, :1] < 0, -1.0, 1.0)
-    if len(q) > 1:
-        dots = np.einsum("tbi,tbi->tb", q[1:], q[:-1])
-        q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)[..., None]
-    return q
-
-
 def body_poses(model: mujoco.MjModel, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """MuJoCo forward kinematics (``mj_kinematics``) of qpos rows [T, nq].
 
@@ -174,13 +161,12 @@ def reference_track(motion: RobotMotion, emb: Embodiment, fps: float | None = No
     if motion.num_frames == 0:
         raise MotionError("the robot motion has no frames", field="root_pos")
     pos, quat, dof = resample_robot_motion(motion, fps)
-    quat = continuous_quaternions(quat)  # no sign jumps between frames, the first with w ≥ 0
-    quat *= -1.0 if quat[0, 0] < 0 else 1.0
+    quat = continuous_quaternions(quat, first_w_positive=True)  # no sign jumps between frames, the first w ≥ 0
     dt = 1.0 / fps
     m = emb.model
     qpos = np.concatenate([pos, quat, dof], axis=1)
     bpos, bquat = body_poses(m, qpos)
-    bquat = continuous_in_time(bquat)
+    bquat = continuous_quaternions(bquat, first_w_positive=True)
     names = tuple(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(m.nbody))
     return ReferenceTrack(
         fps=fps, joint_names=tuple(emb.joint_names), body_names=names, root_pos=pos, root_quat=quat, dof_pos=dof,
