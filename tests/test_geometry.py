@@ -75,3 +75,16 @@ def test_quaternion_continuity_per_series_by_loop():
     one = continuous_quaternions(q[:, 1])
     assert (np.einsum("ti,ti->t", one[1:], one[:-1]) >= 0).all() and np.array_equal(one[0], q[0, 1])
     np.testing.assert_allclose(np.abs(np.einsum("ti,ti->t", one, q[:, 1])), 1.0, atol=1e-12)
+
+
+def test_rotation_vector_is_the_log_map():
+    """core.geometry.rotation_vector against scipy, small angles, near π and the identity."""
+    from br_sdk.core.geometry import rotation_vector
+
+    rots = Rotation.random(50, random_state=4)
+    for r in rots:
+        np.testing.assert_allclose(rotation_vector(r.as_matrix()), r.as_rotvec(), atol=1e-9)
+    for v in ([1e-8, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, np.pi - 1e-9, 0.0], [np.pi / np.sqrt(2), np.pi / np.sqrt(2), 0]):
+        got = rotation_vector(Rotation.from_rotvec(v).as_matrix())
+        np.testing.assert_allclose(Rotation.from_rotvec(got).as_matrix(), Rotation.from_rotvec(v).as_matrix(),
+                                   atol=1e-7)

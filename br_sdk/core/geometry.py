@@ -2,6 +2,7 @@
 projection onto a support polygon. One implementation of each; the stages call these."""
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -123,3 +124,17 @@ def _extreme_pair(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     axis = d[np.argmax(np.linalg.norm(d, axis=1))]
     s = d @ axis
     return pts[np.argmin(s)], pts[np.argmax(s)]
+
+
+def rotation_vector(m: np.ndarray) -> np.ndarray:
+    """[3] the rotation vector (axis × angle, rad, angle in [0, π]) of a rotation matrix ``m`` [3, 3]: the log map.
+    Closed form from the skew part and the trace; near π, where that part vanishes, from scipy."""
+    v = 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    s = float(np.linalg.norm(v))
+    c = 0.5 * (float(np.trace(m)) - 1.0)
+    if s < 1e-6 and c < 0:  # about π: the axis is not in the skew part
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_matrix(m).as_rotvec()
+    angle = math.atan2(s, c)
+    return v * (angle / s) if s > 1e-12 else v

@@ -41,7 +41,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
 from br_sdk.core.errors import BrSdkError
-from br_sdk.core.geometry import GRAVITY, kabsch, skew
+from br_sdk.core.geometry import GRAVITY, kabsch, rotation_vector, skew
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.timeseries import smooth
@@ -360,12 +360,7 @@ class Tracker(Protocol):
 
 def rotation_error(r_target: np.ndarray, r: np.ndarray) -> np.ndarray:
     """[3] rotation vector (rad, world frame) that turns rotation matrix ``r`` [3, 3] into ``r_target`` [3, 3]."""
-    e = r_target @ r.T
-    v = 0.5 * np.array([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
-    s = np.linalg.norm(v)
-    c = 0.5 * (np.trace(e) - 1.0)
-    angle = np.arctan2(s, c)
-    return v * (angle / s) if s > 1e-9 else v
+    return rotation_vector(r_target @ r.T)
 
 
 FOOTPRINT_RATIO = 0.7

@@ -10,6 +10,8 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
+from br_sdk.core.geometry import rotation_vector
+
 _DIRS = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if (x, y, z) != (0, 0, 0)],
                  float)
 _DIRS /= np.linalg.norm(_DIRS, axis=1, keepdims=True)
@@ -215,8 +217,4 @@ def yaw_quat(angle: float) -> np.ndarray:
 
 def rotvec_error(r0: np.ndarray, r: np.ndarray) -> np.ndarray:
     """[3] rotation vector (rad) of ``r0ᵀ r`` (3×3 matrices)."""
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, (r0.T @ r).reshape(-1))
-    v = np.zeros(3)
-    mujoco.mju_quat2Vel(v, q, 1.0)
-    return v
+    return rotation_vector(r0.T @ r)
