@@ -22,8 +22,8 @@ def natural_cubic_spline(x: np.ndarray, y: np.ndarray, u: np.ndarray) -> np.ndar
 
     The same curve as ``scipy.interpolate.CubicSpline(x, y, bc_type="natural")(u)``, as one compiled pass (a
     tridiagonal solve and the evaluation): the decoder interpolates its keyframe corrections and resamples its
-    output with it on every motion, where scipy's input checks cost more than the arithmetic (~0.3 ms on a 20 s
-    motion). K = 1: the value held; K = 2: the straight line."""
+    output with it on every motion, where scipy's input checks cost more than the arithmetic. K = 1: the value
+    held; K = 2: the straight line."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     if x.ndim != 1 or len(x) != len(y) or len(x) == 0:

@@ -322,8 +322,7 @@ class VideoPose:
     camera axes) and image landmarks [33, 2] (fractions), or ``None, None`` when no person is found.
 
     Frames are decoded and converted to RGB by a reader thread :data:`PREFETCH` frames ahead of the pose model, which
-    runs in the caller's thread: decoding a 1768 × 994 frame takes 5-7 ms, a fifth of what the pose model needs
-    (video → landmarks 10-15 % faster than one thread doing both).
+    runs in the caller's thread, so decoding overlaps the model (measurements: docs/live.md).
     """
 
     def __init__(self, source: str | Path | int, model_complexity: int = 1) -> None:

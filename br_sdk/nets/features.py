@@ -40,7 +40,7 @@ _LEGS = ((K["left_hip"], K["left_knee"]), (K["left_knee"], K["left_ankle"]),
 CANONICAL_TRUNK = Trunk(0.72, np.zeros(3), np.array([[0.0, 0.787, 0.617], [0.0, -0.787, 0.617]]))
 """The trunk of the body the encoder sees with ``canonical_body``: the built-in generator's (torso keypoint at 72 %
 of the pelvis → shoulder-midpoint axis, shoulders 38° above the horizontal from it; medians over its clips), which
-the shared model was pretrained on. Real skeletons differ (CMU 81–87 %, SFU 57 %)."""
+the shared model was pretrained on. Real skeletons put the chest elsewhere (docs/targets.md)."""
 
 
 CANONICAL_LENGTHS = np.array([0.345, 0.212, 0.315, 0.249, 0.084, 0.212, 0.315, 0.249, 0.084,

@@ -71,7 +71,7 @@ class TemporalBlock(nn.Module):
 
     The convolution runs time-major as one matrix product of the k dilated shifts side by side ([B, T, k C] @
     [k C, C]): no transposes between the per-frame layers, and one large product instead of a convolution over a
-    transposed tensor (2–3× faster on CPU in bfloat16). The weights keep ``nn.Conv1d``'s layout."""
+    transposed tensor (faster on CPU, most in bfloat16). The weights keep ``nn.Conv1d``'s layout."""
 
     def __init__(self, channels: int, kernel: int, dilation: int, causal: bool) -> None:
         super().__init__()

@@ -72,7 +72,7 @@ SHARED_BUNDLE = DECODERS_DIR / "shared" / "shared.safetensors"
 
 PRECISIONS = ("auto", "float32", "bfloat16", "int8")
 """Inference precision of the networks: ``auto`` = bfloat16 where the CPU multiplies bfloat16 natively (AMX or
-AVX-512 BF16; the shared network ~2× faster there), else int8 where PyTorch's x86 int8 kernels run (x86-64 with
+AVX-512 BF16; docs/hardware.md has the speeds), else int8 where PyTorch's x86 int8 kernels run (x86-64 with
 AVX2, :func:`int8_available`), float32 elsewhere (:func:`cpu_precision` says which and why). ``int8``: every linear
 layer of the shared network and of the head (the temporal convolutions as the linear layers they compute,
 :class:`LinearTemporalBlock`) is dynamically quantised (int8 weights per output channel, activations quantised per
@@ -357,7 +357,7 @@ class Decoder:
         """Whether the outputs are smoothed by :data:`BF16_PRE_SMOOTHING_FRAMES` before the keyframe stage and by
         :data:`BF16_SMOOTHING_FRAMES` (not :data:`OUTPUT_SMOOTHING_FRAMES`) after it: with bfloat16 or int8 layers
         (rounding noise) and for a distilled decoder, by name or by path (its bundle's job is ``kind: distill``: a
-        narrower network's noise; halves its mocap jitter for +0.1–0.3 mm MAMPJPE, ``docs/jitter.md``)."""
+        narrower network's noise; the effect on jitter and MAMPJPE is in ``docs/jitter.md``)."""
         return self.bf16 or self.int8 or ((self.meta.get("job") or {}).get("kind") == "distill")
 
     @property
@@ -544,8 +544,7 @@ def _resample_back(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, fps_in: flo
 VARIANTS = ("auto", "full", "distilled")
 """Which of a robot's decoders its name loads (:func:`choose_variant`): ``full`` (``NAME/decoder.safetensors``, the
 shared model + the robot's head), ``distilled`` (``NAME/distilled/decoder.safetensors``: a narrower model of its own
-trained on the full decoder's output, ``br-sdk distill NAME``; the shipped ones 96 wide, ~6× fewer multiply-adds,
-about as accurate),
+trained on the full decoder's output, ``br-sdk distill NAME``; widths and accuracy in docs/hardware.md),
 ``auto`` = the distilled one where the CPU has no bfloat16 instructions and the robot has one (there float32's
 matrix products dominate the full decoder's time), else the full one."""
 DISTILLED_DIR = "distilled"

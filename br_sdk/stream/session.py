@@ -108,7 +108,7 @@ class StreamOptions:
             :data:`~br_sdk.retargeting.decoder.BF16_SMOOTHING_FRAMES` where the decoder is ``smoothed_more``) when
             the lookahead reaches at least one model frame, else 0 (none).
         clearance: each robot frame through :class:`br_sdk.retargeting.clearance.CausalClearance` (limbs apart, every
-            geom above the floor, frame by frame); off by default: 0.1-2 ms a frame when limbs are close.
+            geom above the floor, frame by frame); off by default (its cost per frame: docs/live.md).
         threads: torch's intra-op threads during a push (restored after it); the per-frame products are small, and
             on a busy machine several threads waiting on each other made a push 20-30 times slower than one thread.
             None leaves torch's setting.
