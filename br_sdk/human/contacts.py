@@ -14,12 +14,22 @@ Hysteresis: once on, a contact stays on while a point stays within ``height_thre
 ``min_duration / 2`` are closed and contact runs shorter than ``min_duration`` (default 0.08 s) are dropped.
 
 The ground is assumed flat at z = 0: feet resting on a raised surface are not reported as in contact.
+
+:func:`support_schedule` turns contacts into support — a foot in contact *and* not sliding (its horizontal speed
+below a threshold, with hysteresis) — debounced so that every phase inside the clip lasts at least 0.1 s. It is
+the one schedule the planted-feet stage, refinement and the metrics share.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FOOT_KEYPOINTS
+from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS
+from br_sdk.core.motion_types import HumanMotion
+
+SUPPORT_SPEED = 0.2
+"""τ_v (m/s): the horizontal foot speed below which a foot in contact supports the body."""
+MIN_PHASE_S = 0.1
+"""Shortest support or swing phase (s) of :func:`support_schedule` inside a clip."""
 
 
 def point_speed(points: np.ndarray, fps: float) -> np.ndarray:
@@ -104,4 +114,59 @@ def detect_contacts(keypoints: np.ndarray, fps: float, *, height_threshold: floa
             state = bool(on[i] or (state and keep[i]))
             raw[i] = state
         out[:, s] = clean_runs(raw, min_frames)
+    return out
+
+
+def debounce(mask: np.ndarray, min_frames: int) -> np.ndarray:
+    """[T] bool with no phase inside the clip shorter than ``min_frames``: False gaps shorter than that between two
+    True runs are closed first, then True runs shorter than that are dropped (which only lengthens the gaps). The
+    first and last phase may be shorter: the clip cuts them."""
+    out = np.asarray(mask, bool).copy()
+    for s, e in runs(~out):
+        if s > 0 and e < len(out) and e - s < min_frames:
+            out[s:e] = True
+    for s, e in runs(out):
+        if e - s < min_frames:
+            out[s:e] = False
+    return out
+
+
+def support_schedule(motion: HumanMotion, keypoints: np.ndarray | None = None, *,
+                     support_speed: float = SUPPORT_SPEED, release_speed_factor: float = 1.5,
+                     min_phase_s: float = MIN_PHASE_S) -> np.ndarray:
+    """Support frames of each foot: in contact and not sliding, debounced.
+
+    Contacts are ``motion.contacts`` when the source labels them, else :func:`detect_contacts` on ``keypoints``.
+    A foot in contact supports while the horizontal speed of its foot keypoint (:func:`point_speed`) is below
+    ``support_speed``; once on, it stays on while the speed stays below ``release_speed_factor × support_speed``
+    (hysteresis: a foot rolling over its toes does not flicker). Then :func:`debounce` with ``min_phase_s``.
+
+    Args:
+        motion: the human motion (its ``contacts`` and ``fps``).
+        keypoints: [T, 18, 3] metres, Z-up, ground at z = 0, on which contacts and speeds are measured: the
+            robot-proportioned targets (:func:`br_sdk.retargeting.ik.ik_targets`) when a robot is involved;
+            default ``motion.keypoints``.
+        support_speed: m/s.
+        release_speed_factor: multiplies ``support_speed`` while a foot supports.
+        min_phase_s: seconds.
+
+    Returns:
+        bool [T, 2] (left, right).
+    """
+    kp = np.asarray(motion.keypoints if keypoints is None else keypoints, np.float64)
+    fps = motion.fps
+    contacts = motion.contacts
+    contacts = detect_contacts(kp, fps) if contacts is None else np.asarray(contacts, bool)
+    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
+    min_frames = max(1, round(min_phase_s * fps))
+    out = np.zeros(contacts.shape, bool)
+    for f in range(contacts.shape[1]):
+        on = contacts[:, f] & (speed[:, f] < support_speed)
+        keep = contacts[:, f] & (speed[:, f] < release_speed_factor * support_speed)
+        state = False
+        raw = np.zeros(len(kp), bool)
+        for i in range(len(kp)):
+            state = bool(on[i] or (state and keep[i]))
+            raw[i] = state
+        out[:, f] = debounce(raw, min_frames)
     return out
