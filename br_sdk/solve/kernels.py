@@ -18,7 +18,7 @@ directory where the package folder is read-only), so only a fresh install pays t
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numba as nb
@@ -79,6 +79,18 @@ class Tree:
                    a("_dof_node", np.int64), cols, np.array([len(c) for c in lists], np.int64), perm, first)
         fk._compiled_tree = tree
         return tree
+
+    def with_points(self, nodes: np.ndarray, offsets: np.ndarray, moving: np.ndarray) -> Tree:
+        """The same tree solving for other points fixed to its nodes (e.g. a foot's sole contact points) instead of
+        the 18 keypoints: ``nodes`` [K] (a :class:`KeypointFK` point set's ``_<name>_nodes``), ``offsets`` [K, 3] m
+        in those nodes' frames, ``moving`` bool [K, d] (the DoF that move each point)."""
+        lists = [list(range(6)) + [6 + j for j in np.flatnonzero(m)] for m in np.asarray(moving, bool)]
+        cols = np.zeros((len(lists), max(map(len, lists))), np.int64)
+        for k, c in enumerate(lists):
+            cols[k, :len(c)] = c
+        return replace(self, kp_node=np.ascontiguousarray(nodes, np.int64),
+                       kp_off=np.ascontiguousarray(offsets, np.float64), cols=cols,
+                       ncols=np.array([len(c) for c in lists], np.int64))
 
     def args(self) -> tuple:
         return (self.parent, self.node_dof, self.ref, self.hinge, self.A0, self.A1, self.A2, self.Ct, self.Ca,
@@ -460,10 +472,11 @@ def _frames_last(root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, d: i
             np.ascontiguousarray(_f64(root_rot, (3, 3)).transpose(1, 2, 0)), np.ascontiguousarray(_f64(q, (d,)).T))
 
 
-def keypoints(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray) -> np.ndarray:
+def keypoints(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, *,
+              tree: Tree | None = None) -> np.ndarray:
     """The 18 keypoints float64 [B, 18, 3] (m, world) of B frames: root_pos [B, 3] m, root_rot [B, 3, 3],
-    q [B, d] rad / m."""
-    tree = Tree.of(fk)
+    q [B, d] rad / m; with ``tree`` (:meth:`Tree.with_points`) its K points [B, K, 3] instead."""
+    tree = tree or Tree.of(fk)
     P, Rr, Q = _frames_last(root_pos, root_rot, q, len(tree.dof_node))
     return np.ascontiguousarray(_keypoints(P, Rr, Q, *tree.args()).transpose(2, 0, 1))
 
@@ -480,7 +493,7 @@ def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.n
 
 
 def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, y: np.ndarray,
-                 iters: int, weights: Weights, free: np.ndarray | None = None
+                 iters: int, weights: Weights, free: np.ndarray | None = None, *, tree: Tree | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``iters`` Gauss-Newton steps per frame (:mod:`br_sdk.retargeting.polish`'s equations), float64.
 
@@ -488,15 +501,17 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
         root_pos: [B, 3] m, root_rot: [B, 3, 3], q: [B, d]: the start; y: [B, 18, 3] targets (m).
         weights: :class:`br_sdk.solve.weights.Weights` (keypoint weights, posture, joint bounds, damping).
         free: bool [6 + d] the unknowns solved for (default all).
+        tree: the points solved for (:meth:`Tree.with_points`; default the 18 keypoints, ``Tree.of(fk)``); y is
+            then [B, K, 3] and ``weights.w`` [K].
 
     Returns:
         (root_pos [B, 3], root_rot [B, 3, 3], q [B, d], kept [B] bool: the frames that kept their start).
     """
-    tree = Tree.of(fk)
+    tree = tree or Tree.of(fk)
     d = len(tree.dof_node)
     f = np.ones(6 + d, np.uint8) if free is None else np.asarray(free, np.uint8)
     P, Rr, Q = _frames_last(root_pos, root_rot, q, d)
-    Y = np.ascontiguousarray(_f64(y, (18, 3)).transpose(1, 2, 0))
+    Y = np.ascontiguousarray(_f64(y, (len(tree.kp_node), 3)).transpose(1, 2, 0))
     w = weights
     kept = _gauss_newton(P, Rr, Q, Y, w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps,
                          *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
