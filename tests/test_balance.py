@@ -72,7 +72,8 @@ def test_balance_needs_refine_and_sane_options(mini):
     with pytest.raises(BrSdkError, match="balance"):
         RetargetOptions(method="ik", balance=True).check()
     with pytest.raises(BrSdkError, match="level_feet"):
-        RetargetOptions(method="ik", level_feet=True).check()
+        RetargetOptions(method="ik", level_feet=True, plant_feet=False).check()
+    RetargetOptions(method="ik", level_feet=True).check()  # an alias of the planted-feet stage, on by default
     rm = _rocking(mini, 10)
     with pytest.raises(BrSdkError, match="balance"):
         balance_offsets(rm.qpos(), np.zeros((10, 2, 3)), np.array([0, 1]), np.ones((10, 2), bool), FPS, mini,

@@ -61,7 +61,8 @@ def _options(args: argparse.Namespace):
                           keyframe_steps=args.keyframe_steps, decoder=getattr(args, "decoder", None), ik_options=ik,
                           targets=getattr(args, "targets", "conformed"), device=device,
                           clearance=not getattr(args, "no_clearance", False), balance=getattr(args, "balance", False),
-                          level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"))
+                          level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"),
+                          plant_feet=not getattr(args, "no_plant_feet", False))
     opt.check()
     return opt
 
@@ -119,8 +120,11 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --refine: also shift the root so the zero-moment point stays over the feet in contact "
                         "(what the feasibility verdict needs; docs/physics.md)")
     p.add_argument("--level-feet", action="store_true",
-                   help="with --refine: support feet turned level on the floor (their heading kept), the root "
-                        "re-grounded (docs/execution.md)")
+                   help="accepted for compatibility, does nothing: support feet are planted flat by default "
+                        "(--no-plant-feet turns that off)")
+    p.add_argument("--no-plant-feet", action="store_true",
+                   help="skip the planted-feet stage, which puts each support sole flat on the floor where it landed "
+                        "(docs/execution.md)")
     p.add_argument("--no-clearance", action="store_true",
                    help="keep the method's raw output: skip the last stage, which separates interpenetrating limbs and "
                         "lifts the root where a geom is in the ground (docs/physics.md)")

@@ -7,8 +7,9 @@ Methods:
 - ``"ik"``: per-frame mink IK towards the robot-proportioned targets (:mod:`br_sdk.retargeting.ik`) — the oracle.
 
 Either may be followed by contact-aware refinement (``refine``, paper §3.3, :mod:`br_sdk.retargeting.refinement`),
-and then (``clearance``, on by default) by the clearance stage (:mod:`br_sdk.retargeting.clearance`): limbs apart and
-every geom above the floor, on the frames that need it.
+then (``plant_feet``, on by default) by the planted-feet stage (:mod:`br_sdk.retargeting.planted`: support soles flat
+on the floor, held where they landed), and then (``clearance``, on by default) by the clearance stage
+(:mod:`br_sdk.retargeting.clearance`): limbs apart and every geom above the floor, on the frames that need it.
 
 :class:`RetargetOptions` holds the choices, :class:`Retargeter` loads what they need once (the decoder) and retargets
 any number of motions for one robot, :func:`retarget_folder` walks a folder with one retargeter (resumable).
@@ -20,6 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
@@ -29,6 +32,7 @@ from br_sdk.retargeting.balance import BalanceOptions
 from br_sdk.retargeting.clearance import ClearanceOptions, clear
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, VARIANTS, Decoder, load_decoder
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
+from br_sdk.retargeting.planted import PlantOptions, plant_feet
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import RefineOptions
 from br_sdk.retargeting.refinement import refine as refine_motion
@@ -67,8 +71,12 @@ class RetargetOptions:
             keyframe stage, polish and refinement run on the CPU.
         balance: with ``refine``: the root also shifts so the zero-moment point stays over the feet in contact
             (:mod:`br_sdk.retargeting.balance`), which the feasibility verdict needs.
-        level_feet: with ``refine``: support feet turned level on the floor
-            (:attr:`br_sdk.retargeting.refinement.RefineOptions.level_feet`).
+        level_feet: accepted for compatibility, does nothing: the planted-feet stage (``plant_feet``) levels the
+            support feet, with or without ``refine``.
+        plant_feet: the planted-feet stage after the method and refinement (default on): on the support schedule's
+            frames each support sole flat on the floor, held where it landed
+            (:func:`br_sdk.retargeting.planted.plant_feet`); False keeps the earlier output.
+        plant_options: its :class:`br_sdk.retargeting.planted.PlantOptions` (None = the defaults).
         clearance: the clearance stage last (default on): frames whose limbs interpenetrate are corrected and the
             root lifted where a geom is in the ground (:func:`br_sdk.retargeting.clearance.clear`); False keeps the
             method's raw output.
@@ -92,6 +100,8 @@ class RetargetOptions:
     clearance: bool = True
     clearance_options: ClearanceOptions | None = None
     variant: str = "auto"
+    plant_feet: bool = True
+    plant_options: PlantOptions | None = None
 
     def check(self) -> None:
         """Refuse contradictory or out-of-range choices, naming the option and the fix."""
@@ -124,10 +134,17 @@ class RetargetOptions:
             raise DeviceError("the IK runs on the CPU", field="device", fix="use device auto or cpu with the IK")
         if device != "auto":
             resolve_device(device, field="device")  # a CUDA device this machine lacks fails here, not mid-folder
-        for name in ("balance", "level_feet"):
-            if getattr(self, name) and not self.refine:
-                raise BrSdkError(f"{name} is a step of the contact-aware refinement", field=name,
-                                 fix=f"add refine=True (CLI: --refine), or drop {name}")
+        if self.balance and not self.refine:
+            raise BrSdkError("balance is a step of the contact-aware refinement", field="balance",
+                             fix="add refine=True (CLI: --refine), or drop balance")
+        if self.level_feet and not self.plant_feet:
+            raise BrSdkError("level_feet is the planted-feet stage, which plant_feet=False turns off",
+                             field="level_feet", fix="drop level_feet (CLI: --level-feet) or --no-plant-feet")
+        if self.plant_options is not None:
+            if not isinstance(self.plant_options, PlantOptions):
+                raise BrSdkError("plant_options must be a br_sdk.retargeting.planted.PlantOptions",
+                                 field="plant_options")
+            self.plant_options.check()
         if self.clearance_options is not None:
             if not isinstance(self.clearance_options, ClearanceOptions):
                 raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
@@ -188,13 +205,18 @@ class Retargeter:
             result = retarget_ik(human, emb, options=opt.ik, progress=progress, targets=opt.targets)
             out, summary = result.motion, result.summary()
         if opt.refine:
-            refine_options = RefineOptions(balance=BalanceOptions() if opt.balance else None,
-                                           level_feet=opt.level_feet)
+            refine_options = RefineOptions(balance=BalanceOptions() if opt.balance else None)
             out = refine_motion(out, human, emb, refine_options, targets=opt.targets)
             summary |= {"refined": True, "contact_frames": int(out.extras["contacts"].any(1).sum()),
                         "support_frames": int(out.extras["support"].any(1).sum())}
             if opt.balance:
                 summary["balance_zmp_outside_frames"] = int(out.extras.get("balance_zmp_outside_frames", 0))
+        if opt.plant_feet:
+            t1 = time.perf_counter()
+            out = plant_feet(out, human, emb, opt.plant_options, targets=opt.targets)
+            summary |= {"planted_support_frames": int(out.extras["support"].any(1).sum()),
+                        "plant_root_dz_max_mm": 1000 * float(np.abs(out.extras["plant_root_dz"]).max(initial=0.0)),
+                        "plant_s": time.perf_counter() - t1}
         if opt.clearance:
             t1 = time.perf_counter()
             out = clear(out, emb, opt.clearance_options)
@@ -208,7 +230,8 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
              *, polish: int = 0, ik_options: IKOptions | None = None, progress: Progress | None = None,
              polish_above_mm: float = 0.0, precision: str = "auto", keyframe_steps: int | None = None,
              decoder: str | Path | None = None, targets: str = "conformed", device: str = "auto",
-             clearance: bool = True, balance: bool = False, level_feet: bool = False) -> RobotMotion:
+             clearance: bool = True, balance: bool = False, level_feet: bool = False,
+             plant_feet: bool = True) -> RobotMotion:
     """Retarget a human motion onto a robot (:class:`RetargetOptions` explains each option).
 
     Args:
@@ -223,7 +246,7 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     opt = RetargetOptions(method=method, refine=refine, polish=polish, polish_above_mm=polish_above_mm,
                           precision=precision, keyframe_steps=keyframe_steps, decoder=decoder,
                           ik_options=ik_options, targets=targets, device=device, clearance=clearance,
-                          balance=balance, level_feet=level_feet)
+                          balance=balance, level_feet=level_feet, plant_feet=plant_feet)
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
