@@ -6,6 +6,9 @@ Outputs are in the paper's units (mm, deg, %, 10 m/s³). Every function returns 
 nothing to measure (no contact frames, T too short) returns NaN.
 
 Exec SR and Exec MAMPJPE (a tracker executing the motion in MuJoCo) come from :mod:`br_sdk.physics`.
+
+The support-sole metrics (:func:`support_sole_metrics`) take the robot's sole contact points per foot instead: the
+tilt of the sole plane from the floor and the horizontal speed of the sole centre, over the support schedule's frames.
 """
 from __future__ import annotations
 
@@ -245,4 +248,67 @@ def compute_all(robot_keypoints: np.ndarray, target_keypoints: np.ndarray, fps: 
         "viol_pct": violation_rate(x[:, list(FEET), 2] if foot_heights is None else foot_heights, contacts),
         "fail65_pct": fail_rate(per_frame, 65.0),
         "fail100_pct": fail_rate(per_frame, 100.0),
+    }
+
+
+TILT_THRESHOLD_DEG = 5.0
+"""A support sole tilted more than this (deg) stands on an edge (``sole_tilt_over5_pct``)."""
+
+
+def sole_tilt_deg(points: np.ndarray) -> np.ndarray:
+    """Tilt of a sole, deg: the angle between the floor (z = 0) and the least-squares plane through the sole's
+    contact points (the normal is the smallest singular vector of the centred points).
+
+    Args:
+        points: [T, P, 3] metres, P ≥ 3 not collinear.
+
+    Returns:
+        float64 [T] degrees in [0, 90].
+    """
+    p = _f(points)
+    _, _, vt = np.linalg.svd(p - p.mean(axis=-2, keepdims=True))
+    return np.degrees(np.arccos(np.clip(np.abs(vt[..., 2, 2]), 0.0, 1.0)))
+
+
+def sole_speed(points: np.ndarray, support: np.ndarray, fps: float) -> np.ndarray:
+    """Horizontal speeds (m/s) of a sole's centre (the mean of its contact points) between consecutive frames that
+    are both support frames: ``‖c^{xy}_{t+1} − c^{xy}_t‖ · fps``.
+
+    Args:
+        points: [T, P, 3] metres; support: bool [T].
+
+    Returns:
+        float64 [n] m/s, one per pair of consecutive support frames.
+    """
+    c = _f(points).mean(axis=-2)[:, :2]
+    s = np.asarray(support, bool)
+    if len(c) < 2:
+        return np.zeros(0)
+    step = np.linalg.norm(c[1:] - c[:-1], axis=-1) * fps
+    return step[s[1:] & s[:-1]]
+
+
+def support_sole_metrics(left: np.ndarray, right: np.ndarray, support: np.ndarray, fps: float) -> dict[str, float]:
+    """Whether the support feet stand flat and still: over the support frames of both feet (pooled).
+
+    Args:
+        left, right: [T, P, 3] metres, each foot's sole contact points (``Embodiment.soles``, split per foot).
+        support: bool [T, 2] the support schedule (:func:`br_sdk.human.contacts.support_schedule`).
+        fps: frames per second.
+
+    Returns:
+        ``{"sole_tilt_median_deg", "sole_tilt_p90_deg", "sole_tilt_over5_pct"}`` (:func:`sole_tilt_deg` on support
+        frames: median, 90th percentile, % above :data:`TILT_THRESHOLD_DEG`) and ``{"sole_speed_median_m_s",
+        "sole_speed_p90_m_s"}`` (:func:`sole_speed`); NaN where there is no support frame (pair).
+    """
+    s = np.asarray(support, bool)
+    tilt = np.concatenate([sole_tilt_deg(p)[s[:, f]] for f, p in enumerate((left, right))])
+    speed = np.concatenate([sole_speed(p, s[:, f], fps) for f, p in enumerate((left, right))])
+    nan = math.nan
+    return {
+        "sole_tilt_median_deg": float(np.median(tilt)) if tilt.size else nan,
+        "sole_tilt_p90_deg": float(np.percentile(tilt, 90)) if tilt.size else nan,
+        "sole_tilt_over5_pct": float(100.0 * (tilt > TILT_THRESHOLD_DEG).mean()) if tilt.size else nan,
+        "sole_speed_median_m_s": float(np.median(speed)) if speed.size else nan,
+        "sole_speed_p90_m_s": float(np.percentile(speed, 90)) if speed.size else nan,
     }

@@ -21,6 +21,7 @@ import numpy as np
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation import metrics
+from br_sdk.human.contacts import support_schedule
 from br_sdk.human.loader import load_human_motion
 from br_sdk.physics.tracker import execute_clips
 from br_sdk.retargeting.ik import ik_targets
@@ -33,6 +34,8 @@ METRIC_UNITS: dict[str, str] = {
     "mampjpe_mm": "mm", "rte_mm": "mm", "tde_deg": "deg", "ede_deg": "deg", "jitter_10m_s3": "10 m/s³",
     "accel_mm_frame2": "mm/frame²", "fs_mm_frame": "mm/frame", "viol_pct": "%", "fail65_pct": "%",
     "fail100_pct": "%", "mampjpe_paper_mm": "mm", "tde_paper_deg": "deg", "ede_paper_deg": "deg",
+    "sole_tilt_median_deg": "deg", "sole_tilt_p90_deg": "deg", "sole_tilt_over5_pct": "%",
+    "sole_speed_median_m_s": "m/s", "sole_speed_p90_m_s": "m/s",
 }
 PAPER_KEYS = {"mampjpe_paper_mm": "mampjpe_mm", "tde_paper_deg": "tde_deg", "ede_paper_deg": "ede_deg"}
 """The metrics reported under both conventions: paper-convention key → the default (conformed) key."""
@@ -49,8 +52,10 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
 
     Returns:
         :func:`br_sdk.evaluation.metrics.compute_all`'s dict against the conformed targets, plus
-        ``mampjpe_paper_mm``, ``tde_paper_deg`` and ``ede_paper_deg`` against the paper's (keys in
-        :data:`METRIC_UNITS`; NaN where undefined).
+        ``mampjpe_paper_mm``, ``tde_paper_deg`` and ``ede_paper_deg`` against the paper's, and the support-sole
+        tilt and speed (:func:`br_sdk.evaluation.metrics.support_sole_metrics` over the support schedule of the
+        targets, :func:`br_sdk.human.contacts.support_schedule`) (keys in :data:`METRIC_UNITS`; NaN where
+        undefined).
     """
 
     emb = resolve_robot(robot)
@@ -60,7 +65,10 @@ def evaluate(robot_motion: RobotMotion | str | Path, motion: HumanMotion | str |
     x = robot_keypoints(rm, emb)
     y = ik_targets(human, emb)
     out = metrics.compute_all(x, y, human.fps, contacts=human.contacts, foot_heights=foot_heights(rm, emb))
-    return out | metrics.pose_errors(x, ik_targets(human, emb, targets="paper"), suffix="_paper")
+    out |= metrics.pose_errors(x, ik_targets(human, emb, targets="paper"), suffix="_paper")
+    soles = emb.soles(rm.root_pos, rm.root_quat, rm.dof_pos)
+    nl, _ = emb.sole_counts
+    return out | metrics.support_sole_metrics(soles[:, :nl], soles[:, nl:], support_schedule(human, y), human.fps)
 
 
 def frame_weighted_mean(rows: list[dict[str, float]], frames: list[int]) -> dict[str, float]:
