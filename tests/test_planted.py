@@ -1,0 +1,167 @@
+"""Planted feet: the support schedule, the stage on a decoded G1 walk (checked with MuJoCo's own FK), and the
+support-sole metrics on hand-computed soles."""
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+import br_sdk
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.evaluation import metrics
+from br_sdk.human.contacts import runs, support_schedule
+from br_sdk.human.generator import generate_clip
+from br_sdk.retargeting.clearance import clear
+from br_sdk.retargeting.ik import ik_targets
+from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+from br_sdk.retargeting.planted import plant_feet
+
+FPS = 30.0
+
+
+# ------------------------------------------------------------------------------------------- schedule
+def _still_human(contacts: np.ndarray) -> HumanMotion:
+    kp = np.zeros((len(contacts), 18, 3), np.float32)
+    return HumanMotion(kp, FPS, contacts=contacts)
+
+
+def test_the_schedule_has_no_short_phase_and_no_flicker_on_a_noisy_contact_signal():
+    rng = np.random.default_rng(0)
+    truth = (np.arange(300) // 20) % 2 == 0  # 0.67 s phases
+    noisy = np.stack([truth ^ (rng.random(300) < 0.1), ~truth ^ (rng.random(300) < 0.1)], 1)
+    s = support_schedule(_still_human(noisy))
+    min_frames = round(0.1 * FPS)
+    for f in range(2):
+        for mask in (s[:, f], ~s[:, f]):
+            inner = [(a, b) for a, b in runs(mask) if a > 0 and b < len(mask)]
+            assert inner and min(b - a for a, b in inner) >= min_frames
+        flicker = (s[1:-1, f] != s[:-2, f]) & (s[1:-1, f] != s[2:, f])
+        assert not flicker.any()
+    # and it still follows the signal, closer than the noisy signal itself
+    for f, want in ((0, truth), (1, ~truth)):
+        assert (s[:, f] == want).mean() > max(0.9, (noisy[:, f] == want).mean())
+
+
+def test_a_sliding_foot_in_contact_is_not_support():
+    n = 60
+    kp = np.zeros((n, 18, 3), np.float32)
+    from br_sdk.core.keypoints import FEET
+
+    kp[:, FEET[1], 0] = np.arange(n) * 1.0 / FPS  # right foot slides at 1 m/s
+    s = support_schedule(HumanMotion(kp, FPS, contacts=np.ones((n, 2), bool)))
+    assert s[:, 0].all() and not s[:, 1].any()
+
+
+# ------------------------------------------------------------------------------------------- the stage
+@pytest.fixture(scope="module")
+def g1_walk():
+    emb = br_sdk.get_robot("unitree_g1")
+    human = generate_clip("walk", seed=3, duration=4.0)
+    raw, _ = Retargeter(emb, RetargetOptions(plant_feet=False, clearance=False)).run(human)
+    out, _ = Retargeter(emb, RetargetOptions()).run(human)
+    return emb, human, raw, out
+
+
+def _mj_soles(emb, rm: RobotMotion):
+    """Per foot: (tilt deg [T], sole centre [T, 3], lowest contact point z [T]) by mj_kinematics and the sole link's
+    xmat, the sole plane fitted here to the spec's contact points."""
+    m = emb.model
+    d = mujoco.MjData(m)
+    qpos = np.concatenate([rm.root_pos, rm.root_quat, rm.dof_pos], 1).astype(np.float64)
+    out = []
+    for side in ("left", "right"):
+        pts = np.asarray(emb.spec.feet[side].contact_points, float)
+        centre = pts.mean(0)
+        normal = np.linalg.svd(pts - centre)[2][2]
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[side].link)
+        tilt, cen, low = [], [], []
+        for qp in qpos:
+            d.qpos[:] = qp
+            mujoco.mj_kinematics(m, d)
+            R, p = d.xmat[body].reshape(3, 3), d.xpos[body]
+            tilt.append(np.degrees(np.arccos(min(1.0, abs((R @ normal)[2])))))
+            cen.append(p + R @ centre)
+            low.append((p + pts @ R.T)[:, 2].min())
+        out.append((np.array(tilt), np.array(cen), np.array(low)))
+    return out
+
+
+def test_a_decoded_walk_stands_flat_and_still_on_its_support_soles(g1_walk):
+    emb, human, raw, out = g1_walk
+    support = support_schedule(human, ik_targets(human, emb))
+    assert support.any(0).all()
+    tilt, speed, low, raw_tilt = [], [], [], []
+    for f, ((t, c, lo), (t0, _, _)) in enumerate(zip(_mj_soles(emb, out), _mj_soles(emb, raw), strict=True)):
+        s = support[:, f]
+        tilt.append(t[s])
+        raw_tilt.append(t0[s])
+        low.append(lo[s])
+        both = s[1:] & s[:-1]
+        speed.append((np.linalg.norm(np.diff(c[:, :2], axis=0), axis=1) * FPS)[both])
+    tilt, speed, low, raw_tilt = map(np.concatenate, (tilt, speed, low, raw_tilt))
+    assert np.median(raw_tilt) > 3.0  # there was something to fix
+    assert np.median(tilt) <= 2.0
+    assert np.median(speed) <= 0.02
+    assert np.abs(low).max() <= 0.005
+    # the SDK's own metric agrees with this independent computation
+    soles = emb.soles(out.root_pos, out.root_quat, out.dof_pos)
+    nl, _ = emb.sole_counts
+    m = metrics.support_sole_metrics(soles[:, :nl], soles[:, nl:], support, FPS)
+    assert m["sole_tilt_median_deg"] == pytest.approx(np.median(tilt), abs=0.05)
+
+
+def test_a_floating_reference_comes_back_with_its_feet_on_the_floor(g1_walk):
+    emb, human, raw, _ = g1_walk
+    up = RobotMotion(raw.root_pos + np.float32([0, 0, 0.10]), raw.root_quat, raw.dof_pos, raw.fps, raw.joint_names,
+                     raw.robot, raw.spec_sha256)
+    planted = plant_feet(up, human, emb)
+    support = planted.extras["support"]
+    for f, (tilt, _, low) in enumerate(_mj_soles(emb, planted)):
+        s = support[:, f]
+        assert np.abs(low[s]).max() <= 0.005
+        assert np.median(tilt[s]) <= 2.0
+
+
+def test_turning_the_stage_off_gives_the_old_output_exactly(g1_walk):
+    emb, human, raw, _ = g1_walk
+    off, summary = Retargeter(emb, RetargetOptions(plant_feet=False)).run(human)
+    old = clear(raw, emb)
+    for a, b in ((off.root_pos, old.root_pos), (off.root_quat, old.root_quat), (off.dof_pos, old.dof_pos)):
+        np.testing.assert_array_equal(a, b)
+    assert "plant_s" not in summary
+
+
+# ------------------------------------------------------------------------------------------- metrics
+def _rectangle(n: int) -> np.ndarray:
+    return np.tile(np.array([[0.12, 0.03, 0.0], [0.12, -0.03, 0.0], [-0.05, 0.03, 0.0], [-0.05, -0.03, 0.0]]),
+                   (n, 1, 1))
+
+
+def test_the_tilt_of_a_sole_pitched_by_a_known_angle():
+    n = 10
+    a = np.radians(7.0)
+    pitch = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    c, s = np.cos(0.6), np.sin(0.6)
+    yaw = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    left = _rectangle(n) @ (yaw @ pitch).T + [0.3, 0.2, 0.01]  # tilted 7° whatever the heading
+    right = _rectangle(n)  # flat
+    support = np.zeros((n, 2), bool)
+    support[:, 0] = True
+    m = metrics.support_sole_metrics(left, right, support, FPS)
+    assert m["sole_tilt_median_deg"] == pytest.approx(7.0, abs=1e-6)
+    assert m["sole_tilt_over5_pct"] == 100.0
+    support[:, 1] = True
+    m = metrics.support_sole_metrics(left, right, support, FPS)
+    assert m["sole_tilt_over5_pct"] == 50.0
+
+
+def test_the_speed_of_a_sole_moving_at_a_known_speed():
+    n = 30
+    moving = _rectangle(n) + (np.arange(n) / FPS)[:, None, None] * np.array([0.03, 0.04, 0.2])  # 5 cm/s horizontally
+    support = np.zeros((n, 2), bool)
+    support[5:25, 0] = True  # 19 consecutive pairs
+    support[:, 1] = False
+    m = metrics.support_sole_metrics(moving, _rectangle(n), support, FPS)
+    assert m["sole_speed_median_m_s"] == pytest.approx(0.05, rel=1e-9)
+    assert m["sole_speed_p90_m_s"] == pytest.approx(0.05, rel=1e-9)
+    assert np.isnan(metrics.support_sole_metrics(moving, moving, np.zeros((n, 2), bool), FPS)["sole_tilt_p90_deg"])
