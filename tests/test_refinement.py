@@ -127,8 +127,8 @@ def test_retarget_with_refine_grounds_the_feet(mini):
     from br_sdk.human.generator import generate_clip
 
     human = generate_clip("walk", seed=1, duration=2.0)
-    plain = br_sdk.retarget(human, mini, method="ik", clearance=False)
-    refined = br_sdk.retarget(human, mini, method="ik", refine=True, clearance=False)
+    plain = br_sdk.retarget(human, mini, method="ik", clearance=False, plant_feet=False)
+    refined = br_sdk.retarget(human, mini, method="ik", refine=True, clearance=False, plant_feet=False)
     assert refined.extras["contacts"].shape == (human.num_frames, 2)
     a, b = br_sdk.evaluate(plain, human, mini), br_sdk.evaluate(refined, human, mini)
     assert b["viol_pct"] <= a["viol_pct"] + 1e-9

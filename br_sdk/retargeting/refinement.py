@@ -10,8 +10,9 @@ Given a robot motion and the human motion it came from (same frames and rate):
    contact foot is on the ground (z = 0): no floating, no penetration. Between contact frames the correction is
    interpolated linearly (held before the first and after the last), then smoothed over time.
 3. Support s: the support schedule (:func:`br_sdk.human.contacts.support_schedule` on the targets: in contact and
-   the target foot's horizontal speed ≤ τ_v, :attr:`RefineOptions.support_speed`, debounced), the one the planted-feet
-   stage and the metrics use: each run of support frames of a foot gets one anchor, the median horizontal position
+   the target foot's horizontal speed ≤ τ_v, :attr:`RefineOptions.support_speed`, debounced; the one the planted-feet
+   stage and the metrics use) where the robot's foot keypoint is also that slow (a foot the method swings fast is
+   not dragged to an anchor): each run of support frames of a foot gets one anchor, the median horizontal position
    over the run of its ankle and foot keypoints.
 4. Root horizontal correction: the mean over support feet of (anchor − foot keypoint), interpolated between
    support frames and smoothed like the height. With :attr:`RefineOptions.balance`, also the offset that keeps the
@@ -36,7 +37,7 @@ from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOINT_INDEX, SIDES
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.timeseries import smooth
-from br_sdk.human.contacts import detect_contacts, runs, support_schedule
+from br_sdk.human.contacts import detect_contacts, point_speed, runs, support_schedule
 from br_sdk.retargeting.balance import BalanceOptions, balance_offsets
 from br_sdk.retargeting.ik import ik_targets
 from br_sdk.robots.embodiment import Embodiment
@@ -105,7 +106,8 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
 
     # 3. support feet and the anchors of their ankle and foot keypoints
     kp = emb.keypoints(pos, quat, q).astype(np.float64)
-    support = support_schedule(motion, y, support_speed=opt.support_speed)
+    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
+    support = support_schedule(motion, y, support_speed=opt.support_speed) & (speed <= opt.support_speed)
     anchors = np.full((n, 2, 2, 2), np.nan)  # [T, foot, (ankle, foot), xy]
     for f, side in enumerate(SIDES):
         pts = [ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side]]
