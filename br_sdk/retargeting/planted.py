@@ -11,21 +11,25 @@ contact and not sliding, debounced), for each foot:
 2. **The target.** Per support phase, the sole's heading (yaw of u) and the horizontal position of m are held at
    their values over the phase (circular mean, median); the sole is flat (n vertical) and its lowest contact point
    on the floor (z = 0). The target positions of the contact points follow.
-3. **The root height.** On support frames the root moves vertically so that the lowest contact point of the lower
-   support foot is on the floor (interpolated between support frames, smoothed over time,
-   :attr:`PlantOptions.root_smoothing_s`); after the leg solve, what a leg cannot reach (a straight knee, a joint at
-   its limit) lowers or raises the root further, as a smooth envelope over time, and the legs are solved again
-   (:attr:`PlantOptions.rounds`).
+3. **The root.** The root moves with the support feet's ankles: on support frames by the mean over the support feet
+   of (the ankle where the planted sole puts it − where it is), interpolated between support frames and smoothed over
+   time (:attr:`PlantOptions.root_smoothing_s`), so a support leg keeps its shape and the body, not the knee, takes
+   up the foot's new height and place (a root translation costs no MAMPJPE). After the leg solve, what a leg cannot
+   reach (a straight knee, a joint at its limit) lowers or raises the root further, as a smooth envelope over time,
+   and the legs are solved again (:attr:`PlantOptions.rounds`).
 4. **The legs.** Batched damped Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton` on the sole contact
    points, :meth:`br_sdk.solve.kernels.Tree.with_points`) over that leg's joints only (the DoF that move its sole
-   link and not the torso), root and every other joint fixed, limits clamped: every support frame of a foot in one
+   link and not the torso), root and every other joint fixed, limits clamped, from the frame's angles and from the
+   leg's nominal ones (a straight knee is a singular start), whichever ends closer: every frame of a foot in one
    batch.
-5. **The blend.** Outside support, each leg's correction fades to zero over :attr:`PlantOptions.blend_s` after
-   lift-off and before touch-down (a raised-cosine ramp; a swing shorter than two ramps is interpolated between its
-   two ends), so touch-down and toe-off roll into and out of the flat sole without a jump.
+5. **Swing and blend.** A swing foot moves with the root (lifted where that would put a contact point under the
+   floor); within :attr:`PlantOptions.blend_s` of a support phase its target blends from the planted pose into that
+   (a raised cosine; a swing shorter than two blends goes from one planted pose to the next), so touch-down and
+   toe-off roll into and out of the flat sole without a jump. The leg solve runs on the frames that need it: support,
+   blend and lifted frames.
 
-Frames with no support are left alone apart from the interpolated root height. The output's ``extras`` hold
-``support`` [T, 2] (bool, the schedule) and ``plant_root_dz`` [T] (m, the root's vertical correction).
+The output's ``extras`` hold ``support`` [T, 2] (bool, the schedule) and ``plant_root_dz`` [T] (m, the root's
+vertical correction).
 """
 from __future__ import annotations
 
@@ -93,6 +97,7 @@ class Sole:
         index: slice of this foot's points in :meth:`Embodiment.soles`.
         dofs: bool [d], the leg joints the stage moves for this foot.
         tree: the compiled tree solving for this foot's contact points.
+        ankle: [3] m, the ankle keypoint in the sole frame (centre at m) at the nominal pose.
     """
 
     points: np.ndarray
@@ -101,6 +106,7 @@ class Sole:
     index: slice
     dofs: np.ndarray
     tree: kernels.Tree
+    ankle: np.ndarray
 
 
 def soles(emb: Embodiment) -> tuple[Sole, Sole]:
@@ -143,7 +149,10 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
         u /= np.linalg.norm(u)
         basis = np.stack([u, np.cross(n, u), n], 1)
         sole_tree = tree.with_points(nodes[idx], offsets[idx], np.tile(moving, (idx.stop - idx.start, 1)))
-        out.append(Sole(pts, centre, basis, idx, moving & ~torso, sole_tree))
+        # the ankle in the sole frame: R_sole = r0 · basis, the sole centre at r0 · centre + t0
+        r0, t0 = kabsch(pts, world0[idx])
+        ankle = basis.T @ (r0.T @ (kp0[KEYPOINT_INDEX[f"{side}_ankle"]] - t0) - centre)
+        out.append(Sole(pts, centre, basis, idx, moving & ~torso, sole_tree, ankle))
     emb._planted_soles = result = (out[0], out[1])
     return result
 
@@ -199,7 +208,8 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
 
     # 2. the planted targets of each foot's contact points, per support phase
     planted = np.full(world.shape, np.nan)
-    shift = np.zeros((n, 2, 2))  # [T, foot, xy]: held sole centre − current, on support frames
+    shift = np.zeros((n, 2, 3))  # [T, foot, xyz]: planted ankle − current ankle, on support frames
+    ankles = kernels.keypoints(emb.fk, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
     for f, sole in enumerate(sides):
         R, c = sole_poses(emb, world[:, sole.index], sole)
         yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
@@ -207,18 +217,18 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
         for a, b in runs(support[:, f]):
             y = np.arctan2(np.sin(yaw[a:b]).mean(), np.cos(yaw[a:b]).mean())
             cy, sy = np.cos(y), np.sin(y)
-            pts = local @ np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]).T
+            turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            pts = local @ turn.T
             centre = np.r_[np.median(c[a:b, :2], axis=0), -pts[:, 2].min()]
             planted[a:b, sole.index] = centre + pts
-            shift[a:b, f] = centre[:2] - c[a:b, :2]
+            shift[a:b, f] = centre + turn @ sole.ankle - ankles[a:b, f]
 
-    # 3. the root: horizontally by the support feet's mean shift, vertically so that the lower support foot's
-    # lowest contact point is on the floor (interpolated between support frames, smoothed)
+    # 3. the root follows the support feet's ankles (the mean over support feet of planted − current ankle,
+    # interpolated between support frames, smoothed): the support legs keep their shape, the body moves
     count = support.sum(1)
-    dxy = np.where(count[:, None] > 0, shift.sum(1) / np.maximum(count, 1)[:, None], np.nan)
-    dxy = np.stack([smooth(_fill(dxy[:, i]), sigma) for i in range(2)], 1)
-    low = np.where(support, np.stack([world[:, s.index, 2].min(1) for s in sides], 1), np.inf).min(1)
-    dz = smooth(_fill(np.where(any_support, -low, np.nan)), sigma)
+    move = np.where(count[:, None] > 0, shift.sum(1) / np.maximum(count, 1)[:, None], np.nan)
+    move = np.stack([smooth(_fill(move[:, i]), sigma) for i in range(3)], 1)
+    dxy, dz = move[:, :2], move[:, 2]
 
     ramp = max(1, round(opt.blend_s * fps))
     q = q0.copy()
