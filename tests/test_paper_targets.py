@@ -157,11 +157,11 @@ def test_ik_in_paper_mode_is_as_good_as_a_plain_position_ik_on_the_papers_target
 
     emb = _robot("unitree_g1")
     human = br_sdk.load_motion(shared_or_skip("motions", "bvh", "cmu_02_01.bvh"), fps=10)
-    ours = br_sdk.evaluate(br_sdk.retarget(human, emb, method="ik", targets="paper"), human, emb)
+    ours = br_sdk.evaluate(br_sdk.retarget(human, emb, method="ik", targets="paper", plant_feet=False), human, emb)
     y = ik_targets(human, emb, targets="paper")
     plain = mampjpe(_plain_position_ik(emb, y), y)
     assert ours["mampjpe_paper_mm"] <= 1.05 * plain, (ours["mampjpe_paper_mm"], plain)
-    conformed = br_sdk.evaluate(br_sdk.retarget(human, emb, method="ik"), human, emb)
+    conformed = br_sdk.evaluate(br_sdk.retarget(human, emb, method="ik", plant_feet=False), human, emb)
     assert ours["mampjpe_paper_mm"] < conformed["mampjpe_paper_mm"]  # aiming at the paper's targets pays off
 
 

@@ -42,8 +42,8 @@ def test_retarget_json_and_replay(capsys, human_file, mini_registered, tmp_path)
     path, kp = human_file
     out = tmp_path / "robot.npz"
     doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(out),
-                            "--json", "--no-clearance"])  # the IK's own output (the clearance stage: test_clearance)
-    assert "clearance_s" not in doc
+                            "--json", "--no-clearance", "--no-plant-feet"])  # the IK's own output (the clearance
+    assert "clearance_s" not in doc and "plant_s" not in doc  # stage: test_clearance; planted feet: test_planted)
     assert doc["frames"] == 45 and doc["fps"] == 30.0 and doc["robot"] == "mini_humanoid"
     assert doc["frames_per_s"] > 0 and doc["cap_hit_frames"] == 0 and doc["cap_hit_frame_indices"] == []
     assert doc["ik_residual_mm_mean"] < 2.0 and doc["ik_residual_mm_max"] >= doc["ik_residual_mm_mean"]
@@ -98,9 +98,11 @@ def test_retarget_reports_cap_hits(capsys, human_file, tmp_path):
 def test_evaluate_json_retarget_and_existing_motion(capsys, human_file, tmp_path):
     path, _ = human_file
     doc = run_json(capsys, ["evaluate", str(path), "--robot", "mini_humanoid", "--method", "ik", "--json",
-                            "--out", str(tmp_path / "e.npz"), "--no-clearance"])
+                            "--out", str(tmp_path / "e.npz"), "--no-clearance", "--no-plant-feet"])
     m = doc["metrics"]
-    assert {"mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fail65_pct", "fail100_pct"} <= set(m)
+    assert {"mampjpe_mm", "rte_mm", "jitter_10m_s3", "accel_mm_frame2", "fail65_pct", "fail100_pct",
+            "sole_tilt_median_deg", "sole_tilt_p90_deg", "sole_tilt_over5_pct", "sole_speed_median_m_s",
+            "sole_speed_p90_m_s"} <= set(m)
     assert m["mampjpe_mm"] < 2.0 and m["fail65_pct"] == 0.0
     assert doc["ik"]["cap_hit_frames"] == 0 and doc["frames"] == 45
     doc2 = run_json(capsys, ["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "e.npz"),
