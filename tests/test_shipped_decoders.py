@@ -83,7 +83,8 @@ def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
     runs = {}
     for p in ("float32", "bfloat16"):
         out = tmp_path / f"{p}.npz"
-        assert main(["retarget", str(src), "--robot", "unitree_g1", "--precision", p, "--out", str(out), "--json"]) == 0
+        assert main(["retarget", str(src), "--robot", "unitree_g1", "--precision", p, "--out", str(out), "--json",
+                     "--no-plant-feet"]) == 0
         assert json.loads(capsys.readouterr().out)["precision"] == p
         runs[p] = br_sdk.RobotMotion.load(out).dof_pos
     want = load_decoder("unitree_g1", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
@@ -106,7 +107,7 @@ def test_retarget_cli_keyframe_steps(tmp_path, capsys):
     for steps in (0, KEYFRAME_STEPS):
         out = tmp_path / f"k{steps}.npz"
         assert main(["retarget", str(src), "--robot", "unitree_g1", "--keyframe-steps", str(steps), "--precision",
-                     "float32", "--out", str(out), "--json", "--no-clearance"]) == 0
+                     "float32", "--out", str(out), "--json", "--no-clearance", "--no-plant-feet"]) == 0
         assert json.loads(capsys.readouterr().out)["keyframe_steps"] == steps
         rm = br_sdk.RobotMotion.load(out)
         err[steps] = mampjpe(robot_keypoints(rm, emb), emb.targets(human.keypoints))
@@ -144,7 +145,7 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     assert doc["frames"] == motion.num_frames
     acc = doc["accuracy"]
     for method in ("decoder", "ik"):  # the same outputs retargeted and scored again here
-        out = br_sdk.retarget(motion, "unitree_g1", method=method, clearance=False)
+        out = br_sdk.retarget(motion, "unitree_g1", method=method, clearance=False, plant_feet=False)
         assert acc[method]["mampjpe_mm"] == pytest.approx(br_sdk.evaluate(out, motion, "unitree_g1")["mampjpe_mm"],
                                                           rel=1e-6)
     ik = acc["ik"]["mampjpe_mm"]

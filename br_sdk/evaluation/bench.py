@@ -59,24 +59,26 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     ``device``: ``cpu`` (default) or a CUDA device (``cuda``, ``cuda:N``, ``auto`` with a GPU) for the ``cuda``
     figures; the CPU figures are measured either way, with the network on the CPU.
 
-    The ratio compares the methods: both run without the clearance stage, which comes after either method and is
-    the same code for both (:mod:`br_sdk.retargeting.clearance`); its time on the decoder's output of the same
+    The ratio compares the methods: both run without the planted-feet and clearance stages, which come after either
+    method and are the same code for both (:mod:`br_sdk.retargeting.planted`,
+    :mod:`br_sdk.retargeting.clearance`); its time on the decoder's output of the same
     motion is reported beside them (``clearance_ms``, ``clearance_fixed_frames``) together with the frames/s of
     decoder + clearance and IK + clearance (``*_with_clearance``), from the same run."""
     gpu = resolve_device(check_device(device, field="--device"), field="--device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
-    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False, variant=variant))
+    bare = {"clearance": False, "plant_feet": False}  # the method alone
+    default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", **bare, variant=variant))
     dec = default.decoder
     decoders = {"default": default,
                 "network": Retargeter(robot, RetargetOptions(decoder=decoder, keyframe_steps=0, device="cpu",
-                                                             clearance=False, variant=dec.variant))}
+                                                             **bare, variant=dec.variant))}
     if dec.active_precision != "float32":
         decoders["float32"] = Retargeter(robot, RetargetOptions(decoder=decoder, precision="float32", device="cpu",
-                                                                clearance=False, variant=dec.variant))
+                                                                **bare, variant=dec.variant))
     if dec.variant == "distilled":
-        decoders["full"] = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", clearance=False,
+        decoders["full"] = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", **bare,
                                                              variant="full"))
-    ik = Retargeter(robot, RetargetOptions(method="ik", clearance=False))
+    ik = Retargeter(robot, RetargetOptions(method="ik", **bare))
     reps: dict[str, list[float]] = {k: [] for k in decoders}
     outs = {k: d.run(motion)[0] for k, d in decoders.items()}  # warm; the outputs the timed passes repeat
     ik.run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))  # warm, as above
