@@ -136,9 +136,10 @@ class _SeparationQP:
                                    np.zeros(n + 2 * k, dtype=np.int32))
         return x[:n] if flag >= 1 else None
 
-    def solve(self, qpos: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, qpos: np.ndarray, start: np.ndarray | None = None, hold: np.ndarray | None = None
+              ) -> np.ndarray:
         """qpos [7 + d] → qpos with the joints moved until no contact is deeper than ``allowed_depth`` (or
-        ``iters`` steps).
+        ``iters`` steps); ``hold`` (bool [d]): joints left where they are.
 
         The objective is the keypoint motion away from ``qpos`` (not from the last iterate), so ``start`` (a qpos to
         begin from, e.g. a neighbouring frame's correction applied to this one) changes the work, not the answer."""
@@ -173,6 +174,8 @@ class _SeparationQP:
             step = opt.max_step
             bu = np.minimum(self.upper - qj, step)
             bl = np.maximum(self.lower - qj, -step)
+            if hold is not None:
+                bu, bl = np.where(hold, 0.0, bu), np.where(hold, 0.0, bl)
             x = self._step(H, f, A, lo, bl, bu)
             if x is None:
                 break
@@ -261,7 +264,8 @@ def _leg_columns(emb: Embodiment, checker: CollisionChecker) -> list[np.ndarray]
     return out
 
 
-def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions | None = None) -> RobotMotion:
+def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions | None = None, *,
+          hold: np.ndarray | None = None) -> RobotMotion:
     """The motion with its limbs apart and above the floor (module docstring); frames that need nothing are left
     exactly as they are.
 
@@ -269,6 +273,8 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
         robot_motion: a motion of ``emb`` (any length, any rate).
         emb: its embodiment.
         options: :class:`ClearanceOptions`.
+        hold: bool [T, d], joints the QP leaves where they are on each frame (the planted stage's support legs:
+            :func:`br_sdk.retargeting.planted.held_joints`); None = none.
 
     Returns:
         A new :class:`RobotMotion` with ``extras["clearance_lift"]`` [T] (m) and ``extras["clearance_fixed"]`` [T]
@@ -280,6 +286,11 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
     checker = collision_checker(emb)
     qpos = robot_motion.qpos().astype(np.float64)
     T = len(qpos)
+    if hold is not None:
+        hold = np.asarray(hold, bool)
+        if hold.shape != (T, qpos.shape[1] - 7):
+            raise BrSdkError(f"hold must be [T, d] = [{T}, {qpos.shape[1] - 7}], got {list(hold.shape)}",
+                             field="hold")
     sigma = opt.lift_smoothing_s * robot_motion.fps
     # the root comes up by what both legs (or any other limb) need; a single leg's extra depth is the QP's
     depth, selfpen, _ = checker.check(qpos)
@@ -299,17 +310,19 @@ def clear(robot_motion: RobotMotion, emb: Embodiment, options: ClearanceOptions 
             for n, t in enumerate(at):  # each frame starts from the previous anchor's correction
                 start = None if n == 0 else np.r_[qpos[t, :7], np.clip(qpos[t, 7:] + solved[n - 1], qp.lower,
                                                                       qp.upper)]
-                solved[n] = qp.solve(qpos[t], start)[7:] - qpos[t, 7:]
+                solved[n] = qp.solve(qpos[t], start, None if hold is None else hold[t])[7:] - qpos[t, 7:]
             span = np.arange(a, b)
             delta[a:b] = np.stack([np.interp(span, at, solved[:, j]) for j in range(delta.shape[1])], axis=1)
         delta = smooth(delta, opt.smoothing_s * robot_motion.fps)
+        if hold is not None:
+            delta[hold] = 0.0  # interpolation and smoothing leak into held frames
         touched = np.flatnonzero(np.abs(delta).max(1) > 0)
         qpos[touched, 7:] = np.clip(qpos[touched, 7:] + delta[touched], qp.lower, qp.upper)
         fixed[touched] = True
         ground[touched], selfpen[touched], _ = checker.depths(qpos[touched])
         bad = (selfpen > opt.fix_depth) | (ground > opt.fix_depth)
     for t in np.flatnonzero(bad):  # what the smoothed rounds left: solved frame by frame
-        qpos[t] = qp.solve(qpos[t])
+        qpos[t] = qp.solve(qpos[t], hold=None if hold is None else hold[t])
         fixed[t] = True
         ground[t] = checker.depths(qpos[t:t + 1])[0][0]
     rest_lift = _envelope(np.maximum(ground - opt.allowed_depth, 0.0), sigma)  # whatever is left: the root
