@@ -8,8 +8,9 @@ kick; 6 s at 30 fps, seed 0) and every BVH file in ``--bvh`` (default ``../share
 
 For each robot, method and motion the method runs once without the stage and without clearance; then the default
 pipeline's tail is applied to that output with and without the stage (``clear(out)`` and
-``clear(plant_feet(out))``, the order ``Retargeter`` uses). Over the support schedule's frames
-(:func:`br_sdk.human.contacts.support_schedule` on the targets), pooled over the motions of a set (generated, bvh):
+``clear(plant_feet(out), hold=...)``, as ``Retargeter`` does: clearance leaves the support legs alone). Over the
+support schedule's frames (:func:`br_sdk.human.contacts.support_schedule` on the targets), pooled over the motions
+of a set (generated, bvh):
 
 - ``tilt_med`` / ``tilt_p90``: the angle (deg) between each support sole's contact-point plane and the floor
   (:func:`br_sdk.evaluation.metrics.sole_tilt_deg`), median and 90th percentile; ``over5``: % of them above 5°;
@@ -55,7 +56,7 @@ def main() -> int:
     from br_sdk.retargeting.clearance import clear
     from br_sdk.retargeting.ik import ik_targets
     from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
-    from br_sdk.retargeting.planted import plant_feet
+    from br_sdk.retargeting.planted import held_joints, plant_feet
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robots", nargs="*")
@@ -83,7 +84,8 @@ def main() -> int:
                 row = {"robot": robot, "method": method, "set": group, "motion": name, "frames": motion.num_frames,
                        "support_frames": int(support.any(1).sum()), "plant_s": seconds}
                 acc = pooled[(robot, method, group)]
-                for tag, rm in (("before", clear(raw, emb)), ("after", clear(planted, emb))):
+                after = clear(planted, emb, hold=held_joints(planted, emb))
+                for tag, rm in (("before", clear(raw, emb)), ("after", after)):
                     tilt, speed = _sole_stats(emb, rm, support, motion.fps)
                     row[f"mampjpe_mm_{tag}"] = br_sdk.evaluate(rm, motion, emb)["mampjpe_mm"]
                     row[f"tilt_med_deg_{tag}"] = float(np.median(tilt)) if tilt.size else None

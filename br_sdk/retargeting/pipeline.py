@@ -32,7 +32,7 @@ from br_sdk.retargeting.balance import BalanceOptions
 from br_sdk.retargeting.clearance import ClearanceOptions, clear
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, PRECISIONS, VARIANTS, Decoder, load_decoder
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
-from br_sdk.retargeting.planted import PlantOptions, plant_feet
+from br_sdk.retargeting.planted import PlantOptions, held_joints, plant_feet
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import RefineOptions
 from br_sdk.retargeting.refinement import refine as refine_motion
@@ -219,7 +219,7 @@ class Retargeter:
                         "plant_s": time.perf_counter() - t1}
         if opt.clearance:
             t1 = time.perf_counter()
-            out = clear(out, emb, opt.clearance_options)
+            out = clear(out, emb, opt.clearance_options, hold=held_joints(out, emb) if opt.plant_feet else None)
             summary |= {"clearance_fixed_frames": int(out.extras["clearance_fixed"].sum()),
                         "clearance_lift_max_mm": 1000 * float(out.extras["clearance_lift"].max(initial=0.0)),
                         "clearance_s": time.perf_counter() - t1}

@@ -157,6 +157,19 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
     return result
 
 
+def held_joints(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
+    """bool [T, d]: each support foot's leg joints on its support frames (``extras["support"]`` of
+    :func:`plant_feet`'s output): what a later stage must not move to keep the planted soles (the clearance stage's
+    ``hold``). All False when the motion has no schedule."""
+    support = robot_motion.extras.get("support")
+    out = np.zeros((robot_motion.num_frames, emb.dof), bool)
+    if support is None:
+        return out
+    for f, sole in enumerate(soles(emb)):
+        out |= np.asarray(support, bool)[:, f, None] & sole.dofs[None]
+    return out
+
+
 def sole_poses(emb: Embodiment, world: np.ndarray, sole: Sole) -> tuple[np.ndarray, np.ndarray]:
     """Sole-frame poses from world contact points ``world`` [T, P, 3] (this foot's, m): (rotation [T, 3, 3] world
     from sole frame, centre [T, 3] m)."""
