@@ -8,9 +8,10 @@ contact and not sliding, debounced), for each foot:
 1. **The sole.** The plane through the spec's ``feet.<side>.contact_points`` (link frame): centre m (their mean),
    normal n (least-squares, pointing up at the nominal pose) and forward axis u (the points' long axis, heel → toe).
    Its pose on a frame is the link's, fitted to the world contact points (Kabsch).
-2. **The target.** Per support phase, the sole's heading (yaw of u) and the horizontal position of m are held at
-   their values over the phase (circular mean, median); the sole is flat (n vertical) and its lowest contact point
-   on the floor (z = 0). The target positions of the contact points follow.
+2. **The target.** Per support phase, the sole's heading (yaw of u) and the horizontal position of the foot's ankle
+   keypoint are held at their values over the phase (circular mean, median); the sole is flat (n vertical, turned
+   about the ankle) and its lowest contact point on the floor (z = 0). The target positions of the contact points
+   follow.
 3. **The root.** The root moves with the support feet's ankles: on support frames by the mean over the support feet
    of (the ankle where the planted sole puts it − where it is), interpolated between support frames and smoothed over
    time (:attr:`PlantOptions.root_smoothing_s`), so a support leg keeps its shape and the body, not the knee, takes
@@ -224,7 +225,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     shift = np.zeros((n, 2, 3))  # [T, foot, xyz]: planted ankle − current ankle, on support frames
     ankles = kernels.keypoints(emb.fk, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
     for f, sole in enumerate(sides):
-        R, c = sole_poses(emb, world[:, sole.index], sole)
+        R, _ = sole_poses(emb, world[:, sole.index], sole)
         yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
         local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
         for a, b in runs(support[:, f]):
@@ -232,9 +233,10 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
             cy, sy = np.cos(y), np.sin(y)
             turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
             pts = local @ turn.T
-            centre = np.r_[np.median(c[a:b, :2], axis=0), -pts[:, 2].min()]
+            ankle = turn @ sole.ankle  # the flat sole turns about the ankle, held where it stood
+            centre = np.r_[np.median(ankles[a:b, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
             planted[a:b, sole.index] = centre + pts
-            shift[a:b, f] = centre + turn @ sole.ankle - ankles[a:b, f]
+            shift[a:b, f] = centre + ankle - ankles[a:b, f]
 
     # 3. the root follows the support feet's ankles (the mean over support feet of planted − current ankle,
     # interpolated between support frames, smoothed): the support legs keep their shape, the body moves
