@@ -225,7 +225,8 @@ def test_adapt_installs_its_decoder_and_retarget_uses_it(mini_spec, tmp_path, mo
     save_motion_npz(generate_clip("wave", seed=4, duration=2.0), src)
     want = load_decoder(run / "decoder.safetensors", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
     assert main(["retarget", str(src), "--robot", "mini_humanoid", "--precision", "float32", "--out",
-                 str(tmp_path / "a.npz"), "--json", "--no-clearance"]) == 0
+                 str(tmp_path / "a.npz"), "--json", "--no-clearance",
+                 "--no-plant-feet"]) == 0
     capsys.readouterr()
     np.testing.assert_array_equal(br_sdk.RobotMotion.load(tmp_path / "a.npz").dof_pos, want)
 
@@ -234,7 +235,8 @@ def test_adapt_installs_its_decoder_and_retarget_uses_it(mini_spec, tmp_path, mo
         load_decoder("mini_humanoid")
     assert "--decoder runs/adapt_mini_humanoid/decoder.safetensors" in e.value.line()
     assert main(["retarget", str(src), "--robot", "mini_humanoid", "--decoder", "runs/adapt_mini_humanoid",
-                 "--precision", "float32", "--out", str(tmp_path / "b.npz"), "--json", "--no-clearance"]) == 0
+                 "--precision", "float32", "--out", str(tmp_path / "b.npz"), "--json", "--no-clearance",
+                 "--no-plant-feet"]) == 0
     capsys.readouterr()
     np.testing.assert_array_equal(br_sdk.RobotMotion.load(tmp_path / "b.npz").dof_pos, want)
     assert main(["install-decoder", str(run / "decoder.safetensors"), "--json"]) == 0

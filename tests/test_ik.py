@@ -235,7 +235,7 @@ def test_retarget_and_evaluate_api(mini):
     import br_sdk
 
     human, qpos = human_from_robot(mini, n=45)
-    rm = br_sdk.retarget(human, mini, method="ik", clearance=False)  # the IK's own output
+    rm = br_sdk.retarget(human, mini, method="ik", clearance=False, plant_feet=False)  # the IK's own output
     assert isinstance(rm, RobotMotion) and rm.num_frames == 45 and rm.fps == 30.0
     assert rm.joint_names == mini.joint_names and rm.robot == mini.name
     m = br_sdk.evaluate(rm, human, mini)
