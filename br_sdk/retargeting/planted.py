@@ -53,6 +53,10 @@ from br_sdk.robots.motion_checks import check_match
 from br_sdk.solve import kernels
 from br_sdk.solve.weights import Weights
 
+RELAX_PASSES = 6
+"""Leg solves, after the root's rounds, in which a support foot the leg still misses sideways (a joint at its limit,
+a leg without an ankle roll) is moved to where the leg reaches: flat and on the floor first, in place second."""
+
 
 @dataclass(frozen=True)
 class PlantOptions:
@@ -252,6 +256,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
         p = pos + move
         q = q0.copy()
         err = np.full((n, 2), np.nan)
+        side = np.zeros((n, 2, 2))  # [T, foot, xy]: horizontal residual of the sole centre
         for f, sole in enumerate(sides):
             # 4. swing: the foot moves with the root, lifted where that would put it under the floor; near a
             # support phase it blends into the planted pose
@@ -266,13 +271,29 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
             q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q0[fr], goal[fr], opt.iters)[:, cols]
             on = np.flatnonzero(support[:, f])
             if len(on):
-                err[on, f] = (_points(emb, sole, p[on], rot[on], q[on]) - goal[on])[..., 2].mean(1)
+                res = (_points(emb, sole, p[on], rot[on], q[on]) - goal[on]).mean(1)
+                err[on, f], side[on, f] = res[:, 2], res[:, :2]
+            for _ in range(RELAX_PASSES if rnd == opt.rounds - 1 and len(on) else 0):
+                # what no root move fixed: the foot gives up a little of its place and heading, never its
+                # flatness: the target becomes the flat pose where the leg got to
+                got = _points(emb, sole, p[on], rot[on], q[on])
+                R, c = sole_poses(emb, got, sole)
+                miss = (np.abs(got - goal[on]).max((1, 2)) > 1e-3) & (R[:, 2, 2] < np.cos(np.radians(0.5)))
+                if not miss.any():
+                    break
+                fr = on[miss]
+                goal[fr] = _flat(sole, np.arctan2(R[miss, 1, 0], R[miss, 0, 0]), c[miss, :2])
+                q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q[fr], goal[fr], opt.iters)[:, cols]
         if rnd == opt.rounds - 1:
             break
         # what the legs could not reach: the root follows, as a smooth envelope over time
+        # a leg at a joint limit (a hip roll, a straight knee) misses its foot sideways: the root moves across
+        count = support.sum(1)
+        miss = np.where(count[:, None] > 0, side.sum(1) / np.maximum(count, 1)[:, None], np.nan)
+        dxy = dxy - np.stack([smooth(_fill(miss[:, i]), sigma) for i in range(2)], 1)
         e = np.nan_to_num(err, nan=0.0)
         down, up = e.max(1).clip(0), (-e.min(1)).clip(0)
-        if max(down.max(), up.max()) < 1e-4:
+        if max(down.max(), up.max(), np.nanmax(np.abs(miss), initial=0.0)) < 1e-4:
             break
         dz += _envelope(up, sigma) - _envelope(down, sigma)
 
@@ -300,6 +321,17 @@ def _solve(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.
                                w, free, tree=sole.tree)[2]
     err = ((_points(emb, sole, np.r_[pos, pos], np.r_[rot, rot], out) - np.r_[goal, goal]) ** 2).sum((1, 2))
     return np.where((err[:b] <= err[b:])[:, None], out[:b], out[b:])
+
+
+def _flat(sole: Sole, yaw: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """[B, P, 3] contact points (m) of the flat sole with heading ``yaw`` [B] (rad) and centre ``xy`` [B, 2] (m),
+    its lowest point on the floor."""
+    local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    pts = np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1],
+                    np.broadcast_to(local[:, 2], (len(yaw), len(local)))], -1)
+    pts[..., 2] -= pts[..., 2].min(1, keepdims=True)
+    return pts + np.c_[xy, np.zeros(len(xy))][:, None]
 
 
 def _points(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray) -> np.ndarray:
