@@ -17,7 +17,8 @@ contact and not sliding, debounced), for each foot:
    time (:attr:`PlantOptions.root_smoothing_s`), so a support leg keeps its shape and the body, not the knee, takes
    up the foot's new height and place (a root translation costs no MAMPJPE). After the leg solve, what a leg cannot
    reach (a straight knee, a joint at its limit) lowers or raises the root further, as a smooth envelope over time,
-   and the legs are solved again (:attr:`PlantOptions.rounds`).
+   or moves it sideways, and the legs are solved again (:attr:`PlantOptions.rounds`); a foot still missed after
+   that gives up place and heading, never flatness (:data:`RELAX_PASSES`).
 4. **The legs.** Batched damped Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton` on the sole contact
    points, :meth:`br_sdk.solve.kernels.Tree.with_points`) over that leg's joints only (the DoF that move its sole
    link and not the torso), root and every other joint fixed, limits clamped, from the frame's angles and from the
