@@ -17,8 +17,9 @@ contact and not sliding, debounced), for each foot:
    time (:attr:`PlantOptions.root_smoothing_s`), so a support leg keeps its shape and the body, not the knee, takes
    up the foot's new height and place (a root translation costs no MAMPJPE). After the leg solve, what a leg cannot
    reach (a straight knee, a joint at its limit) lowers or raises the root further, as a smooth envelope over time,
-   or moves it sideways, and the legs are solved again (:attr:`PlantOptions.rounds`); a foot still missed after
-   that gives up place and heading, never flatness (:data:`RELAX_PASSES`).
+   or moves it sideways, and the legs are solved again (:attr:`PlantOptions.rounds`); a foot still not flat after
+   that gives up its heading, then its place, never its flatness (:data:`RELAX_PASSES`: the sole's centre and
+   normal alone).
 4. **The legs.** Batched damped Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton` on the sole contact
    points, :meth:`br_sdk.solve.kernels.Tree.with_points`) over that leg's joints only (the DoF that move its sole
    link and not the torso), root and every other joint fixed, limits clamped, from the frame's angles and from the
@@ -54,9 +55,12 @@ from br_sdk.robots.motion_checks import check_match
 from br_sdk.solve import kernels
 from br_sdk.solve.weights import Weights
 
-RELAX_PASSES = 6
-"""Leg solves, after the root's rounds, in which a support foot the leg still misses sideways (a joint at its limit,
-a leg without an ankle roll) is moved to where the leg reaches: flat and on the floor first, in place second."""
+RELAX_PASSES = 3
+"""Leg solves, after the root's rounds, for a support foot the leg cannot put flat with its held heading (a joint at
+its limit, a leg without an ankle roll): the sole's centre and normal only (heading free), first at its held place,
+then where the leg got to: flat and on the floor first, in place second."""
+AXIS = 0.1
+"""Length (m) of the sole-normal segment those solves match."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,7 @@ class Sole:
         dofs: bool [d], the leg joints the stage moves for this foot.
         tree: the compiled tree solving for this foot's contact points.
         ankle: [3] m, the ankle keypoint in the sole frame (centre at m) at the nominal pose.
+        axis_tree: the compiled tree solving for the sole's centre and a point :data:`AXIS` above it.
     """
 
     points: np.ndarray
@@ -113,6 +118,7 @@ class Sole:
     dofs: np.ndarray
     tree: kernels.Tree
     ankle: np.ndarray
+    axis_tree: kernels.Tree
 
 
 def soles(emb: Embodiment) -> tuple[Sole, Sole]:
@@ -155,10 +161,15 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
         u /= np.linalg.norm(u)
         basis = np.stack([u, np.cross(n, u), n], 1)
         sole_tree = tree.with_points(nodes[idx], offsets[idx], np.tile(moving, (idx.stop - idx.start, 1)))
+        # the sole's normal axis (its centre and a point AXIS above it, in the node frame of the contact points):
+        # matching those two fixes position and flatness and leaves the heading free
+        rn, tn = kabsch(pts, offsets[idx])
+        axis_off = np.stack([rn @ centre + tn, rn @ (centre + AXIS * n) + tn])
+        axis_tree = tree.with_points(nodes[idx][:2], axis_off, np.tile(moving, (2, 1)))
         # the ankle in the sole frame: R_sole = r0 · basis, the sole centre at r0 · centre + t0
         r0, t0 = kabsch(pts, world0[idx])
         ankle = basis.T @ (r0.T @ (kp0[KEYPOINT_INDEX[f"{side}_ankle"]] - t0) - centre)
-        out.append(Sole(pts, centre, basis, idx, moving & ~torso, sole_tree, ankle))
+        out.append(Sole(pts, centre, basis, idx, moving & ~torso, sole_tree, ankle, axis_tree))
     emb._planted_soles = result = (out[0], out[1])
     return result
 
@@ -274,17 +285,18 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
             if len(on):
                 res = (_points(emb, sole, p[on], rot[on], q[on]) - goal[on]).mean(1)
                 err[on, f], side[on, f] = res[:, 2], res[:, :2]
-            for _ in range(RELAX_PASSES if rnd == opt.rounds - 1 and len(on) else 0):
-                # what no root move fixed: the foot gives up a little of its place and heading, never its
-                # flatness: the target becomes the flat pose where the leg got to
-                got = _points(emb, sole, p[on], rot[on], q[on])
-                R, c = sole_poses(emb, got, sole)
-                miss = (np.abs(got - goal[on]).max((1, 2)) > 1e-3) & (R[:, 2, 2] < np.cos(np.radians(0.5)))
+            for k in range(RELAX_PASSES if rnd == opt.rounds - 1 and len(on) else 0):
+                # what no root move fixed: the heading goes free, then (after the first pass) the place
+                R, c = sole_poses(emb, _points(emb, sole, p[on], rot[on], q[on]), sole)
+                miss = R[:, 2, 2] < np.cos(np.radians(0.5))
                 if not miss.any():
                     break
                 fr = on[miss]
-                goal[fr] = _flat(sole, np.arctan2(R[miss, 1, 0], R[miss, 0, 0]), c[miss, :2])
-                q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q[fr], goal[fr], opt.iters)[:, cols]
+                xy = goal[fr].mean(1)[:, :2] if k == 0 else c[miss, :2]
+                z = goal[fr].mean(1)[:, 2]
+                axis = np.stack([np.c_[xy, z], np.c_[xy, z + AXIS]], 1)
+                q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q[fr], axis, opt.iters,
+                                             tree=sole.axis_tree)[:, cols]
         if rnd == opt.rounds - 1:
             break
         # what the legs could not reach: the root follows, as a smooth envelope over time
@@ -308,31 +320,21 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
 
 
 def _solve(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, goal: np.ndarray,
-           iters: int) -> np.ndarray:
+           iters: int, *, tree: kernels.Tree | None = None) -> np.ndarray:
     """Joint angles [B, d]: Gauss-Newton steps over ``sole.dofs`` towards the contact-point targets ``goal``
     [B, P, 3] (m), root pos [B, 3] / rotation [B, 3, 3] fixed; from the frame's angles and from the leg's nominal
-    angles, whichever ends closer."""
+    angles, whichever ends closer. ``tree``: other points of the foot to match (default its contact points)."""
+    tree = tree or sole.tree
     base = Weights.of(emb)
-    w = Weights(np.ones(len(sole.points)), 0.0, base.q_nom, base.lo, base.hi, base.marquardt, base.eps)
+    w = Weights(np.ones(len(tree.kp_node)), 0.0, base.q_nom, base.lo, base.hi, base.marquardt, base.eps)
     free = np.r_[np.zeros(6, bool), sole.dofs]
     bent = q.copy()  # a second start with the leg at its nominal angles: a straight knee is a singular start
     bent[:, sole.dofs] = base.q_nom[sole.dofs]
     b = len(q)
-    out = kernels.gauss_newton(emb.fk, np.r_[pos, pos], np.r_[rot, rot], np.r_[q, bent], np.r_[goal, goal], iters,
-                               w, free, tree=sole.tree)[2]
-    err = ((_points(emb, sole, np.r_[pos, pos], np.r_[rot, rot], out) - np.r_[goal, goal]) ** 2).sum((1, 2))
+    P, R = np.r_[pos, pos], np.r_[rot, rot]
+    out = kernels.gauss_newton(emb.fk, P, R, np.r_[q, bent], np.r_[goal, goal], iters, w, free, tree=tree)[2]
+    err = ((kernels.keypoints(emb.fk, P, R, out, tree=tree) - np.r_[goal, goal]) ** 2).sum((1, 2))
     return np.where((err[:b] <= err[b:])[:, None], out[:b], out[b:])
-
-
-def _flat(sole: Sole, yaw: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """[B, P, 3] contact points (m) of the flat sole with heading ``yaw`` [B] (rad) and centre ``xy`` [B, 2] (m),
-    its lowest point on the floor."""
-    local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    pts = np.stack([c * local[:, 0] - s * local[:, 1], s * local[:, 0] + c * local[:, 1],
-                    np.broadcast_to(local[:, 2], (len(yaw), len(local)))], -1)
-    pts[..., 2] -= pts[..., 2].min(1, keepdims=True)
-    return pts + np.c_[xy, np.zeros(len(xy))][:, None]
 
 
 def _points(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray) -> np.ndarray:
