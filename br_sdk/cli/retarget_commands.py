@@ -7,7 +7,8 @@
   decoder's last stage (Gauss-Newton steps on keyframes; 0 = the network alone); ``--polish N`` follows the decoder
   with N batched Gauss-Newton steps on every frame, with ``--polish-above MM`` only on the frames it misses by more
   than MM; ``--precision`` sets the decoder's networks' arithmetic; ``--refine`` applies contact-aware refinement
-  and reports its contact and support frames.
+  and reports its contact and support frames; the planted-feet stage (support soles flat on the floor) runs by
+  default, ``--no-plant-feet`` skips it.
 - ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
   newer than their input kept (resume), failures listed and the rest done.
 - ``evaluate INPUT --robot NAME [--method decoder|ik] [--motion ROBOT.npz] [--json]``: the metrics of
