@@ -7,7 +7,8 @@
   decoder's last stage (Gauss-Newton steps on keyframes; 0 = the network alone); ``--polish N`` follows the decoder
   with N batched Gauss-Newton steps on every frame, with ``--polish-above MM`` only on the frames it misses by more
   than MM; ``--precision`` sets the decoder's networks' arithmetic; ``--refine`` applies contact-aware refinement
-  and reports its contact and support frames.
+  and reports its contact and support frames; the planted-feet stage (support soles flat on the floor) runs by
+  default, ``--no-plant-feet`` skips it.
 - ``retarget DIR --robot NAME --out OUTDIR [--overwrite]``: every .bvh / .npz under DIR, one decoder load, outputs
   that are up to date kept (resume: newer than their input and recording this robot, spec hash, method, decoder and
   options; any other is redone), failures listed and the rest done.
@@ -66,7 +67,8 @@ def _options(args: argparse.Namespace):
                           targets=getattr(args, "targets", "conformed"), device=device,
                           clearance=not getattr(args, "no_clearance", False), balance=getattr(args, "balance", False),
                           level_feet=getattr(args, "level_feet", False), variant=getattr(args, "variant", "auto"),
-                          physics=getattr(args, "physics", False))
+                          physics=getattr(args, "physics", False),
+                          plant_feet=not getattr(args, "no_plant_feet", False))
     opt.check()
     return opt
 
@@ -124,8 +126,11 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --refine: also shift the root so the zero-moment point stays over the feet in contact "
                         "(what the feasibility verdict needs; docs/physics.md)")
     p.add_argument("--level-feet", action="store_true",
-                   help="with --refine: support feet turned level on the floor (their heading kept), the root "
-                        "re-grounded (docs/execution.md)")
+                   help="accepted for compatibility, does nothing: support feet are planted flat by default "
+                        "(--no-plant-feet turns that off)")
+    p.add_argument("--no-plant-feet", action="store_true",
+                   help="skip the planted-feet stage, which puts each support sole flat on the floor where it landed "
+                        "(docs/execution.md)")
     p.add_argument("--no-clearance", action="store_true",
                    help="keep the method's raw output: skip the last stage, which separates interpenetrating limbs and "
                         "lifts the root where a geom is in the ground (docs/physics.md)")
