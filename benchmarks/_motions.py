@@ -1,7 +1,8 @@
 """What the per-robot benchmarks share: the mocap motions beside the checkout and the method names they take.
 
-A method is ``ik`` or ``decoder``, optionally with ``+refine``, ``+balance`` and ``+level`` (refinement, its
-balance and level-feet steps), e.g. ``decoder+refine+level``.
+A method is ``ik`` or ``decoder``, optionally with ``+refine`` and ``+balance`` (refinement and its balance step),
+``+noplant`` (the planted-feet stage, on by default, off) and ``+physics`` (the dynamics stage last), e.g.
+``decoder+refine`` or ``ik+noplant``; ``+level`` is accepted for older scripts and does nothing.
 """
 from __future__ import annotations
 
@@ -23,5 +24,8 @@ def method_options(method: str, **kw) -> object:
     from br_sdk.retargeting.pipeline import RetargetOptions
 
     parts = method.split("+")
+    unknown = set(parts[1:]) - {"refine", "balance", "noplant", "physics", "level"}
+    if unknown:
+        raise SystemExit(f"unknown method part(s) {sorted(unknown)} in {method!r} (refine, balance, noplant, physics)")
     return RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts,
-                           level_feet="level" in parts, **kw)
+                           plant_feet="noplant" not in parts, physics="physics" in parts, **kw)

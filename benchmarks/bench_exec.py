@@ -5,8 +5,9 @@
 
 Motions: generated walk and walk_turn (20 s), squat and reach (12 s) (``generate_clip(kind, seed)``, 30 fps) and
 every BVH file in ``--bvh`` (default ``../shared/motions/bvh``). Each is retargeted by ``br_sdk.retarget`` as a user
-calls it (clearance on; a method is ``ik`` or ``decoder`` with ``+refine``, ``+balance``, ``+level`` as wanted), then
-``br_sdk.physics.feasibility`` (residual force / moment and torque ratio p95) and
+calls it (clearance and planted feet on; a method is ``ik`` or ``decoder`` with ``+refine``, ``+balance``,
+``+noplant``, ``+physics`` as wanted: benchmarks/_motions.py), then ``br_sdk.physics.feasibility`` (residual
+force / moment and torque ratio p95) and
 ``br_sdk.physics.tracker.execute_clips`` (600-frame clips; per clip success, frames executed, failure) run on it.
 Prints one Markdown table per robot (motions × methods) and the Exec SR over all clips per robot and method; writes
 every row to ``--out``. Slow: about a minute per robot and method on a 2-core CPU.
