@@ -15,6 +15,15 @@ def smooth(a: np.ndarray, sigma: float) -> np.ndarray:
     return gaussian_filter1d(a.astype(np.float64, copy=False), sigma, axis=0, mode="nearest")
 
 
+def fill_nan(v: np.ndarray) -> np.ndarray:
+    """[T] with NaNs → linear interpolation between the finite values, held at the ends (zeros if none)."""
+    ok = np.isfinite(v)
+    if not ok.any():
+        return np.zeros_like(v)
+    t = np.arange(len(v))
+    return np.interp(t, t[ok], v[ok])
+
+
 def natural_cubic_spline(x: np.ndarray, y: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The natural cubic spline (C², zero second derivative at both ends) through knots ``x`` [K] (strictly
     increasing) with values ``y`` [K, ...], evaluated at ``u`` [N] within [x_0, x_{K−1}] (outside, the end pieces

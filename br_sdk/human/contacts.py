@@ -65,12 +65,16 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
 def clean_runs(mask: np.ndarray, min_frames: int) -> np.ndarray:
     """Close False gaps shorter than ``min_frames // 2`` (inside the clip), then drop True runs shorter than
     ``min_frames``. [T] bool → [T] bool."""
-    out = mask.copy()
-    gap = min_frames // 2
-    if gap > 0:
-        for s, e in runs(~out):
-            if s > 0 and e < len(out) and e - s < gap:
-                out[s:e] = True
+    return _close_then_drop(mask, min_frames // 2, min_frames)
+
+
+def _close_then_drop(mask: np.ndarray, gap: int, min_frames: int) -> np.ndarray:
+    """[T] bool: False gaps shorter than ``gap`` between two True runs closed, then True runs shorter than
+    ``min_frames`` dropped."""
+    out = np.asarray(mask, bool).copy()
+    for s, e in runs(~out):
+        if s > 0 and e < len(out) and e - s < gap:
+            out[s:e] = True
     for s, e in runs(out):
         if e - s < min_frames:
             out[s:e] = False
@@ -121,14 +125,7 @@ def debounce(mask: np.ndarray, min_frames: int) -> np.ndarray:
     """[T] bool with no phase inside the clip shorter than ``min_frames``: False gaps shorter than that between two
     True runs are closed first, then True runs shorter than that are dropped (which only lengthens the gaps). The
     first and last phase may be shorter: the clip cuts them."""
-    out = np.asarray(mask, bool).copy()
-    for s, e in runs(~out):
-        if s > 0 and e < len(out) and e - s < min_frames:
-            out[s:e] = True
-    for s, e in runs(out):
-        if e - s < min_frames:
-            out[s:e] = False
-    return out
+    return _close_then_drop(mask, min_frames, min_frames)
 
 
 def support_schedule(motion: HumanMotion, keypoints: np.ndarray | None = None, *,

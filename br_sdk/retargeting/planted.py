@@ -46,7 +46,7 @@ from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import KEYPOINT_INDEX, SIDES
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import wxyz_to_matrix
-from br_sdk.core.timeseries import smooth
+from br_sdk.core.timeseries import fill_nan, smooth
 from br_sdk.human.alignment import kabsch
 from br_sdk.human.contacts import MIN_PHASE_S, SUPPORT_SPEED, runs, support_schedule
 from br_sdk.retargeting.ik import ik_targets
@@ -258,7 +258,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     # interpolated between support frames, smoothed): the support legs keep their shape, the body moves
     count = support.sum(1)
     move = np.where(count[:, None] > 0, shift.sum(1) / np.maximum(count, 1)[:, None], np.nan)
-    move = np.stack([smooth(_fill(move[:, i]), sigma) for i in range(3)], 1)
+    move = np.stack([smooth(fill_nan(move[:, i]), sigma) for i in range(3)], 1)
     dxy, dz = move[:, :2], move[:, 2]
 
     ramp = max(1, round(opt.blend_s * fps))
@@ -303,7 +303,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
         # a leg at a joint limit (a hip roll, a straight knee) misses its foot sideways: the root moves across
         count = support.sum(1)
         miss = np.where(count[:, None] > 0, side.sum(1) / np.maximum(count, 1)[:, None], np.nan)
-        dxy = dxy - np.stack([smooth(_fill(miss[:, i]), sigma) for i in range(2)], 1)
+        dxy = dxy - np.stack([smooth(fill_nan(miss[:, i]), sigma) for i in range(2)], 1)
         e = np.nan_to_num(err, nan=0.0)
         down, up = e.max(1).clip(0), (-e.min(1)).clip(0)
         if max(down.max(), up.max(), np.nanmax(np.abs(miss), initial=0.0)) < 1e-4:
@@ -380,12 +380,3 @@ def _envelope(need: np.ndarray, sigma: float) -> np.ndarray:
         return need
     width = max(1, round(4 * sigma) + 1)
     return np.maximum(smooth(maximum_filter1d(need, width, mode="nearest"), sigma), need)
-
-
-def _fill(v: np.ndarray) -> np.ndarray:
-    """[T] with NaNs → linear interpolation between the finite values, held at the ends (zeros if none)."""
-    ok = np.isfinite(v)
-    if not ok.any():
-        return np.zeros_like(v)
-    t = np.arange(len(v))
-    return np.interp(t, t[ok], v[ok])

@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 from br_sdk.core.errors import MotionError
 from br_sdk.core.keypoints import ANKLE_KEYPOINTS, FEET, FOOT_KEYPOINTS, KEYPOINT_INDEX, SIDES
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
-from br_sdk.core.timeseries import smooth
+from br_sdk.core.timeseries import fill_nan, smooth
 from br_sdk.human.contacts import detect_contacts, point_speed, runs, support_schedule
 from br_sdk.retargeting.balance import BalanceOptions, balance_offsets
 from br_sdk.retargeting.ik import ik_targets
@@ -102,7 +102,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
     on = contacts.any(1)
     if on.any():
         low = np.where(contacts, h, np.inf).min(1)
-        pos[:, 2] += smooth(_fill(np.where(on, -low, np.nan)), sigma)
+        pos[:, 2] += smooth(fill_nan(np.where(on, -low, np.nan)), sigma)
 
     # 3. support feet and the anchors of their ankle and foot keypoints
     kp = emb.keypoints(pos, quat, q).astype(np.float64)
@@ -120,7 +120,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
         count = support.sum(1)[:, None]
         xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
-        xy = np.stack([smooth(_fill(xy[:, i]), sigma) for i in range(2)], 1)
+        xy = np.stack([smooth(fill_nan(xy[:, i]), sigma) for i in range(2)], 1)
         pos[:, :2] += xy
     report = None
     if opt.balance is not None and contacts.any():
@@ -141,7 +141,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         soles = emb.soles(pos, quat, q)[..., 2].astype(np.float64)
         nl, _ = emb.sole_counts
         low = np.where(support, np.stack([soles[:, :nl].min(1), soles[:, nl:].min(1)], 1), np.inf).min(1)
-        pos[:, 2] += smooth(_fill(np.where(any_support, -low, np.nan)), sigma)
+        pos[:, 2] += smooth(fill_nan(np.where(any_support, -low, np.nan)), sigma)
     if any_support.any():
         # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
         targets = emb.keypoints(pos, quat, q).astype(np.float64)
@@ -219,12 +219,3 @@ def _level(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, support: np.ndarray
                 d.qpos[7:] = out[t]
                 mujoco.mj_kinematics(m, d)
     return out
-
-
-def _fill(v: np.ndarray) -> np.ndarray:
-    """[T] with NaNs → linear interpolation between the finite values, held at the ends (zeros if none)."""
-    ok = np.isfinite(v)
-    if not ok.any():
-        return np.zeros_like(v)
-    t = np.arange(len(v))
-    return np.interp(t, t[ok], v[ok])
