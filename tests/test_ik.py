@@ -172,13 +172,11 @@ def test_targets_validated(mini):
         ik.solve_keypoints(mini, bad, 30.0)
 
 
-def test_collision_avoidance_option_runs(mini):
+def test_limb_collision_pairs_of_the_mini_robot(mini):
+    """The pairs collision avoidance keeps apart exist and name bodies on both sides (what the option does is tested
+    on G1 below: fewer interpenetrating frames, counted by MuJoCo)."""
     pairs = ik.limb_collision_pairs(mini)
     assert pairs and all(a and b for a, b in pairs)
-    pos, quat, dof = smooth_motion(mini, 10, 30.0)
-    res = ik.solve_keypoints(mini, mini.keypoints(pos, quat, dof), 30.0,
-                             options=replace(ik.IKOptions(), collision_avoidance=True))
-    assert res.residual_m.mean() < 0.01
 
 
 # ------------------------------------------------------------------------------------ retarget / evaluate
