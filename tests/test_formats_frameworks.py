@@ -138,10 +138,8 @@ def test_gmr_loads_its_own_pickle(g1_motions, tmp_path, name):
     motions, emb = g1_motions
     motion = motions[name]
     path = export_motion(motion, emb, "gmr", tmp_path / "m.pkl")
-    with open(path, "rb") as f:  # numpy arrays, floats, lists of str: nothing else
-        OnlyNumpy(f).load()
-    with open(path, "rb") as f:  # GMR's loader (data_loader.py); our own file, just written
-        motion_data = pickle.load(f)
+    with open(path, "rb") as f:  # GMR's loader unpickles it (data_loader.py); here only numpy arrays, floats and
+        motion_data = OnlyNumpy(f).load()  # lists of str may come out of it
     motion_fps = motion_data["fps"]
     root_pos = motion_data["root_pos"]
     root_rot = motion_data["root_rot"][:, [3, 0, 1, 2]]  # from xyzw to wxyz
