@@ -20,11 +20,11 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+import br_sdk.formats.bodies as B
 from br_sdk.core.errors import BrSdkError, MotionError
 from br_sdk.core.io import atomic_write_bytes, atomic_write_text
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.rotations import wxyz_to_xyzw
-from br_sdk.formats import bodies as B
 from br_sdk.formats.track import ReferenceTrack, converter_velocities, mujoco_qvel, reference_track
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
