@@ -237,22 +237,8 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
         world[:, sole.index] = _points(emb, sole, pos, rot, q0)
 
     # 2. the planted targets of each foot's contact points, per support phase
-    planted = np.full(world.shape, np.nan)
-    shift = np.zeros((n, 2, 3))  # [T, foot, xyz]: planted ankle − current ankle, on support frames
     ankles = kernels.keypoints(emb.fk, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
-    for f, sole in enumerate(sides):
-        R, _ = sole_poses(emb, world[:, sole.index], sole)
-        yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-        local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
-        for a, b in runs(support[:, f]):
-            y = np.arctan2(np.sin(yaw[a:b]).mean(), np.cos(yaw[a:b]).mean())
-            cy, sy = np.cos(y), np.sin(y)
-            turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
-            pts = local @ turn.T
-            ankle = turn @ sole.ankle  # the flat sole turns about the ankle, held where it stood
-            centre = np.r_[np.median(ankles[a:b, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
-            planted[a:b, sole.index] = centre + pts
-            shift[a:b, f] = centre + ankle - ankles[a:b, f]
+    planted, shift = _planted_targets(emb, sides, world, ankles, support)
 
     # 3. the root follows the support feet's ankles (the mean over support feet of planted − current ankle,
     # interpolated between support frames, smoothed): the support legs keep their shape, the body moves
@@ -317,6 +303,37 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     return RobotMotion(pos.astype(np.float32), robot_motion.root_quat, q.astype(np.float32), fps,
                        robot_motion.joint_names, robot_motion.robot, robot_motion.spec_sha256,
                        extras=extras | {"plant_root_dz": dz.astype(np.float32)})
+
+
+def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarray, ankles: np.ndarray,
+                     support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where each support phase puts its foot: flat, its heading the phase's circular mean, turned about the ankle
+    held at its median horizontal position, the lowest contact point at z = 0.
+
+    Args:
+        world: [T, P, 3] the motion's contact points (m); ankles: [T, 2, 3] its ankle keypoints; support: bool [T, 2].
+
+    Returns:
+        (planted contact points [T, P, 3], NaN off support; shift [T, 2, 3]: planted ankle − current ankle on support
+        frames, zeros elsewhere).
+    """
+    n = len(world)
+    planted = np.full(world.shape, np.nan)
+    shift = np.zeros((n, 2, 3))
+    for f, sole in enumerate(sides):
+        R, _ = sole_poses(emb, world[:, sole.index], sole)
+        yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+        local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
+        for a, b in runs(support[:, f]):
+            y = np.arctan2(np.sin(yaw[a:b]).mean(), np.cos(yaw[a:b]).mean())
+            cy, sy = np.cos(y), np.sin(y)
+            turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            pts = local @ turn.T
+            ankle = turn @ sole.ankle  # the flat sole turns about the ankle, held where it stood
+            centre = np.r_[np.median(ankles[a:b, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
+            planted[a:b, sole.index] = centre + pts
+            shift[a:b, f] = centre + ankle - ankles[a:b, f]
+    return planted, shift
 
 
 def _solve(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, goal: np.ndarray,
