@@ -168,6 +168,30 @@ def test_the_check_sees_a_wrong_wrench(g1, standing):
     assert check["residual_force_p95"] == pytest.approx(0.5, abs=0.05)
 
 
+def test_limit_barrier_costs_half_the_squared_excess_over_sigma(g1):
+    """The joint-range and joint-speed barriers cost ½ (excess / σ)² (σ = sigma_limit, in rad and rad/s ·
+    sqrt(L / g)), computed here by hand: crocoddyl's weighted barrier squares its weights, so a weight of 1/σ² would
+    make it ½ (excess / σ²)² — 10⁴ times stiffer at σ = 0.01 rad, and ill-conditioned enough to stall box-FDDP."""
+    import math
+
+    ref = _standing(g1, seconds=0.1)
+    opt = trajopt.TrajoptOptions()
+    rob = build_pin_robot(g1)
+    p = trajopt._prepare(ref, g1, rob, opt, 0.0, np.ones((ref.num_frames, 2), dtype=bool))
+    model = trajopt._knot_model(p, 0, opt, False, 3)
+    data = model.createData()
+    nq, nv = rob.model.nq, rob.model.nv
+    j = int(np.argmax(np.isfinite(g1.limits.upper) & (g1.limits.velocity > 0)))
+    x = p.x_ref[0].copy()
+    x[7 + j] = g1.limits.upper[j] + 0.02
+    x[nq + 6 + j] = g1.limits.velocity[j] + 0.5
+    model.calc(data, x, np.zeros(g1.dof))
+    cost = data.differential.costs.costs.todict()["limits"].cost
+    sigma_v = opt.sigma_limit * math.sqrt(rob.gravity / rob.leg_length)
+    assert cost == pytest.approx(0.5 * (0.02 / opt.sigma_limit) ** 2 + 0.5 * (0.5 / sigma_v) ** 2, rel=1e-6)
+    assert nv == 6 + g1.dof
+
+
 def test_short_walk_is_dynamically_consistent(g1):
     """A generated 1.5 s walk retargeted by IK: every window solved, MuJoCo's inverse dynamics of the output within
     the stage's bounds (root force p95 ≤ 0.05 m·g, moment p95 ≤ 0.05 m·g·L, torque ÷ limit ≤ 1), feet alternating."""

@@ -325,7 +325,8 @@ class _Problem:
 
 
 def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str, np.ndarray]:
-    """Activation weights 1/σ² of every cost, made dimensionless by m, L and sqrt(L / g)."""
+    """Activation weights of every cost, 1/σ² (1/σ for the joint-limit barrier, whose activation squares its
+    weights), made dimensionless by m, L and sqrt(L / g)."""
     g = rob.gravity
     length = rob.leg_length
     d = rob.model.nv - 6
@@ -337,8 +338,9 @@ def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str
             "wrench": np.array([1.0 / (opt.sigma_wrench * rob.weight) ** 2]),
             "swing": 1.0 / place(opt.sigma_swing) ** 2, "touchdown": 1.0 / place(opt.sigma_touchdown) ** 2,
             "touchdown_vel": 1.0 / np.concatenate([np.full(3, 0.1 * lin_v), np.full(3, 0.1 * ang_v)]) ** 2,
+            # crocoddyl's weighted barrier squares its weights (a = ½‖w ⊙ excess‖²): 1/σ here is 1/σ² there
             "limit": 1.0 / np.concatenate([np.full(6, 1.0), np.full(d, opt.sigma_limit), np.full(6, 1.0),
-                                           np.full(d, opt.sigma_limit * math.sqrt(g / length))]) ** 2}
+                                           np.full(d, opt.sigma_limit * math.sqrt(g / length))])}
 
 
 def _chain_joints(emb: Embodiment, link: str) -> int:
