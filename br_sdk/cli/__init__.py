@@ -4,6 +4,10 @@ Each command module defines ``add_*_parser(subparsers)`` functions that register
 ``set_defaults(func=handler)``; ``handler(args) -> int``. Commands that report take ``--json`` and then
 print exactly one JSON document on stdout. A :class:`~br_sdk.core.errors.BrSdkError` becomes one line on
 stderr and exit status 2 (a traceback only with ``--debug``).
+
+Library errors name the API parameter (``field="fmt"``); a command maps its library call's parameters to its flags
+with ``set_defaults(flags={"fmt": "--to", ...})``, and :func:`error_line` applies that map where the error is
+printed, so the line names the flag the user typed.
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ import json
 import os
 import sys
 import warnings
+from collections.abc import Mapping
 
 # MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -55,6 +60,14 @@ def _jsonable(o: object) -> object:
     return str(o)
 
 
+def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None) -> str:
+    """The one line of ``err`` for the terminal: its field, when it is a parameter of the command's library call
+    (a key of ``flags``), named as the command's flag (the value)."""
+    if flags and err.field in flags:
+        return BrSdkError(err.problem, file=err.file, field=flags[err.field], fix=err.fix).line()
+    return err.line()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = build_parser()
@@ -66,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrSdkError as e:
         if args.debug:
             raise
-        print(f"error: {e.line()}", file=sys.stderr)
+        print(f"error: {error_line(e, getattr(args, 'flags', None))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

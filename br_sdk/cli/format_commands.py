@@ -8,6 +8,9 @@ from pathlib import Path
 
 FORMAT_NAMES = ("csv", "mjlab-npz", "beyondmimic-npz", "holosoma-npz", "protomotions", "gmr", "gmr-npz")
 """The ``--to`` choices (kept here so ``br-sdk --help`` does not import the formats package)."""
+CONVERT_FLAGS = {"fmt": "--to", "path": "--out", "fps": "--fps", "bodies": "--bodies",
+                 "exact_velocities": "--exact-velocities"}
+"""Parameters of :func:`br_sdk.formats.export_track` → the flags of ``br-sdk convert`` (for its error lines)."""
 
 
 def add_convert_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,15 +30,12 @@ def add_convert_parser(sub: argparse._SubParsersAction) -> None:
                    help="holosoma-npz: exact world-frame body velocities and MuJoCo's qvel instead of holosoma's "
                         "converter conventions (docs/formats.md)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.set_defaults(func=cmd_convert)
+    p.set_defaults(func=cmd_convert, flags=CONVERT_FLAGS)
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from br_sdk.core.errors import BrSdkError
-    from br_sdk.formats import FORMATS, export_track
+    from br_sdk.formats import export_track
 
-    if args.to not in FORMATS:
-        raise BrSdkError(f"unknown format {args.to!r}", field="--to", fix=f"use one of {', '.join(FORMATS)}")
     done = export_track(args.motion, args.robot, args.to, args.out, fps=args.fps, bodies=args.bodies,
                         exact_velocities=args.exact_velocities)
     fmt, track, plan = done.format, done.track, done.plan

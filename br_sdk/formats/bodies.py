@@ -119,10 +119,10 @@ def parse_body_list(value: str | Sequence[str]) -> tuple[list[str], str | None]:
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as e:
-            raise BrSdkError(f"not YAML/JSON ({str(e).splitlines()[0]})", file=path, field="--bodies",
+            raise BrSdkError(f"not YAML/JSON ({str(e).splitlines()[0]})", file=path, field="bodies",
                              fix="write a list of body names") from None
         if not (isinstance(doc, list) and all(isinstance(v, str) for v in doc)):
-            raise BrSdkError("not a list of body names", file=path, field="--bodies",
+            raise BrSdkError("not a list of body names", file=path, field="bodies",
                              fix="write a list of strings, e.g. [pelvis, torso_link]")
         return list(doc), str(path)
     lines = [ln.split("#", 1)[0] for ln in text.splitlines()]
@@ -138,11 +138,11 @@ def requested_bodies(emb: Embodiment, value: str | Sequence[str]) -> list[int]:
     names, file = parse_body_list(value)
     m = emb.model
     if not names:
-        raise BrSdkError("the body list is empty", file=file, field="--bodies",
+        raise BrSdkError("the body list is empty", file=file, field="bodies",
                          fix="give the framework robot's body names (its robot config's body list)")
     seen = [n for i, n in enumerate(names) if n in names[:i]]
     if seen:
-        raise BrSdkError(f"body {seen[0]!r} is listed twice", file=file, field="--bodies",
+        raise BrSdkError(f"body {seen[0]!r} is listed twice", file=file, field="bodies",
                          fix="list each body once, in the framework robot's order")
     ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
     missing = [n for n, b in zip(names, ids, strict=True) if b <= 0]
@@ -150,7 +150,7 @@ def requested_bodies(emb: Embodiment, value: str | Sequence[str]) -> list[int]:
         have = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, m.nbody)]
         more = f" and {len(missing) - 3} more" if len(missing) > 3 else ""
         raise BrSdkError(f"{emb.name} has no bod{'y' if len(missing) == 1 else 'ies'} "
-                         f"{', '.join(repr(n) for n in missing[:3])}{more}", file=file, field="--bodies",
+                         f"{', '.join(repr(n) for n in missing[:3])}{more}", file=file, field="bodies",
                          fix=f"use the robot's body names ({', '.join(have[:6])}, ...: br-sdk show {emb.name})")
     return [int(b) for b in ids]
 

@@ -157,7 +157,7 @@ def reference_track(motion: RobotMotion, emb: Embodiment, fps: float | None = No
     """
     fps = float(motion.fps if fps is None else fps)
     if not (math.isfinite(fps) and fps > 0):
-        raise MotionError(f"fps must be positive, got {fps:g}", field="--fps", fix="pass a rate such as 50")
+        raise MotionError(f"fps must be positive, got {fps:g}", field="fps", fix="give a rate such as 50")
     if motion.num_frames == 0:
         raise MotionError("the robot motion has no frames", field="root_pos")
     pos, quat, dof = resample_robot_motion(motion, fps)

@@ -237,20 +237,19 @@ def plan_export(spec: Format, emb: Embodiment, bodies: str | Sequence[str] | Non
     """The body rows and velocity convention of one export (module docstring; ``docs/formats.md``).
 
     Raises:
-        BrSdkError: ``--bodies`` for a format without positional body rows, a body list naming bodies the robot
-            lacks, a positional format for a robot its framework does not ship (without ``--bodies``), or
+        BrSdkError: ``bodies`` for a format without positional body rows, a body list naming bodies the robot
+            lacks, a positional format for a robot its framework does not ship (without ``bodies``), or
             ``exact_velocities`` for a format other than holosoma-npz.
     """
     if exact_velocities and spec.name != "holosoma-npz":
-        raise BrSdkError(f"--exact-velocities applies to holosoma-npz only, not {spec.name}",
-                         field="--exact-velocities",
+        raise BrSdkError(f"applies to holosoma-npz only, not {spec.name}", field="exact_velocities",
                          fix=f"drop it: {spec.name} velocities are the exact world-frame ones already")
     m = emb.model
     if spec.bodies not in B.ORDERS:
         if bodies is not None:
             what = "has no body rows" if spec.bodies is None else "matches bodies by name and gets every body"
-            raise BrSdkError(f"{spec.name} {what}; --bodies is for mjlab-npz and beyondmimic-npz", field="--bodies",
-                             fix="drop --bodies")
+            raise BrSdkError(f"{spec.name} {what}; a body list is for mjlab-npz and beyondmimic-npz",
+                             field="bodies", fix="leave the body list out")
         if spec.bodies in ("all", "robot"):  # every body, with or without the world
             ids = tuple(range(0 if spec.bodies == "all" else 1, m.nbody))
             return Plan(m, ids, tuple(B.body_names(emb, ids)), spec.bodies, exact_velocities)
@@ -258,8 +257,8 @@ def plan_export(spec: Format, emb: Embodiment, bodies: str | Sequence[str] | Non
     if bodies is None and spec.robots is not None and emb.name not in spec.robots:
         raise BrSdkError(f"{spec.framework.split(' ')[0]} ships no {emb.name} robot (it has "
                          f"{', '.join(spec.robots)}), and its tracker reads body rows by its robot's order",
-                         field="--bodies", fix="pass --bodies with your robot config's body names in order, or "
-                         "--bodies articulated if it is this description with fixed links merged")
+                         field="bodies", fix="give your robot config's body names in order, or 'articulated' if it is "
+                         "this description with fixed links merged")
     if bodies is None or (isinstance(bodies, str) and bodies == B.ARTICULATED):
         ids, order = tuple(B.articulated_order(emb, spec.bodies)), spec.bodies
     else:
@@ -283,22 +282,22 @@ def export_track(robot_motion: RobotMotion | str | Path, robot: Embodiment | str
                  exact_velocities: bool = False) -> Exported:
     """:func:`export_motion`, returning what was written (:class:`Exported`)."""
     if fmt not in FORMATS:
-        raise BrSdkError(f"unknown format {fmt!r}", field="--to", fix=f"use one of {', '.join(FORMATS)}")
+        raise BrSdkError(f"unknown format {fmt!r}", field="fmt", fix=f"use one of {', '.join(FORMATS)}")
     spec = FORMATS[fmt]
     path = Path(path)
     if path.suffix.lower() not in spec.suffixes:
         raise BrSdkError(f"{fmt} is written as {' or '.join(spec.suffixes)}, not {path.suffix or '(no suffix)'}",
-                         file=path, field="--out", fix=f"name it {path.stem}{spec.suffixes[0]}")
+                         file=path, field="path", fix=f"name it {path.stem}{spec.suffixes[0]}")
     motion = _load_robot_motion(robot_motion)
     if robot is None:
         if not motion.robot:
             raise MotionError("the robot motion does not say which robot it is for", field="robot",
-                              fix="pass --robot NAME")
+                              fix="give the robot it is for")
         robot = motion.robot
     if isinstance(robot, str) and motion.robot and motion.robot != robot and robot in list_robots():  # refused
         # before compiling the robot (an unknown name is left to resolve_robot, which says so)
         raise MotionError(f"robot motion is for {motion.robot!r}, not {robot!r}", field="robot",
-                          fix=f"use --robot {motion.robot}")
+                          fix=f"give {motion.robot!r} as the robot")
     emb = resolve_robot(robot)
     check_robot(motion, emb)
     plan = plan_export(spec, emb, bodies, exact_velocities)

@@ -226,7 +226,7 @@ def keypoints_from_landmarks(world: np.ndarray, image: np.ndarray, found: np.nda
     if not found.any():
         raise MotionError("no person found in any frame", field="video", fix="check the video shows one person")
     if not (math.isfinite(height_m) and 1.0 <= height_m <= 2.5):
-        raise MotionError(f"height must be 1.0–2.5 m, got {height_m}", field="--height")
+        raise MotionError(f"height must be 1.0–2.5 m, got {height_m}", field="height_m")
     found, other = longest_track(np.asarray(image, np.float64), found)
     first, last = int(np.argmax(found)), int(len(found) - 1 - np.argmax(found[::-1]))
     sl = slice(first, last + 1)
@@ -264,7 +264,7 @@ class LiveKeypoints:
                  fov_deg: float = DEFAULT_FOV_DEG, filter_params: tuple[float, float] | None = (1.5, 0.5),
                  stats_frames: int = 30) -> None:
         if not (math.isfinite(height_m) and 1.0 <= height_m <= 2.5):
-            raise MotionError(f"height must be 1.0–2.5 m, got {height_m}", field="--height")
+            raise MotionError(f"height must be 1.0–2.5 m, got {height_m}", field="height_m")
         self.fps, self.width, self.height = float(fps), int(width), int(height)
         self.height_m, self.fov_deg, self.filter_params = float(height_m), float(fov_deg), filter_params
         self.stats_frames = int(stats_frames)
@@ -437,7 +437,8 @@ def load_video(path: str | Path, *, height: float = DEFAULT_HEIGHT_M, fps: float
     try:
         kp, meta = keypoints_from_landmarks(world, image, found, vfps, width, h_px, height_m=height, fov_deg=fov_deg)
     except MotionError as e:
-        raise MotionError(e.problem, file=path, field=e.field, fix=e.fix) from None
+        field = "height" if e.field == "height_m" else e.field  # this function's parameter
+        raise MotionError(e.problem, file=path, field=field, fix=e.fix) from None
     meta = {"source": str(path), "format": "video", "video_fps": vfps, "frames": len(found), **meta}
     out_fps = vfps
     if fps is not None and abs(fps - vfps) > 1e-9:
