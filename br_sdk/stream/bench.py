@@ -2,35 +2,26 @@
 generated motion (30 fps). Accuracy against offline decoding: ``benchmarks/bench_stream.py``."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.generator import generate_clip
 from br_sdk.retargeting.decoder import load_decoder
 from br_sdk.robots.registry import resolve_robot
+from br_sdk.stream.runner import WARMUP_FRAMES, PushTimer
+from br_sdk.stream.session import StreamSession
 from br_sdk.stream.session import open as open_stream
 
-WARMUP_FRAMES = 30
-"""Pushes not timed at the start of each session (the first calls compile and fill caches)."""
 
-
-def stream_latency(session: object, keypoints: np.ndarray, warmup: int = WARMUP_FRAMES
+def stream_latency(session: StreamSession, keypoints: np.ndarray, warmup: int = WARMUP_FRAMES
                    ) -> tuple[list, np.ndarray, np.ndarray]:
-    """Push every frame; (robot frames incl. the flushed ones, wall-clock and CPU (this thread) times in ms of the
-    pushes after ``warmup`` that returned a frame). On a busy machine the wall-clock time includes the waits for a
-    core; the thread's CPU time does not."""
-    frames, wall, cpu = [], [], []
-    for i, kp in enumerate(keypoints):
-        c0, t0 = time.thread_time(), time.perf_counter()
-        out = session.push(kp)
-        dt, dc = (time.perf_counter() - t0) * 1e3, (time.thread_time() - c0) * 1e3
-        if out and i >= warmup:
-            wall.append(dt)
-            cpu.append(dc)
-        frames += out
-    return frames + session.flush(), np.asarray(wall), np.asarray(cpu)
+    """Push every frame of ``keypoints`` [T, 18, 3] (m); (robot frames incl. the flushed ones, wall-clock and CPU
+    (this thread) times in ms of the pushes after ``warmup`` that returned a frame: :class:`PushTimer`, the timer of
+    ``br-sdk stream``)."""
+    timer, frames = PushTimer(warmup), []
+    for kp in keypoints:
+        frames += timer.push(session, kp)
+    return frames + session.flush(), np.asarray(timer.wall), np.asarray(timer.cpu)
 
 
 def bench_stream(robot: str = "unitree_g1", lookaheads: tuple[int, ...] = (0, 4), seconds: float = 20.0,

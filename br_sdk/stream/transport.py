@@ -82,8 +82,8 @@ TOKEN_ENV = "BR_SDK_STREAM_TOKEN"
 _ERROR_CHARS = 300  # an error reply is never longer than this, whatever the message held
 
 
-def parse_udp(url: str, field_name: str = "--listen") -> tuple[str, int]:
-    """``udp://HOST:PORT`` → (host, port)."""
+def parse_udp(url: str, field_name: str = "listen") -> tuple[str, int]:
+    """``udp://HOST:PORT`` → (host, port); an error names ``field_name`` (the caller's parameter)."""
     u = urlparse(url)
     try:
         port = u.port
@@ -257,11 +257,11 @@ class MotionRecorder:
         try:
             self._f = open(self.journal, "x", encoding="utf-8")  # noqa: SIM115 (kept open for the stream's life)
         except FileExistsError:
-            raise StreamError("a journal of an earlier stream is there", file=self.journal, field="--out",
+            raise StreamError("a journal of an earlier stream is there", file=self.journal, field="out",
                               fix="turn it into a motion with br_sdk.stream.transport.load_journal, or delete "
                               "it") from None
         except OSError as e:
-            raise StreamError(f"cannot write the journal ({e.strerror})", file=self.journal, field="--out") from None
+            raise StreamError(f"cannot write the journal ({e.strerror})", file=self.journal, field="out") from None
         header = {"type": "header", "robot": robot.name, "fps": self.fps, "joint_names": list(robot.joint_names),
                   "spec_sha256": robot.spec_sha256}
         self.frames = 0
@@ -381,13 +381,13 @@ class _Stream:
 def bind_udp(listen: str, token: str | None = None) -> socket.socket:
     """A UDP socket bound to ``listen`` (``udp://HOST:PORT``); one warning line on stderr when the address is not a
     loopback one (other machines can then send to it)."""
-    host, port = parse_udp(listen, "--listen")
+    host, port = parse_udp(listen, "listen")
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind((host, port))
     except (OSError, OverflowError) as e:
         sock.close()
-        raise BrSdkError(f"cannot listen on {listen} ({getattr(e, 'strerror', None) or e})", field="--listen",
+        raise BrSdkError(f"cannot listen on {listen} ({getattr(e, 'strerror', None) or e})", field="listen",
                          fix="pick a free port or an address of this machine") from None
     addr = sock.getsockname()[0]
     if not ipaddress.ip_address(addr).is_loopback:
