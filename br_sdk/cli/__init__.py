@@ -18,6 +18,7 @@ import os
 import sys
 import warnings
 from collections.abc import Mapping
+from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -60,9 +61,12 @@ def _jsonable(o: object) -> object:
     return str(o)
 
 
-def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None) -> str:
+def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None, own_files: tuple = ()) -> str:
     """The one line of ``err`` for the terminal: its field, when it is a parameter of the command's library call
-    (a key of ``flags``), named as the command's flag (the value)."""
+    (a key of ``flags``), named as the command's flag (the value). An error in one of ``own_files`` (a job file the
+    command was given) keeps its field: that names the file's own field (``device:`` in a job file)."""
+    if err.file is not None and any(Path(err.file).resolve() == Path(f).resolve() for f in own_files):
+        return err.line()
     if flags and err.field in flags:
         return BrSdkError(err.problem, file=err.file, field=flags[err.field], fix=err.fix).line()
     return err.line()
@@ -79,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrSdkError as e:
         if args.debug:
             raise
-        print(f"error: {error_line(e, getattr(args, 'flags', None))}", file=sys.stderr)
+        own = tuple(f for f in (getattr(args, "job", None),) if f is not None)
+        print(f"error: {error_line(e, getattr(args, 'flags', None), own)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 
 from br_sdk.cli import emit_json
-from br_sdk.core import paths
 from br_sdk.retargeting.choices import VARIANTS
 
 
@@ -29,7 +28,7 @@ def add_pretrain_parser(sub: argparse._SubParsersAction) -> None:
                    help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
                         "torchrun each rank takes the GPU LOCAL_RANK")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=cmd_train, flags=TRAIN_FLAGS)
 
 
 def _add_robot_job_parser(sub: argparse._SubParsersAction, command: str, help: str, folder: str
@@ -50,7 +49,7 @@ def _add_robot_job_parser(sub: argparse._SubParsersAction, command: str, help: s
                    help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
                         "torchrun each rank takes the GPU LOCAL_RANK")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=cmd_train, flags=TRAIN_FLAGS)
     return p
 
 
@@ -81,75 +80,41 @@ def _add_allow_legacy(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def cmd_install_decoder(args: argparse.Namespace) -> int:
-    import warnings
+    """Handler of ``br-sdk install-decoder``: :func:`br_sdk.learn.runs.install_bundle`."""
+    from br_sdk.learn.runs import install_bundle
 
-    from br_sdk.retargeting.decoder import install_decoder, read_bundle
-
-    with warnings.catch_warnings():  # install_decoder reads it again and warns once
-        warnings.simplefilter("ignore")
-        _, md = read_bundle(args.bundle, args.allow_legacy)
-    dest = install_decoder(args.bundle, md.get("robot", ""), allow_legacy=args.allow_legacy)
+    doc = install_bundle(args.bundle, args.allow_legacy)
     if args.json:
-        emit_json({"robot": md["robot"], "installed": str(dest)})
+        emit_json(doc)
     else:
-        print(f"installed the decoder of {md['robot']}: {dest}")
+        print(f"installed the decoder of {doc['robot']}: {doc['installed']}")
     return 0
 
 
+TRAIN_FLAGS = {"job": "--job", "device": "--device", "publish": "--publish"}
+"""Parameters of :func:`br_sdk.learn.runs.train` → the flags of ``pretrain`` / ``adapt`` / ``distill`` (for their
+error lines; an error in the job file itself names the job file's field)."""
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    from br_sdk.learn.jobs import JobError, load_job
-    from br_sdk.learn.trainer import Trainer
+    """Handler of ``br-sdk pretrain`` / ``adapt`` / ``distill``: :func:`br_sdk.learn.runs.train`."""
+    from br_sdk.learn.runs import train
 
-    commands = {"pretrain": "br-sdk pretrain --job FILE", "adapt": "br-sdk adapt NAME --job FILE",
-                "distill": "br-sdk distill NAME --job FILE"}
-    if args.command == "pretrain":
-        job = load_job(args.job)
-        if job.kind != "pretrain":
-            raise JobError(f"this is a {job.kind} job", file=args.job, field="kind", fix=f"use {commands[job.kind]}")
-    else:
-        from br_sdk.robots.registry import get_robot
-
-        get_robot(args.name)  # unknown robots fail here, with the list of known ones
-        job = load_job(args.job or paths.TEMPLATES_DIR / "jobs" / f"{args.command}.yaml")
-        if job.kind != args.command:
-            raise JobError(f"this is a {job.kind} job", file=args.job, field="kind", fix=f"use {commands[job.kind]}")
-        if args.job is None or job.robot != args.name:
-            if job.kind == "distill" and job.data.teacher == job.robot:
-                job.data.teacher = args.name  # the template's teacher is its robot's own decoder
-            job.robot = args.name
-            job.out = str((args.out or Path.cwd() / "runs" / f"{args.command}_{args.name}").resolve())
-        if args.out:
-            job.out = str(args.out.resolve())
-        if args.steps:
-            job.train.steps = args.steps
-        if getattr(args, "teacher", None):
-            job.data.teacher = args.teacher
-    if args.device is not None:  # checked here so that an error names the flag, not the job file's field
-        from br_sdk.core.device import check_device, training_device
-
-        job.device = check_device(args.device, field="--device")
-        training_device(job.device, field="--device")
-    doc = Trainer(job, progress=_progress(args), log=_log(args)).run(resume=args.resume)
+    doc = train(args.command, robot=getattr(args, "name", None), job=args.job, out=getattr(args, "out", None),
+                steps=getattr(args, "steps", None), teacher=getattr(args, "teacher", None), device=args.device,
+                resume=args.resume, install=not getattr(args, "no_install", False), publish=args.publish,
+                progress=_progress(args), log=_log(args))
     if not doc:  # not rank 0 under torchrun
         return 0
-    variant = "distilled" if job.kind == "distill" else "full"
-    if job.kind != "pretrain" and not args.no_install:
-        from br_sdk.retargeting.decoder import install_decoder
-
-        doc["installed"] = str(install_decoder(job.out_dir / "decoder.safetensors", job.robot, variant))
-    if args.publish:
-        from br_sdk.learn.publish import publish
-
-        doc["published"] = str(publish(job.out_dir, job.robot, shared=job.kind == "pretrain", variant=variant))
     if args.json:
         emit_json(doc)
     else:
         h = doc["heldout"]
         print(f"{doc['kind']} {doc['robot']}: {doc['steps']} steps in {doc['train_seconds']:.0f} s; held-out "
               f"MAMPJPE {h.get('mampjpe_mm', float('nan')):.1f} mm, Jitter {h.get('jitter_10m_s3', float('nan')):.2f}")
-        print(f"run directory: {job.out_dir}")
+        print(f"run directory: {doc['run_dir']}")
         if "installed" in doc:
-            print(f"installed: {doc['installed']} (br-sdk retarget ... --robot {job.robot} uses it)")
+            print(f"installed: {doc['installed']} (br-sdk retarget ... --robot {doc['robot']} uses it)")
     return 0
 
 
@@ -171,7 +136,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stream", action="store_true",
                    help="instead: br_sdk.stream's per-frame latency (push → robot frame) at lookahead 0 and 4")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_bench)
+    p.set_defaults(func=cmd_bench, flags={"device": "--device"})  # evaluation.bench.bench's parameter
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -230,29 +195,18 @@ def add_export_parser(sub: argparse._SubParsersAction) -> None:
                    help="for a robot name: its full decoder (default) or its distilled one")
     _add_allow_legacy(p, "write it in the current format (a file that fails its check is never re-written)")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_export)
+    p.set_defaults(func=cmd_export, flags=EXPORT_FLAGS)
+
+
+EXPORT_FLAGS = {"out": "--out", "onnx": "--onnx"}
+"""Parameters of :func:`br_sdk.learn.export.export_decoder` → the flags of ``br-sdk export``."""
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    import warnings
+    """Handler of ``br-sdk export``: :func:`br_sdk.learn.export.export_decoder`."""
+    from br_sdk.learn.export import export_decoder
 
-    from br_sdk.learn.export import export_bundle, export_onnx
-    from br_sdk.retargeting.decoder import load_decoder
-
-    with warnings.catch_warnings():  # a legacy bundle's warning says to export it: what this does
-        warnings.filterwarnings("ignore", message=".*read because legacy formats were allowed")
-        dec = load_decoder(args.robot, precision="float32", variant=args.variant, allow_legacy=args.allow_legacy)
-    if args.onnx:
-        from br_sdk.human.generator import generate_clip
-
-        sample = generate_clip("walk", seed=0, fps=dec.cfg.fps, duration=3.0).keypoints
-        doc = {"robot": dec.robot.name, "kind": "onnx"} | export_onnx(dec, args.out, sample)
-    else:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*read because legacy formats were allowed")
-            doc = {"robot": dec.robot.name, "kind": "bundle",
-                   "bundle": str(export_bundle(dec, args.out, allow_legacy=args.allow_legacy))}
-    doc["bytes"] = args.out.stat().st_size
+    doc = export_decoder(args.robot, args.out, onnx=args.onnx, variant=args.variant, allow_legacy=args.allow_legacy)
     if args.json:
         emit_json(doc)
         return 0

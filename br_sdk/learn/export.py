@@ -26,13 +26,46 @@ import torch
 
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import atomic_write_bytes
+from br_sdk.human.generator import generate_clip
 from br_sdk.nets.model import decode_robot
 from br_sdk.retargeting.bundle import FORMAT, check_bundle_bytes, save_bundle
-from br_sdk.retargeting.decoder import Decoder
+from br_sdk.retargeting.decoder import Decoder, load_decoder
+
+LEGACY_WARNING = ".*read because legacy formats were allowed"
+"""The warning a legacy bundle's load gives (it says to export it: what :func:`export_decoder` does)."""
 
 
 class ExportError(BrSdkError):
     """A decoder cannot be exported (missing optional packages, wrong file name, ...)."""
+
+
+def export_decoder(robot: str | Path, out: str | Path, *, onnx: bool = False, variant: str = "full",
+                   allow_legacy: bool = False) -> dict:
+    """Write a robot's decoder for another project (``br-sdk export``): its bundle (:func:`export_bundle`) or, with
+    ``onnx``, its network (:func:`export_onnx`, traced and checked on a generated 3 s walk at the model's rate).
+
+    Args:
+        robot: a robot name (its installed or shipped decoder, ``variant`` ``full`` or ``distilled``) or a decoder
+            bundle path.
+        out: ``FILE.safetensors``, or with ``onnx`` ``FILE.onnx``.
+        allow_legacy: accept a bundle of an older format and write it in the current one.
+
+    Returns:
+        ``{"robot", "kind": "bundle" | "onnx", "bundle" | "onnx", "bytes"}`` (ONNX: with ``max_abs_diff``,
+        onnxruntime against torch).
+    """
+    out = Path(out)
+    with warnings.catch_warnings():  # a legacy bundle's warning says to export it: what this does
+        warnings.filterwarnings("ignore", message=LEGACY_WARNING)
+        dec = load_decoder(robot, precision="float32", variant=variant, allow_legacy=allow_legacy)
+        if onnx:
+            sample = generate_clip("walk", seed=0, fps=dec.cfg.fps, duration=3.0).keypoints
+            doc = {"robot": dec.robot.name, "kind": "onnx"} | export_onnx(dec, out, sample)
+        else:
+            doc = {"robot": dec.robot.name, "kind": "bundle",
+                   "bundle": str(export_bundle(dec, out, allow_legacy=allow_legacy))}
+    doc["bytes"] = out.stat().st_size
+    return doc
 
 
 def export_bundle(decoder: Decoder, out: str | Path, allow_legacy: bool = False) -> Path:
@@ -46,8 +79,8 @@ def export_bundle(decoder: Decoder, out: str | Path, allow_legacy: bool = False)
     """
     out = Path(out)
     if out.suffix != ".safetensors":
-        raise ExportError("a decoder bundle is a .safetensors file", file=out, field="--out",
-                          fix="e.g. --out my_robot_decoder.safetensors (or --onnx --out FILE.onnx)")
+        raise ExportError("a decoder bundle is a .safetensors file", file=out, field="out",
+                          fix="name it e.g. my_robot_decoder.safetensors (an ONNX network goes to FILE.onnx)")
     if decoder.path is None:
         raise ExportError("this decoder was not loaded from a bundle", field="decoder",
                           fix="load it with br_sdk.load_decoder")
@@ -99,12 +132,12 @@ def export_onnx(decoder: Decoder, out: str | Path, keypoints: np.ndarray) -> dic
     """
     out = Path(out)
     if out.suffix != ".onnx":
-        raise ExportError("an ONNX export is a .onnx file", file=out, field="--out", fix="e.g. --out decoder.onnx")
+        raise ExportError("an ONNX export is a .onnx file", file=out, field="out", fix="name it e.g. decoder.onnx")
     try:
         import onnx
         import onnxscript  # noqa: F401 - torch.onnx's exporter needs it
     except ModuleNotFoundError as e:
-        raise ExportError(f"ONNX export needs the {e.name} package", field="--onnx",
+        raise ExportError(f"ONNX export needs the {e.name} package", field="onnx",
                           fix="pip install 'br-sdk[onnx]'") from None
     net = _Network(decoder).eval()
     inputs = network_inputs(decoder, keypoints)

@@ -21,9 +21,9 @@ def check_publishable(decoders_dir: Path) -> None:
     ``pyproject.toml``): an installed package's data is no place for a user's decoders."""
     registry = decoders_dir.resolve().parent
     if not (registry.parent / "pyproject.toml").is_file():
-        raise BrSdkError(f"--publish writes into a source checkout's registry; {registry} is an installed package's",
-                         field="--publish", fix="drop --publish: a finished adapt installs its decoder in "
-                                                "$BR_SDK_HOME/decoders (br-sdk install-decoder for a run)")
+        raise BrSdkError(f"publishing writes into a source checkout's registry; {registry} is an installed "
+                         "package's", field="publish", fix="do not publish: a finished adapt installs its decoder in "
+                                                           "$BR_SDK_HOME/decoders (install_bundle for a run)")
 
 
 def publish(run_dir: Path, robot: str, shared: bool = False, variant: str = "full") -> Path:
