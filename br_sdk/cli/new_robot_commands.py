@@ -76,7 +76,7 @@ def add_new_plugin_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", action="append", default=[], metavar="SPEC_DIR",
                    help="a robot's folder (or embodiment.yaml) to ship; repeatable")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_new_plugin)
+    p.set_defaults(func=cmd_new_plugin, flags={"name": "NAME", "out_dir": "--out"})  # render_plugin's
 
 
 def cmd_new_plugin(args: argparse.Namespace) -> int:

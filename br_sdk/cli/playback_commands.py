@@ -35,7 +35,7 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.set_defaults(func=cmd_playback)
+    p.set_defaults(func=cmd_playback, flags={"path": "--video"})  # check_video_path's parameter
 
 
 def cmd_playback(args: argparse.Namespace) -> int:

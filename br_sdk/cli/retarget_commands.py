@@ -35,6 +35,11 @@ from br_sdk.retargeting.choices import KEYFRAME_EVERY, KEYFRAME_STEPS, METHODS, 
 
 # Imports of numpy / MuJoCo / torch stay inside the handlers so `br-sdk --help` stays fast.
 
+FOLDER_FLAGS = {"src": "INPUT", "out": "--out", "decoder": "--decoder", "device": "--device", "workers": "--workers",
+                "ray": "--ray"}
+"""Parameters of the library calls of ``retarget`` / ``evaluate`` (``RetargetOptions``,
+:func:`~br_sdk.datasets.engine.run_folder`) → their flags (for the error lines)."""
+
 
 def _options(args: argparse.Namespace):
     """The :class:`~br_sdk.retargeting.pipeline.RetargetOptions` the flags ask for (checked)."""
@@ -283,7 +288,7 @@ def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
                    help="last, the dynamics stage: joint torques and contact forces that produce the motion, the "
                         "motion made consistent with them (extra physics; docs/physics.md)")
     _add_ik_arguments(p)
-    p.set_defaults(func=cmd_retarget)
+    p.set_defaults(func=cmd_retarget, flags=FOLDER_FLAGS)
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
@@ -404,7 +409,7 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
                    help="also execute it in MuJoCo with the closed-loop tracker: Exec SR and Exec MAMPJPE over "
                         "600-frame clips")
     _add_ik_arguments(p)
-    p.set_defaults(func=cmd_evaluate)
+    p.set_defaults(func=cmd_evaluate, flags=FOLDER_FLAGS)
 
 
 def _fmt(x: float) -> str:

@@ -25,7 +25,7 @@ def add_view_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame", type=int, default=0, help="frame to open at (default 0)")
     p.add_argument("--host", default="127.0.0.1", help="interface to serve on (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
-    p.set_defaults(func=cmd_view)
+    p.set_defaults(func=cmd_view, flags={"executed": "--executed"})  # prepare's parameter
 
 
 def cmd_view(args: argparse.Namespace) -> int:

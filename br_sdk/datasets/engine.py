@@ -373,7 +373,7 @@ def import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise BrSdkError("Ray is not installed", field="--ray", fix="pip install 'br-sdk[ray]'") from None
+        raise BrSdkError("Ray is not installed", field="ray", fix="pip install 'br-sdk[ray]'") from None
     return ray
 
 
@@ -388,8 +388,8 @@ def _ray(recipe: Recipe, tasks: list[ClipTask], address: str | None) -> Iterator
         try:
             ray.init(address=address or None, include_dashboard=False, log_to_driver=False)
         except ConnectionError as e:
-            raise BrSdkError(f"cannot reach the Ray cluster ({e})", field="--ray",
-                             fix="start it with `ray start --head` and give HEAD:6379, or --ray alone for a local "
+            raise BrSdkError(f"cannot reach the Ray cluster ({e})", field="ray",
+                             fix="start it with `ray start --head` and give HEAD:6379, or no address for a local "
                                  "Ray") from None
         started = True
     pending: dict = {}
@@ -475,14 +475,14 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
         files = motion_files(src)
         if not files:
             raise BrSdkError(f"no {' or '.join(MOTION_SUFFIXES)} motion files in the folder", file=src,
-                             field="INPUT", fix="give a folder of human motions, or one file")
+                             field="src", fix="give a folder of human motions, or one file")
     given = robot if isinstance(robot, Retargeter) else None
     emb = given.emb if given is not None else resolve_robot(robot)  # type: ignore[arg-type]
     opt = given.options if given is not None else (options or RetargetOptions())
     opt.check()
     n_workers = default_workers() if workers is None else int(workers)
     if n_workers < 1:
-        raise BrSdkError(f"--workers must be at least 1, got {n_workers}", field="--workers")
+        raise BrSdkError(f"at least 1 worker, got {n_workers}", field="workers")
     record = run_record(given) if given is not None else run_record(robot=emb, options=opt, units=units, fps=fps,
                                                                     fill_gaps=fill_gaps)
     if given is not None:

@@ -73,7 +73,7 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     What a user gets is the default pipeline (:func:`pipeline_figures`): each method exactly as ``br_sdk.retarget``
     runs it with its defaults (planted feet and clearance on; the network on the CPU), timed in the same rounds:
     ``pipeline_frames_per_s``, ``pipeline_ik_ratio`` and per post stage the frames it changed and its seconds."""
-    gpu = resolve_device(check_device(device, field="--device"), field="--device")
+    gpu = resolve_device(check_device(device, field="device"), field="device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
     bare = {"clearance": False, "plant_feet": False}  # the method alone
     default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", **bare, variant=variant))

@@ -50,7 +50,7 @@ def check_video_path(path: str | Path) -> Path:
     """The video file name :func:`render_video` accepts (``.mp4``), refused with the fix otherwise."""
     path = Path(path)
     if path.suffix.lower() != ".mp4":
-        raise PlaybackError("the video must be an .mp4 file", file=path, field="--video", fix="e.g. --video out.mp4")
+        raise PlaybackError("the video must be an .mp4 file", file=path, field="path", fix="name it e.g. out.mp4")
     return path
 
 

@@ -296,11 +296,11 @@ def motion_files(folder: Path, exclude: Path | None = None) -> list[Path]:
 def check_folder(src: Path, out: Path) -> list[Path]:
     """The motion files of a folder job ``src`` → ``out``, or the error that names what is wrong with either."""
     if out.suffix.lower() == ".npz" or out.is_file():
-        raise BrSdkError("with a folder as input, --out is a folder", file=out, field="--out",
-                         fix="give a directory (it is created), e.g. --out robot_motions/")
+        raise BrSdkError("with a folder as input, the output is a folder", file=out, field="out",
+                         fix="give a directory (it is created), e.g. robot_motions/")
     files = motion_files(src, exclude=out)
     if not files:
-        raise BrSdkError(f"no {' or '.join(MOTION_SUFFIXES)} motion files in the folder", file=src, field="INPUT",
+        raise BrSdkError(f"no {' or '.join(MOTION_SUFFIXES)} motion files in the folder", file=src, field="src",
                          fix="give a folder of human motions, or one file")
     return files
 
@@ -333,7 +333,7 @@ def resolve_decoder(options: RetargetOptions, emb: Embodiment) -> tuple[Path, st
     if not path.is_file():
         if isinstance(name, str) and is_robot_name(name):
             raise no_decoder_error(name, variant)
-        raise BrSdkError("no such decoder bundle", file=path, field="--decoder",
+        raise BrSdkError("no such decoder bundle", file=path, field="decoder",
                          fix="give a .safetensors bundle or a robot name")
     return path, variant
 

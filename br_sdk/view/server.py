@@ -91,7 +91,7 @@ def _executed_qpos(executed: RobotMotion | np.ndarray, emb: Embodiment, frames: 
         q = np.asarray(executed, np.float64)
     if q.ndim != 2 or q.shape[1] != emb.model.nq or not len(q):
         raise ViewerError(f"executed states have shape {list(q.shape)}, not [k ≥ 1, {emb.model.nq}]",
-                          field="--executed", fix="a robot motion of the same robot")
+                          field="executed", fix="a robot motion of the same robot")
     return q[np.minimum(np.arange(frames), len(q) - 1)]  # after a failure the robot stays where it ended
 
 

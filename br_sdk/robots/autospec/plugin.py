@@ -23,13 +23,13 @@ def render_plugin(name: str, out_dir: str | Path, robots: list[str | Path] = ())
     package folder. Raises :class:`SpecError` for a bad name, an existing folder or an invalid spec.
     """
     if not _DIST.match(name):
-        raise SpecError(f"{name!r} is not a valid distribution name", field="NAME",
+        raise SpecError(f"{name!r} is not a valid distribution name", field="name",
                         fix="use letters, digits, '-', '_' or '.', starting with a letter")
     module = re.sub(r"[^a-z0-9_]", "_", name.lower())
     root = Path(out_dir) / name
     if root.exists() and any(root.iterdir()):
-        raise SpecError(f"{root} already exists and is not empty", file=root, field="--out",
-                        fix="choose another --out folder or remove it")
+        raise SpecError(f"{root} already exists and is not empty", file=root, field="out_dir",
+                        fix="choose another folder or remove it")
     specs = []
     for r in robots:
         p = Path(r)
