@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import warnings
 from pathlib import Path
 
 from br_sdk.cli import emit_json
@@ -24,49 +23,32 @@ def add_new_robot_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_new_robot(args: argparse.Namespace) -> int:
-    from br_sdk.core.io import atomic_write_text
+    """Handler of ``br-sdk new-robot``: :func:`br_sdk.robots.autospec.new_robot` with the robot checks of
+    ``br-sdk check``."""
     from br_sdk.evaluation.robot_checks import run_checks
-    from br_sdk.robots import registry
-    from br_sdk.robots.assets import trusting_code
-    from br_sdk.robots.autospec import propose, write_spec
-    from br_sdk.robots.embodiment import load_embodiment
-    from br_sdk.robots.spec import with_scale_table_text
+    from br_sdk.robots.autospec import new_robot
 
-    out = args.out or Path.cwd() / args.name
-    with warnings.catch_warnings(record=True) as caught, trusting_code(args.trust):
-        warnings.simplefilter("always")
-        prop = propose(args.source, args.name, display_name=args.display_name)
-        path = write_spec(prop, out)
-        emb = load_embodiment(path, trust=args.trust)
-        atomic_write_text(path, with_scale_table_text(path.read_text(), emb.derived_scale_table()))
-        emb = load_embodiment(path, trust=args.trust)
-        results = run_checks(emb)
-    ok = all(r.ok for r in results)
-    doc = {"ok": ok, "spec": str(path), "dof": emb.dof, **prop.to_dict(),
-           "checks": [r.to_dict() for r in results], "registered": False,
-           "warnings": sorted({str(w.message) for w in caught})}
-    if ok and args.register:
-        reg = registry.register_robot(path, overwrite=args.overwrite, trust=args.trust)
-        doc["registered"] = True
-        doc["registered_spec"] = reg.spec_file
+    done = new_robot(args.source, args.name, run_checks, out=args.out, display_name=args.display_name,
+                     register=args.register, overwrite=args.overwrite, trust=args.trust)
     if args.json:
-        emit_json(doc)
+        emit_json(done.to_dict())
     else:
-        print(f"wrote {path} ({emb.dof} DoF; the description faces {prop.facing})")
+        prop = done.proposal
+        print(f"wrote {done.spec} ({done.embodiment.dof} DoF; the description faces {prop.facing})")
         review = prop.review()
         if review:
             print(f"needs a human look ({len(review)}):")
             for g in review:
                 extra = "; ".join(g.notes)
                 print(f"   {g.confidence:<6} {g.field:<26} {g.method}" + (f" ({extra})" if extra else ""))
-        print(f"{'PASS' if ok else 'FAIL'}  {args.name}")
-        for r in results:
+        print(f"{'PASS' if done.ok else 'FAIL'}  {args.name}")
+        for r in done.checks:
             print(f"   {'ok ' if r.ok else 'BAD'} {r.name:<22} {r.detail}")
-        if doc["registered"]:
-            print(f"registered {args.name} at {doc['registered_spec']}")
+        if done.registered_spec is not None:
+            print(f"registered {args.name} at {done.registered_spec}")
         elif args.register:
             print("not registered: the checks failed", file=sys.stderr)
-    return 0 if ok else 1
+    return 0 if done.ok else 1
 
 
 def add_new_plugin_parser(sub: argparse._SubParsersAction) -> None:
