@@ -6,6 +6,8 @@ that model written out by hand.
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -360,6 +362,7 @@ def test_cli_retarget_amass_with_body_model(body_models, tmp_path, capsys, monke
                  "--out", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)  # exactly one JSON document: nothing else on stdout
     assert doc["frames"] == 24 and out.exists()
+    assert os.environ["BR_SDK_BODY_MODELS"] == str(tmp_path / "elsewhere")  # passed as a parameter, env untouched
 
 
 def test_cli_retarget_fps_is_the_rate_of_a_npy(clip, tmp_path, capsys):

@@ -26,8 +26,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
@@ -93,14 +96,25 @@ def _device(args: argparse.Namespace) -> str:
     return device
 
 
-class _BodyModelDir(argparse.Action):
-    """``--body-model DIR``: the AMASS body-model folder for this run (the same as ``BR_SDK_BODY_MODELS=DIR``)."""
+@contextmanager
+def _folder_body_models(body_model: str | None) -> Iterator[None]:
+    """``--body-model DIR`` for a folder job: :func:`~br_sdk.datasets.engine.run_folder` has no ``body_model``
+    parameter (its workers read ``$BR_SDK_BODY_MODELS``), so the variable is set for the job alone and restored
+    after it. A single file gets the folder as ``load_human_motion(body_model=...)``."""
+    from br_sdk.human.amass import BODY_MODELS_ENV
 
-    def __call__(self, parser, namespace, values, option_string=None) -> None:
-        import os
-
-        os.environ["BR_SDK_BODY_MODELS"] = str(values)
-        setattr(namespace, self.dest, values)
+    if body_model is None:
+        yield
+        return
+    before = os.environ.get(BODY_MODELS_ENV)
+    os.environ[BODY_MODELS_ENV] = str(body_model)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(BODY_MODELS_ENV, None)
+        else:
+            os.environ[BODY_MODELS_ENV] = before
 
 
 def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
@@ -148,7 +162,7 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--units", default=None, metavar="UNIT",
                    help="units of the input (m, cm, mm, inch, cmu or metres per unit); default: detected (BVH) or "
                         "metres (.npz, checked against a plausible body height)")
-    p.add_argument("--body-model", action=_BodyModelDir, default=None, metavar="DIR",
+    p.add_argument("--body-model", default=None, metavar="DIR",
                    help="AMASS input: the folder of the SMPL-H / SMPL-X model .npz files you obtained "
                         "(default: $BR_SDK_BODY_MODELS; docs/formats.md)")
     p.add_argument("--height", type=float, default=None, metavar="M",
@@ -214,11 +228,12 @@ def _run_folder(args: argparse.Namespace, out: Path | None, *, execute: bool = F
                          field="--workers", fix="drop --workers with --ray")
     bar = _folder_bar(len(files), args, f"{what} {args.robot}")
     try:
-        doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
-                         use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
-                         progress=bar.update if bar else None, units=_units(args), fps=args.fps,
-                         max_frames=args.max_frames, fill_gaps=args.fill_gaps, feasibility=args.feasibility,
-                         execute=execute)
+        with _folder_body_models(args.body_model):
+            doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
+                             use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
+                             progress=bar.update if bar else None, units=_units(args), fps=args.fps,
+                             max_frames=args.max_frames, fill_gaps=args.fill_gaps, feasibility=args.feasibility,
+                             execute=execute)
     except FolderInterrupted as e:
         if bar is not None:
             bar.close()
@@ -245,13 +260,13 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
-    from br_sdk.human.loader import load_human_motion
+    from br_sdk.human.loader import load_motion
     from br_sdk.retargeting.pipeline import Retargeter
 
     options = _options(args)
-    human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                              max_frames=args.max_frames,  # bad input fails before the robot and decoder load
-                              fill_gaps=args.fill_gaps)
+    human = load_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
+                        max_frames=args.max_frames,  # bad input fails before the robot and decoder load
+                        fill_gaps=args.fill_gaps, body_model=args.body_model)
     retargeter = Retargeter(args.robot, options)
     emb = retargeter.emb
     bar = None
@@ -465,7 +480,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from br_sdk.cli import emit_json
     from br_sdk.core.motion_types import RobotMotion
     from br_sdk.evaluation.scores import METRIC_UNITS, evaluate
-    from br_sdk.human.loader import load_human_motion
+    from br_sdk.human.loader import load_motion
     from br_sdk.robots.registry import resolve_robot
 
     if Path(args.input).is_dir():
@@ -477,8 +492,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not path.exists():
             raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
         emb = resolve_robot(args.robot)
-        human = load_human_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                                  max_frames=args.max_frames, fill_gaps=args.fill_gaps)
+        human = load_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
+                            max_frames=args.max_frames, fill_gaps=args.fill_gaps, body_model=args.body_model)
         robot_motion = RobotMotion.load(path)
         doc |= {"motion": str(path), "method": "file"}
     else:
