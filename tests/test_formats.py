@@ -283,6 +283,30 @@ def test_cli_convert_errors_are_one_line(emb, tmp_path, capsys, monkeypatch, min
     assert not list(tmp_path.glob("o.*"))
 
 
+@pytest.mark.parametrize("kwargs, argv, field, flag", [
+    ({"fmt": "bvh", "path": "o.npz"}, ["--to", "bvh", "--out", "o.npz"], "fmt", "--to"),
+    ({"fmt": "csv", "path": "o.npz"}, ["--to", "csv", "--out", "o.npz"], "path", "--out"),
+    ({"fmt": "csv", "path": "o.csv", "fps": 0.0}, ["--to", "csv", "--out", "o.csv", "--fps", "0"], "fps", "--fps"),
+    ({"fmt": "mjlab-npz", "path": "o.npz", "bodies": "pelvis,pelvis"},
+     ["--to", "mjlab-npz", "--out", "o.npz", "--bodies", "pelvis,pelvis"], "bodies", "--bodies"),
+])
+def test_export_errors_name_the_parameter_and_convert_names_the_flag(emb, tmp_path, capsys, monkeypatch, kwargs,
+                                                                      argv, field, flag):
+    """The library's error names export_motion's parameter; `br-sdk convert` prints the same error with its flag."""
+    from br_sdk.cli import main
+    from br_sdk.core.errors import BrSdkError
+
+    monkeypatch.chdir(tmp_path)
+    src = make_motion(emb, 30.0).save(tmp_path / "robot.npz")
+    with pytest.raises(BrSdkError) as e:
+        export_motion(src, None, **kwargs)
+    assert e.value.field == field and not str(e.value).startswith("--")
+    assert main(["convert", str(src), *argv]) == 2
+    head = ": ".join(p for p in (e.value.file, flag) if p)
+    expected = f"error: {head}: {e.value.problem}" + (f" (fix: {e.value.fix})" if e.value.fix else "")
+    assert capsys.readouterr().err == " ".join(expected.split()) + "\n"
+
+
 # --------------------------------------------------------------------------------- bodies of positional trackers
 def urdf_tree(path) -> tuple[str, dict[str, list[str]], set[str]]:
     """(root link, children per link with fixed-joint links merged into their parent, links a joint moves) of a URDF,
