@@ -76,7 +76,7 @@ class RobotViewer:
         if not want:
             return
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            warnings.warn("no display, --view ignored", stacklevel=2)
+            warnings.warn("no display: the viewer is not shown", stacklevel=2)
             return
         import mujoco  # a display is there: the interactive viewer (not needed otherwise)
         import mujoco.viewer
@@ -300,7 +300,8 @@ def run_stream(robot: Embodiment | str, source: str | Path | None = None, *, lis
     """
     if sum(x is not None for x in (source, listen, camera)) != 1:
         raise BrSdkError("give a motion file, a camera or a UDP address to listen on (one of them)", field="source",
-                         fix="br-sdk stream FILE --robot NAME, or br-sdk stream --robot NAME --listen udp://…")
+                         fix="source=FILE, camera=N or listen='udp://HOST:PORT' (br-sdk stream FILE, --camera N or "
+                             "--listen udp://…)")
     if lookahead < 0:
         raise BrSdkError(f"lookahead must be ≥ 0, got {lookahead}", field="lookahead")
     out_path = check_out(out)
