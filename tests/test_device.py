@@ -105,6 +105,21 @@ def test_job_file_asking_for_cuda_is_one_line(tmp_path, mini_spec, capsys):
     assert len(err.splitlines()) == 1 and "device" in err and "unknown device 'gpu'" in err
 
 
+def test_train_device_parameter_names_itself_and_the_cli_its_flag(tmp_path, capsys):
+    """learn.runs' ``device`` parameter is checked before the run, its error naming the parameter (no file); the CLI
+    line names ``--device``; the job file's own bad device names the file and its field."""
+    from br_sdk.learn.runs import prepare_job
+
+    job = tmp_path / "job.yaml"
+    job.write_text(yaml.safe_dump(_job(tmp_path)))
+    with pytest.raises(DeviceError) as e:
+        prepare_job("pretrain", job=job, device="gpu")
+    assert e.value.field == "device" and e.value.file is None and "unknown device 'gpu'" in e.value.problem
+    assert prepare_job("pretrain", job=job, device="CPU").device == "cpu"
+    assert main(["pretrain", "--job", str(job), "--device", "gpu"]) == 2
+    assert capsys.readouterr().err == f"error: --device: {e.value.problem} (fix: {e.value.fix})\n"
+
+
 @NO_CUDA
 @pytest.mark.parametrize("argv", [["retarget", "X", "--robot", "mini_humanoid", "--out", "o.npz"],
                                   ["evaluate", "X", "--robot", "mini_humanoid"],
