@@ -4,6 +4,10 @@ Each command module defines ``add_*_parser(subparsers)`` functions that register
 ``set_defaults(func=handler)``; ``handler(args) -> int``. Commands that report take ``--json`` and then
 print exactly one JSON document on stdout. A :class:`~br_sdk.core.errors.BrSdkError` becomes one line on
 stderr and exit status 2 (a traceback only with ``--debug``).
+
+Library errors name the API parameter (``field="fmt"``); a command maps its library call's parameters to its flags
+with ``set_defaults(flags={"fmt": "--to", ...})``, and :func:`error_line` applies that map where the error is
+printed, so the line names the flag the user typed.
 """
 from __future__ import annotations
 
@@ -13,6 +17,8 @@ import json
 import os
 import sys
 import warnings
+from collections.abc import Mapping
+from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
 if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -55,6 +61,17 @@ def _jsonable(o: object) -> object:
     return str(o)
 
 
+def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None, own_files: tuple = ()) -> str:
+    """The one line of ``err`` for the terminal: its field, when it is a parameter of the command's library call
+    (a key of ``flags``), named as the command's flag (the value). An error in one of ``own_files`` (a job file the
+    command was given) keeps its field: that names the file's own field (``device:`` in a job file)."""
+    if err.file is not None and any(Path(err.file).resolve() == Path(f).resolve() for f in own_files):
+        return err.line()
+    if flags and err.field in flags:
+        return BrSdkError(err.problem, file=err.file, field=flags[err.field], fix=err.fix).line()
+    return err.line()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = build_parser()
@@ -66,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrSdkError as e:
         if args.debug:
             raise
-        print(f"error: {e.line()}", file=sys.stderr)
+        own = tuple(f for f in (getattr(args, "job", None),) if f is not None)
+        print(f"error: {error_line(e, getattr(args, 'flags', None), own)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
