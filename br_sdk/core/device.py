@@ -1,7 +1,8 @@
 """Where tensors live: ``--device {auto,cpu,cuda,cuda:N}`` and the ``device`` field of job files.
 
 :func:`resolve_device` turns a device string into a :class:`torch.device`, refusing a CUDA device that this machine
-or this build of torch does not have with one line that names the flag (or field) and the fix.
+or this build of torch does not have with one line that names the parameter (or job-file field; the CLI maps it
+to its flag) and the fix.
 
 - **Training** (:func:`training_device`): ``auto`` is the GPU when CUDA is present, else the CPU. Under
   ``torchrun`` each rank takes the GPU ``LOCAL_RANK`` (one GPU per rank).
@@ -41,7 +42,7 @@ class DeviceError(BrSdkError):
     """A device string is malformed, or names a device this machine does not have."""
 
 
-def check_device(spec: str, *, field: str = "--device", file: str | None = None) -> str:
+def check_device(spec: str, *, field: str = "device", file: str | None = None) -> str:
     """``spec`` normalised (lower case, stripped) when it is one of :data:`DEVICES`, else :class:`DeviceError`."""
     s = str(spec).strip().lower()
     m = _PATTERN.match(s)
@@ -73,7 +74,7 @@ def local_rank() -> int | None:
     return int(v) if v not in (None, "") else None
 
 
-def resolve_device(spec: str = "auto", *, field: str = "--device", file: str | None = None,
+def resolve_device(spec: str = "auto", *, field: str = "device", file: str | None = None,
                    auto_cuda: bool = True) -> torch.device:
     """The :class:`torch.device` of a device string (:data:`DEVICES`).
 
@@ -113,7 +114,7 @@ def training_device(spec: str = "auto", *, field: str = "device", file: str | No
     return dev
 
 
-def decoding_device(spec: str, model_frames: int, *, field: str = "--device") -> torch.device:
+def decoding_device(spec: str, model_frames: int, *, field: str = "device") -> torch.device:
     """The device a decoder runs its network on for a motion of ``model_frames`` frames at the model's rate:
     ``auto`` = CUDA when present and ``model_frames`` ≥ :data:`DECODE_CUDA_MIN_FRAMES`, else the CPU."""
     s = check_device(spec, field=field)
