@@ -213,13 +213,26 @@ def test_failed_window_keeps_the_kinematic_reference(g1):
     flagged."""
     ref = _standing(g1, seconds=0.3)
     ref.dof_pos[:, :] += 0.2 * np.sin(2 * np.pi * 3 * np.arange(ref.num_frames) / ref.fps)[:, None]
-    opt = trajopt.TrajoptOptions(max_iters=1, gap_tol=1e-12, drift_tol=1e-12)
+    opt = trajopt.TrajoptOptions(max_iters=1, retry_iters=0, gap_tol=1e-12, drift_tol=1e-12)
     res = trajopt.optimise(ref, g1, opt)
     assert not res.ok and "window at 0.00 s" in res.reason
     np.testing.assert_array_equal(res.motion.root_pos, ref.root_pos)
     np.testing.assert_array_equal(res.motion.dof_pos, ref.dof_pos)
     assert res.motion.joint_torque is None and not res.motion.extras["physics_ok"]
     assert res.summary()["ok"] is False
+
+
+def test_a_failing_window_gets_more_iterations_from_where_it_stopped(g1):
+    """One iteration cannot track a 1 Hz, 0.05 rad sway of every joint (its rollout diverges): the window fails
+    without retry iterations and is solved, gap-free, with them."""
+    ref = _standing(g1, seconds=0.6)
+    ref.dof_pos[:, :] += 0.05 * np.sin(2 * np.pi * np.arange(ref.num_frames) / ref.fps)[:, None]
+    fails = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_iters=1, retry_iters=0))
+    assert not fails.ok and fails.windows[0]["iterations"] == 1
+    res = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_iters=1, retry_iters=40))
+    assert res.ok, res.reason
+    assert 1 < res.windows[0]["iterations"] <= 41 and res.windows[0]["gap"] <= 1e-3
+    assert trajopt.inverse_dynamics_check(g1, res).summary()["residual_force_p95"] <= 0.05
 
 
 def test_robot_motion_file_keeps_torques_and_forces(tmp_path, g1):

@@ -88,6 +88,8 @@ class TrajoptOptions:
         window_s: s, the length of one optimal-control problem.
         overlap_s: s, how far a window reaches into the next (its last part is re-solved there).
         max_iters: box-FDDP iterations per window (the cap).
+        retry_iters: iterations more for a window that fails after ``max_iters`` (gaps its policy cannot close,
+            a non-finite rollout), continued from where the solver stopped; 0: none.
         threads: OpenMP threads of Crocoddyl and Pinocchio's linear algebra while the stage runs.
         mu_fraction: the friction coefficient of the wrench cone as a fraction of the simulator's
             (:data:`br_sdk.physics.feasibility.MU_DEFAULT`).
@@ -119,6 +121,7 @@ class TrajoptOptions:
     window_s: float = 1.5
     overlap_s: float = 0.3
     max_iters: int = 20
+    retry_iters: int = 40
     threads: int = 1
     mu_fraction: float = 0.7
     sole_margin: float = 0.01
@@ -152,6 +155,8 @@ class TrajoptOptions:
                              fix=f"e.g. {TrajoptOptions.overlap_s}")
         if not self.drift_tol > 0:
             raise BrSdkError(f"drift_tol must be > 0, got {self.drift_tol}", field="drift_tol")
+        if self.retry_iters < 0:
+            raise BrSdkError(f"retry_iters must be ≥ 0, got {self.retry_iters}", field="retry_iters")
         if self.max_iters < 1 or self.threads < 1:
             raise BrSdkError("max_iters and threads must be ≥ 1", field="max_iters/threads")
 
@@ -234,6 +239,7 @@ class TrajoptResult:
                 "cpu_seconds_per_motion_s": round(self.cpu_seconds / duration, 3), "knot_dt": self.dt,
                 "knots": int(len(self.qpos) - 1), "floor_m": round(self.floor, 4),
                 "threads": self.options.threads, "max_iters": self.options.max_iters,
+                "retry_iters": self.options.retry_iters,
                 "support_frames": self.motion.extras["support"].sum(0).tolist(),
                 "windows": self.windows, "limits": asdict(self.limits) if self.limits else None}
 
@@ -559,9 +565,27 @@ def _solve_window(p: _Problem, opt: TrajoptOptions, x0: np.ndarray, start: int, 
             us_init[i] = u
     solver = croc.SolverBoxFDDP(problem)
     where = f"window at {start * p.dt:.2f} s: "
+    iterations = 0
+    for budget in (opt.max_iters, opt.retry_iters):  # a window that fails gets retry_iters more, from where it is
+        if budget < 1:
+            break
+        guess = (xs_init, us_init) if iterations == 0 else (list(solver.xs), list(solver.us))
+        converged, xs, us, info, reason = _run_solver(p, opt, problem, solver, guess, budget, where)
+        iterations += int(solver.iter)
+        if not reason:
+            break
+    info = {"start_s": round(start * p.dt, 3), "end_s": round(end * p.dt, 3), "iterations": iterations,
+            "converged": converged} | info | {"clipped_guess": clip}
+    return problem, xs, us, info, reason
+
+
+def _run_solver(p: _Problem, opt: TrajoptOptions, problem: Any, solver: Any, guess: tuple[list, list], budget: int,
+                where: str) -> tuple[bool, list[np.ndarray], list[np.ndarray], dict, str]:
+    """``budget`` box-FDDP iterations from ``guess`` (xs, us), then the checks of step 5 (module docstring):
+    (converged, xs, us, log entry, "" or why the window fails)."""
     reason = ""
     try:
-        converged = bool(solver.solve(xs_init, us_init, opt.max_iters, False))
+        converged = bool(solver.solve(guess[0], guess[1], budget, False))
     except Exception as e:  # crocoddyl raises on numerical breakdown
         converged, reason = False, where + f"solver error ({str(e).strip()[:80]})"
     xs, us = [np.array(x) for x in solver.xs], [np.array(u) for u in solver.us]
@@ -583,10 +607,8 @@ def _solve_window(p: _Problem, opt: TrajoptOptions, x0: np.ndarray, start: int, 
             reason = where + f"dynamics gap {gap:.2g} > {opt.gap_tol:g}"
         elif drift > opt.drift_tol * p.rob.leg_length:
             reason = where + f"the solver left gaps and its policy drifts {drift:.2f} m"
-    info = {"start_s": round(start * p.dt, 3), "end_s": round(end * p.dt, 3), "iterations": int(solver.iter),
-            "converged": converged, "cost": float(solver.cost), "gap": gap, "solver_gap": solved_gap,
-            "rolled_out": rolled_out, "clipped_guess": clip}
-    return problem, xs, us, info, reason
+    info = {"cost": float(solver.cost), "gap": gap, "solver_gap": solved_gap, "rolled_out": rolled_out}
+    return converged, xs, us, info, reason
 
 
 # ------------------------------------------------------------------------------------------------ the stage
