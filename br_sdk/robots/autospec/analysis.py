@@ -396,8 +396,30 @@ class Analysis:
 
     # ----------------------------------------------------------------------------------------------- arms
     def _place_arm(self, s: str) -> None:
+        """Shoulder, elbow, wrist and hand keypoints of arm ``s`` ("left"/"right") into ``self.points``, from the
+        arm's joint axes and geometry in the zero pose (metres, world frame of :class:`ZeroPose`); the joints that
+        took each role into ``self.arm_roles[s]`` (wrist None: the arm has no wrist joint)."""
+        z = self.z
+        hand, js = self._arm_joints(s)
+        reach_pts = z.points(z.subtree(hand))
+        p0 = z.anchor[js[0]]
+        end = reach_pts[np.argmax(np.linalg.norm(reach_pts - p0, axis=1))] if len(reach_pts) else z.xpos[hand]
+        reach = float(np.linalg.norm(end - p0))
+        elbow = self._find_elbow(s, js, p0, end, reach)
+        roll = self._place_shoulder(s, js, elbow, p0, reach)
+        self.points[f"{s}_elbow"] = self._joint_point(elbow, f"elbow: first joint across the arm past the upper-arm "
+                                                      f"twist (or past 20 % of the reach) ({z.joint_name(elbow)}), "
+                                                      "joint centre", "high", "elbow")
+        wrist, hp, how, conf, segs = self._place_wrist(s, js, elbow, end, reach_pts)
+        self.points[f"{s}_hand"] = self._hand_point(hand, segs, hp, how, conf)
+        self.arm_roles = getattr(self, "arm_roles", {})
+        self.arm_roles[s] = {"shoulder": roll, "elbow": elbow, "wrist": wrist}
+
+    def _arm_joints(self, s: str) -> tuple[int, list[int]]:
+        """The hand body of arm ``s`` (the first body, ≥ 2 movable joints in, that branches into several jointed
+        sub-chains; else the chain's last) and the arm's movable joints up to it [J ≥ 2], shoulder first. Trims
+        ``self.arms[s]`` to the hand; raises :class:`Missing` with fewer than two joints."""
         z, limb = self.z, self.arms[s]
-        # the hand: the first body (≥ 2 movable joints in) that branches into several jointed sub-chains
         hand = limb.bodies[-1]
         count = 0
         for b in limb.bodies:
@@ -409,19 +431,21 @@ class Analysis:
         hand = z.segment_head(hand)
         limb.bodies = limb.bodies[: limb.bodies.index(hand) + 1]
         limb.joints = js = [j for x in limb.bodies for j in z.body_joints(x)]
-        arm_kps = [f"{s}_{p}" for p in ("shoulder", "elbow", "wrist", "hand")]
         if len(js) < 2:
-            raise Missing(arm_kps, f"the {s} arm has {len(js)} movable joint(s); shoulder and elbow need 2")
-        reach_pts = z.points(z.subtree(hand))
-        p0 = z.anchor[js[0]]
-        end = reach_pts[np.argmax(np.linalg.norm(reach_pts - p0, axis=1))] if len(reach_pts) else z.xpos[hand]
-        reach = float(np.linalg.norm(end - p0))
-        # elbow: the first joint across the arm (not a twist) past an upper-arm twist, else past 20 % of the reach
-        frac = {j: float(np.linalg.norm(z.anchor[j] - p0)) / max(reach, 1e-6) for j in js}
+            raise Missing([f"{s}_{p}" for p in ("shoulder", "elbow", "wrist", "hand")],
+                          f"the {s} arm has {len(js)} movable joint(s); shoulder and elbow need 2")
+        return hand, js
 
-        def along(j: int, target: np.ndarray) -> float:
-            v = target - z.anchor[j]
-            return abs(z.axis[j] @ v) / max(np.linalg.norm(v), 1e-9)
+    def _along(self, j: int, target: np.ndarray) -> float:
+        """|cos| of the angle between joint ``j``'s axis and the line from its anchor to ``target`` [3] (m)."""
+        v = target - self.z.anchor[j]
+        return abs(self.z.axis[j] @ v) / max(np.linalg.norm(v), 1e-9)
+
+    def _find_elbow(self, s: str, js: list[int], p0: np.ndarray, end: np.ndarray, reach: float) -> int:
+        """The elbow of arm ``s``: the first joint across the arm (not a twist) past an upper-arm twist, else past
+        20 % of the ``reach`` (m, from the shoulder's anchor ``p0`` [3] to the arm's far point ``end`` [3])."""
+        z = self.z
+        frac = {j: float(np.linalg.norm(z.anchor[j] - p0)) / max(reach, 1e-6) for j in js}
 
         def next_anchor(j: int) -> np.ndarray:
             rest = [z.anchor[i] for i in js[js.index(j) + 1:]
@@ -429,13 +453,22 @@ class Analysis:
             return rest[0] if rest else end
 
         # an upper-arm twist: axis along the arm to the next joint, and roughly towards the hand
-        twists = [j for j in js if frac[j] < 0.5 and along(j, next_anchor(j)) > 0.8 and along(j, end) > 0.4]
-        cands = [j for j in js[1:] if along(j, next_anchor(j)) < 0.5 and frac[j] >= 0.15]
+        twists = [j for j in js if frac[j] < 0.5 and self._along(j, next_anchor(j)) > 0.8
+                  and self._along(j, end) > 0.4]
+        cands = [j for j in js[1:] if self._along(j, next_anchor(j)) < 0.5 and frac[j] >= 0.15]
         after = [j for j in cands if twists and js.index(j) > js.index(twists[0])]
         elbow = after[0] if after else next((j for j in cands if frac[j] >= 0.2), None)
         if elbow is None:
-            raise Missing(arm_kps[1:], f"the {s} arm has no joint past its shoulder whose axis is perpendicular to "
+            raise Missing([f"{s}_{p}" for p in ("elbow", "wrist", "hand")],
+                          f"the {s} arm has no joint past its shoulder whose axis is perpendicular to "
                           "the upper arm (no elbow)")
+        return elbow
+
+    def _place_shoulder(self, s: str, js: list[int], elbow: int, p0: np.ndarray, reach: float) -> int:
+        """The shoulder keypoint of arm ``s``: on the abduction axis (the shoulder joint across the upper arm most
+        aligned with forward) at its closest point to the upper-arm twist's axis (or the upper arm's line), kept
+        within 10 % of ``reach`` (m) of that joint's anchor. Returns the abduction joint."""
+        z = self.z
         k = js.index(elbow)
         upper = z.anchor[elbow] - p0
         upper /= np.linalg.norm(upper)
@@ -456,78 +489,100 @@ class Analysis:
                    "high" if cand and abs(z.axis[roll] @ self.fwd) > 0.7 else "medium")
         self._hint(sh, roll, "shoulder")
         self.points[f"{s}_shoulder"] = sh
-        self.points[f"{s}_elbow"] = self._joint_point(elbow, f"elbow: first joint across the arm past the upper-arm "
-                                                      f"twist (or past 20 % of the reach) ({z.joint_name(elbow)}), "
-                                                      "joint centre", "high", "elbow")
+        return roll
+
+    def _place_wrist(self, s: str, js: list[int], elbow: int, end: np.ndarray, reach_pts: np.ndarray
+                     ) -> tuple[int | None, np.ndarray, str, str, list[int]]:
+        """The wrist keypoint of arm ``s`` into ``self.points``: the first joint past the elbow across the forearm
+        (a far forearm twist otherwise), or from the forearm's geometry when there is none (``end`` [3] the arm's far
+        point, ``reach_pts`` [N, 3] its geometry, m). Returns (wrist joint or None, the hand point [3] (m, world),
+        how it was found, its confidence, the candidate bodies of the hand keypoint)."""
+        z = self.z
+        k = js.index(elbow)
         pe = z.anchor[elbow]
         fore = end - pe
         fore /= np.linalg.norm(fore)
-        wrist = None
         distal = [j for j in js[k + 1:] if np.linalg.norm(z.anchor[j] - pe) > 0.25 * np.linalg.norm(end - pe)]
         wrist = next((j for j in distal if abs(z.axis[j] @ fore) < 0.5), None)
         wconf, wway = "high", "with an axis across the forearm"
         if wrist is None and distal:  # only a forearm twist at the far end: its centre is the wrist
             wrist, wconf, wway = distal[0], "medium", "(a twist about the forearm; no joint across it)"
-        eb = int(self.m.jnt_bodyid[elbow])
         if wrist is not None:
-            pw = z.anchor[wrist]
-            self.points[f"{s}_wrist"] = self._joint_point(
-                wrist, f"wrist: first joint past the elbow {wway} ({z.joint_name(wrist)}), joint centre", wconf,
-                "wrist")
-            fore = pw - pe
-            fore /= np.linalg.norm(fore)
-            wb = int(self.m.jnt_bodyid[wrist])
-            beyond = z.points(z.subtree(wb))
-            far = float(((beyond - pw) @ fore).max()) if len(beyond) else 0.0
-            flen = float(np.linalg.norm(pw - pe))
-            d = max(0.5 * far, 0.35 * flen)
-            hp = pw + d * fore
-            how = (f"hand: on the forearm axis {d:.3f} m beyond the wrist (half the {far:.3f} m of geometry past "
-                   f"the wrist, at least 0.35 × the forearm)")
-            conf = "high" if 0.5 * far >= 0.35 * flen else "medium"
-            segs = z.subtree(wb)
-            segs = [b for b in segs if b in limb.bodies or z.segment_head(b) in limb.bodies]
-        else:
-            seg = z.segment(eb)
-            gs = [g for g in range(self.m.ngeom) if self.m.geom_bodyid[g] in seg and z.is_collision(g)
-                  and len(z.geom_points(g))]
-            iv = {g: ((z.geom_points(g) - pe) @ fore) for g in gs}
-            far = float(((reach_pts - pe) @ fore).max())
-            last = max(gs, key=lambda g: iv[g].max()) if gs else None
-            if last is not None and len(gs) > 1 and iv[last].min() > 0.6 * iv[last].max():
-                # a compact collision geom at the end of the forearm: the hand; the wrist where it begins
-                hd = float((z.d.geom_xpos[last] - pe) @ fore)
-                wd = float(iv[last].min())
-                how = (f"no wrist joint: centre of the hand collision geom at the end of the forearm, {hd:.3f} m "
-                       "from the elbow")
-                wway = "where the hand collision geom begins"
-            elif gs and max(v.max() for v in iv.values()) > 0.5 * far:
-                wd = float(max(v.max() for v in iv.values()))
-                hd = max(far, wd + 0.03)
-                how = f"no wrist joint: far end of the forearm/hand geometry, {hd:.3f} m from the elbow"
-                wway = "distal end of the forearm collision geometry"
-            else:  # no collision geometry along the forearm: from the visual geometry's reach alone
-                wd, hd = 0.8 * far, 0.92 * far
-                how = (f"no wrist joint and no forearm collision geometry: 92 % of the visual forearm's reach "
-                       f"({far:.3f} m) from the elbow")
-                wway = "80 % of the visual forearm's reach (no forearm collision geometry)"
-            wd = min(wd, hd - 0.02)
-            self.points[f"{s}_wrist"] = Point(z.body_name(eb), z.to_local(eb, pe + wd * fore),
-                                              f"no wrist joint: {wway}, {wd:.3f} m from the elbow along the forearm",
-                                              "medium")
-            hp = pe + hd * fore
-            conf = "medium"
-            segs = [b for b in z.subtree(eb) if b in limb.bodies or z.segment_head(b) in limb.bodies]
-        # the hand keypoint's link: the body of the hand segment whose geometry lies nearest the point
+            return (wrist, *self._hand_past_wrist(s, wrist, pe, wway, wconf))
+        return (None, *self._wrist_from_geometry(s, elbow, pe, fore, reach_pts))
+
+    def _hand_past_wrist(self, s: str, wrist: int, pe: np.ndarray, wway: str, wconf: str
+                         ) -> tuple[np.ndarray, str, str, list[int]]:
+        """Arm ``s`` with a wrist joint: the wrist keypoint at its centre (``wway``/``wconf``: how it was chosen and
+        how sure), the hand on the forearm axis (elbow ``pe`` [3] → wrist) half the geometry past the wrist, at least
+        0.35 × the forearm (m). Returns (hand point [3], how, confidence, candidate bodies)."""
+        z, limb = self.z, self.arms[s]
+        pw = z.anchor[wrist]
+        self.points[f"{s}_wrist"] = self._joint_point(
+            wrist, f"wrist: first joint past the elbow {wway} ({z.joint_name(wrist)}), joint centre", wconf, "wrist")
+        fore = pw - pe
+        fore /= np.linalg.norm(fore)
+        wb = int(self.m.jnt_bodyid[wrist])
+        beyond = z.points(z.subtree(wb))
+        far = float(((beyond - pw) @ fore).max()) if len(beyond) else 0.0
+        flen = float(np.linalg.norm(pw - pe))
+        d = max(0.5 * far, 0.35 * flen)
+        hp = pw + d * fore
+        how = (f"hand: on the forearm axis {d:.3f} m beyond the wrist (half the {far:.3f} m of geometry past "
+               f"the wrist, at least 0.35 × the forearm)")
+        conf = "high" if 0.5 * far >= 0.35 * flen else "medium"
+        segs = [b for b in z.subtree(wb) if b in limb.bodies or z.segment_head(b) in limb.bodies]
+        return hp, how, conf, segs
+
+    def _wrist_from_geometry(self, s: str, elbow: int, pe: np.ndarray, fore: np.ndarray, reach_pts: np.ndarray
+                             ) -> tuple[np.ndarray, str, str, list[int]]:
+        """Arm ``s`` without a wrist joint: wrist and hand along the forearm direction ``fore`` [3] (unit) from the
+        elbow ``pe`` [3] (m), from a compact hand collision geom at the forearm's end, else the far end of the
+        forearm's collision geometry, else the reach of its visual geometry ``reach_pts`` [N, 3]. Sets the wrist
+        keypoint; returns (hand point [3], how, confidence, candidate bodies)."""
+        z, limb = self.z, self.arms[s]
+        eb = int(self.m.jnt_bodyid[elbow])
+        seg = z.segment(eb)
+        gs = [g for g in range(self.m.ngeom) if self.m.geom_bodyid[g] in seg and z.is_collision(g)
+              and len(z.geom_points(g))]
+        iv = {g: ((z.geom_points(g) - pe) @ fore) for g in gs}
+        far = float(((reach_pts - pe) @ fore).max())
+        last = max(gs, key=lambda g: iv[g].max()) if gs else None
+        if last is not None and len(gs) > 1 and iv[last].min() > 0.6 * iv[last].max():
+            # a compact collision geom at the end of the forearm: the hand; the wrist where it begins
+            hd = float((z.d.geom_xpos[last] - pe) @ fore)
+            wd = float(iv[last].min())
+            how = (f"no wrist joint: centre of the hand collision geom at the end of the forearm, {hd:.3f} m "
+                   "from the elbow")
+            wway = "where the hand collision geom begins"
+        elif gs and max(v.max() for v in iv.values()) > 0.5 * far:
+            wd = float(max(v.max() for v in iv.values()))
+            hd = max(far, wd + 0.03)
+            how = f"no wrist joint: far end of the forearm/hand geometry, {hd:.3f} m from the elbow"
+            wway = "distal end of the forearm collision geometry"
+        else:  # no collision geometry along the forearm: from the visual geometry's reach alone
+            wd, hd = 0.8 * far, 0.92 * far
+            how = (f"no wrist joint and no forearm collision geometry: 92 % of the visual forearm's reach "
+                   f"({far:.3f} m) from the elbow")
+            wway = "80 % of the visual forearm's reach (no forearm collision geometry)"
+        wd = min(wd, hd - 0.02)
+        self.points[f"{s}_wrist"] = Point(z.body_name(eb), z.to_local(eb, pe + wd * fore),
+                                          f"no wrist joint: {wway}, {wd:.3f} m from the elbow along the forearm",
+                                          "medium")
+        segs = [b for b in z.subtree(eb) if b in limb.bodies or z.segment_head(b) in limb.bodies]
+        return pe + hd * fore, how, "medium", segs
+
+    def _hand_point(self, hand: int, segs: list[int], hp: np.ndarray, how: str, conf: str) -> Point:
+        """The hand keypoint at ``hp`` [3] (m, world) on the body of ``segs`` whose geometry lies nearest it (within
+        0.1 mm of the nearest: the later body; no geometry: the ``hand`` body)."""
+        z = self.z
         best, bd = hand, np.inf
         for b in segs:
             gp = z.points(b)
             dist = float(np.linalg.norm(gp - hp, axis=1).min()) if len(gp) else np.inf
             if dist <= bd + 1e-4:
                 best, bd = b, dist
-        self.points[f"{s}_hand"] = Point(z.body_name(best), z.to_local(best, hp), how, conf)
-        self.arm_roles = getattr(self, "arm_roles", {})
-        self.arm_roles[s] = {"shoulder": roll, "elbow": elbow, "wrist": wrist}
+        return Point(z.body_name(best), z.to_local(best, hp), how, conf)
 
     def _side_hints(self) -> None:
         for s, limbs in (("left", (self.legs["left"], self.arms["left"])),
