@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from br_sdk.core.device import check_device, describe, resolve_device
-from br_sdk.core.motion_types import HumanMotion
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation.demo import concatenate
 from br_sdk.evaluation.scores import evaluate
 from br_sdk.human.generator import generate_motions
@@ -75,6 +75,26 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     ``pipeline_frames_per_s``, ``pipeline_ik_ratio`` and per post stage the frames it changed and its seconds."""
     gpu = resolve_device(check_device(device, field="--device"), field="--device")
     motion = concatenate(generate_motions(seconds / 60, seed=seed), name="bench")
+    decoders, ik, pipelines = _retargeters(robot, decoder, variant)
+    default = decoders["default"]
+    outs = _warm(motion, decoders, ik, pipelines)
+    reps, ik_times, ik_out, runs = _timed_rounds(motion, decoders, ik, pipelines)
+    doc = _throughput(motion, decoders, reps, ik_times)
+    out = outs["default"]
+    doc["accuracy"] = accuracy(motion, default.emb, {"decoder": out, "ik": ik_out}
+                               | ({"full": outs["full"]} if "full" in outs else {}))
+    doc |= _clearance_figures(motion, out, default.emb, min(reps["default"]), min(ik_times))
+    doc |= pipeline_figures(motion.num_frames, runs, doc["ik_frames_per_s"])
+    if gpu.type == "cuda":
+        doc["cuda"] = cuda_figures(robot, motion, decoder, gpu, default)
+    return doc
+
+
+def _retargeters(robot: str, decoder: str | Path | None, variant: str
+                 ) -> tuple[dict[str, Retargeter], Retargeter, dict[str, Retargeter]]:
+    """The retargeters :func:`bench` times: the decoders without the post stages (``default``, ``network`` = no
+    keyframe stage, ``float32`` where the default precision is another, ``full`` where the default is the distilled
+    decoder), IK without them, and each method's default pipeline (``decoder``, ``ik``); networks on the CPU."""
     bare = {"clearance": False, "plant_feet": False}  # the method alone
     default = Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", **bare, variant=variant))
     dec = default.decoder
@@ -91,14 +111,30 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
     # each method as br_sdk.retarget runs it with its defaults (planted feet and clearance on), on the CPU
     pipelines = {"decoder": Retargeter(robot, RetargetOptions(decoder=decoder, device="cpu", variant=variant)),
                  "ik": Retargeter(robot, RetargetOptions(method="ik"))}
-    reps: dict[str, list[float]] = {k: [] for k in decoders}
-    outs = {k: d.run(motion)[0] for k, d in decoders.items()}  # warm; the outputs the timed passes repeat
-    ik.run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))  # warm, as above
-    pipelines["decoder"].run(motion)  # warm (the post stages' first call compiles their kernels)
+    return decoders, ik, pipelines
+
+
+def _warm(motion: HumanMotion, decoders: dict[str, Retargeter], ik: Retargeter, pipelines: dict[str, Retargeter]
+          ) -> dict[str, RobotMotion]:
+    """One untimed pass of each retargeter (IK's on the first :data:`IK_WARMUP_FRAMES` frames; the post stages'
+    first call compiles their kernels). Returns the decoders' outputs on ``motion`` (the timed passes repeat them)."""
+    outs = {k: d.run(motion)[0] for k, d in decoders.items()}
+    ik.run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))
+    pipelines["decoder"].run(motion)
     pipelines["ik"].run(HumanMotion(motion.keypoints[:IK_WARMUP_FRAMES], motion.fps))
+    return outs
+
+
+def _timed_rounds(motion: HumanMotion, decoders: dict[str, Retargeter], ik: Retargeter,
+                  pipelines: dict[str, Retargeter]
+                  ) -> tuple[dict[str, list[float]], list[float], RobotMotion, dict[str, list[tuple[float, dict]]]]:
+    """:data:`IK_REPEATS` rounds, each of a share of the :data:`BENCH_REPEATS` decoder passes, one IK pass and
+    :data:`PIPELINE_REPEATS` decoder pipeline passes + one IK pipeline pass, so all see the machine in the same
+    state. Returns the decoders' pass times (s) by name, IK's (s), IK's output, and each pipeline's (s, summary)."""
+    reps: dict[str, list[float]] = {k: [] for k in decoders}
     runs: dict[str, list[tuple[float, dict]]] = {k: [] for k in pipelines}
     ik_times = []
-    for _ in range(IK_REPEATS):  # rounds of decoder passes and one IK pass: both see the machine in the same state
+    for _ in range(IK_REPEATS):
         for _ in range(BENCH_REPEATS // IK_REPEATS):  # the best of many short repetitions: without the scheduler
             for k, d in decoders.items():
                 t = time.perf_counter()
@@ -114,10 +150,18 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
         t = time.perf_counter()
         _, summary = pipelines["ik"].run(motion)
         runs["ik"].append((time.perf_counter() - t, summary))
+    return reps, ik_times, ik_out, runs
+
+
+def _throughput(motion: HumanMotion, decoders: dict[str, Retargeter], reps: dict[str, list[float]],
+                ik_times: list[float]) -> dict:
+    """The report's throughput figures (frames/s, fastest and median pass; decoder / IK ratios) from the pass times
+    (s) of :func:`_timed_rounds`, and which decoder path ran and why."""
+    dec = decoders["default"].decoder
     ik_fps = motion.num_frames / min(ik_times)
     dec_fps = motion.num_frames / min(reps["default"])
-    doc = {"robot": default.emb.name, "decoder": str(dec.path), "frames": motion.num_frames, "fps": motion.fps,
-           "decoder_frames_per_s": dec_fps,
+    doc = {"robot": decoders["default"].emb.name, "decoder": str(dec.path), "frames": motion.num_frames,
+           "fps": motion.fps, "decoder_frames_per_s": dec_fps,
            "decoder_frames_per_s_median": motion.num_frames / float(np.median(reps["default"])),
            "ik_frames_per_s": ik_fps, "ik_frames_per_s_median": motion.num_frames / float(np.median(ik_times)),
            "decoder_ik_ratio": dec_fps / ik_fps,
@@ -136,22 +180,21 @@ def bench(robot: str, seconds: float = 20.0, seed: int = 3, decoder: str | Path 
         fps_full = motion.num_frames / min(reps["full"])
         doc |= {"decoder_frames_per_s_full": fps_full, "decoder_ik_ratio_full": fps_full / ik_fps,
                 "full_precision": decoders["full"].decoder.active_precision}
-    out = outs["default"]
-    doc["accuracy"] = accuracy(motion, default.emb, {"decoder": out, "ik": ik_out}
-                               | ({"full": outs["full"]} if "full" in outs else {}))
+    return doc
+
+
+def _clearance_figures(motion: HumanMotion, out: RobotMotion, emb: Embodiment, dec_s: float, ik_s: float) -> dict:
+    """The clearance stage on the decoder's output ``out``: its fastest of three passes (ms), the frames it fixed,
+    and the frames/s of each method followed by it (``dec_s``, ``ik_s``: the methods' fastest pass, s)."""
     clear_times = []
     for _ in range(3):
         t = time.perf_counter()
-        cleared = clear(out, default.emb)
+        cleared = clear(out, emb)
         clear_times.append(time.perf_counter() - t)
     dt_clear = min(clear_times)
-    doc |= {"clearance_ms": 1e3 * dt_clear, "clearance_fixed_frames": int(cleared.extras["clearance_fixed"].sum()),
-            "decoder_frames_per_s_with_clearance": motion.num_frames / (min(reps["default"]) + dt_clear),
-            "ik_frames_per_s_with_clearance": motion.num_frames / (min(ik_times) + dt_clear)}
-    doc |= pipeline_figures(motion.num_frames, runs, ik_fps)
-    if gpu.type == "cuda":
-        doc["cuda"] = cuda_figures(robot, motion, decoder, gpu, default)
-    return doc
+    return {"clearance_ms": 1e3 * dt_clear, "clearance_fixed_frames": int(cleared.extras["clearance_fixed"].sum()),
+            "decoder_frames_per_s_with_clearance": motion.num_frames / (dec_s + dt_clear),
+            "ik_frames_per_s_with_clearance": motion.num_frames / (ik_s + dt_clear)}
 
 
 def pipeline_figures(frames: int, runs: dict[str, list[tuple[float, dict]]], ik_fps: float) -> dict:
