@@ -447,8 +447,7 @@ def feasibility(robot_motion: RobotMotion, emb: Embodiment, *, mu: float = MU_DE
     if not mu > 0:
         raise FeasibilityError(f"friction coefficient {mu}", field="mu", fix="give μ > 0 (default 0.8)")
     qpos = robot_motion.qpos()
-    t, d = len(qpos), emb.dof
-    p_count = sum(emb.sole_counts)
+    t, p_count = len(qpos), sum(emb.sole_counts)
     if contacts is not None:
         contacts = np.asarray(contacts, dtype=bool)
         if contacts.shape != (t, p_count):
@@ -458,14 +457,34 @@ def feasibility(robot_motion: RobotMotion, emb: Embodiment, *, mu: float = MU_DE
     weight = mass * float(np.linalg.norm(emb.model.opt.gravity))
     leg = float(emb.nominal_qpos()[2])
     effort, defaulted = effort_limits(emb)
+    qfrc, pts, jac, root_rot, root_pos = _dynamics(emb, qpos, robot_motion.fps, window_s)
+    if contacts is None:
+        contacts = schedule_from_points(pts, robot_motion.fps)
+    forces, gen = _contact_forces(jac, qfrc, contacts, mu, weight, leg, effort)
+    measures = _frame_measures(qfrc, gen, forces, pts, root_rot, root_pos, contacts, robot_motion.fps, mu, weight,
+                               leg, effort)
+    return FeasibilityReport(
+        robot=emb.name, fps=robot_motion.fps, mass=mass, leg_length=leg, mu=mu, joint_names=emb.joint_names,
+        contacts=contacts, contact_forces=forces, effort=effort, effort_default=defaulted, thresholds=thresholds,
+        **measures)
+
+
+def _dynamics(emb: Embodiment, qpos: np.ndarray, fps: float, window_s: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 1-2 of the module docstring on ``qpos`` [T, nq] at ``fps`` (Hz): the smoothed derivatives
+    (:func:`derivatives`, ``window_s`` s), MuJoCo's inverse dynamics, the sole points and their Jacobians.
+
+    Returns:
+        qfrc [T, nv] (N, N·m: root force (world) and moment (root frame), then joint torques), sole points [T, P, 3]
+        (m, world), their translation Jacobians [T, P, 3, nv], the root's rotation [T, 3, 3] and position [T, 3].
+    """
     bodies = np.array([mujoco.mj_name2id(emb.model, mujoco.mjtObj.mjOBJ_BODY, link) for link, _ in emb.sole_points()])
     offsets = np.array([off for _, off in emb.sole_points()], dtype=np.float64)
     root = emb.root_body
-
-    # steps 1-2: derivatives, inverse dynamics, sole points and their Jacobians [T, P, 3, nv]
+    t, p_count = len(qpos), len(bodies)
     with _inverse_model(emb) as model:
         nv = model.nv
-        qvel, qacc = derivatives(model, qpos, robot_motion.fps, window_s=window_s)
+        qvel, qacc = derivatives(model, qpos, fps, window_s=window_s)
         data = mujoco.MjData(model)
         qfrc = np.empty((t, nv))
         pts = np.empty((t, p_count, 3))
@@ -481,11 +500,21 @@ def feasibility(robot_motion: RobotMotion, emb: Embodiment, *, mu: float = MU_DE
             pts[i] = data.xpos[bodies] + np.einsum("kij,kj->ki", data.xmat[bodies].reshape(-1, 3, 3), offsets)
             for k in range(p_count):
                 mujoco.mj_jac(model, data, jac[i, k], None, pts[i, k], bodies[k])
-    if contacts is None:
-        contacts = schedule_from_points(pts, robot_motion.fps)
+    return qfrc, pts, jac, root_rot, root_pos
 
-    # step 3: rows scaled to fractions of m·g (root force), m·g·L (root moment), effort (joints, weighted);
-    # columns = pyramid edges, λ in units of m·g
+
+def _contact_forces(jac: np.ndarray, qfrc: np.ndarray, contacts: np.ndarray, mu: float, weight: float, leg: float,
+                    effort: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3: per frame, the friction-pyramid forces at the active sole points (``contacts`` bool [T, P]) that best
+    carry ``qfrc`` [T, nv] through the Jacobians ``jac`` [T, P, 3, nv]. Rows are scaled to fractions of m·g (root
+    force, ``weight`` N), m·g·L (root moment, ``leg`` m) and ``effort`` [D] (joints, weighted); the pyramid-edge
+    coefficients λ are in units of m·g.
+
+    Returns:
+        contact forces [T, P, 3] (N, world) and their generalised forces [T, nv].
+    """
+    t, nv = qfrc.shape
+    p_count = jac.shape[1]
     edges = friction_edges(mu)
     scale = np.concatenate([np.full(3, 1.0 / weight), np.full(3, 1.0 / (weight * leg)),
                             math.sqrt(QP_TORQUE_WEIGHT) / effort])
@@ -501,9 +530,16 @@ def feasibility(robot_motion: RobotMotion, emb: Embodiment, *, mu: float = MU_DE
             idx = (4 * act[:, None] + np.arange(4)).reshape(-1)
             lam[i, act] = solve_nonnegative_qp(hess[i][np.ix_(idx, idx)], grad[i, idx]).reshape(-1, 4)
     forces = np.einsum("ij,tpj->tpi", edges, lam) * weight  # N, world
-    gen = np.einsum("tpin,tpi->tn", jac, forces)
+    return forces, np.einsum("tpin,tpi->tn", jac, forces)
 
-    # step 4: per-frame measures
+
+def _frame_measures(qfrc: np.ndarray, gen: np.ndarray, forces: np.ndarray, pts: np.ndarray, root_rot: np.ndarray,
+                    root_pos: np.ndarray, contacts: np.ndarray, fps: float, mu: float, weight: float, leg: float,
+                    effort: np.ndarray) -> dict[str, np.ndarray]:
+    """Step 4: the per-frame measures of :class:`FeasibilityReport` from the required generalised forces ``qfrc``
+    [T, nv], those the contact ``forces`` [T, P, 3] (N) give (``gen`` [T, nv]), the sole points ``pts`` [T, P, 3] (m)
+    and the root's pose (``root_rot`` [T, 3, 3], ``root_pos`` [T, 3] m). Keys are the report's field names."""
+    t, p_count = contacts.shape
     r = qfrc[:, :6] - gen[:, :6]
     res_f, res_m = np.linalg.norm(r[:, :3], axis=1), np.linalg.norm(r[:, 3:], axis=1)
     torques = qfrc[:, 6:] - gen[:, 6:]
@@ -517,12 +553,9 @@ def feasibility(robot_motion: RobotMotion, emb: Embodiment, *, mu: float = MU_DE
     zmp = np.where(down[:, None], np.stack([-moment[:, 1], moment[:, 0]], 1) / np.where(down, force[:, 2], 1.0)[
         :, None], np.nan)
     cop = _margins(np.ascontiguousarray(pts[..., :2]), contacts, zmp)
-    speed = point_speed(pts[..., :2], robot_motion.fps) if t > 1 else np.zeros((t, p_count))
+    speed = point_speed(pts[..., :2], fps) if t > 1 else np.zeros((t, p_count))
     slide = np.where(contacts, speed, 0.0).max(axis=1) if p_count else np.zeros(t)
     ratio = np.abs(torques) / effort
-    return FeasibilityReport(
-        robot=emb.name, fps=robot_motion.fps, mass=mass, leg_length=leg, mu=mu, joint_names=emb.joint_names,
-        contacts=contacts, contact_forces=forces, residual_force=res_f / weight, residual_moment_nm=res_m,
-        residual_moment=res_m / (weight * leg), torques=torques, effort=effort, effort_default=defaulted,
-        torque_ratio=ratio.max(axis=1) if d else np.zeros(t), friction_use=friction, cop_margin=cop,
-        slide_speed=slide, thresholds=thresholds)
+    return {"residual_force": res_f / weight, "residual_moment_nm": res_m, "residual_moment": res_m / (weight * leg),
+            "torques": torques, "torque_ratio": ratio.max(axis=1) if torques.shape[1] else np.zeros(t),
+            "friction_use": friction, "cop_margin": cop, "slide_speed": slide}
