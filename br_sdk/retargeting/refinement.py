@@ -86,7 +86,7 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
     if opt.support_speed <= 0 or opt.smoothing_s < 0 or opt.ik_iters < 1:
         raise MotionError(f"refine options out of range: {opt}", field="refine",
                           fix="support_speed > 0, smoothing_s ≥ 0, ik_iters ≥ 1")
-    fps, n = robot_motion.fps, robot_motion.num_frames
+    fps = robot_motion.fps
     y = ik_targets(motion, emb, targets=targets)
     contacts = motion.contacts
     if contacts is None:
@@ -103,25 +103,12 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
     if on.any():
         low = np.where(contacts, h, np.inf).min(1)
         pos[:, 2] += smooth(fill_nan(np.where(on, -low, np.nan)), sigma)
-
     # 3. support feet and the anchors of their ankle and foot keypoints
     kp = emb.keypoints(pos, quat, q).astype(np.float64)
-    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
-    support = support_schedule(motion, y, support_speed=opt.support_speed) & (speed <= opt.support_speed)
-    anchors = np.full((n, 2, 2, 2), np.nan)  # [T, foot, (ankle, foot), xy]
-    for f, side in enumerate(SIDES):
-        pts = [ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side]]
-        for a, b in runs(support[:, f]):
-            anchors[a:b, f] = np.median(kp[a:b, pts, :2], axis=0)
+    support, anchors = _support_anchors(kp, motion, y, fps, opt.support_speed)
     any_support = support.any(1)
-    if any_support.any():
-        # 4. root horizontal correction: the mean over support feet of anchor − foot keypoint
-        foot_xy = kp[:, list(FEET), :2]
-        diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
-        count = support.sum(1)[:, None]
-        xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
-        xy = np.stack([smooth(fill_nan(xy[:, i]), sigma) for i in range(2)], 1)
-        pos[:, :2] += xy
+    if any_support.any():  # 4. root horizontal correction
+        pos[:, :2] += _root_shift(kp, support, anchors, sigma)
     report = None
     if opt.balance is not None and contacts.any():
         # 4b. the root over the feet: ZMP back into the support polygon (br_sdk.retargeting.balance)
@@ -131,32 +118,77 @@ def refine(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment,
         delta, report = balance_offsets(qpos, soles, np.r_[np.zeros(nl, int), np.ones(nr, int)], contacts, fps,
                                         emb, opt.balance)
         pos[:, :2] += delta
-    frames = np.flatnonzero(any_support)
-    lo, hi = (b.numpy() for b in emb.clamp_bounds())
-    if opt.level_feet and any_support.any():
-        # 4c. support feet level (their heading kept), then the lowest support sole point back on the floor
-        dl = np.zeros(q.shape)
-        dl[frames] = _level(pos[frames], quat[frames], q[frames], support[frames], emb, opt.level_iters) - q[frames]
-        q = np.clip(q + smooth(dl, sigma), lo, hi).astype(np.float32)
-        soles = emb.soles(pos, quat, q)[..., 2].astype(np.float64)
-        nl, _ = emb.sole_counts
-        low = np.where(support, np.stack([soles[:, :nl].min(1), soles[:, nl:].min(1)], 1), np.inf).min(1)
-        pos[:, 2] += smooth(fill_nan(np.where(any_support, -low, np.nan)), sigma)
-    if any_support.any():
-        # 5. lower-body IK towards the anchors (every other keypoint where it now is), residual filtered
-        targets = emb.keypoints(pos, quat, q).astype(np.float64)
-        for f, side in enumerate(SIDES):
-            on_f = support[:, f]
-            for j, k in enumerate((ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side])):
-                targets[on_f, k, :2] = anchors[on_f, f, j]
-        dq = np.zeros(q.shape)
-        dq[frames] = _leg_ik(pos[frames], quat[frames], q[frames], targets[frames], emb, opt.ik_iters) - q[frames]
-        q = np.clip(q + smooth(dq, sigma), lo, hi).astype(np.float32)
+    if opt.level_feet and any_support.any():  # 4c
+        q = _level_support_feet(pos, quat, q, support, emb, opt, sigma)
+    if any_support.any():  # 5
+        q = _anchor_support_feet(pos, quat, q, support, anchors, emb, opt, sigma)
     extras = dict(robot_motion.extras) | {"contacts": contacts, "support": support}
     if report is not None:
         extras["balance_zmp_outside_frames"] = np.array(report["zmp_outside_frames"])
     return RobotMotion(pos.astype(np.float32), quat, q, fps, robot_motion.joint_names, robot_motion.robot,
                        robot_motion.spec_sha256, extras=extras)
+
+
+def _support_anchors(kp: np.ndarray, motion: HumanMotion, y: np.ndarray, fps: float, support_speed: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Step 3: the support feet (bool [T, 2], left/right: the human's support schedule on the targets ``y``, and the
+    robot's foot keypoint moving slower than ``support_speed`` m/s horizontally in the keypoints ``kp`` [T, K, 3]
+    at ``fps`` Hz) and, per support run, the anchors of the ankle and foot keypoints: their median xy over the run
+    [T, foot, (ankle, foot), xy] (m; NaN off support)."""
+    n = len(kp)
+    speed = point_speed(kp[:, list(FEET)] * np.array([1.0, 1.0, 0.0]), fps)  # [T, 2] horizontal
+    support = support_schedule(motion, y, support_speed=support_speed) & (speed <= support_speed)
+    anchors = np.full((n, 2, 2, 2), np.nan)  # [T, foot, (ankle, foot), xy]
+    for f, side in enumerate(SIDES):
+        pts = [ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side]]
+        for a, b in runs(support[:, f]):
+            anchors[a:b, f] = np.median(kp[a:b, pts, :2], axis=0)
+    return support, anchors
+
+
+def _root_shift(kp: np.ndarray, support: np.ndarray, anchors: np.ndarray, sigma: float) -> np.ndarray:
+    """Step 4: the root's horizontal correction [T, 2] (m), the mean over support feet of anchor − foot keypoint
+    (keypoints ``kp`` [T, K, 3], ``support`` [T, 2], ``anchors`` of :func:`_support_anchors`), gaps filled and
+    smoothed over time (``sigma`` frames)."""
+    foot_xy = kp[:, list(FEET), :2]
+    diff = np.where(support[..., None], anchors[:, :, 1] - foot_xy, 0.0).sum(1)
+    count = support.sum(1)[:, None]
+    xy = np.where(count > 0, diff / np.maximum(count, 1), np.nan)
+    return np.stack([smooth(fill_nan(xy[:, i]), sigma) for i in range(2)], 1)
+
+
+def _level_support_feet(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, support: np.ndarray, emb: Embodiment,
+                        opt: RefineOptions, sigma: float) -> np.ndarray:
+    """Step 4c: the support feet (``support`` [T, 2]) turned level (their heading kept) by the legs' joints, the
+    residual smoothed (``sigma`` frames) and clamped to the limits; then ``pos`` [T, 3] (m) is raised or lowered in
+    place so the lowest support sole point is on the floor. Returns the joints [T, D] (float32, rad)."""
+    frames = np.flatnonzero(support.any(1))
+    lo, hi = (b.numpy() for b in emb.clamp_bounds())
+    dl = np.zeros(q.shape)
+    dl[frames] = _level(pos[frames], quat[frames], q[frames], support[frames], emb, opt.level_iters) - q[frames]
+    q = np.clip(q + smooth(dl, sigma), lo, hi).astype(np.float32)
+    soles = emb.soles(pos, quat, q)[..., 2].astype(np.float64)
+    nl, _ = emb.sole_counts
+    low = np.where(support, np.stack([soles[:, :nl].min(1), soles[:, nl:].min(1)], 1), np.inf).min(1)
+    pos[:, 2] += smooth(fill_nan(np.where(support.any(1), -low, np.nan)), sigma)
+    return q
+
+
+def _anchor_support_feet(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, support: np.ndarray,
+                         anchors: np.ndarray, emb: Embodiment, opt: RefineOptions, sigma: float) -> np.ndarray:
+    """Step 5: lower-body IK moving the support feet's ankle and foot keypoints to their ``anchors`` (xy, m; every
+    other keypoint where it now is), the residual smoothed (``sigma`` frames) and clamped to the limits. Returns the
+    joints [T, D] (float32, rad)."""
+    frames = np.flatnonzero(support.any(1))
+    lo, hi = (b.numpy() for b in emb.clamp_bounds())
+    targets = emb.keypoints(pos, quat, q).astype(np.float64)
+    for f, side in enumerate(SIDES):
+        on_f = support[:, f]
+        for j, k in enumerate((ANKLE_KEYPOINTS[side], FOOT_KEYPOINTS[side])):
+            targets[on_f, k, :2] = anchors[on_f, f, j]
+    dq = np.zeros(q.shape)
+    dq[frames] = _leg_ik(pos[frames], quat[frames], q[frames], targets[frames], emb, opt.ik_iters) - q[frames]
+    return np.clip(q + smooth(dq, sigma), lo, hi).astype(np.float32)
 
 
 def _leg_ik(pos: np.ndarray, quat: np.ndarray, q: np.ndarray, targets: np.ndarray, emb: Embodiment,
