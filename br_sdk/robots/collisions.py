@@ -386,64 +386,99 @@ def contact_proxies(emb: Embodiment) -> ContactProxies:
     checker = collision_checker(emb)
     m = checker.model
     points: list[tuple[str, tuple[float, float, float]]] = []
-
-    def add(body: int, local: np.ndarray, geom: int | None = None) -> list[int]:
-        """Rows for points ``local`` [n, 3] (in geom ``geom``'s frame, or the body's)."""
-        if geom is not None:
-            local = local @ wxyz_to_matrix(m.geom_quat[geom]).T + m.geom_pos[geom]
-        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
-        rows = list(range(len(points), len(points) + len(local)))
-        points.extend((name, tuple(float(c) for c in p)) for p in local)
-        return rows
-
     ground, ground_r, caps, cap_r = [], [], [], []
-    ring = np.linspace(0, 2 * np.pi, 8, endpoint=False)
     for k, g in enumerate(checker.geoms):
-        kind, size, body = m.geom_type[g], m.geom_size[g], int(m.geom_bodyid[g])
-        r = 0.0
-        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-            low, r = np.zeros((1, 3)), float(size[0])
-        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            low, r = np.array([[0, 0, -size[1]], [0, 0, size[1]]]), float(size[0])
-        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            rim = np.c_[size[0] * np.cos(ring), size[0] * np.sin(ring), np.zeros(8)]
-            up = np.array([0.0, 0.0, size[1]])
-            low = np.r_[rim - up, rim + up]
-        elif kind == mujoco.mjtGeom.mjGEOM_BOX:
-            low = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size
-        elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-            low = np.r_[np.diag(size), -np.diag(size)]
-        elif k in checker._hulls:
-            hull = checker._hulls[k]
-            low = hull[np.unique((hull @ GROUND_DIRECTIONS.T).argmax(0))]
-        else:
-            low, r = np.zeros((1, 3)), float(m.geom_rbound[g])
-        ground.append(add(body, np.asarray(low, np.float64), g))
+        body = int(m.geom_bodyid[g])
+        low, r = _ground_points(checker, k, g)
+        ground.append(_add_points(m, points, body, np.asarray(low, np.float64), g))
         ground_r.append(r)
-        if kind in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
-            half = 0.0 if kind == mujoco.mjtGeom.mjGEOM_SPHERE else float(size[1])  # their own axis and radius
-            seg, radius = np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), float(size[0])
-        elif kind == mujoco.mjtGeom.mjGEOM_BOX or k in checker._hulls:
-            seg, radius = _fitted_capsule(np.asarray(checker._hulls.get(k, low)))
-        else:
-            seg, radius = np.zeros((2, 3)), float(m.geom_rbound[g])
-        caps.append(add(body, seg, g))
+        seg, radius = _geom_capsule(checker, k, g, low)
+        caps.append(_add_points(m, points, body, seg, g))
         cap_r.append(radius)
     width = max(len(rows) for rows in ground)
     ground_idx = np.array([rows + [rows[0]] * (width - len(rows)) for rows in ground], np.int64)
     caps_idx = np.array(caps, np.int64)
-    # pairs: the checker's, less those whose fitted capsules overlap at the nominal pose
     d = mujoco.MjData(m)
     d.qpos[:] = emb.nominal_qpos()
     mujoco.mj_kinematics(m, d)
+    keep = _separated_pairs(checker, d, points, caps_idx, cap_r)
+    axis_rows, sole_rows = _sole_rows(emb, m, d, points)
+    return ContactProxies(points, ground_idx, np.array(ground_r), caps_idx, np.array(cap_r),
+                          np.array(keep, np.int64).reshape(-1, 2), np.array(axis_rows, np.int64),
+                          np.array(sole_rows, np.int64))
+
+
+def _add_points(m: mujoco.MjModel, points: list[tuple[str, tuple[float, float, float]]], body: int,
+                local: np.ndarray, geom: int | None = None) -> list[int]:
+    """Append points ``local`` [n, 3] (m, in geom ``geom``'s frame, or body ``body``'s) to ``points`` as (link,
+    offset in the body frame); returns their rows."""
+    if geom is not None:
+        local = local @ wxyz_to_matrix(m.geom_quat[geom]).T + m.geom_pos[geom]
+    name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, body)
+    rows = list(range(len(points), len(points) + len(local)))
+    points.extend((name, tuple(float(c) for c in p)) for p in local)
+    return rows
+
+
+def _ground_points(checker: CollisionChecker, k: int, g: int) -> tuple[np.ndarray, float]:
+    """The ground points [n, 3] (m, geom frame) of the checker's ``k``-th geom (model geom ``g``) and the radius
+    (m) its lowest point lies below the lowest of them (see :func:`contact_proxies`)."""
+    m = checker.model
+    kind, size = m.geom_type[g], m.geom_size[g]
+    r = 0.0
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        low, r = np.zeros((1, 3)), float(size[0])
+    elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        low, r = np.array([[0, 0, -size[1]], [0, 0, size[1]]]), float(size[0])
+    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        ring = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+        rim = np.c_[size[0] * np.cos(ring), size[0] * np.sin(ring), np.zeros(8)]
+        up = np.array([0.0, 0.0, size[1]])
+        low = np.r_[rim - up, rim + up]
+    elif kind == mujoco.mjtGeom.mjGEOM_BOX:
+        low = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size
+    elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        low = np.r_[np.diag(size), -np.diag(size)]
+    elif k in checker._hulls:
+        hull = checker._hulls[k]
+        low = hull[np.unique((hull @ GROUND_DIRECTIONS.T).argmax(0))]
+    else:
+        low, r = np.zeros((1, 3)), float(m.geom_rbound[g])
+    return low, r
+
+
+def _geom_capsule(checker: CollisionChecker, k: int, g: int, low: np.ndarray) -> tuple[np.ndarray, float]:
+    """The capsule of the checker's ``k``-th geom (model geom ``g``): segment ends [2, 3] (m, geom frame) and radius
+    (m). Spheres, capsules and cylinders: their own axis and radius; boxes and meshes: one fitted to their corners
+    ``low`` or hull; others: the centre and the bounding radius."""
+    m = checker.model
+    kind, size = m.geom_type[g], m.geom_size[g]
+    if kind in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+        half = 0.0 if kind == mujoco.mjtGeom.mjGEOM_SPHERE else float(size[1])
+        return np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), float(size[0])
+    if kind == mujoco.mjtGeom.mjGEOM_BOX or k in checker._hulls:
+        return _fitted_capsule(np.asarray(checker._hulls.get(k, low)))
+    return np.zeros((2, 3)), float(m.geom_rbound[g])
+
+
+def _separated_pairs(checker: CollisionChecker, d: mujoco.MjData, points: list[tuple[str, tuple[float, float, float]]],
+                     caps_idx: np.ndarray, cap_r: list[float]) -> np.ndarray:
+    """The checker's pairs [P, 2] (geom indices) less those whose fitted capsules (rows ``caps_idx`` [G, 2] of
+    ``points``, radii ``cap_r`` [G] m) overlap at the pose of ``d`` (the nominal pose, kinematics done)."""
+    m = checker.model
     world = np.array([d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)]
                       + d.xmat[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)].reshape(3, 3) @ off
                       for link, off in points])
     i, j = checker._pairs.T
     gap = _segment_distance(world[caps_idx[i, 0]], world[caps_idx[i, 1]], world[caps_idx[j, 0]],
                             world[caps_idx[j, 1]]) - np.take(cap_r, i) - np.take(cap_r, j)
-    keep = checker._pairs[gap > 0]
-    # soles: the spec's contact points per foot, and the normal of their plane (up at the nominal pose)
+    return checker._pairs[gap > 0]
+
+
+def _sole_rows(emb: Embodiment, m: mujoco.MjModel, d: mujoco.MjData,
+               points: list[tuple[str, tuple[float, float, float]]]) -> tuple[list[list[int]], list[list[int]]]:
+    """Per foot (left, right), rows appended to ``points``: the sole centre and :data:`SOLE_AXIS` m along the
+    normal of the spec's contact points' plane (up at the pose of ``d``), and the contact points themselves."""
     counts = emb.sole_counts
     spec_points = emb.sole_points()
     axis_rows, sole_rows = [], []
@@ -455,8 +490,6 @@ def contact_proxies(emb: Embodiment) -> ContactProxies:
         n = np.linalg.svd(pts - centre)[2][2]
         if (d.xmat[body].reshape(3, 3) @ n)[2] < 0:
             n = -n
-        axis_rows.append(add(body, np.stack([centre, centre + SOLE_AXIS * n])))
-        sole_rows.append(add(body, pts))
-    return ContactProxies(points, ground_idx, np.array(ground_r), caps_idx, np.array(cap_r),
-                          np.array(keep, np.int64).reshape(-1, 2), np.array(axis_rows, np.int64),
-                          np.array(sole_rows, np.int64))
+        axis_rows.append(_add_points(m, points, body, np.stack([centre, centre + SOLE_AXIS * n])))
+        sole_rows.append(_add_points(m, points, body, pts))
+    return axis_rows, sole_rows
