@@ -494,6 +494,35 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
                     threads=max(1, usable_cores() // n_workers) if not use_ray else 1)
 
     old = read_manifest(out) if out is not None else {}
+    rows, tasks, redone = _plan(src, out, files, old, recipe, overwrite)
+    backend = "ray" if use_ray else ("pool" if n_workers > 1 and len(tasks) > 1 else "process")
+    t0 = time.perf_counter()
+    log = _Appender(out / MANIFEST if out is not None else None)
+    for row in rows.values():
+        log.add(row)
+        if progress:
+            progress(1)
+    done = _Done(rows)
+    try:
+        for row, npz in _results(recipe, tasks, backend, n_workers, ray, emb, given):
+            done.keep(row, npz, out, log, progress)
+    except KeyboardInterrupt:
+        doc = _finish(src, out, files, rows, redone, done.frames, t0, backend, n_workers, report)
+        raise FolderInterrupted(sum(r["status"] != "failed" for r in rows.values()), len(files), doc) from None
+    finally:
+        log.close()
+    return _finish(src, out, files, rows, redone, done.frames, t0, backend, n_workers, report)
+
+
+def _plan(src: Path, out: Path | None, files: list[Path], old: dict[str, dict], recipe: Recipe, overwrite: bool
+          ) -> tuple[dict[str, dict], list[ClipTask], list[dict]]:
+    """Which of ``files`` (under ``src``) to do: an up-to-date output whose manifest row ``old`` has what ``recipe``
+    asks is skipped (its row kept), an unreadable input is a failed row, the rest are tasks (``overwrite``: all).
+
+    Returns:
+        rows by input path relative to ``src`` (skipped and unreadable), the tasks, and the outputs redone
+        [{file, reason, input}] (stale, or missing what is asked).
+    """
     rows: dict[str, dict] = {}
     tasks: list[ClipTask] = []
     redone: list[dict] = []
@@ -506,7 +535,7 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
             continue
         why = None
         if out is not None and (out / output_rel(rel)).exists() and not overwrite:
-            why = stale_reason(out / output_rel(rel), sha, record)
+            why = stale_reason(out / output_rel(rel), sha, recipe.record)
             if why is None:
                 prev = old.get(rel)
                 why = _has_what_is_asked(prev if prev and prev.get("input_sha256") == sha else None, recipe)
@@ -516,38 +545,41 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
                     continue
             redone.append({"file": str(out / output_rel(rel)), "reason": why, "input": rel})
         tasks.append(ClipTask(rel, str(f), sha, write=out is not None, reason=why))
+    return rows, tasks, redone
 
-    backend = "ray" if use_ray else ("pool" if n_workers > 1 and len(tasks) > 1 else "process")
-    t0 = time.perf_counter()
-    log = _Appender(out / MANIFEST if out is not None else None)
-    for row in rows.values():
+
+def _results(recipe: Recipe, tasks: list[ClipTask], backend: str, workers: int, address: str | None,
+             emb: Embodiment, given: Retargeter | None) -> Iterator[tuple[dict, bytes | None]]:
+    """The tasks' (manifest row, output npz bytes or None) as they finish, on ``backend`` ("ray" at ``address``,
+    "pool" of ``workers`` processes, or "process": this one, with the caller's Retargeter ``given`` if any)."""
+    if not tasks:
+        return iter(())
+    if backend == "ray":
+        return _ray(recipe, tasks, address or None)
+    if backend == "pool":
+        return _pool(recipe, tasks, workers)
+    return _serial(recipe, tasks, emb) if given is None else _serial_given(recipe, tasks, given)
+
+
+@dataclass
+class _Done:
+    """The clips finished so far: ``rows`` by input (the run's manifest rows) and ``frames``, those of the clips
+    written by this run."""
+
+    rows: dict[str, dict]
+    frames: int = 0
+
+    def keep(self, row: dict, npz: bytes | None, out: Path | None, log: _Appender, progress: Progress | None) -> None:
+        """A finished clip: its output written atomically under ``out``, its frames counted (written clips), its
+        ``row`` kept and added to the manifest ``log``, one step of ``progress``."""
+        if npz is not None and out is not None and row["output"]:
+            atomic_write_bytes(out / row["output"], npz)
+        if row["status"] == "written":
+            self.frames += int(row["frames"] or 0)
+        self.rows[row["input"]] = row
         log.add(row)
         if progress:
             progress(1)
-    frames = 0
-    try:
-        if tasks:
-            if backend == "ray":
-                results = _ray(recipe, tasks, ray or None)
-            elif backend == "pool":
-                results = _pool(recipe, tasks, n_workers)
-            else:
-                results = _serial(recipe, tasks, emb) if given is None else _serial_given(recipe, tasks, given)
-            for row, npz in results:
-                if npz is not None and out is not None and row["output"]:
-                    atomic_write_bytes(out / row["output"], npz)
-                if row["status"] == "written":
-                    frames += int(row["frames"] or 0)
-                rows[row["input"]] = row
-                log.add(row)
-                if progress:
-                    progress(1)
-    except KeyboardInterrupt:
-        doc = _finish(src, out, files, rows, redone, frames, t0, backend, n_workers, report)
-        raise FolderInterrupted(sum(r["status"] != "failed" for r in rows.values()), len(files), doc) from None
-    finally:
-        log.close()
-    return _finish(src, out, files, rows, redone, frames, t0, backend, n_workers, report)
 
 
 def _serial_given(recipe: Recipe, tasks: list[ClipTask], given: Retargeter) -> Iterator[tuple[dict, bytes | None]]:
