@@ -4,10 +4,8 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -45,52 +43,79 @@ def env(mini_spec, isolated_home):
     return {**os.environ, "BR_SDK_HOME": str(isolated_home), "OMP_NUM_THREADS": "1"}
 
 
+STEP_WORKER = """
+import json, os, signal, sys
+from br_sdk.cli import main
+from br_sdk.learn.trainer import Trainer
+kill_at, started, batch_loss = int(sys.argv[2]), [], Trainer.batch_loss
+def counted(self):
+    if self.step == kill_at:  # `kill_at` steps done: die as a kill -9 would, mid-run, nothing flushed
+        os.kill(os.getpid(), signal.SIGKILL)
+    started.append(self.step)
+    return batch_loss(self)
+Trainer.batch_loss = counted
+rc = main(["pretrain", "--job", sys.argv[1], "--json", *sys.argv[3:]])
+print(json.dumps(started), file=sys.stderr)
+sys.exit(rc)
+"""
+"""``br-sdk pretrain`` in a process that counts the training steps it starts (the step count before each, printed
+as the last line of stderr) and SIGKILLs itself before the step that follows ``kill_at`` completed steps (-1:
+never): a kill at a known step, without polling for a checkpoint."""
+
+
+def _steps_run(job: Path, *args, kill_at: int = -1, env) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", STEP_WORKER, str(job), str(kill_at), *map(str, args)], env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
 def test_killed_and_resumed_job_matches_an_uninterrupted_run(tmp_path, env):
+    from safetensors import safe_open
+
     ref = _cli("pretrain", "--job", _job(tmp_path, "ref"), "--json", env=env)
     assert ref.wait(timeout=300) == 0, ref.stderr.read()
     job = _job(tmp_path, "killed")
-    p = _cli("pretrain", "--job", job, "--json", env=env)
-    ckpt = tmp_path / "killed" / "checkpoint.safetensors"
-    deadline = time.time() + 240
-    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
-        time.sleep(0.05)
-    killed_mid_run = p.poll() is None
-    p.send_signal(signal.SIGKILL)
-    p.wait()
-    assert killed_mid_run, "the job finished before it could be killed; make it longer"
-    r = _cli("pretrain", "--job", job, "--resume", "--json", env=env)
-    out, err = r.communicate(timeout=300)
-    assert r.returncode == 0, err
-    assert json.loads(out)["steps"] == 24
+    run = tmp_path / "killed"
+    every, steps = TINY["train"]["checkpoint_every"], TINY["train"]["steps"]
+    kill_at = 2 * every + every // 2  # between two checkpoints: the steps after the last one are lost
+    killed = _steps_run(job, kill_at=kill_at, env=env)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    with safe_open(str(run / "checkpoint.safetensors"), framework="pt") as f:
+        assert int(f.metadata()["step"]) == 2 * every  # the last checkpoint before the kill
+    assert not (run / "decoder.safetensors").exists()
+    r = _steps_run(job, "--resume", env=env)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stderr.strip().splitlines()[-1]) == list(range(2 * every, steps))  # from the checkpoint on
+    assert json.loads(r.stdout)["steps"] == steps
     a = load_file(tmp_path / "ref" / "decoder.safetensors")
-    b = load_file(tmp_path / "killed" / "decoder.safetensors")
+    b = load_file(run / "decoder.safetensors")
     assert a.keys() == b.keys()
     for k in a:
         assert (a[k] - b[k]).abs().max() <= 1e-6, k
-    run = tmp_path / "killed"
-    assert {"metrics.json", "curves.png", "job.yaml", "history.json", "shared.safetensors"} <= {
-        f.name for f in run.iterdir()}
+    hist, ref_hist = (json.loads((d / "history.json").read_text()) for d in (run, tmp_path / "ref"))
+    assert [h["step"] for h in hist] == list(range(1, steps + 1))  # the killed run's steps kept, none twice
+    assert [h["total"] for h in hist] == pytest.approx([h["total"] for h in ref_hist], rel=1e-5)
+    ref_shared, shared = (load_file(d / "shared.safetensors") for d in (tmp_path / "ref", run))
+    assert shared.keys() == ref_shared.keys() and all((shared[k] - ref_shared[k]).abs().max() <= 1e-6 for k in shared)
+    saved = yaml.safe_load((run / "job.yaml").read_text())["train"]
+    assert {k: saved[k] for k in TINY["train"]} == TINY["train"]
+    import matplotlib.image
+
+    assert matplotlib.image.imread(run / "curves.png").ndim == 3  # a readable image, not just a file
     # held-out metrics of the decoder as shipped (keyframe stage) and of its network alone; the stage only helps
     m = json.loads((run / "metrics.json").read_text())
     assert m["heldout"]["mampjpe_mm"] < m["heldout_network"]["mampjpe_mm"]
 
 
 def test_two_process_ddp_keeps_ranks_in_sync(tmp_path, env):
-    """Two torchrun ranks with ``device: cpu`` reduce CPU tensors over gloo (NCCL cannot) and stay in sync."""
+    """Two torchrun ranks with ``device: cpu`` reduce CPU tensors over gloo (NCCL cannot) and stay in sync.
+    ``--standalone``: torchrun binds a free rendezvous port itself (a port picked here and then freed could be taken
+    by another process before torchrun binds it)."""
     job = _job(tmp_path, "ddp", train=TINY["train"] | {"steps": 4}, device="cpu")
     result = tmp_path / "ddp.json"
-    errors = []
-    for _ in range(2):  # one relaunch: gloo's rendezvous on a loaded 2-core machine has aborted a rank (SIGABRT)
-        with socket.socket() as sock:  # a free port: a fixed one can still be held by an earlier run
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
-        r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2",
-                            f"--master_port={port}", str(Path(__file__).parent / "ddp_worker.py"), str(job),
-                            str(result)], env=env, capture_output=True, text=True, timeout=600)
-        if r.returncode == 0:
-            break
-        errors.append(r.stderr[-1500:])
-    assert r.returncode == 0, "\n----\n".join(errors)
+    r = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+                        str(Path(__file__).parent / "ddp_worker.py"), str(job), str(result)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
     doc = json.loads(result.read_text())
     assert doc["world"] == 2 and doc["steps"] == 4
     assert doc["backend"] == "gloo" and doc["device"] == "cpu"
