@@ -123,10 +123,13 @@ def test_cli_json_and_errors(mini, tmp_path, capsys):
     assert main(["playback", str(path), "--robot", mini.name, "--physics", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["feasible"] is True and doc["feasibility"]["residual_force_p95"] < 0.01
+    from br_sdk.evaluation.playback import physics_check
+
+    want, _ = physics_check(_standing(mini, 12), mini)  # the library on the same motion: what the CLI must print
     for key in ("torque_ratio_p95", "residual_moment_p95", "friction_use_p95", "longest_bad_run_frames"):
-        assert key in doc["feasibility"]
-    for key in ("exec_success", "exec_frames", "exec_mampjpe_mm", "failure"):
-        assert key in doc
+        assert doc["feasibility"][key] == pytest.approx(want["feasibility"][key], rel=1e-6, abs=1e-9), key
+    assert doc["exec_success"] is True and doc["exec_frames"] == 12 and doc["failure"] is None
+    assert doc["exec_mampjpe_mm"] == pytest.approx(want["exec_mampjpe_mm"], rel=1e-6, abs=1e-9)
     assert main(["playback", str(path), "--robot", mini.name, "--physics", "--no-exec"]) == 0
     out = capsys.readouterr().out
     assert "feasibility: feasible" in out and "skipped" in out
