@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -41,11 +42,14 @@ def run_json(capsys, argv: list[str]) -> dict:
 def test_retarget_json_and_replay(capsys, human_file, mini_registered, tmp_path):
     path, kp = human_file
     out = tmp_path / "robot.npz"
+    t0 = time.perf_counter()
     doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out", str(out),
                             "--json", "--no-clearance", "--no-plant-feet"])  # the IK's own output (the clearance
+    wall = time.perf_counter() - t0
     assert "clearance_s" not in doc and "plant_s" not in doc  # stage: test_clearance; planted feet: test_planted)
     assert doc["frames"] == 45 and doc["fps"] == 30.0 and doc["robot"] == "mini_humanoid"
-    assert doc["frames_per_s"] > 0 and doc["cap_hit_frames"] == 0 and doc["cap_hit_frame_indices"] == []
+    assert 0 < 45 / doc["frames_per_s"] <= wall  # the method's time is part of the command's
+    assert doc["cap_hit_frames"] == 0 and doc["cap_hit_frame_indices"] == []
     assert doc["ik_residual_mm_mean"] < 2.0 and doc["ik_residual_mm_max"] >= doc["ik_residual_mm_mean"]
     with np.load(out, allow_pickle=False) as d:
         qpos = np.concatenate([d["root_pos"], d["root_quat"], d["dof_pos"]], axis=1).astype(np.float64)
