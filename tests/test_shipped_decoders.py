@@ -212,5 +212,18 @@ def test_without_bfloat16_auto_runs_the_distilled_decoder_and_the_bench_says_so(
     assert (doc["variant"], doc["precision"], doc["path"]) == ("distilled", "float32", "cpu/float32/distilled")
     assert "no bfloat16" in doc["variant_reason"]
     assert Path(doc["decoder"]) == DECODERS_DIR / "unitree_g1" / "distilled" / "decoder.safetensors"
-    assert doc["full_precision"] in ("int8", "float32") and doc["decoder_ik_ratio_full"] > 0
-    assert doc["accuracy"]["within_bound"] and doc["accuracy"]["full"]["mampjpe_mm"] > 0
+    assert doc["full_precision"] in ("int8", "float32")
+    assert doc["decoder_ik_ratio_full"] == pytest.approx(doc["decoder_frames_per_s_full"] / doc["ik_frames_per_s"])
+    # the "full" figures are the full decoder's: its output on the bench motion, retargeted again on the same CPU
+    again = ("import json, br_sdk\n"
+             "from br_sdk.evaluation.demo import concatenate\n"
+             "from br_sdk.human.generator import generate_motions\n"
+             "m = concatenate(generate_motions(2 / 60, seed=3), name='bench')\n"
+             "out = br_sdk.retarget(m, 'unitree_g1', variant='full', clearance=False, plant_feet=False)\n"
+             "print(json.dumps(br_sdk.evaluate(out, m, 'unitree_g1')['mampjpe_mm']))")
+    r = subprocess.run([sys.executable, "-c", again], env={**os.environ, **AVX2_EMULATION_ENV}, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert doc["accuracy"]["full"]["mampjpe_mm"] == pytest.approx(json.loads(r.stdout), rel=1e-6)
+    assert doc["accuracy"]["full"]["mampjpe_mm"] != doc["accuracy"]["decoder"]["mampjpe_mm"]  # not the distilled one
+    assert doc["accuracy"]["within_bound"]
