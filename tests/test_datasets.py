@@ -181,11 +181,20 @@ def test_manifest_report_and_the_report_command(library, tmp_path, capsys):
     assert "## A clip" not in (out / "report.md").read_text()
     assert main(["report", str(out), "--source", str(src)]) == 0
     report = (out / "report.md").read_text()
-    shown = f"## A clip\n\n{worst['input']}, the robot beside its human motion:"
-    assert shown in report or "No rendered clip" in report
-    if "No rendered clip" not in report:
+    from PIL import Image
+
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.evaluation.render import open_renderer
+
+    try:  # whether this machine renders offscreen decides what the report must hold
+        open_renderer(emb.model, 64, 48).close()
+    except BrSdkError as e:
+        assert f"No rendered clip of {worst['input']}: {e.line()}" in report  # it says why: the same reason
+    else:
+        assert f"## A clip\n\n{worst['input']}, the robot beside its human motion:" in report
         gif = out / "clips" / (Path(worst["input"]).with_suffix("").as_posix().replace("/", "__") + ".gif")
-        assert gif.stat().st_size > 1000 and gif.with_suffix(".png").is_file()
+        with Image.open(gif) as im, Image.open(gif.with_suffix(".png")) as poster:
+            assert im.n_frames > 1 and poster.size[0] > 0  # an animation and its poster, readable
 
 
 def test_the_report_shows_a_failed_execution_first():
