@@ -376,3 +376,32 @@ def test_cli_retarget_fps_is_the_rate_of_a_npy(clip, tmp_path, capsys):
                  "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == 24 and doc["fps"] == 30.0
+
+
+def test_a_folder_of_amass_files_takes_the_body_model_as_a_parameter(body_models, tmp_path, monkeypatch):
+    """``run_folder(body_model=...)`` loads AMASS inputs through that folder in this process and in workers, without
+    ``$BR_SDK_BODY_MODELS``; the folder is part of the run record, so another folder redoes the clip."""
+    import br_sdk
+    from br_sdk.core.motion_types import RobotMotion
+    from br_sdk.datasets.engine import run_folder
+
+    root, _ = body_models
+    monkeypatch.delenv("BR_SDK_BODY_MODELS", raising=False)
+    src = tmp_path / "in"
+    src.mkdir()
+    amass_file(src / "a_poses.npz")
+    expected = load_motion(src / "a_poses.npz", body_model=root)
+    doc = run_folder(src, tmp_path / "out", "unitree_g1", br_sdk.RetargetOptions(method="ik"), body_model=root,
+                     metrics=False, report=False)
+    assert doc["written"] == 1 and not doc["failed"], doc["failed"]
+    assert "BR_SDK_BODY_MODELS" not in os.environ
+    out = RobotMotion.load(tmp_path / "out" / "a_poses.npz")
+    assert out.num_frames == expected.num_frames
+    again = run_folder(src, tmp_path / "out", "unitree_g1", br_sdk.RetargetOptions(method="ik"), body_model=root,
+                       metrics=False, report=False)
+    assert again["skipped"] == 1
+    other = tmp_path / "other_models"
+    other.symlink_to(root, target_is_directory=True)
+    redo = run_folder(src, tmp_path / "out", "unitree_g1", br_sdk.RetargetOptions(method="ik"), body_model=other,
+                      metrics=False, report=False)
+    assert redo["written"] == 1

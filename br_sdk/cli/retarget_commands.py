@@ -26,11 +26,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
@@ -94,27 +91,6 @@ def _device(args: argparse.Namespace) -> str:
     if device != "auto":
         resolve_device(device, field="--device")
     return device
-
-
-@contextmanager
-def _folder_body_models(body_model: str | None) -> Iterator[None]:
-    """``--body-model DIR`` for a folder job: :func:`~br_sdk.datasets.engine.run_folder` has no ``body_model``
-    parameter (its workers read ``$BR_SDK_BODY_MODELS``), so the variable is set for the job alone and restored
-    after it. A single file gets the folder as ``load_human_motion(body_model=...)``."""
-    from br_sdk.human.amass import BODY_MODELS_ENV
-
-    if body_model is None:
-        yield
-        return
-    before = os.environ.get(BODY_MODELS_ENV)
-    os.environ[BODY_MODELS_ENV] = str(body_model)
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(BODY_MODELS_ENV, None)
-        else:
-            os.environ[BODY_MODELS_ENV] = before
 
 
 def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
@@ -228,12 +204,11 @@ def _run_folder(args: argparse.Namespace, out: Path | None, *, execute: bool = F
                          field="--workers", fix="drop --workers with --ray")
     bar = _folder_bar(len(files), args, f"{what} {args.robot}")
     try:
-        with _folder_body_models(args.body_model):
-            doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
-                             use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
-                             progress=bar.update if bar else None, units=_units(args), fps=args.fps,
-                             max_frames=args.max_frames, fill_gaps=args.fill_gaps, feasibility=args.feasibility,
-                             execute=execute)
+        doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
+                         use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
+                         progress=bar.update if bar else None, units=_units(args), fps=args.fps,
+                         max_frames=args.max_frames, fill_gaps=args.fill_gaps, body_model=args.body_model,
+                         feasibility=args.feasibility, execute=execute)
     except FolderInterrupted as e:
         if bar is not None:
             bar.close()

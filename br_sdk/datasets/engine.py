@@ -88,7 +88,8 @@ class Recipe:
         options: the :class:`RetargetOptions`, the decoder resolved to the bundle path the driver found.
         record: :func:`~br_sdk.retargeting.pipeline.run_record` of this job (each output stores it with its input's
             hash).
-        units, fps, max_frames, fill_gaps: how each input is loaded (:func:`br_sdk.human.loader.load_human_motion`).
+        units, fps, max_frames, fill_gaps, body_model: how each input is loaded
+            (:func:`br_sdk.human.loader.load_human_motion`).
         metrics, feasibility, execute: what each clip's row gets besides the output (docs/design.md §8 metrics;
             the feasibility verdict; Exec SR and Exec MAMPJPE).
         threads: torch threads of each worker.
@@ -105,6 +106,7 @@ class Recipe:
     fps: float | None = None
     max_frames: int | None = None
     fill_gaps: bool = False
+    body_model: str | None = None
     metrics: bool = True
     feasibility: bool = False
     execute: bool = False
@@ -205,7 +207,8 @@ def run_clip(worker: Worker, task: ClipTask) -> tuple[dict, bytes | None]:
     try:
         f = worker.input_file(task)
         try:
-            human = load_human_motion(f, units=r.units, fps=r.fps, max_frames=r.max_frames, fill_gaps=r.fill_gaps)
+            human = load_human_motion(f, units=r.units, fps=r.fps, max_frames=r.max_frames, fill_gaps=r.fill_gaps,
+                                      body_model=r.body_model)
             motion, _ = worker.retargeter.run(human)
         finally:
             if task.data is not None:
@@ -438,8 +441,8 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
                options: RetargetOptions | None = None, *, workers: int | None = 1, ray: str | None = None,
                use_ray: bool = False, overwrite: bool = False, progress: Progress | None = None,
                units: str | float | None = None, fps: float | None = None, max_frames: int | None = None,
-               fill_gaps: bool = False, metrics: bool = True, feasibility: bool = False,
-               execute: bool = False, report: bool = True) -> dict:
+               fill_gaps: bool = False, body_model: str | Path | None = None, metrics: bool = True,
+               feasibility: bool = False, execute: bool = False, report: bool = True) -> dict:
     """Every human motion file under ``src`` → ``out/<same relative path>.npz``, with ``out/manifest.jsonl`` and
     ``out/report.md`` (``out`` None: nothing is written, every clip is done; ``evaluate DIR`` without ``--out``).
 
@@ -452,7 +455,9 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
         ray, use_ray: with ``use_ray``, the clips run on Ray at address ``ray`` (None or ``""``: a local Ray).
         overwrite: redo outputs that are up to date.
         progress: called with 1 per clip done (written, up to date or failed).
-        units, fps, max_frames, fill_gaps: how inputs load (:func:`br_sdk.human.loader.load_human_motion`).
+        units, fps, max_frames, fill_gaps, body_model: how inputs load
+            (:func:`br_sdk.human.loader.load_human_motion`; ``body_model``: AMASS inputs' SMPL-H / SMPL-X folder,
+            part of what a rerun compares).
         metrics, feasibility, execute: what each manifest row gets (metrics of docs/design.md §8, on by default;
             the feasibility verdict; Exec).
         report: write ``out/report.md`` (:func:`br_sdk.datasets.report.write_report`).
@@ -488,9 +493,12 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
     if given is not None:
         record = json.dumps(json.loads(record) | {"units": units, "fps": fps, "fill_gaps": fill_gaps},
                             sort_keys=True)
+    if body_model is not None:
+        record = json.dumps(json.loads(record) | {"body_model": str(body_model)}, sort_keys=True)
     recipe = Recipe(spec=emb.spec, spec_file=emb.spec_file, trust=_trust(emb), spec_sha256=emb.spec_sha256,
                     options=_worker_options(opt, emb), record=record, units=units, fps=fps, max_frames=max_frames,
-                    fill_gaps=fill_gaps, metrics=metrics, feasibility=feasibility, execute=execute,
+                    fill_gaps=fill_gaps, body_model=None if body_model is None else str(body_model), metrics=metrics,
+                    feasibility=feasibility, execute=execute,
                     threads=max(1, usable_cores() // n_workers) if not use_ray else 1)
 
     old = read_manifest(out) if out is not None else {}

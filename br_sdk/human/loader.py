@@ -493,11 +493,14 @@ def load_motion(path: str | Path, *, fps: float | None = None, units: str | floa
 
 def load_human_motion(motion: HumanMotion | str | Path, units: str | float | None = None,
                       fps: float | None = None, height: float | None = None,
-                      max_frames: int | None = None, fill_gaps: bool = False) -> HumanMotion:
+                      max_frames: int | None = None, fill_gaps: bool = False,
+                      body_model: str | Path | None = None) -> HumanMotion:
     """A HumanMotion as is, or loaded from a path (:func:`load_motion`, with ``units`` and ``fps`` when given: ``fps``
     is the rate of a file that has none, such as a HumanML3D ``.npy``, and the output rate of the others; ``height``
     the person's in a video, m; ``max_frames`` the size limit, :data:`~br_sdk.core.motion_types.MAX_FRAMES`;
-    ``fill_gaps`` interpolates NaN/inf frames instead of refusing them)."""
+    ``fill_gaps`` interpolates NaN/inf frames instead of refusing them; ``body_model`` the SMPL-H / SMPL-X folder
+    of AMASS files, default ``$BR_SDK_BODY_MODELS``)."""
     if isinstance(motion, HumanMotion):
         return motion
-    return load_motion(Path(motion), units=units, fps=fps, height=height, max_frames=max_frames, fill_gaps=fill_gaps)
+    return load_motion(Path(motion), units=units, fps=fps, height=height, max_frames=max_frames, fill_gaps=fill_gaps,
+                       body_model=body_model)
