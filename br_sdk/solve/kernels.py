@@ -92,6 +92,46 @@ class Tree:
                        kp_off=np.ascontiguousarray(offsets, np.float64), cols=cols,
                        ncols=np.array([len(c) for c in lists], np.int64))
 
+    def chain(self) -> tuple[Tree, np.ndarray]:
+        """The tree cut down to the joints that move its points: the nodes on the paths from the root to the points'
+        nodes (for a foot's contact points, that leg's chain), renumbered in the same order, and their DoF numbered
+        0..c-1 in the order of this tree's DoF.
+
+        A solve on the cut tree with ``q[:, dofs]`` [B, c] is this tree's solve with every other joint fixed
+        (:func:`gauss_newton` with those joints not ``free``): the same equations, c instead of d joint unknowns and
+        c instead of N − 1 node poses.
+
+        Returns:
+            (the cut tree, dofs int64 [c]: this tree's DoF index of each of its DoF, increasing).
+        """
+        keep: set[int] = set()
+        for node in self.kp_node:
+            n = int(node)
+            while n > 0 and n not in keep:
+                keep.add(n)
+                n = int(self.parent[n - 1])
+        nodes = np.array(sorted(keep), np.int64)  # a parent's index is below its children's: the order is kept
+        new = np.zeros(len(self.parent) + 1, np.int64)
+        new[nodes] = np.arange(1, len(nodes) + 1)
+        m = nodes - 1
+        dofs = np.sort(self.node_dof[m])
+        local = np.full(len(self.dof_node), -1, np.int64)
+        local[dofs] = np.arange(len(dofs))
+        node_dof = local[self.node_dof[m]]
+        parent = new[self.parent[m]]
+        cols = self.cols.copy()
+        for k, nc in enumerate(self.ncols):
+            c = cols[k, :nc]
+            if (local[c[c >= 6] - 6] < 0).any():
+                raise ValueError("a point's Jacobian columns name a DoF outside its chain")
+            cols[k, :nc] = np.where(c < 6, c, 6 + local[np.maximum(c - 6, 0)])
+        perm, first = _elimination_order(parent, node_dof)
+        cut = Tree(parent, node_dof, self.ref[m].copy(), self.hinge[m].copy(), self.A0[m].copy(), self.A1[m].copy(),
+                   self.A2[m].copy(), self.Ct[m].copy(), self.Ca[m].copy(), self.axis[m].copy(),
+                   new[self.kp_node], self.kp_off.copy(), new[self.dof_node[dofs]], cols, self.ncols.copy(), perm,
+                   first)
+        return cut, dofs
+
     def args(self) -> tuple:
         return (self.parent, self.node_dof, self.ref, self.hinge, self.A0, self.A1, self.A2, self.Ct, self.Ca,
                 self.axis, self.kp_node, self.kp_off)
@@ -337,16 +377,20 @@ def _jacobian(P, Rr, Q, parent, node_dof, ref, hinge, A0, A1, A2, Ct, Ca, axis, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, parent, node_dof, ref,
+def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt, eps, tol, parent, node_dof, ref,
                   hinge, A0, A1, A2, Ct, Ca, axis, kp_node, kp_off, dof_node, cols, ncols, perm, first
                   ):  # pragma: no cover - compiled
     """Gauss-Newton steps on B frames with the frames innermost (vectorised): P [3, B], Rr [3, 3, B], Q [d, B]
-    updated in place towards Y [18, 3, B]; returns kept [B] (frames that did not improve, reset to their start)."""
+    updated in place towards Y [18, 3, B]; returns kept [B] (frames that did not improve, reset to their start).
+    tol > 0: a frame whose largest step is below tol stops there (the others go on, compacted, as Pw, Rw, Qw, Yw
+    over the frames ``live``); tol = 0: every frame takes every step."""
     d, B = Q.shape
     K = len(kp_node)
     N = len(parent) + 1
     n = 6 + d
     P0, R0, Q0 = P.copy(), Rr.copy(), Q.copy()
+    Pw, Rw, Qw, Yw = P, Rr, Q, Y
+    live = np.arange(B)
     R = np.empty((N, 3, 3, B))
     t = np.empty((N, 3, B))
     x = np.empty((K, 3, B))
@@ -361,60 +405,62 @@ def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt
     start = np.empty(B)
     held = np.zeros(B, np.bool_)
     all_frames = np.arange(B)
+    Bw = B
     for it in range(iters):
-        _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
-        _points_frames(P, Rr, R, t, kp_node, kp_off, x)
+        _poses_frames(Qw, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
+        _points_frames(Pw, Rw, R, t, kp_node, kp_off, x)
         if it == 0:
-            _cost_frames(x, Y, w, start)
-        _axes_frames(P, Rr, R, t, axis, dof_node, ax, pv)
+            _cost_frames(x, Yw, w, start)
+        _axes_frames(Pw, Rw, R, t, axis, dof_node, ax, pv)
         A[:] = 0.0
         g[:] = 0.0
         for k in range(K):
             mk = ncols[k]
-            _columns_frames(k, x, P, ax, pv, hinge, dof_node, cols, mk, Jc)
+            _columns_frames(k, x, Pw, ax, pv, hinge, dof_node, cols, mk, Jc)
             wk = w[k]
             for c3 in range(3):
-                for b in range(B):
-                    g[c3, b] += wk * (Y[k, c3, b] - x[k, c3, b])
+                for b in range(Bw):
+                    g[c3, b] += wk * (Yw[k, c3, b] - x[k, c3, b])
                 for e in range(c3, mk):
                     ce = cols[k, e]
-                    for b in range(B):
+                    for b in range(Bw):
                         A[c3, ce, b] += wk * Jc[c3, e, b]
             for a in range(3, mk):
                 ca = cols[k, a]
-                for b in range(B):
-                    g[ca, b] += wk * (Jc[0, a, b] * (Y[k, 0, b] - x[k, 0, b]) + Jc[1, a, b] * (Y[k, 1, b] - x[k, 1, b])
-                                      + Jc[2, a, b] * (Y[k, 2, b] - x[k, 2, b]))
+                for b in range(Bw):
+                    g[ca, b] += wk * (Jc[0, a, b] * (Yw[k, 0, b] - x[k, 0, b])
+                                      + Jc[1, a, b] * (Yw[k, 1, b] - x[k, 1, b])
+                                      + Jc[2, a, b] * (Yw[k, 2, b] - x[k, 2, b]))
                 for e in range(a, mk):
                     ce = cols[k, e]
-                    for b in range(B):
+                    for b in range(Bw):
                         A[ca, ce, b] += wk * (Jc[0, a, b] * Jc[0, e, b] + Jc[1, a, b] * Jc[1, e, b]
                                               + Jc[2, a, b] * Jc[2, e, b])
         for i in range(n):
             for c in range(i + 1, n):
-                for b in range(B):
+                for b in range(Bw):
                     A[c, i, b] = A[i, c, b]
         for i in range(n):
             extra = posture if i >= 6 else 0.0
-            for b in range(B):
+            for b in range(Bw):
                 A[i, i, b] += extra + marquardt * A[i, i, b] + eps
         for j in range(d):
-            for b in range(B):
-                g[6 + j, b] += posture * (q_nom[j] - Q[j, b])
+            for b in range(Bw):
+                g[6 + j, b] += posture * (q_nom[j] - Qw[j, b])
         for i in range(n):
             if free[i] == 0:
                 for c in range(n):
-                    for b in range(B):
+                    for b in range(Bw):
                         A[i, c, b] = 0.0
                         A[c, i, b] = 0.0
-                for b in range(B):
+                for b in range(Bw):
                     A[i, i, b] = 1.0
                     g[i, b] = 0.0
         _chol_frames(A, g, step, L, s, perm, first, all_frames)
         held[:] = False
         for j in range(d):
-            for b in range(B):
-                v = Q[j, b] + step[6 + j, b]
+            for b in range(Bw):
+                v = Qw[j, b] + step[6 + j, b]
                 if (v < lo[j] and step[6 + j, b] < 0) or (v > hi[j] and step[6 + j, b] > 0):
                     held[b] = True
                     for c in range(n):
@@ -425,9 +471,9 @@ def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt
         hit = np.flatnonzero(held)
         if len(hit):
             _chol_frames(A, g, step, L, s, perm, first, hit)
-        for b in range(B):
+        for b in range(Bw):
             for i in range(3):
-                P[i, b] += step[i, b]
+                Pw[i, b] += step[i, b]
             w0, w1, w2 = step[3, b], step[4, b], step[5, b]
             th = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
             if th >= 1e-12:
@@ -440,12 +486,42 @@ def _gauss_newton(P, Rr, Q, Y, w, posture, q_nom, lo, hi, free, iters, marquardt
                 e02, e20 = sn * ky + c1 * kx * kz, -sn * ky + c1 * kx * kz
                 e12, e21 = -sn * kx + c1 * ky * kz, sn * kx + c1 * ky * kz
                 for j in range(3):
-                    o0, o1, o2 = Rr[0, j, b], Rr[1, j, b], Rr[2, j, b]
-                    Rr[0, j, b] = e00 * o0 + e01 * o1 + e02 * o2
-                    Rr[1, j, b] = e10 * o0 + e11 * o1 + e12 * o2
-                    Rr[2, j, b] = e20 * o0 + e21 * o1 + e22 * o2
+                    o0, o1, o2 = Rw[0, j, b], Rw[1, j, b], Rw[2, j, b]
+                    Rw[0, j, b] = e00 * o0 + e01 * o1 + e02 * o2
+                    Rw[1, j, b] = e10 * o0 + e11 * o1 + e12 * o2
+                    Rw[2, j, b] = e20 * o0 + e21 * o1 + e22 * o2
             for j in range(d):
-                Q[j, b] = min(max(Q[j, b] + step[6 + j, b], lo[j]), hi[j])
+                Qw[j, b] = min(max(Qw[j, b] + step[6 + j, b], lo[j]), hi[j])
+        if tol > 0.0:
+            done = np.zeros(Bw, np.bool_)
+            for b in range(Bw):
+                big = 0.0
+                for i in range(n):
+                    big = max(big, abs(step[i, b]))
+                done[b] = big < tol
+            if done.any():  # write the finished frames back, go on with the others
+                for u in range(Bw):
+                    if done[u]:
+                        P[:, live[u]] = Pw[:, u]
+                        Rr[:, :, live[u]] = Rw[:, :, u]
+                        Q[:, live[u]] = Qw[:, u]
+                on = np.flatnonzero(~done)
+                Bw = len(on)
+                if Bw == 0:
+                    break
+                Pw, Rw = np.ascontiguousarray(Pw[:, on]), np.ascontiguousarray(Rw[:, :, on])
+                Qw, Yw, live = np.ascontiguousarray(Qw[:, on]), np.ascontiguousarray(Yw[:, :, on]), live[on]
+                R, t = np.empty((N, 3, 3, Bw)), np.empty((N, 3, Bw))
+                x, ax, pv = np.empty((K, 3, Bw)), np.empty((d, 3, Bw)), np.empty((d, 3, Bw))
+                Jc, A, g = np.empty((3, cols.shape[1], Bw)), np.empty((n, n, Bw)), np.empty((n, Bw))
+                step, L, s = np.empty((n, Bw)), np.empty((n, n, Bw)), np.empty(Bw)
+                held, all_frames = np.zeros(Bw, np.bool_), np.arange(Bw)
+    if tol > 0.0:
+        for u in range(Bw):
+            P[:, live[u]] = Pw[:, u]
+            Rr[:, :, live[u]] = Rw[:, :, u]
+            Q[:, live[u]] = Qw[:, u]
+        R, t, x, s = np.empty((N, 3, 3, B)), np.empty((N, 3, B)), np.empty((K, 3, B)), np.empty(B)
     kept = np.zeros(B, np.bool_)
     if iters > 0:
         _poses_frames(Q, node_dof, ref, hinge, parent, A0, A1, A2, Ct, Ca, R, t)
@@ -493,8 +569,8 @@ def jacobian(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.n
 
 
 def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: np.ndarray, y: np.ndarray,
-                 iters: int, weights: Weights, free: np.ndarray | None = None, *, tree: Tree | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                 iters: int, weights: Weights, free: np.ndarray | None = None, *, tree: Tree | None = None,
+                 tol: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``iters`` Gauss-Newton steps per frame (:mod:`br_sdk.retargeting.polish`'s equations), float64.
 
     Args:
@@ -503,6 +579,8 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
         free: bool [6 + d] the unknowns solved for (default all).
         tree: the points solved for (:meth:`Tree.with_points`; default the 18 keypoints, ``Tree.of(fk)``); y is
             then [B, K, 3] and ``weights.w`` [K].
+        tol: a frame stops once its largest step (rad / m) is below ``tol`` (the frames still moving go on alone);
+            0 (default): every frame takes all ``iters`` steps.
 
     Returns:
         (root_pos [B, 3], root_rot [B, 3, 3], q [B, d], kept [B] bool: the frames that kept their start).
@@ -514,6 +592,7 @@ def gauss_newton(fk: KeypointFK, root_pos: np.ndarray, root_rot: np.ndarray, q: 
     Y = np.ascontiguousarray(_f64(y, (len(tree.kp_node), 3)).transpose(1, 2, 0))
     w = weights
     kept = _gauss_newton(P, Rr, Q, Y, w.w, w.posture, w.q_nom, w.lo, w.hi, f, int(iters), w.marquardt, w.eps,
+                         float(tol),
                          *tree.args(), tree.dof_node, tree.cols, tree.ncols, tree.perm, tree.first)
     return np.ascontiguousarray(P.T), np.ascontiguousarray(Rr.transpose(2, 0, 1)), np.ascontiguousarray(Q.T), kept
 
