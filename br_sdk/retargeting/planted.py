@@ -36,7 +36,7 @@ vertical correction).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -61,6 +61,14 @@ its limit, a leg without an ankle roll): the sole's centre and normal only (head
 then where the leg got to: flat and on the floor first, in place second."""
 AXIS = 0.1
 """Length (m) of the sole-normal segment those solves match."""
+REACH = 1e-3
+"""m: a foot whose every solved point is this close to its target needs no solve (and a solve that ends this close
+needs no second start)."""
+FLAT_DEG = 0.5
+"""deg: a support sole tilted less than this is flat (no solve; no relaxed solve after the rounds)."""
+STEP_TOL = 1e-5
+"""rad: a frame's leg solve stops once its largest joint step is below this (:func:`br_sdk.solve.kernels.gauss_newton`'s
+``tol``)."""
 
 
 @dataclass(frozen=True)
@@ -72,7 +80,7 @@ class PlantOptions:
         min_phase_s: shortest support or swing phase of the schedule.
         blend_s: duration of the fade of a leg's correction outside support (touch-down and toe-off roll).
         root_smoothing_s: σ (s) of the Gaussian over time of the root's vertical correction.
-        iters: Gauss-Newton steps of the leg solve per round.
+        iters: Gauss-Newton steps of the leg solve per round (at most: a frame stops at convergence).
         rounds: leg solves; between two, the root height takes up what the legs could not reach.
     """
 
@@ -98,7 +106,7 @@ class PlantOptions:
 
 @dataclass(frozen=True)
 class Sole:
-    """One foot's sole (link frame of its sole link).
+    """One foot's sole (link frame of its sole link) and the leg that moves it.
 
     Attributes:
         points: [P, 3] m, the spec's contact points.
@@ -106,9 +114,14 @@ class Sole:
         basis: [3, 3], columns (u forward, n × u, n up): the sole frame in the link frame.
         index: slice of this foot's points in :meth:`Embodiment.soles`.
         dofs: bool [d], the leg joints the stage moves for this foot.
-        tree: the compiled tree solving for this foot's contact points.
+        tree: the leg's chain (:meth:`br_sdk.solve.kernels.Tree.chain`: the joints between the root and the sole
+            link) solving for this foot's contact points; its angles are ``q[:, chain]``.
         ankle: [3] m, the ankle keypoint in the sole frame (centre at m) at the nominal pose.
-        axis_tree: the compiled tree solving for the sole's centre and a point :data:`AXIS` above it.
+        axis_tree: the same chain solving for the sole's centre and a point :data:`AXIS` above it.
+        chain: int [c], the DoF index of each of the chain's joints.
+        weights: the chain solve's :class:`~br_sdk.solve.weights.Weights` (unit point weights, no posture term,
+            the chain's nominal angles and bounds); ``weights.w`` is replaced per tree.
+        free: bool [6 + c], the chain solve's unknowns (the root fixed; the chain's joints in ``dofs``).
     """
 
     points: np.ndarray
@@ -119,6 +132,9 @@ class Sole:
     tree: kernels.Tree
     ankle: np.ndarray
     axis_tree: kernels.Tree
+    chain: np.ndarray
+    weights: Weights
+    free: np.ndarray
 
 
 def soles(emb: Embodiment) -> tuple[Sole, Sole]:
@@ -126,52 +142,58 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
     cached = getattr(emb, "_planted_soles", None)
     if cached is not None:
         return cached
-    m = emb.model
-    fk = emb.fk
-    nl, nr = emb.sole_counts
-    nodes = fk._soles_nodes.numpy()
-    offsets = fk._soles_offsets.numpy().astype(np.float64)
-    torso = fk.dof_moving([KEYPOINT_INDEX["torso"]]).numpy()
     q0 = emb.nominal_qpos()
     world0 = emb.soles(q0[:3], q0[3:7], q0[7:]).astype(np.float64)
-    kp0 = emb.nominal_keypoints()
-    tree = kernels.Tree.of(fk)
-    out = []
-    for f, side in enumerate(SIDES):
-        idx = slice(0, nl) if f == 0 else slice(nl, nl + nr)
-        link = emb.spec.feet[side].link
-        pts = np.asarray(emb.spec.feet[side].contact_points, np.float64)
-        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, link)
-        chain = {body}
-        b = body
-        while b > 0:
-            b = int(m.body_parentid[b])
-            chain.add(b)
-        moving = np.array([int(m.jnt_bodyid[j + 1]) in chain for j in range(emb.dof)])
-        centre = pts.mean(0)
-        _, _, vt = np.linalg.svd(pts - centre)
-        u, n = vt[0], vt[2]
-        r0, _ = kabsch(pts, world0[idx])
-        if (r0 @ n)[2] < 0:
-            n = -n
-        fwd = kp0[KEYPOINT_INDEX[f"{side}_foot"]] - kp0[KEYPOINT_INDEX[f"{side}_ankle"]]
-        if (r0 @ u)[:2] @ fwd[:2] < 0:
-            u = -u
-        u = u - (u @ n) * n
-        u /= np.linalg.norm(u)
-        basis = np.stack([u, np.cross(n, u), n], 1)
-        sole_tree = tree.with_points(nodes[idx], offsets[idx], np.tile(moving, (idx.stop - idx.start, 1)))
-        # the sole's normal axis (its centre and a point AXIS above it, in the node frame of the contact points):
-        # matching those two fixes position and flatness and leaves the heading free
-        rn, tn = kabsch(pts, offsets[idx])
-        axis_off = np.stack([rn @ centre + tn, rn @ (centre + AXIS * n) + tn])
-        axis_tree = tree.with_points(nodes[idx][:2], axis_off, np.tile(moving, (2, 1)))
-        # the ankle in the sole frame: R_sole = r0 · basis, the sole centre at r0 · centre + t0
-        r0, t0 = kabsch(pts, world0[idx])
-        ankle = basis.T @ (r0.T @ (kp0[KEYPOINT_INDEX[f"{side}_ankle"]] - t0) - centre)
-        out.append(Sole(pts, centre, basis, idx, moving & ~torso, sole_tree, ankle, axis_tree))
+    torso = emb.fk.dof_moving([KEYPOINT_INDEX["torso"]]).numpy()
+    nl, nr = emb.sole_counts
+    out = [_sole(emb, side, slice(0, nl) if f == 0 else slice(nl, nl + nr), world0, torso)
+           for f, side in enumerate(SIDES)]
     emb._planted_soles = result = (out[0], out[1])
     return result
+
+
+def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, torso: np.ndarray) -> Sole:
+    """One foot's :class:`Sole`: ``idx`` its points in :meth:`Embodiment.soles`, ``world0`` [P, 3] m all contact
+    points at the nominal pose, ``torso`` bool [d] the DoF that move the torso keypoint (never a leg's)."""
+    m, fk = emb.model, emb.fk
+    pts = np.asarray(emb.spec.feet[side].contact_points, np.float64)
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[side].link)
+    chain = {body}
+    b = body
+    while b > 0:
+        b = int(m.body_parentid[b])
+        chain.add(b)
+    moving = np.array([int(m.jnt_bodyid[j + 1]) in chain for j in range(emb.dof)])
+    centre = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - centre)
+    u, n = vt[0], vt[2]
+    r0, t0 = kabsch(pts, world0[idx])
+    if (r0 @ n)[2] < 0:
+        n = -n
+    kp0 = emb.nominal_keypoints()
+    fwd = kp0[KEYPOINT_INDEX[f"{side}_foot"]] - kp0[KEYPOINT_INDEX[f"{side}_ankle"]]
+    if (r0 @ u)[:2] @ fwd[:2] < 0:
+        u = -u
+    u = u - (u @ n) * n
+    u /= np.linalg.norm(u)
+    basis = np.stack([u, np.cross(n, u), n], 1)
+    nodes = fk._soles_nodes.numpy()[idx]
+    offsets = fk._soles_offsets.numpy().astype(np.float64)[idx]
+    full = kernels.Tree.of(fk)
+    tree, dofs = full.with_points(nodes, offsets, np.tile(moving, (len(nodes), 1))).chain()
+    # the sole's normal axis (its centre and a point AXIS above it, in the node frame of the contact points):
+    # matching those two fixes position and flatness and leaves the heading free
+    rn, tn = kabsch(pts, offsets)
+    axis_off = np.stack([rn @ centre + tn, rn @ (centre + AXIS * n) + tn])
+    axis_tree, _ = full.with_points(nodes[:2], axis_off, np.tile(moving, (2, 1))).chain()
+    # the ankle in the sole frame: R_sole = r0 · basis, the sole centre at r0 · centre + t0
+    ankle = basis.T @ (r0.T @ (kp0[KEYPOINT_INDEX[f"{side}_ankle"]] - t0) - centre)
+    base = Weights.of(emb)
+    weights = Weights(np.ones(len(nodes)), 0.0, base.q_nom[dofs], base.lo[dofs], base.hi[dofs], base.marquardt,
+                      base.eps)
+    leg = moving & ~torso
+    return Sole(pts, centre, basis, idx, leg, tree, ankle, axis_tree, dofs, weights, np.r_[np.zeros(6, bool),
+                                                                                           leg[dofs]])
 
 
 def held_joints(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
@@ -192,6 +214,16 @@ def sole_poses(emb: Embodiment, world: np.ndarray, sole: Sole) -> tuple[np.ndarr
     from sole frame, centre [T, 3] m)."""
     r, t = kabsch(np.broadcast_to(sole.points, world.shape), world)
     return r @ sole.basis, np.einsum("tij,j->ti", r, sole.centre) + t
+
+
+@dataclass
+class _Round:
+    """One round's leg solves (:func:`_solve_legs`): q [T, d] the angles, err [T, 2] (m) the vertical and side
+    [T, 2, 2] (m) the horizontal residual of each support sole's contact points (their mean; NaN / 0 off support)."""
+
+    q: np.ndarray
+    err: np.ndarray
+    side: np.ndarray
 
 
 def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, options: PlantOptions | None = None,
@@ -219,83 +251,43 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     support = np.asarray(support, bool)
     if support.shape != (n, 2):
         raise MotionError(f"support must be [T, 2] = [{n}, 2], got {list(support.shape)}", field="support")
-    pos = np.asarray(robot_motion.root_pos, np.float64).copy()
-    quat = np.asarray(robot_motion.root_quat, np.float64)
-    q0 = np.asarray(robot_motion.dof_pos, np.float64)
-    dz = np.zeros(n)
     extras = dict(robot_motion.extras) | {"support": support}
-    any_support = support.any(1)
-    if not any_support.any():
+    if not support.any():
         return RobotMotion(robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos, fps,
                            robot_motion.joint_names, robot_motion.robot, robot_motion.spec_sha256,
-                           extras=extras | {"plant_root_dz": dz.astype(np.float32)})
+                           extras=extras | {"plant_root_dz": np.zeros(n, np.float32)})
+    pos = np.asarray(robot_motion.root_pos, np.float64).copy()
+    rot = wxyz_to_matrix(np.asarray(robot_motion.root_quat, np.float64))
+    q0 = np.asarray(robot_motion.dof_pos, np.float64)
     sides = soles(emb)
-    rot = wxyz_to_matrix(quat)
     sigma = opt.root_smoothing_s * fps
     world = np.empty((n, sum(emb.sole_counts), 3))
     for sole in sides:
         world[:, sole.index] = _points(emb, sole, pos, rot, q0)
-
     # 2. the planted targets of each foot's contact points, per support phase
     ankles = _fk(emb, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
     planted, shift = _planted_targets(emb, sides, world, ankles, support)
-
-    # 3. the root follows the support feet's ankles (the mean over support feet of planted − current ankle,
-    # interpolated between support frames, smoothed): the support legs keep their shape, the body moves
-    count = support.sum(1)
-    move = np.where(count[:, None] > 0, shift.sum(1) / np.maximum(count, 1)[:, None], np.nan)
-    move = np.stack([smooth(fill_nan(move[:, i]), sigma) for i in range(3)], 1)
+    # 3. the root follows the support feet's ankles: the support legs keep their shape, the body moves
+    move = _smooth_mean(shift, support, sigma)
     dxy, dz = move[:, :2], move[:, 2]
-
     ramp = max(1, round(opt.blend_s * fps))
-    q = q0.copy()
+    q = q0
     for rnd in range(opt.rounds):
-        move = np.c_[dxy, dz]
-        p = pos + move
-        q = q0.copy()
-        err = np.full((n, 2), np.nan)
-        side = np.zeros((n, 2, 2))  # [T, foot, xy]: horizontal residual of the sole centre
-        for f, sole in enumerate(sides):
-            # 4. swing: the foot moves with the root, lifted where that would put it under the floor; near a
-            # support phase it blends into the planted pose
-            swing = world[:, sole.index] + move[:, None]
-            lift = np.maximum(-swing[..., 2].min(1), 0.0)
-            swing[..., 2] += lift[:, None]
-            goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f], ramp)
-            fr = np.flatnonzero(support[:, f] | blended | (lift > 0))
-            if not len(fr):
-                continue
-            cols = np.flatnonzero(sole.dofs)
-            q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q0[fr], goal[fr], opt.iters)[:, cols]
-            on = np.flatnonzero(support[:, f])
-            if len(on):
-                res = (_points(emb, sole, p[on], rot[on], q[on]) - goal[on]).mean(1)
-                err[on, f], side[on, f] = res[:, 2], res[:, :2]
-            for k in range(RELAX_PASSES if rnd == opt.rounds - 1 and len(on) else 0):
-                # what no root move fixed: the heading goes free, then (after the first pass) the place
-                R, c = sole_poses(emb, _points(emb, sole, p[on], rot[on], q[on]), sole)
-                miss = R[:, 2, 2] < np.cos(np.radians(0.5))
-                if not miss.any():
-                    break
-                fr = on[miss]
-                xy = goal[fr].mean(1)[:, :2] if k == 0 else c[miss, :2]
-                z = goal[fr].mean(1)[:, 2]
-                axis = np.stack([np.c_[xy, z], np.c_[xy, z + AXIS]], 1)
-                q[np.ix_(fr, cols)] = _solve(emb, sole, p[fr], rot[fr], q[fr], axis, opt.iters,
-                                             tree=sole.axis_tree)[:, cols]
-        if rnd == opt.rounds - 1:
+        last = rnd == opt.rounds - 1
+        legs = _solve_legs(emb, sides, pos, rot, q0, q, np.c_[dxy, dz], world, planted, support, ramp, opt.iters,
+                           relax=last)
+        q = legs.q
+        if last:
             break
-        # what the legs could not reach: the root follows, as a smooth envelope over time
-        # a leg at a joint limit (a hip roll, a straight knee) misses its foot sideways: the root moves across
-        count = support.sum(1)
-        miss = np.where(count[:, None] > 0, side.sum(1) / np.maximum(count, 1)[:, None], np.nan)
+        # what the legs could not reach: the root follows (sideways: a leg at a joint limit, a hip roll, a
+        # straight knee misses its foot sideways; vertically: a smooth envelope over time)
+        miss = _smooth_mean(legs.side, support, sigma, fill=False)
         dxy = dxy - np.stack([smooth(fill_nan(miss[:, i]), sigma) for i in range(2)], 1)
-        e = np.nan_to_num(err, nan=0.0)
+        e = np.nan_to_num(legs.err, nan=0.0)
         down, up = e.max(1).clip(0), (-e.min(1)).clip(0)
         if max(down.max(), up.max(), np.nanmax(np.abs(miss), initial=0.0)) < 1e-4:
             break
-        dz += _envelope(up, sigma) - _envelope(down, sigma)
-
+        dz = dz + _envelope(up, sigma) - _envelope(down, sigma)
     lo, hi = (b.numpy().astype(np.float64) for b in emb.clamp_bounds())
     q = np.clip(q, lo, hi)
     pos[:, :2] += dxy
@@ -303,6 +295,93 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     return RobotMotion(pos.astype(np.float32), robot_motion.root_quat, q.astype(np.float32), fps,
                        robot_motion.joint_names, robot_motion.robot, robot_motion.spec_sha256,
                        extras=extras | {"plant_root_dz": dz.astype(np.float32)})
+
+
+def _smooth_mean(v: np.ndarray, support: np.ndarray, sigma: float, *, fill: bool = True) -> np.ndarray:
+    """Per frame the mean of ``v`` [T, 2, k] over the support feet (bool ``support`` [T, 2]): [T, k], NaN where no
+    foot is on support; with ``fill`` (default) interpolated over those frames and Gaussian-smoothed over time (σ
+    ``sigma`` frames)."""
+    count = support.sum(1)
+    mean = np.where(count[:, None] > 0, v.sum(1) / np.maximum(count, 1)[:, None], np.nan)
+    if not fill:
+        return mean
+    return np.stack([smooth(fill_nan(mean[:, i]), sigma) for i in range(mean.shape[1])], 1)
+
+
+def _solve_legs(emb: Embodiment, sides: tuple[Sole, Sole], pos: np.ndarray, rot: np.ndarray, q0: np.ndarray,
+                q_prev: np.ndarray, move: np.ndarray, world: np.ndarray, planted: np.ndarray, support: np.ndarray,
+                ramp: int, iters: int, *, relax: bool) -> _Round:
+    """One round (steps 4 and 5 of the module docstring): each leg solved towards its foot's targets, the root at
+    ``pos + move``.
+
+    Args:
+        pos: [T, 3] m and rot: [T, 3, 3], the input's root; q0: [T, d], the input's angles (the frames no leg solve
+            touches keep them); q_prev: [T, d], the previous round's angles (q0 in the first), each solve's start.
+        move: [T, 3] m, the root's correction this round.
+        world: [T, P, 3] m, the input's contact points; planted: [T, P, 3] m, the planted targets (NaN off support).
+        support: bool [T, 2]; ramp: frames of a blend; iters: Gauss-Newton steps at most.
+        relax: after the solve, give up a support foot's heading, then its place, where it is still not flat.
+    """
+    n = len(q0)
+    p = pos + move
+    q = q0.copy()
+    out = _Round(q, np.full((n, 2), np.nan), np.zeros((n, 2, 2)))
+    for f, sole in enumerate(sides):
+        # swing: the foot moves with the root, lifted where that would put it under the floor; near a support
+        # phase it blends into the planted pose
+        swing = world[:, sole.index] + move[:, None]
+        lift = np.maximum(-swing[..., 2].min(1), 0.0)
+        swing[..., 2] += lift[:, None]
+        goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f], ramp)
+        fr = np.flatnonzero(support[:, f] | blended | (lift > 0))
+        if not len(fr):
+            continue
+        cols = np.flatnonzero(sole.dofs)
+        q[np.ix_(fr, cols)] = _solve_needed(emb, sole, p[fr], rot[fr], q_prev[fr], goal[fr], support[fr, f],
+                                            iters)[:, cols]
+        on = np.flatnonzero(support[:, f])
+        if not len(on):
+            continue
+        if relax:
+            _relax(emb, sole, p[on], rot[on], q, on, goal[on], iters)
+        res = (_points(emb, sole, p[on], rot[on], q[on]) - goal[on]).mean(1)
+        out.err[on, f], out.side[on, f] = res[:, 2], res[:, :2]
+    return out
+
+
+def _solve_needed(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, goal: np.ndarray,
+                  flat: np.ndarray, iters: int) -> np.ndarray:
+    """Angles [B, d] that put a foot's contact points on ``goal`` [B, P, 3] (m): ``q`` [B, d] kept on the frames
+    already there (every point within :data:`REACH`, and where ``flat`` bool [B] the sole within :data:`FLAT_DEG`
+    of level), :func:`_solve` from ``q`` on the others. Root pos [B, 3] m, rot [B, 3, 3]."""
+    pts = _points(emb, sole, pos, rot, q)
+    near = np.linalg.norm(pts - goal, axis=2).max(1) <= REACH
+    if flat.any():
+        near[flat] &= sole_poses(emb, pts[flat], sole)[0][:, 2, 2] >= np.cos(np.radians(FLAT_DEG))
+    out = q.copy()
+    todo = np.flatnonzero(~near)
+    if len(todo):
+        out[todo] = _solve(emb, sole, pos[todo], rot[todo], q[todo], goal[todo], iters)
+    return out
+
+
+def _relax(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, on: np.ndarray,
+           goal: np.ndarray, iters: int) -> None:
+    """What no root move fixed (:data:`RELAX_PASSES`): on the support frames ``on`` [B] (int, frames of ``q``
+    [T, d], updated in place) whose sole is still tilted more than :data:`FLAT_DEG`, the sole's centre and normal
+    alone are solved for: the heading goes free, then (after the first pass) the place. ``pos`` [B, 3] m, ``rot``
+    [B, 3, 3] the root and ``goal`` [B, P, 3] m the contact points' targets on those frames."""
+    cols = np.flatnonzero(sole.dofs)
+    for k in range(RELAX_PASSES):
+        R, c = sole_poses(emb, _points(emb, sole, pos, rot, q[on]), sole)
+        miss = R[:, 2, 2] < np.cos(np.radians(FLAT_DEG))
+        if not miss.any():
+            return
+        fr = on[miss]
+        xy = goal[miss].mean(1)[:, :2] if k == 0 else c[miss, :2]
+        z = goal[miss].mean(1)[:, 2]
+        axis = np.stack([np.c_[xy, z], np.c_[xy, z + AXIS]], 1)
+        q[np.ix_(fr, cols)] = _solve(emb, sole, pos[miss], rot[miss], q[fr], axis, iters, axis=True)[:, cols]
 
 
 def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarray, ankles: np.ndarray,
@@ -337,30 +416,40 @@ def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarra
 
 
 def _solve(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, goal: np.ndarray,
-           iters: int, *, tree: kernels.Tree | None = None) -> np.ndarray:
-    """Joint angles [B, d]: Gauss-Newton steps over ``sole.dofs`` towards the contact-point targets ``goal``
-    [B, P, 3] (m), root pos [B, 3] / rotation [B, 3, 3] fixed; from the frame's angles and from the leg's nominal
-    angles, whichever ends closer. ``tree``: other points of the foot to match (default its contact points).
-    Frames are solved alone, in :func:`br_sdk.core.timeseries.blocks` (the batch's copies and Jacobians per block)."""
-    tree = tree or sole.tree
+           iters: int, *, axis: bool = False) -> np.ndarray:
+    """Joint angles [B, d]: Gauss-Newton steps on the leg's chain (``sole.tree``; its joints in ``sole.dofs`` the
+    unknowns, root pos [B, 3] m / rotation [B, 3, 3] and every other joint fixed) towards the contact-point targets
+    ``goal`` [B, P, 3] (m), from ``q`` [B, d], each frame stopping at convergence (:data:`STEP_TOL`); a frame that
+    ends farther than :data:`REACH` from its goal is solved again from the leg's nominal angles (a straight knee is
+    a singular start) and keeps whichever ends closer. ``axis``: the sole's normal axis instead (``goal`` [B, 2, 3],
+    ``sole.axis_tree``). All frames of the foot in one batch, in :func:`br_sdk.core.timeseries.blocks` (the
+    batch's copies and Jacobians per block)."""
     parts = blocks(len(q))
     if len(parts) > 1:
-        return np.concatenate([_solve(emb, sole, pos[s], rot[s], q[s], goal[s], iters, tree=tree) for s in parts])
-    base = Weights.of(emb)
-    w = Weights(np.ones(len(tree.kp_node)), 0.0, base.q_nom, base.lo, base.hi, base.marquardt, base.eps)
-    free = np.r_[np.zeros(6, bool), sole.dofs]
-    bent = q.copy()  # a second start with the leg at its nominal angles: a straight knee is a singular start
-    bent[:, sole.dofs] = base.q_nom[sole.dofs]
-    b = len(q)
-    P, R = np.r_[pos, pos], np.r_[rot, rot]
-    out = kernels.gauss_newton(emb.fk, P, R, np.r_[q, bent], np.r_[goal, goal], iters, w, free, tree=tree)[2]
-    err = ((kernels.keypoints(emb.fk, P, R, out, tree=tree) - np.r_[goal, goal]) ** 2).sum((1, 2))
-    return np.where((err[:b] <= err[b:])[:, None], out[:b], out[b:])
+        return np.concatenate([_solve(emb, sole, pos[s], rot[s], q[s], goal[s], iters, axis=axis) for s in parts])
+    tree = sole.axis_tree if axis else sole.tree
+    w = replace(sole.weights, w=np.ones(len(tree.kp_node)))
+    qc = q[:, sole.chain]
+    out = kernels.gauss_newton(emb.fk, pos, rot, qc, goal, iters, w, sole.free, tree=tree, tol=STEP_TOL)[2]
+    err = np.linalg.norm(kernels.keypoints(emb.fk, pos, rot, out, tree=tree) - goal, axis=2).max(1)
+    again = np.flatnonzero(err > REACH)
+    if len(again):  # the second start, with the leg at its nominal angles
+        bent = qc[again]
+        bent[:, sole.free[6:]] = sole.weights.q_nom[sole.free[6:]]
+        other = kernels.gauss_newton(emb.fk, pos[again], rot[again], bent, goal[again], iters, w, sole.free,
+                                     tree=tree, tol=STEP_TOL)[2]
+        e1 = ((kernels.keypoints(emb.fk, pos[again], rot[again], out[again], tree=tree) - goal[again]) ** 2).sum((1, 2))
+        e2 = ((kernels.keypoints(emb.fk, pos[again], rot[again], other, tree=tree) - goal[again]) ** 2).sum((1, 2))
+        out[again] = np.where((e1 <= e2)[:, None], out[again], other)
+    full = q.copy()
+    full[:, sole.chain] = out
+    return full
 
 
 def _points(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """[B, P, 3] world contact points (m) of one foot: root pos [B, 3], rotation [B, 3, 3], q [B, d]."""
-    return _fk(emb, pos, rot, q, sole.tree)
+    """[B, P, 3] world contact points (m) of one foot: root pos [B, 3], rotation [B, 3, 3], q [B, d] (the FK of the
+    leg's chain alone, in blocks)."""
+    return _fk(emb, pos, rot, q[:, sole.chain], sole.tree)
 
 
 def _fk(emb: Embodiment, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, tree: kernels.Tree | None = None
