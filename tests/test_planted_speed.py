@@ -149,3 +149,23 @@ def test_feet_already_planted_are_not_solved_again(g1, monkeypatch):
     soles = g1.soles(once.root_pos, once.root_quat, once.dof_pos)
     nl, _ = g1.sole_counts
     assert np.abs(soles[:, :nl, 2]).max() < 1e-3  # the solved frames are flat on the floor again
+
+
+def test_sole_poses_are_the_least_squares_fit_of_the_contact_points(g1):
+    """The sole frame read off FK contact points (weighted sums, no SVD) equals a Kabsch fit of the spec's points,
+    on random poses and root orientations."""
+    from br_sdk.core.geometry import kabsch
+
+    rng = np.random.default_rng(1)
+    n = 20
+    q = np.tile(g1.nominal_dof(), (n, 1)) + rng.normal(0, 0.3, (n, g1.dof))
+    quat = rng.normal(size=(n, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    pos = rng.normal(0, 1.0, (n, 3))
+    for sole in planted.soles(g1):
+        world = planted._points(g1, sole, pos, wxyz_to_matrix(quat), q)
+        R, c = planted.sole_poses(g1, world, sole)
+        r, t = kabsch(np.broadcast_to(sole.points, world.shape), world)
+        np.testing.assert_allclose(R, r @ sole.basis, atol=1e-9)
+        np.testing.assert_allclose(c, np.einsum("tij,j->ti", r, sole.centre) + t, atol=1e-9)
+        np.testing.assert_allclose(np.einsum("tij,tkj->tik", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)

@@ -7,7 +7,7 @@ contact and not sliding, debounced), for each foot:
 
 1. **The sole.** The plane through the spec's ``feet.<side>.contact_points`` (link frame): centre m (their mean),
    normal n (least-squares, pointing up at the nominal pose) and forward axis u (the points' long axis, heel → toe).
-   Its pose on a frame is the link's, fitted to the world contact points (Kabsch).
+   Its pose on a frame is the link's, read off the world contact points (:func:`sole_poses`).
 2. **The target.** Per support phase, the sole's heading (yaw of u) and the horizontal position of the foot's ankle
    keypoint are held at their values over the phase (circular mean, median); the sole is flat (n vertical, turned
    about the ankle) and its lowest contact point on the floor (z = 0). The target positions of the contact points
@@ -20,11 +20,16 @@ contact and not sliding, debounced), for each foot:
    or moves it sideways, and the legs are solved again (:attr:`PlantOptions.rounds`); a foot still not flat after
    that gives up its heading, then its place, never its flatness (:data:`RELAX_PASSES`: the sole's centre and
    normal alone).
-4. **The legs.** Batched damped Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton` on the sole contact
-   points, :meth:`br_sdk.solve.kernels.Tree.with_points`) over that leg's joints only (the DoF that move its sole
-   link and not the torso), root and every other joint fixed, limits clamped, from the frame's angles and from the
-   leg's nominal ones (a straight knee is a singular start), whichever ends closer: every frame of a foot in one
-   batch.
+4. **The legs.** Only the frames that need it are solved: a foot whose contact points are all within
+   :data:`REACH` of their targets (and, on support, whose sole is within :data:`FLAT_DEG` of level) keeps its
+   angles. The others get batched damped Gauss-Newton steps (:func:`br_sdk.solve.kernels.gauss_newton` on the sole
+   contact points, :meth:`br_sdk.solve.kernels.Tree.with_points`) on that leg's chain alone
+   (:meth:`~br_sdk.solve.kernels.Tree.chain`: the joints between the root and the sole link; the unknowns are those
+   of them that do not move the torso), root and every other joint fixed, limits clamped, every frame of a foot in
+   one batch, each frame stopping at convergence (:data:`STEP_TOL`). A frame that ends farther than :data:`REACH`
+   from its targets is solved again from the leg's nominal angles (a straight knee is a singular start) and keeps
+   whichever ends closer. Rounds after the first start from the previous round's angles, so a frame the root's
+   correction did not move is not solved again.
 5. **Swing and blend.** A swing foot moves with the root (lifted where that would put a contact point under the
    floor); within :attr:`PlantOptions.blend_s` of a support phase its target blends from the planted pose into that
    (a raised cosine; a swing shorter than two blends goes from one planted pose to the next), so touch-down and
@@ -61,9 +66,9 @@ its limit, a leg without an ankle roll): the sole's centre and normal only (head
 then where the leg got to: flat and on the floor first, in place second."""
 AXIS = 0.1
 """Length (m) of the sole-normal segment those solves match."""
-REACH = 1e-3
-"""m: a foot whose every solved point is this close to its target needs no solve (and a solve that ends this close
-needs no second start)."""
+REACH = 2e-4
+"""m: a foot whose every solved point is this close to its target needs no solve, and a leg solve that ends farther
+than this from its target is solved again from the leg's nominal angles."""
 FLAT_DEG = 0.5
 """deg: a support sole tilted less than this is flat (no solve; no relaxed solve after the rounds)."""
 STEP_TOL = 1e-5
@@ -122,6 +127,8 @@ class Sole:
         weights: the chain solve's :class:`~br_sdk.solve.weights.Weights` (unit point weights, no posture term,
             the chain's nominal angles and bounds); ``weights.w`` is replaced per tree.
         free: bool [6 + c], the chain solve's unknowns (the root fixed; the chain's joints in ``dofs``).
+        axes: [2, P], weights of the centred contact points that give the sole frame's first two axes (u and
+            n × u: in the points' span), so that the same weights on world points give them in the world.
     """
 
     points: np.ndarray
@@ -135,6 +142,7 @@ class Sole:
     chain: np.ndarray
     weights: Weights
     free: np.ndarray
+    axes: np.ndarray
 
 
 def soles(emb: Embodiment) -> tuple[Sole, Sole]:
@@ -192,8 +200,9 @@ def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, torso: np.
     weights = Weights(np.ones(len(nodes)), 0.0, base.q_nom[dofs], base.lo[dofs], base.hi[dofs], base.marquardt,
                       base.eps)
     leg = moving & ~torso
-    return Sole(pts, centre, basis, idx, leg, tree, ankle, axis_tree, dofs, weights, np.r_[np.zeros(6, bool),
-                                                                                           leg[dofs]])
+    axes = np.linalg.lstsq((pts - centre).T, basis[:, :2], rcond=None)[0].T  # Σ_p axes[a, p] (x_p − m) = basis[:, a]
+    return Sole(pts, centre, basis, idx, leg, tree, ankle, axis_tree, dofs, weights,
+                np.r_[np.zeros(6, bool), leg[dofs]], axes)
 
 
 def held_joints(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
@@ -210,10 +219,20 @@ def held_joints(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
 
 
 def sole_poses(emb: Embodiment, world: np.ndarray, sole: Sole) -> tuple[np.ndarray, np.ndarray]:
-    """Sole-frame poses from world contact points ``world`` [T, P, 3] (this foot's, m): (rotation [T, 3, 3] world
-    from sole frame, centre [T, 3] m)."""
-    r, t = kabsch(np.broadcast_to(sole.points, world.shape), world)
-    return r @ sole.basis, np.einsum("tij,j->ti", r, sole.centre) + t
+    """Sole-frame poses from world contact points ``world`` [T, P, 3] (this foot's, m, as the FK places them: a
+    rigid motion of the spec's points): (rotation [T, 3, 3] world from sole frame, centre [T, 3] m).
+
+    The sole's axes are fixed combinations of its centred points (:attr:`Sole.axes`), so a rigid motion carries
+    them: two weighted sums and a cross product per frame (orthonormalised against rounding), the rotation a
+    least-squares fit (Kabsch) would give, without its SVD per frame."""
+    centre = world.mean(1)
+    d = world - centre[:, None]
+    u = np.einsum("p,tpi->ti", sole.axes[0], d)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.einsum("p,tpi->ti", sole.axes[1], d)
+    v -= (v * u).sum(1, keepdims=True) * u
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.stack([u, v, np.cross(u, v)], 2), centre
 
 
 @dataclass
