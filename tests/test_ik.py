@@ -374,3 +374,42 @@ def test_keyframe_polish_solves_keyframes_and_interpolates_between(mini):
         return float(np.linalg.norm(mj_keypoints(mini.model, qpos, pts) - kp, axis=-1).mean())
 
     assert err(p, r, q) < 0.3 * err(p0, r0, q0)
+
+
+def test_backward_repair_removes_a_branch_jump_at_a_straight_elbow():
+    """Atlas stands with straight elbows whose twist (``arm_ely``) sits at a joint limit: the keypoints leave the twist
+    free, the forward pass keeps the nominal 0, and when the squat's arms bend it jumps ~1.5 rad at the speed
+    limit. Re-solved backwards from the jump, the arms take the bent branch from the first frame: no frame moves a
+    joint at its speed limit, and the keypoints are no further off. Without the repair the jump is there (the test
+    can fail)."""
+    import br_sdk
+    from br_sdk.human.generator import generate_clip
+
+    try:
+        atlas = br_sdk.get_robot("atlas")
+    except AssetError as e:
+        pytest.skip(f"atlas: description not available here ({e.problem})")
+    clip = generate_clip("squat", seed=1, duration=3.0)
+    y = ik.ik_targets(clip, atlas)
+    solver = ik.IKSolver(atlas)
+    without = ik.solve_keypoints(atlas, y, clip.fps, options=replace(ik.IKOptions(), backward_repair=0.0))
+    assert ik.saturated_runs(solver, without.motion.qpos(), clip.fps), "the forward pass jumps"
+    res = ik.solve_keypoints(atlas, y, clip.fps)
+    assert ik.saturated_runs(solver, res.motion.qpos(), clip.fps) == []
+    step = np.abs(np.diff(res.motion.dof_pos, axis=0)) * clip.fps
+    assert (step <= atlas.limits.velocity * (1 + 1e-6)).all()
+    assert res.residual_m.mean() <= without.residual_m.mean() + 1e-4
+    ely = atlas.joint_names.index("l_arm_ely")
+    assert res.motion.dof_pos[0, ely] > 1.0 and without.motion.dof_pos[0, ely] < 0.1
+
+
+def test_saturated_runs_by_hand(mini):
+    """Runs of frames that move a joint at ≥ 98 % of its speed limit, as (frame before, last frame)."""
+    solver = ik.IKSolver(mini)
+    j = int(np.flatnonzero(solver.has_velocity)[0])
+    fps = 30.0
+    q = np.tile(mini.nominal_qpos(), (8, 1))
+    step = solver.velocity[j] / fps
+    q[3:6, 7 + j] = q[2, 7 + j] + step * np.arange(1, 4)  # frames 3, 4, 5 move at the limit
+    q[6:, 7 + j] = q[5, 7 + j] + 0.5 * step  # frame 6 at half of it
+    assert ik.saturated_runs(solver, q, fps) == [(2, 5)]

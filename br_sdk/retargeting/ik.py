@@ -41,6 +41,7 @@ from br_sdk.core.geometry import kabsch
 from br_sdk.core.keypoints import DIRECTED_LINKS, KEYPOINT_INDEX
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import matrix_to_wxyz
+from br_sdk.human.contacts import runs
 from br_sdk.robots.embodiment import Embodiment, mj_points, random_configurations
 from br_sdk.solve.weights import TaskWeights
 
@@ -85,6 +86,10 @@ class IKOptions(TaskWeights):
         rel_tol: converged when the cost decreased by less than this fraction in an iteration.
         abs_tol: converged when the cost is below this (weighted m²).
         velocity_limits: enforce the spec's joint velocity limits between consecutive frames.
+        backward_repair: s; where the velocity limits held a joint back (a run of frames at its speed limit: the
+            forward pass took the wrong branch at a singularity, e.g. a straight elbow whose twist is free), the frames
+            before the run are solved again backwards from its end, up to this far back, and kept where their
+            keypoint error is lower (0: off; :func:`repair_backwards`).
         collision_avoidance: add mink's CollisionAvoidanceLimit between non-adjacent limbs (slower).
         solver: qpsolvers backend; default: the first installed of :data:`PREFERRED_SOLVERS`.
     """
@@ -97,6 +102,7 @@ class IKOptions(TaskWeights):
     rel_tol: float = 1e-3
     abs_tol: float = 1e-10
     velocity_limits: bool = True
+    backward_repair: float = 2.0
     collision_avoidance: bool = False
     solver: str | None = None
 
@@ -413,6 +419,13 @@ class IKSolver:
         assert best is not None
         return best[1], total, best[2]
 
+    def keypoint_cost(self, y: np.ndarray, q: np.ndarray) -> float:
+        """The keypoint task's cost alone (weighted m², positions and directions) of ``q`` [7 + d] towards y [18, 3]."""
+        self.keypoint_task.set_target(y)
+        self.configuration.update(q)
+        e = self.keypoint_task.cost * self.keypoint_task.compute_error(self.configuration)
+        return float(e @ e)
+
     def _cost(self) -> float:
         c = 0.0
         for task in self.tasks:
@@ -515,6 +528,8 @@ def solve_keypoints(emb: Embodiment, targets: np.ndarray, fps: float, *, options
         qpos[t] = q_prev = q
         if progress is not None:
             progress(1)
+    if opt.velocity_limits and opt.backward_repair > 0 and n > 2:
+        repair_backwards(ik, y, qpos, fps, round(opt.backward_repair * fps), iters, capped)
     seconds = time.perf_counter() - t0
     data = mujoco.MjData(emb.model)
     pts = emb.keypoint_points()
@@ -525,6 +540,74 @@ def solve_keypoints(emb: Embodiment, targets: np.ndarray, fps: float, *, options
                          extras={"ik_residual_m": residual.astype(np.float32), "ik_iterations": iters,
                                  "ik_hit_cap": capped})
     return IKResult(motion, kp, y, residual, iters, capped, seconds, ik.solver)
+
+
+MEET_TOL = 0.01
+"""rad: a backward re-solve (:func:`repair_backwards`) has met the forward solution when every joint is this close."""
+
+
+def saturated_runs(ik: IKSolver, qpos: np.ndarray, fps: float) -> list[tuple[int, int]]:
+    """[(a, b)]: frames ``a+1 .. b`` each moved some joint by ≥ 98 % of its velocity limit × 1/fps from the frame
+    before (qpos [T, 7 + d]): where the frame-to-frame limits held the solution back."""
+    hv = ik.has_velocity
+    if not hv.any():
+        return []
+    step = ik.velocity[hv] / fps
+    sat = (np.abs(np.diff(qpos[:, 7:][:, hv], axis=0)) >= 0.98 * step).any(axis=1)  # [T - 1]: t → t + 1
+    return [(a, b) for a, b in runs(sat)]
+
+
+def repair_backwards(ik: IKSolver, y: np.ndarray, qpos: np.ndarray, fps: float, reach: int, iters: np.ndarray,
+                     capped: np.ndarray) -> int:
+    """Re-solve, backwards, the frames before each run of speed-limited frames (:func:`saturated_runs`), in place.
+
+    The forward pass can enter a singular configuration (a straight elbow or knee, whose twist the keypoints do not
+    fix) on the branch the warm start gives, and leave it only at the speed limits once the targets decide the
+    branch: a jump of several frames. From the run's last frame, frames ``b−1, b−2, …`` are solved warm-started from
+    the frame after them (within the velocity limits of it) until the backward solution meets the forward one
+    (every joint within :data:`MEET_TOL`) or ``reach`` frames, the run before or the first frame are passed (so no
+    frame is solved more than twice). The backward frames replace the forward ones when they join it (they met it,
+    reached frame 0, or the frame before them steps to them within the velocity limits) and their summed keypoint
+    cost (:meth:`IKSolver.keypoint_cost`) over the re-solved frames is lower.
+
+    Args:
+        ik: the solver of the forward pass; y: [T, 18, 3] targets; qpos: [T, 7 + d] the forward solution (changed in
+        place); fps: Hz; reach: frames; iters, capped: [T] per-frame logs of the kept solves (changed in place).
+
+    Returns:
+        The number of frames replaced.
+    """
+    opt = ik.options
+    replaced = 0
+    prev_end = 0
+    for a, b in saturated_runs(ik, qpos, fps):
+        lo = max(0, a - reach, prev_end)  # never back across the run before: each frame is re-solved once at most
+        prev_end = b
+        back: dict[int, tuple[np.ndarray, int, bool]] = {}
+        q_next = qpos[b].copy()
+        met = False
+        for t in range(b - 1, lo - 1, -1):
+            ik.set_box(q_next, fps)
+            q, it, cap = ik.solve_frame(y[t], q_next, opt.max_iters)
+            q[3:7] /= np.linalg.norm(q[3:7])
+            back[t] = (q, it, cap)
+            if t <= a and np.abs(q[7:] - qpos[t, 7:]).max() < MEET_TOL:
+                met = True
+                break
+            q_next = q
+        first = min(back) if back else 0
+        joins = met or first == 0 or bool(np.all(  # the frame before the re-solved ones steps within the limits
+            np.abs(back[first][0][7:] - qpos[first - 1, 7:])[ik.has_velocity] <= ik.velocity[ik.has_velocity] / fps))
+        if not back or not joins:
+            continue
+        frames = sorted(back)
+        forward = sum(ik.keypoint_cost(y[t], qpos[t]) for t in frames)
+        backward = sum(ik.keypoint_cost(y[t], back[t][0]) for t in frames)
+        if backward < forward:
+            for t in frames:
+                qpos[t], iters[t], capped[t] = back[t]  # the kept solve's iterations and cap
+            replaced += len(frames)
+    return replaced
 
 
 PAPER_IK_OPTIONS = IKOptions(direction_weight=0.1)
