@@ -185,7 +185,7 @@ def test_retarget_a_folder_resumes_and_reports_bad_files(capsys, human_file, tmp
     assert rc == 2 and doc["written"] == 0 and [f["file"] for f in doc["failed"]] == [str(src / "broken.npz")]
     assert "broken.npz" in captured.err
     assert main(["retarget", str(src), "--robot", "mini_humanoid", "--out", str(tmp_path / "x.npz")]) == 2
-    assert "--out is a folder" in capsys.readouterr().err
+    assert "--out: with a folder as input, the output is a folder" in capsys.readouterr().err
 
 
 def test_frame_weighted_mean_skips_undefined_metrics():
