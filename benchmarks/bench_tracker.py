@@ -2,12 +2,15 @@
 
     python benchmarks/bench_tracker.py [--robot unitree_g1] [--methods decoder ik] [--bvh DIR] [--seed 1]
                                        [--gains com_w=30 step_gain=1.0] [--gains ...] [--workers 2]
+                                       [--motions squat reach cmu_02_01] [--refs DIR]
 
 Each ``--gains`` is one setting (``br_sdk.physics.tracker.QPGains`` fields as ``name=value``; none = the defaults);
 every setting executes the same references (``br_sdk.retarget`` of the generated walk, walk_turn (20 s), squat and
 reach (12 s) and the BVH clips of ``--bvh``, by each method; ``benchmarks/_motions.py`` names), the first 600
 frames of each (one clip: the paper's clip length), in a process pool. Prints one row per reference and setting
 (frames executed / frames, the failure) and, per setting, the clips executed and the mean fraction of frames.
+``--motions`` keeps the named motions only; ``--refs DIR`` keeps the retargeted references in DIR and reuses them in
+later runs (compare trackers on exactly the same references without retargeting again).
 """
 from __future__ import annotations
 
@@ -46,17 +49,26 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--gains", nargs="*", action="append", default=None, metavar="NAME=VALUE")
     ap.add_argument("--workers", type=int, default=len(os.sched_getaffinity(0)))
+    ap.add_argument("--motions", nargs="*", default=None, help="motion names to keep (default: all)")
+    ap.add_argument("--refs", type=Path, default=None, help="folder that keeps the retargeted references")
     args = ap.parse_args()
     settings = [{k: float(v) for k, v in (a.split("=", 1) for a in g)} for g in (args.gains or [[]])]
     emb = br_sdk.get_robot(args.robot)
-    motions = {k: generate_clip(k, seed=args.seed, duration=s) for k, s in KINDS.items()} | bvh_motions(args.bvh)
+    keep = set(args.motions) if args.motions else None
+    motions = {k: (lambda k=k, s=s: generate_clip(k, seed=args.seed, duration=s)) for k, s in KINDS.items()}
+    motions |= {k: (lambda m=m: m) for k, m in bvh_motions(args.bvh).items()}
+    motions = {k: v for k, v in motions.items() if keep is None or k in keep}
     with tempfile.TemporaryDirectory() as tmp:
+        folder = args.refs / args.robot if args.refs else Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
         refs = []
         for method in args.methods:
-            rt = Retargeter(emb, method_options(method))
+            rt = None
             for name, motion in motions.items():
-                path = Path(tmp) / f"{name}__{method}.npz"
-                rt.run(motion)[0].save(path)
+                path = folder / f"{name}__{method}__seed{args.seed}.npz"
+                if not path.is_file():
+                    rt = rt or Retargeter(emb, method_options(method))
+                    rt.run(motion())[0].save(path)
                 refs.append((f"{name} ({method})", str(path)))
         with ProcessPoolExecutor(args.workers) as pool:
             results = {i: list(pool.map(_execute, [p for _, p in refs], [g] * len(refs)))
