@@ -486,6 +486,22 @@ class QPGains:
     that comes down late keeps landing instead of stopping in the air."""
 
 
+class _Cost:
+    """The QP's cost ½ xᵀ H x + fᵀ x over x = [qacc (nv), β (nb)]; tasks add to the qacc block."""
+
+    def __init__(self, n: int, nv: int) -> None:
+        self.H = np.zeros((n, n))
+        self.f = np.zeros(n)
+        self.Hq = self.H[:nv, :nv]
+        self.fq = self.f[:nv]
+
+    def task(self, j: np.ndarray, a: np.ndarray, w: float) -> None:
+        """Add w ‖J qacc − a‖² (J [k, nv], a [k]) to the cost."""
+        jw = j.T * w
+        self.Hq[:] += jw @ j
+        self.fq[:] -= jw @ a
+
+
 class WholeBodyQP:
     """Whole-body inverse-dynamics QP (TSID-style) solved at every simulation step with DAQP.
 
@@ -660,15 +676,33 @@ class WholeBodyQP:
 
     # -------------------------------------------------------------------------------------------------- step
     def step(self, state: mujoco.MjData) -> np.ndarray:
-        m, d, ref, g = self.model, state, self.ref, self.gains
-        nv, n = self.nv, self.n
-        t = float(d.time)
+        d = state
+        qref, kn, r = self._reference_at(float(d.time))
+        foot_ref = r["foot_pos"].reshape(2, 3)
+        sole_pos, stance, landed = self._detect_stance(d, kn)
+        off = self._anchor_offset(d, foot_ref, stance)
+        mujoco.mj_fullM(self.model, d, self._m)
+        cost = _Cost(self.n, self.nv)
+        self._root_and_posture_tasks(cost, d, qref, r, off)
+        cp_err = self._com_task(cost, d, r, off)
+        sole_w, jsole = self._foot_tasks(cost, d, r, kn, sole_pos, stance, landed, off, cp_err)
+        return self._solve(cost, d, sole_w, jsole)
+
+    def _reference_at(self, t: float) -> tuple[np.ndarray, int, dict[str, np.ndarray]]:
+        """(reference pose [7 + d] at time ``t`` s, the nearest frame, the interpolated per-frame quantities by
+        name: qvel, qacc, com, plan, foot_pos, ... flattened)."""
+        ref = self.ref
         qref = ref.sample_qpos(t)
         k, frac = ref.index(t)
         row = self._table[k] if ref.num_frames == 1 else (1.0 - frac) * self._table[k] + frac * self._table[k + 1]
         r = {name: row[sl] for name, sl in self._slices.items()}
         kn = min(k + (1 if frac >= 0.5 else 0), ref.num_frames - 1)  # the nearest frame
-        foot_ref = r["foot_pos"].reshape(2, 3)
+        return qref, kn, r
+
+    def _detect_stance(self, d: mujoco.MjData, kn: int) -> tuple[np.ndarray, list[bool], list[bool]]:
+        """(sole points [P, 3] in the world, stance [2], landed [2]) per the class docstring's stance rule at
+        reference frame ``kn``; remembers the stance for the next step."""
+        g, ref = self.gains, self.ref
         sole_pos = d.xpos[self.sole_body] + np.einsum("kij,kj->ki", d.xmat[self.sole_body].reshape(-1, 3, 3),
                                                       self.sole_off)
         lowest = [float(sole_pos[self.sole_foot == f, 2].min()) for f in range(2)]
@@ -680,26 +714,23 @@ class WholeBodyQP:
                 stance[f] = True
                 landed[f] = lowest[f] < g.force_height
         self.stance = stance
+        return sole_pos, stance, landed
+
+    def _anchor_offset(self, d: mujoco.MjData, foot_ref: np.ndarray, stance: list[bool]) -> np.ndarray:
+        """[3] m: the anchor (class docstring) after this step's update, as a horizontal offset; ``foot_ref`` [2, 3]
+        the reference's foot origins."""
+        g = self.gains
         if any(stance):  # anchor: where the stance feet stand against where the reference has them (xy)
             meas = np.mean([d.xpos[self.feet_body[f], :2] - foot_ref[f, :2] for f in range(2) if stance[f]], 0)
-            self.anchor += min(1.0, m.opt.timestep / max(g.anchor_s, 1e-6)) * (meas - self.anchor)
-        off = np.array([self.anchor[0], self.anchor[1], 0.0])
-        mujoco.mj_fullM(m, d, self._m)
-        M = self._m
-        h = d.qfrc_bias - d.qfrc_passive
-        v = d.qvel
-        H = np.zeros((n, n))
-        f_lin = np.zeros(n)
-        Hq = H[:nv, :nv]
-        fq = f_lin[:nv]
+            self.anchor += min(1.0, self.model.opt.timestep / max(g.anchor_s, 1e-6)) * (meas - self.anchor)
+        return np.array([self.anchor[0], self.anchor[1], 0.0])
 
-        def task(j: np.ndarray, a: np.ndarray, w: float) -> None:
-            """Add w ‖J qacc − a‖² to the cost."""
-            jw = j.T * w
-            Hq[:] += jw @ j
-            fq[:] -= jw @ a
-
-        # root position (free joint: world-frame linear acceleration of the root origin) and posture: diagonal
+    def _root_and_posture_tasks(self, cost: _Cost, d: mujoco.MjData, qref: np.ndarray, r: dict,
+                                off: np.ndarray) -> None:
+        """Root position (free joint: world-frame linear acceleration of the root origin, moved with the plan and
+        the anchor ``off`` [3] m) and posture (reference joint angles), both diagonal in qacc; the root orientation
+        in the world frame."""
+        m, g, nv, v = self.model, self.gains, self.nv, d.qvel
         vref, aref = r["qvel"], r["qacc"]
         shift = r["plan"] - r["com"]  # the balanced plan moves the root with the CoM
         shift_v = r["plan_vel"] - r["com_vel"]
@@ -712,67 +743,98 @@ class WholeBodyQP:
         diag = np.full(nv, g.qacc_reg)
         diag[:3] += g.root_pos_w
         diag[6:] += g.posture_w
-        Hq[np.diag_indices(nv)] += diag
-        fq[:3] -= g.root_pos_w * a
-        fq[6:] -= g.posture_w * ap
-        # root orientation, world frame
+        cost.Hq[np.diag_indices(nv)] += diag
+        cost.fq[:3] -= g.root_pos_w * a
+        cost.fq[6:] -= g.posture_w * ap
         jp, jrot = self._jp, self._jr
         mujoco.mj_jacBody(m, d, jp, jrot, self.root)
         r_ref = np.empty(9)
         mujoco.mju_quat2Mat(r_ref, qref[3:7])
         a = (r["root_alpha"] + g.root_kp * rotation_error(r_ref.reshape(3, 3), d.xmat[self.root].reshape(3, 3))
              + g.root_kd * (r["root_omega"] - jrot @ v))
-        task(jrot, a, g.root_rot_w)
-        # centre of mass
+        cost.task(jrot, a, g.root_rot_w)
+
+    def _com_task(self, cost: _Cost, d: mujoco.MjData, r: dict, off: np.ndarray) -> np.ndarray:
+        """The centre of mass along the balanced plan + anchor ``off`` [3] m. Returns the capture-point error [3] m
+        (× ``step_gain``, z = 0) that the swing feet add to their targets."""
+        g, v = self.gains, d.qvel
         jc = self._jc
-        mujoco.mj_jacSubtreeCom(m, d, jc, self.root)
+        mujoco.mj_jacSubtreeCom(self.model, d, jc, self.root)
         com_t, com_v = r["plan"] + off, r["plan_vel"]
         com, vcom = d.subtree_com[self.root], jc @ v
         a = r["plan_acc"] + g.com_kp * (com_t - com) + g.com_kd * (com_v - vcom)
-        task(jc, a, g.com_w)
-        # capture-point error (xy): where a swing foot lands in addition to the reference's step
+        cost.task(jc, a, g.com_w)
         omega0 = np.sqrt(GRAVITY / max(com_t[2], 0.1))
         cp_err = g.step_gain * ((com - com_t) + (vcom - com_v) / omega0)
         cp_err[2] = 0.0
-        # feet
+        return cp_err
+
+    def _foot_tasks(self, cost: _Cost, d: mujoco.MjData, r: dict, kn: int, sole_pos: np.ndarray,
+                    stance: list[bool], landed: list[bool], off: np.ndarray,
+                    cp_err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stance feet (:meth:`_stance_foot`) and swing feet (:meth:`_swing_foot`). Returns (force-bound weight
+        per sole point [P] in [0, 1], the Jacobian of each sole point's force application point [P, 3, nv])."""
         ramp = self.ramp[kn]
         sole_w = np.zeros(self.np)
-        jsole = np.zeros((self.np, 3, nv))
-        foot_vel, foot_acc = r["foot_vel"].reshape(2, 3), r["foot_acc"].reshape(2, 3)
+        jsole = np.zeros((self.np, 3, self.nv))
         for f in range(2):
-            b = self.feet_body[f]
-            jpf, jrf = np.zeros((3, nv)), np.zeros((3, nv))
-            mujoco.mj_jacBody(m, d, jpf, jrf, b)
+            jpf, jrf = np.zeros((3, self.nv)), np.zeros((3, self.nv))
+            mujoco.mj_jacBody(self.model, d, jpf, jrf, self.feet_body[f])
             if stance[f]:
-                slots = np.flatnonzero(self.sole_foot == f)
                 # the scheduled ramp unloads a foot only once the other one stands on the ground
-                w_f = ramp[f] if ref.feet[kn, f] and landed[1 - f] else 1.0
-                for p in slots:
-                    rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
-                    jpp = jpf - skew(rel) @ jrf
-                    vp = jpp @ v
-                    a = -g.stance_kd * vp
-                    if sole_pos[p, 2] > g.settle_height:  # a lifted corner comes down (a late foot keeps landing)
-                        a[2] = (g.settle_kp * (g.settle_height - sole_pos[p, 2])
-                                + g.stance_kd * (-g.land_speed - vp[2]))
-                    task(jpp, a, g.stance_w)
-                    if not self.sim_contacts:
-                        jsole[p] = jpp
-                        if sole_pos[p, 2] < g.force_height:  # only corners on the ground push
-                            sole_w[p] = w_f
-                if self.sim_contacts:  # forces where the foot's geoms touch the ground in the simulation
-                    pts = self._foot_contacts(d, f, len(slots))
-                    for p, pos in zip(slots, pts, strict=False):
-                        jsole[p] = jpf - skew(pos - d.xpos[b]) @ jrf
-                        sole_w[p] = w_f
+                w_f = ramp[f] if self.ref.feet[kn, f] and landed[1 - f] else 1.0
+                self._stance_foot(cost, d, f, jpf, jrf, sole_pos, w_f, sole_w, jsole)
             else:
-                a = (foot_acc[f] + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
-                     + g.foot_kd * (foot_vel[f] - jpf @ v))
-                task(jpf, a, g.swing_w)
-                a = g.foot_kp * rotation_error(self._flat(ref.foot_rot[kn, f], f), d.xmat[b].reshape(3, 3)) - (
-                    g.foot_kd * (jrf @ v))
-                task(jrf, a, g.swing_w)
-        H[nv:, nv:][np.diag_indices(self.nb)] = g.force_reg
+                self._swing_foot(cost, d, f, jpf, jrf, r, kn, off, cp_err)
+        return sole_w, jsole
+
+    def _stance_foot(self, cost: _Cost, d: mujoco.MjData, f: int, jpf: np.ndarray, jrf: np.ndarray,
+                     sole_pos: np.ndarray, w_f: float, sole_w: np.ndarray, jsole: np.ndarray) -> None:
+        """Foot ``f`` stands: its sole points at zero acceleration (velocity damping; a lifted corner comes down),
+        and its force points and bound weights ``w_f`` written into ``sole_w`` [P] and ``jsole`` [P, 3, nv]."""
+        g, v, b = self.gains, d.qvel, self.feet_body[f]
+        slots = np.flatnonzero(self.sole_foot == f)
+        for p in slots:
+            rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
+            jpp = jpf - skew(rel) @ jrf
+            vp = jpp @ v
+            a = -g.stance_kd * vp
+            if sole_pos[p, 2] > g.settle_height:  # a lifted corner comes down (a late foot keeps landing)
+                a[2] = (g.settle_kp * (g.settle_height - sole_pos[p, 2])
+                        + g.stance_kd * (-g.land_speed - vp[2]))
+            cost.task(jpp, a, g.stance_w)
+            if not self.sim_contacts:
+                jsole[p] = jpp
+                if sole_pos[p, 2] < g.force_height:  # only corners on the ground push
+                    sole_w[p] = w_f
+        if self.sim_contacts:  # forces where the foot's geoms touch the ground in the simulation
+            pts = self._foot_contacts(d, f, len(slots))
+            for p, pos in zip(slots, pts, strict=False):
+                jsole[p] = jpf - skew(pos - d.xpos[b]) @ jrf
+                sole_w[p] = w_f
+
+    def _swing_foot(self, cost: _Cost, d: mujoco.MjData, f: int, jpf: np.ndarray, jrf: np.ndarray, r: dict,
+                    kn: int, off: np.ndarray, cp_err: np.ndarray) -> None:
+        """Foot ``f`` swings: its origin to the reference's + anchor ``off`` + capture-point error ``cp_err`` (m),
+        its sole flat with the reference's heading."""
+        g, v, b = self.gains, d.qvel, self.feet_body[f]
+        foot_ref = r["foot_pos"].reshape(2, 3)
+        foot_vel, foot_acc = r["foot_vel"].reshape(2, 3), r["foot_acc"].reshape(2, 3)
+        a = (foot_acc[f] + g.foot_kp * (foot_ref[f] + off + cp_err - d.xpos[b])
+             + g.foot_kd * (foot_vel[f] - jpf @ v))
+        cost.task(jpf, a, g.swing_w)
+        a = g.foot_kp * rotation_error(self._flat(self.ref.foot_rot[kn, f], f), d.xmat[b].reshape(3, 3)) - (
+            g.foot_kd * (jrf @ v))
+        cost.task(jrf, a, g.swing_w)
+
+    def _solve(self, cost: _Cost, d: mujoco.MjData, sole_w: np.ndarray, jsole: np.ndarray) -> np.ndarray:
+        """Assemble the constraints (floating-base equality, torque limits, force bounds: class docstring) on the
+        mass matrix of this step, solve with DAQP and return the clamped torques [d] N·m (the previous ones when the
+        QP has no solution)."""
+        nv, n, M = self.nv, self.n, self._m
+        h = d.qfrc_bias - d.qfrc_passive
+        H = cost.H
+        H[nv:, nv:][np.diag_indices(self.nb)] = self.gains.force_reg
         # contact generalised force per edge: [nv, nb]
         jce = np.einsum("pin,ki->npk", jsole, self.edges).reshape(nv, self.nb)
         A = self._A
@@ -787,7 +849,7 @@ class WholeBodyQP:
         bl[n:n + 6] = -hu
         bu[n + 6:] = self.tau_max - ha
         bl[n + 6:] = -self.tau_max - ha
-        x, _, flag, _ = daqp.solve(H, f_lin, A, bu, bl, self._sense)
+        x, _, flag, _ = daqp.solve(H, cost.f, A, bu, bl, self._sense)
         if flag < 1:
             self.failures += 1
             return self.tau
