@@ -18,6 +18,7 @@ import argparse
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 KINDS = {"walk": 20.0, "walk_turn": 20.0, "squat": 12.0, "reach": 12.0}
@@ -70,9 +71,12 @@ def main() -> int:
                     rt = rt or Retargeter(emb, method_options(method))
                     rt.run(motion())[0].save(path)
                 refs.append((f"{name} ({method})", str(path)))
-        with ProcessPoolExecutor(args.workers) as pool:
-            results = {i: list(pool.map(_execute, [p for _, p in refs], [g] * len(refs)))
-                       for i, g in enumerate(settings)}
+        paths = [p for _, p in refs]
+        if args.workers <= 1:  # in this process: a forked pool of a process that ran torch can hang
+            results = {i: [_execute(p, g) for p in paths] for i, g in enumerate(settings)}
+        else:
+            with ProcessPoolExecutor(args.workers, mp_context=get_context("spawn")) as pool:
+                results = {i: list(pool.map(_execute, paths, [g] * len(refs))) for i, g in enumerate(settings)}
     print(f"\n{args.robot}\n\n| reference | " + " | ".join(str(g or "defaults") for g in settings) + " |\n|---|"
           + "---|" * len(settings))
     for j, (label, _) in enumerate(refs):
