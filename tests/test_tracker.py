@@ -237,3 +237,27 @@ def test_ankle_reachable_soles_by_hand():
     want[:, 0] = np.clip(want[:, 0], -0.03, 0.03)
     np.testing.assert_allclose(out[:4], foot + want @ rot.T, atol=1e-12)
     np.testing.assert_array_equal(out[4:], right[0][None].repeat(4, 0))
+
+
+def test_a_stance_foot_that_touches_nothing_comes_down(g1):
+    """G1 held 2 mm above the floor: every sole corner is below ``settle_height`` (none counts as lifted) and below
+    ``force_height`` (the QP may push there), but no geom of either foot touches the ground in the simulation, so
+    the stance task drives each sole point down (its acceleration by MuJoCo's point Jacobian on the QP's qacc)
+    instead of holding the feet in the air."""
+    qp = trk.WholeBodyQP()
+    m = trk.sim_model(g1)
+    qp.reset(trk.make_reference(standing(g1, 10), g1, m))
+    d = mujoco.MjData(m)
+    d.qpos[:] = g1.nominal_qpos()
+    d.qpos[2] += 0.002
+    mujoco.mj_step1(m, d)
+    assert qp.gains.settle_height > 0.002 and qp.gains.force_height > 0.002
+    assert not qp._foot_contacts(d, 0, 99) and not qp._foot_contacts(d, 1, 99)
+    qp.step(d)
+    assert qp.stance == [True, True]
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for body, off in zip(qp.sole_body, qp.sole_off, strict=True):
+        point = d.xpos[body] + d.xmat[body].reshape(3, 3) @ off
+        assert 0.0 < point[2] < 0.003
+        mujoco.mj_jac(m, d, jp, jr, point, int(body))
+        assert (jp @ qp.last_qacc)[2] < -1.0  # m/s², with zero velocity: no J̇ q̇ term

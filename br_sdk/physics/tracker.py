@@ -482,8 +482,9 @@ class QPGains:
     """m: a scheduled stance foot counts as a contact only when its lowest sole point is below this height; it has
     *landed* when that point is below ``force_height``."""
     land_speed: float = 0.3
-    """m/s: a stance sole point above ``settle_height`` is driven down at this speed (plus ``settle_kp``), so a foot
-    that comes down late keeps landing instead of stopping in the air."""
+    """m/s: a stance sole point above ``settle_height``, or of a stance foot that touches nothing in the simulation, is
+    driven down at this speed (plus ``settle_kp``), so a foot that comes down late keeps landing instead of stopping
+    in the air."""
 
 
 class _Cost:
@@ -516,7 +517,9 @@ class WholeBodyQP:
     - Stance: a foot stands when the schedule says so *and* its lowest sole point is below ``touch_height`` in the
       simulation; it has *landed* once that point is below ``force_height``. When a touch-down comes late, the foot
       that stood keeps standing, and the schedule's ramp does not unload it, until the other one has landed; a stance
-      corner above the ground keeps coming down (``land_speed``) instead of being held where it is.
+      corner above ``settle_height``, and every corner of a stance foot none of whose geoms touches the ground in the
+      simulation, keeps coming down (``land_speed``) instead of being held where it is (a foot held a few mm in the
+      air carries nothing, and the other foot alone then carries a CoM planned between both).
     - Cost (weighted least squares on task accelerations; PD feedback to the reference plus its feed-forward
       acceleration): stance sole points at zero acceleration (velocity damping; a lifted corner is pulled down);
       swing feet's origin (reference + anchor + capture-point step) and a flat sole with the reference's heading;
@@ -794,12 +797,13 @@ class WholeBodyQP:
         and its force points and bound weights ``w_f`` written into ``sole_w`` [P] and ``jsole`` [P, 3, nv]."""
         g, v, b = self.gains, d.qvel, self.feet_body[f]
         slots = np.flatnonzero(self.sole_foot == f)
+        hovering = not self._foot_contacts(d, f, 1)  # no geom of the foot touches the ground: it keeps landing
         for p in slots:
             rel = sole_pos[p] - d.xpos[b]  # point Jacobian: J_v − [rel]× J_ω
             jpp = jpf - skew(rel) @ jrf
             vp = jpp @ v
             a = -g.stance_kd * vp
-            if sole_pos[p, 2] > g.settle_height:  # a lifted corner comes down (a late foot keeps landing)
+            if hovering or sole_pos[p, 2] > g.settle_height:  # a lifted corner comes down (a late foot lands)
                 a[2] = (g.settle_kp * (g.settle_height - sole_pos[p, 2])
                         + g.stance_kd * (-g.land_speed - vp[2]))
             cost.task(jpp, a, g.stance_w)
