@@ -261,3 +261,38 @@ def test_a_stance_foot_that_touches_nothing_comes_down(g1):
         assert 0.0 < point[2] < 0.003
         mujoco.mj_jac(m, d, jp, jr, point, int(body))
         assert (jp @ qp.last_qacc)[2] < -1.0  # m/s², with zero velocity: no J̇ q̇ term
+
+
+def test_the_gains_follow_the_robot(g1):
+    """G1 and H1 (other leg length, mass and contact model) get the rule of QPGains' docstring: per task
+    kp = (n √(g / ℓ))², kd = 2 n √(g / ℓ) with ℓ the hips' height at the nominal pose (the spec's root height puts the
+    lowest sole point on z = 0), force_reg = 0.1 / (m g)² with m the sum of the bodies' masses; given fields stay."""
+    h1 = br_sdk.get_robot("unitree_h1")
+    bands = {"root": trk.ROOT_BANDWIDTH, "com": trk.ROOT_BANDWIDTH, "foot": trk.FOOT_BANDWIDTH,
+             "posture": trk.POSTURE_BANDWIDTH}
+    got = {}
+    for emb in (g1, h1):
+        m = trk.sim_model(emb)
+        d = mujoco.MjData(m)
+        d.qpos[:] = emb.nominal_qpos()
+        mujoco.mj_forward(m, d)
+        hips = [d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b)] + d.xmat[mujoco.mj_name2id(
+            m, mujoco.mjtObj.mjOBJ_BODY, b)].reshape(3, 3) @ np.asarray(o) for b, o in
+            (emb.keypoint_points()[i] for i in (trk.KEYPOINT_INDEX["left_hip"], trk.KEYPOINT_INDEX["right_hip"]))]
+        ell = float(np.mean([p[2] for p in hips]))
+        assert trk.leg_length(emb) == pytest.approx(ell, abs=2e-3)
+        qp = trk.WholeBodyQP(trk.QPGains(swing_w=50.0))
+        qp.reset(trk.make_reference(standing(emb, 3), emb, m))
+        g = qp.gains
+        w = np.sqrt(9.81 / ell)
+        for task, n in bands.items():
+            assert getattr(g, f"{task}_kp") == pytest.approx((n * w) ** 2, rel=1e-2)
+            assert getattr(g, f"{task}_kd") == pytest.approx(2.0 * n * w, rel=1e-2)
+        assert g.force_reg == pytest.approx(0.1 / (float(m.body_mass.sum()) * 9.81) ** 2, rel=1e-3)
+        assert g.settle_height == (trk.SETTLE_HEIGHT_SIM if qp.sim_contacts else trk.SETTLE_HEIGHT_CORNERS)
+        assert g.swing_w == 50.0 and qp.given.root_kp is None
+        got[emb.name] = (g, ell, qp.sim_contacts)
+    (g_g1, l_g1, sim_g1), (g_h1, l_h1, sim_h1) = got["unitree_g1"], got["unitree_h1"]
+    assert l_h1 > l_g1 + 0.1 and g_h1.root_kp == pytest.approx(g_g1.root_kp * l_g1 / l_h1, rel=1e-2)
+    assert not sim_g1 and sim_h1 and g_h1.settle_height < g_g1.settle_height
+    assert trk.QPGains(root_kp=50.0).for_robot(h1, sim_contacts=True).root_kp == 50.0

@@ -32,7 +32,7 @@ from __future__ import annotations
 import time
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import daqp
@@ -438,30 +438,72 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+ROOT_BANDWIDTH = 2.64
+"""Natural frequency of the root and centre-of-mass tasks, in units of the leg's pendulum frequency √(g / ℓ)."""
+FOOT_BANDWIDTH = 3.73
+"""Natural frequency of the swing-foot task, in units of √(g / ℓ)."""
+POSTURE_BANDWIDTH = 3.23
+"""Natural frequency of the posture task, in units of √(g / ℓ)."""
+FORCE_REG_WEIGHT = 0.1
+"""The contact-force regularisation is this over (m·g)²: the same pull on forces in units of the robot's weight."""
+SETTLE_HEIGHT_SIM = 0.0005
+"""m: ``settle_height`` where the forces act at the simulation's contacts (a corner that does not touch carries
+nothing there); :data:`SETTLE_HEIGHT_CORNERS` where they act at the spec's corners."""
+SETTLE_HEIGHT_CORNERS = 0.003
+
+
+def leg_length(emb: Embodiment) -> float:
+    """m: the height of the hips (mean of the two hip keypoints) above the lowest sole point at the nominal pose."""
+    d = mujoco.MjData(emb.model)
+    d.qpos[:] = emb.nominal_qpos()
+    mujoco.mj_kinematics(emb.model, d)
+    kp = _points(d, *keypoint_sites(emb))
+    sole = emb.soles(d.qpos[None, :3].astype(np.float32), d.qpos[None, 3:7].astype(np.float32),
+                     d.qpos[None, 7:].astype(np.float32))[0]
+    hips = kp[[KEYPOINT_INDEX["left_hip"], KEYPOINT_INDEX["right_hip"]], 2].mean()
+    return float(hips - np.min(sole[:, 2]))
+
+
 @dataclass
 class QPGains:
     """Task gains and weights of :class:`WholeBodyQP` (stiffness kp 1/s², damping kd 1/s, weight w on the squared
-    acceleration error of the task)."""
+    acceleration error of the task).
 
-    root_kp: float = 100.0
-    root_kd: float = 20.0
+    The fields left at None follow the robot (:meth:`for_robot`), from its leg length ℓ (:func:`leg_length`), mass
+    m and contact model:
+
+    - stiffness and damping of each task: ``kp = ω²``, ``kd = 2 ω`` (critically damped) with ``ω = n √(g / ℓ)``, a
+      fixed multiple n of the leg's inverted-pendulum frequency (:data:`ROOT_BANDWIDTH` for the root and the CoM,
+      :data:`FOOT_BANDWIDTH` for the swing feet, :data:`POSTURE_BANDWIDTH` for the posture): a longer leg falls
+      more slowly and is tracked more softly, with the same damping ratio;
+    - ``force_reg = FORCE_REG_WEIGHT / (m g)²``: the regularisation of the contact forces is the same in units of
+      the robot's weight;
+    - ``settle_height`` (:data:`SETTLE_HEIGHT_SIM` / :data:`SETTLE_HEIGHT_CORNERS`): by the contact model.
+
+    The effort limits enter as constraints: the torque bounds of the QP and the ankles' reach, which bounds the
+    centre of pressure of the balanced plan (:func:`ankle_reach`). The task weights are ratios between tasks and do
+    not depend on the robot.
+    """
+
+    root_kp: float | None = None
+    root_kd: float | None = None
     root_pos_w: float = 10.0
     root_rot_w: float = 300.0
-    com_kp: float = 100.0
-    com_kd: float = 20.0
+    com_kp: float | None = None
+    com_kd: float | None = None
     com_w: float = 300.0
     """The centre of mass weighs as much as the root's orientation: with less, the posture and root tasks let the CoM
     fall behind the plan in single support and walks fall within a few steps (docs/execution.md)."""
-    foot_kp: float = 200.0
-    foot_kd: float = 28.0
+    foot_kp: float | None = None
+    foot_kd: float | None = None
     swing_w: float = 100.0
     stance_w: float = 1000.0
     stance_kd: float = 20.0
-    posture_kp: float = 150.0
-    posture_kd: float = 24.0
+    posture_kp: float | None = None
+    posture_kd: float | None = None
     posture_w: float = 1.0
     qacc_reg: float = 1e-4
-    force_reg: float = 1e-6
+    force_reg: float | None = None
     step_gain: float = 1.5
     """Gain on the capture-point error added to the swing feet's targets (foot placement for balance)."""
     anchor_s: float = 0.1
@@ -470,7 +512,7 @@ class QPGains:
     ramp_s: float = 0.08
     """Seconds over which a foot's force bound ramps up after touch-down and down before lift-off."""
     settle_kp: float = 100.0
-    settle_height: float = 0.003
+    settle_height: float | None = None
     """A stance sole point higher than ``settle_height`` (m) is pulled down with stiffness ``settle_kp`` (1/s²)."""
     force_height: float = 0.015
     """m: a stance sole point higher than this carries no force in the QP."""
@@ -485,6 +527,19 @@ class QPGains:
     """m/s: a stance sole point above ``settle_height``, or of a stance foot that touches nothing in the simulation, is
     driven down at this speed (plus ``settle_kp``), so a foot that comes down late keeps landing instead of stopping
     in the air."""
+
+    def for_robot(self, emb: Embodiment, *, sim_contacts: bool) -> QPGains:
+        """A copy with the fields left at None set by the rule of the class docstring for robot ``emb``
+        (``sim_contacts``: whether the forces act at the simulation's contacts)."""
+        omega = np.sqrt(GRAVITY / leg_length(emb))
+        weight = float(emb.model.body_subtreemass[int(emb.model.jnt_bodyid[0])]) * GRAVITY
+        rule = {"force_reg": FORCE_REG_WEIGHT / weight ** 2,
+                "settle_height": SETTLE_HEIGHT_SIM if sim_contacts else SETTLE_HEIGHT_CORNERS}
+        for task, n in (("root", ROOT_BANDWIDTH), ("com", ROOT_BANDWIDTH), ("foot", FOOT_BANDWIDTH),
+                        ("posture", POSTURE_BANDWIDTH)):
+            rule[f"{task}_kp"] = float((n * omega) ** 2)
+            rule[f"{task}_kd"] = float(2.0 * n * omega)
+        return replace(self, **{k: v for k, v in rule.items() if getattr(self, k) is None})
 
 
 class _Cost:
@@ -535,7 +590,8 @@ class WholeBodyQP:
     """
 
     def __init__(self, gains: QPGains | None = None, *, friction: float = FRICTION) -> None:
-        self.gains = gains or QPGains()
+        self.given = gains or QPGains()
+        self.gains = self.given  # at reset: ``given`` with the robot's gains (QPGains.for_robot) filled in
         self.friction = friction
         self.failures = 0
 
@@ -579,9 +635,10 @@ class WholeBodyQP:
                 if a in sub:
                     sub.add(body)
             self._geom_foot[np.isin(m.geom_bodyid, list(sub))] = f
-        self.sim_contacts = self.gains.sim_contacts
+        self.sim_contacts = self.given.sim_contacts
         if self.sim_contacts is None:
             self.sim_contacts = self._geoms_narrower_than_soles(emb)
+        self.gains = self.given.for_robot(emb, sim_contacts=self.sim_contacts)
         self.tau = np.zeros(m.nu)
         self.anchor = np.zeros(2)
         self.stance = [False, False]
