@@ -1,6 +1,7 @@
 """The parametric human and the motion generator."""
 from __future__ import annotations
 
+import itertools
 import json
 from argparse import ArgumentParser
 from pathlib import Path
@@ -168,3 +169,61 @@ def test_generate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     m = load_motion(tmp_path / "lib" / doc["files"][0])
     assert m.fps == 30 and m.contacts is not None and m.meta["contacts"] == "file"
     assert json.loads((tmp_path / "lib" / "manifest.json").read_text())["seed"] == 5
+
+
+# Winter's segment mass fractions on the keypoint segments (child keypoint), head above the shoulders
+_MASS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "left_hand": 0.006, "right_elbow": 0.028,
+         "right_wrist": 0.016, "right_hand": 0.006, "left_knee": 0.100, "left_ankle": 0.0465, "left_foot": 0.0145,
+         "right_knee": 0.100, "right_ankle": 0.0465, "right_foot": 0.0145}
+
+
+def _gait(m) -> dict[str, float]:
+    """Gait figures over the steady part (2 s in from each end), from the keypoints, the contact labels and the
+    body's FK of the recorded angles (heel points)."""
+    kp = m.keypoints.astype(np.float64)
+    c = np.asarray(m.contacts, bool)
+    fps, n = m.fps, len(kp)
+    lo, hi = round(2 * fps), n - round(2 * fps)
+    com = np.zeros((n, 3))
+    for name, w in _MASS.items():
+        com += w * 0.5 * (kp[:, K[name]] + kp[:, PARENTS[K[name]]])
+    sh = 0.5 * (kp[:, K["left_shoulder"]] + kp[:, K["right_shoulder"]])
+    com = (com + 0.081 * (1.5 * sh - 0.5 * kp[:, K["torso"]])) / (sum(_MASS.values()) + 0.081)
+    onsets = [i for i in range(lo, hi) if c[i, 0] and not c[i - 1, 0]]
+    speed = np.linalg.norm(np.gradient(com[:, :2], axis=0), axis=1) * fps
+    ripple = max(speed[a:b].max() / speed[a:b].min() - 1 for a, b in itertools.pairwise(onsets))
+    period = round(np.median(np.diff(onsets)))
+    pel = kp[:, K["pelvis"], :2]
+    kern = np.ones(period) / period  # the stride-averaged path and its normal
+    path = np.stack([np.convolve(np.pad(pel[:, i], period, mode="edge"), kern, "same")[period:-period]
+                     for i in range(2)], 1)
+    tan = np.gradient(path, axis=0)
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    lateral = ((pel - path) * np.stack([-tan[:, 1], tan[:, 0]], 1)).sum(1)
+    sway = np.median([0.5 * np.ptp(lateral[a:b]) for a, b in itertools.pairwise(onsets)])
+    ypr = np.radians(m.meta["root_ypr_deg"].astype(np.float64))
+    _, heels = forward_kinematics(Body(**m.meta["body"]), np.radians(m.meta["joint_angles_deg"].astype(np.float64)),
+                                  m.meta["root_pos"].astype(np.float64), root_rotation(*ypr.T))
+    slips = []
+    for s, side in enumerate(("left", "right")):
+        pts = np.stack([kp[:, K[f"{side}_foot"]], heels[:, s]], 1)
+        low = pts[..., 2].argmin(1)
+        on = np.flatnonzero(c[lo:hi - 1, s] & c[lo + 1:hi, s]) + lo
+        slips.append(np.linalg.norm(pts[on + 1, low[on], :2] - pts[on, low[on], :2], axis=1) * fps)
+    both = c[lo:hi, 0] & c[lo:hi, 1]
+    return {"double_support": both.mean(), "ripple": ripple, "sway": sway, "slip": np.concatenate(slips).mean(),
+            "cycles": len(onsets) - 1, "cadence": 2 * fps / period}
+
+
+@pytest.mark.parametrize("kind", ["walk", "walk_turn"])
+@pytest.mark.parametrize("seed", [1, 4])
+def test_generated_walk_is_a_human_gait(kind: str, seed: int) -> None:
+    """Double support 10-30 % of the time, the CoM's speed within 25 % over each cycle, sway towards the stance
+    foot, stance feet that stay put, a human cadence."""
+    g = _gait(generate_clip(kind, seed=seed, duration=12.0))
+    assert g["cycles"] >= 5
+    assert 0.10 <= g["double_support"] <= 0.30, g
+    assert g["ripple"] < 0.25, g
+    assert g["sway"] > 0.01, g
+    assert g["slip"] < 0.01, g
+    assert 1.6 <= g["cadence"] <= 2.1, g

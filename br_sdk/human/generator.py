@@ -7,13 +7,19 @@ one motion kind (:data:`MOTION_KINDS`), runs the body's FK and then grounds it:
   either foot) is exactly on z = 0, plus the ballistic height during the flight phase of jumps — feet never go
   below the ground;
 - horizontal: the lowest sole point of the support foot (the lower foot) is held still from frame to frame, so
-  walking moves the body forward and support feet do not slide (the root moves ballistically during flights).
+  stepping moves the body and support feet do not slide (the root moves ballistically during flights).
 
 Contacts: a foot is in contact when its lowest sole point is below 2 cm and moves slower than 0.2 m/s
 horizontally (runs shorter than 0.1 s dropped).
 
+Walks (``walk``, ``walk_turn``) are planned instead of grounded: footsteps first, then the pelvis, then the legs
+by inverse kinematics (:func:`_walk`), so that support feet are fixed, double support lasts a human share of the
+gait cycle and the body's CoM moves forward at a steady speed while it sways towards the stance foot; their root
+and contacts are the plan's, and their leg angles get no noise.
+
 All angles stay inside :data:`~br_sdk.human.body.JOINT_RANGES_DEG` (a smooth saturation keeps trajectories C¹ at
-the limits). Everything is deterministic in the seed.
+the limits; a walk's leg angles are inside by construction and clamped where a swing foot's ankle would leave its
+range). Everything is deterministic in the seed.
 """
 from __future__ import annotations
 
@@ -21,9 +27,12 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from scipy.linalg import solve_banded
+from scipy.optimize import linprog
+from scipy.sparse import diags, vstack
 
 from br_sdk.core.geometry import GRAVITY
-from br_sdk.core.keypoints import FOOT_KEYPOINTS
+from br_sdk.core.keypoints import FOOT_KEYPOINTS, KEYPOINT_INDEX, PARENTS
 from br_sdk.core.motion_types import HumanMotion
 from br_sdk.human.body import (
     DOF_INDEX,
@@ -132,6 +141,8 @@ class _Clip:
         self.flight = np.zeros(n, dtype=bool)
         self.flight_z = np.zeros(n)
         self.flight_v = np.zeros((n, 2))  # horizontal velocity in flight, m/s, world
+        self.root: np.ndarray | None = None  # [T, 3] m: a planned root (then no grounding, legs exact)
+        self.contacts: np.ndarray | None = None  # [T, 2] bool: the plan's contacts, with ``root``
 
 
 def _reach_pose(body: Body, rng: np.random.Generator, side: str, target_chest: np.ndarray) -> dict[str, float]:
@@ -140,34 +151,337 @@ def _reach_pose(body: Body, rng: np.random.Generator, side: str, target_chest: n
 
 # --- the motion library -------------------------------------------------------------------------------------
 
+def _leg_ik(body: Body, side: str, hip: np.ndarray, r_root: np.ndarray, ankle: np.ndarray,
+            r_foot: np.ndarray) -> np.ndarray:
+    """Leg angles that put the ankle at ``ankle`` with the foot frame ``r_foot`` (the inverse of the body's FK).
+
+    The knee follows from the hip–ankle distance (clamped to the leg's length); the knee's axis is the one
+    perpendicular to the hip→ankle line and to the foot's forward axis (a 2-DoF ankle cannot turn the foot about
+    the shank, so the hip's rotation carries the foot's heading); the ankle takes the remaining pitch and roll.
+
+    Args:
+        body: dimensions; side: ``"left"`` or ``"right"``.
+        hip: [T, 3] hip joint, metres; r_root: [T, 3, 3] pelvis orientation.
+        ankle: [T, 3] ankle target, metres; r_foot: [T, 3, 3] foot orientation (x forward along the sole, z up
+            from it).
+
+    Returns:
+        [T, 6] degrees: hip_flex, hip_abd, hip_rot, knee, ankle_dorsi, ankle_inv.
+    """
+    sgn = 1.0 if side == "left" else -1.0
+    a, b = body.thigh, body.shank
+    rt = np.swapaxes(r_root, 1, 2)
+    d = np.einsum("tij,tj->ti", rt, ankle - hip)
+    f = rt @ r_foot
+    r = np.clip(np.linalg.norm(d, axis=1), abs(a - b) + 1e-6, a + b - 1e-9)
+    d_hat = d / np.linalg.norm(d, axis=1, keepdims=True)
+    knee = np.arccos(np.clip((r * r - a * a - b * b) / (2 * a * b), -1.0, 1.0))
+    v = np.stack([-b * np.sin(knee), np.zeros_like(knee), -a - b * np.cos(knee)], axis=1) / r[:, None]
+    y_h = np.cross(f[:, :, 0], d_hat)
+    y_h /= np.linalg.norm(y_h, axis=1, keepdims=True)
+    w = np.cross(y_h, d_hat)
+    w_h = np.stack([v[:, 2], np.zeros_like(knee), -v[:, 0]], axis=1)
+    world = np.stack([d_hat, y_h, w], axis=2)
+    local = np.stack([v, np.broadcast_to([0.0, 1.0, 0.0], v.shape), w_h], axis=2)
+    r_hip = world @ np.swapaxes(local, 1, 2)  # Ry(-flex) Rx(sgn abd) Rz(-sgn rot)
+    beta = np.arcsin(np.clip(-r_hip[:, 1, 2], -1.0, 1.0))
+    alpha = np.arctan2(r_hip[:, 0, 2], r_hip[:, 2, 2])
+    gamma = np.arctan2(r_hip[:, 1, 0], r_hip[:, 1, 1])
+    c, s = np.cos(knee), np.sin(knee)
+    z, o = np.zeros_like(knee), np.ones_like(knee)
+    r_knee = r_hip @ np.stack([c, z, s, z, o, z, -s, z, c], -1).reshape(-1, 3, 3)
+    m = np.swapaxes(r_knee, 1, 2) @ f  # Ry(-dorsi) Rx(-sgn inv)
+    dorsi = -np.arctan2(-m[:, 2, 0], m[:, 0, 0])
+    inv = -sgn * np.arctan2(-m[:, 1, 2], m[:, 1, 1])
+    return np.degrees(np.stack([-alpha, sgn * beta, -sgn * gamma, knee, dorsi, inv], axis=1))
+
+
+def _foot_rot(yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """[T] radians (pitch > 0 lifts the toes) → [T, 3, 3] foot orientation ``Rz(yaw) Ry(-pitch)``."""
+    return root_rotation(yaw, -pitch, np.zeros_like(yaw))
+
+
+def _lipm_lateral(zmp: np.ndarray, fps: float, height: float) -> np.ndarray:
+    """The lateral CoM path of a linear inverted pendulum over a ZMP path: y − ÿ / ω² = zmp, ω² = g / height,
+    at rest at both ends (a boundary-value solve, so the body shifts its weight ahead of each step).
+
+    Args:
+        zmp: [T] metres; fps: frames per second; height: pendulum height, metres.
+
+    Returns:
+        [T] metres.
+    """
+    n = len(zmp)
+    if n < 3:
+        return zmp.astype(np.float64).copy()
+    k = fps * fps * height / GRAVITY  # 1 / (ω² dt²)
+    ab = np.zeros((3, n))
+    ab[0, 1:] = -k
+    ab[1, :] = 1 + 2 * k
+    ab[2, :-1] = -k
+    ab[1, 0] = ab[1, -1] = 1 + k  # zero slope at the ends
+    return solve_banded((1, 1), ab, zmp)
+
+
+def _highest_below(ceiling: np.ndarray, fps: float, acc: float) -> np.ndarray:
+    """The highest path under a ceiling with a bounded acceleration: maximise Σ z subject to z ≤ ceiling and
+    |z̈| ≤ acc (second differences), a linear programme.
+
+    Args:
+        ceiling: [T] metres; fps: frames per second; acc: m/s².
+
+    Returns:
+        [T] metres (the ceiling's minimum everywhere where the programme fails).
+    """
+    n = len(ceiling)
+    if n < 3:
+        return np.full(n, ceiling.min())
+    d2 = diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(n - 2, n))
+    bound = np.full(n - 2, acc / fps ** 2)
+    res = linprog(-np.ones(n), A_ub=vstack([d2, -d2]), b_ub=np.concatenate([bound, bound]),
+                  bounds=list(zip(np.full(n, ceiling.min() - 1.0), ceiling, strict=True)), method="highs")
+    return res.x if res.status == 0 else np.full(n, ceiling.min())
+
+
 def _walk(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None:
+    """A walk planned step by step, so that it holds by construction what a human walk shows.
+
+    1. **Timing.** Steps every ``1 / cadence`` s (1.7–2 steps/s); each foot's stance lasts 58–62 % of the gait
+       cycle, so the two double-support phases take 16–24 % of it. The clip starts and ends standing, with a
+       starting step and a closing step that puts the feet side by side.
+    2. **Path.** The body progresses along a path at a constant speed (step length 0.25–0.31 × height), eased
+       in over the first steps and out over the last; ``turning`` bends the path (a smooth random turn rate),
+       straight otherwise.
+    3. **Footprints.** Each step lands where the pelvis will be at the middle of its stance, a little to its side
+       (the path's normal), heading along the path. A stance foot rolls over its heel (heel strike, toes up), lies
+       flat, then rolls over its toes (heel off, toe-off): each rocker turns about the sole point on the floor,
+       so that point does not move. A swing foot goes from the toe-off pose to the next heel strike (quintic
+       progression, lifted clear of the floor).
+    4. **Pelvis.** The body's CoM (:func:`_segment_com`) follows the path, sideways a linear inverted pendulum
+       over a ZMP that rests under the stance foot and crosses to the other in each double support (sway towards
+       the stance foot at half the step frequency); the pelvis is placed where it puts the CoM there, taking up
+       the ripple the swinging legs and arms add (a few fixed-point rounds). Up and down: the highest path under
+       what the legs reach (knee bent 4° at least) with a bounded vertical acceleration (:func:`_highest_below`),
+       so it is lowest around heel strike and highest at mid-stance; yaw, roll and pitch: a few degrees each.
+    5. **Legs** by :func:`_leg_ik` (a swing foot out of reach is drawn towards the hip); arms swing against the
+       legs. The clip's ``root`` and ``contacts`` (stance phases, heel strike to toe-off) are the plan's: no
+       grounding after the fact.
+    """
     t = c.t
-    dur = t[-1] if len(t) > 1 else 1.0
-    cadence = rng.uniform(0.8, 1.05)  # strides per second
-    amp_hip = rng.uniform(16, 26)
-    env = smoothstep(t / 1.0) * smoothstep((dur - t) / 1.0)  # start and end standing
-    phase = 2 * np.pi * cadence * t
+    n = len(t)
+    fps = _fps(t)
+    dur = float(t[-1]) if n > 1 else 1.0
+    h = body.height
+    cadence = rng.uniform(1.7, 2.0)  # steps per second
+    ts = 1.0 / cadence
+    beta = rng.uniform(0.58, 0.62)  # stance, fraction of the gait cycle (two steps)
+    step_len = rng.uniform(0.25, 0.31) * h
+    speed = step_len / ts
+    width = body.hip_width * rng.uniform(0.55, 0.85)  # each ankle's offset from the path
+    p_hs = np.radians(rng.uniform(10.0, 13.0))  # foot pitch at heel strike (toes up)
+    p_to = np.radians(rng.uniform(22.0, 32.0))  # at toe-off (toes down)
+    t_heel = rng.uniform(0.08, 0.12) * 2 * ts  # heel strike → foot flat
+    t_toe = rng.uniform(0.18, 0.24) * 2 * ts  # heel off → toe-off
+    lift = rng.uniform(0.035, 0.05) * h  # swing ankle lift above the straight line
+    sag = rng.uniform(0.003, 0.006) * h / 1.75  # the pelvis below the legs' reach, m
+    vertical_acc = rng.uniform(0.25, 0.35) * GRAVITY  # the pelvis' largest vertical acceleration, m/s²
+    back = rng.uniform(0.05, 0.10) * step_len  # a print behind the pelvis at mid-stance, m
+    zmp_in = rng.uniform(0.75, 0.95)  # the ZMP's lateral place on the stance foot, fraction of its offset
+    yaw_amp = np.radians(rng.uniform(2.0, 5.0))
+    roll_amp = np.radians(rng.uniform(1.5, 3.5))
+    tilt = rng.uniform(3.0, 7.0)  # pelvis anterior tilt, degrees
+    arm = rng.uniform(12, 25, size=2)
     base = _neutral(rng)
-    c.angles[:] = base
-    for p, off in (("l", 0.0), ("r", np.pi)):
-        ph = phase + off
-        swing = np.maximum(0.0, np.cos(ph)) ** 2
-        hip = amp_hip * np.sin(ph) + 5.0
-        knee = 5.0 + rng.uniform(45, 60) * swing + 8.0 * np.maximum(0.0, np.sin(ph)) ** 4
-        push = -12.0 * np.exp(-((np.angle(np.exp(1j * (ph + np.pi / 2)))) ** 2) / 0.3)
-        c.angles[:, DOF_INDEX[f"{p}_hip_flex"]] = base[DOF_INDEX[f"{p}_hip_flex"]] + env * hip
-        c.angles[:, DOF_INDEX[f"{p}_knee"]] = base[DOF_INDEX[f"{p}_knee"]] + env * knee
-        c.angles[:, DOF_INDEX[f"{p}_ankle_dorsi"]] = env * (push + 6.0 * swing)
-        arm = rng.uniform(12, 25)
-        c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = -env * arm * np.sin(ph) + 3.0
-        c.angles[:, DOF_INDEX[f"{p}_elbow"]] += env * (10.0 + 10.0 * np.maximum(0.0, -np.sin(ph)))
-    c.angles[:, DOF_INDEX["spine_twist"]] = env * 4.0 * np.sin(phase)
-    c.angles[:, DOF_INDEX["spine_flex"]] = env * rng.uniform(2, 6)
-    c.yaw[:] = env * 3.0 * np.sin(phase) * np.pi / 180
-    c.angles = _flat_ankles(c.angles, np.zeros(len(t)), weight=1.0 - 0.6 * env[:, None][:, 0])
-    if turning:
-        rate = smooth_noise(rng, t, 1, rng.uniform(25, 45), freq=(0.05, 0.2))[:, 0]
-        c.yaw += np.cumsum(env * rate) / _fps(t) * np.pi / 180
+    spine_flex = rng.uniform(2, 6) - tilt
+    side1 = 1.0 if rng.random() < 0.5 else -1.0  # +1: the left foot steps first
+    t_s = min(rng.uniform(0.4, 0.9), 0.15 * dur)
+    tail = min(rng.uniform(0.5, 1.0), 0.15 * dur)
+    n_steps = max(0, int((dur - tail - t_s) / ts) - 1)  # steps before the closing one
+    rate = smooth_noise(rng, t, 1, rng.uniform(25, 45), freq=(0.05, 0.2))[:, 0] if turning else np.zeros(n)
+
+    # 1-2: timing, speed profile and path on a fine grid
+    n_total = n_steps + 1 if n_steps else 0  # with the closing step (none: standing only)
+    hs = t_s + ts * np.arange(1, n_total + 1) if n_total else np.array([t_s])  # heel strikes, steps 1 … N + 1
+    lo = hs - 2 * ts * (1 - beta)  # their lift-offs
+    mid = hs + beta * ts  # mid-stance
+    t_stop = mid[n_steps - 1] if n_steps else t_s
+    ramp = min(2 * ts, 0.5 * (t_stop - t_s)) if n_steps else 1.0
+    g = np.linspace(0.0, dur, max(2, int(dur * 500) + 1))
+    env_g = smoothstep((g - t_s) / ramp) * smoothstep((t_stop - g) / ramp) if n_steps else np.zeros(len(g))
+    psi_g = np.cumsum(np.interp(g, t, rate) * env_g) * (g[1] - g[0]) * np.pi / 180
+    vel = speed * env_g[:, None] * np.stack([np.cos(psi_g), np.sin(psi_g)], axis=1)
+    xy_g = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * (g[1] - g[0]), axis=0)])
+
+    def at(x: np.ndarray | float, col: np.ndarray) -> np.ndarray:
+        return np.interp(x, g, col)
+
+    def path(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Path point [.., 2] and heading at times x."""
+        return np.stack([at(x, xy_g[:, 0]), at(x, xy_g[:, 1])], axis=-1), at(x, psi_g)
+
+    def normal(psi: np.ndarray | float) -> np.ndarray:
+        return np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
+
+    # 3: footprints (ankle xy when the foot is flat, heading) and stance intervals per foot
+    sides = side1 * (-1.0) ** np.arange(n_total)  # +1 left
+    prints: dict[float, list[tuple[np.ndarray, float, float, float]]] = {}  # side → [(xy, yaw, start, end)]
+    xy0, psi0 = path(0.0)
+    for sd in (1.0, -1.0):
+        prints[sd] = [(xy0 + sd * width * normal(psi0), float(psi0), -np.inf, np.inf)]
+    for k in range(n_total):
+        sd = sides[k]
+        m_k = mid[min(k, n_steps - 1)]
+        xy_k, psi_k = path(m_k)
+        xy_k = xy_k - back * at(m_k, env_g) * np.array([np.cos(psi_k), np.sin(psi_k)])
+        start = hs[k]
+        last = prints[sd][-1]
+        prints[sd][-1] = (last[0], last[1], last[2], lo[k])
+        prints[sd].append((xy_k + sd * width * normal(psi_k), float(psi_k), start, np.inf))
+    foot_len = body.heel_back + body.foot_forward
+    sole_back = np.array([body.heel_back, 0.0, body.ankle_height])  # ankle from the heel point, foot frame
+    sole_front = np.array([-body.foot_forward, 0.0, body.ankle_height])  # ankle from the toe point
+    ankles, feet_rot, contacts = np.zeros((2, n, 3)), np.zeros((2, n, 3, 3)), np.zeros((n, 2), dtype=bool)
+    swing_w = np.zeros((2, n))  # 1 in mid-swing, 0 at lift-off and touch-down
+    for f, sd in enumerate((1.0, -1.0)):
+        pr = prints[sd]
+        for j, (xy, yaw, start, end) in enumerate(pr):
+            m = (t >= start) & (t < end) if np.isfinite(end) else t >= start
+            contacts[m, f] = True
+            tm = t[m]
+            fwd = np.array([np.cos(yaw), np.sin(yaw)])
+            prev = pr[j - 1][0] if j > 0 else xy
+            nxt = pr[j + 1][0] if j + 1 < len(pr) else xy
+            scale_hs = min(1.0, np.linalg.norm(xy - prev) / step_len)
+            scale_to = min(1.0, np.linalg.norm(nxt - xy) / step_len)
+            pitch = np.zeros(len(tm))
+            if np.isfinite(start):  # heel rocker
+                u = (tm - start) / t_heel
+                pitch += scale_hs * p_hs * (1 - _s3(u)) * (u < 1)
+            if np.isfinite(end):  # toe rocker
+                u = (tm - (end - t_toe)) / t_toe
+                pitch -= scale_to * p_to * _s3(u) * (u > 0)
+            rot = _foot_rot(np.full(len(tm), yaw), pitch)
+            heel = np.append(xy - body.heel_back * fwd, 0.0)
+            toe = heel + np.append(foot_len * fwd, 0.0)
+            an = np.where((pitch > 0)[:, None], heel + np.einsum("tij,j->ti", rot, sole_back),
+                          toe + np.einsum("tij,j->ti", rot, sole_front))
+            ankles[f, m], feet_rot[f, m] = an, rot
+        for j in range(1, len(pr)):  # swings: from print j-1's toe-off to print j's heel strike
+            t0, t1 = pr[j - 1][3], pr[j][2]
+            m = (t >= t0) & (t < t1)
+            if not m.any():
+                continue
+            u = (t[m] - t0) / (t1 - t0)
+            q = smoothstep(u ** 1.4)  # late: the foot reaches its landing place as the body comes over it
+            ends = []
+            for tt in (t0, t1):  # the poses the rockers leave and take: evaluate them at the ends
+                (xy_a, yaw_a, _, _), tgt = (pr[j - 1], "to") if tt == t0 else (pr[j], "hs")
+                fwd = np.array([np.cos(yaw_a), np.sin(yaw_a)])
+                heel = np.append(xy_a - body.heel_back * fwd, 0.0)
+                if tgt == "to":
+                    pch = -p_to * min(1.0, np.linalg.norm(pr[j][0] - xy_a) / step_len)
+                    rot = _foot_rot(np.array([yaw_a]), np.array([pch]))[0]
+                    ends.append((heel + np.append(foot_len * fwd, 0.0) + rot @ sole_front, yaw_a, pch))
+                else:
+                    pch = p_hs * min(1.0, np.linalg.norm(xy_a - pr[j - 1][0]) / step_len)
+                    rot = _foot_rot(np.array([yaw_a]), np.array([pch]))[0]
+                    ends.append((heel + rot @ sole_back, yaw_a, pch))
+            (a0, y0, p0), (a1, y1, p1) = ends
+            pitch = p0 + (p1 - p0) * q
+            yaw = y0 + (y1 - y0) * q
+            rot = _foot_rot(yaw, pitch)
+            an = a0 + (a1 - a0) * q[:, None]
+            an[:, 2] += lift * u * u * (1 - u) ** 3 / 0.03456  # highest at 40 % of the swing
+            # keep the sole clear of the floor: lift more where a sole point would touch it
+            low = np.minimum(np.einsum("tij,j->ti", rot, [body.foot_forward, 0.0, -body.ankle_height])[:, 2],
+                             np.einsum("tij,j->ti", rot, [-body.heel_back, 0.0, -body.ankle_height])[:, 2])
+            an[:, 2] += np.maximum(0.0, 0.01 - (an[:, 2] + low)).max() * u * u * (1 - u) ** 3 / 0.03456
+            ankles[f, m], feet_rot[f, m] = an, rot
+            swing_w[f, m] = smoothstep(u / 0.25) * smoothstep((1 - u) / 0.15)
+
+    # 4: pelvis
+    env = np.interp(t, g, env_g)
+    xy, psi = path(t)
+    zmp = np.zeros(n)
+    knots_t, knots_v = [0.0, t_s], [0.0, 0.0]
+    for k in range(n_total):  # single support on the other foot from lift-off to heel strike
+        knots_t += [lo[k], hs[k]]
+        knots_v += [-sides[k] * width * zmp_in] * 2
+    if n_steps:
+        knots_t += [hs[-1] + (2 * beta - 1) * ts + 0.5 * ts]
+        knots_v += [0.0]
+        zmp = np.interp(t, knots_t, knots_v)
+    lateral = _lipm_lateral(zmp, fps, 0.53 * h)
+    phase_1 = np.pi / 2 + np.pi * (t - hs[0]) / ts  # hip-forward phase of the first stepping foot
+    phase = {1.0: phase_1 if side1 > 0 else phase_1 + np.pi}
+    phase[-1.0] = phase[1.0] + np.pi
+    yaw = psi - env * yaw_amp * np.sin(phase[1.0])
+    roll = env * roll_amp * np.cos(phase[1.0] - np.pi / 2 - beta * np.pi)
+    pitch = np.radians(tilt + env * 1.0 * np.cos(2 * (phase[1.0] - np.pi / 2 - beta * np.pi)))
+    r_root = root_rotation(yaw, pitch, roll)
+    plan = xy + lateral[:, None] * normal(psi)  # where the CoM goes
+    hips = [np.einsum("tij,j->ti", r_root, [0.0, sd * body.hip_width, -body.hip_down]) for sd in (1.0, -1.0)]
+    root = np.zeros((n, 3))
+    root[:, :2] = plan
+    c.yaw, c.pitch, c.roll = yaw, pitch, roll
+    reach = np.sqrt(body.thigh ** 2 + body.shank ** 2 + 2 * body.thigh * body.shank * np.cos(np.radians(4.0)))
+    for it in range(7):  # the pelvis where it puts the body's CoM on the plan: the legs and arms move the CoM
+        allowed = np.min([np.where(swing_w[f] < 1 - 1e-6, ankles[f, :, 2] - hips[f][:, 2] + np.sqrt(
+            np.maximum(reach ** 2 - ((root[:, :2] + hips[f][:, :2] - ankles[f, :, :2]) ** 2).sum(1), 0.0)), np.inf)
+            for f in (0, 1)], axis=0)  # the highest pelvis the support legs reach
+        z = _highest_below(allowed - sag, fps, vertical_acc)
+        root[:, 2] = z
+        # 5: legs and the rest of the body
+        c.angles[:] = base
+        for f, (p, sd) in enumerate((("l", 1.0), ("r", -1.0))):
+            hip = root + hips[f]
+            d = ankles[f] - hip  # a swing foot out of reach comes nearer the hip (smoothly)
+            dn = np.linalg.norm(d, axis=1)
+            near = soft_clip(dn, 0.0, reach, margin=0.06) / dn
+            target = hip + d * (1 + swing_w[f] * (near - 1))[:, None]
+            legs = _leg_ik(body, "left" if sd > 0 else "right", hip, r_root, target, feet_rot[f])
+            for i, name in enumerate(("hip_flex", "hip_abd", "hip_rot", "knee", "ankle_dorsi", "ankle_inv")):
+                c.angles[:, DOF_INDEX[f"{p}_{name}"]] = legs[:, i]
+            ph = phase[sd]
+            c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = -env * arm[f] * np.sin(ph) + 3.0
+            c.angles[:, DOF_INDEX[f"{p}_elbow"]] += env * (10.0 + 10.0 * np.maximum(0.0, -np.sin(ph)))
+        c.angles[:, DOF_INDEX["spine_twist"]] = np.degrees(env * yaw_amp * np.sin(phase[1.0])) + env * 3.0 * np.sin(
+            phase[1.0])
+        c.angles[:, DOF_INDEX["spine_flex"]] = spine_flex
+        c.angles[:, DOF_INDEX["spine_lat"]] = 0.8 * np.degrees(roll)
+        if it < 6:
+            kp, _ = forward_kinematics(body, np.radians(c.angles), root, r_root)
+            off = _segment_com(kp)[:, :2] - root[:, :2]
+            w = max(1, round(2 * ts * fps))  # its ripple only: the stride-averaged offset stays
+            off -= np.stack([np.convolve(np.pad(off[:, i], w, mode="edge"), np.ones(w) / w, "same")[w:-w]
+                             for i in range(2)], axis=1)
+            root[:, :2] = plan - off
+    c.root = root
+    c.contacts = contacts
+
+
+_MASS_FRACTIONS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "left_hand": 0.006, "right_elbow": 0.028,
+                   "right_wrist": 0.016, "right_hand": 0.006, "left_knee": 0.100, "left_ankle": 0.0465,
+                   "left_foot": 0.0145, "right_knee": 0.100, "right_ankle": 0.0465, "right_foot": 0.0145}
+"""Segment mass fractions (Winter), keyed by each segment's child keypoint; the head (0.081) sits above the
+shoulders."""
+
+
+def _segment_com(kp: np.ndarray) -> np.ndarray:
+    """[T, 18, 3] keypoints → [T, 3] the body's CoM: segment midpoints weighted by :data:`_MASS_FRACTIONS`."""
+    com = np.zeros((len(kp), 3))
+    for name, w in _MASS_FRACTIONS.items():
+        j = KEYPOINT_INDEX[name]
+        com += w * 0.5 * (kp[:, j] + kp[:, PARENTS[j]])
+    sh = 0.5 * (kp[:, KEYPOINT_INDEX["left_shoulder"]] + kp[:, KEYPOINT_INDEX["right_shoulder"]])
+    com += 0.081 * (1.5 * sh - 0.5 * kp[:, KEYPOINT_INDEX["torso"]])
+    return com / (sum(_MASS_FRACTIONS.values()) + 0.081)
+
+
+def _s3(u: np.ndarray) -> np.ndarray:
+    """Cubic 3u² − 2u³ on [0, 1] (zero slope at both ends)."""
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3 - 2 * u)
 
 
 def _fps(t: np.ndarray) -> float:
@@ -568,14 +882,20 @@ def generate_clip(kind: str, *, seed: int = 0, fps: float = 30.0, duration: floa
     clip = _Clip(np.arange(n) / fps)
     MOTION_KINDS[kind](clip, rng, body)
     noise = smooth_noise(rng, clip.t, len(DOF_NAMES), 1.5)
-    noise[:, _LEG_DOFS] *= 0.2
+    noise[:, _LEG_DOFS] *= 0.0 if clip.root is not None else 0.2
     clip.angles += noise
     angles = soft_clip(clip.angles, RANGE_LO, RANGE_HI)
-    clip.pitch = np.radians(soft_clip(np.degrees(clip.pitch), *ROOT_RANGES_DEG["pitch"]))
-    clip.roll = np.radians(soft_clip(np.degrees(clip.roll), *ROOT_RANGES_DEG["roll"]))
-    kp, _, soles, root = _ground(body, np.radians(angles), clip, fps)
-    contacts = _contacts(soles, fps)
-    contacts[clip.flight] = False
+    if clip.root is not None:  # a planned root: the legs are exact (inside their ranges by construction)
+        angles[:, _LEG_DOFS] = np.clip(clip.angles[:, _LEG_DOFS], RANGE_LO[_LEG_DOFS], RANGE_HI[_LEG_DOFS])
+        root = clip.root
+        kp, _ = forward_kinematics(body, np.radians(angles), root, root_rotation(clip.yaw, clip.pitch, clip.roll))
+        contacts = clip.contacts
+    else:
+        clip.pitch = np.radians(soft_clip(np.degrees(clip.pitch), *ROOT_RANGES_DEG["pitch"]))
+        clip.roll = np.radians(soft_clip(np.degrees(clip.roll), *ROOT_RANGES_DEG["roll"]))
+        kp, _, soles, root = _ground(body, np.radians(angles), clip, fps)
+        contacts = _contacts(soles, fps)
+        contacts[clip.flight] = False
     meta = {"generator": kind, "seed": int(seed), "body": body.as_dict(), "joint_angles_deg": angles.astype(np.float32),
             "root_pos": root.astype(np.float32),
             "root_ypr_deg": np.degrees(np.stack([clip.yaw, clip.pitch, clip.roll], axis=1)).astype(np.float32)}
