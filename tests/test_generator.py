@@ -227,3 +227,17 @@ def test_generated_walk_is_a_human_gait(kind: str, seed: int) -> None:
     assert g["sway"] > 0.01, g
     assert g["slip"] < 0.01, g
     assert 1.6 <= g["cadence"] <= 2.1, g
+
+
+def test_a_short_walk_is_in_stride() -> None:
+    """A walk shorter than WALK_MIN_S is the middle of a longer one: both feet swing within its first two seconds,
+    and the support feet stay put."""
+    from br_sdk.human.generator import WALK_MIN_S
+
+    m = generate_clip("walk", seed=0, duration=1.5)
+    assert m.num_frames / m.fps < WALK_MIN_S
+    assert (~m.contacts).any(axis=0).all()
+    feet = m.keypoints[:, [K["left_foot"], K["right_foot"]], :2].astype(np.float64)
+    both = m.contacts[1:] & m.contacts[:-1]
+    heels_down = np.diff(feet, axis=0)[both]  # a toe in the heel rocker moves, a flat or toe-rocking foot does not
+    assert np.median(np.linalg.norm(heels_down, axis=-1)) < 1e-4

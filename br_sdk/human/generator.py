@@ -244,6 +244,26 @@ def _highest_below(ceiling: np.ndarray, fps: float, acc: float) -> np.ndarray:
 
 
 def _walk(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None:
+    """A walk (:func:`_walk_plan`); a clip shorter than :data:`WALK_MIN_S` is the middle of a walk that long (in
+    stride from its first frame to its last)."""
+    n = len(c.t)
+    fps = _fps(c.t)
+    n_long = round(WALK_MIN_S * fps) + 1
+    if n >= n_long:
+        _walk_plan(c, rng, body, turning)
+        return
+    long = _Clip(np.arange(n_long) / fps)
+    _walk_plan(long, rng, body, turning)
+    w = slice((n_long - n) // 2, (n_long - n) // 2 + n)
+    c.angles, c.yaw, c.pitch, c.roll = long.angles[w], long.yaw[w], long.pitch[w], long.roll[w]
+    c.root, c.contacts = long.root[w], long.contacts[w]
+
+
+WALK_MIN_S = 4.0
+"""Shortest walk planned from standing to standing (seconds); a shorter clip is a window of one."""
+
+
+def _walk_plan(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None:
     """A walk planned step by step, so that it holds by construction what a human walk shows.
 
     1. **Timing.** Steps every ``1 / cadence`` s (1.7–2 steps/s); each foot's stance lasts 58–62 % of the gait
@@ -294,8 +314,8 @@ def _walk(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None
     base = _neutral(rng)
     spine_flex = rng.uniform(2, 6) - tilt
     side1 = 1.0 if rng.random() < 0.5 else -1.0  # +1: the left foot steps first
-    t_s = min(rng.uniform(0.4, 0.9), 0.15 * dur)
-    tail = min(rng.uniform(0.5, 1.0), 0.15 * dur)
+    t_s = min(rng.uniform(0.4, 0.9), 0.1 * dur)
+    tail = min(rng.uniform(0.5, 1.0), 0.1 * dur)
     n_steps = max(0, int((dur - tail - t_s) / ts) - 1)  # steps before the closing one
     rate = smooth_noise(rng, t, 1, rng.uniform(25, 45), freq=(0.05, 0.2))[:, 0] if turning else np.zeros(n)
 
