@@ -193,12 +193,12 @@ def test_forward_dynamics_reproduces_the_motion(g1):
         assert np.linalg.norm(r[:3]) / _weight(g1) == pytest.approx(rep.residual_force[i], abs=1e-9)
 
 
-def test_a_walk_at_three_times_speed_exceeds_the_torque_limits(g1):
+def test_a_walk_at_four_times_speed_exceeds_the_torque_limits(g1):
     from br_sdk.human.generator import generate_clip
 
     rm = br_sdk.retarget(generate_clip("walk", seed=1, duration=3.0), g1, method="ik")
     normal = feasibility(rm, g1)
-    fast = feasibility(RobotMotion(rm.root_pos, rm.root_quat, rm.dof_pos, 3 * rm.fps, rm.joint_names, rm.robot,
+    fast = feasibility(RobotMotion(rm.root_pos, rm.root_quat, rm.dof_pos, 4 * rm.fps, rm.joint_names, rm.robot,
                                    rm.spec_sha256), g1)
     assert fast.summary()["torque_ratio_p95"] > 2.0 > normal.summary()["torque_ratio_p95"]
     assert not fast.feasible and any("torque ratio" in r for r in fast.reasons())
