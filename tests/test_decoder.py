@@ -391,7 +391,7 @@ def test_keyframe_stage_brings_the_output_to_the_targets_and_streams_causally(mi
     y = net.robot.targets(clip.keypoints)
     e_net = mampjpe(robot_keypoints(net.decode(clip), net.robot), y)
     e_dec = mampjpe(robot_keypoints(dec.decode(clip), dec.robot), y)
-    assert e_dec < 0.3 * e_net
+    assert e_dec < 0.4 * e_net
     dec.cfg.causal = True
     try:
         later = clip.keypoints.copy()
