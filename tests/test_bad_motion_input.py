@@ -124,4 +124,6 @@ def test_a_single_pose_retargets(tmp_path, walk, method):
     got = emb.keypoints(one.root_pos, one.root_quat, one.dof_pos)[0]
     target = br_sdk.retarget(walk, emb, method="ik")
     want = emb.keypoints(target.root_pos, target.root_quat, target.dof_pos)[10]
-    assert np.linalg.norm(got - want, axis=-1).mean() < 0.03  # within a few cm of the same pose solved in context
+    d = got - want
+    d[:, :2] -= d[:, :2].mean(axis=0)  # in context, the root follows the clip's path scaled to the robot: up to a shift
+    assert np.linalg.norm(d, axis=-1).mean() < 0.03  # within a few cm of the same pose solved in context
