@@ -256,6 +256,7 @@ def _walk(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) -> None
     _walk_plan(long, rng, body, turning)
     w = slice((n_long - n) // 2, (n_long - n) // 2 + n)
     c.angles, c.yaw, c.pitch, c.roll = long.angles[w], long.yaw[w], long.pitch[w], long.roll[w]
+    assert long.root is not None and long.contacts is not None
     c.root, c.contacts = long.root[w], long.contacts[w]
 
 
@@ -408,8 +409,7 @@ def _walk_plan(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) ->
                     ends.append((heel + rot @ sole_back, yaw_a, pch))
             (a0, y0, p0), (a1, y1, p1) = ends
             pitch = p0 + (p1 - p0) * q
-            yaw = y0 + (y1 - y0) * q
-            rot = _foot_rot(yaw, pitch)
+            rot = _foot_rot(y0 + (y1 - y0) * q, pitch)
             an = a0 + (a1 - a0) * q[:, None]
             an[:, 2] += lift * u * u * (1 - u) ** 3 / 0.03456  # highest at 40 % of the swing
             # keep the sole clear of the floor: lift more where a sole point would touch it
