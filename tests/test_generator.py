@@ -241,3 +241,36 @@ def test_a_short_walk_is_in_stride() -> None:
     both = m.contacts[1:] & m.contacts[:-1]
     heels_down = np.diff(feet, axis=0)[both]  # a toe in the heel rocker moves, a flat or toe-rocking foot does not
     assert np.median(np.linalg.norm(heels_down, axis=-1)) < 1e-4
+
+
+def test_leg_ik_inverts_the_body_fk() -> None:
+    """Random leg poses (walking's ranges: the foot never along the hip→ankle line, where the knee's axis is
+    undefined) through the body's FK: the ankle and the sole frame (heel → toe, sole → ankle) handed to the walk's
+    leg IK give angles whose FK puts knee, ankle, toe and heel back where they were."""
+    from br_sdk.human.generator import _leg_ik
+
+    rng = np.random.default_rng(0)
+    body = Body.from_height(1.7)
+    n = 200
+    ang = np.zeros((n, 27))
+    for p in ("l", "r"):
+        for name, (lo, hi) in {"hip_flex": (-15, 60), "hip_abd": (-15, 25), "hip_rot": (-25, 25), "knee": (5, 90),
+                               "ankle_dorsi": (-35, 25), "ankle_inv": (-15, 20)}.items():  # walking's ranges
+            ang[:, DOF_INDEX[f"{p}_{name}"]] = rng.uniform(lo, hi, n)
+    rot = root_rotation(rng.uniform(-3, 3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-0.2, 0.2, n))
+    root = rng.normal(size=(n, 3))
+    kp, heels = forward_kinematics(body, np.radians(ang), root, rot)
+    again = ang.copy()
+    for s, (side, p) in enumerate((("left", "l"), ("right", "r"))):
+        an, toe, heel = kp[:, K[f"{side}_ankle"]], kp[:, K[f"{side}_foot"]], heels[:, s]
+        x = (toe - heel) / np.linalg.norm(toe - heel, axis=1, keepdims=True)
+        sole = heel + (body.heel_back / (body.heel_back + body.foot_forward)) * (toe - heel)
+        z = (an - sole) / np.linalg.norm(an - sole, axis=1, keepdims=True)
+        r_foot = np.stack([x, np.cross(z, x), z], axis=2)
+        legs = _leg_ik(body, side, kp[:, K[f"{side}_hip"]], rot, an, r_foot)
+        for i, name in enumerate(("hip_flex", "hip_abd", "hip_rot", "knee", "ankle_dorsi", "ankle_inv")):
+            again[:, DOF_INDEX[f"{p}_{name}"]] = legs[:, i]
+    kp2, heels2 = forward_kinematics(body, np.radians(again), root, rot)
+    legs_kp = [K[f"{s}_{j}"] for s in ("left", "right") for j in ("knee", "ankle", "foot")]
+    np.testing.assert_allclose(kp2[:, legs_kp], kp[:, legs_kp], atol=1e-6)
+    np.testing.assert_allclose(heels2, heels, atol=1e-6)
