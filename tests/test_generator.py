@@ -1,6 +1,7 @@
 """The parametric human and the motion generator."""
 from __future__ import annotations
 
+import itertools
 import json
 from argparse import ArgumentParser
 from pathlib import Path
@@ -168,3 +169,108 @@ def test_generate_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     m = load_motion(tmp_path / "lib" / doc["files"][0])
     assert m.fps == 30 and m.contacts is not None and m.meta["contacts"] == "file"
     assert json.loads((tmp_path / "lib" / "manifest.json").read_text())["seed"] == 5
+
+
+# Winter's segment mass fractions on the keypoint segments (child keypoint), head above the shoulders
+_MASS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "left_hand": 0.006, "right_elbow": 0.028,
+         "right_wrist": 0.016, "right_hand": 0.006, "left_knee": 0.100, "left_ankle": 0.0465, "left_foot": 0.0145,
+         "right_knee": 0.100, "right_ankle": 0.0465, "right_foot": 0.0145}
+
+
+def _gait(m) -> dict[str, float]:
+    """Gait figures over the steady part (2 s in from each end), from the keypoints, the contact labels and the
+    body's FK of the recorded angles (heel points)."""
+    kp = m.keypoints.astype(np.float64)
+    c = np.asarray(m.contacts, bool)
+    fps, n = m.fps, len(kp)
+    lo, hi = round(2 * fps), n - round(2 * fps)
+    com = np.zeros((n, 3))
+    for name, w in _MASS.items():
+        com += w * 0.5 * (kp[:, K[name]] + kp[:, PARENTS[K[name]]])
+    sh = 0.5 * (kp[:, K["left_shoulder"]] + kp[:, K["right_shoulder"]])
+    com = (com + 0.081 * (1.5 * sh - 0.5 * kp[:, K["torso"]])) / (sum(_MASS.values()) + 0.081)
+    onsets = [i for i in range(lo, hi) if c[i, 0] and not c[i - 1, 0]]
+    speed = np.linalg.norm(np.gradient(com[:, :2], axis=0), axis=1) * fps
+    ripple = max(speed[a:b].max() / speed[a:b].min() - 1 for a, b in itertools.pairwise(onsets))
+    period = round(np.median(np.diff(onsets)))
+    pel = kp[:, K["pelvis"], :2]
+    kern = np.ones(period) / period  # the stride-averaged path and its normal
+    path = np.stack([np.convolve(np.pad(pel[:, i], period, mode="edge"), kern, "same")[period:-period]
+                     for i in range(2)], 1)
+    tan = np.gradient(path, axis=0)
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    lateral = ((pel - path) * np.stack([-tan[:, 1], tan[:, 0]], 1)).sum(1)
+    sway = np.median([0.5 * np.ptp(lateral[a:b]) for a, b in itertools.pairwise(onsets)])
+    ypr = np.radians(m.meta["root_ypr_deg"].astype(np.float64))
+    _, heels = forward_kinematics(Body(**m.meta["body"]), np.radians(m.meta["joint_angles_deg"].astype(np.float64)),
+                                  m.meta["root_pos"].astype(np.float64), root_rotation(*ypr.T))
+    slips = []
+    for s, side in enumerate(("left", "right")):
+        pts = np.stack([kp[:, K[f"{side}_foot"]], heels[:, s]], 1)
+        low = pts[..., 2].argmin(1)
+        on = np.flatnonzero(c[lo:hi - 1, s] & c[lo + 1:hi, s]) + lo
+        slips.append(np.linalg.norm(pts[on + 1, low[on], :2] - pts[on, low[on], :2], axis=1) * fps)
+    both = c[lo:hi, 0] & c[lo:hi, 1]
+    return {"double_support": both.mean(), "ripple": ripple, "sway": sway, "slip": np.concatenate(slips).mean(),
+            "cycles": len(onsets) - 1, "cadence": 2 * fps / period}
+
+
+@pytest.mark.parametrize("kind", ["walk", "walk_turn"])
+@pytest.mark.parametrize("seed", [1, 4])
+def test_generated_walk_is_a_human_gait(kind: str, seed: int) -> None:
+    """Double support 10-30 % of the time, the CoM's speed within 25 % over each cycle, sway towards the stance
+    foot, stance feet that stay put, a human cadence."""
+    g = _gait(generate_clip(kind, seed=seed, duration=12.0))
+    assert g["cycles"] >= 5
+    assert 0.10 <= g["double_support"] <= 0.30, g
+    assert g["ripple"] < 0.25, g
+    assert g["sway"] > 0.01, g
+    assert g["slip"] < 0.01, g
+    assert 1.6 <= g["cadence"] <= 2.1, g
+
+
+def test_a_short_walk_is_in_stride() -> None:
+    """A walk shorter than WALK_MIN_S is the middle of a longer one: both feet swing within its first two seconds,
+    and the support feet stay put."""
+    from br_sdk.human.generator import WALK_MIN_S
+
+    m = generate_clip("walk", seed=0, duration=1.5)
+    assert m.num_frames / m.fps < WALK_MIN_S
+    assert (~m.contacts).any(axis=0).all()
+    feet = m.keypoints[:, [K["left_foot"], K["right_foot"]], :2].astype(np.float64)
+    both = m.contacts[1:] & m.contacts[:-1]
+    heels_down = np.diff(feet, axis=0)[both]  # a toe in the heel rocker moves, a flat or toe-rocking foot does not
+    assert np.median(np.linalg.norm(heels_down, axis=-1)) < 1e-4
+
+
+def test_leg_ik_inverts_the_body_fk() -> None:
+    """Random leg poses (walking's ranges: the foot never along the hip→ankle line, where the knee's axis is
+    undefined) through the body's FK: the ankle and the sole frame (heel → toe, sole → ankle) handed to the walk's
+    leg IK give angles whose FK puts knee, ankle, toe and heel back where they were."""
+    from br_sdk.human.generator import _leg_ik
+
+    rng = np.random.default_rng(0)
+    body = Body.from_height(1.7)
+    n = 200
+    ang = np.zeros((n, 27))
+    for p in ("l", "r"):
+        for name, (lo, hi) in {"hip_flex": (-15, 60), "hip_abd": (-15, 25), "hip_rot": (-25, 25), "knee": (5, 90),
+                               "ankle_dorsi": (-35, 25), "ankle_inv": (-15, 20)}.items():  # walking's ranges
+            ang[:, DOF_INDEX[f"{p}_{name}"]] = rng.uniform(lo, hi, n)
+    rot = root_rotation(rng.uniform(-3, 3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-0.2, 0.2, n))
+    root = rng.normal(size=(n, 3))
+    kp, heels = forward_kinematics(body, np.radians(ang), root, rot)
+    again = ang.copy()
+    for s, (side, p) in enumerate((("left", "l"), ("right", "r"))):
+        an, toe, heel = kp[:, K[f"{side}_ankle"]], kp[:, K[f"{side}_foot"]], heels[:, s]
+        x = (toe - heel) / np.linalg.norm(toe - heel, axis=1, keepdims=True)
+        sole = heel + (body.heel_back / (body.heel_back + body.foot_forward)) * (toe - heel)
+        z = (an - sole) / np.linalg.norm(an - sole, axis=1, keepdims=True)
+        r_foot = np.stack([x, np.cross(z, x), z], axis=2)
+        legs = _leg_ik(body, side, kp[:, K[f"{side}_hip"]], rot, an, r_foot)
+        for i, name in enumerate(("hip_flex", "hip_abd", "hip_rot", "knee", "ankle_dorsi", "ankle_inv")):
+            again[:, DOF_INDEX[f"{p}_{name}"]] = legs[:, i]
+    kp2, heels2 = forward_kinematics(body, np.radians(again), root, rot)
+    legs_kp = [K[f"{s}_{j}"] for s in ("left", "right") for j in ("knee", "ankle", "foot")]
+    np.testing.assert_allclose(kp2[:, legs_kp], kp[:, legs_kp], atol=1e-6)
+    np.testing.assert_allclose(heels2, heels, atol=1e-6)
