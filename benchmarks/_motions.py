@@ -32,3 +32,13 @@ def method_options(method: str, **kw) -> object:
     variant = "full" if "full" in parts else "distilled" if "distilled" in parts else "auto"
     return RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts, variant=variant,
                            plant_feet="noplant" not in parts, physics="physics" in parts, **kw)
+
+
+def run_and_execute(retargeter, emb, motion) -> tuple:
+    """``(robot motion, feasibility summary, execute_clips result)`` of one human motion by one
+    :class:`~br_sdk.retargeting.pipeline.Retargeter` (what bench_exec and bench_walkgen measure per motion)."""
+    from br_sdk.physics.feasibility import feasibility
+    from br_sdk.physics.tracker import execute_clips
+
+    rm, _ = retargeter.run(motion)
+    return rm, feasibility(rm, emb).summary(), execute_clips(rm, emb)

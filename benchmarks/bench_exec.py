@@ -30,14 +30,12 @@ KINDS = {"walk": 20.0, "walk_turn": 20.0, "squat": 12.0, "reach": 12.0}
 
 def main() -> int:
     import numpy as np
-    from _motions import SHARED_BVH, bvh_motions, method_options
+    from _motions import SHARED_BVH, bvh_motions, method_options, run_and_execute
 
     import br_sdk
     from br_sdk.evaluation.metrics import sole_speed, sole_tilt_deg, support_sole_metrics
     from br_sdk.human.contacts import relies_on_other_support
     from br_sdk.human.generator import generate_clip
-    from br_sdk.physics.feasibility import feasibility
-    from br_sdk.physics.tracker import execute_clips
     from br_sdk.retargeting.pipeline import Retargeter
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -55,9 +53,7 @@ def main() -> int:
         for method in args.methods:
             rt = Retargeter(emb, method_options(method))
             for name, motion in motions.items():
-                rm, _ = rt.run(motion)
-                fz = feasibility(rm, emb).summary()
-                ex = execute_clips(rm, emb)
+                rm, fz, ex = run_and_execute(rt, emb, motion)
                 soles = emb.soles(rm.root_pos, rm.root_quat, rm.dof_pos).astype(np.float64)
                 nl = emb.sole_counts[0]
                 support = rm.extras.get("support")

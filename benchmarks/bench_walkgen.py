@@ -140,11 +140,9 @@ def main() -> int:
             print(f"| {kind} | {seed} | {g.get('height_m', float('nan')):.2f} | "
                   + " | ".join(f"{g.get(k, float('nan')):.3f}" for k in keys) + " |", flush=True)
     if args.robots:
-        from _motions import method_options
+        from _motions import method_options, run_and_execute
 
         import br_sdk
-        from br_sdk.physics.feasibility import feasibility
-        from br_sdk.physics.tracker import execute_clips
         from br_sdk.retargeting.pipeline import Retargeter
 
         motions = {k: generate_clip(k, seed=args.seeds[0], duration=args.duration) for k in ("walk", "walk_turn")}
@@ -154,9 +152,7 @@ def main() -> int:
             for method in args.methods:
                 rt = Retargeter(emb, method_options(method))
                 for name, motion in motions.items():
-                    rm, _ = rt.run(motion)
-                    fz = feasibility(rm, emb).summary()
-                    ex = execute_clips(rm, emb)
+                    _, fz, ex = run_and_execute(rt, emb, motion)
                     clips = [f"{c['executed']}/{c['frames']}" + ("" if c["success"] else
                                                                  f" {c['failure']['reason']}") for c in ex["clips"]]
                     doc["robots"].append({"robot": robot, "method": method, "motion": name,
