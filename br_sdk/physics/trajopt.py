@@ -612,6 +612,42 @@ def _run_solver(p: _Problem, opt: TrajoptOptions, problem: Any, solver: Any, gue
 
 
 # ------------------------------------------------------------------------------------------------ the stage
+def _solve_windows(p: _Problem, opt: TrajoptOptions) -> tuple[list[np.ndarray], list[np.ndarray], list, list[dict],
+                                                              str]:
+    """Every window in turn (step 3 of the module docstring), each started from the previous one's state at its
+    commit knot and warm-started over the overlap: (xs [N + 1], us [N], the running datas [N], the windows' log,
+    "" or why the first failing window failed — the lists then stop there)."""
+    n = len(p.x_ref) - 1
+    win = max(2, round(opt.window_s / p.dt))
+    step = max(1, win - round(opt.overlap_s / p.dt))
+    xs_all: list[np.ndarray] = [p.x_ref[0]]
+    us_all: list[np.ndarray] = []
+    datas_all: list = []
+    windows: list[dict] = []
+    prev_xs: list[np.ndarray] | None = None
+    prev_us: list[np.ndarray] | None = None
+    reason = ""
+    start = 0
+    while start < n:
+        end = min(n, start + win)
+        commit = end if end == n else min(end, start + step)
+        tw = time.perf_counter()
+        for clip in (False, True):  # the second guess only where the first fails
+            problem, xs, us, info, reason = _solve_window(p, opt, xs_all[-1], start, end, prev_xs, prev_us, clip)
+            if not reason:
+                break
+        windows.append(info | {"seconds": round(time.perf_counter() - tw, 3)})
+        if reason:
+            break
+        keep = commit - start
+        xs_all += xs[1:keep + 1]
+        us_all += us[:keep]
+        datas_all += [problem.runningDatas[i] for i in range(keep)]
+        prev_xs, prev_us = xs[keep:], us[keep:]
+        start = commit
+    return xs_all, us_all, datas_all, windows, reason
+
+
 def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions | None = None,
              support: np.ndarray | None = None) -> TrajoptResult:
     """The dynamics-consistent version of a kinematic robot motion (module docstring).
@@ -647,35 +683,7 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
         raise BrSdkError(f"support has shape {list(support.shape)}, not [T, 2]", field="support")
     with omp_threads(opt.threads):
         p = _prepare(robot_motion, emb, rob, opt, floor, support)
-        n = len(p.x_ref) - 1
-        win = max(2, round(opt.window_s / p.dt))
-        step = max(1, win - round(opt.overlap_s / p.dt))
-        xs_all: list[np.ndarray] = [p.x_ref[0]]
-        us_all: list[np.ndarray] = []
-        datas_all: list = []
-        windows: list[dict] = []
-        prev_xs: list[np.ndarray] | None = None
-        prev_us: list[np.ndarray] | None = None
-        reason = ""
-        start = 0
-        while start < n:
-            end = min(n, start + win)
-            last = end == n
-            commit = end if last else min(end, start + step)
-            tw = time.perf_counter()
-            for clip in (False, True):  # the second guess only where the first fails
-                problem, xs, us, info, reason = _solve_window(p, opt, xs_all[-1], start, end, prev_xs, prev_us, clip)
-                if not reason:
-                    break
-            windows.append(info | {"seconds": round(time.perf_counter() - tw, 3)})
-            if reason:
-                break
-            keep = commit - start
-            xs_all += xs[1:keep + 1]
-            us_all += us[:keep]
-            datas_all += [problem.runningDatas[i] for i in range(keep)]
-            prev_xs, prev_us = xs[keep:], us[keep:]
-            start = commit
+        xs_all, us_all, datas_all, windows, reason = _solve_windows(p, opt)
     if reason:
         out = replace(robot_motion, extras=dict(robot_motion.extras) | {
             "support": support, "physics_ok": np.array(False)})
