@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_banded
@@ -287,197 +289,394 @@ def _walk_plan(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) ->
     5. **Legs** by :func:`_leg_ik` (a swing foot out of reach is drawn towards the hip); arms swing against the
        legs. The clip's ``root`` and ``contacts`` (stance phases, heel strike to toe-off) are the plan's: no
        grounding after the fact.
+
+    The steps, in order: :func:`_walk_params` (every random draw), :func:`_walk_path`, :func:`_walk_prints`,
+    :func:`_stance_feet`, :func:`_swing_feet`, :func:`_walk_pelvis` and :func:`_walk_fixed_point` (pelvis height
+    and place with the legs, :func:`_walk_angles`).
     """
-    t = c.t
+    p = _walk_params(c.t, rng, body, turning)
+    path = _walk_path(c.t, p)
+    prints = _walk_prints(p, path)
+    ankles, feet_rot, contacts = _stance_feet(c.t, p, body, prints)
+    swing_w = _swing_feet(c.t, p, body, prints, ankles, feet_rot)
+    pelvis = _walk_pelvis(c.t, p, path, body)
+    c.yaw, c.pitch, c.roll = pelvis.yaw, pelvis.pitch, pelvis.roll
+    c.root = _walk_fixed_point(c, p, body, pelvis, ankles, feet_rot, swing_w)
+    c.contacts = contacts
+
+
+@dataclass(frozen=True, eq=False)
+class _WalkParams:
+    """The drawn parameters of one walk (:func:`_walk_params`): metres, seconds, radians unless noted."""
+
+    fps: float  # frames per second of the clip
+    dur: float  # the clip's last time, s
+    ts: float  # step period (1 / cadence), s
+    beta: float  # stance, fraction of the gait cycle (two steps)
+    step_len: float  # m
+    speed: float  # along the path in stride, m/s
+    width: float  # each ankle's offset from the path, m
+    p_hs: float  # foot pitch at heel strike (toes up), rad
+    p_to: float  # foot pitch at toe-off (toes down), rad
+    t_heel: float  # heel strike → foot flat, s
+    t_toe: float  # heel off → toe-off, s
+    lift: float  # swing ankle lift above the straight line, m
+    sag: float  # the pelvis below the legs' reach, m
+    vertical_acc: float  # the pelvis' largest vertical acceleration, m/s²
+    back: float  # a print behind the pelvis at mid-stance, m
+    zmp_in: float  # the ZMP's lateral place on the stance foot, fraction of its offset
+    yaw_amp: float  # pelvis yaw amplitude, rad
+    roll_amp: float  # pelvis roll amplitude, rad
+    tilt: float  # pelvis anterior tilt, degrees
+    arm: np.ndarray  # [2] shoulder swing amplitude (left, right), degrees
+    base: np.ndarray  # [27] the standing pose under the walk (DOF_NAMES), degrees
+    spine_flex: float  # degrees
+    side1: float  # +1: the left foot steps first, −1: the right
+    t_s: float  # standing until then, s
+    n_steps: int  # steps before the closing one
+    rate: np.ndarray  # [T] turn rate, degrees/s (zeros when straight)
+
+
+def _walk_params(t: np.ndarray, rng: np.random.Generator, body: Body, turning: bool) -> _WalkParams:
+    """Step 1 of :func:`_walk_plan`: every random draw of a walk, all here, first and always in this order (the
+    same seed gives the same walk).
+
+    Args:
+        t: [T] the clip's times, seconds; rng: the clip's generator; body: the subject; turning: draw a turn rate.
+
+    Returns:
+        The parameters and the step timing they give.
+    """
     n = len(t)
-    fps = _fps(t)
     dur = float(t[-1]) if n > 1 else 1.0
     h = body.height
     cadence = rng.uniform(1.7, 2.0)  # steps per second
     ts = 1.0 / cadence
-    beta = rng.uniform(0.58, 0.62)  # stance, fraction of the gait cycle (two steps)
+    beta = rng.uniform(0.58, 0.62)
     step_len = rng.uniform(0.25, 0.31) * h
-    speed = step_len / ts
-    width = body.hip_width * rng.uniform(0.55, 0.85)  # each ankle's offset from the path
-    p_hs = np.radians(rng.uniform(10.0, 13.0))  # foot pitch at heel strike (toes up)
-    p_to = np.radians(rng.uniform(22.0, 32.0))  # at toe-off (toes down)
-    t_heel = rng.uniform(0.08, 0.12) * 2 * ts  # heel strike → foot flat
-    t_toe = rng.uniform(0.18, 0.24) * 2 * ts  # heel off → toe-off
-    lift = rng.uniform(0.035, 0.05) * h  # swing ankle lift above the straight line
-    sag = rng.uniform(0.003, 0.006) * h / 1.75  # the pelvis below the legs' reach, m
-    vertical_acc = rng.uniform(0.25, 0.35) * GRAVITY  # the pelvis' largest vertical acceleration, m/s²
-    back = rng.uniform(0.05, 0.10) * step_len  # a print behind the pelvis at mid-stance, m
-    zmp_in = rng.uniform(0.75, 0.95)  # the ZMP's lateral place on the stance foot, fraction of its offset
+    width = body.hip_width * rng.uniform(0.55, 0.85)
+    p_hs = np.radians(rng.uniform(10.0, 13.0))
+    p_to = np.radians(rng.uniform(22.0, 32.0))
+    t_heel = rng.uniform(0.08, 0.12) * 2 * ts
+    t_toe = rng.uniform(0.18, 0.24) * 2 * ts
+    lift = rng.uniform(0.035, 0.05) * h
+    sag = rng.uniform(0.003, 0.006) * h / 1.75
+    vertical_acc = rng.uniform(0.25, 0.35) * GRAVITY
+    back = rng.uniform(0.05, 0.10) * step_len
+    zmp_in = rng.uniform(0.75, 0.95)
     yaw_amp = np.radians(rng.uniform(2.0, 5.0))
     roll_amp = np.radians(rng.uniform(1.5, 3.5))
-    tilt = rng.uniform(3.0, 7.0)  # pelvis anterior tilt, degrees
+    tilt = rng.uniform(3.0, 7.0)
     arm = rng.uniform(12, 25, size=2)
     base = _neutral(rng)
     spine_flex = rng.uniform(2, 6) - tilt
-    side1 = 1.0 if rng.random() < 0.5 else -1.0  # +1: the left foot steps first
+    side1 = 1.0 if rng.random() < 0.5 else -1.0
     t_s = min(rng.uniform(0.4, 0.9), 0.1 * dur)
     tail = min(rng.uniform(0.5, 1.0), 0.1 * dur)
-    n_steps = max(0, int((dur - tail - t_s) / ts) - 1)  # steps before the closing one
     rate = smooth_noise(rng, t, 1, rng.uniform(25, 45), freq=(0.05, 0.2))[:, 0] if turning else np.zeros(n)
+    return _WalkParams(
+        fps=_fps(t), dur=dur, ts=ts, beta=beta, step_len=step_len, speed=step_len / ts, width=width, p_hs=p_hs,
+        p_to=p_to, t_heel=t_heel, t_toe=t_toe, lift=lift, sag=sag, vertical_acc=vertical_acc, back=back,
+        zmp_in=zmp_in, yaw_amp=yaw_amp, roll_amp=roll_amp, tilt=tilt, arm=arm, base=base, spine_flex=spine_flex,
+        side1=side1, t_s=t_s, n_steps=max(0, int((dur - tail - t_s) / ts) - 1), rate=rate)
 
-    # 1-2: timing, speed profile and path on a fine grid
-    n_total = n_steps + 1 if n_steps else 0  # with the closing step (none: standing only)
-    hs = t_s + ts * np.arange(1, n_total + 1) if n_total else np.array([t_s])  # heel strikes, steps 1 … N + 1
-    lo = hs - 2 * ts * (1 - beta)  # their lift-offs
-    mid = hs + beta * ts  # mid-stance
-    t_stop = mid[n_steps - 1] if n_steps else t_s
-    ramp = min(2 * ts, 0.5 * (t_stop - t_s)) if n_steps else 1.0
-    g = np.linspace(0.0, dur, max(2, int(dur * 500) + 1))
-    env_g = smoothstep((g - t_s) / ramp) * smoothstep((t_stop - g) / ramp) if n_steps else np.zeros(len(g))
-    psi_g = np.cumsum(np.interp(g, t, rate) * env_g) * (g[1] - g[0]) * np.pi / 180
-    vel = speed * env_g[:, None] * np.stack([np.cos(psi_g), np.sin(psi_g)], axis=1)
+
+@dataclass(frozen=True, eq=False)
+class _WalkPath:
+    """A walk's steps and the path its body follows, on a fine time grid (:func:`_walk_path`).
+
+    N is the number of steps with the closing one (0: standing only); the step-time arrays have max(N, 1) entries.
+    """
+
+    n_total: int  # N
+    sides: np.ndarray  # [N] +1 where step k is the left foot's, −1 the right's
+    hs: np.ndarray  # heel strikes, s (t_s alone when standing only)
+    lo: np.ndarray  # their lift-offs, s
+    mid: np.ndarray  # their mid-stances, s
+    g: np.ndarray  # [G] the grid, s
+    env_g: np.ndarray  # [G] the speed envelope: 0 standing, 1 in stride
+    psi_g: np.ndarray  # [G] heading, rad
+    xy_g: np.ndarray  # [G, 2] path point, m
+
+    def at(self, x: np.ndarray | float, col: np.ndarray) -> np.ndarray:
+        """A grid column ``col`` [G] at times x (seconds; linear interpolation), shaped like x."""
+        return np.interp(x, self.g, col)
+
+    def point(self, x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Path point [..., 2] (metres) and heading [...] (radians) at times x (seconds)."""
+        return np.stack([self.at(x, self.xy_g[:, 0]), self.at(x, self.xy_g[:, 1])], axis=-1), self.at(x, self.psi_g)
+
+
+def _normal(psi: np.ndarray | float) -> np.ndarray:
+    """The path's left normal [..., 2] for headings psi [...] (radians)."""
+    return np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
+
+
+def _walk_path(t: np.ndarray, p: _WalkParams) -> _WalkPath:
+    """Steps 1–2 of :func:`_walk_plan`: the step times, the speed profile (eased in after ``t_s`` and out towards
+    the last mid-stance) and the path it integrates to, heading turned by ``p.rate``.
+
+    Args:
+        t: [T] the clip's times, seconds; p: the walk's parameters.
+
+    Returns:
+        The steps and the path on a 500 Hz grid from 0 to the clip's end.
+    """
+    n_total = p.n_steps + 1 if p.n_steps else 0  # with the closing step (none: standing only)
+    hs = p.t_s + p.ts * np.arange(1, n_total + 1) if n_total else np.array([p.t_s])  # heel strikes, steps 1 … N
+    lo = hs - 2 * p.ts * (1 - p.beta)
+    mid = hs + p.beta * p.ts
+    t_stop = mid[p.n_steps - 1] if p.n_steps else p.t_s
+    ramp = min(2 * p.ts, 0.5 * (t_stop - p.t_s)) if p.n_steps else 1.0
+    g = np.linspace(0.0, p.dur, max(2, int(p.dur * 500) + 1))
+    env_g = smoothstep((g - p.t_s) / ramp) * smoothstep((t_stop - g) / ramp) if p.n_steps else np.zeros(len(g))
+    psi_g = np.cumsum(np.interp(g, t, p.rate) * env_g) * (g[1] - g[0]) * np.pi / 180
+    vel = p.speed * env_g[:, None] * np.stack([np.cos(psi_g), np.sin(psi_g)], axis=1)
     xy_g = np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (vel[1:] + vel[:-1]) * (g[1] - g[0]), axis=0)])
+    return _WalkPath(n_total=n_total, sides=p.side1 * (-1.0) ** np.arange(n_total), hs=hs, lo=lo, mid=mid, g=g,
+                     env_g=env_g, psi_g=psi_g, xy_g=xy_g)
 
-    def at(x: np.ndarray | float, col: np.ndarray) -> np.ndarray:
-        return np.interp(x, g, col)
 
-    def path(x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """Path point [.., 2] and heading at times x."""
-        return np.stack([at(x, xy_g[:, 0]), at(x, xy_g[:, 1])], axis=-1), at(x, psi_g)
+class _Print(NamedTuple):
+    """One footprint: where the ankle is while the foot lies flat, and when the foot is on the floor."""
 
-    def normal(psi: np.ndarray | float) -> np.ndarray:
-        return np.stack([-np.sin(psi), np.cos(psi)], axis=-1)
+    xy: np.ndarray  # [2] ankle, m
+    yaw: float  # heading, rad
+    start: float  # heel strike, s (−inf: on the floor from the start)
+    end: float  # toe-off, s (inf: on the floor to the end)
 
-    # 3: footprints (ankle xy when the foot is flat, heading) and stance intervals per foot
-    sides = side1 * (-1.0) ** np.arange(n_total)  # +1 left
-    prints: dict[float, list[tuple[np.ndarray, float, float, float]]] = {}  # side → [(xy, yaw, start, end)]
-    xy0, psi0 = path(0.0)
+
+def _walk_prints(p: _WalkParams, path: _WalkPath) -> dict[float, list[_Print]]:
+    """Step 3 of :func:`_walk_plan`, the footprints: each step lands where the pelvis will be at the middle of its
+    stance (a little behind it), ``p.width`` to its side, heading along the path; both feet start side by side.
+
+    Returns:
+        Per side (+1 left, −1 right) its prints in time order.
+    """
+    prints: dict[float, list[_Print]] = {}
+    xy0, psi0 = path.point(0.0)
     for sd in (1.0, -1.0):
-        prints[sd] = [(xy0 + sd * width * normal(psi0), float(psi0), -np.inf, np.inf)]
-    for k in range(n_total):
-        sd = sides[k]
-        m_k = mid[min(k, n_steps - 1)]
-        xy_k, psi_k = path(m_k)
-        xy_k = xy_k - back * at(m_k, env_g) * np.array([np.cos(psi_k), np.sin(psi_k)])
-        start = hs[k]
-        last = prints[sd][-1]
-        prints[sd][-1] = (last[0], last[1], last[2], lo[k])
-        prints[sd].append((xy_k + sd * width * normal(psi_k), float(psi_k), start, np.inf))
-    foot_len = body.heel_back + body.foot_forward
-    sole_back = np.array([body.heel_back, 0.0, body.ankle_height])  # ankle from the heel point, foot frame
-    sole_front = np.array([-body.foot_forward, 0.0, body.ankle_height])  # ankle from the toe point
+        prints[sd] = [_Print(xy0 + sd * p.width * _normal(psi0), float(psi0), -np.inf, np.inf)]
+    for k in range(path.n_total):
+        sd = path.sides[k]
+        m_k = path.mid[min(k, p.n_steps - 1)]
+        xy_k, psi_k = path.point(m_k)
+        xy_k = xy_k - p.back * path.at(m_k, path.env_g) * np.array([np.cos(psi_k), np.sin(psi_k)])
+        prints[sd][-1] = prints[sd][-1]._replace(end=path.lo[k])
+        prints[sd].append(_Print(xy_k + sd * p.width * _normal(psi_k), float(psi_k), path.hs[k], np.inf))
+    return prints
+
+
+def _heel_toe(xy: np.ndarray, yaw: float, body: Body) -> tuple[np.ndarray, np.ndarray]:
+    """The heel and toe points [3] (metres, on the floor) of a flat foot whose ankle is over xy [2] m, heading
+    yaw (radians)."""
+    fwd = np.array([np.cos(yaw), np.sin(yaw)])
+    heel = np.append(xy - body.heel_back * fwd, 0.0)
+    return heel, heel + np.append((body.heel_back + body.foot_forward) * fwd, 0.0)
+
+
+def _sole_offsets(body: Body) -> tuple[np.ndarray, np.ndarray]:
+    """The ankle [3] from the heel point and from the toe point, in the foot frame, metres."""
+    return (np.array([body.heel_back, 0.0, body.ankle_height]),
+            np.array([-body.foot_forward, 0.0, body.ankle_height]))
+
+
+def _stance_feet(t: np.ndarray, p: _WalkParams, body: Body,
+                 prints: dict[float, list[_Print]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 3 of :func:`_walk_plan`, the stance feet: each rolls over its heel (heel strike, toes up), lies flat,
+    then rolls over its toes (toe-off), each rocker turning about the sole point on the floor (which stays put).
+
+    Args:
+        t: [T] seconds; p: the parameters; body: the subject; prints: :func:`_walk_prints`.
+
+    Returns:
+        ankles [2, T, 3] m and foot orientations [2, T, 3, 3] (left, right; set in stance, zero in swing) and the
+        contacts [T, 2] bool (stance: heel strike to toe-off).
+    """
+    n = len(t)
+    sole_back, sole_front = _sole_offsets(body)
     ankles, feet_rot, contacts = np.zeros((2, n, 3)), np.zeros((2, n, 3, 3)), np.zeros((n, 2), dtype=bool)
-    swing_w = np.zeros((2, n))  # 1 in mid-swing, 0 at lift-off and touch-down
     for f, sd in enumerate((1.0, -1.0)):
         pr = prints[sd]
         for j, (xy, yaw, start, end) in enumerate(pr):
             m = (t >= start) & (t < end) if np.isfinite(end) else t >= start
             contacts[m, f] = True
             tm = t[m]
-            fwd = np.array([np.cos(yaw), np.sin(yaw)])
-            prev = pr[j - 1][0] if j > 0 else xy
-            nxt = pr[j + 1][0] if j + 1 < len(pr) else xy
-            scale_hs = min(1.0, np.linalg.norm(xy - prev) / step_len)
-            scale_to = min(1.0, np.linalg.norm(nxt - xy) / step_len)
+            prev = pr[j - 1].xy if j > 0 else xy
+            nxt = pr[j + 1].xy if j + 1 < len(pr) else xy
+            scale_hs = min(1.0, float(np.linalg.norm(xy - prev)) / p.step_len)
+            scale_to = min(1.0, float(np.linalg.norm(nxt - xy)) / p.step_len)
             pitch = np.zeros(len(tm))
             if np.isfinite(start):  # heel rocker
-                u = (tm - start) / t_heel
-                pitch += scale_hs * p_hs * (1 - _s3(u)) * (u < 1)
+                u = (tm - start) / p.t_heel
+                pitch += scale_hs * p.p_hs * (1 - _s3(u)) * (u < 1)
             if np.isfinite(end):  # toe rocker
-                u = (tm - (end - t_toe)) / t_toe
-                pitch -= scale_to * p_to * _s3(u) * (u > 0)
+                u = (tm - (end - p.t_toe)) / p.t_toe
+                pitch -= scale_to * p.p_to * _s3(u) * (u > 0)
             rot = _foot_rot(np.full(len(tm), yaw), pitch)
-            heel = np.append(xy - body.heel_back * fwd, 0.0)
-            toe = heel + np.append(foot_len * fwd, 0.0)
+            heel, toe = _heel_toe(xy, yaw, body)
             an = np.where((pitch > 0)[:, None], heel + np.einsum("tij,j->ti", rot, sole_back),
                           toe + np.einsum("tij,j->ti", rot, sole_front))
             ankles[f, m], feet_rot[f, m] = an, rot
-        for j in range(1, len(pr)):  # swings: from print j-1's toe-off to print j's heel strike
-            t0, t1 = pr[j - 1][3], pr[j][2]
+    return ankles, feet_rot, contacts
+
+
+def _swing_ends(a: _Print, b: _Print, p: _WalkParams,
+                body: Body) -> tuple[tuple[np.ndarray, float, float], tuple[np.ndarray, float, float]]:
+    """The poses a swing from print a to print b leaves (a's toe-off) and takes (b's heel strike): each the ankle
+    [3] m, the foot's yaw and pitch (radians), as the stance rockers have them there."""
+    sole_back, sole_front = _sole_offsets(body)
+    scale = min(1.0, float(np.linalg.norm(b.xy - a.xy)) / p.step_len)
+    _, toe = _heel_toe(a.xy, a.yaw, body)
+    pch_a = -p.p_to * scale
+    rot_a = _foot_rot(np.array([a.yaw]), np.array([pch_a]))[0]
+    heel, _ = _heel_toe(b.xy, b.yaw, body)
+    pch_b = p.p_hs * scale
+    rot_b = _foot_rot(np.array([b.yaw]), np.array([pch_b]))[0]
+    return (toe + rot_a @ sole_front, a.yaw, pch_a), (heel + rot_b @ sole_back, b.yaw, pch_b)
+
+
+def _swing_feet(t: np.ndarray, p: _WalkParams, body: Body, prints: dict[float, list[_Print]],
+                ankles: np.ndarray, feet_rot: np.ndarray) -> np.ndarray:
+    """Step 3 of :func:`_walk_plan`, the swing feet: from one print's toe-off to the next one's heel strike
+    (a late quintic progression), lifted ``p.lift`` above the straight line and more where a sole point would
+    come within 1 cm of the floor.
+
+    Args:
+        t: [T] seconds; p, body, prints: as :func:`_stance_feet`; ankles [2, T, 3] m and feet_rot [2, T, 3, 3]:
+            :func:`_stance_feet`'s, filled in here in the swing frames.
+
+    Returns:
+        [2, T] the swing weight: 1 in mid-swing, 0 at lift-off, touch-down and in stance.
+    """
+    swing_w = np.zeros((2, len(t)))
+    for f, sd in enumerate((1.0, -1.0)):
+        pr = prints[sd]
+        for j in range(1, len(pr)):
+            t0, t1 = pr[j - 1].end, pr[j].start
             m = (t >= t0) & (t < t1)
             if not m.any():
                 continue
             u = (t[m] - t0) / (t1 - t0)
             q = smoothstep(u ** 1.4)  # late: the foot reaches its landing place as the body comes over it
-            ends = []
-            for tt in (t0, t1):  # the poses the rockers leave and take: evaluate them at the ends
-                (xy_a, yaw_a, _, _), tgt = (pr[j - 1], "to") if tt == t0 else (pr[j], "hs")
-                fwd = np.array([np.cos(yaw_a), np.sin(yaw_a)])
-                heel = np.append(xy_a - body.heel_back * fwd, 0.0)
-                if tgt == "to":
-                    pch = -p_to * min(1.0, np.linalg.norm(pr[j][0] - xy_a) / step_len)
-                    rot = _foot_rot(np.array([yaw_a]), np.array([pch]))[0]
-                    ends.append((heel + np.append(foot_len * fwd, 0.0) + rot @ sole_front, yaw_a, pch))
-                else:
-                    pch = p_hs * min(1.0, np.linalg.norm(xy_a - pr[j - 1][0]) / step_len)
-                    rot = _foot_rot(np.array([yaw_a]), np.array([pch]))[0]
-                    ends.append((heel + rot @ sole_back, yaw_a, pch))
-            (a0, y0, p0), (a1, y1, p1) = ends
+            (a0, y0, p0), (a1, y1, p1) = _swing_ends(pr[j - 1], pr[j], p, body)
             pitch = p0 + (p1 - p0) * q
             rot = _foot_rot(y0 + (y1 - y0) * q, pitch)
             an = a0 + (a1 - a0) * q[:, None]
-            an[:, 2] += lift * u * u * (1 - u) ** 3 / 0.03456  # highest at 40 % of the swing
+            an[:, 2] += p.lift * u * u * (1 - u) ** 3 / 0.03456  # highest at 40 % of the swing
             # keep the sole clear of the floor: lift more where a sole point would touch it
             low = np.minimum(np.einsum("tij,j->ti", rot, [body.foot_forward, 0.0, -body.ankle_height])[:, 2],
                              np.einsum("tij,j->ti", rot, [-body.heel_back, 0.0, -body.ankle_height])[:, 2])
             an[:, 2] += np.maximum(0.0, 0.01 - (an[:, 2] + low)).max() * u * u * (1 - u) ** 3 / 0.03456
             ankles[f, m], feet_rot[f, m] = an, rot
             swing_w[f, m] = smoothstep(u / 0.25) * smoothstep((1 - u) / 0.15)
+    return swing_w
 
-    # 4: pelvis
-    env = np.interp(t, g, env_g)
-    xy, psi = path(t)
+
+@dataclass(frozen=True, eq=False)
+class _WalkPelvis:
+    """The pelvis' planned path, orientation and gait phase (:func:`_walk_pelvis`); its height comes later."""
+
+    env: np.ndarray  # [T] the speed envelope
+    phase: dict[float, np.ndarray]  # side (+1 left) → [T] hip-forward phase of that leg, rad
+    yaw: np.ndarray  # [T] rad
+    pitch: np.ndarray  # [T] rad
+    roll: np.ndarray  # [T] rad
+    r_root: np.ndarray  # [T, 3, 3] pelvis orientation
+    plan: np.ndarray  # [T, 2] where the body's CoM goes, m
+    hips: list[np.ndarray]  # (left, right) [T, 3] hip joint from the pelvis, world axes, m
+
+
+def _walk_pelvis(t: np.ndarray, p: _WalkParams, path: _WalkPath, body: Body) -> _WalkPelvis:
+    """Step 4 of :func:`_walk_plan`, the pelvis sideways and its orientation: the CoM's lateral offset from the
+    path is a linear inverted pendulum over a ZMP that rests under the stance foot and crosses to the other in
+    each double support; yaw, roll and pitch swing a few degrees with the gait.
+
+    Args:
+        t: [T] seconds; p: the parameters; path: :func:`_walk_path`; body: the subject.
+    """
+    n = len(t)
+    env = np.interp(t, path.g, path.env_g)
+    xy, psi = path.point(t)
     zmp = np.zeros(n)
-    knots_t, knots_v = [0.0, t_s], [0.0, 0.0]
-    for k in range(n_total):  # single support on the other foot from lift-off to heel strike
-        knots_t += [lo[k], hs[k]]
-        knots_v += [-sides[k] * width * zmp_in] * 2
-    if n_steps:
-        knots_t += [hs[-1] + (2 * beta - 1) * ts + 0.5 * ts]
+    knots_t, knots_v = [0.0, p.t_s], [0.0, 0.0]
+    for k in range(path.n_total):  # single support on the other foot from lift-off to heel strike
+        knots_t += [path.lo[k], path.hs[k]]
+        knots_v += [-path.sides[k] * p.width * p.zmp_in] * 2
+    if p.n_steps:
+        knots_t += [path.hs[-1] + (2 * p.beta - 1) * p.ts + 0.5 * p.ts]
         knots_v += [0.0]
         zmp = np.interp(t, knots_t, knots_v)
-    lateral = _lipm_lateral(zmp, fps, 0.53 * h)
-    phase_1 = np.pi / 2 + np.pi * (t - hs[0]) / ts  # hip-forward phase of the first stepping foot
-    phase = {1.0: phase_1 if side1 > 0 else phase_1 + np.pi}
+    lateral = _lipm_lateral(zmp, p.fps, 0.53 * body.height)
+    phase_1 = np.pi / 2 + np.pi * (t - path.hs[0]) / p.ts  # hip-forward phase of the first stepping foot
+    phase = {1.0: phase_1 if p.side1 > 0 else phase_1 + np.pi}
     phase[-1.0] = phase[1.0] + np.pi
-    yaw = psi - env * yaw_amp * np.sin(phase[1.0])
-    roll = env * roll_amp * np.cos(phase[1.0] - np.pi / 2 - beta * np.pi)
-    pitch = np.radians(tilt + env * 1.0 * np.cos(2 * (phase[1.0] - np.pi / 2 - beta * np.pi)))
+    yaw = psi - env * p.yaw_amp * np.sin(phase[1.0])
+    roll = env * p.roll_amp * np.cos(phase[1.0] - np.pi / 2 - p.beta * np.pi)
+    pitch = np.radians(p.tilt + env * 1.0 * np.cos(2 * (phase[1.0] - np.pi / 2 - p.beta * np.pi)))
     r_root = root_rotation(yaw, pitch, roll)
-    plan = xy + lateral[:, None] * normal(psi)  # where the CoM goes
     hips = [np.einsum("tij,j->ti", r_root, [0.0, sd * body.hip_width, -body.hip_down]) for sd in (1.0, -1.0)]
-    root = np.zeros((n, 3))
-    root[:, :2] = plan
-    c.yaw, c.pitch, c.roll = yaw, pitch, roll
+    return _WalkPelvis(env=env, phase=phase, yaw=yaw, pitch=pitch, roll=roll, r_root=r_root,
+                       plan=xy + lateral[:, None] * _normal(psi), hips=hips)
+
+
+def _walk_angles(c: _Clip, p: _WalkParams, body: Body, pelvis: _WalkPelvis, root: np.ndarray, ankles: np.ndarray,
+                 feet_rot: np.ndarray, swing_w: np.ndarray, reach: float) -> None:
+    """Step 5 of :func:`_walk_plan`: ``c.angles`` [T, 27] degrees for the pelvis at ``root`` [T, 3] m: the legs by
+    :func:`_leg_ik` (a swing foot beyond ``reach`` m of its hip drawn towards it), the arms swinging against the
+    legs, the spine following the pelvis."""
+    env, phase = pelvis.env, pelvis.phase
+    c.angles[:] = p.base
+    for f, (s, sd) in enumerate((("l", 1.0), ("r", -1.0))):
+        hip = root + pelvis.hips[f]
+        d = ankles[f] - hip  # a swing foot out of reach comes nearer the hip (smoothly)
+        dn = np.linalg.norm(d, axis=1)
+        near = soft_clip(dn, 0.0, reach, margin=0.06) / dn
+        target = hip + d * (1 + swing_w[f] * (near - 1))[:, None]
+        legs = _leg_ik(body, "left" if sd > 0 else "right", hip, pelvis.r_root, target, feet_rot[f])
+        for i, name in enumerate(("hip_flex", "hip_abd", "hip_rot", "knee", "ankle_dorsi", "ankle_inv")):
+            c.angles[:, DOF_INDEX[f"{s}_{name}"]] = legs[:, i]
+        ph = phase[sd]
+        c.angles[:, DOF_INDEX[f"{s}_shoulder_flex"]] = -env * p.arm[f] * np.sin(ph) + 3.0
+        c.angles[:, DOF_INDEX[f"{s}_elbow"]] += env * (10.0 + 10.0 * np.maximum(0.0, -np.sin(ph)))
+    c.angles[:, DOF_INDEX["spine_twist"]] = (np.degrees(env * p.yaw_amp * np.sin(phase[1.0]))
+                                             + env * 3.0 * np.sin(phase[1.0]))
+    c.angles[:, DOF_INDEX["spine_flex"]] = p.spine_flex
+    c.angles[:, DOF_INDEX["spine_lat"]] = 0.8 * np.degrees(pelvis.roll)
+
+
+def _walk_fixed_point(c: _Clip, p: _WalkParams, body: Body, pelvis: _WalkPelvis, ankles: np.ndarray,
+                      feet_rot: np.ndarray, swing_w: np.ndarray) -> np.ndarray:
+    """Steps 4–5 of :func:`_walk_plan`, the pelvis and the legs together: the pelvis as high as the support legs
+    reach (knee bent 4° at least) under a bounded vertical acceleration (:func:`_highest_below`), and placed
+    where it puts the body's CoM on ``pelvis.plan`` once the legs and arms (:func:`_walk_angles`, which sets
+    ``c.angles``) add their ripple: a few fixed-point rounds.
+
+    Args:
+        c: the clip; p, body, pelvis: as above; ankles [2, T, 3] m, feet_rot [2, T, 3, 3], swing_w [2, T]: the
+            feet (:func:`_stance_feet`, :func:`_swing_feet`).
+
+    Returns:
+        [T, 3] the pelvis, metres.
+    """
+    hips, fps = pelvis.hips, p.fps
+    root = np.zeros((len(c.t), 3))
+    root[:, :2] = pelvis.plan
     reach = np.sqrt(body.thigh ** 2 + body.shank ** 2 + 2 * body.thigh * body.shank * np.cos(np.radians(4.0)))
     for it in range(7):  # the pelvis where it puts the body's CoM on the plan: the legs and arms move the CoM
         allowed = np.min([np.where(swing_w[f] < 1 - 1e-6, ankles[f, :, 2] - hips[f][:, 2] + np.sqrt(
             np.maximum(reach ** 2 - ((root[:, :2] + hips[f][:, :2] - ankles[f, :, :2]) ** 2).sum(1), 0.0)), np.inf)
             for f in (0, 1)], axis=0)  # the highest pelvis the support legs reach
-        z = _highest_below(allowed - sag, fps, vertical_acc)
-        root[:, 2] = z
-        # 5: legs and the rest of the body
-        c.angles[:] = base
-        for f, (p, sd) in enumerate((("l", 1.0), ("r", -1.0))):
-            hip = root + hips[f]
-            d = ankles[f] - hip  # a swing foot out of reach comes nearer the hip (smoothly)
-            dn = np.linalg.norm(d, axis=1)
-            near = soft_clip(dn, 0.0, reach, margin=0.06) / dn
-            target = hip + d * (1 + swing_w[f] * (near - 1))[:, None]
-            legs = _leg_ik(body, "left" if sd > 0 else "right", hip, r_root, target, feet_rot[f])
-            for i, name in enumerate(("hip_flex", "hip_abd", "hip_rot", "knee", "ankle_dorsi", "ankle_inv")):
-                c.angles[:, DOF_INDEX[f"{p}_{name}"]] = legs[:, i]
-            ph = phase[sd]
-            c.angles[:, DOF_INDEX[f"{p}_shoulder_flex"]] = -env * arm[f] * np.sin(ph) + 3.0
-            c.angles[:, DOF_INDEX[f"{p}_elbow"]] += env * (10.0 + 10.0 * np.maximum(0.0, -np.sin(ph)))
-        c.angles[:, DOF_INDEX["spine_twist"]] = np.degrees(env * yaw_amp * np.sin(phase[1.0])) + env * 3.0 * np.sin(
-            phase[1.0])
-        c.angles[:, DOF_INDEX["spine_flex"]] = spine_flex
-        c.angles[:, DOF_INDEX["spine_lat"]] = 0.8 * np.degrees(roll)
+        root[:, 2] = _highest_below(allowed - p.sag, fps, p.vertical_acc)
+        _walk_angles(c, p, body, pelvis, root, ankles, feet_rot, swing_w, reach)
         if it < 6:
-            kp, _ = forward_kinematics(body, np.radians(c.angles), root, r_root)
+            kp, _ = forward_kinematics(body, np.radians(c.angles), root, pelvis.r_root)
             off = _segment_com(kp)[:, :2] - root[:, :2]
-            w = max(1, round(2 * ts * fps))  # its ripple only: the stride-averaged offset stays
+            w = max(1, round(2 * p.ts * fps))  # its ripple only: the stride-averaged offset stays
             off -= np.stack([np.convolve(np.pad(off[:, i], w, mode="edge"), np.ones(w) / w, "same")[w:-w]
                              for i in range(2)], axis=1)
-            root[:, :2] = plan - off
-    c.root = root
-    c.contacts = contacts
+            root[:, :2] = pelvis.plan - off
+    return root
 
 
 _MASS_FRACTIONS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "left_hand": 0.006, "right_elbow": 0.028,
