@@ -488,13 +488,7 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
     n_workers = default_workers() if workers is None else int(workers)
     if n_workers < 1:
         raise BrSdkError(f"at least 1 worker, got {n_workers}", field="workers")
-    record = run_record(given) if given is not None else run_record(robot=emb, options=opt, units=units, fps=fps,
-                                                                    fill_gaps=fill_gaps)
-    if given is not None:
-        record = json.dumps(json.loads(record) | {"units": units, "fps": fps, "fill_gaps": fill_gaps},
-                            sort_keys=True)
-    if body_model is not None:
-        record = json.dumps(json.loads(record) | {"body_model": str(body_model)}, sort_keys=True)
+    record = _job_record(given, emb, opt, units=units, fps=fps, fill_gaps=fill_gaps, body_model=body_model)
     recipe = Recipe(spec=emb.spec, spec_file=emb.spec_file, trust=_trust(emb), spec_sha256=emb.spec_sha256,
                     options=_worker_options(opt, emb), record=record, units=units, fps=fps, max_frames=max_frames,
                     fill_gaps=fill_gaps, body_model=None if body_model is None else str(body_model), metrics=metrics,
@@ -520,6 +514,20 @@ def run_folder(src: Path, out: Path | None, robot: Embodiment | str | Retargeter
     finally:
         log.close()
     return _finish(src, out, files, rows, redone, done.frames, t0, backend, n_workers, report)
+
+
+def _job_record(given: Retargeter | None, emb: Embodiment, opt: RetargetOptions, *, units: str | float | None,
+                fps: float | None, fill_gaps: bool, body_model: str | Path | None) -> str:
+    """The run record (:func:`~br_sdk.retargeting.pipeline.run_record`, canonical JSON) each output of the job stores:
+    what a rerun compares, with how inputs load (and the body-model folder when one is given)."""
+    if given is None:
+        record = run_record(robot=emb, options=opt, units=units, fps=fps, fill_gaps=fill_gaps)
+    else:
+        record = json.dumps(json.loads(run_record(given)) | {"units": units, "fps": fps, "fill_gaps": fill_gaps},
+                            sort_keys=True)
+    if body_model is not None:
+        record = json.dumps(json.loads(record) | {"body_model": str(body_model)}, sort_keys=True)
+    return record
 
 
 def _plan(src: Path, out: Path | None, files: list[Path], old: dict[str, dict], recipe: Recipe, overwrite: bool
