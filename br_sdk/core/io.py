@@ -4,7 +4,13 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import zipfile
+import zlib
 from pathlib import Path
+
+import numpy as np
+
+from br_sdk.core.errors import MotionError
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
@@ -43,3 +49,15 @@ def finite_or_none(v: object) -> object:
     if hasattr(v, "dtype") and getattr(v, "ndim", None) == 0 and v.dtype.kind == "f" and not math.isfinite(float(v)):
         return None
     return v
+
+
+def open_npz(path: Path, what: str, fix: str) -> np.lib.npyio.NpzFile:
+    """``np.load(path, allow_pickle=False)`` of an ``.npz`` archive (use it in a ``with``): an unreadable, damaged or
+    non-archive file (a bare ``.npy``) is a :class:`MotionError` "cannot read {what}" naming the file and ``fix``."""
+    try:
+        d = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        raise MotionError(f"cannot read {what} ({e})", file=path, fix=fix) from None
+    if not hasattr(d, "files"):
+        raise MotionError("not an npz archive", file=path, fix=fix)
+    return d

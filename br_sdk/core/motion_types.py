@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from br_sdk.core.errors import MotionError
-from br_sdk.core.io import atomic_write_bytes
+from br_sdk.core.io import atomic_write_bytes, open_npz
 
 FPS_RANGE = (1.0, 1000.0)
 """Frame rates (frames per second) a human motion may have, as stored and as asked for: outside it a file is refused
@@ -256,13 +256,7 @@ class RobotMotion:
         exception."""
         path = Path(path)
         damaged = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
-        try:
-            d = np.load(path, allow_pickle=False)
-        except damaged as e:
-            raise MotionError(f"cannot read robot motion ({e})", file=path,
-                              fix="a robot motion .npz as br-sdk retarget writes it; retarget again") from None
-        if not hasattr(d, "files"):
-            raise MotionError("not an npz archive", file=path, fix="a robot motion .npz as br-sdk retarget writes it")
+        d = open_npz(path, "robot motion", "a robot motion .npz as br-sdk retarget writes it; retarget again")
         with d:
             need = ("root_pos", "root_quat", "dof_pos", "fps", "joint_names", "robot")
             missing = [k for k in need if k not in d.files]

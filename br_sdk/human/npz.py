@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from br_sdk.core.errors import MotionError
-from br_sdk.core.io import atomic_write_bytes
+from br_sdk.core.io import atomic_write_bytes, open_npz
 from br_sdk.core.keypoints import KEYPOINTS
 from br_sdk.core.motion_types import MAX_FRAMES, HumanMotion
 from br_sdk.human.skeletons import HAND_FROM_FOREARM, JOINT_SKELETONS, extrapolate_hand, pelvis_at_hip_centre
@@ -287,13 +287,8 @@ def read_motion_npz(path: str | Path, *, up: str | None = None, max_frames: int 
     """
     path = Path(path)
     header = read_npz_header(path, max_frames=max_frames)
-    try:
-        d = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise MotionError(f"cannot read motion npz ({e})", file=path,
-                          fix="a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps'") from None
-    if not hasattr(d, "files"):
-        raise MotionError("not an npz archive", file=path, fix="save with numpy.savez")
+    d = open_npz(path, "motion npz", "a motion npz holds 'keypoints' + 'fps' or 'joints' + 'skeleton' + 'fps' "
+                 "(numpy.savez)")
     with d:
         files = set(d.files)
         meta: dict = {}
