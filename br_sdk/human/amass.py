@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from br_sdk.core.errors import MotionError
+from br_sdk.core.io import open_npz
 from br_sdk.human.npz import RawNpzMotion, joints_to_keypoints, to_z_up
 
 BODY_MODELS_ENV = "BR_SDK_BODY_MODELS"
@@ -199,10 +200,7 @@ def read_amass(path: str | Path, *, body_model_dir: str | Path | None = None,
         MotionError: missing fields, bad shapes, an unknown ``poses`` width, or no usable body model.
     """
     path = Path(path)
-    try:
-        d = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise MotionError(f"cannot read AMASS npz ({e})", file=path) from None
+    d = open_npz(path, "AMASS npz", "an AMASS npz holds poses, betas, trans, mocap_framerate, gender")
     try:
         with d:
             files = set(d.files)
