@@ -327,7 +327,7 @@ def derivatives(model: mujoco.MjModel, qpos: np.ndarray, fps: float, *, window_s
 
 
 @contextmanager
-def _inverse_model(emb: Embodiment) -> Iterator[mujoco.MjModel]:
+def inverse_model(emb: Embodiment) -> Iterator[mujoco.MjModel]:
     """``emb.model`` with contacts and joint limits disabled for the duration (restored after)."""
     model = emb.model
     saved = int(model.opt.disableflags)
@@ -340,7 +340,7 @@ def _inverse_model(emb: Embodiment) -> Iterator[mujoco.MjModel]:
 
 def inverse_dynamics(emb: Embodiment, qpos: np.ndarray, qvel: np.ndarray, qacc: np.ndarray) -> np.ndarray:
     """[T, nv] ``qfrc_inverse`` of ``mj_inverse`` with contacts and joint limits disabled (step 2)."""
-    with _inverse_model(emb) as model:
+    with inverse_model(emb) as model:
         data = mujoco.MjData(model)
         out = np.empty((len(qpos), model.nv))
         for i in range(len(qpos)):
@@ -482,7 +482,7 @@ def _dynamics(emb: Embodiment, qpos: np.ndarray, fps: float, window_s: float
     offsets = np.array([off for _, off in emb.sole_points()], dtype=np.float64)
     root = emb.root_body
     t, p_count = len(qpos), len(bodies)
-    with _inverse_model(emb) as model:
+    with inverse_model(emb) as model:
         nv = model.nv
         qvel, qacc = derivatives(model, qpos, fps, window_s=window_s)
         data = mujoco.MjData(model)

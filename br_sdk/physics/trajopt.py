@@ -56,7 +56,7 @@ from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.rotations import wxyz_to_matrix
 from br_sdk.human.contacts import clean_runs, runs
 from br_sdk.physics.contacts import foot_contacts, schedule_from_points, sole_trajectories
-from br_sdk.physics.feasibility import MU_DEFAULT, derivatives, effort_limits
+from br_sdk.physics.feasibility import MU_DEFAULT, derivatives, effort_limits, inverse_model
 from br_sdk.physics.pin_model import (
     PhysicsExtraError,
     PinRobot,
@@ -762,10 +762,7 @@ def inverse_dynamics_check(emb: Embodiment, result: TrajoptResult) -> DynamicsCh
         raise BrSdkError("the stage failed: there are no torques to check", field="physics", fix=result.reason)
     rob = build_pin_robot(emb)
     pin = import_pinocchio()
-    model = emb.model
-    saved = int(model.opt.disableflags)
-    model.opt.disableflags = saved | int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
-    try:
+    with inverse_model(emb) as model:
         data = mujoco.MjData(model)
         pdata = rob.model.createData()
         n = len(result.torque)
@@ -797,8 +794,6 @@ def inverse_dynamics_check(emb: Embodiment, result: TrajoptResult) -> DynamicsCh
             rm[j] = np.linalg.norm(r[3:6]) / (rob.weight * rob.leg_length)
             jr[j] = float((np.abs(r[6:]) / effort).max(initial=0.0))
             tr[j] = float((np.abs(result.torque[j]) / effort).max(initial=0.0))
-    finally:
-        model.opt.disableflags = saved
     return DynamicsCheck(residual_force=rf, residual_moment=rm, joint_residual=jr, torque_ratio=tr)
 
 
