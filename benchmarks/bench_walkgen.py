@@ -31,27 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-# Winter's segment mass fractions, on the keypoint segments (child keypoint → fraction); the head and neck ride
-# with the torso→shoulders segment
-_MASS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "left_hand": 0.006, "right_elbow": 0.028,
-         "right_wrist": 0.016, "right_hand": 0.006, "left_knee": 0.100, "left_ankle": 0.0465, "left_foot": 0.0145,
-         "right_knee": 0.100, "right_ankle": 0.0465, "right_foot": 0.0145}
-_HEAD = 0.081
-
-
-def segment_com(kp: np.ndarray) -> np.ndarray:
-    """[T, 18, 3] keypoints → [T, 3] CoM of the segments' midpoints weighted by mass fraction."""
-    from br_sdk.core.keypoints import KEYPOINT_INDEX as K
-    from br_sdk.core.keypoints import PARENTS
-
-    com = np.zeros((len(kp), 3))
-    for name, w in _MASS.items():
-        j = K[name]
-        com += w * 0.5 * (kp[:, j] + kp[:, PARENTS[j]])
-    shoulders = 0.5 * (kp[:, K["left_shoulder"]] + kp[:, K["right_shoulder"]])
-    com += _HEAD * (shoulders + 0.5 * (shoulders - kp[:, K["torso"]]))
-    return com / (sum(_MASS.values()) + _HEAD)
-
 
 def gait_metrics(m, margin_s: float = 2.0) -> dict:
     """Gait figures of a generated walk (module docstring) from its keypoints, contacts and recorded FK inputs."""
@@ -71,6 +50,8 @@ def gait_metrics(m, margin_s: float = 2.0) -> dict:
     onsets = [i for i in range(max(lo, 1), hi) if left[i] and not left[i - 1]]
     out: dict = {"cycles": max(len(onsets) - 1, 0)}
     pel = kp[:, K["pelvis"]]
+    from br_sdk.human.generator import segment_com
+
     com = segment_com(kp)
     if len(onsets) < 3:
         return out

@@ -280,7 +280,7 @@ def _walk_plan(c: _Clip, rng: np.random.Generator, body: Body, turning: bool) ->
        flat, then rolls over its toes (heel off, toe-off): each rocker turns about the sole point on the floor,
        so that point does not move. A swing foot goes from the toe-off pose to the next heel strike (quintic
        progression, lifted clear of the floor).
-    4. **Pelvis.** The body's CoM (:func:`_segment_com`) follows the path, sideways a linear inverted pendulum
+    4. **Pelvis.** The body's CoM (:func:`segment_com`) follows the path, sideways a linear inverted pendulum
        over a ZMP that rests under the stance foot and crosses to the other in each double support (sway towards
        the stance foot at half the step frequency); the pelvis is placed where it puts the CoM there, taking up
        the ripple the swinging legs and arms add (a few fixed-point rounds). Up and down: the highest path under
@@ -671,7 +671,7 @@ def _walk_fixed_point(c: _Clip, p: _WalkParams, body: Body, pelvis: _WalkPelvis,
         _walk_angles(c, p, body, pelvis, root, ankles, feet_rot, swing_w, reach)
         if it < 6:
             kp, _ = forward_kinematics(body, np.radians(c.angles), root, pelvis.r_root)
-            off = _segment_com(kp)[:, :2] - root[:, :2]
+            off = segment_com(kp)[:, :2] - root[:, :2]
             w = max(1, round(2 * p.ts * fps))  # its ripple only: the stride-averaged offset stays
             off -= np.stack([np.convolve(np.pad(off[:, i], w, mode="edge"), np.ones(w) / w, "same")[w:-w]
                              for i in range(2)], axis=1)
@@ -686,7 +686,7 @@ _MASS_FRACTIONS = {"torso": 0.497, "left_elbow": 0.028, "left_wrist": 0.016, "le
 shoulders."""
 
 
-def _segment_com(kp: np.ndarray) -> np.ndarray:
+def segment_com(kp: np.ndarray) -> np.ndarray:
     """[T, 18, 3] keypoints → [T, 3] the body's CoM: segment midpoints weighted by :data:`_MASS_FRACTIONS`."""
     com = np.zeros((len(kp), 3))
     for name, w in _MASS_FRACTIONS.items():
