@@ -595,10 +595,12 @@ def repair_backwards(ik: IKSolver, y: np.ndarray, qpos: np.ndarray, fps: float, 
                 met = True
                 break
             q_next = q
-        first = min(back) if back else 0
+        if not back:
+            continue
+        first = min(back)
         joins = met or first == 0 or bool(np.all(  # the frame before the re-solved ones steps within the limits
             np.abs(back[first][0][7:] - qpos[first - 1, 7:])[ik.has_velocity] <= ik.velocity[ik.has_velocity] / fps))
-        if not back or not joins:
+        if not joins:
             continue
         frames = sorted(back)
         forward = sum(ik.keypoint_cost(y[t], qpos[t]) for t in frames)
