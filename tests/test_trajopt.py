@@ -133,6 +133,7 @@ def test_standing_pose_stays_put_and_carries_its_weight(g1, standing):
     assert res.motion.joint_torque.shape == (ref.num_frames, g1.dof)
     assert res.motion.contact_force.shape == (ref.num_frames, 2, 6)
     assert res.limits.ok and res.limits.torque_ratio_max < 1
+    assert res.deviation["keypoint_p90_mm"] <= 1.0 and res.deviation["root_max_m"] <= 1e-3
 
 
 def test_floating_reference_comes_back_to_the_floor(g1):
@@ -147,6 +148,21 @@ def test_floating_reference_comes_back_to_the_floor(g1):
     np.testing.assert_allclose(soles[..., 2], 0.0, atol=3e-3)
     weight = float(g1.model.body_subtreemass[0]) * 9.81
     np.testing.assert_allclose(res.wrench[..., 2].sum(1), weight, rtol=0.05)
+
+
+def test_feet_stay_on_the_floor_on_a_robot_without_ankle_roll():
+    """H1's legs have five joints, so its contacts are damped (``contact_damping``): standing 2 s, the supporting soles
+    stay within 2 mm of the floor and the root within 5 mm of the reference (with the damping of before, 0.5 / m, and
+    Baumgarte gains of 4 g / L, the robot sank 6.5 cm while the stage reported success)."""
+    try:
+        h1 = br_sdk.get_robot("unitree_h1")
+    except AssetError as e:
+        pytest.skip(f"unitree_h1: description not available here ({e.problem})")
+    ref = _standing(h1, seconds=2.0)
+    res = trajopt.optimise(ref, h1)
+    assert res.ok, res.reason
+    assert res.limits.support_height_max <= 2e-3
+    np.testing.assert_allclose(res.motion.root_pos, ref.root_pos, atol=5e-3)
 
 
 def test_inverse_dynamics_of_the_output_closes_without_help(g1, standing):
@@ -205,6 +221,7 @@ def test_short_walk_is_dynamically_consistent(g1):
     assert check["residual_force_p95"] <= 0.05 and check["residual_moment_p95"] <= 0.05
     assert check["torque_ratio_max"] <= 1.0 + 1e-6
     assert res.limits.torque_ratio_max <= 1.0 + 1e-6
+    assert res.limits.swing_depth_max <= 5e-3, "a swinging sole went below the floor"
     assert res.motion.extras["physics_ok"]
 
 
@@ -285,3 +302,19 @@ def test_cli_retarget_physics_json(capsys, g1, tmp_path):
     motion = RobotMotion.load(out)
     assert bool(motion.extras["physics_ok"]) == ph["ok"]
     assert (motion.joint_torque is not None) == ph["ok"]
+
+
+def test_deviation_by_hand(g1):
+    """The deviation figures of a motion against itself moved 2 cm up and with one joint turned: the root differs by
+    0.02 m, the root-relative keypoint error is what that joint moves (computed here from the keypoints directly)."""
+    ref = _standing(g1, seconds=0.2)
+    moved = RobotMotion(ref.root_pos + np.float32([0, 0, 0.02]), ref.root_quat, ref.dof_pos.copy(), ref.fps,
+                        ref.joint_names, ref.robot, ref.spec_sha256)
+    elbow = next(i for i, n in enumerate(g1.joint_names) if "elbow" in n)
+    moved.dof_pos[:, elbow] += 0.3
+    dev = trajopt.deviation(moved, ref, g1)
+    assert dev["root_max_m"] == pytest.approx(0.02, abs=1e-6)
+    ka, kb = g1.keypoints(moved.root_pos, moved.root_quat, moved.dof_pos), g1.keypoints(ref.root_pos, ref.root_quat,
+                                                                                      ref.dof_pos)
+    by_hand = 1000.0 * np.linalg.norm((ka - ka[:, :1]) - (kb - kb[:, :1]), axis=-1).mean(-1)[0]
+    assert by_hand > 5.0 and dev["keypoint_median_mm"] == pytest.approx(by_hand, abs=0.06)

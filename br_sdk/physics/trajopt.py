@@ -100,7 +100,9 @@ class TrajoptOptions:
         gap_tol: the largest dynamics gap (state-space norm) a window's solution may keep.
         drift_tol: where the capped solve leaves gaps, its local policy is rolled out through the dynamics (gap-free
             by construction); the rollout is kept when its root stays within this many L of the solver's.
-        contact_gains: (kp, kd) of the contacts' Baumgarte stabilisation, in units of g / L and sqrt(g / L).
+        contact_gains: (kp, kd) of the contacts' Baumgarte stabilisation, in units of g / L and sqrt(g / L)
+            (critically damped at about 6.3 √(g / L): a sole that lands 2 cm off its placement is back within
+            about 0.3 s; with the 4 g / L of before, soles stayed centimetres below the floor after a fast landing).
         contact_damping: damping of J M⁻¹ Jᵀ in the contact dynamics, times 1 / m, on robots with fewer than six
             joints between the root and a foot (e.g. no ankle roll: two flat feet make J M⁻¹ Jᵀ singular and squeeze
             each other with tens of kN); the equations of motion still hold exactly with the forces it gives, but the
@@ -114,6 +116,8 @@ class TrajoptOptions:
         sigma_swing: swing-foot placement tolerance, in L (position) and rad (orientation, the same number).
         sigma_touchdown: touch-down placement tolerance, in L (and rad).
         sigma_limit: joint range / speed barrier tolerance, in rad (and rad/s · sqrt(L / g)).
+        sigma_floor: tolerance, in L, of the barrier that keeps a foot that does not support (swing, touch-down)
+            from going below the floor: ½ (depth / (σ L))² on its sole frame's height.
         terminal_factor: the terminal state cost's weight relative to one running knot's (× window knots).
     """
 
@@ -129,8 +133,8 @@ class TrajoptOptions:
     touchdown_s: float = 0.04
     gap_tol: float = 1e-3
     drift_tol: float = 0.05
-    contact_gains: tuple[float, float] = (4.0, 4.0)
-    contact_damping: float = 0.5
+    contact_gains: tuple[float, float] = (40.0, 12.6)
+    contact_damping: float = 0.02
     sigma_root_pos: float = 0.1
     sigma_root_rot: float = 0.2
     sigma_joint: float = 0.1
@@ -140,6 +144,7 @@ class TrajoptOptions:
     sigma_swing: float = 0.05
     sigma_touchdown: float = 0.005
     sigma_limit: float = 0.01
+    sigma_floor: float = 0.0005
     terminal_factor: float = 0.1
 
     def check(self) -> None:
@@ -173,6 +178,9 @@ class LimitReport:
         normal_force_min: the smallest normal force of a supporting sole ÷ m·g (< 0: the ground pulls).
         friction_ratio_max: the worst tangential ÷ (μ × normal) force of a supporting sole carrying more than 1 % of
             the weight (μ of the wrench cone).
+        support_height_max: m, the worst |height| of a supporting sole frame above or below the floor (the contacts
+            hold it at its placement on z = 0 only as fast as their Baumgarte gains bring it back).
+        swing_depth_max: m, how far a sole frame that does not support goes below the floor (0: never).
     """
 
     range_excess_max: float
@@ -181,6 +189,8 @@ class LimitReport:
     torque_ratio_max: float
     normal_force_min: float = 0.0
     friction_ratio_max: float = 0.0
+    support_height_max: float = 0.0
+    swing_depth_max: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -213,6 +223,7 @@ class TrajoptResult:
             with other processes' load).
         floor: m, the reference's floor height that was moved to z = 0.
         options: the options used.
+        deviation: how far the output is from the kinematic reference (:func:`deviation`; zeros when not ok).
     """
 
     motion: RobotMotion
@@ -230,6 +241,7 @@ class TrajoptResult:
     floor: float
     options: TrajoptOptions = field(default_factory=TrajoptOptions)
     cpu_seconds: float = 0.0
+    deviation: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
         """JSON-ready: ok, reason, seconds, seconds per second of motion, knots, windows, limits, options."""
@@ -241,7 +253,8 @@ class TrajoptResult:
                 "threads": self.options.threads, "max_iters": self.options.max_iters,
                 "retry_iters": self.options.retry_iters,
                 "support_frames": self.motion.extras["support"].sum(0).tolist(),
-                "windows": self.windows, "limits": asdict(self.limits) if self.limits else None}
+                "windows": self.windows, "limits": asdict(self.limits) if self.limits else None,
+                "deviation": self.deviation}
 
 
 # ------------------------------------------------------------------------------------------------ threads
@@ -330,6 +343,10 @@ class _Problem:
     contact_damping: float
 
 
+FLOOR_LB, FLOOR_UB = np.array([-1e3, -1e3, 0.0]), np.full(3, 1e3)
+"""m: bounds of a sole frame's world position under the floor barrier (only its height is bounded, below by 0)."""
+
+
 def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str, np.ndarray]:
     """Activation weights of every cost, 1/σ² (1/σ for the joint-limit barrier, whose activation squares its
     weights), made dimensionless by m, L and sqrt(L / g)."""
@@ -343,6 +360,7 @@ def _weights(rob: PinRobot, opt: TrajoptOptions, effort: np.ndarray) -> dict[str
     return {"state": 1.0 / sx**2, "torque": 1.0 / (opt.sigma_torque * effort) ** 2,
             "wrench": np.array([1.0 / (opt.sigma_wrench * rob.weight) ** 2]),
             "swing": 1.0 / place(opt.sigma_swing) ** 2, "touchdown": 1.0 / place(opt.sigma_touchdown) ** 2,
+            "floor": np.array([1.0 / (opt.sigma_floor * length) ** 2]),
             "touchdown_vel": 1.0 / np.concatenate([np.full(3, 0.1 * lin_v), np.full(3, 0.1 * ang_v)]) ** 2,
             # crocoddyl's weighted barrier squares its weights (a = ½‖w ⊙ excess‖²): 1/σ here is 1/σ² there
             "limit": 1.0 / np.concatenate([np.full(6, 1.0), np.full(d, opt.sigma_limit), np.full(6, 1.0),
@@ -454,7 +472,11 @@ def _knot_model(p: _Problem, j: int, opt: TrajoptOptions, terminal: bool, window
                 costs.addCost(f"cone_{name}", croc.CostModelResidual(
                     state, croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(cone.lb, cone.ub)),
                     croc.ResidualModelContactWrenchCone(state, sole.frame, cone, nu, True)), float(w["wrench"][0]))
-        elif p.touchdown[j, s] and p.contact_ref[s][j] is not None:
+            continue
+        costs.addCost(f"floor_{name}", croc.CostModelResidual(  # a foot in the air stays above the floor
+            state, croc.ActivationModelQuadraticBarrier(croc.ActivationBounds(FLOOR_LB, FLOOR_UB)),
+            croc.ResidualModelFrameTranslation(state, sole.frame, np.zeros(3), nu)), float(w["floor"][0]))
+        if p.touchdown[j, s] and p.contact_ref[s][j] is not None:
             costs.addCost(f"touchdown_{name}", croc.CostModelResidual(
                 state, croc.ActivationModelWeightedQuad(w["touchdown"]),
                 croc.ResidualModelFramePlacement(state, sole.frame, p.contact_ref[s][j], nu)), 1.0)
@@ -529,6 +551,12 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
     vel = np.where(np.isfinite(lim.velocity) & (lim.velocity > 0), lim.velocity, np.inf)
     speed = np.abs(qvel[:, 6:]) / vel
     loaded = support & (wrench[..., 2] > 0.01 * p.rob.weight)
+    pin = import_pinocchio()
+    data = p.rob.model.createData()
+    height = np.empty((len(support), 2))
+    for j, q in enumerate(q_from_mujoco(qpos[:len(support)])):
+        pin.framesForwardKinematics(p.rob.model, data, q)
+        height[j] = [data.oMf[sole.frame].translation[2] for sole in p.rob.soles]
     return LimitReport(range_excess_max=float(excess.max(initial=0.0)),
                        range_frames=int((excess > 1e-3).any(axis=1).sum()),
                        speed_ratio_max=float(speed.max(initial=0.0)),
@@ -536,7 +564,9 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
                        normal_force_min=float(wrench[..., 2][support].min(initial=np.inf)) / p.rob.weight
                        if support.any() else 0.0,
                        friction_ratio_max=float((np.linalg.norm(wrench[..., :2], axis=-1) / (p.mu * np.maximum(
-                           wrench[..., 2], 1e-9)))[loaded].max(initial=0.0)))
+                           wrench[..., 2], 1e-9)))[loaded].max(initial=0.0)),
+                       support_height_max=float(np.abs(height[support]).max(initial=0.0)),
+                       swing_depth_max=float(np.maximum(-height[~support], 0.0).max(initial=0.0)))
 
 
 def _solve_window(p: _Problem, opt: TrajoptOptions, x0: np.ndarray, start: int, end: int,
@@ -711,14 +741,27 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
                       extras=dict(robot_motion.extras) | {"qvel": qvel[frames].astype(np.float32),
                                                           "support": support, "physics_ok": np.array(True)},
                       joint_torque=tau_f, contact_force=wr_f)
+    reference = replace(robot_motion, root_pos=robot_motion.root_pos - np.float32([0.0, 0.0, floor]))
     return TrajoptResult(motion=out, ok=True, reason="", dt=p.dt, qpos=qpos, qvel=qvel, torque=torque,
                          wrench=wrench, support=p.support, windows=windows,
                          limits=_limit_report(qpos, qvel, torque, wrench, p.support[:-1], emb, p),
                          seconds=time.perf_counter() - t0, floor=floor, options=opt,
-                         cpu_seconds=time.process_time() - c0)
+                         cpu_seconds=time.process_time() - c0, deviation=deviation(out, reference, emb))
 
 
 # ------------------------------------------------------------------------------------------------ check
+def deviation(motion: RobotMotion, reference: RobotMotion, emb: Embodiment) -> dict:
+    """How far ``motion`` is from ``reference`` (same frames): ``keypoint_p90_mm`` and ``keypoint_median_mm``, the
+    per-frame mean distance of the 18 keypoints relative to the pelvis keypoint (root-relative, no rotation removed),
+    its 90th percentile and median over frames; ``root_max_m``, the largest root position difference."""
+    ka = emb.keypoints(motion.root_pos, motion.root_quat, motion.dof_pos)
+    kb = emb.keypoints(reference.root_pos, reference.root_quat, reference.dof_pos)
+    err = 1000.0 * np.linalg.norm((ka - ka[:, :1]) - (kb - kb[:, :1]), axis=-1).mean(-1)
+    return {"keypoint_p90_mm": round(float(np.percentile(err, 90)), 1),
+            "keypoint_median_mm": round(float(np.median(err)), 1),
+            "root_max_m": round(float(np.linalg.norm(motion.root_pos - reference.root_pos, axis=1).max()), 4)}
+
+
 @dataclass
 class DynamicsCheck:
     """MuJoCo's inverse dynamics of a solution (:func:`inverse_dynamics_check`), per knot interval.
