@@ -1,7 +1,10 @@
 """Errors that users see: one line naming the file, the field and the fix."""
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterable
 from pathlib import Path
+from types import ModuleType
 
 
 class BrSdkError(Exception):
@@ -38,3 +41,28 @@ class RegistryError(BrSdkError):
 
 class MotionError(BrSdkError):
     """A motion file is malformed (shape, NaNs, unknown skeleton, ...)."""
+
+
+def require_module(name: str, error: BrSdkError) -> ModuleType:
+    """The module ``name`` (an optional dependency), or ``error`` raised (naming the extra that installs it) when it
+    cannot be imported."""
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        raise error from None
+
+
+def check_positive(options: object, names: Iterable[str], error: type[BrSdkError] = BrSdkError) -> None:
+    """Refuse the first of the attributes ``names`` of ``options`` that is not > 0 (NaN included):
+    ``error("NAME must be > 0, got VALUE", field=NAME)``."""
+    for name in names:
+        if not getattr(options, name) > 0:
+            raise error(f"{name} must be > 0, got {getattr(options, name)}", field=name)
+
+
+def check_nonnegative(options: object, names: Iterable[str], error: type[BrSdkError] = BrSdkError) -> None:
+    """Refuse the first of the attributes ``names`` of ``options`` that is not ≥ 0 (NaN included):
+    ``error("NAME must be ≥ 0, got VALUE", field=NAME)``."""
+    for name in names:
+        if not getattr(options, name) >= 0:
+            raise error(f"{name} must be ≥ 0, got {getattr(options, name)}", field=name)

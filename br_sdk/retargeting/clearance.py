@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError, check_nonnegative
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.rotations import wxyz_to_matrix
 from br_sdk.core.timeseries import blocks, smooth
@@ -88,10 +88,8 @@ class ClearanceOptions:
 
     def check(self) -> None:
         """Refuse out-of-range settings, naming the field."""
-        for name in ("fix_depth", "allowed_depth", "regularisation", "smoothing_s", "lift_smoothing_s", "max_step",
-                     "max_push"):
-            if not getattr(self, name) >= 0:
-                raise BrSdkError(f"{name} must be ≥ 0, got {getattr(self, name)}", field=name)
+        check_nonnegative(self, ("fix_depth", "allowed_depth", "regularisation", "smoothing_s", "lift_smoothing_s",
+                                 "max_step", "max_push"))
         if self.allowed_depth > self.fix_depth:
             raise BrSdkError("allowed_depth must not exceed fix_depth", field="allowed_depth",
                              fix=f"e.g. allowed_depth={self.fix_depth / 3:g}")

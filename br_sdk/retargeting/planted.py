@@ -47,7 +47,7 @@ import mujoco
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
-from br_sdk.core.errors import MotionError
+from br_sdk.core.errors import MotionError, check_nonnegative, check_positive
 from br_sdk.core.keypoints import KEYPOINT_INDEX, SIDES
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import wxyz_to_matrix
@@ -98,12 +98,8 @@ class PlantOptions:
 
     def check(self) -> None:
         """Refuse out-of-range settings, naming the field."""
-        for name in ("support_speed", "min_phase_s"):
-            if not getattr(self, name) > 0:
-                raise MotionError(f"{name} must be > 0, got {getattr(self, name)}", field=name)
-        for name in ("blend_s", "root_smoothing_s"):
-            if not getattr(self, name) >= 0:
-                raise MotionError(f"{name} must be ≥ 0, got {getattr(self, name)}", field=name)
+        check_positive(self, ("support_speed", "min_phase_s"), MotionError)
+        check_nonnegative(self, ("blend_s", "root_smoothing_s"), MotionError)
         if self.iters < 1 or self.rounds < 1:
             raise MotionError(f"iters and rounds must be ≥ 1, got {self.iters}, {self.rounds}", field="iters",
                               fix="e.g. iters=10, rounds=3")
