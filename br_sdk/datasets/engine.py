@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError, require_module
 from br_sdk.core.io import atomic_write_bytes, atomic_write_text, finite_or_none
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.datasets.manifest import MANIFEST, manifest_text, read_manifest
@@ -373,11 +373,7 @@ def _lost(task: ClipTask, why: str) -> dict:
 
 def import_ray() -> Any:
     """Ray, or the one-line error naming the extra to install."""
-    try:
-        import ray
-    except ImportError:
-        raise BrSdkError("Ray is not installed", field="ray", fix="pip install 'br-sdk[ray]'") from None
-    return ray
+    return require_module("ray", BrSdkError("Ray is not installed", field="ray", fix="pip install 'br-sdk[ray]'"))
 
 
 def _ray(recipe: Recipe, tasks: list[ClipTask], address: str | None) -> Iterator[tuple[dict, bytes | None]]:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError, require_module
 from br_sdk.core.keypoints import PARENTS
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.evaluation.render import GHOST_RGBA, HUMAN_RGBA, beside, camera_right
@@ -129,11 +129,8 @@ def prepare(motion: RobotMotion, emb: Embodiment | str | None = None, human: Hum
 
 def require_viser():
     """The ``viser`` module, or a :class:`ViewerError` naming the extra that installs it."""
-    try:
-        import viser
-    except ImportError:
-        raise ViewerError("the viewer needs viser", field="view", fix='pip install "br-sdk[view]"') from None
-    return viser
+    return require_module("viser", ViewerError("the viewer needs viser", field="view",
+                                               fix='pip install "br-sdk[view]"'))
 
 
 class _RobotNodes:
