@@ -112,12 +112,22 @@ def detect_contacts(keypoints: np.ndarray, fps: float, *, height_threshold: floa
         on = ((heights < height_threshold) & (speed < speed_threshold)).any(axis=1)
         keep = ((heights < height_threshold + release_height)
                 & (speed < release_speed_factor * speed_threshold)).any(axis=1)
-        state = False
-        raw = np.zeros(t, dtype=bool)
-        for i in range(t):
-            state = bool(on[i] or (state and keep[i]))
-            raw[i] = state
-        out[:, s] = clean_runs(raw, min_frames)
+        out[:, s] = clean_runs(_hysteresis(on, keep), min_frames)
+    return out
+
+
+def _hysteresis(on: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """bool [T]: a latch that turns on at a frame where ``on`` holds and stays on while ``keep`` holds.
+
+    Args:
+        on: bool [T], the frames that switch it on.
+        keep: bool [T], the frames that keep it on once on (usually a looser test than ``on``).
+    """
+    state = False
+    out = np.zeros(len(on), dtype=bool)
+    for i in range(len(on)):
+        state = bool(on[i] or (state and keep[i]))
+        out[i] = state
     return out
 
 
@@ -160,12 +170,7 @@ def support_schedule(motion: HumanMotion, keypoints: np.ndarray | None = None, *
     for f in range(contacts.shape[1]):
         on = contacts[:, f] & (speed[:, f] < support_speed)
         keep = contacts[:, f] & (speed[:, f] < release_speed_factor * support_speed)
-        state = False
-        raw = np.zeros(len(kp), bool)
-        for i in range(len(kp)):
-            state = bool(on[i] or (state and keep[i]))
-            raw[i] = state
-        out[:, f] = debounce(raw, min_frames)
+        out[:, f] = debounce(_hysteresis(on, keep), min_frames)
     return out
 
 
