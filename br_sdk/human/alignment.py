@@ -81,10 +81,16 @@ def robot_lengths_array(robot_lengths: Sequence[float] | np.ndarray | Mapping[st
             raise MotionError(f"robot lengths: missing {missing}, unknown {unknown}", field="robot_lengths",
                               fix=f"key the lengths by {', '.join(LINK_NAMES)}")
         return np.array([float(robot_lengths[n]) for n in LINK_NAMES])
-    arr = np.asarray(robot_lengths, dtype=np.float64)
+    return _lengths(robot_lengths, "robot")
+
+
+def _lengths(lengths: Sequence[float] | np.ndarray, who: str) -> np.ndarray:
+    """``lengths`` as float64 [17] (metres, one a link of LINK_NAMES); another shape is a MotionError naming
+    ``{who}_lengths`` (``who``: "robot" or "human")."""
+    arr = np.asarray(lengths, dtype=np.float64)
     if arr.shape != (NUM_LINKS,):
-        raise MotionError(f"robot lengths must have shape [{NUM_LINKS}], got {list(arr.shape)}",
-                          field="robot_lengths")
+        raise MotionError(f"{who} lengths must have shape [{NUM_LINKS}], got {list(arr.shape)}",
+                          field=f"{who}_lengths")
     return arr
 
 
@@ -110,10 +116,7 @@ def align_morphology(keypoints: np.ndarray, robot_lengths: Sequence[float] | np.
 def _proportioned(a: np.ndarray, lr: np.ndarray, lh: np.ndarray, root: np.ndarray) -> np.ndarray:
     """Eq. 4 from a given root trajectory: ``y_0 = root``, ``y_j = y_π(j) + (ℓr_j / ℓh_j)(a_j − a_π(j))``, float64
     [..., 18, 3]; a zero-length human link is a MotionError."""
-    lh = np.asarray(lh, dtype=np.float64)
-    if lh.shape != (NUM_LINKS,):
-        raise MotionError(f"human lengths must have shape [{NUM_LINKS}], got {list(lh.shape)}",
-                          field="human_lengths")
+    lh = _lengths(lh, "human")
     short = [LINK_NAMES[i] for i in np.flatnonzero(~(lh > MIN_LINK_LENGTH))]
     if short:
         raise MotionError(f"human link(s) {', '.join(short)} have zero length; they cannot be scaled",
