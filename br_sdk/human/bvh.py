@@ -124,25 +124,25 @@ class _Tokens:
             self.pos -= 1
             raise self.error(f"expected {word!r}, found {tok!r}")
 
-    def number(self, field: str) -> float:
-        """The next token as a finite float of magnitude at most :data:`MAX_ABS_VALUE`."""
+    def _next_float(self) -> tuple[str, float]:
+        """The next token and its value as a float (NaN when it is not a number)."""
         tok = self.next()
         try:
-            value = float(tok)
+            return tok, float(tok)
         except ValueError:
-            value = None
-        if value is None or not math.isfinite(value) or abs(value) > MAX_ABS_VALUE:
+            return tok, float("nan")
+
+    def number(self, field: str) -> float:
+        """The next token as a finite float of magnitude at most :data:`MAX_ABS_VALUE`."""
+        tok, value = self._next_float()
+        if not math.isfinite(value) or abs(value) > MAX_ABS_VALUE:
             self.pos -= 1
             raise self.error(f"expected a finite number (|x| <= {MAX_ABS_VALUE:g}), found {tok!r}", field=field)
         return value
 
     def count(self, field: str, most: int) -> int:
         """The next token as an integer in ``0..most``."""
-        tok = self.next()
-        try:
-            value = float(tok)
-        except ValueError:
-            value = float("nan")
+        tok, value = self._next_float()
         if not (math.isfinite(value) and value == int(value) and 0 <= value <= most):
             self.pos -= 1
             raise self.error(f"expected a whole number from 0 to {most}, found {tok!r}", field=field,
