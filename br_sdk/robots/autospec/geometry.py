@@ -5,6 +5,7 @@ root orientation under study (identity until the robot's facing is known). Lengt
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import cached_property
 
 import mujoco
@@ -120,20 +121,20 @@ class ZeroPose:
         return next(x for x in self.ancestors(b) if x in anc)
 
     def subtree(self, b: int) -> list[int]:
-        out, stack = [], [b]
-        while stack:
-            x = stack.pop()
-            out.append(x)
-            stack += self.children[x]
-        return out
+        """``b`` and all its descendants."""
+        return self._descendants(b, lambda c: True)
 
     def segment(self, b: int) -> list[int]:
         """``b`` and the descendants rigidly attached to it (no movable joint in between)."""
+        return self._descendants(b, lambda c: not self.body_joints(c))
+
+    def _descendants(self, b: int, follow: Callable[[int], bool]) -> list[int]:
+        """``b`` and the descendants reached from it through the child bodies ``follow`` accepts (depth first)."""
         out, stack = [], [b]
         while stack:
             x = stack.pop()
             out.append(x)
-            stack += [c for c in self.children[x] if not self.body_joints(c)]
+            stack += [c for c in self.children[x] if follow(c)]
         return out
 
     def segment_head(self, b: int) -> int:
