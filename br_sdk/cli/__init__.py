@@ -17,7 +17,8 @@ import json
 import os
 import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
@@ -59,6 +60,30 @@ def _jsonable(o: object) -> object:
     if isinstance(o, np.generic):
         return o.item()
     return str(o)
+
+
+@contextmanager
+def progress_bar(total: int, desc: str, *, show: bool = True, unit: str = "frame",
+                 smoothing: float = 0.3) -> Iterator[Callable[[int], object] | None]:
+    """A tqdm bar on stderr while the block runs, when ``show`` and stderr is a terminal: yields its ``update`` (the
+    ``progress`` callback of the library call; None without a bar) and closes the bar when the block ends.
+
+    Args:
+        total: the bar's full count (``unit`` s: frames, clips).
+        desc: the text before the bar.
+        show: False for no bar (e.g. with ``--json``).
+        smoothing: tqdm's rate smoothing (0: the mean rate, 1: the latest).
+    """
+    if not (show and sys.stderr.isatty()):
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit=unit, file=sys.stderr, desc=desc, smoothing=smoothing)
+    try:
+        yield bar.update
+    finally:
+        bar.close()
 
 
 def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None, own_files: tuple = ()) -> str:

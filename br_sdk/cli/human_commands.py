@@ -4,23 +4,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
 
 
-def _progress_bar(total: int, enabled: bool):
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="frame", file=sys.stderr, desc="generate")
-
-
 def run_generate(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk generate``."""
+    from br_sdk.cli import progress_bar
     from br_sdk.human.library import write_library
 
     if not (math.isfinite(args.minutes) and args.minutes > 0):
@@ -35,13 +27,9 @@ def run_generate(args: argparse.Namespace) -> int:
     except OSError as e:
         raise BrSdkError(f"cannot create the directory ({e.strerror})", file=out, field="--out") from None
     total = round(args.minutes * 60 * args.fps)
-    bar = _progress_bar(total, not args.json and sys.stderr.isatty())
     start = time.perf_counter()
-    try:
-        files = write_library(out, args.minutes, seed=args.seed, fps=args.fps, progress=bar.update if bar else None)
-    finally:
-        if bar is not None:
-            bar.close()
+    with progress_bar(total, "generate", show=not args.json) as progress:
+        files = write_library(out, args.minutes, seed=args.seed, fps=args.fps, progress=progress)
     elapsed = time.perf_counter() - start
     frames = sum(f["frames"] for f in files)
     if args.json:

@@ -13,7 +13,6 @@ as a ghost).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -39,6 +38,7 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_playback(args: argparse.Namespace) -> int:
+    from br_sdk.cli import progress_bar
     from br_sdk.core.motion_types import RobotMotion
     from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_check, render_video
     from br_sdk.robots.motion_checks import check_robot
@@ -63,32 +63,14 @@ def cmd_playback(args: argparse.Namespace) -> int:
     doc = {"motion": str(args.motion), "robot": emb.name} | kinematic_checks(motion, emb)
     sim_qpos = None
     if args.physics:
-        bar = None
-        if not args.json and sys.stderr.isatty() and not args.no_exec:
-            from tqdm import tqdm
-
-            bar = tqdm(total=motion.num_frames, unit="frame", file=sys.stderr, desc="execute")
-        try:
-            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec,
-                                           progress=bar.update if bar else None)
-        finally:
-            if bar is not None:
-                bar.close()
+        with progress_bar(motion.num_frames, "execute", show=not args.json and not args.no_exec) as progress:
+            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec, progress=progress)
         doc |= phys
     if args.video is not None:
-        bar = None
-        if not args.json and sys.stderr.isatty():
-            from tqdm import tqdm
-
-            n = int(motion.num_frames * min(1.0, args.video_fps / motion.fps)) + 1
-            bar = tqdm(total=n, unit="frame", file=sys.stderr, desc=f"render {args.video.name}")
-        try:
+        n = int(motion.num_frames * min(1.0, args.video_fps / motion.fps)) + 1
+        with progress_bar(n, f"render {args.video.name}", show=not args.json) as progress:
             doc["video"] = str(render_video(motion, emb, args.video, width=args.width, height=args.height,
-                                            fps=args.video_fps, progress=bar.update if bar else None,
-                                            sim_qpos=sim_qpos))
-        finally:
-            if bar is not None:
-                bar.close()
+                                            fps=args.video_fps, progress=progress, sim_qpos=sim_qpos))
     doc["seconds"] = round(time.perf_counter() - t, 2)
     if args.json:
         from br_sdk.cli import emit_json

@@ -181,18 +181,10 @@ def _refuse_folder_flags(args: argparse.Namespace) -> None:
                              "feasibility verdict)")
 
 
-def _folder_bar(total: int, args: argparse.Namespace, desc: str):
-    """The folder job's progress bar (clips/s and ETA) on a terminal, never with --json."""
-    if args.json or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="clip", file=sys.stderr, desc=desc, smoothing=0.1)
-
-
 def _run_folder(args: argparse.Namespace, out: Path | None, *, execute: bool = False, what: str = "retarget"):
     """:func:`br_sdk.datasets.engine.run_folder` with the flags; returns (doc, exit status or None). SIGINT: the
     line saying how many clips are done on stderr and status 130."""
+    from br_sdk.cli import progress_bar
     from br_sdk.datasets.engine import FolderInterrupted, run_folder
     from br_sdk.retargeting.pipeline import check_folder, motion_files
 
@@ -202,21 +194,18 @@ def _run_folder(args: argparse.Namespace, out: Path | None, *, execute: bool = F
     if args.ray is not None and args.workers is not None:
         raise BrSdkError("--workers sets the local pool; Ray runs as many tasks as the cluster has CPUs",
                          field="--workers", fix="drop --workers with --ray")
-    bar = _folder_bar(len(files), args, f"{what} {args.robot}")
     try:
-        doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
-                         use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
-                         progress=bar.update if bar else None, units=_units(args), fps=args.fps,
-                         max_frames=args.max_frames, fill_gaps=args.fill_gaps, body_model=args.body_model,
-                         feasibility=args.feasibility, execute=execute)
+        # the folder job's bar: clips/s and ETA
+        with progress_bar(len(files), f"{what} {args.robot}", show=not args.json, unit="clip",
+                          smoothing=0.1) as progress:
+            doc = run_folder(src, out, args.robot, options, workers=args.workers, ray=args.ray or None,
+                             use_ray=args.ray is not None, overwrite=getattr(args, "overwrite", False),
+                             progress=progress, units=_units(args), fps=args.fps, max_frames=args.max_frames,
+                             fill_gaps=args.fill_gaps, body_model=args.body_model, feasibility=args.feasibility,
+                             execute=execute)
     except FolderInterrupted as e:
-        if bar is not None:
-            bar.close()
         print(str(e), file=sys.stderr)
         return e.doc, 130
-    finally:
-        if bar is not None:
-            bar.close()
     return doc, None
 
 
@@ -235,6 +224,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
 
     Returns (embodiment, human motion, robot motion, summary dict).
     """
+    from br_sdk.cli import progress_bar
     from br_sdk.human.loader import load_motion
     from br_sdk.retargeting.pipeline import Retargeter
 
@@ -244,16 +234,8 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
                         fill_gaps=args.fill_gaps, body_model=args.body_model)
     retargeter = Retargeter(args.robot, options)
     emb = retargeter.emb
-    bar = None
-    if not args.json and sys.stderr.isatty() and args.method == "ik":
-        from tqdm import tqdm
-
-        bar = tqdm(total=human.num_frames, unit="frame", file=sys.stderr, desc=f"{what} {emb.name}")
-    try:
-        motion, summary = retargeter.run(human, progress=bar.update if bar else None)
-    finally:
-        if bar is not None:
-            bar.close()
+    with progress_bar(human.num_frames, f"{what} {emb.name}", show=not args.json and args.method == "ik") as progress:
+        motion, summary = retargeter.run(human, progress=progress)
     return emb, human, motion, summary
 
 
