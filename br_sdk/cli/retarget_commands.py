@@ -28,6 +28,7 @@ import argparse
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from br_sdk.core.errors import BrSdkError
@@ -159,8 +160,10 @@ def _add_max_frames_argument(p: argparse.ArgumentParser) -> None:
                         "(default 216000: 2 h at 30 fps; docs/design.md §7)")
 
 
-def _add_folder_arguments(p: argparse.ArgumentParser) -> None:
-    """The folder form's ``--workers N``, ``--ray [ADDRESS]`` and ``--feasibility`` (docs/datasets.md)."""
+def _add_folder_arguments(p: argparse.ArgumentParser, overwrite_help: str) -> None:
+    """The folder form's ``--overwrite`` (its help ``overwrite_help``), ``--workers N``, ``--ray [ADDRESS]`` and
+    ``--feasibility`` (docs/datasets.md)."""
+    p.add_argument("--overwrite", action="store_true", help=overwrite_help)
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="folder input: worker processes (default: $BR_SDK_WORKERS, else the usable cores); each "
                         "loads the robot and the decoder once")
@@ -254,8 +257,7 @@ def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("input", help="human motion (.bvh or .npz), or a folder of them")
     p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
     p.add_argument("--out", required=True, help="robot motion .npz to write (docs/design.md §7); a folder for a folder")
-    p.add_argument("--overwrite", action="store_true", help="folder input: redo outputs that are up to date")
-    _add_folder_arguments(p)
+    _add_folder_arguments(p, "folder input: redo outputs that are up to date")
     p.add_argument("--physics", action="store_true",
                    help="last, the dynamics stage: joint torques and contact forces that produce the motion, the "
                         "motion made consistent with them (extra physics; docs/physics.md)")
@@ -308,17 +310,12 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 def _retarget_folder(args: argparse.Namespace) -> int:
     """``retarget DIR --out OUTDIR``: :func:`br_sdk.datasets.engine.run_folder`; exit status 2 when any file failed,
     130 on SIGINT."""
-    from br_sdk.cli import emit_json
-
     src, out = Path(args.input), Path(args.out)
     doc, status = _run_folder(args, out)
     doc.pop("rows")
     doc = {"robot": args.robot, "input": str(src), "out": str(out), "method": args.method, **doc}
-    if status is not None:
-        doc["interrupted"] = True
-    if args.json:
-        emit_json(doc)
-    elif status is None:
+
+    def summary() -> None:
         print(f"{args.robot}: {doc['written']} written, {doc['skipped']} up to date, {len(doc['failed'])} failed of "
               f"{doc['files']} files → {out} ({doc['frames']} frames, {doc['frames_per_s']:.0f} frames/s, "
               f"{doc['clips_per_s']:.2f} clips/s, {doc['backend']})")
@@ -326,15 +323,26 @@ def _retarget_folder(args: argparse.Namespace) -> int:
             reasons = sorted({r["reason"] for r in doc["redone"]})
             print(f"redone {len(doc['redone'])} existing outputs: {'; '.join(reasons)}")
         print(f"manifest: {doc['manifest']}; report: {doc['report']}")
-    _print_failed(doc["failed"])
-    return status if status is not None else (2 if doc["failed"] else 0)
+
+    return _report_folder(args, doc, status, summary)
 
 
-def _print_failed(failed: list[dict]) -> None:
-    """One ``error:`` line a failed clip on stderr (its error line names the file; else the file is prefixed)."""
-    for item in failed:
+def _report_folder(args: argparse.Namespace, doc: dict, status: int | None, summary: Callable[[], None]) -> int:
+    """The end of a folder job: ``doc`` (marked ``interrupted`` when ``status`` is SIGINT's 130) on stdout as JSON
+    with --json, else ``summary()`` of a complete run; one ``error:`` line a failed clip on stderr (its error line
+    names the file; else the file is prefixed). Returns the exit status: ``status``, else 2 when any clip failed."""
+    from br_sdk.cli import emit_json
+
+    if status is not None:
+        doc["interrupted"] = True
+    if args.json:
+        emit_json(doc)
+    elif status is None:
+        summary()
+    for item in doc["failed"]:
         line = item["error"] or ""
         print(f"error: {line if line.startswith(item['file']) else item['file'] + ': ' + line}", file=sys.stderr)
+    return status if status is not None else (2 if doc["failed"] else 0)
 
 
 # ------------------------------------------------------------------------------------------------ report
@@ -375,8 +383,7 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--motion", default=None, help="evaluate this robot motion .npz instead of retargeting INPUT")
     p.add_argument("--out", default=None, help="also save the retargeted robot motion here (.npz); a folder for a "
                                                "folder (with its manifest.jsonl and report.md)")
-    p.add_argument("--overwrite", action="store_true", help="folder input with --out: redo outputs that are up to date")
-    _add_folder_arguments(p)
+    _add_folder_arguments(p, "folder input with --out: redo outputs that are up to date")
     p.add_argument("--exec", action="store_true",
                    help="also execute it in MuJoCo with the closed-loop tracker: Exec SR and Exec MAMPJPE over "
                         "600-frame clips")
@@ -392,9 +399,7 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
     """``evaluate DIR [--exec] [--out OUTDIR]``: :func:`br_sdk.datasets.engine.run_folder` with the metrics (and with
     ``--exec`` Exec) of every file — frame-weighted over the files, Exec SR over all the folder's clips; exit status
     2 when any file failed, 130 on SIGINT."""
-    from br_sdk.cli import emit_json
     from br_sdk.datasets.report import summarise
-    from br_sdk.evaluation.scores import METRIC_UNITS
 
     if args.motion:
         raise BrSdkError("--motion takes one file; a folder is retargeted and evaluated file by file",
@@ -416,27 +421,32 @@ def _evaluate_folder(args: argparse.Namespace) -> int:
                 "exec_clips": summary["exec_clips"]}
     if out is not None:
         doc |= {"out": str(out), "manifest": run["manifest"], "report": run["report"]}
-    if status is not None:
-        doc["interrupted"] = True
-    if args.json:
-        emit_json(doc)
-    elif status is None:
+
+    def summary() -> None:
         print(f"{doc['robot']} ← {src} ({doc['files'] - len(doc['failed'])} of {doc['files']} files, "
               f"{doc['frames']} frames, {args.method}; frame-weighted)")
-        for k, v in doc["metrics"].items():
-            print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
-        if args.exec:
-            print(f"  {'exec_sr_pct':<18} {_fmt(doc['exec_sr_pct'])}  %  ({doc['exec_clips']} clip(s) of ≤ 600 frames)")
-            print(f"  {'exec_mampjpe_mm':<18} {_fmt(doc['exec_mampjpe_mm'])}  mm")
-    _print_failed(doc["failed"])
-    return status if status is not None else (2 if doc["failed"] else 0)
+        _print_metrics(doc, doc["exec_clips"] if args.exec else None)
+
+    return _report_folder(args, doc, status, summary)
+
+
+def _print_metrics(doc: dict, exec_clips: int | None) -> None:
+    """``evaluate``'s table: one line a metric of ``doc["metrics"]`` with its unit, then, when ``exec_clips`` (the
+    number of clips executed) is given, Exec SR and Exec MAMPJPE of ``doc``."""
+    from br_sdk.evaluation.scores import METRIC_UNITS
+
+    for k, v in doc["metrics"].items():
+        print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
+    if exec_clips is not None:
+        print(f"  {'exec_sr_pct':<18} {_fmt(doc['exec_sr_pct'])}  %  ({exec_clips} clip(s) of ≤ 600 frames)")
+        print(f"  {'exec_mampjpe_mm':<18} {_fmt(doc['exec_mampjpe_mm'])}  mm")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Handler of ``br-sdk evaluate``."""
     from br_sdk.cli import emit_json
     from br_sdk.core.motion_types import RobotMotion
-    from br_sdk.evaluation.scores import METRIC_UNITS, evaluate
+    from br_sdk.evaluation.scores import evaluate
     from br_sdk.human.loader import load_motion
     from br_sdk.robots.registry import resolve_robot
 
@@ -470,13 +480,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         emit_json(doc)
         return 0
     print(f"{emb.name} ← {args.input} ({human.num_frames} frames at {human.fps:g} fps, {doc['method']})")
-    for k, v in metrics.items():
-        print(f"  {k:<18} {_fmt(v)}  {METRIC_UNITS.get(k, '')}")
+    _print_metrics(doc, len(doc["exec_clips"]) if args.exec else None)
     if args.exec:
-        clips = doc["exec_clips"]
-        print(f"  {'exec_sr_pct':<18} {_fmt(doc['exec_sr_pct'])}  %  ({len(clips)} clip(s) of ≤ 600 frames)")
-        print(f"  {'exec_mampjpe_mm':<18} {_fmt(doc['exec_mampjpe_mm'])}  mm")
-        for c in clips:
+        for c in doc["exec_clips"]:
             if c["failure"]:
                 print(f"    clip from frame {c['start']}: {c['failure']['reason']} at frame {c['failure']['frame']}")
     if "ik" in doc:
