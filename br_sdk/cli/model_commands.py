@@ -24,6 +24,11 @@ def add_pretrain_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--job", required=True, type=Path, help="job YAML (templates/jobs/pretrain.yaml)")
     p.add_argument("--resume", action="store_true", help="continue from the run's checkpoint")
     p.add_argument("--publish", action="store_true", help="copy the result into registry/decoders/")
+    _add_train_options(p)
+
+
+def _add_train_options(p: argparse.ArgumentParser) -> None:
+    """The last options of ``pretrain`` / ``adapt`` / ``distill`` (``--device``, ``--json``) and their handler."""
     p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
                    help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
                         "torchrun each rank takes the GPU LOCAL_RANK")
@@ -45,11 +50,7 @@ def _add_robot_job_parser(sub: argparse._SubParsersAction, command: str, help: s
     p.add_argument("--no-install", action="store_true",
                    help=f"leave the user registry as it is (by default the new decoder is installed there, "
                         f"$BR_SDK_HOME/decoders/NAME{folder}, and used for NAME from then on)")
-    p.add_argument("--device", default=None, metavar="{auto,cpu,cuda,cuda:N}",
-                   help="where training runs (overrides the job's `device`; auto = a CUDA GPU when present); under "
-                        "torchrun each rank takes the GPU LOCAL_RANK")
-    p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_train, flags=TRAIN_FLAGS)
+    _add_train_options(p)
     return p
 
 
