@@ -160,16 +160,12 @@ class RetargetOptions:
         if self.level_feet and not self.plant_feet:
             raise BrSdkError("level_feet is the planted-feet stage, which plant_feet=False turns off",
                              field="level_feet", fix="drop level_feet (CLI: --level-feet) or --no-plant-feet")
-        if self.plant_options is not None:
-            if not isinstance(self.plant_options, PlantOptions):
-                raise BrSdkError("plant_options must be a br_sdk.retargeting.planted.PlantOptions",
-                                 field="plant_options")
-            self.plant_options.check()
-        if self.clearance_options is not None:
-            if not isinstance(self.clearance_options, ClearanceOptions):
-                raise BrSdkError("clearance_options must be a br_sdk.retargeting.clearance.ClearanceOptions",
-                                 field="clearance_options")
-            self.clearance_options.check()
+        for name, cls in (("plant_options", PlantOptions), ("clearance_options", ClearanceOptions)):
+            stage = getattr(self, name)
+            if stage is not None:
+                if not isinstance(stage, cls):
+                    raise BrSdkError(f"{name} must be a {cls.__module__}.{cls.__qualname__}", field=name)
+                stage.check()
         if self.physics and "physics" not in STAGES:
             raise BrSdkError("the dynamics stage is not loaded", field="physics",
                              fix="import br_sdk.physics.trajopt first (pip install 'br-sdk[physics]')")
