@@ -25,10 +25,8 @@ class Embodiment(RobotModel):
     """A registered humanoid: its :class:`~br_sdk.robots.model.RobotModel` and the torch FK.
 
     Attributes:
-        spec: the :class:`EmbodimentSpec`.
-        model: compiled ``mujoco.MjModel`` (free joint ``qpos[0:7]`` on the root, ground plane, one position
-            actuator per DoF).
-        joint_names: the d DoF names, in ``qpos[7:]`` order.
+        spec, model, joint_names: those of :class:`~br_sdk.robots.model.RobotModel` (the :class:`EmbodimentSpec`,
+            the compiled ``mujoco.MjModel``, the d DoF names in ``qpos[7:]`` order).
         fk: :class:`~br_sdk.robots.kinematics.KeypointFK` (float32): keypoints and sole contact points.
     """
 
