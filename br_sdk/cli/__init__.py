@@ -44,6 +44,27 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def add_robot_option(p: argparse.ArgumentParser) -> None:
+    """``--robot NAME`` (required): the registered robot a command works for."""
+    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+
+
+def add_motion_argument(p: argparse.ArgumentParser) -> None:
+    """``MOTION``: the robot motion ``.npz`` a command reads (a Path)."""
+    p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
+
+
+def add_trust_option(p: argparse.ArgumentParser) -> None:
+    """``--trust``: run a xacro description's code (the commands that compile a robot description)."""
+    p.add_argument("--trust", action="store_true",
+                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
+
+
+def add_json_option(p: argparse.ArgumentParser) -> None:
+    """``--json``: the command prints one JSON document on stdout (:func:`emit_json`) instead of its text."""
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+
 def emit_json(doc: object) -> None:
     """Print one JSON document on stdout (a non-finite float, which JSON cannot carry, as null)."""
     from br_sdk.core.io import finite_or_none

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from br_sdk.cli import add_json_option, add_motion_argument
+
 FORMAT_NAMES = ("csv", "mjlab-npz", "beyondmimic-npz", "holosoma-npz", "protomotions", "gmr", "gmr-npz")
 """The ``--to`` choices (kept here so ``br-sdk --help`` does not import the formats package)."""
 CONVERT_FLAGS = {"fmt": "--to", "path": "--out", "fps": "--fps", "bodies": "--bodies",
@@ -16,7 +18,7 @@ CONVERT_FLAGS = {"fmt": "--to", "path": "--out", "fps": "--fps", "bodies": "--bo
 def add_convert_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("convert", help="write a robot motion in a tracking framework's format "
                                        f"({', '.join(FORMAT_NAMES)})")
-    p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
+    add_motion_argument(p)
     p.add_argument("--to", required=True, metavar="FORMAT", help=f"one of {', '.join(FORMAT_NAMES)}")
     p.add_argument("--out", required=True, type=Path, help="file to write (.csv, .npz or .pkl, as the format says)")
     p.add_argument("--robot", default=None, help="the robot (default: the motion's 'robot' field)")
@@ -29,7 +31,7 @@ def add_convert_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--exact-velocities", action="store_true",
                    help="holosoma-npz: exact world-frame body velocities and MuJoCo's qvel instead of holosoma's "
                         "converter conventions (docs/formats.md)")
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_json_option(p)
     p.set_defaults(func=cmd_convert, flags=CONVERT_FLAGS)
 
 

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from br_sdk.cli import emit_json
+from br_sdk.cli import add_trust_option, emit_json
 
 
 def add_new_robot_parser(sub: argparse._SubParsersAction) -> None:
@@ -16,8 +16,7 @@ def add_new_robot_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="folder for embodiment.yaml (default: ./NAME)")
     p.add_argument("--register", action="store_true", help="register it in the user registry when checks pass")
     p.add_argument("--overwrite", action="store_true", help="with --register: replace a robot of the same name")
-    p.add_argument("--trust", action="store_true",
-                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
+    add_trust_option(p)
     p.add_argument("--json", action="store_true", help="one JSON document: guesses, review list, checks")
     p.set_defaults(func=cmd_new_robot)
 

@@ -16,13 +16,14 @@ import argparse
 import time
 from pathlib import Path
 
+from br_sdk.cli import add_json_option, add_motion_argument
 from br_sdk.core.errors import BrSdkError
 
 
 def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("playback", help="replay a robot motion in MuJoCo: limit, speed, penetration and "
                                         "self-collision checks; --video renders an MP4")
-    p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
+    add_motion_argument(p)
     p.add_argument("--robot", required=True, help="the robot it was made for")
     p.add_argument("--physics", action="store_true",
                    help="also judge it physically: dynamic feasibility (contact forces, torques) and closed-loop "
@@ -33,7 +34,7 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video-fps", type=float, default=30.0, help="video frame rate (default 30; ≤ the motion's)")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_json_option(p)
     p.set_defaults(func=cmd_playback, flags={"path": "--video"})  # check_video_path's parameter
 
 

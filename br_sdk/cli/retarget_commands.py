@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from br_sdk.cli import add_json_option, add_robot_option
 from br_sdk.core.errors import BrSdkError
 from br_sdk.retargeting.choices import KEYFRAME_EVERY, KEYFRAME_STEPS, METHODS, PRECISIONS, VARIANTS
 
@@ -150,7 +151,7 @@ def _add_ik_arguments(p: argparse.ArgumentParser) -> None:
     _add_max_frames_argument(p)
     p.add_argument("--fill-gaps", action="store_true",
                    help="interpolate frames with NaN/inf keypoints (mocap gaps) instead of refusing the file")
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_json_option(p)
 
 
 def _add_max_frames_argument(p: argparse.ArgumentParser) -> None:
@@ -255,7 +256,7 @@ def _capped_line(summary: dict) -> str:
 def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("retarget", help="human motion file → robot motion npz (decoder, or --method ik)")
     p.add_argument("input", help="human motion (.bvh or .npz), or a folder of them")
-    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+    add_robot_option(p)
     p.add_argument("--out", required=True, help="robot motion .npz to write (docs/design.md §7); a folder for a folder")
     _add_folder_arguments(p, "folder input: redo outputs that are up to date")
     p.add_argument("--physics", action="store_true",
@@ -350,7 +351,7 @@ def add_report_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="rebuild a folder job's report.md from its manifest.jsonl")
     p.add_argument("out", help="the --out folder of `retarget DIR` (or `evaluate DIR --out`)")
     p.add_argument("--source", type=Path, help="the job's input folder: the report then shows a rendered clip")
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_json_option(p)
     p.set_defaults(func=cmd_report)
 
 
@@ -379,7 +380,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="metrics (MAMPJPE, RTE, Jitter, Fail65, ...) of retargeting a human motion")
     p.add_argument("input", help="human motion file, or a folder of them (frame-weighted means over its files)")
-    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+    add_robot_option(p)
     p.add_argument("--motion", default=None, help="evaluate this robot motion .npz instead of retargeting INPUT")
     p.add_argument("--out", default=None, help="also save the retargeted robot motion here (.npz); a folder for a "
                                                "folder (with its manifest.jsonl and report.md)")

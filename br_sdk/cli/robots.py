@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from br_sdk.cli import emit_json
+from br_sdk.cli import add_trust_option, emit_json
 from br_sdk.core.errors import BrSdkError, RegistryError
 
 
@@ -131,8 +131,7 @@ def add_register_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("register", help="validate an embodiment.yaml and add it to the user registry")
     p.add_argument("path", type=Path)
     p.add_argument("--overwrite", action="store_true")
-    p.add_argument("--trust", action="store_true",
-                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
+    add_trust_option(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_register)
 

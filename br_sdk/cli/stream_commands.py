@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import argparse
 
+from br_sdk.cli import add_robot_option
+
 
 def add_stream_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("stream", help="streaming retargeting: a UDP server, or a file replayed frame by frame")
     p.add_argument("input", nargs="?", default=None,
                    help="human motion file (.bvh, .npz, .mp4 …) to stream; omit it with --listen")
-    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+    add_robot_option(p)
     p.add_argument("--listen", default=None, metavar="udp://HOST:PORT", help="receive human frames here (JSON)")
     p.add_argument("--send", default=None, metavar="udp://HOST:PORT",
                    help="send robot frames here (default: back to the sender; with a file: not sent)")
