@@ -17,7 +17,8 @@ import json
 import os
 import sys
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 
 # MuJoCo picks its OpenGL backend when it is imported: without a display, offscreen EGL (playback --video)
@@ -43,6 +44,27 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def add_robot_option(p: argparse.ArgumentParser) -> None:
+    """``--robot NAME`` (required): the registered robot a command works for."""
+    p.add_argument("--robot", required=True, help="robot name (br-sdk list)")
+
+
+def add_motion_argument(p: argparse.ArgumentParser) -> None:
+    """``MOTION``: the robot motion ``.npz`` a command reads (a Path)."""
+    p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
+
+
+def add_trust_option(p: argparse.ArgumentParser) -> None:
+    """``--trust``: run a xacro description's code (the commands that compile a robot description)."""
+    p.add_argument("--trust", action="store_true",
+                   help="xacro is code; --trust runs it ($(eval ...), builtins in ${...}, includes anywhere)")
+
+
+def add_json_option(p: argparse.ArgumentParser) -> None:
+    """``--json``: the command prints one JSON document on stdout (:func:`emit_json`) instead of its text."""
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+
 def emit_json(doc: object) -> None:
     """Print one JSON document on stdout (a non-finite float, which JSON cannot carry, as null)."""
     from br_sdk.core.io import finite_or_none
@@ -59,6 +81,30 @@ def _jsonable(o: object) -> object:
     if isinstance(o, np.generic):
         return o.item()
     return str(o)
+
+
+@contextmanager
+def progress_bar(total: int, desc: str, *, show: bool = True, unit: str = "frame",
+                 smoothing: float = 0.3) -> Iterator[Callable[[int], object] | None]:
+    """A tqdm bar on stderr while the block runs, when ``show`` and stderr is a terminal: yields its ``update`` (the
+    ``progress`` callback of the library call; None without a bar) and closes the bar when the block ends.
+
+    Args:
+        total: the bar's full count (``unit`` s: frames, clips).
+        desc: the text before the bar.
+        show: False for no bar (e.g. with ``--json``).
+        smoothing: tqdm's rate smoothing (0: the mean rate, 1: the latest).
+    """
+    if not (show and sys.stderr.isatty()):
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit=unit, file=sys.stderr, desc=desc, smoothing=smoothing)
+    try:
+        yield bar.update
+    finally:
+        bar.close()
 
 
 def error_line(err: BrSdkError, flags: Mapping[str, str] | None = None, own_files: tuple = ()) -> str:

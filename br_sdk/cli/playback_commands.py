@@ -13,17 +13,17 @@ as a ghost).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
+from br_sdk.cli import add_json_option, add_motion_argument
 from br_sdk.core.errors import BrSdkError
 
 
 def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("playback", help="replay a robot motion in MuJoCo: limit, speed, penetration and "
                                         "self-collision checks; --video renders an MP4")
-    p.add_argument("motion", type=Path, help="robot motion .npz (br-sdk retarget --out)")
+    add_motion_argument(p)
     p.add_argument("--robot", required=True, help="the robot it was made for")
     p.add_argument("--physics", action="store_true",
                    help="also judge it physically: dynamic feasibility (contact forces, torques) and closed-loop "
@@ -34,11 +34,12 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--video-fps", type=float, default=30.0, help="video frame rate (default 30; ≤ the motion's)")
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
-    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    add_json_option(p)
     p.set_defaults(func=cmd_playback, flags={"path": "--video"})  # check_video_path's parameter
 
 
 def cmd_playback(args: argparse.Namespace) -> int:
+    from br_sdk.cli import progress_bar
     from br_sdk.core.motion_types import RobotMotion
     from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_check, render_video
     from br_sdk.robots.motion_checks import check_robot
@@ -63,32 +64,14 @@ def cmd_playback(args: argparse.Namespace) -> int:
     doc = {"motion": str(args.motion), "robot": emb.name} | kinematic_checks(motion, emb)
     sim_qpos = None
     if args.physics:
-        bar = None
-        if not args.json and sys.stderr.isatty() and not args.no_exec:
-            from tqdm import tqdm
-
-            bar = tqdm(total=motion.num_frames, unit="frame", file=sys.stderr, desc="execute")
-        try:
-            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec,
-                                           progress=bar.update if bar else None)
-        finally:
-            if bar is not None:
-                bar.close()
+        with progress_bar(motion.num_frames, "execute", show=not args.json and not args.no_exec) as progress:
+            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec, progress=progress)
         doc |= phys
     if args.video is not None:
-        bar = None
-        if not args.json and sys.stderr.isatty():
-            from tqdm import tqdm
-
-            n = int(motion.num_frames * min(1.0, args.video_fps / motion.fps)) + 1
-            bar = tqdm(total=n, unit="frame", file=sys.stderr, desc=f"render {args.video.name}")
-        try:
+        n = int(motion.num_frames * min(1.0, args.video_fps / motion.fps)) + 1
+        with progress_bar(n, f"render {args.video.name}", show=not args.json) as progress:
             doc["video"] = str(render_video(motion, emb, args.video, width=args.width, height=args.height,
-                                            fps=args.video_fps, progress=bar.update if bar else None,
-                                            sim_qpos=sim_qpos))
-        finally:
-            if bar is not None:
-                bar.close()
+                                            fps=args.video_fps, progress=progress, sim_qpos=sim_qpos))
     doc["seconds"] = round(time.perf_counter() - t, 2)
     if args.json:
         from br_sdk.cli import emit_json
