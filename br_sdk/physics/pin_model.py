@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError, require_module
 from br_sdk.core.rotations import wxyz_to_matrix
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.standalone import kinematic_mjcf
@@ -43,12 +43,9 @@ class PhysicsExtraError(BrSdkError):
 
 def import_pinocchio() -> Any:
     """``pinocchio``, or a one-line error naming the extra to install."""
-    try:
-        import pinocchio
-    except ImportError:
-        raise PhysicsExtraError("the dynamics stage needs pinocchio", field="physics",
-                                fix="pip install 'br-sdk[physics]' (crocoddyl==3.2.1, pin==4.0.0)") from None
-    return pinocchio
+    return require_module("pinocchio", PhysicsExtraError(
+        "the dynamics stage needs pinocchio", field="physics",
+        fix="pip install 'br-sdk[physics]' (crocoddyl==3.2.1, pin==4.0.0)"))
 
 
 @dataclass

@@ -51,7 +51,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from br_sdk.core.errors import BrSdkError
+from br_sdk.core.errors import BrSdkError, check_positive, require_module
 from br_sdk.core.motion_types import RobotMotion
 from br_sdk.core.rotations import wxyz_to_matrix
 from br_sdk.human.contacts import clean_runs, runs
@@ -149,17 +149,12 @@ class TrajoptOptions:
 
     def check(self) -> None:
         """Refuse values the stage cannot use, naming the option."""
-        for name in ("knot_dt", "window_s", "mu_fraction", "gap_tol", "max_normal_force", "sigma_root_pos",
-                     "sigma_root_rot",
-                     "sigma_joint", "sigma_vel", "sigma_torque", "sigma_wrench", "sigma_swing", "sigma_touchdown",
-                     "sigma_limit"):
-            if not getattr(self, name) > 0:
-                raise BrSdkError(f"{name} must be > 0, got {getattr(self, name)}", field=name)
+        check_positive(self, ("knot_dt", "window_s", "mu_fraction", "gap_tol", "max_normal_force", "sigma_root_pos",
+                              "sigma_root_rot", "sigma_joint", "sigma_vel", "sigma_torque", "sigma_wrench",
+                              "sigma_swing", "sigma_touchdown", "sigma_limit", "sigma_floor", "drift_tol"))
         if not 0 <= self.overlap_s < self.window_s:
             raise BrSdkError(f"overlap_s must be in [0, window_s), got {self.overlap_s}", field="overlap_s",
                              fix=f"e.g. {TrajoptOptions.overlap_s}")
-        if not self.drift_tol > 0:
-            raise BrSdkError(f"drift_tol must be > 0, got {self.drift_tol}", field="drift_tol")
         if self.retry_iters < 0:
             raise BrSdkError(f"retry_iters must be ≥ 0, got {self.retry_iters}", field="retry_iters")
         if self.max_iters < 1 or self.threads < 1:
@@ -282,12 +277,9 @@ def omp_threads(n: int) -> Iterator[None]:
 
 def import_crocoddyl() -> Any:
     """``crocoddyl``, or a one-line error naming the extra to install."""
-    try:
-        import crocoddyl
-    except ImportError:
-        raise PhysicsExtraError("the dynamics stage needs crocoddyl", field="physics",
-                                fix="pip install 'br-sdk[physics]' (crocoddyl==3.2.1, pin==4.0.0)") from None
-    return crocoddyl
+    return require_module("crocoddyl", PhysicsExtraError(
+        "the dynamics stage needs crocoddyl", field="physics",
+        fix="pip install 'br-sdk[physics]' (crocoddyl==3.2.1, pin==4.0.0)"))
 
 
 # ------------------------------------------------------------------------------------------------ schedule
