@@ -296,3 +296,73 @@ def test_the_gains_follow_the_robot(g1):
     assert l_h1 > l_g1 + 0.1 and g_h1.root_kp == pytest.approx(g_g1.root_kp * l_g1 / l_h1, rel=1e-2)
     assert not sim_g1 and sim_h1 and g_h1.settle_height < g_g1.settle_height
     assert trk.QPGains(root_kp=50.0).for_robot(h1, sim_contacts=True).root_kp == 50.0
+
+
+def _dynamic(emb, frames: int, left_share: float) -> RobotMotion:
+    """A standing motion carrying the dynamics stage's outputs: both feet supporting, ``left_share`` of the weight on
+    the left foot, and the moments about each foot's centre (shared as the forces are, so both centres of pressure
+    move alike) that put the wrenches' total centre of pressure under the CoM (static equilibrium, computed here by
+    hand); zero torques and velocities."""
+    ref = standing(emb, frames)
+    root = int(emb.model.jnt_bodyid[0])
+    weight = float(emb.model.body_subtreemass[root]) * 9.81
+    d = mujoco.MjData(emb.model)
+    d.qpos[:] = emb.nominal_qpos()
+    mujoco.mj_kinematics(emb.model, d)
+    mujoco.mj_comPos(emb.model, d)
+    com = d.subtree_com[root]
+    soles = emb.soles(ref.root_pos[:1], ref.root_quat[:1], ref.dof_pos[:1])[0].astype(np.float64)
+    nl = emb.sole_counts[0]
+    centres = np.stack([soles[:nl].mean(0), soles[nl:].mean(0)])
+    forces = np.array([[0.0, 0.0, left_share * weight], [0.0, 0.0, (1.0 - left_share) * weight]])
+    moment = -np.cross(centres - com, forces).sum(0)  # what the two moments must add up to
+    wrench = np.zeros((frames, 2, 6), np.float32)
+    wrench[:, :, :3] = forces
+    wrench[:, :, 3:] = np.array([left_share, 1.0 - left_share])[:, None] * moment
+    ref.contact_force = wrench
+    ref.joint_torque = np.zeros((frames, emb.dof), np.float32)
+    ref.extras = {"support": np.ones((frames, 2), bool), "physics_ok": np.array(True),
+                  "qvel": np.zeros((frames, 6 + emb.dof), np.float32)}
+    return ref
+
+
+def test_clips_keep_the_per_frame_arrays(g1):
+    """execute_clips cuts a dynamic reference's torques, wrenches and per-frame extras with its frames (before, a
+    clip lost them and a dynamic reference ran as a kinematic one)."""
+    ref = _dynamic(g1, 40, 0.7)
+    ref.contact_force[:, 0, 2] = np.arange(40)
+    part = trk._slice(ref, 10, 25)
+    assert part.num_frames == 15 and trk.is_dynamic(part)
+    np.testing.assert_array_equal(part.contact_force[:, 0, 2], np.arange(10, 25))
+    assert part.joint_torque.shape == (15, g1.dof) and part.extras["qvel"].shape == (15, 6 + g1.dof)
+    assert part.extras["support"].shape == (15, 2) and bool(part.extras["physics_ok"])
+
+
+def test_a_dynamic_reference_follows_the_stages_support(g1):
+    """The tracker's schedule of a dynamic reference is its support (every sole point of a supporting foot); a failed
+    solve (physics_ok False) is a kinematic reference again."""
+    ref = _dynamic(g1, 30, 0.5)
+    ref.extras["support"][10:20, 1] = False
+    sched = trk.reference_schedule(ref, g1)
+    nl = g1.sole_counts[0]
+    assert sched[:, :nl].all() and not sched[10:20, nl:].any() and sched[:10, nl:].all()
+    ref.extras["physics_ok"] = np.array(False)
+    assert not trk.is_dynamic(ref)
+    from br_sdk.physics.contacts import contact_schedule
+    np.testing.assert_array_equal(trk.reference_schedule(ref, g1), contact_schedule(ref, g1))
+
+
+def test_the_qp_shares_the_load_as_the_reference_wrench_says(g1):
+    """Standing on both feet, the split of the weight between them is free for the QP's tasks; with the reference's
+    wrenches weighed in (``wrench_w``), a reference that puts 60 % on the left foot gets about that, and without
+    them (``wrench_w = 0``) the QP's own split stays near half (60 %: further, G1's narrow soles cannot hold the
+    moments that such a split needs with the CoM between the feet)."""
+    shares = {}
+    for w in (0.0, trk.QPGains().wrench_w):  # none, the default
+        qp = trk.WholeBodyQP(trk.QPGains(wrench_w=w))
+        res = trk.execute(_dynamic(g1, 15, 0.6), g1, tracker=qp)
+        assert res.success
+        fz = qp.last_forces[:, 2]
+        shares[w] = fz[:g1.sole_counts[0]].sum() / fz.sum()
+    assert shares[trk.QPGains().wrench_w] == pytest.approx(0.6, abs=0.02)
+    assert abs(shares[0.0] - 0.5) < 0.03

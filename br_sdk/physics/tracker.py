@@ -15,7 +15,10 @@ The simulated robot (:func:`sim_model`) is a copy of the embodiment's compiled m
   (:func:`br_sdk.robots.collisions.nominal_self_contacts`).
 
 The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP solved at every step
-(see its docstring). A clip *fails* at the first reference frame where the simulated robot is farther from the
+(see its docstring). A *dynamic* reference, the dynamics stage's output (:func:`is_dynamic`:
+``br-sdk retarget --physics``), is tracked with what the stage solved: its support schedule
+(:func:`reference_schedule`), its velocities, and its contact wrenches as a cost on the QP's forces
+(:attr:`QPGains.wrench_w`); the balanced CoM plan is left out for it (its CoM already moves as its forces push it). A clip *fails* at the first reference frame where the simulated robot is farther from the
 reference than these thresholds (the termination rules of whole-body motion trackers trained in simulation):
 
 - ``root_height``: |z_root − z_root_ref| > :data:`ROOT_HEIGHT_TOL` m;
@@ -222,6 +225,8 @@ class Reference:
         foot_pos, foot_vel, foot_acc: [T, 2, 3] origin of each foot link; foot_rot: [T, 2, 3, 3].
         root_omega: [T, 3] root angular velocity in the world frame; root_alpha: [T, 3] its derivative.
         keypoints: [T, 18, 3] m (MuJoCo FK).
+        wrench: None, or [T, 2, 6] the contact wrenches of a dynamic reference (:func:`is_dynamic`): per foot the
+            ground's force (N) and moment (N·m, about the centre of the foot's sole points), world frame.
     """
 
     model: mujoco.MjModel
@@ -245,6 +250,7 @@ class Reference:
     plan: np.ndarray
     plan_vel: np.ndarray
     plan_acc: np.ndarray
+    wrench: np.ndarray | None = None
     extras: dict = field(default_factory=dict)
 
     @property
@@ -338,33 +344,67 @@ def ankle_reachable(soles: np.ndarray, counts: tuple[int, int], foot_pos: np.nda
     return out
 
 
+def is_dynamic(robot_motion: RobotMotion) -> bool:
+    """Whether a motion is the dynamics stage's solved output (:mod:`br_sdk.physics.trajopt`): it carries contact
+    wrenches and, when it says, ``extras["physics_ok"]`` is true (a failed solve keeps the kinematic reference)."""
+    ok = robot_motion.extras.get("physics_ok")
+    return robot_motion.contact_force is not None and (ok is None or bool(np.asarray(ok)))
+
+
+def reference_schedule(robot_motion: RobotMotion, emb: Embodiment) -> np.ndarray:
+    """bool [T, P] the sole-point schedule the tracker follows: a dynamic reference's support (every sole point of a
+    supporting foot, ``extras["support"]`` [T, 2], the feet its wrenches act on); otherwise
+    :func:`br_sdk.physics.contacts.contact_schedule`."""
+    support = robot_motion.extras.get("support")
+    if is_dynamic(robot_motion) and support is not None and np.shape(support) == (robot_motion.num_frames, 2):
+        return np.repeat(np.asarray(support, bool), emb.sole_counts, axis=1)
+    return contact_schedule(robot_motion, emb)
+
+
+def _reference_velocity(robot_motion: RobotMotion, model: mujoco.MjModel, qpos: np.ndarray,
+                        dq: np.ndarray) -> np.ndarray:
+    """[T, nv] the reference's velocity: a dynamic reference's stored ``extras["qvel"]`` (the solved velocities,
+    MuJoCo's tangent space), else central differences of the poses, smoothed."""
+    t, fps = len(qpos), float(robot_motion.fps)
+    stored = robot_motion.extras.get("qvel")
+    if is_dynamic(robot_motion) and stored is not None and np.shape(stored) == (t, model.nv):
+        return np.asarray(stored, np.float64)
+    vel_fwd = dq * fps  # velocity between frames i and i + 1
+    qvel = np.empty((t, model.nv))
+    qvel[0], qvel[-1] = vel_fwd[0], vel_fwd[-1]
+    qvel[1:-1] = 0.5 * (vel_fwd[:-1] + vel_fwd[1:])
+    return _smooth(qvel, fps)
+
+
 def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjModel,
-                   contacts: np.ndarray | None = None, *, balance: bool = True) -> Reference:
+                   contacts: np.ndarray | None = None, *, balance: bool | None = None) -> Reference:
     """Everything the tracker reads from the reference, computed once.
 
     Args:
         robot_motion: the motion (for ``emb``), T ≥ 2 frames.
         emb: the robot.
         model: the simulated robot (:func:`sim_model`).
-        contacts: bool [T, P] sole-point schedule (:func:`br_sdk.physics.contacts.contact_schedule` when None).
-        balance: plan a balanced CoM (:mod:`br_sdk.physics.tracker_balance`).
+        contacts: bool [T, P] sole-point schedule (:func:`reference_schedule` when None).
+        balance: plan a balanced CoM (:mod:`br_sdk.physics.tracker_balance`); None: for a kinematic reference, not
+            for a dynamic one (:func:`is_dynamic`), whose CoM already moves as its contact forces push it (with the
+            plan, 1 of 12 decoded walks optimised by the dynamics stage executed, without it 3: docs/execution.md,
+            "Dynamic references").
     """
     check_robot(robot_motion, emb)
     qpos = robot_motion.qpos()
     t, fps = len(qpos), float(robot_motion.fps)
     if t < 2:
         raise ExecutionError("a motion to execute needs at least 2 frames", field="frames")
-    sched = contact_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
+    dynamic = is_dynamic(robot_motion)
+    if balance is None:
+        balance = not dynamic
+    sched = reference_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
     if sched.shape != (t, sum(emb.sole_counts)):
         raise ExecutionError(f"contacts must have shape [{t}, {sum(emb.sole_counts)}], got {list(sched.shape)}",
                              field="contacts")
     feet = foot_contacts(sched, emb)
     dq = np.stack([_diff(model, qpos[i], qpos[i + 1]) for i in range(t - 1)])
-    vel_fwd = dq * fps  # velocity between frames i and i + 1
-    qvel = np.empty((t, model.nv))
-    qvel[0], qvel[-1] = vel_fwd[0], vel_fwd[-1]
-    qvel[1:-1] = 0.5 * (vel_fwd[:-1] + vel_fwd[1:])
-    qvel = _smooth(qvel, fps)
+    qvel = _reference_velocity(robot_motion, model, qpos, dq)
     qacc = _smooth(np.gradient(qvel, axis=0) * fps, fps)
     data = mujoco.MjData(model)
     root = int(model.jnt_bodyid[0])
@@ -398,7 +438,8 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
     return Reference(model=model, emb=emb, fps=fps, qpos=qpos, qvel=qvel, qacc=qacc, dq=dq, feet=feet, com=com,
                      com_vel=com_vel, com_acc=com_acc, foot_pos=fpos, foot_vel=foot_vel, foot_acc=foot_acc,
                      foot_rot=frot, root_omega=omega, root_alpha=alpha, keypoints=kps, plan=plan, plan_vel=plan_vel,
-                     plan_acc=plan_acc, extras={"schedule": sched})
+                     plan_acc=plan_acc, extras={"schedule": sched},
+                     wrench=np.asarray(robot_motion.contact_force, np.float64) if dynamic else None)
 
 
 # ------------------------------------------------------------------------------------------------ trackers
@@ -504,6 +545,11 @@ class QPGains:
     posture_w: float = 1.0
     qacc_reg: float = 1e-4
     force_reg: float | None = None
+    wrench_w: float = 1.0
+    """Weight of a dynamic reference's contact wrenches (:attr:`Reference.wrench`): per standing foot,
+    ``wrench_w · (‖F − F*‖² / (m g)² + ‖M − M*‖² / (m g a)²)`` on the QP's force variables, with ``a`` the foot's
+    half-length (its sole points' largest distance from their centre). It chooses how the load is shared between the
+    feet and where each foot's centre of pressure lies; the total force still follows the CoM task."""
     step_gain: float = 1.5
     """Gain on the capture-point error added to the swing feet's targets (foot placement for balance)."""
     anchor_s: float = 0.1
@@ -580,7 +626,8 @@ class WholeBodyQP:
       swing feet's origin (reference + anchor + capture-point step) and a flat sole with the reference's heading;
       the centre of mass along the balanced plan (:mod:`br_sdk.physics.tracker_balance`) + anchor; the root position
       (reference, moved with the plan and the anchor) and orientation; the posture (all joints, reference angles);
-      small regularisation of ``qacc`` and ``β``.
+      small regularisation of ``qacc`` and ``β``; for a dynamic reference, each loaded foot's wrench (force and
+      moment about the centre of its sole points) near the reference's (:attr:`QPGains.wrench_w`).
     - Anchor: the low-passed horizontal offset of the stance feet from the reference's feet; the robot keeps to
       where it stands instead of being pulled back to the reference's footprints.
     - Capture-point step: ``step_gain · ((c − c*) + (ċ − ċ*) / ω₀)`` (horizontal; ω₀ = √(g / z_c)) is added to the
@@ -619,6 +666,9 @@ class WholeBodyQP:
         mass = float(m.body_subtreemass[self.root])
         self.weight = mass * float(np.linalg.norm(m.opt.gravity))
         self.beta_max = 3.0 * self.weight / max(1, min(nl, nr))  # per edge: far above any standing load
+        half = [np.linalg.norm(self.sole_off[self.sole_foot == f] - self.sole_off[self.sole_foot == f].mean(0),
+                               axis=1).max() for f in range(2)]
+        self.moment_scale = self.weight * max(float(np.mean(half)), 0.02)  # N·m: the weight at a foot's edge
         nom = mujoco.MjData(m)
         nom.qpos[:] = emb.nominal_qpos()
         mujoco.mj_kinematics(m, nom)
@@ -652,6 +702,8 @@ class WholeBodyQP:
                  "plan_acc": reference.plan_acc, "root_omega": reference.root_omega,
                  "root_alpha": reference.root_alpha, "foot_pos": reference.foot_pos, "foot_vel": reference.foot_vel,
                  "foot_acc": reference.foot_acc}
+        if reference.wrench is not None:
+            parts["wrench"] = reference.wrench
         cols, self._slices, at = [], {}, 0
         for name, x in parts.items():  # one [T, K] table: one interpolation per step
             x = x.reshape(len(x), -1)
@@ -745,7 +797,9 @@ class WholeBodyQP:
         cost = _Cost(self.n, self.nv)
         self._root_and_posture_tasks(cost, d, qref, r, off)
         cp_err = self._com_task(cost, d, r, off)
-        sole_w, jsole = self._foot_tasks(cost, d, r, kn, sole_pos, stance, landed, off, cp_err)
+        sole_w, jsole, app = self._foot_tasks(cost, d, r, kn, sole_pos, stance, landed, off, cp_err)
+        if "wrench" in r:
+            self._wrench_task(cost, r["wrench"].reshape(2, 6), sole_pos, sole_w, app)
         return self._solve(cost, d, sole_w, jsole)
 
     def _reference_at(self, t: float) -> tuple[np.ndarray, int, dict[str, np.ndarray]]:
@@ -831,27 +885,31 @@ class WholeBodyQP:
 
     def _foot_tasks(self, cost: _Cost, d: mujoco.MjData, r: dict, kn: int, sole_pos: np.ndarray,
                     stance: list[bool], landed: list[bool], off: np.ndarray,
-                    cp_err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    cp_err: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Stance feet (:meth:`_stance_foot`) and swing feet (:meth:`_swing_foot`). Returns (force-bound weight
-        per sole point [P] in [0, 1], the Jacobian of each sole point's force application point [P, 3, nv])."""
+        per sole point [P] in [0, 1], the Jacobian of each sole point's force application point [P, 3, nv], those
+        points [P, 3] m in the world)."""
         ramp = self.ramp[kn]
         sole_w = np.zeros(self.np)
         jsole = np.zeros((self.np, 3, self.nv))
+        app = sole_pos.copy()
         for f in range(2):
             jpf, jrf = np.zeros((3, self.nv)), np.zeros((3, self.nv))
             mujoco.mj_jacBody(self.model, d, jpf, jrf, self.feet_body[f])
             if stance[f]:
                 # the scheduled ramp unloads a foot only once the other one stands on the ground
                 w_f = ramp[f] if self.ref.feet[kn, f] and landed[1 - f] else 1.0
-                self._stance_foot(cost, d, f, jpf, jrf, sole_pos, w_f, sole_w, jsole)
+                self._stance_foot(cost, d, f, jpf, jrf, sole_pos, w_f, sole_w, jsole, app)
             else:
                 self._swing_foot(cost, d, f, jpf, jrf, r, kn, off, cp_err)
-        return sole_w, jsole
+        return sole_w, jsole, app
 
     def _stance_foot(self, cost: _Cost, d: mujoco.MjData, f: int, jpf: np.ndarray, jrf: np.ndarray,
-                     sole_pos: np.ndarray, w_f: float, sole_w: np.ndarray, jsole: np.ndarray) -> None:
+                     sole_pos: np.ndarray, w_f: float, sole_w: np.ndarray, jsole: np.ndarray,
+                     app: np.ndarray) -> None:
         """Foot ``f`` stands: its sole points at zero acceleration (velocity damping; a lifted corner comes down),
-        and its force points and bound weights ``w_f`` written into ``sole_w`` [P] and ``jsole`` [P, 3, nv]."""
+        and its force points' Jacobians, bound weights ``w_f`` and positions written into ``jsole`` [P, 3, nv],
+        ``sole_w`` [P] and ``app`` [P, 3]."""
         g, v, b = self.gains, d.qvel, self.feet_body[f]
         slots = np.flatnonzero(self.sole_foot == f)
         hovering = not self._foot_contacts(d, f, 1)  # no geom of the foot touches the ground: it keeps landing
@@ -873,6 +931,28 @@ class WholeBodyQP:
             for p, pos in zip(slots, pts, strict=False):
                 jsole[p] = jpf - skew(pos - d.xpos[b]) @ jrf
                 sole_w[p] = w_f
+                app[p] = pos
+
+    def _wrench_task(self, cost: _Cost, wrench: np.ndarray, sole_pos: np.ndarray, sole_w: np.ndarray,
+                     app: np.ndarray) -> None:
+        """The reference's contact wrench ``wrench`` [2, 6] (force N, moment N·m about the centre of each foot's
+        sole points ``sole_pos`` [P, 3]) as a cost on the force variables of each foot that carries force here
+        (``sole_w`` [P] > 0 at its points, applied at ``app`` [P, 3]); :attr:`QPGains.wrench_w`."""
+        nv, w = self.nv, self.gains.wrench_w
+        scale = np.concatenate([np.full(3, 1.0 / self.weight), np.full(3, 1.0 / self.moment_scale)])
+        for f in range(2):
+            slots = np.flatnonzero((self.sole_foot == f) & (sole_w > 0))
+            if not len(slots) or not np.any(wrench[f]):
+                continue
+            centre = sole_pos[self.sole_foot == f].mean(0)
+            cols = (4 * slots[:, None] + np.arange(4)).ravel()
+            lever = np.repeat(app[slots] - centre, 4, axis=0)  # [4 k, 3]
+            edges = np.tile(self.edges, (len(slots), 1))
+            wmap = np.vstack([edges.T, np.cross(lever, edges).T]) * scale[:, None]  # [6, 4 k]
+            target = wrench[f] * scale
+            idx = nv + cols
+            cost.H[np.ix_(idx, idx)] += w * wmap.T @ wmap
+            cost.f[idx] -= w * wmap.T @ target
 
     def _swing_foot(self, cost: _Cost, d: mujoco.MjData, f: int, jpf: np.ndarray, jrf: np.ndarray, r: dict,
                     kn: int, off: np.ndarray, cp_err: np.ndarray) -> None:
@@ -895,7 +975,7 @@ class WholeBodyQP:
         nv, n, M = self.nv, self.n, self._m
         h = d.qfrc_bias - d.qfrc_passive
         H = cost.H
-        H[nv:, nv:][np.diag_indices(self.nb)] = self.gains.force_reg
+        H[nv:, nv:][np.diag_indices(self.nb)] += self.gains.force_reg
         # contact generalised force per edge: [nv, nb]
         jce = np.einsum("pin,ki->npk", jsole, self.edges).reshape(nv, self.nb)
         A = self._A
@@ -987,7 +1067,7 @@ def execute(robot_motion: RobotMotion, emb: Embodiment, *, contacts: np.ndarray 
     Args:
         robot_motion: the reference, T ≥ 2 frames, for ``emb``.
         emb: the robot.
-        contacts: bool [T, P] sole-point contact schedule (default: :func:`br_sdk.physics.contacts.contact_schedule`).
+        contacts: bool [T, P] sole-point contact schedule (default: :func:`reference_schedule`).
         tracker: default :class:`WholeBodyQP`.
         sim_hz: simulation rate, ≥ 200 Hz.
         progress: called with 1 after each reference frame.
@@ -1049,8 +1129,16 @@ def clip_starts(num_frames: int, clip_frames: int = CLIP_FRAMES) -> list[int]:
 
 
 def _slice(rm: RobotMotion, a: int, b: int) -> RobotMotion:
+    """Frames ``a:b`` of a motion, with its per-frame arrays (torques, wrenches, extras with T rows) cut alike."""
+    t = rm.num_frames
+
+    def cut(x: np.ndarray | None) -> np.ndarray | None:
+        return x[a:b] if x is not None else None
+
+    extras = {k: (v[a:b] if np.ndim(v) and len(v) == t else v) for k, v in rm.extras.items()}
     return RobotMotion(root_pos=rm.root_pos[a:b], root_quat=rm.root_quat[a:b], dof_pos=rm.dof_pos[a:b], fps=rm.fps,
-                       joint_names=rm.joint_names, robot=rm.robot, spec_sha256=rm.spec_sha256)
+                       joint_names=rm.joint_names, robot=rm.robot, spec_sha256=rm.spec_sha256, extras=extras,
+                       joint_torque=cut(rm.joint_torque), contact_force=cut(rm.contact_force))
 
 
 def execute_clips(robot_motion: RobotMotion, emb: Embodiment, *, clip_frames: int = CLIP_FRAMES,
@@ -1063,7 +1151,7 @@ def execute_clips(robot_motion: RobotMotion, emb: Embodiment, *, clip_frames: in
         MAMPJPE (nan when none), "exec_mampjpe_all_mm": mean over all clips' executed frames, "clips": [{"start",
         "frames", "success", "executed", "mampjpe_mm", "failure"}, ...]}`` (failure frames index the whole motion).
     """
-    sched = contact_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
+    sched = reference_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
     clips = []
     for s in clip_starts(robot_motion.num_frames, clip_frames):
         e = min(s + clip_frames, robot_motion.num_frames)
