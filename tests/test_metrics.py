@@ -114,9 +114,12 @@ def test_violation_rate() -> None:
 
 
 def test_fail_windows() -> None:
-    assert metrics.window_starts(150) == [0]
-    assert metrics.window_starts(400) == [0, 200]
-    assert metrics.window_starts(450) == [0, 200, 250]
+    from br_sdk.core.timeseries import window_starts
+
+    assert window_starts(150, metrics.WINDOW) == [0]
+    assert window_starts(400, metrics.WINDOW) == [0, 200]
+    assert window_starts(450, metrics.WINDOW) == [0, 200, 250]
+    assert window_starts(0, 200) == [] and window_starts(450, 200, 100) == [0, 100, 200, 250]
     e = np.concatenate([np.full(200, 50.0), np.full(200, 80.0), np.full(200, 120.0)])
     assert metrics.fail_rate(e, 65) == pytest.approx(100 * 2 / 3)
     assert metrics.fail_rate(e, 100) == pytest.approx(100 / 3)

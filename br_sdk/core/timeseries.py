@@ -101,3 +101,17 @@ def _natural_spline(x, y, u):  # pragma: no cover - compiled
         for c in range(C):
             out[i, c] = a * y[k, c] + b * y[k + 1, c] + ca * m[k, c] + cb * m[k + 1, c]
     return out
+
+
+def window_starts(num_frames: int, window: int, stride: int | None = None) -> list[int]:
+    """Start frames of windows of ``window`` frames over a motion of ``num_frames``: ``0, stride, 2·stride, …``
+    (``stride`` default ``window``: back to back) while a full window fits, plus one final window ending at the last
+    frame when frames would otherwise be left uncovered. A motion of at most ``window`` frames is one window (start
+    0; none when it has no frames)."""
+    stride = window if stride is None else stride
+    if num_frames <= window:
+        return [0] if num_frames > 0 else []
+    starts = list(range(0, num_frames - window + 1, stride))
+    if starts[-1] + window < num_frames:
+        starts.append(num_frames - window)
+    return starts

@@ -18,6 +18,7 @@ import numpy as np
 
 from br_sdk.core.geometry import kabsch
 from br_sdk.core.keypoints import FEET, KEYPOINT_INDEX
+from br_sdk.core.timeseries import window_starts
 from br_sdk.human.contacts import detect_contacts
 
 K = KEYPOINT_INDEX
@@ -171,22 +172,11 @@ def violation_rate(foot_heights: np.ndarray, contacts: np.ndarray, *, float_thre
     return float(100.0 * bad[c].mean())
 
 
-def window_starts(num_frames: int, window: int = WINDOW, stride: int = WINDOW) -> list[int]:
-    """Start frames of the evaluation windows: ``0, stride, 2·stride, …`` while a full window fits, plus one final
-    window ending at the last frame when frames would otherwise be left uncovered. A clip shorter than
-    ``window`` is one window (start 0)."""
-    if num_frames <= window:
-        return [0] if num_frames > 0 else []
-    starts = list(range(0, num_frames - window + 1, stride))
-    if starts[-1] + window < num_frames:
-        starts.append(num_frames - window)
-    return starts
-
-
 def fail_rate(per_frame_mampjpe: np.ndarray, threshold_mm: float, *, window: int = WINDOW,
               stride: int = WINDOW) -> float:
     """Fail_τ, %: ``100 · #{windows w : mean_{t∈w} e_t > τ} / #windows`` with e_t the per-frame MAMPJPE (mm),
-    windows from :func:`window_starts` (200 frames, stride 200 by default), τ = 65 or 100 mm in the paper."""
+    windows from :func:`br_sdk.core.timeseries.window_starts` (200 frames, stride 200 by default), τ = 65 or 100 mm
+    in the paper."""
     e = _f(per_frame_mampjpe)
     starts = window_starts(len(e), window, stride)
     if not starts:

@@ -18,8 +18,10 @@ The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP s
 (see its docstring). A *dynamic* reference, the dynamics stage's output (:func:`is_dynamic`:
 ``br-sdk retarget --physics``), is tracked with what the stage solved: its support schedule
 (:func:`reference_schedule`), its velocities, and its contact wrenches as a cost on the QP's forces
-(:attr:`QPGains.wrench_w`); the balanced CoM plan is left out for it (its CoM already moves as its forces push it). A clip *fails* at the first reference frame where the simulated robot is farther from the
-reference than these thresholds (the termination rules of whole-body motion trackers trained in simulation):
+(:attr:`QPGains.wrench_w`); the balanced CoM plan is left out for it (its CoM already moves as its forces push it).
+
+A clip *fails* at the first reference frame where the simulated robot is farther from the reference than these
+thresholds (the termination rules of whole-body motion trackers trained in simulation):
 
 - ``root_height``: |z_root − z_root_ref| > :data:`ROOT_HEIGHT_TOL` m;
 - ``root_orientation``: |g_z − g_z_ref| > :data:`ROOT_ORIENTATION_TOL`, where g_z is the z component of the
@@ -47,7 +49,7 @@ from br_sdk.core.errors import BrSdkError
 from br_sdk.core.geometry import GRAVITY, kabsch, rotation_vector, skew
 from br_sdk.core.keypoints import KEYPOINT_INDEX
 from br_sdk.core.motion_types import RobotMotion
-from br_sdk.core.timeseries import smooth
+from br_sdk.core.timeseries import smooth, window_starts
 from br_sdk.physics.contacts import contact_schedule, foot_contacts
 from br_sdk.physics.feasibility import effort_limits as feasibility_efforts
 from br_sdk.physics.tracker_balance import balanced_com
@@ -1120,12 +1122,7 @@ def execute(robot_motion: RobotMotion, emb: Embodiment, *, contacts: np.ndarray 
 def clip_starts(num_frames: int, clip_frames: int = CLIP_FRAMES) -> list[int]:
     """First frames of the clips of a motion: one clip when it has at most ``clip_frames`` frames, else consecutive
     clips of ``clip_frames`` and, when frames remain, a last clip ending at the motion's end."""
-    if num_frames <= clip_frames:
-        return [0]
-    starts = list(range(0, num_frames - clip_frames + 1, clip_frames))
-    if starts[-1] + clip_frames < num_frames:
-        starts.append(num_frames - clip_frames)
-    return starts
+    return window_starts(num_frames, clip_frames) or [0]
 
 
 def _slice(rm: RobotMotion, a: int, b: int) -> RobotMotion:
