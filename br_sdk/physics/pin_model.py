@@ -97,9 +97,7 @@ def _sole_placement(emb: Embodiment, side: str) -> tuple[np.ndarray, np.ndarray,
     centre = pts.mean(axis=0)
     m = emb.model
     body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[side].link)
-    data = mujoco.MjData(m)
-    data.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_kinematics(m, data)
+    data = emb.nominal_data(m)
     r_link = data.xmat[body].reshape(3, 3)
     if len(pts) >= 3:
         normal = np.linalg.svd(pts - centre)[2][2]

@@ -302,9 +302,7 @@ def ankle_reach(emb: Embodiment, model: mujoco.MjModel) -> np.ndarray:
     over m·g for x, the ankle roll's for y (inf where the ankle has no such joint: the leg above carries that moment).
     Ankle joints: hinges within :data:`ANKLE_RADIUS` of the foot link's origin at the nominal pose, a pitch when their
     axis is along the foot's lateral axis, a roll when along its forward axis."""
-    d = mujoco.MjData(model)
-    d.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_kinematics(model, d)
+    d = emb.nominal_data(model)
     effort = dict(zip(emb.joint_names, effort_limits(emb), strict=True))
     weight = float(model.body_subtreemass[int(model.jnt_bodyid[0])]) * GRAVITY
     out = np.full((2, 2), np.inf)
@@ -497,9 +495,7 @@ SETTLE_HEIGHT_CORNERS = 0.003
 
 def leg_length(emb: Embodiment) -> float:
     """m: the height of the hips (mean of the two hip keypoints) above the lowest sole point at the nominal pose."""
-    d = mujoco.MjData(emb.model)
-    d.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_kinematics(emb.model, d)
+    d = emb.nominal_data()
     kp = _points(d, *keypoint_sites(emb))
     sole = emb.soles(d.qpos[None, :3].astype(np.float32), d.qpos[None, 3:7].astype(np.float32),
                      d.qpos[None, 7:].astype(np.float32))[0]
@@ -671,9 +667,7 @@ class WholeBodyQP:
         half = [np.linalg.norm(self.sole_off[self.sole_foot == f] - self.sole_off[self.sole_foot == f].mean(0),
                                axis=1).max() for f in range(2)]
         self.moment_scale = self.weight * max(float(np.mean(half)), 0.02)  # N·m: the weight at a foot's edge
-        nom = mujoco.MjData(m)
-        nom.qpos[:] = emb.nominal_qpos()
-        mujoco.mj_kinematics(m, nom)
+        nom = emb.nominal_data(m)
         r0 = nom.xmat[self.root].reshape(3, 3)
         yaw0 = np.arctan2(r0[1, 0], r0[0, 0])
         self.foot_flat = [_rot_z(-yaw0) @ nom.xmat[b].reshape(3, 3) for b in self.feet_body]  # heading 0, sole flat
@@ -751,9 +745,7 @@ class WholeBodyQP:
         """At the nominal pose, does either foot's contact footprint in the simulation (convex hull of its contacts
         with the ground) cover less than :data:`FOOTPRINT_RATIO` of its sole corners' hull (or touch nothing)?"""
         m = self.model
-        nom = mujoco.MjData(m)
-        nom.qpos[:] = emb.nominal_qpos()
-        mujoco.mj_forward(m, nom)
+        nom = emb.nominal_data(m, forward=True)
         corners = nom.xpos[self.sole_body] + np.einsum("kij,kj->ki", nom.xmat[self.sole_body].reshape(-1, 3, 3),
                                                        self.sole_off)
         for f in range(2):

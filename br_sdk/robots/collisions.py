@@ -50,9 +50,7 @@ def nominal_self_contacts(emb: Embodiment) -> list[tuple[str, str]]:
     """Pairs of the robot's bodies (names, sorted) whose collision geoms interpenetrate by more than
     :data:`NOMINAL_OVERLAP` at the nominal standing pose: a property of the description, not of a motion."""
     m = emb.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_forward(m, d)
+    d = emb.nominal_data(m, forward=True)
     pairs = set()
     for c in d.contact[:d.ncon]:
         b1, b2 = int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2])
@@ -398,9 +396,7 @@ def contact_proxies(emb: Embodiment) -> ContactProxies:
     width = max(len(rows) for rows in ground)
     ground_idx = np.array([rows + [rows[0]] * (width - len(rows)) for rows in ground], np.int64)
     caps_idx = np.array(caps, np.int64)
-    d = mujoco.MjData(m)
-    d.qpos[:] = emb.nominal_qpos()
-    mujoco.mj_kinematics(m, d)
+    d = emb.nominal_data(m)
     keep = _separated_pairs(checker, d, points, caps_idx, cap_r)
     axis_rows, sole_rows = _sole_rows(emb, m, d, points)
     return ContactProxies(points, ground_idx, np.array(ground_r), caps_idx, np.array(cap_r),

@@ -136,6 +136,16 @@ class RobotModel:
         return np.concatenate([[0.0, 0.0, n.root_height], np.asarray(n.root_quat, float) / np.linalg.norm(
             n.root_quat), self.nominal_dof()])
 
+    def nominal_data(self, model: mujoco.MjModel | None = None, *, forward: bool = False) -> mujoco.MjData:
+        """A ``MjData`` of ``model`` (default: this robot's; any model with its qpos layout, e.g. the simulated
+        robot) at the nominal pose, after ``mj_kinematics`` (``forward``: ``mj_forward``, which adds the CoM,
+        contacts and the rest)."""
+        model = self.model if model is None else model
+        data = mujoco.MjData(model)
+        data.qpos[:] = self.nominal_qpos()
+        (mujoco.mj_forward if forward else mujoco.mj_kinematics)(model, data)
+        return data
+
     def nominal_keypoints(self) -> np.ndarray:
         """[18, 3] keypoints at the nominal pose (float64 MuJoCo FK)."""
         return mj_points(self.model, self.nominal_qpos(), self.keypoint_points())
