@@ -239,6 +239,24 @@ def test_failed_window_keeps_the_kinematic_reference(g1):
     assert res.summary()["ok"] is False
 
 
+def test_a_solution_far_from_the_reference_keeps_the_reference(g1):
+    """A solved clip whose output is farther from the reference than ``max_deviation_mm`` keeps the kinematic motion
+    and says how far it was: standing with the arms swinging 0.3 rad at 1 Hz is solved a little off (the default
+    keeps it), and refused at a threshold below that."""
+    ref = _standing(g1, seconds=0.6)
+    arms = [i for i, n in enumerate(g1.joint_names) if "shoulder" in n or "elbow" in n]
+    ref.dof_pos[:, arms] += 0.3 * np.sin(2 * np.pi * np.arange(ref.num_frames) / ref.fps)[:, None]
+    solved = trajopt.optimise(ref, g1)
+    assert solved.ok, solved.reason
+    off = solved.deviation["keypoint_p90_mm"]
+    assert 0.2 < off < trajopt.TrajoptOptions().max_deviation_mm
+    res = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_deviation_mm=0.5 * off))
+    assert not res.ok and "mm from the reference" in res.reason and "max_deviation_mm" in res.reason
+    assert res.deviation == solved.deviation and res.limits is not None
+    np.testing.assert_array_equal(res.motion.dof_pos, ref.dof_pos)
+    assert res.motion.joint_torque is None and not res.motion.extras["physics_ok"]
+
+
 def test_a_failing_window_gets_more_iterations_from_where_it_stopped(g1):
     """One iteration cannot track a 1 Hz, 0.05 rad sway of every joint (its rollout diverges): the window fails
     without retry iterations and is solved, gap-free, with them."""
@@ -246,7 +264,8 @@ def test_a_failing_window_gets_more_iterations_from_where_it_stopped(g1):
     ref.dof_pos[:, :] += 0.05 * np.sin(2 * np.pi * np.arange(ref.num_frames) / ref.fps)[:, None]
     fails = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_iters=1, retry_iters=0))
     assert not fails.ok and fails.windows[0]["iterations"] == 1
-    res = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_iters=1, retry_iters=40))
+    # the legs sway under planted feet: no motion is near this reference, so only the retry is judged here
+    res = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_iters=1, retry_iters=40, max_deviation_mm=1e3))
     assert res.ok, res.reason
     assert 1 < res.windows[0]["iterations"] <= 41 and res.windows[0]["gap"] <= 1e-3
     assert trajopt.inverse_dynamics_check(g1, res).summary()["residual_force_p95"] <= 0.05

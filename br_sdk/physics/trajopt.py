@@ -29,8 +29,9 @@ wrenches that produce it (docs/physics.md, "Dynamics-consistent references"):
    construction), kept when it stays near the solver's trajectory.
 4. **Verification** after the solve: joint range, joint speed and torque ÷ effort limit on every knot
    (:class:`LimitReport`); a window whose solution is not finite or keeps a dynamics gap above
-   :attr:`TrajoptOptions.gap_tol` fails the clip, which then keeps its kinematic reference and says so
-   (``extras["physics_ok"]`` False, ``summary["ok"]`` False with the reason).
+   :attr:`TrajoptOptions.gap_tol`, or a solution farther from the reference than
+   :attr:`TrajoptOptions.max_deviation_mm` (:func:`deviation`), fails the clip, which then keeps its kinematic
+   reference and says so (``extras["physics_ok"]`` False, ``summary["ok"]`` False with the reason).
 
 The result's independent check is :func:`inverse_dynamics_check`: MuJoCo's inverse dynamics of the output with
 contacts disabled, the stored contact wrenches applied through the sole Jacobians.
@@ -116,6 +117,10 @@ class TrajoptOptions:
         sigma_swing: swing-foot placement tolerance, in L (position) and rad (orientation, the same number).
         sigma_touchdown: touch-down placement tolerance, in L (and rad).
         sigma_limit: joint range / speed barrier tolerance, in rad (and rad/s · sqrt(L / g)).
+        max_deviation_mm: a solution farther than this from the reference (:func:`deviation`, keypoint p90 in mm)
+            fails the clip, which keeps its kinematic reference: it is no longer the same motion (docs/physics.md,
+            "Feet below the floor": decoded mocap walks solved to 61-335 mm on GR1-T1, GR2 and H1, with the root
+            0.15-0.55 m away, where G1, R1 and TienKung stay within 18-34 mm).
         sigma_floor: tolerance, in L, of the barrier that keeps a foot that does not support (swing, touch-down)
             from going below the floor: ½ (depth / (σ L))² on its sole frame's height.
         terminal_factor: the terminal state cost's weight relative to one running knot's (× window knots).
@@ -145,13 +150,15 @@ class TrajoptOptions:
     sigma_touchdown: float = 0.005
     sigma_limit: float = 0.01
     sigma_floor: float = 0.0005
+    max_deviation_mm: float = 50.0
     terminal_factor: float = 0.1
 
     def check(self) -> None:
         """Refuse values the stage cannot use, naming the option."""
         check_positive(self, ("knot_dt", "window_s", "mu_fraction", "gap_tol", "max_normal_force", "sigma_root_pos",
                               "sigma_root_rot", "sigma_joint", "sigma_vel", "sigma_torque", "sigma_wrench",
-                              "sigma_swing", "sigma_touchdown", "sigma_limit", "sigma_floor", "drift_tol"))
+                              "sigma_swing", "sigma_touchdown", "sigma_limit", "sigma_floor", "drift_tol",
+                              "max_deviation_mm"))
         if not 0 <= self.overlap_s < self.window_s:
             raise BrSdkError(f"overlap_s must be in [0, window_s), got {self.overlap_s}", field="overlap_s",
                              fix=f"e.g. {TrajoptOptions.overlap_s}")
@@ -323,6 +330,8 @@ class _Problem:
     effort: np.ndarray
     x_ref: list[np.ndarray]
     support: np.ndarray  # [N + 1, 2]
+    support_frames: np.ndarray  # [T, 2] the schedule per frame
+    floor: float  # m, the reference's floor moved to z = 0
     sole_ref: list[list[Any]]  # [2][N + 1] SE3 of the reference's sole frames
     contact_ref: list[list[Any]]  # [2][N + 1] SE3 of the contact placement of the phase at / after the knot
     touchdown: np.ndarray  # bool [N + 1, 2]: the last swing knots before a touch-down
@@ -432,6 +441,7 @@ def _prepare(robot_motion: RobotMotion, emb: Embodiment, rob: PinRobot, opt: Tra
     chains = [_chain_joints(emb, emb.spec.feet[side].link) for side in ("left", "right")]
     damping = opt.contact_damping / rob.mass if min(chains) < 6 else 0.0
     return _Problem(rob=rob, state=state, actuation=actuation, effort=effort, x_ref=x_ref, support=support,
+                    support_frames=support_frames, floor=floor,
                     sole_ref=sole_ref, contact_ref=contact_ref, touchdown=touchdown, dt=dt,
                     weights=_weights(rob, opt, effort), gains=gains, mu=opt.mu_fraction * MU_DEFAULT,
                     x_lb=x_lb, x_ub=x_ub, contact_damping=damping)
@@ -707,14 +717,7 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
         p = _prepare(robot_motion, emb, rob, opt, floor, support)
         xs_all, us_all, datas_all, windows, reason = _solve_windows(p, opt)
     if reason:
-        out = replace(robot_motion, extras=dict(robot_motion.extras) | {
-            "support": support, "physics_ok": np.array(False)})
-        ref = np.array(p.x_ref)
-        return TrajoptResult(motion=out, ok=False, reason=reason, dt=p.dt, qpos=q_to_mujoco(ref[:, :rob.model.nq]),
-                             qvel=v_to_mujoco(q_to_mujoco(ref[:, :rob.model.nq]), ref[:, rob.model.nq:]),
-                             torque=None, wrench=None, support=p.support, windows=windows, limits=None,
-                             seconds=time.perf_counter() - t0, floor=floor, options=opt,
-                             cpu_seconds=time.process_time() - c0)
+        return _kept(robot_motion, p, opt, reason, windows, t0, c0)
     x = np.array(xs_all)
     nq = rob.model.nq
     qpos = q_to_mujoco(x[:, :nq])
@@ -734,11 +737,30 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
                                                           "support": support, "physics_ok": np.array(True)},
                       joint_torque=tau_f, contact_force=wr_f)
     reference = replace(robot_motion, root_pos=robot_motion.root_pos - np.float32([0.0, 0.0, floor]))
+    dev = deviation(out, reference, emb)
+    limits = _limit_report(qpos, qvel, torque, wrench, p.support[:-1], emb, p)
+    if dev["keypoint_p90_mm"] > opt.max_deviation_mm:
+        why = (f"the solution is {dev['keypoint_p90_mm']:.0f} mm from the reference (keypoint p90), more than "
+               f"max_deviation_mm = {opt.max_deviation_mm:g}")
+        return replace(_kept(robot_motion, p, opt, why, windows, t0, c0), limits=limits, deviation=dev)
     return TrajoptResult(motion=out, ok=True, reason="", dt=p.dt, qpos=qpos, qvel=qvel, torque=torque,
-                         wrench=wrench, support=p.support, windows=windows,
-                         limits=_limit_report(qpos, qvel, torque, wrench, p.support[:-1], emb, p),
+                         wrench=wrench, support=p.support, windows=windows, limits=limits,
                          seconds=time.perf_counter() - t0, floor=floor, options=opt,
-                         cpu_seconds=time.process_time() - c0, deviation=deviation(out, reference, emb))
+                         cpu_seconds=time.process_time() - c0, deviation=dev)
+
+
+def _kept(robot_motion: RobotMotion, p: _Problem, opt: TrajoptOptions, reason: str, windows: list[dict], t0: float,
+          c0: float) -> TrajoptResult:
+    """The result of a clip that keeps its kinematic reference (``physics_ok`` False, no torques), saying why."""
+    out = replace(robot_motion, extras=dict(robot_motion.extras) | {
+        "support": p.support_frames, "physics_ok": np.array(False)})
+    nq = p.rob.model.nq
+    ref = np.array(p.x_ref)
+    qpos = q_to_mujoco(ref[:, :nq])
+    return TrajoptResult(motion=out, ok=False, reason=reason, dt=p.dt, qpos=qpos, qvel=v_to_mujoco(qpos, ref[:, nq:]),
+                         torque=None, wrench=None, support=p.support, windows=windows, limits=None,
+                         seconds=time.perf_counter() - t0, floor=p.floor, options=opt,
+                         cpu_seconds=time.process_time() - c0)
 
 
 # ------------------------------------------------------------------------------------------------ check
