@@ -30,6 +30,8 @@ def method_options(method: str, **kw) -> object:
         raise SystemExit(f"unknown method part(s) {sorted(unknown)} in {method!r} "
                          "(refine, balance, noplant, physics, full, distilled)")
     variant = "full" if "full" in parts else "distilled" if "distilled" in parts else "auto"
+    if "physics" in parts:
+        import br_sdk.physics.trajopt  # noqa: F401  (registers the dynamics stage, as br_sdk.retarget does)
     return RetargetOptions(method=parts[0], refine="refine" in parts, balance="balance" in parts, variant=variant,
                            plant_feet="noplant" not in parts, physics="physics" in parts, **kw)
 
