@@ -137,3 +137,23 @@ def test_cli_json_and_errors(mini, tmp_path, capsys):
     assert "--mu" in capsys.readouterr().err
     assert main(["playback", str(path), "--robot", "unitree_g1"]) == 2
     assert "not 'unitree_g1'" in capsys.readouterr().err
+    assert main(["playback", str(path), "--robot", mini.name, "--video", str(tmp_path / "v.mp4"), "--width", "8"]) == 2
+    err = capsys.readouterr().err
+    assert "--video" in err and "8×480" in err and not (tmp_path / "v.mp4").exists()
+
+
+def test_playback_is_one_library_call(mini, tmp_path):
+    """``br_sdk.evaluation.playback.playback`` does what the command does: checks, physics, errors naming its
+    parameters (the CLI maps them to flags)."""
+    from br_sdk.evaluation.playback import PlaybackError, playback
+
+    rm = _standing(mini, 12)
+    doc = playback(rm.save(tmp_path / "m.npz"), mini.name, physics=True, execute=False)
+    assert doc["frames"] == 12 and doc["feasible"] is True and doc["exec_success"] is None
+    assert doc["motion"].endswith("m.npz") and doc["robot"] == mini.name
+    with pytest.raises(PlaybackError) as e:
+        playback(rm, mini, physics=True, mu=-1.0)
+    assert e.value.field == "mu"
+    with pytest.raises(PlaybackError) as e:
+        playback(rm, mini, video=tmp_path / "v.mp4", video_fps=0.0)
+    assert e.value.field == "video"

@@ -13,11 +13,9 @@ as a ghost).
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 from br_sdk.cli import add_json_option, add_motion_argument
-from br_sdk.core.errors import BrSdkError
 
 
 def add_playback_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,47 +33,17 @@ def add_playback_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     add_json_option(p)
-    p.set_defaults(func=cmd_playback, flags={"path": "--video"})  # check_video_path's parameter
+    p.set_defaults(func=cmd_playback, flags={"path": "--video", "video": "--video", "mu": "--mu"})
 
 
 def cmd_playback(args: argparse.Namespace) -> int:
-    from br_sdk.cli import progress_bar
-    from br_sdk.core.motion_types import RobotMotion
-    from br_sdk.evaluation.playback import check_video_path, kinematic_checks, physics_check, render_video
-    from br_sdk.robots.motion_checks import check_robot
-    from br_sdk.robots.registry import resolve_robot
+    from br_sdk.cli import emit_json, progress_bar
+    from br_sdk.evaluation.playback import playback
 
-    if args.video is not None:
-        check_video_path(args.video)
-    if args.video is not None and (args.width < 16 or args.height < 16 or args.video_fps <= 0):
-        raise BrSdkError(f"video size {args.width}×{args.height} at {args.video_fps:g} fps", field="--video",
-                         fix="--width and --height ≥ 16, --video-fps > 0")
-    emb = resolve_robot(args.robot)
-    motion = RobotMotion.load(args.motion)
-    check_robot(motion, emb)
-    if motion.spec_sha256 and motion.spec_sha256 != emb.spec_sha256:
-        import warnings
-
-        warnings.warn(f"{args.motion}: made for spec {motion.spec_sha256[:12]} of {emb.name}, the registered one is "
-                      f"{emb.spec_sha256[:12]}; retarget it again if the robot changed", stacklevel=1)
-    if not args.mu > 0:
-        raise BrSdkError(f"friction coefficient {args.mu:g}", field="--mu", fix="give μ > 0 (default 0.8)")
-    t = time.perf_counter()
-    doc = {"motion": str(args.motion), "robot": emb.name} | kinematic_checks(motion, emb)
-    sim_qpos = None
-    if args.physics:
-        with progress_bar(motion.num_frames, "execute", show=not args.json and not args.no_exec) as progress:
-            phys, sim_qpos = physics_check(motion, emb, mu=args.mu, execute=not args.no_exec, progress=progress)
-        doc |= phys
-    if args.video is not None:
-        n = int(motion.num_frames * min(1.0, args.video_fps / motion.fps)) + 1
-        with progress_bar(n, f"render {args.video.name}", show=not args.json) as progress:
-            doc["video"] = str(render_video(motion, emb, args.video, width=args.width, height=args.height,
-                                            fps=args.video_fps, progress=progress, sim_qpos=sim_qpos))
-    doc["seconds"] = round(time.perf_counter() - t, 2)
+    doc = playback(args.motion, args.robot, physics=args.physics, mu=args.mu, execute=not args.no_exec,
+                   video=args.video, width=args.width, height=args.height, video_fps=args.video_fps,
+                   progress=lambda total, label: progress_bar(total, label, show=not args.json))
     if args.json:
-        from br_sdk.cli import emit_json
-
         emit_json(doc)
         return 0
     print(f"{doc['robot']}: {doc['frames']} frames at {doc['fps']:g} fps")

@@ -27,7 +27,11 @@ simulated robot stays where it ended.
 """
 from __future__ import annotations
 
+import time
+import warnings
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
+from pathlib import Path
 
 import numpy as np
 
@@ -39,9 +43,10 @@ from br_sdk.physics.tracker import execute as tracker_execute
 from br_sdk.robots.collisions import PENETRATION_TOL, collision_checker
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_robot
+from br_sdk.robots.registry import resolve_robot
 
 __all__ = ["GHOST_RGBA", "LIMIT_TOL", "PlaybackError", "check_video_path", "kinematic_checks", "physics_check",
-           "render_video"]
+           "playback", "render_video"]
 
 LIMIT_TOL = 1e-4
 """rad (m for slides): a DoF beyond its limit by more than this is a violation."""
@@ -105,3 +110,61 @@ def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, e
     doc |= {"exec_success": bool(res.success), "exec_frames": int(res.frames),
             "exec_mampjpe_mm": finite_or_none(mpj), "failure": res.failure, "exec": finite_or_none(summary)}
     return doc, np.asarray(res.qpos)
+
+
+Phase = Callable[[int, str], AbstractContextManager[Callable[[int], object] | None]]
+"""A progress factory: called as ``phase(total, label)`` around each long phase (execution, rendering), it yields the
+per-frame callback of that phase (or None)."""
+
+
+def playback(motion: str | Path | RobotMotion, robot: Embodiment | str, *, physics: bool = False,
+             mu: float = MU_DEFAULT, execute: bool = True, video: str | Path | None = None, width: int = 640,
+             height: int = 480, video_fps: float = 30.0, progress: Phase | None = None) -> dict:
+    """``br-sdk playback``: the kinematic checks of a robot motion, with ``physics`` its feasibility and (with
+    ``execute``) its closed-loop execution (:func:`physics_check`), with ``video`` an MP4 of it (:func:`render_video`;
+    with the executed states when executed).
+
+    Args:
+        motion: a robot motion ``.npz`` or a :class:`RobotMotion`.
+        robot: its robot (name or embodiment); a motion made for another spec of it is warned about.
+        mu: friction coefficient of the feasibility verdict, > 0.
+        width, height: video pixels, ≥ 16; video_fps: > 0 (≤ the motion's rate).
+        progress: a progress factory (:data:`Phase`).
+
+    Returns:
+        ``{"motion", "robot"}`` + :func:`kinematic_checks` + :func:`physics_check`'s document (with ``physics``) +
+        ``"video"`` (its path, with ``video``) + ``"seconds"``.
+    """
+    if video is not None:
+        check_video_path(video)
+        if width < 16 or height < 16 or not video_fps > 0:
+            raise PlaybackError(f"video size {width}×{height} at {video_fps:g} fps", field="video",
+                                fix="width and height ≥ 16, video_fps > 0")
+    if not mu > 0:
+        raise PlaybackError(f"friction coefficient {mu:g}", field="mu", fix="give μ > 0 (default 0.8)")
+    emb = resolve_robot(robot)
+    rm = motion if isinstance(motion, RobotMotion) else RobotMotion.load(motion)
+    check_robot(rm, emb)
+    if rm.spec_sha256 and rm.spec_sha256 != emb.spec_sha256:
+        warnings.warn(f"{motion if not isinstance(motion, RobotMotion) else 'the motion'}: made for spec "
+                      f"{rm.spec_sha256[:12]} of {emb.name}, the registered one is {emb.spec_sha256[:12]}; retarget "
+                      "it again if the robot changed", stacklevel=2)
+
+    def phase(total: int, label: str) -> AbstractContextManager[Callable[[int], object] | None]:
+        return progress(total, label) if progress is not None else nullcontext(None)
+
+    t = time.perf_counter()
+    doc = {"motion": str(motion) if not isinstance(motion, RobotMotion) else None, "robot": emb.name}
+    doc |= kinematic_checks(rm, emb)
+    sim_qpos = None
+    if physics:
+        with (phase(rm.num_frames, "execute") if execute else nullcontext(None)) as step:
+            phys, sim_qpos = physics_check(rm, emb, mu=mu, execute=execute, progress=step)
+        doc |= phys
+    if video is not None:
+        n = int(rm.num_frames * min(1.0, video_fps / rm.fps)) + 1
+        with phase(n, f"render {Path(video).name}") as step:
+            doc["video"] = str(render_video(rm, emb, video, width=width, height=height, fps=video_fps, progress=step,
+                                            sim_qpos=sim_qpos))
+    doc["seconds"] = round(time.perf_counter() - t, 2)
+    return doc
