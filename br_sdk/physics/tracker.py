@@ -18,7 +18,7 @@ The default tracker, :class:`WholeBodyQP`, is a whole-body inverse-dynamics QP s
 (see its docstring). A *dynamic* reference, the dynamics stage's output (:func:`is_dynamic`:
 ``br-sdk retarget --physics``), is tracked with what the stage solved: its support schedule
 (:func:`reference_schedule`), its velocities, and its contact wrenches as a cost on the QP's forces
-(:attr:`QPGains.wrench_w`); the balanced CoM plan is left out for it (its CoM already moves as its forces push it).
+(:attr:`QPGains.wrench_w`), and with the balanced CoM plan as any reference.
 
 A clip *fails* at the first reference frame where the simulated robot is farther from the reference than these
 thresholds (the termination rules of whole-body motion trackers trained in simulation):
@@ -377,7 +377,7 @@ def _reference_velocity(robot_motion: RobotMotion, model: mujoco.MjModel, qpos: 
 
 
 def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjModel,
-                   contacts: np.ndarray | None = None, *, balance: bool | None = None) -> Reference:
+                   contacts: np.ndarray | None = None, *, balance: bool = True) -> Reference:
     """Everything the tracker reads from the reference, computed once.
 
     Args:
@@ -385,10 +385,9 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
         emb: the robot.
         model: the simulated robot (:func:`sim_model`).
         contacts: bool [T, P] sole-point schedule (:func:`reference_schedule` when None).
-        balance: plan a balanced CoM (:mod:`br_sdk.physics.tracker_balance`); None: for a kinematic reference, not
-            for a dynamic one (:func:`is_dynamic`), whose CoM already moves as its contact forces push it (with the
-            plan, 1 of 12 decoded walks optimised by the dynamics stage executed, without it 3: docs/execution.md,
-            "Dynamic references").
+        balance: plan a balanced CoM (:mod:`br_sdk.physics.tracker_balance`), for a dynamic reference
+            (:func:`is_dynamic`) too: Atlas's reach optimised by the dynamics stage executes with the plan and falls
+            at frame 54 without it (docs/execution.md, "Dynamic references").
     """
     check_robot(robot_motion, emb)
     qpos = robot_motion.qpos()
@@ -396,8 +395,6 @@ def make_reference(robot_motion: RobotMotion, emb: Embodiment, model: mujoco.MjM
     if t < 2:
         raise ExecutionError("a motion to execute needs at least 2 frames", field="frames")
     dynamic = is_dynamic(robot_motion)
-    if balance is None:
-        balance = not dynamic
     sched = reference_schedule(robot_motion, emb) if contacts is None else np.asarray(contacts, bool)
     if sched.shape != (t, sum(emb.sole_counts)):
         raise ExecutionError(f"contacts must have shape [{t}, {sum(emb.sole_counts)}], got {list(sched.shape)}",
