@@ -116,6 +116,18 @@ def test_evaluate_json_retarget_and_existing_motion(capsys, human_file, tmp_path
     rc = main(["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "e.npz")])
     text = capsys.readouterr().out
     assert rc == 0 and "mampjpe_mm" in text and "fail100_pct" in text
+    # the command is one library call: the same document from br_sdk.evaluation.scores.evaluate_file
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.evaluation.scores import evaluate_file
+
+    lib = evaluate_file(path, "mini_humanoid", motion=tmp_path / "e.npz")
+    assert lib["method"] == "file" and lib["frames"] == doc2["frames"]
+    assert math.isclose(lib["metrics"]["mampjpe_mm"], doc2["metrics"]["mampjpe_mm"], rel_tol=1e-9, abs_tol=1e-9)
+    with pytest.raises(BrSdkError) as e:
+        evaluate_file(path, "mini_humanoid", motion=tmp_path / "missing.npz")
+    assert e.value.field == "motion"
+    assert main(["evaluate", str(path), "--robot", "mini_humanoid", "--motion", str(tmp_path / "missing.npz")]) == 2
+    assert "--motion" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, needle", [

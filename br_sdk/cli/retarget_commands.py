@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -223,6 +222,12 @@ def _units(args: argparse.Namespace) -> str | float | None:
         return u
 
 
+def _load_kwargs(args: argparse.Namespace) -> dict:
+    """The keywords of :func:`br_sdk.human.loader.load_motion` the flags give."""
+    return {"units": _units(args), "fps": args.fps, "height": args.height, "max_frames": args.max_frames,
+            "fill_gaps": args.fill_gaps, "body_model": args.body_model}
+
+
 def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
     """Retarget ``args.input`` with the flags' options (a progress bar on a terminal, never with --json).
 
@@ -233,9 +238,7 @@ def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
     from br_sdk.retargeting.pipeline import Retargeter
 
     options = _options(args)
-    human = load_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                        max_frames=args.max_frames,  # bad input fails before the robot and decoder load
-                        fill_gaps=args.fill_gaps, body_model=args.body_model)
+    human = load_motion(Path(args.input), **_load_kwargs(args))  # bad input fails before the robot and decoder load
     retargeter = Retargeter(args.robot, options)
     emb = retargeter.emb
     with progress_bar(human.num_frames, f"{what} {emb.name}", show=not args.json and args.method == "ik") as progress:
@@ -389,7 +392,7 @@ def add_evaluate_parser(sub: argparse._SubParsersAction) -> None:
                    help="also execute it in MuJoCo with the closed-loop tracker: Exec SR and Exec MAMPJPE over "
                         "600-frame clips")
     _add_ik_arguments(p)
-    p.set_defaults(func=cmd_evaluate, flags=FOLDER_FLAGS)
+    p.set_defaults(func=cmd_evaluate, flags=FOLDER_FLAGS | {"motion": "--motion"})
 
 
 def _fmt(x: float) -> str:
@@ -444,43 +447,20 @@ def _print_metrics(doc: dict, exec_clips: int | None) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    """Handler of ``br-sdk evaluate``."""
-    from br_sdk.cli import emit_json
-    from br_sdk.core.motion_types import RobotMotion
-    from br_sdk.evaluation.scores import evaluate
-    from br_sdk.human.loader import load_motion
-    from br_sdk.robots.registry import resolve_robot
+    """Handler of ``br-sdk evaluate``: :func:`br_sdk.evaluation.scores.evaluate_file` (a folder: ``run_folder``)."""
+    from br_sdk.cli import emit_json, progress_bar
+    from br_sdk.evaluation.scores import evaluate_file
 
     if Path(args.input).is_dir():
         return _evaluate_folder(args)
     _refuse_folder_flags(args)
-    doc: dict = {"robot": args.robot, "input": str(args.input)}
-    if args.motion:
-        path = Path(args.motion)
-        if not path.exists():
-            raise BrSdkError("no such file", file=path, field="--motion", fix="check the path")
-        emb = resolve_robot(args.robot)
-        human = load_motion(Path(args.input), units=_units(args), fps=args.fps, height=args.height,
-                            max_frames=args.max_frames, fill_gaps=args.fill_gaps, body_model=args.body_model)
-        robot_motion = RobotMotion.load(path)
-        doc |= {"motion": str(path), "method": "file"}
-    else:
-        t0 = time.perf_counter()
-        emb, human, robot_motion, summ = _run_retarget(args, "evaluate")
-        doc |= {"method": args.method, args.method: summ, "retarget_seconds": round(time.perf_counter() - t0, 3)}
-        if args.out:
-            robot_motion.save(Path(args.out))
-            doc["out"] = str(args.out)
-    metrics = evaluate(robot_motion, human, emb)
-    doc |= {"frames": human.num_frames, "fps": human.fps, "metrics": metrics}
-    if args.exec:
-        from br_sdk.evaluation.scores import exec_scores
-
-        doc |= exec_scores(robot_motion, emb)
+    doc = evaluate_file(args.input, args.robot, motion=args.motion, options=None if args.motion else _options(args),
+                        execute=args.exec, out=args.out, load=_load_kwargs(args),
+                        progress=lambda n, label: progress_bar(n, label, show=not args.json and args.method == "ik"))
     if args.json:
         emit_json(doc)
         return 0
-    print(f"{emb.name} ← {args.input} ({human.num_frames} frames at {human.fps:g} fps, {doc['method']})")
+    print(f"{doc['robot']} ← {args.input} ({doc['frames']} frames at {doc['fps']:g} fps, {doc['method']})")
     _print_metrics(doc, len(doc["exec_clips"]) if args.exec else None)
     if args.exec:
         for c in doc["exec_clips"]:
