@@ -232,3 +232,29 @@ def test_evaluate_a_folder_weights_files_by_frames_and_lists_failures(capsys, hu
     (fa, ma), (fb, mb) = singles["a.npz"], singles["sub/b.npz"]
     want = (ma["mampjpe_mm"] * fa + mb["mampjpe_mm"] * fb) / (fa + fb)
     assert doc["frames"] == fa + fb and doc["metrics"]["mampjpe_mm"] == pytest.approx(want, rel=1e-6)
+
+
+def test_retarget_file_is_the_command(capsys, human_file, tmp_path):
+    """``retarget FILE`` is one call of ``br_sdk.retargeting.pipeline.retarget_file``: the same summary and file; its
+    errors name its parameters (``src``, ``out``) and the command prints them as INPUT / --out, writing nothing."""
+    from br_sdk.core.errors import BrSdkError
+    from br_sdk.retargeting.pipeline import RetargetOptions, retarget_file
+
+    path, _ = human_file
+    opts = RetargetOptions(method="ik", clearance=False, plant_feet=False)
+    lib = retarget_file(path, "mini_humanoid", tmp_path / "lib.npz", options=opts)
+    doc = run_json(capsys, ["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--no-clearance",
+                            "--no-plant-feet", "--out", str(tmp_path / "cli.npz"), "--json"])
+    assert lib["frames"] == doc["frames"] and lib["method"] == doc["method"] == "ik"
+    a, b = RobotMotion.load(tmp_path / "lib.npz"), RobotMotion.load(tmp_path / "cli.npz")
+    np.testing.assert_allclose(a.dof_pos, b.dof_pos, atol=1e-6)
+    for kw, field in (({"src": tmp_path / "missing.bvh"}, "src"), ({"out": tmp_path / "x.txt"}, "out"),
+                      ({"out": tmp_path / "no" / "x.npz"}, "out")):
+        args = {"src": path, "out": tmp_path / "ok.npz"} | kw
+        with pytest.raises(BrSdkError) as e:
+            retarget_file(args["src"], "mini_humanoid", args["out"], options=opts)
+        assert e.value.field == field
+    assert not (tmp_path / "x.txt").exists() and not (tmp_path / "ok.npz").exists()
+    assert main(["retarget", str(path), "--robot", "mini_humanoid", "--method", "ik", "--out",
+                 str(tmp_path / "x.txt")]) == 2
+    assert "--out" in capsys.readouterr().err

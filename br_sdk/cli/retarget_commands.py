@@ -228,24 +228,6 @@ def _load_kwargs(args: argparse.Namespace) -> dict:
             "fill_gaps": args.fill_gaps, "body_model": args.body_model}
 
 
-def _run_retarget(args: argparse.Namespace, what: str) -> tuple:
-    """Retarget ``args.input`` with the flags' options (a progress bar on a terminal, never with --json).
-
-    Returns (embodiment, human motion, robot motion, summary dict).
-    """
-    from br_sdk.cli import progress_bar
-    from br_sdk.human.loader import load_motion
-    from br_sdk.retargeting.pipeline import Retargeter
-
-    options = _options(args)
-    human = load_motion(Path(args.input), **_load_kwargs(args))  # bad input fails before the robot and decoder load
-    retargeter = Retargeter(args.robot, options)
-    emb = retargeter.emb
-    with progress_bar(human.num_frames, f"{what} {emb.name}", show=not args.json and args.method == "ik") as progress:
-        motion, summary = retargeter.run(human, progress=progress)
-    return emb, human, motion, summary
-
-
 def _capped_line(summary: dict) -> str:
     n = summary["cap_hit_frames"]
     if not n:
@@ -270,35 +252,25 @@ def add_retarget_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
-    """Handler of ``br-sdk retarget``."""
-    from br_sdk.cli import emit_json
+    """Handler of ``br-sdk retarget``: :func:`br_sdk.retargeting.pipeline.retarget_file` (a folder: ``run_folder``)."""
+    from br_sdk.cli import emit_json, progress_bar
+    from br_sdk.retargeting.pipeline import retarget_file
 
     if Path(args.input).is_dir():
         return _retarget_folder(args)
     _refuse_folder_flags(args)
-    if not Path(args.input).exists():
-        raise BrSdkError("no such file or folder", file=args.input, field="INPUT",
-                         fix="give a .bvh / .npz human motion or a folder of them")
-    out = Path(args.out)
-    if out.suffix.lower() != ".npz":
-        raise BrSdkError("the output must be a .npz file", file=out, field="--out", fix="name it OUT.npz")
-    if out.parent and not out.parent.exists():
-        raise BrSdkError("the output directory does not exist", file=out.parent, field="--out",
-                         fix="create the directory first")
-    emb, _human, motion, summ = _run_retarget(args, "retarget")
-    try:
-        motion.save(out)
-    except OSError as e:
-        raise BrSdkError(f"cannot write the robot motion ({e.strerror})", file=out, field="--out") from None
-    summary = {"robot": emb.name, "input": str(args.input), "out": str(out), "method": args.method, **summ}
+    bar = not args.json and args.method == "ik"
+    summary = retarget_file(args.input, args.robot, args.out, options=_options(args), load=_load_kwargs(args),
+                            progress=lambda n, label: progress_bar(n, label, show=bar))
+    emb_name, out = summary["robot"], summary["out"]
     if args.json:
         emit_json(summary)
     elif args.method == "decoder":
-        print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
+        print(f"{emb_name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
         polished = f" + {args.polish} polish steps" if args.polish else ""
         print(f"decoder{polished}: {summary['frames_per_s']:.0f} frames/s ({summary['decoder']})")
     else:
-        print(f"{emb.name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
+        print(f"{emb_name}: {summary['frames']} frames at {summary['fps']:g} fps → {out}")
         print(f"IK: {summary['frames_per_s']:.0f} frames/s, residual mean {summary['ik_residual_mm_mean']:.1f} mm, "
               f"max {summary['ik_residual_mm_max']:.1f} mm, {summary['iterations_mean']:.1f} iterations/frame "
               f"({summary['solver']})")

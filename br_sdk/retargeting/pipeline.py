@@ -21,6 +21,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.human.alignment import TARGET_CONVENTIONS
-from br_sdk.human.loader import load_human_motion
+from br_sdk.human.loader import load_human_motion, load_motion
 from br_sdk.retargeting.balance import BalanceOptions
 from br_sdk.retargeting.bundle import is_robot_name
 from br_sdk.retargeting.choices import METHODS as METHODS
@@ -280,6 +281,44 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
                          fix=f"br_sdk.retarget takes the fields of RetargetOptions: {', '.join(sorted(known))}")
     opt = RetargetOptions(method=method, refine=refine, **options)
     return Retargeter(robot, opt).run(motion, progress)[0]
+
+
+def retarget_file(src: str | Path, robot: Embodiment | str, out: str | Path, *, options: RetargetOptions | None = None,
+                  load: dict[str, Any] | None = None,
+                  progress: Callable[[int, str], AbstractContextManager[Progress | None]] | None = None) -> dict:
+    """``br-sdk retarget FILE --out OUT.npz``: load a human motion file (:func:`br_sdk.human.loader.load_motion`
+    with ``load``'s keywords), retarget it with ``options`` and write the robot motion atomically to ``out``.
+
+    Args:
+        progress: a progress factory, called as ``progress(frames, label)`` around the retargeting; it yields the
+            per-frame callback (or None).
+
+    Returns:
+        ``{"robot", "input", "out", "method"}`` + :meth:`Retargeter.run`'s summary.
+
+    Raises:
+        BrSdkError: ``src`` missing (field ``src``), ``out`` not an ``.npz`` or in a folder that does not exist or
+            cannot be written (field ``out``), and whatever loading and retargeting refuse.
+    """
+    src, out = Path(src), Path(out)
+    if not src.exists():
+        raise BrSdkError("no such file or folder", file=src, field="src",
+                         fix="give a .bvh / .npz human motion or a folder of them")
+    if out.suffix.lower() != ".npz":
+        raise BrSdkError("the output must be a .npz file", file=out, field="out", fix="name it OUT.npz")
+    if out.parent and not out.parent.exists():
+        raise BrSdkError("the output directory does not exist", file=out.parent, field="out",
+                         fix="create the directory first")
+    human = load_motion(src, **(load or {}))  # bad input fails before the robot and decoder load
+    retargeter = Retargeter(robot, options)
+    emb = retargeter.emb
+    with (progress(human.num_frames, f"retarget {emb.name}") if progress else nullcontext(None)) as step:
+        motion, summary = retargeter.run(human, progress=step)
+    try:
+        motion.save(out)
+    except OSError as e:
+        raise BrSdkError(f"cannot write the robot motion ({e.strerror})", file=out, field="out") from None
+    return {"robot": emb.name, "input": str(src), "out": str(out), "method": retargeter.options.method, **summary}
 
 
 def motion_files(folder: Path, exclude: Path | None = None) -> list[Path]:
