@@ -214,8 +214,11 @@ def test_short_walk_is_dynamically_consistent(g1):
     from br_sdk.human.generator import generate_clip
 
     ref = br_sdk.retarget(generate_clip("walk", seed=0, duration=1.5), g1, method="ik")
-    res = trajopt.optimise(ref, g1)
+    # the solution is ~44 mm from this reference (keypoint p90) on an AVX2 machine, near the default gate of 50 mm;
+    # this test judges the dynamics, so the gate is opened (test_a_solution_far_from_the_reference... judges it)
+    res = trajopt.optimise(ref, g1, trajopt.TrajoptOptions(max_deviation_mm=1e3))
     assert res.ok, res.reason
+    assert 0 < res.deviation["keypoint_p90_mm"] < 1e3
     assert (~res.support).any(axis=0).any(), "the walk has swing phases"
     check = trajopt.inverse_dynamics_check(g1, res).summary()
     assert check["residual_force_p95"] <= 0.05 and check["residual_moment_p95"] <= 0.05
