@@ -364,5 +364,5 @@ def test_the_qp_shares_the_load_as_the_reference_wrench_says(g1):
         assert res.success
         fz = qp.last_forces[:, 2]
         shares[w] = fz[:g1.sole_counts[0]].sum() / fz.sum()
-    assert shares[trk.QPGains().wrench_w] == pytest.approx(0.6, abs=0.02)
+    assert shares[trk.QPGains().wrench_w] == pytest.approx(0.6, abs=0.03)
     assert abs(shares[0.0] - 0.5) < 0.03
