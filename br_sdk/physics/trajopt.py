@@ -225,7 +225,8 @@ class TrajoptResult:
             with other processes' load).
         floor: m, the reference's floor height that was moved to z = 0.
         options: the options used.
-        deviation: how far the output is from the kinematic reference (:func:`deviation`; zeros when not ok).
+        deviation: how far the solution is from the kinematic reference (:func:`deviation`; empty when no window
+            sequence was solved).
     """
 
     motion: RobotMotion
@@ -330,8 +331,6 @@ class _Problem:
     effort: np.ndarray
     x_ref: list[np.ndarray]
     support: np.ndarray  # [N + 1, 2]
-    support_frames: np.ndarray  # [T, 2] the schedule per frame
-    floor: float  # m, the reference's floor moved to z = 0
     sole_ref: list[list[Any]]  # [2][N + 1] SE3 of the reference's sole frames
     contact_ref: list[list[Any]]  # [2][N + 1] SE3 of the contact placement of the phase at / after the knot
     touchdown: np.ndarray  # bool [N + 1, 2]: the last swing knots before a touch-down
@@ -441,7 +440,6 @@ def _prepare(robot_motion: RobotMotion, emb: Embodiment, rob: PinRobot, opt: Tra
     chains = [_chain_joints(emb, emb.spec.feet[side].link) for side in ("left", "right")]
     damping = opt.contact_damping / rob.mass if min(chains) < 6 else 0.0
     return _Problem(rob=rob, state=state, actuation=actuation, effort=effort, x_ref=x_ref, support=support,
-                    support_frames=support_frames, floor=floor,
                     sole_ref=sole_ref, contact_ref=contact_ref, touchdown=touchdown, dt=dt,
                     weights=_weights(rob, opt, effort), gains=gains, mu=opt.mu_fraction * MU_DEFAULT,
                     x_lb=x_lb, x_ub=x_ub, contact_damping=damping)
@@ -717,7 +715,7 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
         p = _prepare(robot_motion, emb, rob, opt, floor, support)
         xs_all, us_all, datas_all, windows, reason = _solve_windows(p, opt)
     if reason:
-        return _kept(robot_motion, p, opt, reason, windows, t0, c0)
+        return _kept(robot_motion, p, opt, support, floor, reason, windows, t0, c0)
     x = np.array(xs_all)
     nq = rob.model.nq
     qpos = q_to_mujoco(x[:, :nq])
@@ -742,24 +740,25 @@ def optimise(robot_motion: RobotMotion, emb: Embodiment, options: TrajoptOptions
     if dev["keypoint_p90_mm"] > opt.max_deviation_mm:
         why = (f"the solution is {dev['keypoint_p90_mm']:.0f} mm from the reference (keypoint p90), more than "
                f"max_deviation_mm = {opt.max_deviation_mm:g}")
-        return replace(_kept(robot_motion, p, opt, why, windows, t0, c0), limits=limits, deviation=dev)
+        return replace(_kept(robot_motion, p, opt, support, floor, why, windows, t0, c0), limits=limits,
+                       deviation=dev)
     return TrajoptResult(motion=out, ok=True, reason="", dt=p.dt, qpos=qpos, qvel=qvel, torque=torque,
                          wrench=wrench, support=p.support, windows=windows, limits=limits,
                          seconds=time.perf_counter() - t0, floor=floor, options=opt,
                          cpu_seconds=time.process_time() - c0, deviation=dev)
 
 
-def _kept(robot_motion: RobotMotion, p: _Problem, opt: TrajoptOptions, reason: str, windows: list[dict], t0: float,
-          c0: float) -> TrajoptResult:
-    """The result of a clip that keeps its kinematic reference (``physics_ok`` False, no torques), saying why."""
-    out = replace(robot_motion, extras=dict(robot_motion.extras) | {
-        "support": p.support_frames, "physics_ok": np.array(False)})
+def _kept(robot_motion: RobotMotion, p: _Problem, opt: TrajoptOptions, support: np.ndarray, floor: float, reason: str,
+          windows: list[dict], t0: float, c0: float) -> TrajoptResult:
+    """The result of a clip that keeps its kinematic reference (``physics_ok`` False, no torques), saying why;
+    ``support`` [T, 2] is its schedule per frame, ``floor`` the floor height moved to z = 0."""
+    out = replace(robot_motion, extras=dict(robot_motion.extras) | {"support": support, "physics_ok": np.array(False)})
     nq = p.rob.model.nq
     ref = np.array(p.x_ref)
     qpos = q_to_mujoco(ref[:, :nq])
     return TrajoptResult(motion=out, ok=False, reason=reason, dt=p.dt, qpos=qpos, qvel=v_to_mujoco(qpos, ref[:, nq:]),
                          torque=None, wrench=None, support=p.support, windows=windows, limits=None,
-                         seconds=time.perf_counter() - t0, floor=p.floor, options=opt,
+                         seconds=time.perf_counter() - t0, floor=floor, options=opt,
                          cpu_seconds=time.process_time() - c0)
 
 
