@@ -30,13 +30,14 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 
 from br_sdk.core.io import finite_or_none
 from br_sdk.core.motion_types import RobotMotion
+from br_sdk.core.progress import Phases, phase
 from br_sdk.evaluation.render import GHOST_RGBA, PlaybackError, check_video_path, render_video
 from br_sdk.physics.feasibility import MU_DEFAULT, feasibility
 from br_sdk.physics.tracker import execute as tracker_execute
@@ -112,14 +113,9 @@ def physics_check(rm: RobotMotion, emb: Embodiment, *, mu: float = MU_DEFAULT, e
     return doc, np.asarray(res.qpos)
 
 
-Phase = Callable[[int, str], AbstractContextManager[Callable[[int], object] | None]]
-"""A progress factory: called as ``phase(total, label)`` around each long phase (execution, rendering), it yields the
-per-frame callback of that phase (or None)."""
-
-
 def playback(motion: str | Path | RobotMotion, robot: Embodiment | str, *, physics: bool = False,
              mu: float = MU_DEFAULT, execute: bool = True, video: str | Path | None = None, width: int = 640,
-             height: int = 480, video_fps: float = 30.0, progress: Phase | None = None) -> dict:
+             height: int = 480, video_fps: float = 30.0, progress: Phases | None = None) -> dict:
     """``br-sdk playback``: the kinematic checks of a robot motion, with ``physics`` its feasibility and (with
     ``execute``) its closed-loop execution (:func:`physics_check`), with ``video`` an MP4 of it (:func:`render_video`;
     with the executed states when executed).
@@ -129,7 +125,7 @@ def playback(motion: str | Path | RobotMotion, robot: Embodiment | str, *, physi
         robot: its robot (name or embodiment); a motion made for another spec of it is warned about.
         mu: friction coefficient of the feasibility verdict, > 0.
         width, height: video pixels, ≥ 16; video_fps: > 0 (≤ the motion's rate).
-        progress: a progress factory (:data:`Phase`).
+        progress: one phase each for the execution and the rendering (:data:`br_sdk.core.progress.Phases`).
 
     Returns:
         ``{"motion", "robot"}`` + :func:`kinematic_checks` + :func:`physics_check`'s document (with ``physics``) +
@@ -150,20 +146,17 @@ def playback(motion: str | Path | RobotMotion, robot: Embodiment | str, *, physi
                       f"{rm.spec_sha256[:12]} of {emb.name}, the registered one is {emb.spec_sha256[:12]}; retarget "
                       "it again if the robot changed", stacklevel=2)
 
-    def phase(total: int, label: str) -> AbstractContextManager[Callable[[int], object] | None]:
-        return progress(total, label) if progress is not None else nullcontext(None)
-
     t = time.perf_counter()
     doc = {"motion": str(motion) if not isinstance(motion, RobotMotion) else None, "robot": emb.name}
     doc |= kinematic_checks(rm, emb)
     sim_qpos = None
     if physics:
-        with (phase(rm.num_frames, "execute") if execute else nullcontext(None)) as step:
+        with (phase(progress, rm.num_frames, "execute") if execute else nullcontext(None)) as step:
             phys, sim_qpos = physics_check(rm, emb, mu=mu, execute=execute, progress=step)
         doc |= phys
     if video is not None:
         n = int(rm.num_frames * min(1.0, video_fps / rm.fps)) + 1
-        with phase(n, f"render {Path(video).name}") as step:
+        with phase(progress, n, f"render {Path(video).name}") as step:
             doc["video"] = str(render_video(rm, emb, video, width=width, height=height, fps=video_fps, progress=step,
                                             sim_qpos=sim_qpos))
     doc["seconds"] = round(time.perf_counter() - t, 2)

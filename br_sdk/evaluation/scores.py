@@ -14,8 +14,6 @@ the numbers to set beside the paper's tables.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -24,12 +22,13 @@ import numpy as np
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.io import finite_or_none
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.progress import Phases
 from br_sdk.evaluation import metrics
 from br_sdk.human.contacts import support_schedule
 from br_sdk.human.loader import load_human_motion, load_motion
 from br_sdk.physics.tracker import execute_clips
 from br_sdk.retargeting.ik import ik_targets
-from br_sdk.retargeting.pipeline import Retargeter, RetargetOptions
+from br_sdk.retargeting.pipeline import RetargetOptions, load_and_retarget
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.motion_checks import check_match, foot_heights, robot_keypoints
 from br_sdk.robots.registry import resolve_robot
@@ -116,9 +115,7 @@ def exec_scores(robot_motion: RobotMotion | str | Path, robot: Embodiment | str,
 
 def evaluate_file(human: str | Path, robot: Embodiment | str, *, motion: str | Path | None = None,
                   options: RetargetOptions | None = None, execute: bool = False, out: str | Path | None = None,
-                  load: dict[str, Any] | None = None,
-                  progress: Callable[[int, str], AbstractContextManager[Callable[[int], None] | None]] | None = None
-                  ) -> dict:
+                  load: dict[str, Any] | None = None, progress: Phases | None = None) -> dict:
     """``br-sdk evaluate FILE``: the metrics (:func:`evaluate`) of a robot motion against the human motion ``human``.
 
     Args:
@@ -127,8 +124,7 @@ def evaluate_file(human: str | Path, robot: Embodiment | str, *, motion: str | P
         motion: a robot motion ``.npz`` to judge; None: retarget ``human`` with ``options`` first (and save it to
             ``out`` when given).
         execute: add Exec SR / Exec MAMPJPE (:func:`exec_scores`).
-        progress: a progress factory, called as ``progress(frames, label)`` around the retargeting; it yields the
-            per-frame callback (or None).
+        progress: the retargeting's progress (:func:`br_sdk.retargeting.pipeline.load_and_retarget`).
 
     Returns:
         ``{"robot", "input", "motion" | ("method", <method>: the retarget summary, "retarget_seconds"[, "out"]),
@@ -145,12 +141,9 @@ def evaluate_file(human: str | Path, robot: Embodiment | str, *, motion: str | P
         doc |= {"motion": str(path), "method": "file"}
     else:
         t0 = time.perf_counter()
-        human_motion = load_motion(Path(human), **(load or {}))  # bad input fails before the robot and decoder load
-        retargeter = Retargeter(robot, options)
-        emb = retargeter.emb
-        method = retargeter.options.method
-        with (progress(human_motion.num_frames, f"evaluate {emb.name}") if progress else nullcontext(None)) as step:
-            robot_motion, summary = retargeter.run(human_motion, progress=step)
+        retargeter, human_motion, robot_motion, summary = load_and_retarget(
+            human, robot, options=options, load=load, progress=progress, label="evaluate")
+        emb, method = retargeter.emb, retargeter.options.method
         doc |= {"method": method, method: summary, "retarget_seconds": round(time.perf_counter() - t0, 3)}
         if out is not None:
             robot_motion.save(Path(out))

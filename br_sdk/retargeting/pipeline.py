@@ -21,7 +21,6 @@ import hashlib
 import json
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 from br_sdk.core.device import DeviceError, check_device, resolve_device
 from br_sdk.core.errors import BrSdkError
 from br_sdk.core.motion_types import HumanMotion, RobotMotion
+from br_sdk.core.progress import Phases, Progress, phase
 from br_sdk.human.alignment import TARGET_CONVENTIONS
 from br_sdk.human.loader import load_human_motion, load_motion
 from br_sdk.retargeting.balance import BalanceOptions
@@ -58,7 +58,6 @@ from br_sdk.robots.registry import resolve_robot
 MOTION_SUFFIXES = (".bvh", ".npz", ".npy")
 """Human motion files a folder job (:func:`br_sdk.datasets.engine.run_folder`) picks up."""
 
-Progress = Callable[[int], None]
 STAGES: dict[str, Callable[[RobotMotion, Embodiment], tuple[RobotMotion, dict]]] = {}
 """Stages of higher layers that finish a motion, by option name (``"physics"``: :mod:`br_sdk.physics.trajopt`
 registers itself on import, which the first use of ``br_sdk.retarget`` and ``br-sdk retarget --physics`` do)."""
@@ -283,15 +282,23 @@ def retarget(motion: HumanMotion | str | Path, robot: Embodiment | str, method: 
     return Retargeter(robot, opt).run(motion, progress)[0]
 
 
-def retarget_file(src: str | Path, robot: Embodiment | str, out: str | Path, *, options: RetargetOptions | None = None,
-                  load: dict[str, Any] | None = None,
-                  progress: Callable[[int, str], AbstractContextManager[Progress | None]] | None = None) -> dict:
-    """``br-sdk retarget FILE --out OUT.npz``: load a human motion file (:func:`br_sdk.human.loader.load_motion`
-    with ``load``'s keywords), retarget it with ``options`` and write the robot motion atomically to ``out``.
+def load_and_retarget(src: str | Path, robot: Embodiment | str, *, options: RetargetOptions | None = None,
+                      load: dict[str, Any] | None = None, progress: Phases | None = None,
+                      label: str = "retarget") -> tuple[Retargeter, HumanMotion, RobotMotion, dict]:
+    """Load a human motion file (:func:`br_sdk.human.loader.load_motion` with ``load``'s keywords; bad input fails
+    before the robot and decoder load) and retarget it with ``options``: (the retargeter, the human motion, the robot
+    motion, :meth:`Retargeter.run`'s summary). ``progress``: one phase named ``label <robot>``."""
+    human = load_motion(Path(src), **(load or {}))
+    retargeter = Retargeter(robot, options)
+    with phase(progress, human.num_frames, f"{label} {retargeter.emb.name}") as step:
+        motion, summary = retargeter.run(human, progress=step)
+    return retargeter, human, motion, summary
 
-    Args:
-        progress: a progress factory, called as ``progress(frames, label)`` around the retargeting; it yields the
-            per-frame callback (or None).
+
+def retarget_file(src: str | Path, robot: Embodiment | str, out: str | Path, *, options: RetargetOptions | None = None,
+                  load: dict[str, Any] | None = None, progress: Phases | None = None) -> dict:
+    """``br-sdk retarget FILE --out OUT.npz``: :func:`load_and_retarget`, then the robot motion written atomically
+    to ``out``.
 
     Returns:
         ``{"robot", "input", "out", "method"}`` + :meth:`Retargeter.run`'s summary.
@@ -309,16 +316,13 @@ def retarget_file(src: str | Path, robot: Embodiment | str, out: str | Path, *, 
     if out.parent and not out.parent.exists():
         raise BrSdkError("the output directory does not exist", file=out.parent, field="out",
                          fix="create the directory first")
-    human = load_motion(src, **(load or {}))  # bad input fails before the robot and decoder load
-    retargeter = Retargeter(robot, options)
-    emb = retargeter.emb
-    with (progress(human.num_frames, f"retarget {emb.name}") if progress else nullcontext(None)) as step:
-        motion, summary = retargeter.run(human, progress=step)
+    retargeter, _, motion, summary = load_and_retarget(src, robot, options=options, load=load, progress=progress)
     try:
         motion.save(out)
     except OSError as e:
         raise BrSdkError(f"cannot write the robot motion ({e.strerror})", file=out, field="out") from None
-    return {"robot": emb.name, "input": str(src), "out": str(out), "method": retargeter.options.method, **summary}
+    return {"robot": retargeter.emb.name, "input": str(src), "out": str(out), "method": retargeter.options.method,
+            **summary}
 
 
 def motion_files(folder: Path, exclude: Path | None = None) -> list[Path]:
