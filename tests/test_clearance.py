@@ -222,3 +222,45 @@ def test_the_broad_phase_keeps_every_frame_mujoco_finds_a_self_contact_on():
     pos, rot = checker._poses(qpos)
     assert len(touching) > 20
     assert set(checker.candidate_frames(pos, rot)) >= touching
+
+
+def _surface_points(m: mujoco.MjModel, g: int, hull: np.ndarray | None) -> np.ndarray:
+    """Points on geom g's surface (geom frame), computed apart from the capsule fit: a mesh's hull vertices, a
+    box's corners, and for the round shapes points spread over their surface."""
+    size = m.geom_size[g]
+    kind = m.geom_type[g]
+    rng = np.random.default_rng(g)
+    u = rng.normal(size=(400, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    if kind == mujoco.mjtGeom.mjGEOM_MESH:
+        return hull
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.array(np.meshgrid(*[[-s, s] for s in size])).reshape(3, -1).T
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return size[0] * u
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return size[:3] * u
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        return size[0] * u + np.sign(u[:, 2:3]) * np.array([0.0, 0.0, size[1]])
+    if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:  # rims and side
+        ang = rng.uniform(0, 2 * np.pi, 400)
+        return np.c_[size[0] * np.cos(ang), size[0] * np.sin(ang), rng.uniform(-size[1], size[1], 400)]
+    return np.zeros((0, 3))
+
+
+@pytest.mark.parametrize("robot", ["unitree_g1", "unitree_h1", "booster_t1"])
+def test_each_bounding_capsule_holds_its_geom(robot):
+    """The broad phase's capsules contain their geoms: every surface point within the radius of the segment (and a
+    primitive's capsule no larger than its bounding sphere)."""
+    from br_sdk.robots.collisions import _segment_distance, bounding_capsule
+
+    emb = br_sdk.get_robot(robot)
+    checker = collision_checker(emb)
+    m = checker.model
+    for k, g in enumerate(checker.geoms):
+        a, b, r = bounding_capsule(m, int(g), checker._hulls.get(k))
+        pts = _surface_points(m, int(g), checker._hulls.get(k))
+        if len(pts):
+            d = _segment_distance(np.repeat(a[None], len(pts), 0), np.repeat(b[None], len(pts), 0), pts, pts)
+            assert d.max() <= r + 1e-9, (robot, k)
+        assert r <= m.geom_rbound[g] * 1.0001 + 1e-9 or m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH

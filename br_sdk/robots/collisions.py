@@ -21,6 +21,7 @@ import weakref
 from dataclasses import dataclass
 
 import mujoco
+import numba as nb
 import numpy as np
 import torch
 from scipy.spatial import ConvexHull, QhullError
@@ -106,8 +107,9 @@ class CollisionChecker:
       geom's bounding sphere (``geom_rbound``) reaches below the floor. Other geom types fall back to the bounding
       sphere (conservative).
     - **Self** (:meth:`depths`): MuJoCo's ``mj_collision`` on a checking model without the floor, on the frames
-      where the bounding spheres of at least one candidate pair overlap (a pair MuJoCo would test: different weld
-      bodies, not parent and child, compatible ``contype``/``conaffinity``, not excluded).
+      where the bounding capsules (:func:`bounding_capsule`) of at least one candidate pair overlap (a pair MuJoCo
+      would test: different weld bodies, not parent and child, compatible ``contype``/``conaffinity``, not
+      excluded).
 
     Attributes:
         model: the checking model: the embodiment's, recompiled with ``<exclude>`` for :attr:`excluded` and the
@@ -143,6 +145,9 @@ class CollisionChecker:
         self._hulls = {k: _hull(m, int(m.geom_dataid[i])) for k, i in enumerate(g)
                        if m.geom_type[i] == mujoco.mjtGeom.mjGEOM_MESH}
         self._pairs = _candidate_pairs(m, g, self.excluded)
+        caps = [bounding_capsule(m, int(i), self._hulls.get(k)) for k, i in enumerate(g)]
+        self._cap_a, self._cap_b = (np.array([c[n] for c in caps], np.float64).reshape(-1, 3) for n in (0, 1))
+        self._cap_r = np.array([c[2] for c in caps], np.float64)
 
     def _poses(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World positions [T, G, 3] and rotations [T, G, 3, 3] of the robot's collision geoms: MuJoCo's own
@@ -253,15 +258,14 @@ class CollisionChecker:
                 pairs[key] = pairs.get(key, 0) + 1
 
     def candidate_frames(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """Indices of the frames where the bounding spheres (``geom_rbound``) of some candidate pair overlap (the
-        only frames where MuJoCo can find a self-contact), from the geom poses ``pos`` [T, G, 3] (m); ``rot``
-        [T, G, 3, 3] is not needed by the spheres."""
+        """Indices of the frames where the bounding capsules (:func:`bounding_capsule`) of some candidate pair
+        overlap (the only frames where MuJoCo can find a self-contact), from the geom poses ``pos`` [T, G, 3] (m)
+        and rotations ``rot`` [T, G, 3, 3]; one compiled pass that stops at a frame's first overlapping pair."""
         if not len(self._pairs):
             return np.zeros(0, np.int64)
-        i, j = self._pairs.T
-        delta = pos[:, i] - pos[:, j]
-        reach = (self._rbound[i] + self._rbound[j]) ** 2
-        return np.flatnonzero((np.einsum("tpk,tpk->tp", delta, delta) < reach).any(1))
+        hit = _capsules_overlap(np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(rot, np.float64),
+                                self._cap_a, self._cap_b, self._cap_r, self._pairs.astype(np.int64))
+        return np.flatnonzero(hit)
 
     def near_contacts(self, qpos: np.ndarray) -> Contacts:
         """Every contact of the robot with itself or the floor closer than :data:`NEAR_MARGIN` (depth ≥
@@ -296,6 +300,91 @@ def _segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.nda
     s = np.where(u < 0, np.clip(-c / a, 0, 1), np.where(u > 1, np.clip((b - c) / a, 0, 1), s))
     u = np.clip(u, 0, 1)
     return np.linalg.norm(p1 + s[..., None] * d1 - p2 - u[..., None] * d2, axis=-1)
+
+
+def bounding_capsule(m: mujoco.MjModel, geom: int, hull: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule that contains collision geom ``geom`` (as MuJoCo collides it): its segment's ends [3], [3] (m,
+    geom frame) and radius (m). Sphere, capsule and cylinder: their own axis and radius; box and ellipsoid: the
+    longest axis, with the other two half-sizes' norm (box) or the larger of them (ellipsoid) as the radius; mesh:
+    the principal axis of its convex hull's vertices ``hull`` [n, 3], spanning their projections, with the largest
+    vertex distance as the radius (the capsule is convex, so holding the vertices it holds the hull); any other
+    type: the bounding sphere (``geom_rbound``)."""
+    kind, size = m.geom_type[geom], np.asarray(m.geom_size[geom], np.float64)
+    zero = np.zeros(3)
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return zero, zero, float(size[0])
+    if kind in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER):
+        return np.array([0.0, 0.0, -size[1]]), np.array([0.0, 0.0, size[1]]), float(size[0])
+    if kind in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_ELLIPSOID):
+        k = int(np.argmax(size))
+        rest = np.delete(size, k)
+        axis = np.zeros(3)
+        axis[k] = size[k]
+        r = float(np.linalg.norm(rest) if kind == mujoco.mjtGeom.mjGEOM_BOX else rest.max())
+        return -axis, axis, r
+    if kind == mujoco.mjtGeom.mjGEOM_MESH and hull is not None and len(hull) > 1:
+        c = hull.mean(0)
+        u = np.linalg.svd(hull - c, full_matrices=False)[2][0]
+        s = (hull - c) @ u
+        a, b = c + s.min() * u, c + s.max() * u
+        r = float(_segment_distance(np.repeat(a[None], len(hull), 0), np.repeat(b[None], len(hull), 0),
+                                    hull, hull).max())
+        return a, b, r
+    return zero, zero, float(m.geom_rbound[geom])
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _capsules_overlap(pos: np.ndarray, rot: np.ndarray, cap_a: np.ndarray, cap_b: np.ndarray, cap_r: np.ndarray,
+                      pairs: np.ndarray) -> np.ndarray:
+    """bool [T]: some pair's capsules overlap on the frame (segment distance < the radii's sum). pos [T, G, 3],
+    rot [T, G, 3, 3] the geoms' world poses; cap_a, cap_b [G, 3] segment ends (geom frames), cap_r [G];
+    pairs [P, 2] geom indices."""
+    T, G = pos.shape[0], pos.shape[1]
+    wa, wb = np.empty((G, 3)), np.empty((G, 3))
+    out = np.zeros(T, np.bool_)
+    last = -1
+    for t in range(T):
+        for g in range(G):
+            for i in range(3):
+                wa[g, i] = pos[t, g, i] + rot[t, g, i, 0] * cap_a[g, 0] + rot[t, g, i, 1] * cap_a[g, 1] \
+                    + rot[t, g, i, 2] * cap_a[g, 2]
+                wb[g, i] = pos[t, g, i] + rot[t, g, i, 0] * cap_b[g, 0] + rot[t, g, i, 1] * cap_b[g, 1] \
+                    + rot[t, g, i, 2] * cap_b[g, 2]
+        for n in range(-1, pairs.shape[0]):  # the previous frame's overlapping pair first: motion is coherent
+            p = last if n < 0 else n
+            if p < 0 or (n >= 0 and n == last):
+                continue
+            i, j = pairs[p, 0], pairs[p, 1]
+            reach = cap_r[i] + cap_r[j]
+            if _segment_distance2(wa[i], wb[i], wa[j], wb[j]) < reach * reach:
+                out[t] = True
+                last = p
+                break
+    return out
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _segment_distance2(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> float:
+    """Squared distance (m²) between segments p1–q1 and p2–q2 ([3] each): :func:`_segment_distance`'s clamping,
+    in scalars (no temporaries)."""
+    d1x, d1y, d1z = q1[0] - p1[0], q1[1] - p1[1], q1[2] - p1[2]
+    d2x, d2y, d2z = q2[0] - p2[0], q2[1] - p2[1], q2[2] - p2[2]
+    rx, ry, rz = p1[0] - p2[0], p1[1] - p2[1], p1[2] - p2[2]
+    a = max(d1x * d1x + d1y * d1y + d1z * d1z, 1e-18)
+    e = max(d2x * d2x + d2y * d2y + d2z * d2z, 1e-18)
+    b = d1x * d2x + d1y * d2y + d1z * d2z
+    c = d1x * rx + d1y * ry + d1z * rz
+    f = d2x * rx + d2y * ry + d2z * rz
+    den = a * e - b * b
+    s = min(max((b * f - c * e) / den, 0.0), 1.0) if den > 1e-18 else 0.0
+    u = (b * s + f) / e
+    if u < 0:
+        s, u = min(max(-c / a, 0.0), 1.0), 0.0
+    elif u > 1:
+        s, u = min(max((b - c) / a, 0.0), 1.0), 1.0
+    gx, gy, gz = rx + s * d1x - u * d2x, ry + s * d1y - u * d2y, rz + s * d1z - u * d2z
+    return gx * gx + gy * gy + gz * gz
 
 
 def _candidate_pairs(m: mujoco.MjModel, geoms: np.ndarray, excluded: list[tuple[str, str]]) -> np.ndarray:
