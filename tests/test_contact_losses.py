@@ -112,14 +112,14 @@ def test_a_job_trains_with_the_contact_terms_and_without_them_leaves_the_history
     br_sdk.register_robot(mini_spec)
     env = {**os.environ, "BR_SDK_HOME": str(isolated_home), "OMP_NUM_THREADS": "1"}
     job = json.loads(json.dumps(TINY)) | {"out": str(tmp_path / "run")}
-    job["train"] = job["train"] | {"steps": 3, "checkpoint_every": 3}
-    job["losses"] = {"ground": 1.0, "limbs": 1.0, "sole_flat": 0.5, "sole_slip": 0.5}
+    job["train"] = job["train"] | {"steps": 3, "checkpoint_every": 3, "contact_windows": 1}
+    job["losses"] = {"ground": 1.0, "limbs": 1.0, "sole_flat": 0.5, "sole_slip": 0.5, "label_root": 1.0}
     (tmp_path / "job.yaml").write_text(yaml.safe_dump(job))
     r = subprocess.run([sys.executable, "-m", "br_sdk.cli", "pretrain", "--job", str(tmp_path / "job.yaml"),
                         "--json"], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     history = json.loads((tmp_path / "run" / "history.json").read_text())
     assert len(history) == 3
-    for k in ("ground", "limbs", "sole_flat", "sole_slip"):
+    for k in ("ground", "limbs", "sole_flat", "sole_slip", "label_root"):
         assert all(np.isfinite(h[k]) and h[k] >= 0 for h in history), k
     assert any(h["ground"] + h["limbs"] + h["sole_flat"] > 0 for h in history)

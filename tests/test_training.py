@@ -239,12 +239,16 @@ def test_robot_space_labels_reproduce_the_keypoints_and_survive_proportion_augme
     shift = (m.keypoints - fk).mean(1, keepdims=True)
     np.testing.assert_allclose(shift[..., :2], 0, atol=1e-5)  # only lifted, never moved sideways or turned
     np.testing.assert_allclose(m.keypoints, fk + shift, atol=1e-5)
+    # the root position label is where that lift puts the root: FK of all three labels gives the keypoints
+    qpos = np.concatenate([m.meta["root_pos"], m.meta["root_quat"], m.meta["dof"]], 1)
+    np.testing.assert_allclose(np.stack([mj_points(emb.model, q, pts) for q in qpos]), m.keypoints, atol=1e-5)
     aug = augment_proportions(m, np.random.default_rng(0), sigma=0.15)
     assert "dof" in aug.meta
     y = robot_targets(aug.keypoints, emb.scale_vector())
     r, _ = kabsch(y, fk)
     np.testing.assert_allclose(r, np.broadcast_to(np.eye(3), r.shape), atol=1e-4)  # no rotation: labels still hold
     assert "dof" not in augment_proportions(m, np.random.default_rng(0), 0.15, direction_sigma_deg=5).meta
+    assert "root_pos" not in aug.meta  # the copy's pelvis path is rescaled: its root label would not hold
 
 
 def test_published_run_records_relative_paths_and_reruns_from_the_registry(tmp_path, env, monkeypatch):
@@ -320,6 +324,38 @@ def test_ik_labels_are_the_oracles_solution_and_feed_the_label_loss(mini_spec, i
     assert table.q_label[:n].isnan().all() and table.q_label[n:].isfinite().all()
     assert "dof" in augment_proportions(lab, np.random.default_rng(0), 0.12).meta
     assert "dof" not in augment_proportions(lab, np.random.default_rng(0), 0.12, distal_sigma_deg=20).meta
+
+
+def test_post_staged_ik_labels_have_the_default_pipelines_soles_and_root(mini_spec, isolated_home):
+    """``data.label_post_stages``: the IK labels (joints, root orientation and position) are what planted feet and
+    then clearance make of the IK solution, as ``br_sdk.retarget`` would; build_table gives finite root labels on
+    those frames only, and the ``label_root`` term is their Smooth-L1 (hand-computed)."""
+    import numpy as np
+    import torch
+
+    from br_sdk.human.generator import generate_clip
+    from br_sdk.learn.data import build_table, ik_labelled
+    from br_sdk.nets.losses import root_label_loss
+    from br_sdk.retargeting.clearance import clear
+    from br_sdk.retargeting.ik import retarget_ik
+    from br_sdk.retargeting.planted import held_joints, plant_feet
+
+    emb = br_sdk.register_robot(mini_spec)
+    m = generate_clip("walk", seed=3, duration=1.5)
+    lab = ik_labelled(m, emb, post_stages=True)
+    planted = plant_feet(retarget_ik(m, emb).motion, m, emb)
+    want = clear(planted, emb, hold=held_joints(planted, emb))
+    assert planted.extras["support"].any()
+    for key, field in (("dof", "dof_pos"), ("root_quat", "root_quat"), ("root_pos", "root_pos")):
+        np.testing.assert_array_equal(lab.meta[key], getattr(want, field))
+    assert not np.array_equal(lab.meta["root_pos"], retarget_ik(m, emb).motion.root_pos)  # the stages moved it
+    table = build_table(emb, [m, lab], 30.0)
+    n = m.num_frames
+    assert table.pos_label[:n].isnan().all() and table.pos_label[n:].isfinite().all()
+    pos = torch.zeros(1, 4, 3)
+    label = torch.tensor([[[0.01, 0.0, 0.0], [0.1, 0.0, 0.0], [float("nan")] * 3, [0.0, 0.0, 0.0]]])
+    # Smooth-L1 at β = 0.02 m: 0.5·0.01²/0.02 and 0.1 − 0.01, over all 4 frames (the unlabelled one adds 0)
+    assert float(root_label_loss(pos, label)) == pytest.approx((0.0025 + 0.09) / 4)
 
 
 def test_teacher_labels_are_the_teachers_output_and_exclude_ik_labels(mini_spec, isolated_home):

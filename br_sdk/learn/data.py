@@ -3,8 +3,9 @@ copies of all of them, and window sampling.
 
 Everything is turned into one concatenated table of frames at the model's rate: features [N, F], heading
 rotations and body frames [N, 3, 3], robot-proportioned targets y [N, 18, 3] (``Embodiment.targets`` with
-each clip's own ℓ^(h)), joint labels [N, d] and root-orientation labels [N, 3, 3] (robot-space frames of the
-job's robot; NaN elsewhere), plus the start of every window that fits inside one clip.
+each clip's own ℓ^(h)), joint labels [N, d], root-orientation labels [N, 3, 3] and root-position labels [N, 3]
+(robot-space and labelled frames of the job's robot; NaN elsewhere), plus the start of every window that fits inside
+one clip.
 """
 from __future__ import annotations
 
@@ -16,15 +17,17 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from br_sdk.core.keypoints import KEYPOINT_INDEX, LINK_NAMES, PARENTS
-from br_sdk.core.motion_types import HumanMotion
+from br_sdk.core.motion_types import HumanMotion, RobotMotion
 from br_sdk.core.rotations import quat_to_matrix, xyzw_to_wxyz
 from br_sdk.human import load_motion
 from br_sdk.human.alignment import Trunk, conform_trunk, link_vectors
 from br_sdk.human.contacts import support_schedule
 from br_sdk.human.generator import generate_motions
 from br_sdk.nets.features import canonicalise, model_input
+from br_sdk.retargeting.clearance import clear
 from br_sdk.retargeting.decoder import ROBOT_NAME, Decoder, load_decoder
 from br_sdk.retargeting.ik import retarget_ik
+from br_sdk.retargeting.planted import held_joints, plant_feet
 from br_sdk.robots.embodiment import Embodiment
 
 MOTION_SUFFIXES = (".bvh", ".npz")
@@ -43,6 +46,7 @@ class FrameTable:
     rot_label: torch.Tensor
     clip_bounds: torch.Tensor
     support: torch.Tensor | None = None  # bool [N, 2] the support schedule of each clip's targets (left, right)
+    pos_label: torch.Tensor | None = None  # [N, 3] m, the root position labels (NaN where there are none)
 
     def __len__(self) -> int:
         return len(self.feats)
@@ -107,10 +111,12 @@ def robot_space_motions(emb: Embodiment, minutes: float, seed: int, fps: float, 
         pos = np.zeros((n, 3))
         pos[:, 2] = emb.spec.nominal.root_height
         kp = emb.keypoints(pos, quat, q)
-        kp[..., 2] -= kp[..., 2].min(axis=1, keepdims=True)
+        low = kp[..., 2].min(axis=1)
+        kp[..., 2] -= low[:, None]
+        pos[:, 2] -= low
         out.append(HumanMotion(kp, fps, name=f"{emb.name}_space_{c:03d}",
                                meta={"source": "robot_space", "robot": emb.name, "dof": q.astype(np.float32),
-                                     "root_quat": quat.astype(np.float32)}))
+                                     "root_quat": quat.astype(np.float32), "root_pos": pos.astype(np.float32)}))
     return out
 
 
@@ -211,6 +217,7 @@ def augment_proportions(m: HumanMotion, rng: np.random.Generator, sigma: float,
     feet = [KEYPOINT_INDEX["left_foot"], KEYPOINT_INDEX["right_foot"]]
     out[..., 2] += np.median(a[:, feet, 2].min(-1)) - np.median(out[:, feet, 2].min(-1))
     meta = {**m.meta, "proportion_factors": f.round(4).tolist()}
+    meta.pop("root_pos", None)  # the pelvis path is rescaled: a root position label no longer holds
     if direction_sigma_deg > 0 or (distal_sigma_deg > 0 and m.meta.get("source") != "robot_space"):
         # turned links: an IK-labelled human clip's labels no longer hold
         meta.pop("dof", None)
@@ -223,7 +230,7 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonic
     """Features (of :func:`~br_sdk.nets.features.model_input`), frames, robot targets (of the ``targets``
     convention) and (robot-space clips of ``emb`` only) joint and root-orientation labels of ``motions`` (all at
     ``fps``)."""
-    feats, Hs, Bs, ys, qs, Rs, bounds, support = [], [], [], [], [], [], [], []
+    feats, Hs, Bs, ys, qs, Rs, ps, bounds, support = [], [], [], [], [], [], [], [], []
     start = 0
     for m in motions:
         if m.num_frames < 2:
@@ -240,10 +247,13 @@ def build_table(emb: Embodiment, motions: list[HumanMotion], fps: float, canonic
         else:
             qs.append(torch.full((m.num_frames, emb.dof), float("nan")))
             Rs.append(torch.full((m.num_frames, 3, 3), float("nan")))
+        ps.append(torch.as_tensor(m.meta["root_pos"], dtype=torch.float32)
+                  if m.meta.get("robot") == emb.name and "root_pos" in m.meta
+                  else torch.full((m.num_frames, 3), float("nan")))
         bounds.append((start, start + m.num_frames))
         start += m.num_frames
     return FrameTable(torch.cat(feats), torch.cat(Hs), torch.cat(Bs), torch.cat(ys), torch.cat(qs), torch.cat(Rs),
-                      torch.tensor(bounds, dtype=torch.long), torch.cat(support))
+                      torch.tensor(bounds, dtype=torch.long), torch.cat(support), torch.cat(ps))
 
 
 def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMotion]:
@@ -253,12 +263,12 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
     motions = generate_motions(data.generated_minutes, seed=data.generated_seed, fps=fps) \
         if data.generated_minutes > 0 else []
     if data.ik_labels:  # the generated clips only
-        motions = [ik_labelled(m, emb, data.targets) for m in motions]
+        motions = [ik_labelled(m, emb, data.targets, post_stages=data.label_post_stages) for m in motions]
     motions += user_motions([resolve(p) for p in data.paths], fps)
     if data.teacher:  # generated and user clips
         teacher = load_decoder(data.teacher if ROBOT_NAME.match(data.teacher) else resolve(data.teacher), emb,
                                precision="float32", device="cpu", variant="full")
-        motions = [teacher_labelled(m, teacher, data.targets) for m in motions]
+        motions = [teacher_labelled(m, teacher, data.targets, post_stages=data.label_post_stages) for m in motions]
     motions += robot_space_motions(emb, data.robot_space_minutes, data.generated_seed + 7, fps,
                                    spread=data.robot_space_spread, key_s=tuple(data.robot_space_key_s),
                                    tilt_deg=data.robot_space_tilt_deg)
@@ -269,21 +279,38 @@ def training_motions(emb: Embodiment, data, fps: float, resolve) -> list[HumanMo
                       for _ in range(data.proportion_copies) for m in motions]
 
 
-def ik_labelled(m: HumanMotion, emb: Embodiment, targets: str = "conformed") -> HumanMotion:
-    """``m`` with the IK oracle's solution for ``emb`` (towards the ``targets`` convention) as joint and
-    root-orientation labels (``meta["dof"]``, ``meta["root_quat"]``, ``meta["robot"]``), as robot-space clips carry
-    theirs."""
+def ik_labelled(m: HumanMotion, emb: Embodiment, targets: str = "conformed", post_stages: bool = False
+                ) -> HumanMotion:
+    """``m`` with the IK oracle's solution for ``emb`` (towards the ``targets`` convention) as joint,
+    root-orientation and root-position labels (``meta["dof"]``, ``meta["root_quat"]``, ``meta["root_pos"]``,
+    ``meta["robot"]``), as robot-space clips carry theirs.
 
+    ``post_stages``: the solution goes through the post stages ``br_sdk.retarget`` runs by default (planted feet,
+    then clearance) first, so the labels have planted soles and limbs apart and out of the floor: a decoder trained
+    on them learns output those stages leave nearly as it is."""
     r = retarget_ik(m, emb, targets=targets).motion
-    meta = {**m.meta, "robot": emb.name, "dof": r.dof_pos, "root_quat": r.root_quat}
+    if post_stages:
+        r = post_staged(r, m, emb, targets)
+    meta = {**m.meta, "robot": emb.name, "dof": r.dof_pos, "root_quat": r.root_quat, "root_pos": r.root_pos}
     return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta, root=m.root)
 
 
-def teacher_labelled(m: HumanMotion, teacher: Decoder, targets: str = "conformed") -> HumanMotion:
-    """``m`` with a teacher decoder's output (float32, keyframe stage included, no clearance stage) as joint and
-    root-orientation labels, as :func:`ik_labelled` gives the IK oracle's: distillation into a smaller model."""
+def post_staged(r: RobotMotion, m: HumanMotion, emb: Embodiment, targets: str) -> RobotMotion:
+    """``r`` (retargeted from ``m``) through the post stages ``br_sdk.retarget`` runs by default: planted feet,
+    then clearance holding the planted legs."""
+    r = plant_feet(r, m, emb, targets=targets)
+    return clear(r, emb, hold=held_joints(r, emb))
+
+
+def teacher_labelled(m: HumanMotion, teacher: Decoder, targets: str = "conformed", post_stages: bool = False
+                     ) -> HumanMotion:
+    """``m`` with a teacher decoder's output (float32, keyframe stage included, no clearance stage) as joint,
+    root-orientation and root-position labels, as :func:`ik_labelled` gives the IK oracle's: distillation into a
+    smaller model. ``post_stages``: as :func:`ik_labelled`'s."""
     r = teacher.decode(m, targets=targets)
-    meta = {**m.meta, "robot": teacher.robot.name, "dof": r.dof_pos, "root_quat": r.root_quat}
+    if post_stages:
+        r = post_staged(r, m, teacher.robot, targets)
+    meta = {**m.meta, "robot": teacher.robot.name, "dof": r.dof_pos, "root_quat": r.root_quat, "root_pos": r.root_pos}
     return HumanMotion(m.keypoints, m.fps, contacts=m.contacts, name=m.name, meta=meta, root=m.root)
 
 

@@ -55,6 +55,10 @@ class DataSpec(_M):
                                                   "label loss: a robot name (its installed or shipped decoder) "
                                                   "or a bundle path relative to the job file; distils a larger "
                                                   "decoder into this job's model. Excludes ik_labels")
+    label_post_stages: bool = Field(False, description="with ik_labels or teacher: the labeller's solution goes "
+                                                       "through the post stages br_sdk.retarget runs by default "
+                                                       "(planted feet, clearance) before it labels the clip, so the "
+                                                       "decoder learns output those stages leave nearly as it is")
     targets: Literal["conformed", "paper"] = Field("conformed", description="the target convention the decoder is "
                                                    "trained for (br_sdk.human.alignment.TARGET_CONVENTIONS)")
     heldout_minutes: float = Field(2.0, ge=0, description="held-out generated motion for metrics.json")
@@ -77,6 +81,9 @@ class TrainSpec(_M):
     checkpoint_every: int = Field(250, gt=0)
     threads: int = Field(0, ge=0, description="torch CPU threads (0 = torch default)")
     time_limit_min: float | None = Field(None, gt=0, description="stop early (and save) after this many minutes")
+    contact_windows: int | None = Field(None, gt=0, description="windows of each batch the contact terms are "
+                                                                "computed on (None = all): their FK over every "
+                                                                "collision proxy costs ~5x a step's other work")
 
 
 class LossWeights(_M):
@@ -88,6 +95,8 @@ class LossWeights(_M):
     lim: float = 10.0
     world: float = 0.5
     label: float = 1.0
+    label_root: float = Field(0.0, ge=0, description="Smooth-L1 (m) of the root position against its label, on "
+                                                     "labelled frames that carry one (robot-space clips, IK labels)")
     # contact terms (br_sdk.nets.losses.contact_losses): 0 = not computed, the shipped recipes' setting
     ground: float = Field(0.0, ge=0, description="every collision geom's lowest point above the floor (m)")
     limbs: float = Field(0.0, ge=0, description="the clearance stage's pairs apart (fitted capsules, m)")

@@ -50,7 +50,15 @@ from br_sdk.core.keypoints import KEYPOINTS
 from br_sdk.evaluation.scores import evaluate_decoder
 from br_sdk.learn.data import FrameTable, build_table, heldout_motions, training_motions
 from br_sdk.learn.jobs import Job, JobError
-from br_sdk.nets.losses import CONTACT_TERMS, ContactIndex, contact_losses, label_loss, motion_losses
+from br_sdk.nets.losses import (
+    CONTACT_TERMS,
+    ContactIndex,
+    contact_losses,
+    label_loss,
+    motion_losses,
+    root_label_loss,
+    segment_distance,
+)
 from br_sdk.nets.model import FK, ModelConfig, RobotHead, SharedModel, decode_robot
 from br_sdk.retargeting.decoder import KEYFRAME_STEPS, SHARED_BUNDLE, Decoder, load_shared, new_head, save_bundle
 from br_sdk.robots.collisions import contact_proxies
@@ -60,6 +68,10 @@ from br_sdk.robots.registry import get_robot
 
 CHECKPOINT = "checkpoint.safetensors"
 TRAINS_SHARED = ("pretrain", "distill")
+LIMB_PAIR_MARGIN = 0.02
+"""m: the ``limbs`` term's pairs are those whose capsules come this close on some labelled frame."""
+LIMB_PAIR_FRAMES = 6000
+"""Labelled frames (at most, drawn at random) the pairs' distances are measured on."""
 """Job kinds whose shared model trains (from scratch) with the head."""
 
 
@@ -190,9 +202,11 @@ class Trainer:
         dev = self.device
         # the frames on the device once (clip bounds stay on the CPU: they index, they are not indexed)
         self.frames = dataclasses.replace(self.table, **{k: getattr(self.table, k).to(dev) for k in (
-            "feats", "H", "B", "y", "q_label", "rot_label", "support")})
+            "feats", "H", "B", "y", "q_label", "rot_label", "support", "pos_label")})
         self.win = self.job.train.window + sum(self.ctx)
         self.starts = self.table.window_starts(self.win)
+        if "limbs" in self.contact_terms:
+            self._keep_near_pairs()
         if self.job.kind == "adapt":  # frozen shared model: evaluate it once, clip by clip
             with torch.no_grad():
                 hs, dps = [], []
@@ -203,6 +217,31 @@ class Trainer:
                 self.h, self.dp = torch.cat(hs), torch.cat(dps)
         self.log(f"data: {len(motions)} clips, {len(self.table)} frames at {self.cfg.fps:g} fps, "
                  f"{len(self.starts)} windows ({time.perf_counter() - t0:.1f} s)")
+
+    def _keep_near_pairs(self) -> None:
+        """The ``limbs`` term keeps only the pairs that come within :data:`LIMB_PAIR_MARGIN` of each other on some
+        labelled frame (robot-space clips span the joint ranges; IK labels, human motion): a pair never that close
+        there costs a segment distance per frame for nothing. Distances between links do not depend on the root,
+        so the joint labels alone give them."""
+        f = self.table
+        have = torch.isfinite(f.q_label).all(-1).nonzero()[:, 0]
+        if len(have) == 0:
+            return
+        pick = have[torch.randperm(len(have), generator=torch.Generator().manual_seed(0))[:LIMB_PAIR_FRAMES]]
+        ci = self.contact_index.to("cpu")
+        fk = self.contact_fk if self.device.type == "cpu" else copy.deepcopy(self.contact_fk).cpu()
+        with torch.no_grad():
+            q = f.q_label[pick]
+            p = fk.points(torch.zeros(len(q), 3), torch.eye(3).expand(len(q), 3, 3), q, "contact")
+            ends = p[:, ci.capsules]  # [N, G, 2, 3]
+            i, j = ci.pairs[:, 0], ci.pairs[:, 1]
+            gap = segment_distance(ends[:, i, 0], ends[:, i, 1], ends[:, j, 0], ends[:, j, 1]) \
+                - ci.capsule_radius[i] - ci.capsule_radius[j]  # [N, P]
+        near = gap.amin(0) < LIMB_PAIR_MARGIN
+        self.log(f"limbs: {int(near.sum())} of {len(near)} pairs come within {100 * LIMB_PAIR_MARGIN:g} cm on "
+                 f"{len(pick)} labelled frames")
+        self.contact_index = dataclasses.replace(self.contact_index, pairs=self.contact_index.pairs[near.to(
+            self.contact_index.pairs.device)])
 
     def batch_loss(self) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """One batch's weighted loss and its terms (detached 0-d tensors on the device; :meth:`run` reads them in
@@ -219,10 +258,13 @@ class Trainer:
         x = self.fk(pos, rot, q)
         terms = motion_losses(x, y, q, self.lower, self.upper, self.kp_w)
         terms["label"] = label_loss(q, rot, f.q_label[idx], f.rot_label[idx])
-        if self.contact_terms:
-            p = self.contact_fk.points(pos, rot, q, "contact")
-            terms |= contact_losses(p, self.contact_index, f.support[idx], terms=self.contact_terms)
         wts = self.job.losses.model_dump()
+        if wts["label_root"] > 0:
+            terms["label_root"] = root_label_loss(pos, f.pos_label[idx])
+        if self.contact_terms:  # on the batch's first contact_windows windows (a random draw like the rest)
+            k = self.job.train.contact_windows or B
+            p = self.contact_fk.points(pos[:k], rot[:k], q[:k], "contact")
+            terms |= contact_losses(p, self.contact_index, f.support[idx[:k]], terms=self.contact_terms)
         total = sum(wts[k] * v for k, v in terms.items())
         return total, {k: v.detach() for k, v in terms.items()} | {"total": total.detach()}
 
@@ -365,7 +407,7 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
 
     steps = np.array([h["step"] for h in history])
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    for k in ("total", "geo", "world", "dir", "trans", "ori", "temp", "lim", *CONTACT_TERMS):
+    for k in ("total", "geo", "world", "dir", "trans", "ori", "temp", "lim", "label", "label_root", *CONTACT_TERMS):
         v = np.array([h.get(k, np.nan) for h in history])
         if np.all(~np.isfinite(v)) or np.nanmax(v) <= 0:
             continue

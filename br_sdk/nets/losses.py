@@ -16,6 +16,8 @@
 - ``label``: on robot-space frames only, whose joint angles and root orientation are known: Smooth-L1 between
   predicted and true joint angles (rad) plus ½‖R − R*‖²_F of the root orientation. A well-conditioned signal
   beside the FK terms, which alone leave the mapping slow to learn over the whole joint range.
+- ``label_root``: Smooth-L1 between the predicted and labelled root position (m), on frames whose label carries
+  one (robot-space clips; IK-labelled clips, whose root the post stages may have moved off the target pelvis).
 """
 from __future__ import annotations
 
@@ -91,6 +93,15 @@ def label_loss(q: torch.Tensor, rot: torch.Tensor, q_label: torch.Tensor, rot_la
     dr = 0.5 * (rot - rl).square().sum((-1, -2))
     w = have.to(q.dtype)
     return (w * (dq + dr)).sum() / w.numel()  # = the mean over labelled frames × their fraction; 0 without any
+
+
+def root_label_loss(pos: torch.Tensor, pos_label: torch.Tensor) -> torch.Tensor:
+    """``label_root`` term: pos, pos_label [B, T, 3] (m, world), the label NaN on frames without one; the mean over
+    all frames of the labelled frames' Smooth-L1 (as :func:`label_loss` weighs its frames)."""
+    have = ~torch.isnan(pos_label[..., 0])
+    pl = torch.where(have[..., None], pos_label, pos.detach())
+    d = F.smooth_l1_loss(pos, pl, beta=SMOOTH_L1_BETA, reduction="none").sum(-1)
+    return (have.to(pos.dtype) * d).sum() / have.numel()
 
 
 CONTACT_TERMS = ("ground", "limbs", "sole_flat", "sole_slip")
