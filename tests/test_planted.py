@@ -122,6 +122,39 @@ def test_a_floating_reference_comes_back_with_its_feet_on_the_floor(g1_walk):
         assert np.median(tilt[s]) <= 2.0
 
 
+def test_a_phase_already_planted_keeps_the_methods_pose(g1_walk):
+    """The stage run again on its own output (every phase flat and in place) keeps it: every support phase is
+    kept, and frames no kept phase's neighbour moves come back bit-identical. A phase pitched 3° is planted anew,
+    and with the keep tolerances at 0 no phase is kept."""
+    from dataclasses import replace
+
+    from br_sdk.retargeting.planted import PlantOptions, already_planted, soles
+
+    emb, human, raw, _ = g1_walk
+    once = plant_feet(raw, human, emb)
+    support = once.extras["support"]
+    twice = plant_feet(once, human, emb)
+    assert (twice.extras["plant_kept"] == support).all()
+    same = np.all(twice.dof_pos == once.dof_pos, axis=1) & np.all(twice.root_pos == once.root_pos, axis=1)
+    assert same.mean() > 0.9
+    both = support.all(1)  # both feet kept: nothing moves the root, so nothing moves at all
+    np.testing.assert_array_equal(twice.dof_pos[both], once.dof_pos[both])
+    np.testing.assert_array_equal(twice.root_pos[both], once.root_pos[both])
+    world = emb.soles(once.root_pos, once.root_quat, once.dof_pos).astype(np.float64)
+    # pitch the left sole of its first support phase by 3° about its centre: no longer kept
+    a, b = runs(support[:, 0])[0]
+    idx = soles(emb)[0].index
+    pts = world[a:b, idx]
+    c = pts.mean(1, keepdims=True)
+    th = np.radians(3.0)
+    pitch = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])
+    world[a:b, idx] = c + (pts - c) @ pitch.T
+    world[a:b, idx, 2] -= world[a:b, idx, 2].min(1, keepdims=True)
+    kept = already_planted(emb, world, support, PlantOptions())
+    assert not kept[a:b, 0].any() and kept[:, 1][support[:, 1]].all()
+    assert not already_planted(emb, world, support, replace(PlantOptions(), keep_tilt_deg=0.0)).any()
+
+
 def test_turning_the_stage_off_gives_the_old_output_exactly(g1_walk):
     emb, human, raw, _ = g1_walk
     off, summary = Retargeter(emb, RetargetOptions(plant_feet=False)).run(human)

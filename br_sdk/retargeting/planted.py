@@ -36,8 +36,13 @@ contact and not sliding, debounced), for each foot:
    toe-off roll into and out of the flat sole without a jump. The leg solve runs on the frames that need it: support,
    blend and lifted frames.
 
-The output's ``extras`` hold ``support`` [T, 2] (bool, the schedule) and ``plant_root_dz`` [T] (m, the root's
-vertical correction).
+A support phase the method already planted (:func:`already_planted`: flat within ``keep_tilt_deg``, on the floor
+within ``keep_height_m``, in place within ``keep_drift_m`` on every frame) keeps the method's pose: its targets are
+its own contact points, it asks the root for no move, and its leg is solved only where another foot moves the root.
+A decoder trained on planted labels leaves this stage little to do.
+
+The output's ``extras`` hold ``support`` [T, 2] (bool, the schedule), ``plant_kept`` [T, 2] (bool, the support frames
+of phases already planted) and ``plant_root_dz`` [T] (m, the root's vertical correction).
 """
 from __future__ import annotations
 
@@ -87,6 +92,10 @@ class PlantOptions:
         root_smoothing_s: σ (s) of the Gaussian over time of the root's vertical correction.
         iters: Gauss-Newton steps of the leg solve per round (at most: a frame stops at convergence).
         rounds: leg solves; between two, the root height takes up what the legs could not reach.
+        keep_tilt_deg, keep_drift_m, keep_height_m: a support phase the method already planted keeps the method's
+            pose (:func:`already_planted`): on every frame its sole tilted at most ``keep_tilt_deg`` from level,
+            its lowest contact point within ``keep_height_m`` of the floor, and its centre within ``keep_drift_m``
+            of where it stood over the phase (horizontally). 0 = every phase is planted anew.
     """
 
     support_speed: float = SUPPORT_SPEED
@@ -95,11 +104,15 @@ class PlantOptions:
     root_smoothing_s: float = 0.05
     iters: int = 10
     rounds: int = 3
+    keep_tilt_deg: float = 2.0
+    keep_drift_m: float = 0.005
+    keep_height_m: float = 0.005
 
     def check(self) -> None:
         """Refuse out-of-range settings, naming the field."""
         check_positive(self, ("support_speed", "min_phase_s"), MotionError)
-        check_nonnegative(self, ("blend_s", "root_smoothing_s"), MotionError)
+        check_nonnegative(self, ("blend_s", "root_smoothing_s", "keep_tilt_deg", "keep_drift_m", "keep_height_m"),
+                          MotionError)
         if self.iters < 1 or self.rounds < 1:
             raise MotionError(f"iters and rounds must be ≥ 1, got {self.iters}, {self.rounds}", field="iters",
                               fix="e.g. iters=10, rounds=3")
@@ -254,7 +267,8 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
         support: bool [T, 2] a schedule to use instead (left, right).
 
     Returns:
-        RobotMotion [T] with ``extras["support"]`` and ``extras["plant_root_dz"]`` beside any extras it had.
+        RobotMotion [T] with ``extras["support"]``, ``extras["plant_kept"]`` and ``extras["plant_root_dz"]`` beside
+        any extras it had.
     """
     opt = options or PlantOptions()
     opt.check()
@@ -270,7 +284,8 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     if not support.any():
         return RobotMotion(robot_motion.root_pos, robot_motion.root_quat, robot_motion.dof_pos, fps,
                            robot_motion.joint_names, robot_motion.robot, robot_motion.spec_sha256,
-                           extras=extras | {"plant_root_dz": np.zeros(n, np.float32)})
+                           extras=extras | {"plant_root_dz": np.zeros(n, np.float32),
+                                            "plant_kept": np.zeros((n, 2), bool)})
     pos = np.asarray(robot_motion.root_pos, np.float64).copy()
     rot = wxyz_to_matrix(np.asarray(robot_motion.root_quat, np.float64))
     q0 = np.asarray(robot_motion.dof_pos, np.float64)
@@ -279,9 +294,11 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     world = np.empty((n, sum(emb.sole_counts), 3))
     for sole in sides:
         world[:, sole.index] = _points(emb, sole, pos, rot, q0)
-    # 2. the planted targets of each foot's contact points, per support phase
+    # 2. the planted targets of each foot's contact points, per support phase (a phase already planted: its own)
+    kept = already_planted(emb, world, support, opt)
     ankles = _fk(emb, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
-    planted, shift = _planted_targets(emb, sides, world, ankles, support)
+    planted, shift = _planted_targets(emb, sides, world, ankles, support & ~kept)
+    planted[kept.repeat(emb.sole_counts, axis=1)] = world[kept.repeat(emb.sole_counts, axis=1)]
     # 3. the root follows the support feet's ankles: the support legs keep their shape, the body moves
     move = _smooth_mean(shift, support, sigma)
     dxy, dz = move[:, :2], move[:, 2]
@@ -289,8 +306,8 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     q = q0
     for rnd in range(opt.rounds):
         last = rnd == opt.rounds - 1
-        legs = _solve_legs(emb, sides, pos, rot, q0, q, np.c_[dxy, dz], world, planted, support, ramp, opt.iters,
-                           relax=last)
+        legs = _solve_legs(emb, sides, pos, rot, q0, q, np.c_[dxy, dz], world, planted, support, kept, ramp,
+                           opt.iters, relax=last)
         q = legs.q
         if last:
             break
@@ -309,7 +326,28 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     pos[:, 2] += dz
     return RobotMotion(pos.astype(np.float32), robot_motion.root_quat, q.astype(np.float32), fps,
                        robot_motion.joint_names, robot_motion.robot, robot_motion.spec_sha256,
-                       extras=extras | {"plant_root_dz": dz.astype(np.float32)})
+                       extras=extras | {"plant_root_dz": dz.astype(np.float32), "plant_kept": kept})
+
+
+def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, options: PlantOptions) -> np.ndarray:
+    """bool [T, 2]: the support frames of each foot's phases that the method already planted: on every frame of
+    the phase the sole within ``options.keep_tilt_deg`` of level, its lowest contact point within
+    ``options.keep_height_m`` of the floor (z = 0), its centre within ``options.keep_drift_m`` of the phase's
+    median place (horizontally). ``world`` [T, P, 3] m the contact points, ``support`` bool [T, 2]."""
+    out = np.zeros(support.shape, bool)
+    if options.keep_tilt_deg <= 0 or options.keep_drift_m <= 0 or options.keep_height_m <= 0:
+        return out
+    cos_tilt = np.cos(np.radians(options.keep_tilt_deg))
+    for f, sole in enumerate(soles(emb)):
+        if not support[:, f].any():
+            continue
+        R, centre = sole_poses(emb, world[:, sole.index], sole)
+        low = world[:, sole.index, 2].min(1)
+        for a, b in runs(support[:, f]):
+            drift = np.linalg.norm(centre[a:b, :2] - np.median(centre[a:b, :2], axis=0), axis=1)
+            out[a:b, f] = bool((R[a:b, 2, 2] >= cos_tilt).all() and (np.abs(low[a:b]) <= options.keep_height_m).all()
+                               and (drift <= options.keep_drift_m).all())
+    return out
 
 
 def _smooth_mean(v: np.ndarray, support: np.ndarray, sigma: float, *, fill: bool = True) -> np.ndarray:
@@ -325,7 +363,7 @@ def _smooth_mean(v: np.ndarray, support: np.ndarray, sigma: float, *, fill: bool
 
 def _solve_legs(emb: Embodiment, sides: tuple[Sole, Sole], pos: np.ndarray, rot: np.ndarray, q0: np.ndarray,
                 q_prev: np.ndarray, move: np.ndarray, world: np.ndarray, planted: np.ndarray, support: np.ndarray,
-                ramp: int, iters: int, *, relax: bool) -> _Round:
+                kept: np.ndarray, ramp: int, iters: int, *, relax: bool) -> _Round:
     """One round (steps 4 and 5 of the module docstring): each leg solved towards its foot's targets, the root at
     ``pos + move``.
 
@@ -334,7 +372,8 @@ def _solve_legs(emb: Embodiment, sides: tuple[Sole, Sole], pos: np.ndarray, rot:
             touches keep them); q_prev: [T, d], the previous round's angles (q0 in the first), each solve's start.
         move: [T, 3] m, the root's correction this round.
         world: [T, P, 3] m, the input's contact points; planted: [T, P, 3] m, the planted targets (NaN off support).
-        support: bool [T, 2]; ramp: frames of a blend; iters: Gauss-Newton steps at most.
+        support: bool [T, 2]; kept: bool [T, 2], the support frames the method already planted (their targets
+            are their own points: held, not flattened); ramp: frames of a blend; iters: Gauss-Newton steps at most.
         relax: after the solve, give up a support foot's heading, then its place, where it is still not flat.
     """
     n = len(q0)
@@ -342,19 +381,22 @@ def _solve_legs(emb: Embodiment, sides: tuple[Sole, Sole], pos: np.ndarray, rot:
     q = q0.copy()
     out = _Round(q, np.full((n, 2), np.nan), np.zeros((n, 2, 2)))
     for f, sole in enumerate(sides):
-        # swing: the foot moves with the root, lifted where that would put it under the floor; near a support
-        # phase it blends into the planted pose
+        # swing: the foot moves with the root, lifted where that would put it under the floor;
+        # near a support phase it blends into the planted pose; a phase already planted holds its own points
+        # (whatever the root does) and is no phase to blend from
+        keep = kept[:, f]
         swing = world[:, sole.index] + move[:, None]
-        lift = np.maximum(-swing[..., 2].min(1), 0.0)
+        swing[keep] = world[keep][:, sole.index]
+        lift = np.where(keep, 0.0, np.maximum(-swing[..., 2].min(1), 0.0))
         swing[..., 2] += lift[:, None]
-        goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f], ramp)
+        goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f] & ~keep, ramp)
         fr = np.flatnonzero(support[:, f] | blended | (lift > 0))
         if not len(fr):
             continue
         cols = np.flatnonzero(sole.dofs)
-        q[np.ix_(fr, cols)] = _solve_needed(emb, sole, p[fr], rot[fr], q_prev[fr], goal[fr], support[fr, f],
-                                            iters)[:, cols]
-        on = np.flatnonzero(support[:, f])
+        flat = support[fr, f] & ~kept[fr, f]
+        q[np.ix_(fr, cols)] = _solve_needed(emb, sole, p[fr], rot[fr], q_prev[fr], goal[fr], flat, iters)[:, cols]
+        on = np.flatnonzero(support[:, f] & ~kept[:, f])
         if not len(on):
             continue
         if relax:
