@@ -326,6 +326,24 @@ def test_cli_retarget_physics_json(capsys, g1, tmp_path):
     assert (motion.joint_torque is not None) == ph["ok"]
 
 
+def test_friction_figures_by_hand():
+    """Ratio and absolute excess of the friction cone on hand-made wrenches (m·g = 100 N, μ = 0.5): a loaded sole at
+    30 N tangential on 40 N normal (ratio 1.5, excess 10 N = 0.1 m·g), a nearly unloaded one at 0.5 N on 0.5 N
+    (below 1 % of the weight: no ratio, excess 0.25 N), and a swing sole's wrench ignored."""
+    from br_sdk.physics.trajopt import friction_figures
+
+    w = np.zeros((2, 2, 6))
+    w[0, 0, :3] = [18.0, 24.0, 40.0]  # |F_t| = 30
+    w[1, 1, :3] = [0.5, 0.0, 0.5]
+    w[1, 0, :3] = [500.0, 0.0, 1.0]  # not supporting
+    support = np.array([[True, False], [False, True]])
+    ratio, excess = friction_figures(w, support, 0.5, 100.0)
+    assert ratio == pytest.approx(1.5)
+    assert excess == pytest.approx(0.1)
+    _, small = friction_figures(w[1:], support[1:], 0.5, 100.0)
+    assert small == pytest.approx(0.0025)
+
+
 def test_deviation_by_hand(g1):
     """The deviation figures of a motion against itself moved 2 cm up and with one joint turned: the root differs by
     0.02 m, the root-relative keypoint error is what that joint moves (computed here from the keypoints directly)."""

@@ -180,6 +180,8 @@ class LimitReport:
         normal_force_min: the smallest normal force of a supporting sole ÷ m·g (< 0: the ground pulls).
         friction_ratio_max: the worst tangential ÷ (μ × normal) force of a supporting sole carrying more than 1 % of
             the weight (μ of the wrench cone).
+        friction_excess_max: the worst tangential force beyond μ × normal of a supporting sole, ÷ m·g (0 inside the
+            cone): what the ratio says in force, where a near-unloaded sole's ratio is large and its excess is not.
         support_height_max: m, the worst |height| of a supporting sole frame above or below the floor (the contacts
             hold it at its placement on z = 0 only as fast as their Baumgarte gains bring it back).
         swing_depth_max: m, how far a sole frame that does not support goes below the floor (0: never).
@@ -191,6 +193,7 @@ class LimitReport:
     torque_ratio_max: float
     normal_force_min: float = 0.0
     friction_ratio_max: float = 0.0
+    friction_excess_max: float = 0.0
     support_height_max: float = 0.0
     swing_depth_max: float = 0.0
 
@@ -541,6 +544,18 @@ def _wrenches(p: _Problem, datas: list, support: np.ndarray) -> np.ndarray:
     return out
 
 
+def friction_figures(wrench: np.ndarray, support: np.ndarray, mu: float, weight: float) -> tuple[float, float]:
+    """(:attr:`LimitReport.friction_ratio_max`, :attr:`LimitReport.friction_excess_max`) of sole wrenches ``wrench``
+    [K, 2, 6] (world force N first) on the supporting knots ``support`` bool [K, 2], with friction coefficient ``mu``
+    and the robot's weight m·g (N)."""
+    tangential = np.linalg.norm(wrench[..., :2], axis=-1)
+    normal = wrench[..., 2]
+    loaded = support & (normal > 0.01 * weight)
+    ratio = float((tangential / (mu * np.maximum(normal, 1e-9)))[loaded].max(initial=0.0))
+    excess = float(np.maximum(tangential - mu * np.maximum(normal, 0.0), 0.0)[support].max(initial=0.0)) / weight
+    return ratio, excess
+
+
 def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench: np.ndarray, support: np.ndarray,
                   emb: Embodiment, p: _Problem) -> LimitReport:
     effort = p.effort
@@ -550,7 +565,7 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
     excess = np.maximum(excess, 0.0)
     vel = np.where(np.isfinite(lim.velocity) & (lim.velocity > 0), lim.velocity, np.inf)
     speed = np.abs(qvel[:, 6:]) / vel
-    loaded = support & (wrench[..., 2] > 0.01 * p.rob.weight)
+    ratio, excess_f = friction_figures(wrench, support, p.mu, p.rob.weight)
     pin = import_pinocchio()
     data = p.rob.model.createData()
     height = np.empty((len(support), 2))
@@ -563,8 +578,7 @@ def _limit_report(qpos: np.ndarray, qvel: np.ndarray, torque: np.ndarray, wrench
                        torque_ratio_max=float((np.abs(torque) / effort).max(initial=0.0)),
                        normal_force_min=float(wrench[..., 2][support].min(initial=np.inf)) / p.rob.weight
                        if support.any() else 0.0,
-                       friction_ratio_max=float((np.linalg.norm(wrench[..., :2], axis=-1) / (p.mu * np.maximum(
-                           wrench[..., 2], 1e-9)))[loaded].max(initial=0.0)),
+                       friction_ratio_max=ratio, friction_excess_max=excess_f,
                        support_height_max=float(np.abs(height[support]).max(initial=0.0)),
                        swing_depth_max=float(np.maximum(-height[~support], 0.0).max(initial=0.0)))
 
