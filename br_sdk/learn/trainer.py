@@ -68,11 +68,11 @@ from br_sdk.robots.registry import get_robot
 
 CHECKPOINT = "checkpoint.safetensors"
 TRAINS_SHARED = ("pretrain", "distill")
+"""Job kinds whose shared model trains (from scratch) with the head."""
 LIMB_PAIR_MARGIN = 0.02
-"""m: the ``limbs`` term's pairs are those whose capsules come this close on some labelled frame."""
+"""m: the ``limbs`` term's pairs are those whose fitted capsules come this close on some labelled frame."""
 LIMB_PAIR_FRAMES = 6000
 """Labelled frames (at most, drawn at random) the pairs' distances are measured on."""
-"""Job kinds whose shared model trains (from scratch) with the head."""
 
 
 class TrainNet(nn.Module):
