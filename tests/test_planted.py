@@ -155,6 +155,46 @@ def test_a_phase_already_planted_keeps_the_methods_pose(g1_walk):
     assert not already_planted(emb, world, support, replace(PlantOptions(), keep_tilt_deg=0.0)).any()
 
 
+@pytest.mark.parametrize("robot", ["unitree_g1", "unitree_h1", "booster_t1"])
+def test_the_keyframe_trees_points_are_the_keypoints_and_soles_mujoco_places(robot):
+    """The tree the planting keyframe stage solves on: the 18 keypoints then every sole contact point, where MuJoCo's
+    own FK puts the spec's keypoint and sole points at random configurations."""
+    from br_sdk.core.rotations import wxyz_to_matrix
+    from br_sdk.retargeting.planted import _keyframe_tree
+    from br_sdk.robots.embodiment import mj_points, random_configurations
+    from br_sdk.solve import kernels
+
+    emb = br_sdk.get_robot(robot)
+    qpos = random_configurations(emb, 6, seed=2)
+    got = kernels.keypoints(emb.fk, qpos[:, :3], wxyz_to_matrix(qpos[:, 3:7]), qpos[:, 7:], tree=_keyframe_tree(emb))
+    points = emb.keypoint_points() + emb.sole_points()
+    want = np.stack([mj_points(emb.model, q, points) for q in qpos])
+    np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+def test_the_decoders_keyframe_stage_plants_the_support_feet(g1_walk):
+    """With planted feet on (the default), the decoder's own output stands flat on its support soles (MuJoCo FK),
+    where the same decoder without it does not; and the default pipeline after it is as close to the targets."""
+    emb, human, raw, out = g1_walk
+    support = support_schedule(human, ik_targets(human, emb))
+    decoder = Retargeter(emb, RetargetOptions()).decoder
+    planted = decoder.decode(human)
+    tilt, raw_tilt, low = [], [], []
+    for f, ((t, _, lo), (t0, _, _)) in enumerate(zip(_mj_soles(emb, planted), _mj_soles(emb, raw), strict=True)):
+        tilt.append(t[support[:, f]])
+        raw_tilt.append(t0[support[:, f]])
+        low.append(lo[support[:, f]])
+    tilt, raw_tilt, low = map(np.concatenate, (tilt, raw_tilt, low))
+    assert np.median(raw_tilt) > 3.0
+    assert np.median(tilt) <= 1.0 and np.percentile(tilt, 90) <= 3.0
+    assert np.median(np.abs(low)) <= 0.003
+    y = ik_targets(human, emb)
+    old = Retargeter(emb, RetargetOptions(plant_feet=False, clearance=False)).run(human)[0]
+    old = clear(plant_feet(old, human, emb), emb)
+    err = [metrics.mampjpe_per_frame(emb.keypoints(m.root_pos, m.root_quat, m.dof_pos), y).mean() for m in (out, old)]
+    assert err[0] <= err[1] + 0.5  # mm: no farther from the targets than planting after the decoder
+
+
 def test_turning_the_stage_off_gives_the_old_output_exactly(g1_walk):
     emb, human, raw, _ = g1_walk
     off, summary = Retargeter(emb, RetargetOptions(plant_feet=False)).run(human)

@@ -307,7 +307,7 @@ def teacher_labelled(m: HumanMotion, teacher: Decoder, targets: str = "conformed
     """``m`` with a teacher decoder's output (float32, keyframe stage included, no clearance stage) as joint,
     root-orientation and root-position labels, as :func:`ik_labelled` gives the IK oracle's: distillation into a
     smaller model. ``post_stages``: as :func:`ik_labelled`'s."""
-    r = teacher.decode(m, targets=targets)
+    r = teacher.decode(m, targets=targets, plant_feet=False)  # the teacher as the recipes were labelled
     if post_stages:
         r = post_staged(r, m, teacher.robot, targets)
     meta = {**m.meta, "robot": teacher.robot.name, "dof": r.dof_pos, "root_quat": r.root_quat, "root_pos": r.root_pos}

@@ -41,6 +41,7 @@ from br_sdk.core.rotations import (
     smooth_quaternions,
 )
 from br_sdk.core.timeseries import blocks, natural_cubic_spline, smooth
+from br_sdk.human.contacts import support_schedule
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
@@ -62,6 +63,8 @@ from br_sdk.retargeting.choices import KEYFRAME_EVERY as KEYFRAME_EVERY
 from br_sdk.retargeting.choices import KEYFRAME_STEPS as KEYFRAME_STEPS
 from br_sdk.retargeting.choices import PRECISIONS as PRECISIONS
 from br_sdk.retargeting.choices import VARIANTS as VARIANTS
+from br_sdk.retargeting.ik import ik_targets
+from br_sdk.retargeting.planted import plant_keyframes
 from br_sdk.retargeting.polish import keyframe_polish
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import discover, get_robot
@@ -362,7 +365,8 @@ class Decoder:
 
     @torch.inference_mode()
     def predict(self, keypoints: np.ndarray, fps: float, smooth: float | None = None, *, targets: str = "conformed",
-                root: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                root: np.ndarray | None = None, support: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Decode keypoints already at the model's rate: [T, 18, 3] → (root_pos [T,3], root_quat [T,4], q [T,d]).
 
         ``smooth``: σ (frames) of a Gaussian over time on the outputs; default :data:`OUTPUT_SMOOTHING_FRAMES`
@@ -370,6 +374,9 @@ class Decoder:
         :data:`BF16_PRE_SMOOTHING_FRAMES` before a keyframe stage), and 0 for a causal (streaming) model, which must
         not see the future. ``targets``: the convention the keyframe stage solves for (the network sees the targets
         it was trained with, :attr:`network_targets`); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
+        ``support``: bool [T, 2] a support schedule at this rate: the keyframe stage then plants those feet on every
+        frame (:func:`br_sdk.retargeting.planted.plant_keyframes`) instead of solving every
+        :attr:`keyframe_every`-th frame for the keypoints alone.
         """
         feats, H, B, y = self.observations(keypoints, fps, root)
         dev = decoding_device(self.device, len(feats), field="device")
@@ -381,8 +388,13 @@ class Decoder:
             every = 1 if self.cfg.causal else self.keyframe_every
             if targets != self.network_targets:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
-            pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
-                                         self._weights)
+            if support is not None and support.any() and not self.cfg.causal:
+                planted = plant_keyframes(pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), self.robot,
+                                          self.keyframe_steps, support, fps, self._weights)
+                pos, rot, q = (torch.from_numpy(v.astype(np.float32)) for v in planted)
+            else:
+                pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
+                                             self._weights)
         default = BF16_SMOOTHING_FRAMES if self.smoothed_more else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
@@ -437,9 +449,12 @@ class Decoder:
         pos, rot, q = decode_robot(head, h, dp, y[None], H[None], B[None], fk, lo, hi)
         return pos[0], rot[0], torch.maximum(torch.minimum(q[0], hi), lo)
 
-    def decode(self, motion: HumanMotion, targets: str = "conformed") -> RobotMotion:
+    def decode(self, motion: HumanMotion, targets: str = "conformed", plant_feet: bool = True) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back);
-        ``targets``: the convention of the keyframe stage's targets (:meth:`predict`)."""
+        ``targets``: the convention of the keyframe stage's targets (:meth:`predict`). ``plant_feet``: the keyframe
+        stage also plants the support feet (:func:`br_sdk.retargeting.planted.plant_keyframes`, on the support
+        schedule the planted-feet stage uses: :func:`br_sdk.human.contacts.support_schedule` of the motion and its
+        targets); not for a causal model, nor without a keyframe stage."""
 
         if motion.num_frames == 0:
             raise DecoderError("the motion has no frames", field="keypoints", fix="give at least one frame")
@@ -448,12 +463,17 @@ class Decoder:
                 motion, keypoints=np.repeat(motion.keypoints, SINGLE_POSE_FRAMES, axis=0), fps=self.cfg.fps,
                 contacts=None if motion.contacts is None else np.repeat(motion.contacts, SINGLE_POSE_FRAMES, axis=0),
                 root=None if motion.root is None else np.repeat(motion.root, SINGLE_POSE_FRAMES, axis=0))
-            out = self.decode(held, targets=targets)
+            out = self.decode(held, targets=targets, plant_feet=plant_feet)
             return RobotMotion(out.root_pos[:1], out.root_quat[:1], out.dof_pos[:1], motion.fps, out.joint_names,
                                out.robot, out.spec_sha256)
         kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
         root = None if motion.root is None else resample(motion.root[:, None], motion.fps, self.cfg.fps)[0][:, 0]
-        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps, targets=targets, root=root)
+        support = None
+        if plant_feet and self.keyframe_steps > 0 and not self.cfg.causal:
+            at_rate = support_schedule(motion, ik_targets(motion, self.robot, targets=targets))
+            support = at_rate[np.clip(np.round(np.arange(len(kp)) * motion.fps / self.cfg.fps).astype(int), 0,
+                                      motion.num_frames - 1)]
+        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps, targets=targets, root=root, support=support)
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
         q = np.clip(q, self._lo.numpy(), self._hi.numpy())  # a cubic spline can overshoot a limit
         return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)

@@ -205,7 +205,7 @@ class Retargeter:
         human = load_human_motion(motion)
         t0 = time.perf_counter()
         if self.decoder is not None:
-            out = self.decoder.decode(human, targets=opt.targets)
+            out = self.decoder.decode(human, targets=opt.targets, plant_feet=opt.plant_feet)
             if opt.polish:
                 out = polish_ik(out, ik_targets(human, emb, targets=opt.targets), emb, opt.polish, options=opt.ik,
                                 above_mm=opt.polish_above_mm)

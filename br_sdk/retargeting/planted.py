@@ -350,6 +350,89 @@ def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, opt
     return out
 
 
+SOLE_WEIGHT = 10.0
+"""Squared weight of each support sole contact point in :func:`plant_keyframes` (the keypoints' are 1–4)."""
+
+
+def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarray, emb: Embodiment, iters: int,
+                    support: np.ndarray, fps: float, weights: Weights | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A decoder's keyframe stage that plants its support feet: :func:`br_sdk.solve.kernels.gauss_newton` on every
+    frame over the 18 keypoints and the spec's sole contact points together.
+
+    On a frame where a foot supports (``support``), its contact points aim at this stage's planted targets (flat,
+    lowest point on the floor, the phase's median place and heading: step 2 of the module docstring, from the
+    network's own soles) with :data:`SOLE_WEIGHT`, and that foot's ankle and toe keypoints give way (weight 0); the
+    keypoint targets move with the root's correction (step 3: the support ankles' shift, smoothed over
+    ``PlantOptions.root_smoothing_s``), so a root translation, which costs no MAMPJPE, takes up the feet's new place.
+    Every frame is solved (frames in blocks, one batch per combination of support feet), since an interpolated
+    correction would tilt the soles between keyframes again.
+
+    Args:
+        pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: the network's output in time order, at ``fps``;
+        y: [T, 18, 3] m the keypoint targets; support: bool [T, 2] (left, right); iters: Gauss-Newton steps.
+
+    Returns:
+        (pos, rot, q) float64, joints within the clamp bounds.
+    """
+    wts = weights or Weights.of(emb)
+    P, R, Q = (np.asarray(v, np.float64) for v in (pos, rot, q))
+    Y = np.asarray(y, np.float64)
+    support = np.asarray(support, bool)
+    sides = soles(emb)
+    world = np.empty((len(Q), sum(emb.sole_counts), 3))
+    for sole in sides:
+        world[:, sole.index] = _points(emb, sole, P, R, Q)
+    ankles = _fk(emb, P, R, Q)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
+    planted, shift = _planted_targets(emb, sides, world, ankles, support)
+    move = _smooth_mean(shift, support, PlantOptions().root_smoothing_s * fps)
+    goal = np.where(np.isnan(planted), world + move[:, None], planted)
+    targets = np.concatenate([Y + move[:, None], goal], 1)
+    tree = _keyframe_tree(emb)
+    out = [P.copy(), R.copy(), Q.copy()]
+    for state in ((False, False), (True, False), (False, True), (True, True)):
+        rows = np.flatnonzero((support[:, 0] == state[0]) & (support[:, 1] == state[1]))
+        if not len(rows):
+            continue
+        w = np.concatenate([wts.w] + [np.full(len(sole.points), SOLE_WEIGHT if on else 0.0)
+                                      for sole, on in zip(sides, state, strict=True)])
+        for side, on in zip(SIDES, state, strict=True):
+            if on:
+                w[[KEYPOINT_INDEX[f"{side}_ankle"], KEYPOINT_INDEX[f"{side}_foot"]]] = 0.0
+        wt = replace(wts, w=w)
+        for part in blocks(len(rows)):
+            r = rows[part]
+            p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[r], R[r], Q[r], targets[r], iters, wt, tree=tree)
+            out[0][r], out[1][r], out[2][r] = p1, r1, q1
+    return out[0], out[1], np.clip(out[2], wts.lo, wts.hi)
+
+
+def _keyframe_tree(emb: Embodiment) -> kernels.Tree:
+    """The robot's tree solving for the 18 keypoints then every sole contact point (left foot's, then right's, as
+    :meth:`Embodiment.soles` orders them), cached on the embodiment."""
+    cached = getattr(emb, "_plant_keyframe_tree", None)
+    if cached is not None:
+        return cached
+    base = kernels.Tree.of(emb.fk)
+    d = emb.dof
+    moving = np.zeros((len(base.kp_node), d), bool)
+    for k in range(len(base.kp_node)):
+        cols = base.cols[k, :base.ncols[k]]
+        moving[k, cols[cols >= 6] - 6] = True
+    nodes, offsets = [base.kp_node], [base.kp_off]
+    rows = [moving]
+    fk = emb.fk
+    for sole in soles(emb):
+        chain = np.zeros(d, bool)
+        chain[sole.chain] = True
+        nodes.append(fk._soles_nodes.numpy()[sole.index])
+        offsets.append(fk._soles_offsets.numpy().astype(np.float64)[sole.index])
+        rows.append(np.tile(chain, (len(sole.points), 1)))
+    tree = base.with_points(np.concatenate(nodes), np.concatenate(offsets), np.concatenate(rows))
+    emb._plant_keyframe_tree = tree
+    return tree
+
+
 def _smooth_mean(v: np.ndarray, support: np.ndarray, sigma: float, *, fill: bool = True) -> np.ndarray:
     """Per frame the mean of ``v`` [T, 2, k] over the support feet (bool ``support`` [T, 2]): [T, k], NaN where no
     foot is on support; with ``fill`` (default) interpolated over those frames and Gaussian-smoothed over time (σ
