@@ -10,7 +10,9 @@ its frames in batched passes over blocks of :data:`br_sdk.core.timeseries.CHUNK_
 module's receptive field as context, so the result is that of one pass; each correction pass evaluates the robot's
 compiled FK once per block), takes :data:`KEYFRAME_STEPS` Gauss-Newton steps on the keypoints at every
 :data:`KEYFRAME_EVERY`-th frame (:func:`br_sdk.retargeting.polish.keyframe_polish`), and resamples the result back
-to the motion's frame rate.
+to the motion's frame rate. With planted feet (``decode(..., plant_feet=True)``, the default) as many steps follow
+on every frame over the keypoints and the support soles together (:func:`br_sdk.retargeting.planted.plant_keyframes`):
+the decoder's own output stands flat on its support soles.
 """
 from __future__ import annotations
 
@@ -374,9 +376,8 @@ class Decoder:
         :data:`BF16_PRE_SMOOTHING_FRAMES` before a keyframe stage), and 0 for a causal (streaming) model, which must
         not see the future. ``targets``: the convention the keyframe stage solves for (the network sees the targets
         it was trained with, :attr:`network_targets`); ``root`` [T, 3] m: the source's root joint for ``"paper"``.
-        ``support``: bool [T, 2] a support schedule at this rate: the keyframe stage then plants those feet on every
-        frame (:func:`br_sdk.retargeting.planted.plant_keyframes`) instead of solving every
-        :attr:`keyframe_every`-th frame for the keypoints alone.
+        ``support``: bool [T, 2] a support schedule at this rate: after the keyframe stage, the same steps on every
+        frame plant those feet where the keyframe stage put them (:func:`br_sdk.retargeting.planted.plant_keyframes`).
         """
         feats, H, B, y = self.observations(keypoints, fps, root)
         dev = decoding_device(self.device, len(feats), field="device")
@@ -388,13 +389,13 @@ class Decoder:
             every = 1 if self.cfg.causal else self.keyframe_every
             if targets != self.network_targets:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
+            pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
+                                         self._weights)
             if support is not None and support.any() and not self.cfg.causal:
+                # then planted, from where the keypoint steps put the feet (the network alone can miss them by cm)
                 planted = plant_keyframes(pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), self.robot,
                                           self.keyframe_steps, support, fps, self._weights)
                 pos, rot, q = (torch.from_numpy(v.astype(np.float32)) for v in planted)
-            else:
-                pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
-                                             self._weights)
         default = BF16_SMOOTHING_FRAMES if self.smoothed_more else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
