@@ -234,7 +234,8 @@ def test_adapt_installs_its_decoder_and_retarget_uses_it(mini_spec, tmp_path, mo
     from br_sdk.human.npz import save_motion_npz
 
     save_motion_npz(generate_clip("wave", seed=4, duration=2.0), src)
-    want = load_decoder(run / "decoder.safetensors", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
+    want = load_decoder(run / "decoder.safetensors", precision="float32").decode(br_sdk.load_motion(src),
+                                                                               plant_feet=False).dof_pos
     assert main(["retarget", str(src), "--robot", "mini_humanoid", "--precision", "float32", "--out",
                  str(tmp_path / "a.npz"), "--json", "--no-clearance",
                  "--no-plant-feet"]) == 0

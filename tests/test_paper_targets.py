@@ -207,6 +207,7 @@ def test_a_single_pose_is_decoded_for_the_targets_asked(tmp_path, capsys):
     dec = load_decoder("unitree_g1", precision="float32")
     loaded = br_sdk.load_motion(src)
     held = HumanMotion(np.repeat(loaded.keypoints, SINGLE_POSE_FRAMES, 0), dec.cfg.fps,
+                       contacts=None if loaded.contacts is None else np.repeat(loaded.contacts, SINGLE_POSE_FRAMES, 0),
                        root=None if loaded.root is None else np.repeat(loaded.root, SINGLE_POSE_FRAMES, 0))
     np.testing.assert_allclose(out["paper"], dec.decode(held, targets="paper").dof_pos[:1], atol=1e-6)
     assert np.abs(out["paper"] - out["conformed"]).max() > 1e-3

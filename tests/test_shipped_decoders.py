@@ -95,7 +95,7 @@ def test_retarget_cli_precision_is_applied_and_reported(tmp_path, capsys):
                      "--no-plant-feet"]) == 0
         assert json.loads(capsys.readouterr().out)["precision"] == p
         runs[p] = br_sdk.RobotMotion.load(out).dof_pos
-    want = load_decoder("unitree_g1", precision="float32").decode(br_sdk.load_motion(src)).dof_pos
+    want = load_decoder("unitree_g1", precision="float32").decode(br_sdk.load_motion(src), plant_feet=False).dof_pos
     np.testing.assert_array_equal(runs["float32"], want)
     joint_bound = 0.05 if native_bf16() else 0.25
     assert 0 < np.abs(runs["bfloat16"] - want).max() < joint_bound
@@ -179,7 +179,9 @@ def test_bench_reports_the_decoder_ik_ratio(capsys):
     pipe = doc["pipeline"]
     assert doc["pipeline_ik_ratio"] == pytest.approx(doc["pipeline_frames_per_s"] / doc["ik_pipeline_frames_per_s"])
     for method in ("decoder", "ik"):
-        raw = br_sdk.retarget(motion, "unitree_g1", method=method, clearance=False, plant_feet=False)
+        # the planted stage's input: the method's output (the decoder plants in its own keyframe stage)
+        raw = d.decode(motion) if method == "decoder" else br_sdk.retarget(motion, "unitree_g1", method=method,
+                                                                           clearance=False, plant_feet=False)
         planted = br_sdk.retarget(motion, "unitree_g1", method=method, clearance=False)
         default = br_sdk.retarget(motion, "unitree_g1", method=method)
         for stage, (a, b) in {"plant_feet": (raw, planted), "clearance": (planted, default)}.items():

@@ -379,7 +379,7 @@ def test_teacher_labels_are_the_teachers_output_and_exclude_ik_labels(mini_spec,
     teacher = Decoder(cfg, SharedModel(cfg), head, emb, {}, precision="float32")
     m = generate_clip("wave", seed=3, duration=1.0)
     lab = teacher_labelled(m, teacher)
-    out = teacher.decode(m)
+    out = teacher.decode(m, plant_feet=False)  # the labels the recipes were trained on: the teacher without planting
     np.testing.assert_array_equal(lab.meta["dof"], out.dof_pos)
     np.testing.assert_array_equal(lab.meta["root_quat"], out.root_quat)
     assert np.abs(out.dof_pos - emb.nominal_dof()).max() > 1e-3
