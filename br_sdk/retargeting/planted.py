@@ -362,14 +362,17 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
 
     On a frame where a foot supports (``support``), its contact points aim at this stage's planted targets (flat,
     lowest point on the floor, the phase's median place and heading: step 2 of the module docstring, from the
-    network's own soles) with :data:`SOLE_WEIGHT`, and that foot's ankle and toe keypoints give way (weight 0); the
-    keypoint targets move with the root's correction (step 3: the support ankles' shift, smoothed over
-    ``PlantOptions.root_smoothing_s``), so a root translation, which costs no MAMPJPE, takes up the feet's new place.
-    Every frame is solved (frames in blocks, one batch per combination of support feet), since an interpolated
-    correction would tilt the soles between keyframes again.
+    start's own soles) with :data:`SOLE_WEIGHT`, and that foot's ankle and toe keypoints give way (weight 0). The
+    root moves as the planted-feet stage moves it (step 3: the support ankles' shift, smoothed over
+    ``PlantOptions.root_smoothing_s``; a root translation costs no MAMPJPE) and the keypoint targets with it; the
+    joints alone are solved, since a root solved frame by frame would add its per-frame noise to the reference's
+    accelerations (residual forces up by a third on some walks, and fewer of them executed). Every frame is solved
+    (frames in blocks, one batch per combination of support feet), since an interpolated correction would tilt the
+    soles between keyframes again.
 
     Args:
-        pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: the network's output in time order, at ``fps``;
+        pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: the start (the decoder's keypoint steps' output) in time
+            order, at ``fps``;
         y: [T, 18, 3] m the keypoint targets; support: bool [T, 2] (left, right); iters: Gauss-Newton steps.
 
     Returns:
@@ -389,7 +392,8 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
     goal = np.where(np.isnan(planted), world + move[:, None], planted)
     targets = np.concatenate([Y + move[:, None], goal], 1)
     tree = _keyframe_tree(emb)
-    out = [P.copy(), R.copy(), Q.copy()]
+    joints = np.r_[np.zeros(6, bool), np.ones(emb.dof, bool)]  # the root is where the shift puts it
+    out = [P + move, R.copy(), Q.copy()]
     for state in ((False, False), (True, False), (False, True), (True, True)):
         rows = np.flatnonzero((support[:, 0] == state[0]) & (support[:, 1] == state[1]))
         if not len(rows):
@@ -402,8 +406,8 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
         wt = replace(wts, w=w)
         for part in blocks(len(rows)):
             r = rows[part]
-            p1, r1, q1, _ = kernels.gauss_newton(emb.fk, P[r], R[r], Q[r], targets[r], iters, wt, tree=tree)
-            out[0][r], out[1][r], out[2][r] = p1, r1, q1
+            out[2][r] = kernels.gauss_newton(emb.fk, out[0][r], R[r], Q[r], targets[r], iters, wt, joints,
+                                             tree=tree)[2]
     return out[0], out[1], np.clip(out[2], wts.lo, wts.hi)
 
 
