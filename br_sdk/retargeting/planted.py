@@ -94,7 +94,8 @@ class PlantOptions:
         rounds: leg solves; between two, the root height takes up what the legs could not reach.
         keep_tilt_deg, keep_drift_m, keep_height_m: a support phase the method already planted keeps the method's
             pose (:func:`already_planted`): on every frame its sole tilted at most ``keep_tilt_deg`` from level,
-            its lowest contact point within ``keep_height_m`` of the floor, and its centre within ``keep_drift_m``
+            its lowest contact point within ``keep_height_m`` of the floor (the clearance stage's allowed depth: a
+            sole kept deeper would make it lift the root), and its centre within ``keep_drift_m``
             of where it stood over the phase (horizontally). 0 = every phase is planted anew.
     """
 
@@ -106,7 +107,7 @@ class PlantOptions:
     rounds: int = 3
     keep_tilt_deg: float = 2.0
     keep_drift_m: float = 0.005
-    keep_height_m: float = 0.005
+    keep_height_m: float = 0.001
 
     def check(self) -> None:
         """Refuse out-of-range settings, naming the field."""
