@@ -391,16 +391,13 @@ class Decoder:
                 y = torch.as_tensor(self.robot.targets(keypoints, convention=targets, root=root))
             pos, rot, q = keyframe_polish(pos, rot, q, y.float(), self.robot, self.keyframe_steps, every,
                                          self._weights)
+            if support is not None and support.any() and not self.cfg.causal:
+                # then planted, from where the keypoint steps put the feet (the network alone can miss them by cm)
+                planted = plant_keyframes(pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), self.robot,
+                                          self.keyframe_steps, support, fps, self._weights)
+                pos, rot, q = (torch.from_numpy(v.astype(np.float32)) for v in planted)
         default = BF16_SMOOTHING_FRAMES if self.smoothed_more else OUTPUT_SMOOTHING_FRAMES
         sigma = (0.0 if self.cfg.causal else default) if smooth is None else smooth
-        if self.keyframe_steps > 0 and support is not None and support.any() and not self.cfg.causal:
-            # then planted, from where the keypoint steps put the feet (the network alone can miss them by cm), after
-            # the output smoothing, which would otherwise lift or sink the soles where a foot comes down
-            if sigma > 0 and len(q) > 1:
-                pos, rot, q = _smooth_network_output(pos, rot, q, sigma)
-            P, R, Q = plant_keyframes(pos.numpy(), rot.numpy(), q.numpy(), y.numpy(), self.robot, self.keyframe_steps,
-                                      support, fps, self._weights)
-            return P.astype(np.float32), matrix_to_wxyz(R).astype(np.float32), Q.astype(np.float32)
         return _smooth(pos.numpy(), matrix_to_wxyz(rot.numpy()).astype(np.float32), q.numpy(), sigma)
 
     def stack(self, device: torch.device) -> tuple:
