@@ -394,7 +394,8 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
     targets = np.concatenate([Y + move[:, None], goal], 1)
     tree = _keyframe_tree(emb)
     joints = np.r_[np.zeros(6, bool), np.ones(emb.dof, bool)]  # the root is where the shift puts it
-    out = [P + move, R.copy(), Q.copy()]
+    root = P + move
+    out = Q.copy()
     for state in ((False, False), (True, False), (False, True), (True, True)):
         rows = np.flatnonzero((support[:, 0] == state[0]) & (support[:, 1] == state[1]))
         if not len(rows):
@@ -407,9 +408,8 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
         wt = replace(wts, w=w)
         for part in blocks(len(rows)):
             r = rows[part]
-            out[2][r] = kernels.gauss_newton(emb.fk, out[0][r], R[r], Q[r], targets[r], iters, wt, joints,
-                                             tree=tree)[2]
-    return out[0], out[1], np.clip(out[2], wts.lo, wts.hi)
+            out[r] = kernels.gauss_newton(emb.fk, root[r], R[r], Q[r], targets[r], iters, wt, joints, tree=tree)[2]
+    return root, R, np.clip(out, wts.lo, wts.hi)
 
 
 def _keyframe_tree(emb: Embodiment) -> kernels.Tree:
@@ -418,17 +418,12 @@ def _keyframe_tree(emb: Embodiment) -> kernels.Tree:
     cached = getattr(emb, "_plant_keyframe_tree", None)
     if cached is not None:
         return cached
-    base = kernels.Tree.of(emb.fk)
-    d = emb.dof
-    moving = np.zeros((len(base.kp_node), d), bool)
-    for k in range(len(base.kp_node)):
-        cols = base.cols[k, :base.ncols[k]]
-        moving[k, cols[cols >= 6] - 6] = True
-    nodes, offsets = [base.kp_node], [base.kp_off]
-    rows = [moving]
     fk = emb.fk
+    base = kernels.Tree.of(fk)
+    nodes, offsets = [base.kp_node], [base.kp_off]
+    rows = [np.stack([fk.dof_moving([k]).numpy() for k in range(len(base.kp_node))])]
     for sole in soles(emb):
-        chain = np.zeros(d, bool)
+        chain = np.zeros(emb.dof, bool)
         chain[sole.chain] = True
         nodes.append(fk._soles_nodes.numpy()[sole.index])
         offsets.append(fk._soles_offsets.numpy().astype(np.float64)[sole.index])

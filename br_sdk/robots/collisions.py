@@ -264,7 +264,7 @@ class CollisionChecker:
         if not len(self._pairs):
             return np.zeros(0, np.int64)
         hit = _capsules_overlap(np.ascontiguousarray(pos, np.float64), np.ascontiguousarray(rot, np.float64),
-                                self._cap_a, self._cap_b, self._cap_r, self._pairs.astype(np.int64))
+                                self._cap_a, self._cap_b, self._cap_r, self._pairs)
         return np.flatnonzero(hit)
 
     def near_contacts(self, qpos: np.ndarray) -> Contacts:
@@ -351,17 +351,23 @@ def _capsules_overlap(pos: np.ndarray, rot: np.ndarray, cap_a: np.ndarray, cap_b
                     + rot[t, g, i, 2] * cap_a[g, 2]
                 wb[g, i] = pos[t, g, i] + rot[t, g, i, 0] * cap_b[g, 0] + rot[t, g, i, 1] * cap_b[g, 1] \
                     + rot[t, g, i, 2] * cap_b[g, 2]
-        for n in range(-1, pairs.shape[0]):  # the previous frame's overlapping pair first: motion is coherent
-            p = last if n < 0 else n
-            if p < 0 or (n >= 0 and n == last):
-                continue
-            i, j = pairs[p, 0], pairs[p, 1]
-            reach = cap_r[i] + cap_r[j]
-            if _segment_distance2(wa[i], wb[i], wa[j], wb[j]) < reach * reach:
+        if last >= 0 and _pair_overlaps(wa, wb, cap_r, pairs[last]):  # motion is coherent: last frame's pair first
+            out[t] = True
+            continue
+        for p in range(pairs.shape[0]):
+            if p != last and _pair_overlaps(wa, wb, cap_r, pairs[p]):
                 out[t] = True
                 last = p
                 break
     return out
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _pair_overlaps(wa: np.ndarray, wb: np.ndarray, cap_r: np.ndarray, pair: np.ndarray) -> bool:
+    """Whether the capsules of geoms ``pair`` [2] (segment ends wa, wb [G, 3], radii cap_r [G]) overlap."""
+    i, j = pair[0], pair[1]
+    reach = cap_r[i] + cap_r[j]
+    return _segment_distance2(wa[i], wb[i], wa[j], wb[j]) < reach * reach
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -406,7 +412,7 @@ def _candidate_pairs(m: mujoco.MjModel, geoms: np.ndarray, excluded: list[tuple[
             if not (m.geom_contype[g1] & m.geom_conaffinity[g2] or m.geom_contype[g2] & m.geom_conaffinity[g1]):
                 continue
             out.append((a, b))
-    return np.array(out, dtype=int).reshape(-1, 2)
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 def collision_checker(emb: Embodiment) -> CollisionChecker:
