@@ -43,7 +43,6 @@ from br_sdk.core.rotations import (
     smooth_quaternions,
 )
 from br_sdk.core.timeseries import blocks, natural_cubic_spline, smooth
-from br_sdk.human.contacts import support_schedule
 from br_sdk.human.loader import resample
 from br_sdk.nets.features import NUM_FEATURES, canonicalise, model_input, trunk_frame
 from br_sdk.nets.model import ModelConfig, RobotHead, SharedModel, TemporalBlock, decode_robot
@@ -65,8 +64,8 @@ from br_sdk.retargeting.choices import KEYFRAME_EVERY as KEYFRAME_EVERY
 from br_sdk.retargeting.choices import KEYFRAME_STEPS as KEYFRAME_STEPS
 from br_sdk.retargeting.choices import PRECISIONS as PRECISIONS
 from br_sdk.retargeting.choices import VARIANTS as VARIANTS
-from br_sdk.retargeting.ik import ik_targets
 from br_sdk.retargeting.planted import plant_keyframes
+from br_sdk.retargeting.planted import schedule as plant_schedule
 from br_sdk.retargeting.polish import keyframe_polish
 from br_sdk.robots.embodiment import Embodiment
 from br_sdk.robots.registry import discover, get_robot
@@ -450,12 +449,13 @@ class Decoder:
         pos, rot, q = decode_robot(head, h, dp, y[None], H[None], B[None], fk, lo, hi)
         return pos[0], rot[0], torch.maximum(torch.minimum(q[0], hi), lo)
 
-    def decode(self, motion: HumanMotion, targets: str = "conformed", plant_feet: bool = True) -> RobotMotion:
+    def decode(self, motion: HumanMotion, targets: str = "conformed", plant_feet: bool = True,
+               support: np.ndarray | None = None) -> RobotMotion:
         """Robot motion for a human motion at any frame rate and length (resampled to the model's rate and back);
         ``targets``: the convention of the keyframe stage's targets (:meth:`predict`). ``plant_feet``: the keyframe
-        stage also plants the support feet (:func:`br_sdk.retargeting.planted.plant_keyframes`, on the support
-        schedule the planted-feet stage uses: :func:`br_sdk.human.contacts.support_schedule` of the motion and its
-        targets); not for a causal model, nor without a keyframe stage."""
+        stage also plants the support feet (:func:`br_sdk.retargeting.planted.plant_keyframes`) on ``support`` (bool
+        [T, 2] at the motion's rate; None: the planted-feet stage's own, :func:`br_sdk.retargeting.planted.schedule`);
+        not for a causal model, nor without a keyframe stage."""
 
         if motion.num_frames == 0:
             raise DecoderError("the motion has no frames", field="keypoints", fix="give at least one frame")
@@ -464,17 +464,22 @@ class Decoder:
                 motion, keypoints=np.repeat(motion.keypoints, SINGLE_POSE_FRAMES, axis=0), fps=self.cfg.fps,
                 contacts=None if motion.contacts is None else np.repeat(motion.contacts, SINGLE_POSE_FRAMES, axis=0),
                 root=None if motion.root is None else np.repeat(motion.root, SINGLE_POSE_FRAMES, axis=0))
-            out = self.decode(held, targets=targets, plant_feet=plant_feet)
+            out = self.decode(held, targets=targets, plant_feet=plant_feet,
+                              support=None if support is None else np.repeat(support, SINGLE_POSE_FRAMES, axis=0))
             return RobotMotion(out.root_pos[:1], out.root_quat[:1], out.dof_pos[:1], motion.fps, out.joint_names,
                                out.robot, out.spec_sha256)
         kp, _ = resample(motion.keypoints, motion.fps, self.cfg.fps)
         root = None if motion.root is None else resample(motion.root[:, None], motion.fps, self.cfg.fps)[0][:, 0]
-        support = None
+        at_model = None
         if plant_feet and self.keyframe_steps > 0 and not self.cfg.causal:
-            at_rate = support_schedule(motion, ik_targets(motion, self.robot, targets=targets))
-            support = at_rate[np.clip(np.round(np.arange(len(kp)) * motion.fps / self.cfg.fps).astype(int), 0,
-                                      motion.num_frames - 1)]
-        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps, targets=targets, root=root, support=support)
+            at_rate = plant_schedule(motion, self.robot, targets=targets) if support is None \
+                else np.asarray(support, bool)
+            if at_rate.shape != (motion.num_frames, 2):
+                raise DecoderError(f"support must be [T, 2] = [{motion.num_frames}, 2], got {list(at_rate.shape)}",
+                                   field="support")
+            at_model = at_rate[np.clip(np.round(np.arange(len(kp)) * motion.fps / self.cfg.fps).astype(int), 0,
+                                       motion.num_frames - 1)]
+        pos, quat, q = self.predict(kp.astype(np.float32), self.cfg.fps, targets=targets, root=root, support=at_model)
         pos, quat, q = _resample_back(pos, quat, q, self.cfg.fps, motion.fps, motion.num_frames)
         q = np.clip(q, self._lo.numpy(), self._hi.numpy())  # a cubic spline can overshoot a limit
         return RobotMotion(pos, quat, q, motion.fps, self.robot.joint_names, self.robot.name, self.robot.spec_sha256)

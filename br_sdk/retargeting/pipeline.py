@@ -49,6 +49,7 @@ from br_sdk.retargeting.decoder import (
 )
 from br_sdk.retargeting.ik import PAPER_IK_OPTIONS, IKOptions, ik_targets, retarget_ik
 from br_sdk.retargeting.planted import PlantOptions, held_joints, plant_feet
+from br_sdk.retargeting.planted import schedule as plant_schedule
 from br_sdk.retargeting.polish import polish as polish_ik
 from br_sdk.retargeting.refinement import RefineOptions
 from br_sdk.retargeting.refinement import refine as refine_motion
@@ -204,8 +205,10 @@ class Retargeter:
         opt, emb = self.options, self.emb
         human = load_human_motion(motion)
         t0 = time.perf_counter()
+        # the support schedule, once: the decoder's keyframe stage and the planted-feet stage plant on it
+        support = plant_schedule(human, emb, opt.plant_options, opt.targets) if opt.plant_feet else None
         if self.decoder is not None:
-            out = self.decoder.decode(human, targets=opt.targets, plant_feet=opt.plant_feet)
+            out = self.decoder.decode(human, targets=opt.targets, plant_feet=opt.plant_feet, support=support)
             if opt.polish:
                 out = polish_ik(out, ik_targets(human, emb, targets=opt.targets), emb, opt.polish, options=opt.ik,
                                 above_mm=opt.polish_above_mm)
@@ -234,7 +237,7 @@ class Retargeter:
         if opt.plant_feet:
             t1 = time.perf_counter()
             before = out
-            out = plant_feet(out, human, emb, opt.plant_options, targets=opt.targets)
+            out = plant_feet(out, human, emb, opt.plant_options, targets=opt.targets, support=support)
             summary |= {"planted_support_frames": int(out.extras["support"].any(1).sum()),
                         "plant_root_dz_max_mm": 1000 * float(np.abs(out.extras["plant_root_dz"]).max(initial=0.0)),
                         "plant_s": time.perf_counter() - t1, "plant_changed_frames": _changed_frames(before, out)}

@@ -255,6 +255,15 @@ class _Round:
     side: np.ndarray
 
 
+def schedule(motion: HumanMotion, emb: Embodiment, options: PlantOptions | None = None,
+             targets: str = "conformed") -> np.ndarray:
+    """bool [T, 2] (left, right): the support schedule the stage plants on, of the human motion's robot targets
+    (:func:`br_sdk.human.contacts.support_schedule` with the options' ``support_speed`` and ``min_phase_s``)."""
+    opt = options or PlantOptions()
+    return support_schedule(motion, ik_targets(motion, emb, targets=targets), support_speed=opt.support_speed,
+                            min_phase_s=opt.min_phase_s)
+
+
 def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, options: PlantOptions | None = None,
                *, targets: str = "conformed", support: np.ndarray | None = None) -> RobotMotion:
     """Support soles flat on the floor, held where they landed (the module docstring's steps).
@@ -275,10 +284,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     opt.check()
     check_match(robot_motion, motion, emb)
     n, fps = robot_motion.num_frames, robot_motion.fps
-    if support is None:
-        support = support_schedule(motion, ik_targets(motion, emb, targets=targets),
-                                   support_speed=opt.support_speed, min_phase_s=opt.min_phase_s)
-    support = np.asarray(support, bool)
+    support = np.asarray(schedule(motion, emb, opt, targets) if support is None else support, bool)
     if support.shape != (n, 2):
         raise MotionError(f"support must be [T, 2] = [{n}, 2], got {list(support.shape)}", field="support")
     extras = dict(robot_motion.extras) | {"support": support}
