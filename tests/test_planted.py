@@ -122,6 +122,29 @@ def test_a_floating_reference_comes_back_with_its_feet_on_the_floor(g1_walk):
         assert np.median(tilt[s]) <= 2.0
 
 
+def test_the_stage_keeps_what_the_decoder_planted(g1_walk):
+    """The decoder plants its own support feet (its keyframe stage): on a generated G1 walk the planted-feet stage
+    finds nearly every support frame planted already and keeps those frames' pose as the decoder gave it — flat
+    within 1°, on the floor within 1 mm by MuJoCo's FK of the decoder's own output."""
+    emb, human, _, out = g1_walk
+    r = Retargeter(emb, RetargetOptions(plant_feet=False, clearance=False))
+    support = out.extras["support"]
+    decoded = r.decoder.decode(human, support=support)  # the decoder's planting keyframe stage, no stage after it
+    kept = out.extras["plant_kept"]
+    assert kept.sum() >= 0.85 * support.sum()
+    for f, (tilt, _, low) in enumerate(_mj_soles(emb, decoded)):
+        k = kept[:, f]
+        assert tilt[k].max() <= 1.0 + 1e-3
+        assert np.abs(low[k]).max() <= 1e-3 + 1e-5
+    # the stage leaves a frame whose feet are both kept as the decoder gave it, unless a foot planted anew on a
+    # neighbouring frame moved the root (its shift is smoothed over time)
+    once = plant_feet(decoded, human, emb, support=support)
+    both = kept.all(1)
+    still = both & np.all(once.root_pos == decoded.root_pos, axis=1)
+    assert still.sum() >= max(20, 0.5 * both.sum())
+    np.testing.assert_array_equal(once.dof_pos[still], decoded.dof_pos[still])
+
+
 def test_a_phase_already_planted_keeps_the_methods_pose(g1_walk):
     """The stage run again on its own output (every phase flat and in place) keeps it: every support phase is
     kept, and frames no kept phase's neighbour moves come back bit-identical. A phase pitched 3° is planted anew,

@@ -11,8 +11,9 @@ module's receptive field as context, so the result is that of one pass; each cor
 compiled FK once per block), takes :data:`KEYFRAME_STEPS` Gauss-Newton steps on the keypoints at every
 :data:`KEYFRAME_EVERY`-th frame (:func:`br_sdk.retargeting.polish.keyframe_polish`), and resamples the result back
 to the motion's frame rate. With planted feet (``decode(..., plant_feet=True)``, the default) as many steps follow
-on every frame over the keypoints and the support soles together (:func:`br_sdk.retargeting.planted.plant_keyframes`):
-the decoder's own output stands flat on its support soles.
+on every frame over the keypoints and the support soles together, then each support leg alone where that left it
+short (:func:`br_sdk.retargeting.planted.plant_keyframes`): the decoder's own output stands flat on its
+support soles, so the planted-feet stage keeps its phases (:func:`br_sdk.retargeting.planted.already_planted`).
 """
 from __future__ import annotations
 

@@ -36,10 +36,12 @@ contact and not sliding, debounced), for each foot:
    toe-off roll into and out of the flat sole without a jump. The leg solve runs on the frames that need it: support,
    blend and lifted frames.
 
-A support phase the method already planted (:func:`already_planted`: flat within ``keep_tilt_deg``, on the floor
-within ``keep_height_m``, in place within ``keep_drift_m`` on every frame) keeps the method's pose: its targets are
-its own contact points, it asks the root for no move, and its leg is solved only where another foot moves the root.
-A decoder trained on planted labels leaves this stage little to do.
+A support frame the method already planted (:func:`already_planted`: flat within ``keep_tilt_deg``, on the floor
+within ``keep_height_m``, within ``keep_drift_m`` of where the phase's planted frames stand, in a phase planted on
+every frame but its first and last ``blend_s``) keeps the method's pose: its targets are its own contact points, it
+asks the root for no move, and its leg is solved only where another foot moves the root. The phase's other frames
+(a touch-down the resampling to the motion's rate rounded off) are planted where its kept frames stand. A decoder
+that plants its own feet (:func:`plant_keyframes`) leaves this stage little to do.
 
 The output's ``extras`` hold ``support`` [T, 2] (bool, the schedule), ``plant_kept`` [T, 2] (bool, the support frames
 of phases already planted) and ``plant_root_dz`` [T] (m, the root's vertical correction).
@@ -92,11 +94,12 @@ class PlantOptions:
         root_smoothing_s: σ (s) of the Gaussian over time of the root's vertical correction.
         iters: Gauss-Newton steps of the leg solve per round (at most: a frame stops at convergence).
         rounds: leg solves; between two, the root height takes up what the legs could not reach.
-        keep_tilt_deg, keep_drift_m, keep_height_m: a support phase the method already planted keeps the method's
-            pose (:func:`already_planted`): on every frame its sole tilted at most ``keep_tilt_deg`` from level,
-            its lowest contact point within ``keep_height_m`` of the floor (the clearance stage's allowed depth: a
-            sole kept deeper would make it lift the root), and its centre within ``keep_drift_m``
-            of where it stood over the phase (horizontally). 0 = every phase is planted anew.
+        keep_tilt_deg, keep_drift_m, keep_height_m: a support frame the method already planted keeps the method's
+            pose (:func:`already_planted`): its sole tilted at most ``keep_tilt_deg`` from level, its lowest
+            contact point within ``keep_height_m`` of the floor (the clearance stage's allowed depth: a sole kept
+            deeper would make it lift the root), and its centre within ``keep_drift_m`` (horizontally) of where the
+            phase's flat, grounded frames stand, in a phase that is so on every frame but its first and last
+            ``blend_s``. 0 = every frame is planted anew.
     """
 
     support_speed: float = SUPPORT_SPEED
@@ -105,8 +108,8 @@ class PlantOptions:
     root_smoothing_s: float = 0.05
     iters: int = 10
     rounds: int = 3
-    keep_tilt_deg: float = 2.0
-    keep_drift_m: float = 0.005
+    keep_tilt_deg: float = 1.0
+    keep_drift_m: float = 0.002
     keep_height_m: float = 0.001
 
     def check(self) -> None:
@@ -302,14 +305,14 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     for sole in sides:
         world[:, sole.index] = _points(emb, sole, pos, rot, q0)
     # 2. the planted targets of each foot's contact points, per support phase (a phase already planted: its own)
-    kept = already_planted(emb, world, support, opt)
+    ramp = max(1, round(opt.blend_s * fps))
+    kept = already_planted(emb, world, support, opt, edge=ramp)
     ankles = _fk(emb, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
-    planted, shift = _planted_targets(emb, sides, world, ankles, support & ~kept)
+    planted, shift = _planted_targets(emb, sides, world, ankles, support, kept)
     planted[kept.repeat(emb.sole_counts, axis=1)] = world[kept.repeat(emb.sole_counts, axis=1)]
     # 3. the root follows the support feet's ankles: the support legs keep their shape, the body moves
     move = _smooth_mean(shift, support, sigma)
     dxy, dz = move[:, :2], move[:, 2]
-    ramp = max(1, round(opt.blend_s * fps))
     q = q0
     for rnd in range(opt.rounds):
         last = rnd == opt.rounds - 1
@@ -336,11 +339,15 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
                        extras=extras | {"plant_root_dz": dz.astype(np.float32), "plant_kept": kept})
 
 
-def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, options: PlantOptions) -> np.ndarray:
-    """bool [T, 2]: the support frames of each foot's phases that the method already planted: on every frame of
-    the phase the sole within ``options.keep_tilt_deg`` of level, its lowest contact point within
-    ``options.keep_height_m`` of the floor (z = 0), its centre within ``options.keep_drift_m`` of the phase's
-    median place (horizontally). ``world`` [T, P, 3] m the contact points, ``support`` bool [T, 2]."""
+def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, options: PlantOptions,
+                    edge: int = 0) -> np.ndarray:
+    """bool [T, 2]: the support frames the method already planted: the sole within ``options.keep_tilt_deg`` of
+    level, its lowest contact point within ``options.keep_height_m`` of the floor (z = 0) and its centre within
+    ``options.keep_drift_m`` (horizontally) of where the phase's flat, grounded frames stand (their median) — in
+    phases whose every frame but the first and last ``edge`` is (a touch-down or toe-off the resampling to the
+    motion's rate rounded off is planted anew; a phase the method planted on some frames only is planted anew as a
+    whole, so kept and re-planted frames do not alternate). ``world`` [T, P, 3] m the contact points, ``support``
+    bool [T, 2]."""
     out = np.zeros(support.shape, bool)
     if options.keep_tilt_deg <= 0 or options.keep_drift_m <= 0 or options.keep_height_m <= 0:
         return out
@@ -351,21 +358,31 @@ def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, opt
         R, centre = sole_poses(emb, world[:, sole.index], sole)
         low = world[:, sole.index, 2].min(1)
         for a, b in runs(support[:, f]):
-            drift = np.linalg.norm(centre[a:b, :2] - np.median(centre[a:b, :2], axis=0), axis=1)
-            out[a:b, f] = bool((R[a:b, 2, 2] >= cos_tilt).all() and (np.abs(low[a:b]) <= options.keep_height_m).all()
-                               and (drift <= options.keep_drift_m).all())
+            ok = (R[a:b, 2, 2] >= cos_tilt) & (np.abs(low[a:b]) <= options.keep_height_m)
+            inner = ok[edge:len(ok) - edge] if len(ok) > 2 * edge else ok
+            if not inner.all():
+                continue
+            drift = np.linalg.norm(centre[a:b, :2] - np.median(centre[a:b][ok, :2], axis=0), axis=1)
+            ok &= drift <= options.keep_drift_m
+            inner = ok[edge:len(ok) - edge] if len(ok) > 2 * edge else ok
+            out[a:b, f] = ok if inner.all() else False
     return out
 
 
-SOLE_WEIGHT = 10.0
+SOLE_WEIGHT = 100.0
 """Squared weight of each support sole contact point in :func:`plant_keyframes` (the keypoints' are 1–4)."""
+KEYFRAME_REACH = 5e-4
+"""m: a support foot that :func:`plant_keyframes`' steps leave farther than this from its planted targets (half the
+planted stage's ``keep_height_m``, so that stage keeps the phase) gets its leg solved alone (:func:`_solve`)."""
+SOLE_ITERS = 10
+"""Gauss-Newton steps at most of that leg solve (each frame stops at convergence)."""
 
 
 def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarray, emb: Embodiment, iters: int,
                     support: np.ndarray, fps: float, weights: Weights | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A decoder's keyframe stage that plants its support feet: :func:`br_sdk.solve.kernels.gauss_newton` on every
-    frame over the 18 keypoints and the spec's sole contact points together.
+    """A decoder's keyframe stage that plants its support feet: :func:`br_sdk.solve.kernels.gauss_newton` over the
+    18 keypoints and the spec's sole contact points together, then each support leg alone where that left it short.
 
     On a frame where a foot supports (``support``), its contact points aim at this stage's planted targets (flat,
     lowest point on the floor, the phase's median place and heading: step 2 of the module docstring, from the
@@ -373,9 +390,15 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
     root moves as the planted-feet stage moves it (step 3: the support ankles' shift, smoothed over
     ``PlantOptions.root_smoothing_s``; a root translation costs no MAMPJPE) and the keypoint targets with it; the
     joints alone are solved, since a root solved frame by frame would add its per-frame noise to the reference's
-    accelerations (residual forces up by a third on some walks, and fewer of them executed). Every frame is solved
-    (frames in blocks, one batch per combination of support feet), since an interpolated correction would tilt the
-    soles between keyframes again.
+    accelerations (residual forces up by a third on some walks, and fewer of them executed).
+
+    1. **The whole body, on every frame** (frames in blocks, one batch per combination of support feet). Keyframes
+       with their corrections interpolated between, as the keypoint steps do, were 30 % faster here and up to 1.6 mm
+       farther from the targets on mocap walks (the legs' interpolated corrections are not the solved ones).
+    2. **The support legs, where needed.** A support foot farther than :data:`KEYFRAME_REACH` from its targets (a leg
+       that started straight, where the steps cannot bend the knee) gets its leg solved alone, as the planted-feet
+       stage solves it (:func:`_solve`: leg chain only, with its restart from the nominal angles), so that stage
+       finds the frames planted (:func:`already_planted`) and keeps them.
 
     Args:
         pos: [T, 3] m, rot: [T, 3, 3], q: [T, d] rad: the start (the decoder's keypoint steps' output) in time
@@ -415,7 +438,16 @@ def plant_keyframes(pos: np.ndarray, rot: np.ndarray, q: np.ndarray, y: np.ndarr
         for part in blocks(len(rows)):
             r = rows[part]
             out[r] = kernels.gauss_newton(emb.fk, root[r], R[r], Q[r], targets[r], iters, wt, joints, tree=tree)[2]
-    return root, R, np.clip(out, wts.lo, wts.hi)
+    out = np.clip(out, wts.lo, wts.hi)
+    for f, sole in enumerate(sides):
+        on = np.flatnonzero(support[:, f])
+        if not len(on):
+            continue
+        miss = np.abs(_points(emb, sole, root[on], R[on], out[on]) - goal[on][:, sole.index]).max((1, 2))
+        fr = on[miss > KEYFRAME_REACH]
+        if len(fr):
+            out[fr] = _solve(emb, sole, root[fr], R[fr], out[fr], goal[fr][:, sole.index], SOLE_ITERS)
+    return root, R, out
 
 
 def _keyframe_tree(emb: Embodiment) -> kernels.Tree:
@@ -470,15 +502,12 @@ def _solve_legs(emb: Embodiment, sides: tuple[Sole, Sole], pos: np.ndarray, rot:
     q = q0.copy()
     out = _Round(q, np.full((n, 2), np.nan), np.zeros((n, 2, 2)))
     for f, sole in enumerate(sides):
-        # swing: the foot moves with the root, lifted where that would put it under the floor;
-        # near a support phase it blends into the planted pose; a phase already planted holds its own points
-        # (whatever the root does) and is no phase to blend from
-        keep = kept[:, f]
+        # swing: the foot moves with the root, lifted where that would put it under the floor; near a support
+        # phase it blends into the planted pose (a frame already planted holds its own points, whatever the root does)
         swing = world[:, sole.index] + move[:, None]
-        swing[keep] = world[keep][:, sole.index]
-        lift = np.where(keep, 0.0, np.maximum(-swing[..., 2].min(1), 0.0))
+        lift = np.maximum(-swing[..., 2].min(1), 0.0) * ~support[:, f]
         swing[..., 2] += lift[:, None]
-        goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f] & ~keep, ramp)
+        goal, blended = _blend_goals(planted[:, sole.index], swing, support[:, f], ramp, kept[:, f])
         fr = np.flatnonzero(support[:, f] | blended | (lift > 0))
         if not len(fr):
             continue
@@ -531,18 +560,21 @@ def _relax(emb: Embodiment, sole: Sole, pos: np.ndarray, rot: np.ndarray, q: np.
 
 
 def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarray, ankles: np.ndarray,
-                     support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                     support: np.ndarray, kept: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Where each support phase puts its foot: flat, its heading the phase's circular mean, turned about the ankle
-    held at its median horizontal position, the lowest contact point at z = 0.
+    held at its median horizontal position, the lowest contact point at z = 0 — over the phase's ``kept`` frames
+    (already planted) where it has some, so that the frames planted anew stand where those stand.
 
     Args:
-        world: [T, P, 3] the motion's contact points (m); ankles: [T, 2, 3] its ankle keypoints; support: bool [T, 2].
+        world: [T, P, 3] the motion's contact points (m); ankles: [T, 2, 3] its ankle keypoints; support: bool [T, 2];
+        kept: bool [T, 2] the support frames already planted (None = none): they get no target and no shift.
 
     Returns:
-        (planted contact points [T, P, 3], NaN off support; shift [T, 2, 3]: planted ankle − current ankle on support
-        frames, zeros elsewhere).
+        (planted contact points [T, P, 3], NaN off support and on kept frames; shift [T, 2, 3]: planted ankle −
+        current ankle on the support frames not kept, zeros elsewhere).
     """
     n = len(world)
+    kept = np.zeros(support.shape, bool) if kept is None else kept
     planted = np.full(world.shape, np.nan)
     shift = np.zeros((n, 2, 3))
     for f, sole in enumerate(sides):
@@ -550,14 +582,18 @@ def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarra
         yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
         local = (sole.points - sole.centre) @ sole.basis  # [P, 3] in the sole frame
         for a, b in runs(support[:, f]):
-            y = np.arctan2(np.sin(yaw[a:b]).mean(), np.cos(yaw[a:b]).mean())
+            new = a + np.flatnonzero(~kept[a:b, f])
+            if not len(new):
+                continue
+            ref = a + np.flatnonzero(kept[a:b, f]) if kept[a:b, f].any() else new
+            y = np.arctan2(np.sin(yaw[ref]).mean(), np.cos(yaw[ref]).mean())
             cy, sy = np.cos(y), np.sin(y)
             turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
             pts = local @ turn.T
             ankle = turn @ sole.ankle  # the flat sole turns about the ankle, held where it stood
-            centre = np.r_[np.median(ankles[a:b, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
-            planted[a:b, sole.index] = centre + pts
-            shift[a:b, f] = centre + ankle - ankles[a:b, f]
+            centre = np.r_[np.median(ankles[ref, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
+            planted[new, sole.index] = centre + pts
+            shift[new, f] = centre + ankle - ankles[new, f]
     return planted, shift
 
 
@@ -608,19 +644,20 @@ def _fk(emb: Embodiment, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, tree: 
     return np.concatenate([kernels.keypoints(emb.fk, pos[s], rot[s], q[s], tree=tree) for s in parts])
 
 
-def _blend_goals(planted: np.ndarray, swing: np.ndarray, mask: np.ndarray, ramp: int
+def _blend_goals(planted: np.ndarray, swing: np.ndarray, mask: np.ndarray, ramp: int, kept: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame targets [T, P, 3] of one foot's contact points: ``planted`` on ``mask`` (support) frames, ``swing``
     elsewhere, except within ``ramp`` frames of a support phase, where the phase's end pose blends into the swing
     pose (raised cosine; a gap between two phases no longer than ``2 · ramp`` blends from one phase's pose to the
-    next). Returns (targets, bool [T] the blended frames)."""
+    next). A phase that ends on a frame ``kept`` (bool [T], already planted: its pose is the method's own, which the
+    swing continues) is no pose to blend from. Returns (targets, bool [T] the blended frames)."""
     goal = np.where(mask[:, None, None], planted, swing)
     blended = np.zeros(len(mask), bool)
     t = len(mask)
     for s, e in runs(~mask):
         gap = e - s
-        left = planted[s - 1] if s > 0 else None
-        right = planted[e] if e < t else None
+        left = planted[s - 1] if s > 0 and not kept[s - 1] else None
+        right = planted[e] if e < t and not kept[e] else None
         if left is not None and right is not None and gap <= 2 * ramp:
             w = 0.5 - 0.5 * np.cos(np.pi * np.arange(1, gap + 1) / (gap + 1))
             goal[s:e] = left * (1 - w[:, None, None]) + right * w[:, None, None]
