@@ -195,6 +195,28 @@ def test_the_keyframe_trees_points_are_the_keypoints_and_soles_mujoco_places(rob
     np.testing.assert_allclose(got, want, atol=1e-6)
 
 
+def test_a_joint_above_both_legs_is_no_legs_to_solve():
+    """Booster T1's waist sits between its root and both hips: a leg solve that moved it for one foot moved the
+    other foot and twisted the trunk (its walks' residual force p95 0.08 → 0.03 m·g once it stays). No joint is in
+    both legs' solved DoF, the waist in neither; planting a decoded walk leaves the waist as decoded, and both legs
+    are still planted (MuJoCo FK)."""
+    emb = br_sdk.get_robot("booster_t1")
+    from br_sdk.retargeting.planted import _moving, soles
+
+    left, right = soles(emb)
+    assert not (left.dofs & right.dofs).any()
+    waist = _moving(emb, "left") & _moving(emb, "right")
+    assert waist.any() and not (left.dofs | right.dofs)[waist].any()
+    human = generate_clip("walk", seed=3, duration=3.0)
+    raw, _ = Retargeter(emb, RetargetOptions(plant_feet=False, clearance=False)).run(human)
+    out = plant_feet(raw, human, emb)
+    np.testing.assert_array_equal(out.dof_pos[:, waist], raw.dof_pos[:, waist])
+    support = out.extras["support"]
+    for f, (tilt, _, low) in enumerate(_mj_soles(emb, out)):
+        assert np.median(tilt[support[:, f]]) <= 1.0
+        assert np.percentile(np.abs(low[support[:, f]]), 90) <= 0.002
+
+
 def test_the_decoders_keyframe_stage_plants_the_support_feet(g1_walk):
     """With planted feet on (the default), the decoder's own output stands flat on its support soles (MuJoCo FK),
     where the same decoder without it does not; and the default pipeline after it is as close to the targets."""
@@ -282,3 +304,8 @@ def test_a_human_hanging_off_the_floor_is_told_apart_from_a_jump():
     kick = kp.copy()
     kick[30:66, [13, 12], 2] += 0.5  # the left foot up, the right one down
     assert off_floor_seconds(kick, fps) == 0.0
+    # a clip cut from the motion 0.3 s before the hang ends: its own frames hold 0.3 s of it, the stretch is 1.2 s
+    tail = slice(57, 90)
+    assert not relies_on_other_support(hang[tail], fps)
+    assert relies_on_other_support(hang, fps, frames=tail)
+    assert not relies_on_other_support(hang, fps, frames=slice(66, 90))  # after the hang

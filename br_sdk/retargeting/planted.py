@@ -131,7 +131,8 @@ class Sole:
         centre: [3] m, their mean (m).
         basis: [3, 3], columns (u forward, n × u, n up): the sole frame in the link frame.
         index: slice of this foot's points in :meth:`Embodiment.soles`.
-        dofs: bool [d], the leg joints the stage moves for this foot.
+        dofs: bool [d], the leg joints the stage moves for this foot (its own: none that moves the torso or the
+            other leg).
         tree: the leg's chain (:meth:`br_sdk.solve.kernels.Tree.chain`: the joints between the root and the sole
             link) solving for this foot's contact points; its angles are ``q[:, chain]``.
         ankle: [3] m, the ankle keypoint in the sole frame (centre at m) at the nominal pose.
@@ -166,25 +167,34 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
     q0 = emb.nominal_qpos()
     world0 = emb.soles(q0[:3], q0[3:7], q0[7:]).astype(np.float64)
     torso = emb.fk.dof_moving([KEYPOINT_INDEX["torso"]]).numpy()
+    both = _moving(emb, SIDES[0]) & _moving(emb, SIDES[1])  # a joint above both legs (Booster T1's waist)
     nl, nr = emb.sole_counts
-    out = [_sole(emb, side, slice(0, nl) if f == 0 else slice(nl, nl + nr), world0, torso)
+    out = [_sole(emb, side, slice(0, nl) if f == 0 else slice(nl, nl + nr), world0, torso | both)
            for f, side in enumerate(SIDES)]
     emb._planted_soles = result = (out[0], out[1])
     return result
 
 
-def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, torso: np.ndarray) -> Sole:
-    """One foot's :class:`Sole`: ``idx`` its points in :meth:`Embodiment.soles`, ``world0`` [P, 3] m all contact
-    points at the nominal pose, ``torso`` bool [d] the DoF that move the torso keypoint (never a leg's)."""
-    m, fk = emb.model, emb.fk
-    pts = np.asarray(emb.spec.feet[side].contact_points, np.float64)
+def _moving(emb: Embodiment, side: str) -> np.ndarray:
+    """bool [d]: the DoF between the root and that foot's sole link."""
+    m = emb.model
     body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, emb.spec.feet[side].link)
     chain = {body}
     b = body
     while b > 0:
         b = int(m.body_parentid[b])
         chain.add(b)
-    moving = np.array([int(m.jnt_bodyid[j + 1]) in chain for j in range(emb.dof)])
+    return np.array([int(m.jnt_bodyid[j + 1]) in chain for j in range(emb.dof)])
+
+
+def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, fixed: np.ndarray) -> Sole:
+    """One foot's :class:`Sole`: ``idx`` its points in :meth:`Embodiment.soles`, ``world0`` [P, 3] m all contact
+    points at the nominal pose, ``fixed`` bool [d] the DoF no leg solve moves: those that move the torso keypoint,
+    and those above both legs (a waist between the root and the hips: solving it for one foot would move the
+    other)."""
+    fk = emb.fk
+    pts = np.asarray(emb.spec.feet[side].contact_points, np.float64)
+    moving = _moving(emb, side)
     centre = pts.mean(0)
     _, _, vt = np.linalg.svd(pts - centre)
     u, n = vt[0], vt[2]
@@ -212,7 +222,7 @@ def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, torso: np.
     base = Weights.of(emb)
     weights = Weights(np.ones(len(nodes)), 0.0, base.q_nom[dofs], base.lo[dofs], base.hi[dofs], base.marquardt,
                       base.eps)
-    leg = moving & ~torso
+    leg = moving & ~fixed
     axes = np.linalg.lstsq((pts - centre).T, basis[:, :2], rcond=None)[0].T  # Σ_p axes[a, p] (x_p − m) = basis[:, a]
     return Sole(pts, centre, basis, idx, leg, tree, ankle, axis_tree, dofs, weights,
                 np.r_[np.zeros(6, bool), leg[dofs]], axes)
@@ -571,7 +581,8 @@ def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarra
 
     Returns:
         (planted contact points [T, P, 3], NaN off support and on kept frames; shift [T, 2, 3]: planted ankle −
-        current ankle on the support frames not kept, zeros elsewhere).
+        current ankle on the frames of the phases planted anew as a whole, zeros elsewhere: the frames a kept phase
+        plants anew (its edges) are the leg's to reach, since a root that followed them alone would jerk).
     """
     n = len(world)
     kept = np.zeros(support.shape, bool) if kept is None else kept
@@ -585,7 +596,8 @@ def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarra
             new = a + np.flatnonzero(~kept[a:b, f])
             if not len(new):
                 continue
-            ref = a + np.flatnonzero(kept[a:b, f]) if kept[a:b, f].any() else new
+            whole = not kept[a:b, f].any()
+            ref = new if whole else a + np.flatnonzero(kept[a:b, f])
             y = np.arctan2(np.sin(yaw[ref]).mean(), np.cos(yaw[ref]).mean())
             cy, sy = np.cos(y), np.sin(y)
             turn = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
@@ -593,7 +605,8 @@ def _planted_targets(emb: Embodiment, sides: tuple[Sole, Sole], world: np.ndarra
             ankle = turn @ sole.ankle  # the flat sole turns about the ankle, held where it stood
             centre = np.r_[np.median(ankles[ref, f, :2], axis=0) - ankle[:2], -pts[:, 2].min()]
             planted[new, sole.index] = centre + pts
-            shift[new, f] = centre + ankle - ankles[new, f]
+            if whole:  # planted anew as a whole: the root follows the ankle
+                shift[new, f] = centre + ankle - ankles[new, f]
     return planted, shift
 
 
