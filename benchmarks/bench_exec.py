@@ -69,7 +69,8 @@ def main() -> int:
                     a = round(c["start"] * motion.fps / rm.fps)
                     b = round((c["start"] + c["frames"]) * motion.fps / rm.fps)
                     clips.append({k: c[k] for k in ("start", "frames", "success", "executed", "mampjpe_mm", "failure")}
-                                 | {"excluded": bool(relies_on_other_support(motion.keypoints[a:b], motion.fps))})
+                                 | {"excluded": relies_on_other_support(motion.keypoints, motion.fps,
+                                                                       frames=slice(a, b))})
                 row = {"robot": robot, "method": method, "motion": name, "frames": motion.num_frames,
                        "feasible": fz["feasible"], "residual_force_p95": fz["residual_force_p95"],
                        "residual_moment_p95": fz["residual_moment_p95"], "torque_ratio_p95": fz["torque_ratio_p95"],

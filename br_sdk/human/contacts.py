@@ -181,9 +181,10 @@ OFF_FLOOR_MAX_S = 0.5
 flight is shorter): hanging, climbing, sitting or lying on a prop. Such clips are left out of Exec SR."""
 
 
-def off_floor_seconds(keypoints: np.ndarray, fps: float, *, height: float = OFF_FLOOR_HEIGHT) -> float:
-    """The longest stretch (s) during which every foot and ankle keypoint is more than ``height`` above the clip's
-    floor (the 5th percentile of the lowest of them over the clip).
+def off_floor_stretches(keypoints: np.ndarray, fps: float, *, height: float = OFF_FLOOR_HEIGHT) -> np.ndarray:
+    """[T] s: per frame, the length of the stretch it belongs to during which every foot and ankle keypoint is more
+    than ``height`` above the motion's floor (the 5th percentile of the lowest of them over the motion); 0 on the
+    frames where one of them is lower.
 
     Args:
         keypoints: [T, 18, 3] metres, Z-up.
@@ -192,11 +193,25 @@ def off_floor_seconds(keypoints: np.ndarray, fps: float, *, height: float = OFF_
     """
     kp = np.asarray(keypoints, np.float64)
     low = kp[:, list(FEET) + list(ANKLE_KEYPOINTS.values()), 2].min(axis=1)
-    off = low - np.percentile(low, 5.0) > height
-    return max((b - a for a, b in runs(off)), default=0) / float(fps)
+    out = np.zeros(len(kp))
+    for a, b in runs(low - np.percentile(low, 5.0) > height):
+        out[a:b] = (b - a) / float(fps)
+    return out
 
 
-def relies_on_other_support(keypoints: np.ndarray, fps: float, *, max_s: float = OFF_FLOOR_MAX_S) -> bool:
+def off_floor_seconds(keypoints: np.ndarray, fps: float, *, height: float = OFF_FLOOR_HEIGHT) -> float:
+    """The longest stretch (s) of :func:`off_floor_stretches` (every foot and ankle keypoint more than ``height``
+    above the floor; keypoints [T, 18, 3] m, Z-up)."""
+    return float(off_floor_stretches(keypoints, fps, height=height).max(initial=0.0))
+
+
+def relies_on_other_support(keypoints: np.ndarray, fps: float, *, max_s: float = OFF_FLOOR_MAX_S,
+                            frames: slice | None = None) -> bool:
     """Does the human hold itself off the floor for longer than ``max_s`` (:func:`off_floor_seconds`)? The rule
-    by which execution benchmarks leave a clip out (docs/execution.md, "Protocol and termination")."""
-    return off_floor_seconds(keypoints, fps) > max_s
+    by which execution benchmarks leave a clip out (docs/execution.md, "Protocol and termination").
+
+    ``frames``: the clip, when ``keypoints`` is the whole motion it was cut from. The stretches are measured over the
+    whole motion, so a clip that starts while its human hangs (a stretch that began before the clip) is told by the
+    stretch's whole length, not by the part inside the clip."""
+    stretch = off_floor_stretches(keypoints, fps)
+    return bool(stretch[frames if frames is not None else slice(None)].max(initial=0.0) > max_s)
