@@ -211,7 +211,7 @@ class CausalClearance:
     def step(self, qpos: np.ndarray) -> np.ndarray:
         """One frame's qpos [7 + d] → its corrected qpos."""
         opt, q = self.options, np.array(qpos, np.float64)
-        depth, selfpen, _ = self.checker.check(q)
+        depth, selfpen, _ = self.checker.check(q, name_pairs=False)
         need = float(_root_need(depth, self.legs, opt.allowed_depth)[0])
         self.lift = max(need, self.lift - self.lift_decay * self.dt)
         q[2] += self.lift
@@ -280,7 +280,7 @@ def _check(checker: CollisionChecker, qpos: np.ndarray) -> tuple[np.ndarray, np.
     [T, 7 + d], in :func:`br_sdk.core.timeseries.blocks` of frames (the geoms' poses by :func:`_poses`): the check's
     geom poses and pair distances are [block, G or pairs, ...] arrays, where a long motion's [T, ...] ones would be
     gigabytes."""
-    parts = [checker.check(qpos[s], _poses(checker, qpos[s]))[:2] for s in blocks(len(qpos))]
+    parts = [checker.check(qpos[s], _poses(checker, qpos[s]), name_pairs=False)[:2] for s in blocks(len(qpos))]
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 

@@ -228,10 +228,11 @@ class CollisionChecker:
         by_geom, selfpen, pairs = self.check(qpos, poses)
         return by_geom.max(1, initial=0.0), selfpen, pairs
 
-    def check(self, qpos: np.ndarray, poses: tuple[np.ndarray, np.ndarray] | None = None
+    def check(self, qpos: np.ndarray, poses: tuple[np.ndarray, np.ndarray] | None = None, *, name_pairs: bool = True
               ) -> tuple[np.ndarray, np.ndarray, dict[tuple[str, str], int]]:
         """:meth:`depths` with the ground per geom (:attr:`geoms`): ``(ground [T, G], self [T], pairs)`` from one
-        pass of geom poses (``poses``, as in :meth:`depths`)."""
+        pass of geom poses (``poses``, as in :meth:`depths`). ``name_pairs`` False: ``pairs`` is left empty (a caller
+        that needs only the depths skips naming each frame's pairs)."""
         m, d = self.model, self.data
         qpos = np.asarray(qpos, np.float64).reshape(-1, m.nq)
         pos, rot = self._poses(qpos) if poses is None else poses
@@ -240,7 +241,10 @@ class CollisionChecker:
         pairs: dict[tuple[str, str], int] = {}
         for t in self.candidate_frames(pos, rot):
             self._collide(m, d, qpos[t])
-            self._count(t, selfpen, pairs)
+            if name_pairs:
+                self._count(t, selfpen, pairs)
+            elif d.ncon:
+                selfpen[t] = max(0.0, -float(d.contact.dist[:d.ncon].min()))
         return ground, selfpen, pairs
 
     def _count(self, t: int, selfpen: np.ndarray, pairs: dict[tuple[str, str], int]) -> None:
