@@ -379,7 +379,7 @@ def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, opt
     return out
 
 
-SOLE_WEIGHT = 100.0
+SOLE_WEIGHT = 10.0
 """Squared weight of each support sole contact point in :func:`plant_keyframes` (the keypoints' are 1–4)."""
 KEYFRAME_REACH = 5e-4
 """m: a support foot that :func:`plant_keyframes`' steps leave farther than this from its planted targets (half the
