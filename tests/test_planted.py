@@ -176,6 +176,18 @@ def test_a_phase_already_planted_keeps_the_methods_pose(g1_walk):
     kept = already_planted(emb, world, support, PlantOptions())
     assert not kept[a:b, 0].any() and kept[:, 1][support[:, 1]].all()
     assert not already_planted(emb, world, support, replace(PlantOptions(), keep_tilt_deg=0.0)).any()
+    # pitched on its first two frames only: within an edge of 3 frames the rest of the phase is kept, those two not;
+    # pitched on one frame in its middle: the phase is planted anew whole (kept and re-planted frames would alternate)
+    world = emb.soles(once.root_pos, once.root_quat, once.dof_pos).astype(np.float64)
+    edge = world.copy()
+    c2 = world[a:a + 2, idx].mean(1, keepdims=True)
+    edge[a:a + 2, idx] = c2 + (world[a:a + 2, idx] - c2) @ pitch.T
+    kept = already_planted(emb, edge, support, PlantOptions(), edge=3)
+    assert not kept[a:a + 2, 0].any() and kept[a + 2:b, 0].all()
+    middle = world.copy()
+    t = (a + b) // 2
+    middle[t, idx] = world[t, idx].mean(0) + (world[t, idx] - world[t, idx].mean(0)) @ pitch.T
+    assert not already_planted(emb, middle, support, PlantOptions(), edge=3)[a:b, 0].any()
 
 
 @pytest.mark.parametrize("robot", ["unitree_g1", "unitree_h1", "booster_t1"])

@@ -13,7 +13,7 @@ compiled FK once per block), takes :data:`KEYFRAME_STEPS` Gauss-Newton steps on 
 to the motion's frame rate. With planted feet (``decode(..., plant_feet=True)``, the default) as many steps follow
 on every frame over the keypoints and the support soles together, then each support leg alone where that left it
 short (:func:`br_sdk.retargeting.planted.plant_keyframes`): the decoder's own output stands flat on its
-support soles, so the planted-feet stage keeps its phases (:func:`br_sdk.retargeting.planted.already_planted`).
+support soles, so the planted-feet stage keeps those frames (:func:`br_sdk.retargeting.planted.already_planted`).
 """
 from __future__ import annotations
 

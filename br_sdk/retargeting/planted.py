@@ -44,7 +44,7 @@ asks the root for no move, and its leg is solved only where another foot moves t
 that plants its own feet (:func:`plant_keyframes`) leaves this stage little to do.
 
 The output's ``extras`` hold ``support`` [T, 2] (bool, the schedule), ``plant_kept`` [T, 2] (bool, the support frames
-of phases already planted) and ``plant_root_dz`` [T] (m, the root's vertical correction).
+kept as the method planted them) and ``plant_root_dz`` [T] (m, the root's vertical correction).
 """
 from __future__ import annotations
 
@@ -314,7 +314,7 @@ def plant_feet(robot_motion: RobotMotion, motion: HumanMotion, emb: Embodiment, 
     world = np.empty((n, sum(emb.sole_counts), 3))
     for sole in sides:
         world[:, sole.index] = _points(emb, sole, pos, rot, q0)
-    # 2. the planted targets of each foot's contact points, per support phase (a phase already planted: its own)
+    # 2. the planted targets of each foot's contact points, per support phase (a frame already planted: its own)
     ramp = max(1, round(opt.blend_s * fps))
     kept = already_planted(emb, world, support, opt, edge=ramp)
     ankles = _fk(emb, pos, rot, q0)[:, [KEYPOINT_INDEX[f"{side}_ankle"] for side in SIDES]]
