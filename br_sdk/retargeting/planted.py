@@ -167,9 +167,10 @@ def soles(emb: Embodiment) -> tuple[Sole, Sole]:
     q0 = emb.nominal_qpos()
     world0 = emb.soles(q0[:3], q0[3:7], q0[7:]).astype(np.float64)
     torso = emb.fk.dof_moving([KEYPOINT_INDEX["torso"]]).numpy()
-    both = _moving(emb, SIDES[0]) & _moving(emb, SIDES[1])  # a joint above both legs (Booster T1's waist)
+    moving = [_moving(emb, side) for side in SIDES]
+    both = moving[0] & moving[1]  # a joint above both legs (Booster T1's waist)
     nl, nr = emb.sole_counts
-    out = [_sole(emb, side, slice(0, nl) if f == 0 else slice(nl, nl + nr), world0, torso | both)
+    out = [_sole(emb, side, slice(0, nl) if f == 0 else slice(nl, nl + nr), world0, moving[f], torso | both)
            for f, side in enumerate(SIDES)]
     emb._planted_soles = result = (out[0], out[1])
     return result
@@ -187,14 +188,14 @@ def _moving(emb: Embodiment, side: str) -> np.ndarray:
     return np.array([int(m.jnt_bodyid[j + 1]) in chain for j in range(emb.dof)])
 
 
-def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, fixed: np.ndarray) -> Sole:
+def _sole(emb: Embodiment, side: str, idx: slice, world0: np.ndarray, moving: np.ndarray, fixed: np.ndarray
+          ) -> Sole:
     """One foot's :class:`Sole`: ``idx`` its points in :meth:`Embodiment.soles`, ``world0`` [P, 3] m all contact
-    points at the nominal pose, ``fixed`` bool [d] the DoF no leg solve moves: those that move the torso keypoint,
-    and those above both legs (a waist between the root and the hips: solving it for one foot would move the
-    other)."""
+    points at the nominal pose, ``moving`` bool [d] its chain's DoF (:func:`_moving`), ``fixed`` bool [d] the DoF no
+    leg solve moves: those that move the torso keypoint, and those above both legs (a waist between the root and the
+    hips: solving it for one foot would move the other)."""
     fk = emb.fk
     pts = np.asarray(emb.spec.feet[side].contact_points, np.float64)
-    moving = _moving(emb, side)
     centre = pts.mean(0)
     _, _, vt = np.linalg.svd(pts - centre)
     u, n = vt[0], vt[2]
@@ -368,14 +369,13 @@ def already_planted(emb: Embodiment, world: np.ndarray, support: np.ndarray, opt
         R, centre = sole_poses(emb, world[:, sole.index], sole)
         low = world[:, sole.index, 2].min(1)
         for a, b in runs(support[:, f]):
+            inner = slice(edge, b - a - edge) if b - a > 2 * edge else slice(None)
             ok = (R[a:b, 2, 2] >= cos_tilt) & (np.abs(low[a:b]) <= options.keep_height_m)
-            inner = ok[edge:len(ok) - edge] if len(ok) > 2 * edge else ok
-            if not inner.all():
+            if not ok[inner].all():
                 continue
-            drift = np.linalg.norm(centre[a:b, :2] - np.median(centre[a:b][ok, :2], axis=0), axis=1)
-            ok &= drift <= options.keep_drift_m
-            inner = ok[edge:len(ok) - edge] if len(ok) > 2 * edge else ok
-            out[a:b, f] = ok if inner.all() else False
+            ok &= np.linalg.norm(centre[a:b, :2] - np.median(centre[a:b][ok, :2], axis=0), axis=1) \
+                <= options.keep_drift_m
+            out[a:b, f] = ok & ok[inner].all()
     return out
 
 

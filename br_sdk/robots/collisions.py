@@ -241,19 +241,18 @@ class CollisionChecker:
         pairs: dict[tuple[str, str], int] = {}
         for t in self.candidate_frames(pos, rot):
             self._collide(m, d, qpos[t])
-            if name_pairs:
-                self._count(t, selfpen, pairs)
-            elif d.ncon:
-                selfpen[t] = max(0.0, -float(d.contact.dist[:d.ncon].min()))
+            self._count(t, selfpen, pairs if name_pairs else None)
         return ground, selfpen, pairs
 
-    def _count(self, t: int, selfpen: np.ndarray, pairs: dict[tuple[str, str], int]) -> None:
-        """Frame t's deepest self-interpenetration and its body pairs deeper than :data:`PENETRATION_TOL`, from the
-        contacts :attr:`data` holds."""
+    def _count(self, t: int, selfpen: np.ndarray, pairs: dict[tuple[str, str], int] | None) -> None:
+        """Frame t's deepest self-interpenetration and (unless ``pairs`` is None) its body pairs deeper than
+        :data:`PENETRATION_TOL`, from the contacts :attr:`data` holds."""
         m, d = self.model, self.data
         if d.ncon:
             dist = d.contact.dist[:d.ncon]
             selfpen[t] = max(0.0, -float(dist.min()))
+            if pairs is None:
+                return
             b1 = m.geom_bodyid[d.contact.geom1[:d.ncon]]
             b2 = m.geom_bodyid[d.contact.geom2[:d.ncon]]
             seen = {tuple(sorted((self._body_names[b1[c]], self._body_names[b2[c]])))
